@@ -23,14 +23,19 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 ROOT = Path(__file__).resolve().parents[2]
-_DOMAINS = itertools.count((os.getpid() * 7) % 60 + 20)
+# PANTO_TEST_DOMAIN_BASE pins a block of 20 domains, so that test runs started side by
+# side on one machine (several work trees) can never share a domain.
+_BASE = int(os.environ.get('PANTO_TEST_DOMAIN_BASE', '0')) or None
+_DOMAINS = itertools.count(_BASE if _BASE else (os.getpid() * 7) % 60 + 20)
 
 
 @pytest.fixture
 def domain(monkeypatch):
     """Give the test a DDS domain of its own, set in the environment the nodes inherit."""
     d = next(_DOMAINS)
-    if d > 100:
+    if _BASE:
+        d = _BASE + (d - _BASE) % 20
+    elif d > 100:
         d = 20 + d % 80
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
