@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-DOMAIN = (str(int(os.environ['PANTO_TEST_DOMAIN_BASE']) + 17) if os.environ.get('PANTO_TEST_DOMAIN_BASE')
-          else str(120 + os.getpid() % 80))
+_BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
+DOMAIN = str(int(_BASE) + 17) if _BASE else str(120 + os.getpid() % 80)
 N = 40
 T0 = 1_700_000_000_000_000_000
 

@@ -9,8 +9,8 @@ import time
 import pytest
 import yaml
 
-DOMAIN = (str(int(os.environ['PANTO_TEST_DOMAIN_BASE']) + 18) if os.environ.get('PANTO_TEST_DOMAIN_BASE')
-          else str(20 + os.getpid() % 80))
+_BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
+DOMAIN = str(int(_BASE) + 18) if _BASE else str(20 + os.getpid() % 80)
 N = 200
 
 
