@@ -1,0 +1,389 @@
+"""The ROS parameters of every panto_ros node, as declarative tables.
+
+Each parameter is one ``Param`` row (name, type, default, description, range or
+choices, read-only flag, optional validator); a node's ``ParamTable`` holds its rows and
+the checks across rows. ``declare`` declares a table on a node (descriptors with ranges
+and read-only flags), reads the values into the table's frozen dataclass and validates
+them; ``validate`` checks a dict of values against a table as pure data (no rclpy, no
+node), so ``panto run`` can check every generated parameter before a node starts.
+Safety-related parameters (limits, the watchdog) are read-only: ``ros2 param set``
+refuses them while the node runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, make_dataclass
+import math
+from typing import Any, Callable, Mapping
+
+from panto_ros.physics.contact import DEFAULT_STIFFNESS
+from panto_ros.physics.params import ConfigError
+
+MODES = ('realtime', 'lockstep')
+WATCHDOG_ACTIONS = ('hold', 'zero_command')
+LIMIT_PROFILES = ('en50367', 'monorail')
+COMPRESSIONS = ('zstd', 'lz4', 'none')
+
+#: Train speed (km/h) accepted by every node that takes one (catenary, pantograph_sim).
+SPEED_KMH_RANGE = (0.0, 600.0)
+#: Loop rate (Hz), the same on both ends of the loop.
+RATE_HZ_RANGE = (10.0, 20000.0)
+#: Diagnostics period (s, wall), settable at run time on every node that has one.
+DIAGNOSTICS_PERIOD_RANGE = (0.05, 60.0)
+#: Parameters rclpy declares on every node itself.
+BUILTIN = {'use_sim_time': bool}
+
+_TYPE_NAMES = {float: 'double', int: 'integer', bool: 'bool', str: 'string',
+               list: 'string array'}
+
+
+def parse_wait_for(entries) -> list[tuple[str, int]]:
+    """Parse ``topic>=N`` start conditions (the nodes' ``wait_for`` parameter)."""
+    out = []
+    for entry in entries or []:
+        entry = entry.strip()
+        if not entry:
+            continue
+        topic, sep, count = entry.partition('>=')
+        if not sep or not topic.strip():
+            raise ConfigError(f'wait_for entry {entry!r}: expected "topic>=N"')
+        try:
+            n = int(count)
+        except ValueError:
+            raise ConfigError(f'wait_for entry {entry!r}: {count!r} is not an integer') from None
+        out.append((topic.strip(), n))
+    return out
+
+
+def _wait_for_ok(value) -> str | None:
+    try:
+        parse_wait_for(value)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+@dataclass(frozen=True)
+class Param:
+    """One ROS parameter: its type (of ``default``), meaning and allowed values.
+
+    ``type`` is float, int, bool, str or list (a string array). ``range`` is an
+    inclusive (low, high) pair for numbers; ``choices`` the allowed strings.
+    ``validator`` returns the reason a value is refused, or None.
+    """
+
+    name: str
+    type: type
+    default: Any
+    description: str
+    range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = True
+    validator: Callable[[Any], str | None] | None = None
+
+    def allowed(self) -> str:
+        """Return the allowed values in words (for error messages)."""
+        if self.choices:
+            return 'one of ' + ', '.join(self.choices)
+        if self.range:
+            return f'a {_TYPE_NAMES[self.type]} in [{self.range[0]:g}, {self.range[1]:g}]'
+        return f'a {_TYPE_NAMES[self.type]}'
+
+    def check(self, value) -> str | None:
+        """Return why ``value`` is refused for this parameter, or None."""
+        want = self.type
+        if want is float:
+            ok = isinstance(value, float)
+        elif want is int:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif want is list:
+            ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
+        else:
+            ok = isinstance(value, want)
+        if not ok:
+            return f'expects {self.allowed()}, got {type(value).__name__} {value!r}'
+        if self.range is not None:
+            lo, hi = self.range
+            if not (math.isfinite(value) and lo <= value <= hi):
+                return f'{value!r} is out of range: {self.allowed()}'
+        if self.choices is not None and value not in self.choices:
+            return f'{value!r} is not {self.allowed()}'
+        if self.validator is not None:
+            return self.validator(value)
+        return None
+
+
+@dataclass(frozen=True)
+class ParamTable:
+    """The parameters of one node; ``config`` is the frozen dataclass they are read into.
+
+    ``checks`` see every value at once (name -> value) and return the reason a
+    combination is refused, or None.
+    """
+
+    node: str
+    rows: tuple[Param, ...]
+    checks: tuple[Callable[[Mapping[str, Any]], str | None], ...] = ()
+    config: type = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        cls = make_dataclass(
+            ''.join(w.capitalize() for w in self.node.split('_')) + 'Params',
+            [(p.name, p.type) for p in self.rows], frozen=True)
+        cls.__module__ = __name__
+        cls.__doc__ = f'The parameters of {self.node} as read at start.'
+        object.__setattr__(self, 'config', cls)
+
+    def __getitem__(self, name: str) -> Param:
+        for p in self.rows:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Parameter names in table order."""
+        return tuple(p.name for p in self.rows)
+
+    def defaults(self) -> dict[str, Any]:
+        """Default value of every parameter."""
+        return {p.name: _copy(p.default) for p in self.rows}
+
+
+def _copy(value):
+    return list(value) if isinstance(value, list) else value
+
+
+def _watchdog_vs_rate(values) -> str | None:
+    if values['watchdog_s'] * values['rate_hz'] < 1.0:
+        return (f'watchdog_s={values["watchdog_s"]:g} is shorter than one tick '
+                f'(1/rate_hz = {1.0 / values["rate_hz"]:g} s)')
+    return None
+
+
+def _diagnostics_period() -> Param:
+    return Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
+                 range=DIAGNOSTICS_PERIOD_RANGE, read_only=False)
+
+
+def _mode(text: str = 'Loop mode (sets the stream QoS).') -> Param:
+    return Param('mode', str, 'realtime', text, choices=MODES)
+
+
+PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
+    _mode('Loop mode.'),
+    Param('pantograph', str, 'en50318_reference',
+          'Pantograph model config: shipped name or YAML path.'),
+    Param('rate_hz', float, 1000.0, "Tick rate (Hz); must equal the catenary node's.",
+          range=RATE_HZ_RANGE),
+    Param('substeps', int, 4, 'Runge-Kutta sub-steps per tick.', range=(1, 64)),
+    Param('exact', bool, True, 'Exact (matrix exponential) tick for linear models.'),
+    Param('speed_kmh', float, 0.0, 'Train speed (km/h) for speed-dependent pantograph '
+          "loads (aerodynamic uplift); equal to the catenary's. 0: the model's own "
+          'default.', range=SPEED_KMH_RANGE),
+    Param('contact_stiffness', float, DEFAULT_STIFFNESS,
+          'Penalty contact stiffness (N/m); EN 50318: 50 kN/m.', range=(1.0, 1e8)),
+    Param('contact_damping', float, 0.0, 'Penalty contact damping (N s/m).',
+          range=(0.0, 1e5)),
+    Param('duration_s', float, 0.0, 'Simulated seconds to run, then exit; 0 runs until '
+          'stopped.', range=(0.0, 1e6)),
+    Param('watchdog_s', float, 0.05, 'Age (s) beyond which the wire state is stale '
+          '(safety: read-only).', range=(1e-3, 60.0)),
+    Param('watchdog_action', str, 'zero_command', 'Safe behaviour on a stale wire state '
+          '(safety: read-only).', choices=WATCHDOG_ACTIONS),
+    Param('command_limit', float, 1000.0, 'Largest accepted |actuator command| (N) '
+          '(safety: read-only).', range=(0.0, 1e5)),
+    Param('wait_for', list, ['contact_force>=1'],
+          'Start conditions "topic>=N": matched subscriptions on a topic this node '
+          'publishes (or subscriptions in the graph for other topics).',
+          validator=_wait_for_ok),
+    Param('retry_s', float, 0.5, 'Re-send an unanswered contact_force after (s, wall).',
+          range=(0.01, 60.0), read_only=False),
+    Param('handshake_retry_s', float, 5.0,
+          'Re-send the unanswered t0 contact_force after (s, wall). The catenary holds t0 '
+          'until its own listeners have matched, which can take seconds on a loaded '
+          'machine; every re-send is a sample in the recordings.', range=(0.01, 600.0),
+          read_only=False),
+    Param('start_timeout_s', float, 0.0, 'Give up if the loop has not closed after (s, '
+          'wall); 0 waits for ever.', range=(0.0, 3600.0)),
+    Param('max_lag_ticks', int, 100, 'Realtime backlog (ticks) dropped as a slip '
+          '(a limit: read-only).', range=(1, 100000)),
+    Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (1-99; '
+          '0: normal scheduling). Needs CAP_SYS_NICE; refused quietly with a warning.',
+          range=(0, 99)),
+    _diagnostics_period(),
+    Param('report_path', str, '', 'Loop timing report (JSON) written at exit; empty: '
+          'none.'),
+    Param('frame_id', str, 'panhead', 'header.frame_id of the published samples.'),
+), checks=(_watchdog_vs_rate,))
+
+CATENARY = ParamTable('catenary', (
+    _mode(),
+    Param('catenary', str, 'simple', 'Catenary model config: shipped name or YAML path.'),
+    Param('speed_kmh', float, 250.0, 'Train speed (km/h).', range=SPEED_KMH_RANGE),
+    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line).',
+          range=(0.0, 1e6)),
+    Param('rate_hz', float, 1000.0, "Step rate (Hz); must equal the pantograph's.",
+          range=RATE_HZ_RANGE),
+    Param('wait_for', list, [], 'Conditions "topic>=N" (matched subscriptions on a topic '
+          'this node publishes) before the first answer.', validator=_wait_for_ok),
+    Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the node (1-99; 0: normal '
+          'scheduling). Needs CAP_SYS_NICE.', range=(0, 99)),
+    _diagnostics_period(),
+    Param('frame_id', str, 'track', 'Frame of odometry and markers: x along the track.'),
+))
+
+QUALITY_MONITOR = ParamTable('quality_monitor', (
+    _mode(),
+    Param('limit_profile', str, 'en50367', 'Limits the diagnostics check.',
+          choices=LIMIT_PROFILES, read_only=False),
+    Param('window_length', float, 0.0, 'Sliding window (m); 0: one span of the line.',
+          range=(0.0, 1e5)),
+    Param('offline_threshold', float, 0.0, 'A sample at or below this force (N) is '
+          'off-line.', range=(0.0, 1e4)),
+    _diagnostics_period(),
+    Param('report_path', str, '', 'JSON report written at shutdown; empty: none.'),
+    Param('print_report', bool, True, 'Print the report on stdout at shutdown.',
+          read_only=False),
+))
+
+RECORDER = ParamTable('recorder', (
+    Param('bag', str, '', 'Output bag folder (metadata.yaml + <folder>_0.mcap); empty: '
+          'panto_bag_<UTC date-time> in the working directory.'),
+    Param('topics', list, [], 'Topics to record; empty: every topic not excluded.'),
+    Param('exclude', list, [], 'Topics never recorded (exact names or fnmatch patterns).'),
+    Param('overwrite', bool, False, 'Replace an existing bag folder instead of refusing.'),
+    Param('discovery_period_s', float, 0.5, 'How often to look for new topics (s).',
+          range=(0.001, 3600.0), read_only=False),
+    Param('queue_depth', int, 10000, 'Keep-last depth of each subscription (samples).',
+          range=(1, 10_000_000)),
+    Param('compression', str, 'zstd', 'MCAP chunk compression.', choices=COMPRESSIONS),
+    Param('flush_period_s', float, 1.0, 'Close the open chunk and refresh metadata.yaml '
+          'this often (s).', range=(0.01, 3600.0)),
+))
+
+#: Every node's table by node name.
+TABLES = {t.node: t for t in (PANTOGRAPH_SIM, CATENARY, QUALITY_MONITOR, RECORDER)}
+
+
+def _table(table: ParamTable | str) -> ParamTable:
+    if isinstance(table, ParamTable):
+        return table
+    try:
+        return TABLES[table]
+    except KeyError:
+        raise ConfigError(f'unknown node {table!r}; known: {", ".join(TABLES)}') from None
+
+
+def validate(table: ParamTable | str, values: Mapping[str, Any]) -> list[str]:
+    """Check ``values`` (name -> value) against a node's table, as pure data.
+
+    Names missing from ``values`` take their defaults (for the checks across
+    parameters). Returns one message per problem, each naming the node, the parameter
+    and what it allows; [] when every value is accepted. Needs no rclpy.
+    """
+    t = _table(table)
+    errors = []
+    merged = t.defaults()
+    for name, value in values.items():
+        if name in BUILTIN:
+            if not isinstance(value, BUILTIN[name]):
+                errors.append(f'{t.node}: parameter {name!r} expects a '
+                              f'{_TYPE_NAMES[BUILTIN[name]]}, got {value!r}')
+            continue
+        try:
+            row = t[name]
+        except KeyError:
+            errors.append(f'{t.node}: unknown parameter {name!r}; known: '
+                          f'{", ".join(t.names)}')
+            continue
+        reason = row.check(value)
+        if reason:
+            errors.append(f'{t.node}: parameter {name!r}: {reason}')
+        else:
+            merged[name] = value
+    if not errors:
+        for check in t.checks:
+            reason = check(merged)
+            if reason:
+                errors.append(f'{t.node}: {reason}')
+    return errors
+
+
+def check(table: ParamTable | str, values: Mapping[str, Any]) -> None:
+    """Raise ConfigError listing every problem ``validate`` finds in ``values``."""
+    errors = validate(table, values)
+    if errors:
+        raise ConfigError('\n'.join(errors))
+
+
+def descriptor(p: Param):
+    """Return the ParameterDescriptor of a row (type, range, read-only)."""
+    from rcl_interfaces.msg import (
+        FloatingPointRange,
+        IntegerRange,
+        ParameterDescriptor,
+        ParameterType,
+    )
+    kinds = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+             bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
+             list: ParameterType.PARAMETER_STRING_ARRAY}
+    text = p.description
+    if p.choices:
+        text = f'{text} One of: {", ".join(p.choices)}.'
+    d = ParameterDescriptor(name=p.name, type=kinds[p.type], description=text,
+                            read_only=p.read_only)
+    if p.range is not None:
+        lo, hi = p.range
+        if p.type is int:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                         to_value=float(hi), step=0.0)]
+    return d
+
+
+def declare(node, table: ParamTable | str):
+    """Declare a table's parameters on ``node``, read and validate them.
+
+    Returns the table's frozen dataclass of the values. A value the parameter file
+    gives that the table refuses raises ConfigError naming the node and parameter
+    (rclpy's own type and range errors are ParameterException).
+    """
+    from rclpy.parameter import Parameter
+    t = _table(table)
+    for p in t.rows:
+        # An empty list has no ROS type of its own: declare the array type instead.
+        default = Parameter.Type.STRING_ARRAY if p.type is list and not p.default \
+            else _copy(p.default)
+        node.declare_parameter(p.name, default, descriptor(p))
+    values = {}
+    for p in t.rows:
+        value = node.get_parameter(p.name).value
+        if p.type is list:
+            value = [str(v) for v in (value or [])]
+        values[p.name] = value
+    check(t, values)
+    return t.config(**values)
+
+
+def on_set(table: ParamTable | str, current: Callable[[], Mapping[str, Any]],
+           apply: Callable[[str, Any], None]):
+    """Return an on-set-parameters callback that validates, then applies, new values.
+
+    ``current`` gives the values now in force (for the checks across parameters),
+    ``apply(name, value)`` takes each accepted one. Read-only parameters never reach
+    it: rclpy refuses them first. A refusal names the parameter and its allowed values.
+    """
+    from rcl_interfaces.msg import SetParametersResult
+    t = _table(table)
+
+    def callback(params):
+        changes = {p.name: p.value for p in params if p.name in t.names}
+        errors = validate(t, {**current(), **changes})
+        if errors:
+            return SetParametersResult(successful=False, reason='; '.join(errors))
+        for name, value in changes.items():
+            apply(name, value)
+        return SetParametersResult(successful=True)
+    return callback
