@@ -28,6 +28,8 @@ When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 import json
 import math
 import os
@@ -46,23 +48,23 @@ from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     ERROR,
     LATCHED_QOS,
-    MODES,
     OK,
     WARN,
     WIRE_JOINT,
     PantoNode,
     conditions_met,
-    describe,
     every,
     parse_wait_for,
     run_node,
+    stamp_ns,
     status,
     step_ns,
+    step_of,
     stream_qos,
-    string_array,
     take_pending,
     to_stamp,
 )
+from panto_ros.nodes.params import CATENARY, declare, on_set
 from panto_ros.physics.simulation import CatenarySide
 
 #: Poll the contact_force reader when no sample came for this long (s, wall).
@@ -108,54 +110,55 @@ def markers(geo: dict, frame_id: str) -> MarkerArray:
     return out
 
 
+@dataclass
+class LineStats:
+    """What the line node counts (reported in /diagnostics)."""
+
+    samples: int = 0  # forces that advanced the line
+    duplicates: int = 0  # re-sent stamps answered again
+    old: int = 0  # stamps older than the line's step, ignored
+    gaps: int = 0  # steps bridged over lost samples
+    bad: int = 0  # non-finite forces refused
+    end_refused: int = 0  # steps past the end of the line refused
+    restarts: int = 0  # t0 samples after the start
+    polled: int = 0  # samples taken by the idle poll, not by the executor
+
+
 class CatenaryNode(PantoNode):
     """The configured line under a train at constant speed."""
 
     def __init__(self):
         super().__init__('catenary')
-        dp = self.declare_parameter
-        dp('mode', 'realtime', describe('Loop mode (sets the stream QoS).', choices=MODES,
-                                        read_only=True))
-        dp('catenary', 'simple', describe('Catenary model config: shipped name or YAML path.',
-                                          read_only=True))
-        dp('speed_kmh', 250.0, describe('Train speed (km/h).', lo=0.0, hi=600.0,
-                                        read_only=True))
-        dp('start_position', 0.0, describe('Contact point position at t0 (m along the '
-                                           'line).', lo=0.0, hi=1e6, read_only=True))
-        dp('rate_hz', 1000.0, describe("Step rate (Hz); must equal the pantograph's.",
-                                       lo=10.0, hi=20000.0, read_only=True))
-        dp('wait_for', [''], describe('Conditions "topic>=N" (matched subscriptions on a '
-                                      'topic this node publishes) before the first answer.',
-                                      read_only=True))
-        dp('realtime_priority', 0, describe('SCHED_FIFO priority of the node (1-99; 0: '
-                                            'normal scheduling). Needs CAP_SYS_NICE.', lo=0,
-                                            hi=99, integer=True, read_only=True))
-        dp('diagnostics_period_s', 1.0, describe('Diagnostics period (s, wall).', lo=0.05,
-                                                 hi=60.0, read_only=True))
-        dp('frame_id', 'track', describe('Frame of odometry and markers: x along the track.',
-                                         read_only=True))
-        g = self.get_parameter
-        self.mode = g('mode').value
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
-        self.rate = float(g('rate_hz').value)
-        self.frame_id = g('frame_id').value
-        speed = float(g('speed_kmh').value) / 3.6
-        catenary = load_catenary(g('catenary').value)
-        x0 = float(g('start_position').value)
-        if x0 >= catenary.length:
-            raise ValueError(f'start_position {x0:g} m is beyond the end of the line '
-                             f'({catenary.length:g} m)')
-        self.line = CatenarySide(catenary, speed, 1.0 / self.rate, x0)
-        self.conditions = parse_wait_for(string_array(self, 'wait_for'))
-        priority = int(g('realtime_priority').value)
-        if priority > 0:
+        self.cfg = cfg = declare(self, CATENARY)
+        catenary = load_catenary(cfg.catenary)
+        if cfg.start_position >= catenary.length:
+            raise ValueError(f'start_position {cfg.start_position:g} m is beyond the end of '
+                             f'the line ({catenary.length:g} m)')
+        self.line = CatenarySide(catenary, cfg.speed_kmh / 3.6, 1.0 / cfg.rate_hz,
+                                 cfg.start_position)
+        self.conditions = parse_wait_for(cfg.wait_for)
+        if cfg.realtime_priority > 0:
             try:  # the executor thread, which serves every contact_force sample
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.realtime_priority))
             except (OSError, AttributeError) as exc:
-                self.get_logger().warning(f'SCHED_FIFO {priority} refused ({exc})')
+                self.get_logger().warning(f'SCHED_FIFO {cfg.realtime_priority} refused ({exc})')
+        self.stats = LineStats()
+        self.started = False
+        self.pending = None  # the t0 sample held until the start conditions hold
+        self.force = float('nan')
+        self.last_sample_wall = None
+        self._create_io()
+        self.add_on_set_parameters_callback(on_set(
+            CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
+        self.create_timer(POLL_IDLE_S / 2, self._check_pending)
+        self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
+                                             self._publish_diagnostics)
+        self.get_logger().info(
+            f'{cfg.mode}: line {catenary.name!r} ({catenary.length:g} m) at '
+            f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')
 
-        qos = stream_qos(self.mode)
+    def _create_io(self) -> None:
+        qos = stream_qos(self.cfg.mode)
         self.pub_wire = self.create_publisher(JointState, 'wire/excitation', qos)
         self.pub_odom = self.create_publisher(Odometry, 'train/odometry', qos)
         self.pub_geo = self.create_publisher(String, 'line/geometry', LATCHED_QOS)
@@ -164,34 +167,23 @@ class CatenaryNode(PantoNode):
                                               DIAGNOSTICS_QOS)
         self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
                                                   self._on_force, qos)
-        self.geometry = geometry_json(self.line, self.rate)
+        self.geometry = geometry_json(self.line, self.cfg.rate_hz)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
-        self.pub_markers.publish(markers(self.geometry, self.frame_id))
-
+        self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id))
         self._wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0],
                                 effort=[0.0])
-        self._wire.header.frame_id = self.frame_id
+        self._wire.header.frame_id = self.cfg.frame_id
         self._odom = Odometry()
-        self._odom.header.frame_id = self.frame_id
+        self._odom.header.frame_id = self.cfg.frame_id
         self._odom.child_frame_id = 'contact_point'
         self._odom.pose.pose.orientation.w = 1.0
-        self.started = False
-        self.pending = None
-        self.force = float('nan')
-        self.samples = 0
-        self.duplicates = 0
-        self.old = 0
-        self.gaps = 0
-        self.bad = 0
-        self.end_refused = 0
-        self.restarts = 0
-        self.last_sample_wall = None
-        self.polled = 0  # samples taken by the idle poll, not by the executor
-        self.create_timer(POLL_IDLE_S / 2, self._check_pending)
-        self.create_timer(float(g('diagnostics_period_s').value), self._publish_diagnostics)
-        self.get_logger().info(
-            f'{self.mode}: line {catenary.name!r} ({catenary.length:g} m) at '
-            f'{speed * 3.6:g} km/h from {x0:g} m, {self.rate:g} Hz')
+
+    def _apply(self, name: str, value) -> None:
+        """Take a run-time parameter change (validated by params.on_set)."""
+        self.cfg = dataclasses.replace(self.cfg, **{name: value})
+        if name == 'diagnostics_period_s':
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(value, self._publish_diagnostics)
 
     def _conditions_met(self) -> bool:
         return conditions_met(self, self.conditions,
@@ -212,34 +204,34 @@ class CatenaryNode(PantoNode):
             # common.take_pending); the pantograph would wait for its answer for ever.
             got, age = take_pending(self.sub_force, self._on_force)
             if got:
-                self.polled += got
+                self.stats.polled += got
                 self.get_logger().warning(
                     f'took {got} contact_force sample(s) the executor had not delivered, '
-                    f'{age * 1e3:.0f} ms in the reader ({self.polled} so far)',
+                    f'{age * 1e3:.0f} ms in the reader ({self.stats.polled} so far)',
                     throttle_duration_sec=1.0)
 
     def _on_force(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.last_sample_wall = time.monotonic()
         f = msg.wrench.force.z
-        t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        t = stamp_ns(msg.header.stamp)
         if not math.isfinite(f):
-            self.bad += 1
+            self.stats.bad += 1
             self.get_logger().error(f'non-finite contact force {f!r} at t={t / 1e9:.6f} s: '
                                     'ignored', throttle_duration_sec=1.0)
             return
-        n = int(round(t * self.rate / 1e9))
+        n = step_of(t, self.cfg.rate_hz)
         line = self.line
         if n == 0:
             if not self._conditions_met():
                 self.pending = msg
                 return
             if self.started and line.n == 0:
-                self.duplicates += 1  # a re-sent t0 sample: the same answer again
+                self.stats.duplicates += 1  # a re-sent t0 sample: the same answer again
                 self._publish_wire(0, *line.catenary.wire(), self.force)
                 return
             if self.started:
-                self.restarts += 1
+                self.stats.restarts += 1
                 self.get_logger().warning('contact_force at t0 again: line restarted')
             self.force = f
             z, v = line.start(f)
@@ -247,27 +239,27 @@ class CatenaryNode(PantoNode):
             self._publish_wire(0, z, v, f)
             return
         if not self.started:
-            self.old += 1
+            self.stats.old += 1
             return
         if n == line.n:
-            self.duplicates += 1
+            self.stats.duplicates += 1
             self._publish(n)
             return
         if n < line.n:
-            self.old += 1
+            self.stats.old += 1
             return
         last = line.x0 + line.speed * n * line.dt
         if last > line.catenary.length + 1e-9:
-            self.end_refused += 1
+            self.stats.end_refused += 1
             self.get_logger().error(
                 f'step {n} would take the train to {last:.3f} m, past the end of the line '
                 f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
             return
-        self.gaps += n - line.n - 1
+        self.stats.gaps += n - line.n - 1
         self.force = f
         while line.n < n:
             z, v = line.advance(f)
-        self.samples += 1
+        self.stats.samples += 1
         self._publish(n)
 
     def _publish(self, n: int) -> None:
@@ -282,7 +274,7 @@ class CatenaryNode(PantoNode):
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
         w = self._wire
-        w.header.stamp = to_stamp(step_ns(n, self.rate))
+        w.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
         w.position[0] = float(z)
         w.velocity[0] = float(v)
         w.effort[0] = float(f)
@@ -290,21 +282,22 @@ class CatenaryNode(PantoNode):
 
     def _publish_diagnostics(self) -> None:
         line = self.line
-        if self.end_refused:
+        if self.stats.end_refused:
             level, text = ERROR, 'end of the line reached'
-        elif self.bad:
-            level, text = ERROR, f'{self.bad} non-finite forces refused'
+        elif self.stats.bad:
+            level, text = ERROR, f'{self.stats.bad} non-finite forces refused'
         elif not self.started:
             level, text = WARN, 'waiting for the first contact_force'
-        elif self.gaps:
-            level, text = WARN, f'{self.gaps} steps bridged over lost samples'
+        elif self.stats.gaps:
+            level, text = WARN, f'{self.stats.gaps} steps bridged over lost samples'
         else:
             level, text = OK, f'x={line.position:.2f} m, t={line.time:.3f} s'
+        st = self.stats
         values = {'step': line.n, 'time_s': line.time, 'position_m': line.position,
                   'speed_kmh': line.speed * 3.6, 'force_n': self.force,
-                  'samples': self.samples, 'resent': self.duplicates, 'old': self.old,
-                  'gaps': self.gaps, 'polled': self.polled, 'refused_nonfinite': self.bad,
-                  'refused_end_of_line': self.end_refused, 'restarts': self.restarts}
+                  'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
+                  'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
+                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(f'{self.get_name()}: line', level, text, values,
@@ -313,15 +306,15 @@ class CatenaryNode(PantoNode):
 
     def finish(self, interrupted: bool) -> None:
         """Make sure the last states reached every reliable subscriber."""
-        if self.mode == 'lockstep':
+        if self.cfg.mode == 'lockstep':
             for pub in (self.pub_odom, self.pub_wire):
                 if not pub.wait_for_all_acked(Duration(seconds=5.0)):
                     self.get_logger().warning(f'{pub.topic_name}: not every subscriber '
                                               'acknowledged the last samples within 5 s')
         self._publish_diagnostics()
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '
-                               f'x={self.line.position:.2f} m); {self.duplicates} re-sent, '
-                               f'{self.gaps} bridged, {self.polled} polled')
+                               f'x={self.line.position:.2f} m); {self.stats.duplicates} re-sent, '
+                               f'{self.stats.gaps} bridged, {self.stats.polled} polled')
 
 
 def main(args=None) -> int:

@@ -1,51 +1,12 @@
-"""What the panto_ros nodes share: the topic contract, QoS, conversions, the node main.
+"""What the panto_ros nodes share: the topic contract's QoS, stamps, diagnostics, main.
 
-Topics (relative names, so a namespace or a remap moves them; `ros2 run ... --ros-args
--r contact_force:=/rig/load_cell` swaps a real rig in):
-
-- ``contact_force``, geometry_msgs/WrenchStamped: force.z is the contact force in N
-  (positive when the panhead presses the wire), header.stamp the simulated time of
-  the sample. Published by pantograph_sim (or a rig's load cell).
-- ``panhead/state``, sensor_msgs/JointState: every degree of freedom of the model in
-  the order of its ``dof_names``; position (m or rad), velocity, effort (the net
-  generalised force the model reports for that coordinate).
-- ``actuator/command``, geometry_msgs/WrenchStamped: force.z is the lift or control
-  force (N) on the actuated body, added to the model's own static uplift. Other
-  components are ignored.
-- ``wire/excitation``, sensor_msgs/JointState with one joint named ``contact_wire``:
-  position is the contact-wire height at the contact point as a displacement from the
-  nominal wire height (m, z up), velocity its vertical velocity (m/s), effort the
-  contact force the line was advanced under (N); header.stamp is the simulated time
-  of that wire state. JointState was chosen because it is a standard stamped message
-  that carries a named position and velocity with no invented fields, every ROS tool
-  plots it, and a rig's wire-actuator driver already speaks it.
-- ``train/odometry``, nav_msgs/Odometry: pose.pose.position.x is the position of the
-  contact point along the track (m), twist.twist.linear.x the train speed (m/s).
-  Published once per line step, t_1 on (the t_0 state is where the train stands
-  before it moves; it is in ``line/geometry`` as ``start_position``).
-- ``line/geometry``, std_msgs/String holding JSON, latched (transient local, depth 1):
-  ``{"catenary", "length", "nominal_height", "span", "supports", "droppers",
-  "evaluation_window", "speed", "start_position", "rate_hz"}``. JSON keeps every
-  number exact and is readable in ``ros2 topic echo`` and in the bag without a custom
-  message; ``line/markers`` (visualization_msgs/MarkerArray, latched) shows the same
-  supports and droppers in RViz.
-- ``/clock``, rosgraph_msgs/Clock, lockstep only: the simulated time of each step.
-- ``/diagnostics``, diagnostic_msgs/DiagnosticArray.
-
-Time: every stamp is simulated time since the start of the run (t_0 = 0), in both
-modes; step n is at n / rate_hz. In realtime mode simulated time advances with the
-monotonic clock; in lockstep it advances only when the loop closes, and ``/clock``
-publishes it for nodes started with use_sim_time.
-
-QoS: the high-rate streams (contact_force, panhead/state, wire/excitation,
-train/odometry) use the sensor-data profile (best effort, depth 5) in realtime mode,
-where a late sample is worth less than a fresh one (listeners outside the loop, like
-the monitor, subscribe best effort with a 1000-deep queue so a busy moment loses
-nothing), and reliable keep-last 10000 in
-lockstep, where no sample may be lost (a listener may lag 10 s at 1 kHz). Both ends
-read their ``mode`` parameter, since a reliable subscription does not match a
-best-effort publisher. Commands are reliable; the line geometry is reliable and
-transient local.
+The topics (relative names, so a namespace or a remap moves them), their messages and
+units, the simulated time of the stamps and the QoS of each stream are described in
+docs/hil_protocol.md. In short: the high-rate streams are best effort (sensor data) in
+realtime and reliable keep-last 10000 in lockstep, so both ends read their ``mode``;
+commands are reliable; the line geometry is latched. ``run_node`` is the one main of
+every node (signals, executor, clean shutdown); ``take_pending`` the safety net for a
+lost executor wake-up.
 """
 
 from __future__ import annotations
@@ -60,13 +21,6 @@ from typing import Callable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -80,9 +34,9 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
+from panto_ros.nodes.params import MODES, parse_wait_for  # noqa: F401 (re-exported)
 from panto_ros.physics.params import ConfigError
 
-MODES = ('realtime', 'lockstep')
 WIRE_JOINT = 'contact_wire'
 
 #: Reliable keep-last queue for the streams in lockstep. The loop itself has one sample
@@ -134,7 +88,7 @@ def step_ns(n: int, rate_hz: float) -> int:
 
 
 def step_of(t_ns: int, rate_hz: float) -> int:
-    """Step number of a stamp (nearest step)."""
+    """Return the step number of a stamp in nanoseconds (the nearest step)."""
     return int(round(t_ns * rate_hz / 1e9))
 
 
@@ -145,56 +99,11 @@ def to_stamp(t_ns: int) -> Time:
 
 
 def stamp_ns(stamp: Time) -> int:
-    """Nanoseconds of a builtin_interfaces/Time."""
+    """Return the nanoseconds of a builtin_interfaces/Time (a header stamp)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-# --- parameters -------------------------------------------------------------------------
-
-def describe(text: str, *, lo=None, hi=None, step=None, integer: bool = False,
-             read_only: bool = False, choices=None) -> ParameterDescriptor:
-    """ParameterDescriptor with a range and the choices named in the description."""
-    if choices:
-        text = f'{text} One of: {", ".join(choices)}.'
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None and hi is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi),
-                                            step=int(step or 1))]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
-                                                         to_value=float(hi),
-                                                         step=float(step or 0.0))]
-    return d
-
-
-def check_choice(params, name: str, choices) -> SetParametersResult | None:
-    """Refuse a string parameter outside ``choices``; None when ``params`` is fine."""
-    for p in params:
-        if p.name == name and p.value not in choices:
-            return SetParametersResult(
-                successful=False,
-                reason=f'{name} must be one of {", ".join(choices)}, got {p.value!r}')
-    return None
-
-
-def parse_wait_for(entries) -> list[tuple[str, int]]:
-    """Parse ``topic>=N`` start conditions (see the nodes' ``wait_for`` parameter)."""
-    out = []
-    for entry in entries:
-        entry = entry.strip()
-        if not entry:
-            continue
-        topic, sep, count = entry.partition('>=')
-        if not sep or not topic.strip():
-            raise ConfigError(f'wait_for entry {entry!r}: expected "topic>=N"')
-        try:
-            n = int(count)
-        except ValueError:
-            raise ConfigError(f'wait_for entry {entry!r}: {count!r} is not an integer') from None
-        out.append((topic.strip(), n))
-    return out
-
+# --- start conditions -------------------------------------------------------------------
 
 def conditions_met(node: Node, conditions: list[tuple[str, int]], publishers) -> bool:
     """Whether every ``topic>=N`` start condition holds.
@@ -211,15 +120,6 @@ def conditions_met(node: Node, conditions: list[tuple[str, int]], publishers) ->
         if have < count:
             return False
     return True
-
-
-def string_array(node: Node, name: str) -> list[str]:
-    """Value of a string-array parameter, [] when the file left it empty."""
-    value = node.get_parameter(name).value
-    return [str(v) for v in (value or [])]
-
-
-STRING_ARRAY = ParameterType.PARAMETER_STRING_ARRAY
 
 
 # --- diagnostics ------------------------------------------------------------------------
@@ -269,6 +169,10 @@ def write_json(path: str, data: dict) -> None:
 
 class PantoNode(Node):
     """Base of the panto_ros nodes: a finish hook and a way to end the run itself."""
+
+    #: Exceptions of the node's construction that are user errors (exit 2, no traceback)
+    #: besides ConfigError, ParameterException and ValueError.
+    start_errors: tuple[type[Exception], ...] = ()
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -333,7 +237,7 @@ def make_executor():
     return SingleThreadedExecutor()
 
 
-def take_pending(sub, callback) -> int:
+def take_pending(sub, callback) -> tuple[int, float]:
     """Take every sample waiting in ``sub``'s reader, oldest first, into ``callback``.
 
     A safety net for a lost executor wake-up: rclpy's EventsExecutor takes exactly as
@@ -416,7 +320,8 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
     try:
         try:
             node = factory()
-        except (ConfigError, ParameterException, ValueError) as exc:
+        except (ConfigError, ParameterException, ValueError,
+                *getattr(factory, 'start_errors', ())) as exc:
             # A bad model config or parameter file: say which, exit 2 (no traceback).
             print(f'[ERROR] configuration: {exc}', file=sys.stderr, flush=True)
             return 2

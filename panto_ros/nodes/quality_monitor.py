@@ -24,33 +24,31 @@ monitor serves the samples still queued, prints the report and writes it as JSON
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import SetParametersResult
 from std_msgs.msg import String
 
 from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     LATCHED_QOS,
-    MODES,
     OK,
     STALE,
     WARN,
     PantoNode,
-    check_choice,
-    describe,
     listener_qos,
     run_node,
+    stamp_ns,
     status,
     write_json,
 )
+from panto_ros.nodes.params import QUALITY_MONITOR, declare, on_set
 from panto_ros.physics.quality import SlidingQuality, StreamingQuality, limit_checks
 
-PROFILES = ('en50367', 'monorail')
 PENDING_LIMIT = 100_000  # unpaired samples kept (100 s at 1 kHz) while geometry is missing
 
 
@@ -59,41 +57,18 @@ class QualityMonitor(PantoNode):
 
     def __init__(self):
         super().__init__('quality_monitor')
-        dp = self.declare_parameter
-        dp('mode', 'realtime', describe('Loop mode (sets the stream QoS).', choices=MODES,
-                                        read_only=True))
-        dp('limit_profile', 'en50367', describe('Limits the diagnostics check.',
-                                                choices=PROFILES))
-        dp('window_length', 0.0, describe('Sliding window (m); 0: one span of the line.',
-                                          lo=0.0, hi=1e5, read_only=True))
-        dp('offline_threshold', 0.0, describe('A sample at or below this force (N) is '
-                                              'off-line.', lo=0.0, hi=1e4, read_only=True))
-        dp('diagnostics_period_s', 1.0, describe('Diagnostics period (s, wall).', lo=0.05,
-                                                 hi=60.0))
-        dp('report_path', '', describe('JSON report written at shutdown; empty: none.',
-                                       read_only=True))
-        dp('print_report', True, describe('Print the report on stdout at shutdown.'))
-        g = self.get_parameter
-        self.mode = g('mode').value
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
-        self.profile = g('limit_profile').value
-        if self.profile not in PROFILES:
-            raise ValueError(f'limit_profile must be one of {", ".join(PROFILES)}, got '
-                             f'{self.profile!r}')
-        self.window_length = float(g('window_length').value)
-        self.threshold = float(g('offline_threshold').value)
-        self.report_path = g('report_path').value
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.cfg = cfg = declare(self, QUALITY_MONITOR)
+        self.add_on_set_parameters_callback(on_set(
+            QUALITY_MONITOR, lambda: dataclasses.asdict(self.cfg), self._apply))
 
-        qos = listener_qos(self.mode)
+        qos = listener_qos(cfg.mode)
         self.create_subscription(WrenchStamped, 'contact_force', self._on_force, qos)
         self.create_subscription(Odometry, 'train/odometry', self._on_odometry, qos)
         self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.geometry = None
-        self.whole = StreamingQuality(None, self.threshold)
+        self.whole = StreamingQuality(None, cfg.offline_threshold)
         self.evaluation = None
         self.sliding = None
         self.forces = {}
@@ -104,21 +79,15 @@ class QualityMonitor(PantoNode):
         self.unpaired = 0
         self.nonfinite = 0
         self.first_stamp = None
-        self.diag_timer = self.create_timer(float(g('diagnostics_period_s').value),
+        self.diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                             self._publish_diagnostics)
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        bad = check_choice(params, 'limit_profile', PROFILES)
-        if bad is not None:
-            return bad
-        for p in params:
-            if p.name == 'limit_profile':
-                self.profile = p.value
-            elif p.name == 'diagnostics_period_s':
-                self.diag_timer.cancel()
-                self.destroy_timer(self.diag_timer)
-                self.diag_timer = self.create_timer(float(p.value), self._publish_diagnostics)
-        return SetParametersResult(successful=True)
+    def _apply(self, name: str, value) -> None:
+        """Take a run-time parameter change (validated by params.on_set)."""
+        self.cfg = dataclasses.replace(self.cfg, **{name: value})
+        if name == 'diagnostics_period_s':
+            self.destroy_timer(self.diag_timer)
+            self.diag_timer = self.create_timer(value, self._publish_diagnostics)
 
     # --- samples ------------------------------------------------------------------------
 
@@ -133,9 +102,9 @@ class QualityMonitor(PantoNode):
         self.geometry = geo
         if first:
             window = geo.get('evaluation_window')
-            self.evaluation = (StreamingQuality(tuple(window), self.threshold)
+            self.evaluation = (StreamingQuality(tuple(window), self.cfg.offline_threshold)
                                if window else None)
-            length = self.window_length or geo.get('span') or geo.get('length')
+            length = self.cfg.window_length or geo.get('span') or geo.get('length')
             self.sliding = SlidingQuality(float(length))
             queued, self.queue = self.queue, []
             for sample in queued:
@@ -143,7 +112,7 @@ class QualityMonitor(PantoNode):
 
     def _on_force(self, msg: WrenchStamped) -> None:
         self.activity += 1
-        t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        t = stamp_ns(msg.header.stamp)
         if t <= self.last_stamp:
             return
         f = msg.wrench.force.z
@@ -158,7 +127,7 @@ class QualityMonitor(PantoNode):
 
     def _on_odometry(self, msg: Odometry) -> None:
         self.activity += 1
-        t = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        t = stamp_ns(msg.header.stamp)
         if t <= self.last_stamp:
             return
         x = msg.pose.pose.position.x
@@ -202,22 +171,22 @@ class QualityMonitor(PantoNode):
         if self.geometry is None and self.queue:
             # No line geometry ever came: report the whole run without windows.
             self.geometry = {}
-            self.sliding = SlidingQuality(self.window_length or 1.0)
+            self.sliding = SlidingQuality(self.cfg.window_length or 1.0)
             for sample in self.queue:
                 self._add(*sample)
             self.queue = []
         speed_kmh = self.speed * 3.6 if math.isfinite(self.speed) else None
         whole = self.whole.report()
-        out = {'limit_profile': self.profile, 'speed_kmh': speed_kmh,
+        out = {'limit_profile': self.cfg.limit_profile, 'speed_kmh': speed_kmh,
                'catenary': (self.geometry or {}).get('catenary'),
                'unpaired_samples': self.unpaired, 'nonfinite_samples': self.nonfinite,
                'first_stamp_s': self.first_stamp / 1e9 if self.first_stamp else None,
                'last_stamp_s': self.last_stamp / 1e9 if self.last_stamp >= 0 else None}
-        whole.checks = limit_checks(whole, speed_kmh, self.profile)
+        whole.checks = limit_checks(whole, speed_kmh, self.cfg.limit_profile)
         out['whole'] = whole.as_dict()
         if self.evaluation is not None:
             ev = self.evaluation.report()
-            ev.checks = limit_checks(ev, speed_kmh, self.profile)
+            ev.checks = limit_checks(ev, speed_kmh, self.cfg.limit_profile)
             out['evaluation'] = ev.as_dict()
         else:
             out['evaluation'] = None
@@ -264,11 +233,11 @@ class QualityMonitor(PantoNode):
         """Print the report and write it as JSON."""
         rep = self.report()
         self._publish_diagnostics()
-        if self.get_parameter('print_report').value:
+        if self.cfg.print_report:
             print(format_report(rep), flush=True)
-        if self.report_path:
-            write_json(self.report_path, rep)
-            self.get_logger().info(f'report written to {self.report_path}')
+        if self.cfg.report_path:
+            write_json(self.cfg.report_path, rep)
+            self.get_logger().info(f'report written to {self.cfg.report_path}')
 
 
 def format_report(rep: dict) -> str:

@@ -22,106 +22,69 @@ see ``bench/bench_recorder.py`` for the measured rate.
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
-import signal
 import sys
-import threading
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import (
-    ExternalShutdownException,
-    MultiThreadedExecutor,
-    SingleThreadedExecutor,
-)
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from panto_ros.bag import BagError, BagWriter, msgdefs, qos
+from panto_ros.nodes.common import PantoNode, run_node
+from panto_ros.nodes.params import RECORDER, declare, on_set
 
 #: Samples taken per callback at most, so one busy topic cannot starve the others.
 DRAIN_LIMIT = 500
 
 
-class Recorder(Node):
+class Recorder(PantoNode):
     """Record every (or the selected) topic's raw CDR messages into a bag folder."""
 
-    def __init__(self, **kwargs):
-        super().__init__('recorder', **kwargs)
-        ro = {'read_only': True}
-        self.declare_parameter('bag', '', ParameterDescriptor(
-            description='output bag folder (metadata.yaml + <folder>_0.mcap); empty: '
-                        'panto_bag_<UTC date-time> in the working directory', **ro))
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            description='topics to record; empty: every topic not excluded', **ro))
-        self.declare_parameter('exclude', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            description='topics never recorded (exact names or fnmatch patterns)', **ro))
-        self.declare_parameter('overwrite', False, ParameterDescriptor(
-            description='replace an existing bag folder instead of refusing', **ro))
-        self.declare_parameter('discovery_period_s', 0.5, ParameterDescriptor(
-            description='how often to look for new topics (s)'))
-        self.declare_parameter('queue_depth', 10000, ParameterDescriptor(
-            description='keep-last depth of each subscription (samples)', **ro))
-        self.declare_parameter('compression', 'zstd', ParameterDescriptor(
-            description='MCAP chunk compression: zstd, lz4 or none', **ro))
-        self.declare_parameter('executor', 'single', ParameterDescriptor(
-            description='executor: single (default; measured fastest, no loss) or multi',
-            **ro))
-        self.declare_parameter('flush_period_s', 1.0, ParameterDescriptor(
-            description='close the open chunk and refresh metadata.yaml this often (s)',
-            **ro))
+    start_errors = (BagError,)  # a bag folder refused at start: exit 2, no traceback
 
-        self.bag_path = self.get_parameter('bag').value or time.strftime(
-            'panto_bag_%Y_%m_%d-%H_%M_%S', time.gmtime())
-        self.only = [self._expand(t) for t in self._strings('topics')]
+    def __init__(self):
+        super().__init__('recorder')
+        self.cfg = cfg = declare(self, RECORDER)
+        self.bag_path = cfg.bag or time.strftime('panto_bag_%Y_%m_%d-%H_%M_%S',
+                                                 time.gmtime())
+        self.only = [self._expand(t) for t in cfg.topics if t]
         self.exclude = [self._expand(t) if not any(c in t for c in '*?[') else t
-                        for t in self._strings('exclude')]
-        self.depth = int(self.get_parameter('queue_depth').value)
-        flush = float(self.get_parameter('flush_period_s').value)
-        self.writer = BagWriter(self.bag_path,
-                                overwrite=bool(self.get_parameter('overwrite').value),
-                                compression=self.get_parameter('compression').value,
-                                flush_interval_s=flush)
+                        for t in cfg.exclude if t]
+        self.depth = cfg.queue_depth
+        self._closed = True  # until the writer exists (destroy_node closes it)
+        self.writer = BagWriter(self.bag_path, overwrite=cfg.overwrite,
+                                compression=cfg.compression,
+                                flush_interval_s=cfg.flush_period_s)
+        self._closed = False
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._subs = {}
         self._ignored: set[str] = set()
-        self._closed = False
         self.discover()
-        period = float(self.get_parameter('discovery_period_s').value)
         # Housekeeping runs on the steady clock: with use_sim_time a stopped or slow
         # simulation clock must not stop discovery or flushing.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._discovery_timer = self.create_timer(period, self.discover, clock=self._steady)
-        self._flush_timer = self.create_timer(flush, self._flush, clock=self._steady)
-        self.add_on_set_parameters_callback(self._on_parameters)
+        self._discovery_timer = self.create_timer(cfg.discovery_period_s, self.discover,
+                                                  clock=self._steady)
+        self._flush_timer = self.create_timer(cfg.flush_period_s, self._flush,
+                                              clock=self._steady)
+        self.add_on_set_parameters_callback(on_set(
+            RECORDER, lambda: dataclasses.asdict(self.cfg), self._apply))
         what = ', '.join(self.only) if self.only else 'all topics'
         self.get_logger().info(f'recording {what} into {self.writer.folder}')
 
     # -------------------------------------------------------------- parameters
-    def _strings(self, name: str) -> list[str]:
-        default = Parameter(name, Parameter.Type.STRING_ARRAY, [])
-        return [s for s in (self.get_parameter_or(name, default).value or []) if s]
-
     def _expand(self, topic: str) -> str:
         from rclpy.expand_topic_name import expand_topic_name
         return expand_topic_name(topic, self.get_name(), self.get_namespace())
 
-    def _on_parameters(self, params):
-        from rcl_interfaces.msg import SetParametersResult
-        for p in params:
-            if p.name == 'discovery_period_s':
-                if p.value is None or float(p.value) <= 0:
-                    return SetParametersResult(successful=False,
-                                               reason='discovery_period_s must be > 0')
-                self._discovery_timer.cancel()
-                self.destroy_timer(self._discovery_timer)
-                self._discovery_timer = self.create_timer(float(p.value), self.discover,
-                                                          clock=self._steady)
-        return SetParametersResult(successful=True)
+    def _apply(self, name: str, value) -> None:
+        """Take a run-time parameter change (validated by params.on_set)."""
+        self.cfg = dataclasses.replace(self.cfg, **{name: value})
+        if name == 'discovery_period_s':
+            self.destroy_timer(self._discovery_timer)
+            self._discovery_timer = self.create_timer(value, self.discover,
+                                                      clock=self._steady)
 
     # -------------------------------------------------------------- discovery
     def _wanted(self, topic: str) -> bool:
@@ -219,7 +182,7 @@ class Recorder(Node):
     def close(self) -> dict[str, int]:
         """Close the bag (idempotent) and log the messages recorded per topic."""
         if self._closed:
-            return self.counts
+            return self.counts if hasattr(self, 'writer') else {}
         self._closed = True
         counts = self.counts
         self.writer.close()
@@ -232,49 +195,23 @@ class Recorder(Node):
         return counts
 
 
-def make_executor(kind: str):
-    """Return the executor named by the ``executor`` parameter."""
-    if kind == 'multi':
-        return MultiThreadedExecutor()
-    if kind != 'single':
-        raise BagError(f'unknown executor {kind!r}: use single or multi')
-    return SingleThreadedExecutor()
+    def finish(self, interrupted: bool) -> None:
+        """Close the bag."""
+        self.close()
+
+    def destroy_node(self) -> None:
+        """Close the bag (if finish did not run) before the node goes."""
+        self.close()
+        super().destroy_node()
 
 
 def main(args=None) -> int:
     """Run the recorder until SIGINT or SIGTERM; close the bag either way.
 
-    SIGTERM is rclpy's (the context shuts down and spin raises ExternalShutdownException
-    at its next wait). SIGINT only sets a flag that the spin loop checks: a
-    KeyboardInterrupt raised between two bytecodes of a write could leave the MCAP
-    summary out of step with the chunks already written.
+    run_node turns both signals into a flag its spin loop checks, so a signal never
+    lands in the middle of a write: the MCAP summary always matches its chunks.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
-    node = None
-    rc = 0
-    try:
-        node = Recorder()
-        executor = make_executor(node.get_parameter('executor').value)
-        executor.add_node(node)
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except BagError as exc:
-        print(f'recorder: {exc}', file=sys.stderr)
-        rc = 2
-    finally:
-        # A second Ctrl-C while closing only sets the flag again.
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        # The bag is closed: a late second Ctrl-C is ignored (rclpy's shutdown leaves
-        # SIGINT at its default action, which would kill the exiting process).
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return rc
+    return run_node(Recorder, args)
 
 
 if __name__ == '__main__':

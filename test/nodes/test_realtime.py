@@ -111,23 +111,24 @@ def test_bad_commands_and_parameters(probe, tmp_path):
         assert any('refused actuator command' in line
                    for line in launcher.procs['pantograph_sim'].tail)
 
-        bad = _set(probe, 'pantograph_sim', watchdog_action='explode')
-        assert not bad[0].successful and 'watchdog_action' in bad[0].reason
-        bad = _set(probe, 'pantograph_sim', watchdog_s=-1.0)
-        assert not bad[0].successful and bad[0].reason
-        bad = _set(probe, 'pantograph_sim', mode='lockstep')
-        assert not bad[0].successful and 'read-only' in bad[0].reason.lower()
+        # Safety parameters are read-only while the node runs (issue 9).
+        for name, value in (('watchdog_action', 'hold'), ('watchdog_s', 1.0),
+                            ('command_limit', 20.0), ('mode', 'lockstep')):
+            bad = _set(probe, 'pantograph_sim', **{name: value})
+            assert not bad[0].successful and 'read-only' in bad[0].reason.lower(), name
+            assert name in bad[0].reason
         bad = _set(probe, 'quality_monitor', limit_profile='nonsense')
         assert not bad[0].successful and 'limit_profile' in bad[0].reason
-        ok = _set(probe, 'pantograph_sim', command_limit=20.0)
-        assert ok[0].successful
+        assert 'en50367, monorail' in bad[0].reason
         ok = _set(probe, 'quality_monitor', diagnostics_period_s=0.5)
         assert ok[0].successful
+        ok = _set(probe, 'pantograph_sim', retry_s=0.4)
+        assert ok[0].successful
         msg = WrenchStamped()
-        msg.wrench.force.z = 25.0  # now beyond the new limit
+        msg.wrench.force.z = 1500.0  # still beyond the limit the refused set left in force
         pub.publish(msg)
         wait_until(lambda: diags.get('pantograph_sim: loop')['rejected_commands'] == '5', 10,
-                   'the command refused under the new limit')
+                   'the command refused under the unchanged limit')
         ticks = int(diags.get('pantograph_sim: loop')['ticks'])
         wait_until(lambda: int(diags.get('pantograph_sim: loop')['ticks']) > ticks, 10,
                    'the simulation to keep ticking')
@@ -226,19 +227,26 @@ def test_panto_run_default(domain, tmp_path):
 
 
 def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
-    """At 100 Hz the loop closes within a tick: realtime then gives the batch values."""
+    """At 50 Hz the loop closes within a tick: realtime then gives the batch values.
+
+    A tick whose answer is late (a scheduling hiccup of more than 20 ms) extrapolates
+    the wire and leaves the batch trajectory for good, so the comparison runs up to the
+    first late tick.
+    """
     from geometry_msgs.msg import WrenchStamped
     import numpy as np
     from rclpy.qos import qos_profile_sensor_data
 
     from panto_ros.config import load_catenary, load_pantograph
     from panto_ros.physics.simulation import simulate
+    rate, ticks = 50.0, 200
+    period_ns = int(1e9 / rate)
     got = {}
     probe.node.create_subscription(
         WrenchStamped, 'contact_force',
         lambda m: got.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                   m.wrench.force.z), qos_profile_sensor_data)
-    cfg = RunConfig(mode='realtime', duration=2.0, rate_hz=100.0, record=False,
+    cfg = RunConfig(mode='realtime', duration=ticks / rate, rate_hz=rate, record=False,
                     bag=str(tmp_path / 'bag'), start_timeout=60.0)
     cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3']}}
     plan = plan_run(cfg, tmp_path / 'params')
@@ -251,17 +259,24 @@ def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
     finally:
         stop(launcher)
     loop = json.loads(plan.loop_report_path.read_text())
-    assert loop['ticks'] == 200
-    last = (loop['first_late_tick'] or 201) - 1  # forces t_1..t_last are lockstep values
-    assert last >= 1, loop
+    assert loop['ticks'] == ticks
+    last = (loop['first_late_tick'] or ticks + 1) - 1  # forces t_1..t_last: lockstep values
+    # The loop closes on nearly every tick (measured here, loaded: 196 and 199 of 200),
+    # and without a late answer for at least 0.5 s of simulated time (25 ticks; the first
+    # late tick measured here came at 53 and 77). A hiccup can land anywhere, so the
+    # unbroken stretch asked for is the part a loaded machine still gives.
+    assert loop['closed_ticks'] >= 0.9 * ticks, loop
+    assert last >= rate / 2, loop
     speed = 250 / 3.6
     batch = simulate(load_pantograph('en50318_reference'), load_catenary('simple'),
-                     speed=speed, distance=200 * speed * 0.01, dt=0.01)
+                     speed=speed, distance=ticks * speed / rate, dt=1.0 / rate)
+    assert batch.force.size == ticks
     compared = 0
     for k in range(1, last + 1):
-        t = k * 10_000_000
+        t = k * period_ns
         if t in got:  # best effort: a sample may be missing at the probe
             assert abs(got[t] - batch.force[k - 1]) <= 1e-9, (k, got[t], batch.force[k - 1])
             compared += 1
-    assert compared >= min(last, 1)
+    # The probe is best effort too, but on one machine it loses next to nothing.
+    assert compared >= 0.9 * last, (compared, last, len(got))
     assert np.isfinite(list(got.values())).all()
