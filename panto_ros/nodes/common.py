@@ -173,6 +173,8 @@ class PantoNode(Node):
     #: Exceptions of the node's construction that are user errors (exit 2, no traceback)
     #: besides ConfigError, ParameterException and ValueError.
     start_errors: tuple[type[Exception], ...] = ()
+    #: The node needs the wait-set executor (see make_executor).
+    needs_wait_set = False
 
     def __init__(self, name: str):
         super().__init__(name)
@@ -215,26 +217,28 @@ def every(node_timer_s: float):
     return wrap
 
 
-def make_executor():
-    """Return the executor named by PANTO_EXECUTOR: 'events' (default) or 'single'.
+def make_executor(node: PantoNode | None = None):
+    """Return the executor for ``node``: the one policy of every panto_ros node.
 
-    'events' is rclpy.experimental.EventsExecutor (C++ event queue, much less overhead
-    per callback than the wait-set executor: 3-4x the lockstep steps/s measured here);
-    'single' is the classic SingleThreadedExecutor.
+    PANTO_EXECUTOR names it: 'events' (default) is rclpy.experimental.EventsExecutor
+    (C++ event queue, much less overhead per callback than the wait-set executor: 3-4x
+    the lockstep steps/s measured here); 'single' is the classic SingleThreadedExecutor.
+    A node with ``needs_wait_set`` (raw subscriptions, which the EventsExecutor cannot
+    take: SystemError in its spin) always gets the SingleThreadedExecutor.
     """
     import os
     kind = os.environ.get('PANTO_EXECUTOR', 'events')
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:  # an rclpy without the backported EventsExecutor
-            print('[WARN] rclpy has no EventsExecutor; using SingleThreadedExecutor',
-                  file=sys.stderr, flush=True)
-            return SingleThreadedExecutor()
-        return EventsExecutor()
-    if kind != 'single':
+    if kind not in ('events', 'single'):
         raise ConfigError(f'PANTO_EXECUTOR={kind!r}: expected single or events')
-    return SingleThreadedExecutor()
+    if kind == 'single' or getattr(node, 'needs_wait_set', False):
+        return SingleThreadedExecutor()
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # an rclpy without the backported EventsExecutor
+        print('[WARN] rclpy has no EventsExecutor; using SingleThreadedExecutor',
+              file=sys.stderr, flush=True)
+        return SingleThreadedExecutor()
+    return EventsExecutor()
 
 
 def take_pending(sub, callback) -> tuple[int, float]:
@@ -301,20 +305,21 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
 
     SIGINT and SIGTERM are handled here rather than by rclpy's handlers so that the
     node can still publish and wait for acknowledgements in ``finish`` (rclpy's own
-    handlers shut the context down first). ``drain_on_stop`` serves the callbacks
-    already queued before finishing, so a monitor loses none of the last samples.
+    handlers shut the context down first), and they stay handled after it returns: a
+    second Ctrl-C while the process exits (a recorder closing its bag) is ignored.
+    ``drain_on_stop`` serves the callbacks already queued before finishing, so a
+    monitor loses none of the last samples.
     """
     stop = threading.Event()
     _process_priority()
     rclpy.init(args=sys.argv if args is None else args,
                signal_handler_options=SignalHandlerOptions.NO)
-    previous = {}
 
     def on_signal(signum, frame):
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, on_signal)
+        signal.signal(sig, on_signal)
     node = None
     code = 0
     try:
@@ -326,7 +331,7 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
             print(f'[ERROR] configuration: {exc}', file=sys.stderr, flush=True)
             return 2
         node.stop_event = stop
-        executor = make_executor()
+        executor = make_executor(node)
         executor.add_node(node)
         while rclpy.ok() and not stop.is_set() and not node.done:
             executor.spin_once(timeout_sec=0.1)
@@ -345,6 +350,8 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        # rclpy's shutdown leaves SIGINT at its default action, which would kill the
+        # exiting process on a late second Ctrl-C: keep ignoring it.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
     return code

@@ -357,9 +357,13 @@ def declare(node, table: ParamTable | str):
         default = Parameter.Type.STRING_ARRAY if p.type is list and not p.default \
             else _copy(p.default)
         node.declare_parameter(p.name, default, descriptor(p))
+    from rclpy.exceptions import ParameterUninitializedException
     values = {}
     for p in t.rows:
-        value = node.get_parameter(p.name).value
+        try:
+            value = node.get_parameter(p.name).value
+        except ParameterUninitializedException:  # an array declared by type, not set
+            value = _copy(p.default)
         if p.type is list:
             value = [str(v) for v in (value or [])]
         values[p.name] = value

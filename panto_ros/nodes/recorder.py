@@ -42,6 +42,7 @@ class Recorder(PantoNode):
     """Record every (or the selected) topic's raw CDR messages into a bag folder."""
 
     start_errors = (BagError,)  # a bag folder refused at start: exit 2, no traceback
+    needs_wait_set = True  # raw subscriptions: the EventsExecutor cannot take them
 
     def __init__(self):
         super().__init__('recorder')
