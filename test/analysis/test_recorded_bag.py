@@ -5,24 +5,14 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 import yaml
 
+from test.conftest import wait_until
+
 N = 1500
-
-
-def _wait(cond, what, proc, timeout=30.0):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if proc.poll() is not None:
-            pytest.fail(f'recorder exited ({proc.returncode}) waiting for {what}:\n'
-                        + proc.stdout.read())
-        if time.monotonic() > deadline:
-            pytest.fail(f'timed out waiting for {what}')
-        time.sleep(0.02)
 
 
 def _counts(bag):
@@ -75,13 +65,14 @@ def test_recorder_bag_round_trip(tmp_path, capsys):
         pf = node.create_publisher(WrenchStamped, '/contact_force', stream)
         po = node.create_publisher(Odometry, '/train/odometry', stream)
         for pub in (geo, pf, po):
-            _wait(lambda pub=pub: pub.get_subscription_count() >= 1,
-                  f'the recorder on {pub.topic_name}', proc)
+            wait_until(lambda pub=pub: pub.get_subscription_count() >= 1, 30,
+                       f'the recorder on {pub.topic_name}', proc=proc)
         for i in range(N):
             pf.publish(forces[i].tobytes())
             po.publish(odo[i].tobytes())
-        _wait(lambda: _counts(bag).get('/contact_force') == N
-              and _counts(bag).get('/train/odometry') == N, 'every message in the bag', proc)
+        wait_until(lambda: _counts(bag).get('/contact_force') == N
+                   and _counts(bag).get('/train/odometry') == N, 30,
+                   'every message in the bag', proc=proc)
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)

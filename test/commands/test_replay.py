@@ -5,9 +5,10 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
+
+from test.conftest import wait_until
 
 _BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
 DOMAIN = str(int(_BASE) + 17) if _BASE else str(120 + os.getpid() % 80)
@@ -86,14 +87,6 @@ def replay(bag, *options):
                             stderr=subprocess.PIPE, text=True)
 
 
-def wait_for(cond, what, timeout=20.0):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            pytest.fail(f'timed out waiting for {what}')
-        time.sleep(0.02)
-
-
 def by_topic(got, lock):
     with lock:
         out = {}
@@ -118,8 +111,8 @@ def test_replays_every_message_in_order_with_clock(ros, bag):
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert f'published {2 * N} messages' in err
-    wait_for(lambda: all(len(by_topic(got, lock).get(t, [])) >= N for t in sent),
-             'every replayed message')
+    wait_until(lambda: all(len(by_topic(got, lock).get(t, [])) >= N for t in sent), 20,
+               'every replayed message')
     recv = by_topic(got, lock)
     for topic, msgs in sent.items():
         assert recv[topic] == msgs  # same bytes, same order, nothing extra
@@ -136,7 +129,7 @@ def test_topics_filter_and_no_clock(ros, bag):
     proc = replay(path, '--rate', '4', '--topics', '/contact_force', '--no-clock')
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
-    wait_for(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= N, 'messages')
+    wait_until(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= N, 20, 'messages')
     recv = by_topic(got, lock)
     assert recv == {'/contact_force': sent['/contact_force']}
 
@@ -148,8 +141,8 @@ def test_loop_until_ctrl_c(ros, bag):
         got.clear()
     proc = replay(path, '--rate', '4', '--loop')
     try:
-        wait_for(lambda: len(by_topic(got, lock).get('/contact_force', [])) > 2 * N,
-                 'a third pass of the loop')
+        wait_until(lambda: len(by_topic(got, lock).get('/contact_force', [])) > 2 * N, 20,
+                   'a third pass of the loop')
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
@@ -201,7 +194,7 @@ def test_recorded_clock_is_replayed_by_default(ros, lockstep_bag):
     proc = replay(path, '--rate', '4', '--topics', '/contact_force')
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
-    wait_for(lambda: len(by_topic(got, lock).get('/clock', [])) >= N, 'the recorded clock')
+    wait_until(lambda: len(by_topic(got, lock).get('/clock', [])) >= N, 20, 'the recorded clock')
     recv = by_topic(got, lock)
     assert recv['/clock'] == clocks and recv['/contact_force'] == forces
     assert clock_ns(recv['/clock'][-1]) == (N - 1) * 1_000_000  # simulation time
@@ -215,8 +208,8 @@ def test_clock_flag_replaces_recorded_clock_with_bag_time(ros, lockstep_bag):
     proc = replay(path, '--rate', '4', '--clock')
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
-    wait_for(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= N, 'messages')
-    wait_for(lambda: clock_ns(by_topic(got, lock)['/clock'][-1]) == T0 + (N - 1) * 5_000_000,
-             'the bag time of the last message on /clock')
+    wait_until(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= N, 20, 'messages')
+    wait_until(lambda: clock_ns(by_topic(got, lock)['/clock'][-1]) == T0 + (N - 1) * 5_000_000,
+               20, 'the bag time of the last message on /clock')
     values = [clock_ns(c) for c in by_topic(got, lock)['/clock']]
     assert all(v >= T0 for v in values)  # bag time only: no recorded simulation time

@@ -14,13 +14,14 @@ from pathlib import Path
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+
+from ..conftest import wait_until  # noqa: F401 (the one helper, re-exported here)
 
 ROOT = Path(__file__).resolve().parents[2]
 # PANTO_TEST_DOMAIN_BASE pins a block of 20 domains, so that test runs started side by
@@ -41,18 +42,6 @@ def domain(monkeypatch):
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.setenv('OPENBLAS_NUM_THREADS', '1')
     return d
-
-
-def wait_until(cond, timeout: float, what: str, poll: float = 0.02):
-    """Poll ``cond`` until truthy; fail naming ``what`` (or its result) after ``timeout`` s."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = cond()
-        if value:
-            return value
-        time.sleep(poll)
-    raise AssertionError(f'timed out after {timeout:g} s waiting for '
-                         f'{what() if callable(what) else what}')
 
 
 class Probe:

@@ -9,14 +9,13 @@ import json
 import math
 import signal
 import threading
-import time
 
 import numpy as np
 import pytest
 
 from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.launcher import Launcher, RunConfig, plan_run
-from panto_ros.nodes.common import LOCKSTEP_QOS, WIRE_JOINT
+from panto_ros.nodes.common import DIAGNOSTICS_QOS, LOCKSTEP_QOS, WIRE_JOINT
 from panto_ros.physics import quality
 from panto_ros.physics.simulation import simulate
 
@@ -24,11 +23,12 @@ from .conftest import wait_until
 
 
 def _subscribe(probe):
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
-    rec = {k: [] for k in ('force', 'wire', 'odom', 'state', 'clock')}
+    rec = {k: [] for k in ('force', 'wire', 'odom', 'state', 'clock', 'diag')}
 
     def ns(stamp):
         return stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -44,6 +44,9 @@ def _subscribe(probe):
         (ns(m.header.stamp), list(m.name), list(m.position))), LOCKSTEP_QOS)
     n.create_subscription(Clock, '/clock', lambda m: rec['clock'].append(ns(m.clock)),
                           LOCKSTEP_QOS)
+    n.create_subscription(DiagnosticArray, '/diagnostics', lambda m: rec['diag'].extend(
+        (s.name, s.level[0], {kv.key: kv.value for kv in s.values}) for s in m.status),
+        DIAGNOSTICS_QOS)
     return rec
 
 
@@ -172,34 +175,42 @@ def _once_per_stamp(samples):
 
 
 def test_lockstep_survives_a_frozen_catenary(probe, tmp_path):
-    """The catenary frozen mid-run (SIGSTOP) for 1.2 s: the loop resumes, still exact.
+    """The catenary frozen mid-run (SIGSTOP): the loop resumes, still exact.
 
     The pantograph's watchdog trips and it re-sends the unanswered force every retry_s;
-    when the catenary thaws it answers the queued samples (the re-sends are answered
-    again, as duplicates) and the run ends with every step equal to simulate().
+    the catenary stays frozen until /diagnostics shows both, then thaws, answers the
+    queued samples (the re-sends are answered again, as duplicates) and the run ends
+    with every step equal to simulate().
     """
     frozen = {}
 
+    def tripped_and_resent(rec):
+        return any(name == 'pantograph_sim: loop' and level == 2
+                   and int(values.get('retransmits', 0)) >= 1
+                   for name, level, values in list(rec['diag']))
+
     def freeze(launcher, rec):
-        # Right after the loop closed (the probe may lag the loop; the sim's log does
-        # not): 3000 steps take at least 1.2 s here, so the freeze is mid-run.
+        # At the sim's 'loop closed' line (its log, not the probe, which may lag): 3000
+        # lockstep round trips over DDS take far longer than reading one log line, so
+        # the freeze lands mid-run; the watchdog trip below proves it did.
         sim = launcher.procs['pantograph_sim']
         wait_until(lambda: any('loop closed' in ln for ln in list(sim.tail)), 90,
                    'the loop to close')
-        time.sleep(0.05)
         cat = launcher.procs['catenary']
         cat.signal(signal.SIGSTOP)
-        frozen['at'] = time.monotonic()
-        time.sleep(1.2)
-        cat.signal(signal.SIGCONT)
+        frozen['steps'] = len(rec['force'])
+        try:
+            wait_until(lambda: tripped_and_resent(rec) or sim.returncode is not None, 30,
+                       'an ERROR diagnostic with a re-send from pantograph_sim')
+        finally:
+            cat.signal(signal.SIGCONT)
+        frozen['tripped'] = tripped_and_resent(rec)
 
     plan, rec, report = run_lockstep(probe, tmp_path, duration=3.0, meddle=freeze)
-    assert 'at' in frozen
+    assert frozen.get('tripped'), ('the run ended before the freeze', frozen)
+    assert frozen['steps'] < plan.steps, frozen
     _dedupe(rec)
     _check(plan, rec, report, 'en50318_reference', 250 / 3.6)
     loop = json.loads(plan.loop_report_path.read_text())
     assert loop['steps'] == plan.steps and loop['state'] == 'done'
-    # Frozen for 1.2 s mid-run, longer than retry_s (0.5 s): re-sends bridged it. How
-    # many fit in the freeze depends on when SIGSTOP lands within the step's wait and
-    # on scheduling (one or two), so the test asks for the one the design guarantees.
     assert loop['retransmits'] >= 1 and loop['watchdog_trips'] >= 1, loop

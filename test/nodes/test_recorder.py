@@ -9,6 +9,8 @@ import time
 import pytest
 import yaml
 
+from ..conftest import wait_until
+
 _BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
 DOMAIN = str(int(_BASE) + 18) if _BASE else str(20 + os.getpid() % 80)
 N = 200
@@ -37,17 +39,6 @@ def start_recorder(bag, *params):
     # The parent's full environment: the ROS wheels' LD_LIBRARY_PATH bootstrap needs it.
     return subprocess.Popen(args, env=os.environ.copy(), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-
-
-def wait_for(cond, what, timeout=20.0, proc=None):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if proc is not None and proc.poll() is not None:
-            pytest.fail(f'recorder exited ({proc.returncode}) while waiting for {what}:\n'
-                        + proc.stdout.read())
-        if time.monotonic() > deadline:
-            pytest.fail(f'timed out waiting for {what}')
-        time.sleep(0.02)
 
 
 def recorded_counts(bag):
@@ -87,8 +78,8 @@ def publish_and_wait(node, proc, bag, topics):
                          durability=durability or DurabilityPolicy.VOLATILE)
         pubs.append((node.create_publisher(cls, topic, qos), payloads))
     for pub, _ in pubs:
-        wait_for(lambda pub=pub: pub.get_subscription_count() >= 1,
-                 f'the recorder to subscribe to {pub.topic_name}', proc=proc)
+        wait_until(lambda pub=pub: pub.get_subscription_count() >= 1, 20,
+                   f'the recorder to subscribe to {pub.topic_name}', proc=proc)
     for pub, payloads in pubs:
         for cdr in payloads:
             pub.publish(cdr)  # raw CDR bytes: published as they are
@@ -124,9 +115,9 @@ def test_records_two_topics_and_stops_on_sigint(ros, tmp_path):
         publish_and_wait(ros, proc, bag, [
             ('/contact_force', WrenchStamped, None, forces),
             ('/panhead/state', JointState, DurabilityPolicy.TRANSIENT_LOCAL, states)])
-        wait_for(lambda: recorded_counts(bag).get('/contact_force') == N
-                 and recorded_counts(bag).get('/panhead/state') == N,
-                 'all messages in the bag', proc=proc)
+        wait_until(lambda: recorded_counts(bag).get('/contact_force') == N
+                   and recorded_counts(bag).get('/panhead/state') == N, 20,
+                   'all messages in the bag', proc=proc)
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
@@ -160,8 +151,8 @@ def test_sigterm_closes_bag_and_topics_filter(ros, tmp_path):
     try:
         publish_and_wait(ros, proc, bag, [('/term/force', WrenchStamped, None, forces)])
         ros.create_publisher(JointState, '/term/state', 10).publish(states[0])
-        wait_for(lambda: recorded_counts(bag).get('/term/force') == N,
-                 'all messages in the bag', proc=proc)
+        wait_until(lambda: recorded_counts(bag).get('/term/force') == N, 20,
+                   'all messages in the bag', proc=proc)
     finally:
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=20)
@@ -202,8 +193,8 @@ def test_records_latched_message_published_before_it_started(ros, tmp_path):
     bag = tmp_path / 'latched'
     proc = start_recorder(bag, "topics:=['/line/geometry']")
     try:
-        wait_for(lambda: recorded_counts(bag).get('/line/geometry') == 1,
-                 'the latched message in the bag', proc=proc)
+        wait_until(lambda: recorded_counts(bag).get('/line/geometry') == 1, 20,
+                   'the latched message in the bag', proc=proc)
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
@@ -236,10 +227,11 @@ def test_use_sim_time_logs_the_simulation_clock(ros, tmp_path):
         def clock_and_match():
             clock_pub.publish(sim)
             return pub.get_subscription_count() >= 1
-        wait_for(clock_and_match, 'the recorder to subscribe after /clock started', proc=proc)
+        wait_until(clock_and_match, 20, 'the recorder to subscribe after /clock started',
+                   proc=proc)
         for cdr in forces[:20]:
             pub.publish(cdr)
-        wait_for(lambda: recorded_counts(bag).get('/sim/force') == 20, 'messages', proc=proc)
+        wait_until(lambda: recorded_counts(bag).get('/sim/force') == 20, 20, 'messages', proc=proc)
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
@@ -265,7 +257,7 @@ def test_sigint_under_load_leaves_a_consistent_bag(ros, tmp_path):
     proc = start_recorder(bag, "topics:=['/busy/force']")
     stopped = False
     try:
-        wait_for(lambda: pub.get_subscription_count() >= 1, 'the recorder', proc=proc)
+        wait_until(lambda: pub.get_subscription_count() >= 1, 20, 'the recorder', proc=proc)
         deadline = time.monotonic() + 20
         while recorded_counts(bag).get('/busy/force', 0) < 2000:
             assert time.monotonic() < deadline, 'recorder too slow'
