@@ -8,7 +8,10 @@ recorder's CPU seconds (user + system) during the run, per second and per messag
 for its whole life. Not a test.
 
     PYTHONPATH=. /work/venv/bin/python bench/bench_recorder.py [--rates 5000 20000]
-        [--seconds 5] [--executor single|multi]
+        [--seconds 5]
+
+The recorder runs on the common executor policy (panto_ros.nodes.common.make_executor:
+the wait-set executor, which its raw subscriptions need).
 """
 
 import argparse
@@ -34,7 +37,6 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--rates', type=float, nargs='+', default=[5000, 10000, 20000, 30000])
     ap.add_argument('--seconds', type=float, default=5.0)
-    ap.add_argument('--executor', default='single')
     args = ap.parse_args()
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -53,7 +55,7 @@ def main():
     m = WrenchStamped()
     m.header.frame_id = 'panhead'
     cdr = bytes(serialize_message(m))
-    print(f'executor={args.executor}  payload={len(cdr)} B  cores={os.cpu_count()}')
+    print(f'payload={len(cdr)} B  cores={os.cpu_count()}')
     print(f'{"target/s":>9} {"sent/s":>9} {"sent":>8} {"recorded":>9} {"lost":>6} '
           f'{"cpu s":>7} {"cpu/s":>6} {"us/msg":>7} {"cpu all":>8}')
     print('(cpu s: recorder CPU while publishing and draining; cpu all: whole process '
@@ -64,7 +66,7 @@ def main():
             proc = subprocess.Popen(
                 [sys.executable, '-m', 'panto_ros.nodes.recorder', '--ros-args',
                  '-p', f'bag:={bag}', '-p', "topics:=['/bench/force']",
-                 '-p', f'executor:={args.executor}', '-p', 'discovery_period_s:=0.1',
+                 '-p', 'discovery_period_s:=0.1',
                  '--log-level', 'warn'], env=os.environ.copy())
             deadline = time.monotonic() + 20
             while pub.get_subscription_count() < 1:

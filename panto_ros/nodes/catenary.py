@@ -4,7 +4,7 @@ Runs the configured catenary model (any in the registry, chosen by config name) 
 ``CatenarySide`` of panto_ros.physics.simulation, the object the batch simulator uses.
 Subscribes ``contact_force``; publishes ``wire/excitation``, ``train/odometry``,
 ``line/geometry`` and ``line/markers`` (latched) and ``/diagnostics``. Topics, messages
-and QoS: see panto_ros.nodes.common.
+and QoS: docs/hil_protocol.md; parameters: ``params.CATENARY``.
 
 The line is driven by the force samples' stamps, never by its own clock, so it is the
 same node in both modes:

@@ -4,7 +4,7 @@ Runs the configured pantograph model and the penalty contact as ``PantographSide
 panto_ros.physics.simulation, the object the batch simulator uses, so the values that
 cross DDS are the batch values. Publishes ``contact_force``, ``panhead/state``,
 ``/diagnostics`` (and ``/clock`` in lockstep); subscribes ``wire/excitation`` and
-``actuator/command`` (topics and QoS: panto_ros.nodes.common). The loop is a
+``actuator/command`` (topics and QoS: docs/hil_protocol.md). The loop is a
 ``LockstepLoop`` (equals ``simulate()``) or a ``RealtimeLoop`` (absolute deadlines) of
 panto_ros.nodes.loops; parameters: ``params.PANTOGRAPH_SIM``. The handshake at t0,
 re-sends, the watchdog and its safe behaviour are in docs/hil_protocol.md.
@@ -83,7 +83,7 @@ class PantographSim(PantoNode):
             f'{cfg.mode} at {cfg.rate_hz:g} Hz, pantograph {self.pantograph.name!r} '
             f'({", ".join(self.pantograph.dof_names)}), '
             f'{"until stopped" if self.n_steps is None else f"{self.n_steps} steps"}; '
-            f'waiting for {", ".join(cfg.wait_for) or "a wire"}')
+            f'waiting for {", ".join(f"{t}>={n}" for t, n in self.conditions) or "a wire"}')
 
     def _create_io(self) -> None:
         qos = stream_qos(self.cfg.mode)
@@ -244,7 +244,7 @@ class PantographSim(PantoNode):
         wall = s.wall_time()
         out = {
             'mode': self.cfg.mode, 'rate_hz': rate, 'steps': self.n,
-            'sim_time': self.n / rate, 'wall_time': wall,
+            'sim_time': self.n * (1.0 / rate), 'wall_time': wall,
             'steps_per_wall_s': self.n / wall if wall > 0 else float('nan'),
             'loop_delay_us': s.delay_us(),
             'rejected_commands': s.rejected, 'accepted_commands': s.commands,
@@ -271,7 +271,7 @@ class PantographSim(PantoNode):
                                  f'states, {period_overruns} overruns in the last '
                                  f'{period_ticks} ticks')
         else:
-            level, text = OK, f'{self.state}, t={self.n / self.cfg.rate_hz:.3f} s'
+            level, text = OK, f'{self.state}, t={self.n * (1.0 / self.cfg.rate_hz):.3f} s'
         values = {k: v for k, v in tm.items() if not isinstance(v, dict)}
         for key in ('jitter_us', 'loop_delay_us'):
             for q, v in tm.get(key, {}).items():

@@ -1,7 +1,7 @@
 """quality_monitor: current-collection quality of the running loop, as it happens.
 
 Subscribes ``contact_force`` and ``train/odometry`` (topics and QoS: see
-panto_ros.nodes.common) and ``line/geometry`` (latched: span and evaluation window).
+docs/hil_protocol.md) and ``line/geometry`` (latched: span and evaluation window).
 A contact-force sample is paired with the odometry of the same stamp, which gives its
 track position; the pairs feed, in stamp order, the streaming indices of
 panto_ros.physics.quality (EN 50317/50318 statistics, 002 section 2):
