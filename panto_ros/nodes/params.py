@@ -350,6 +350,7 @@ def declare(node, table: ParamTable | str):
     gives that the table refuses raises ConfigError naming the node and parameter
     (rclpy's own type and range errors are ParameterException).
     """
+    from rclpy.exceptions import ParameterUninitializedException
     from rclpy.parameter import Parameter
     t = _table(table)
     for p in t.rows:
@@ -357,7 +358,6 @@ def declare(node, table: ParamTable | str):
         default = Parameter.Type.STRING_ARRAY if p.type is list and not p.default \
             else _copy(p.default)
         node.declare_parameter(p.name, default, descriptor(p))
-    from rclpy.exceptions import ParameterUninitializedException
     values = {}
     for p in t.rows:
         try:
