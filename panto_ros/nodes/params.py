@@ -69,7 +69,8 @@ class Param:
 
     ``type`` is float, int, bool, str or list (a string array). ``range`` is an
     inclusive (low, high) pair for numbers; ``choices`` the allowed strings.
-    ``validator`` returns the reason a value is refused, or None.
+    ``validator`` returns the reason a value is refused, or None. ``read_only`` is the
+    default: a parameter changes at run time only where its row says so.
     """
 
     name: str
@@ -225,7 +226,7 @@ CATENARY = ParamTable('catenary', (
           range=(0.0, 1e6)),
     Param('rate_hz', float, 1000.0, "Step rate (Hz); must equal the pantograph's.",
           range=RATE_HZ_RANGE),
-    Param('wait_for', list, [], 'Conditions "topic>=N" (matched subscriptions on a topic '
+    Param('wait_for', list, [''], 'Conditions "topic>=N" (matched subscriptions on a topic '
           'this node publishes) before the first answer.', validator=_wait_for_ok),
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the node (1-99; 0: normal '
           'scheduling). Needs CAP_SYS_NICE.', range=(0, 99)),
@@ -354,7 +355,8 @@ def declare(node, table: ParamTable | str):
     from rclpy.parameter import Parameter
     t = _table(table)
     for p in t.rows:
-        # An empty list has no ROS type of its own: declare the array type instead.
+        # An empty list has no ROS type of its own: declare the array type instead (the
+        # parameter is then unset unless a file gives it).
         default = Parameter.Type.STRING_ARRAY if p.type is list and not p.default \
             else _copy(p.default)
         node.declare_parameter(p.name, default, descriptor(p))
