@@ -51,6 +51,7 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     WIRE_JOINT,
+    GraphWatch,
     PantoNode,
     conditions_met,
     every,
@@ -71,7 +72,7 @@ from panto_ros.physics.simulation import CatenarySide
 POLL_IDLE_S = 0.04
 
 
-def geometry_json(line: CatenarySide, rate_hz: float) -> dict:
+def geometry_json(line: CatenarySide, rate_hz: float, run_id: str = '') -> dict:
     """Return the static line description published on ``line/geometry``."""
     geo = line.catenary.geometry()
     supports = [float(s) for s in geo.supports]
@@ -84,6 +85,7 @@ def geometry_json(line: CatenarySide, rate_hz: float) -> dict:
         'supports': supports, 'droppers': [float(d) for d in geo.droppers],
         'evaluation_window': [float(w) for w in window] if window else None,
         'speed': line.speed, 'start_position': line.x0, 'rate_hz': rate_hz,
+        'run_id': run_id,
     }
 
 
@@ -122,6 +124,7 @@ class LineStats:
     end_refused: int = 0  # steps past the end of the line refused
     restarts: int = 0  # t0 samples after the start
     polled: int = 0  # samples taken by the idle poll, not by the executor
+    foreign: int = 0  # t0 samples refused while a foreign contact_force publisher is on
 
 
 class CatenaryNode(PantoNode):
@@ -147,7 +150,9 @@ class CatenaryNode(PantoNode):
         self.pending = None  # the t0 sample held until the start conditions hold
         self.force = float('nan')
         self.last_sample_wall = None
+        self.final = False
         self._create_io()
+        self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped'})
         self.add_on_set_parameters_callback(on_set(
             CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
@@ -167,7 +172,7 @@ class CatenaryNode(PantoNode):
                                               DIAGNOSTICS_QOS)
         self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
                                                   self._on_force, qos)
-        self.geometry = geometry_json(self.line, self.cfg.rate_hz)
+        self.geometry = geometry_json(self.line, self.cfg.rate_hz, self.cfg.run_id)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
         self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id))
         self._wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0],
@@ -230,11 +235,19 @@ class CatenaryNode(PantoNode):
                 self.stats.duplicates += 1  # a re-sent t0 sample: the same answer again
                 self._publish_wire(0, *line.catenary.wire(), self.force)
                 return
+            if self.started and self.graph.has_foreign('contact_force'):
+                # Another run's t0, most likely: restarting would mix the two runs.
+                self.stats.foreign += 1
+                self.get_logger().error('contact_force at t0 again while a foreign publisher '
+                                        'is on the topic: refused', throttle_duration_sec=1.0)
+                return
             if self.started:
                 self.stats.restarts += 1
                 self.get_logger().warning('contact_force at t0 again: line restarted')
             self.force = f
             z, v = line.start(f)
+            if not self.started:
+                self.graph.pin('contact_force')  # the pantograph of this run sent t0
             self.started = True
             self._publish_wire(0, z, v, f)
             return
@@ -282,7 +295,11 @@ class CatenaryNode(PantoNode):
 
     def _publish_diagnostics(self) -> None:
         line = self.line
-        if self.stats.end_refused:
+        self.graph.check()
+        found = self.graph.level()
+        if found == ERROR:
+            level, text = ERROR, self.graph.values()['foreign']
+        elif self.stats.end_refused:
             level, text = ERROR, 'end of the line reached'
         elif self.stats.bad:
             level, text = ERROR, f'{self.stats.bad} non-finite forces refused'
@@ -290,6 +307,8 @@ class CatenaryNode(PantoNode):
             level, text = WARN, 'waiting for the first contact_force'
         elif self.stats.gaps:
             level, text = WARN, f'{self.stats.gaps} steps bridged over lost samples'
+        elif found is not None:
+            level, text = found, self.graph.values()['wrong_type']
         else:
             level, text = OK, f'x={line.position:.2f} m, t={line.time:.3f} s'
         st = self.stats
@@ -297,7 +316,9 @@ class CatenaryNode(PantoNode):
                   'speed_kmh': line.speed * 3.6, 'force_n': self.force,
                   'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
-                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts}
+                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
+                  'refused_foreign': st.foreign, 'run_id': self.cfg.run_id,
+                  'final': self.final, **self.graph.values()}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(f'{self.get_name()}: line', level, text, values,
@@ -311,7 +332,10 @@ class CatenaryNode(PantoNode):
                 if not pub.wait_for_all_acked(Duration(seconds=5.0)):
                     self.get_logger().warning(f'{pub.topic_name}: not every subscriber '
                                               'acknowledged the last samples within 5 s')
+        self.final = True
         self._publish_diagnostics()
+        # The monitor judges the run on these final values: make sure they arrive.
+        self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '
                                f'x={self.line.position:.2f} m); {self.stats.duplicates} re-sent, '
                                f'{self.stats.gaps} bridged, {self.stats.polled} polled')

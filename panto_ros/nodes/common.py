@@ -165,6 +165,135 @@ def write_json(path: str, data: dict) -> None:
     os.replace(tmp, path)
 
 
+def write_report(node, path: str, data: dict, what: str) -> bool:
+    """Write a report with ``write_json``; a failure is one ERROR line, not a traceback.
+
+    A report goes into the bag folder, which may be unwritable or on a full disk: the
+    recorder states that failure; the other nodes say only that their report is missing.
+    """
+    try:
+        write_json(path, data)
+    except OSError as exc:
+        node.get_logger().error(f'{what} not written: {path}: {exc.strerror or exc}')
+        return False
+    return True
+
+
+# --- who publishes ------------------------------------------------------------------------
+
+#: The node names of one panto_ros run; two of one name on a domain are two runs.
+PANTO_NODES = ('pantograph_sim', 'catenary', 'quality_monitor', 'recorder')
+
+
+class GraphWatch:
+    """What the ROS graph shows on a node's input topics: wrong types, foreign publishers.
+
+    DDS never matches a publisher whose type differs from the subscription's, and drops
+    its samples without a word; and rclpy (Jazzy) gives a sample no publisher identity
+    (its message_info holds timestamps and sequence numbers only). So the node looks at
+    the graph (``get_publishers_info_by_topic``: node name, topic type, endpoint gid):
+
+    - a publisher of another type on a watched topic is a WARN (topic, type, node);
+    - ``pin`` takes the publishers of the right type at the start of the run as the
+      run's own; a later one, of another gid, is foreign (another run's node, a tool):
+      an ERROR naming the topic and the node, and a reason the run is degraded;
+    - two nodes of one panto_ros name (``PANTO_NODES``) in the node's namespace are
+      two runs on the domain: an ERROR and a reason too.
+
+    ``check`` runs with the diagnostics (1 Hz); each finding is logged once.
+    """
+
+    def __init__(self, node, topics: dict[str, str]):
+        self.node = node
+        self.topics = {node.resolve_topic_name(t): typ for t, typ in topics.items()}
+        self.pinned: dict[str, set[bytes]] = {}
+        self.wrong: dict[tuple, str] = {}
+        self.foreign: dict[tuple, str] = {}
+        self.twins: dict[str, str] = {}
+        self._logged: set[tuple] = set()
+
+    def _infos(self, topic: str):
+        try:
+            return self.node.get_publishers_info_by_topic(topic)
+        except Exception:  # noqa: BLE001 (the graph is gone at shutdown)
+            return []
+
+    def pin(self, topic: str | None = None) -> None:
+        """Take the publishers now on ``topic`` (default: every watched one) as the run's."""
+        want = None if topic is None else self.node.resolve_topic_name(topic)
+        for name, typ in self.topics.items():
+            if want is None or name == want:
+                self.pinned[name] = {bytes(i.endpoint_gid) for i in self._infos(name)
+                                     if i.topic_type == typ}
+
+    def is_pinned(self, topic: str) -> bool:
+        """Whether ``topic``'s publishers have been pinned."""
+        return self.node.resolve_topic_name(topic) in self.pinned
+
+    def has_foreign(self, topic: str | None = None) -> bool:
+        """Whether a foreign publisher (on ``topic``, or any) or a twin node was seen."""
+        if topic is None:
+            return bool(self.foreign or self.twins)
+        name = self.node.resolve_topic_name(topic)
+        return any(k[0] == name for k in self.foreign)
+
+    def check(self) -> None:
+        """Look at the graph now; log what is new."""
+        for name, typ in self.topics.items():
+            for info in self._infos(name):
+                gid = bytes(info.endpoint_gid)
+                who = _node_label(info)
+                if info.topic_type != typ:
+                    self._found(self.wrong, (name, gid), f'{name}: a publisher of type '
+                                f'{info.topic_type} from {who} (expected {typ}); DDS drops '
+                                'its samples', error=False)
+                elif name in self.pinned and gid not in self.pinned[name]:
+                    self._found(self.foreign, (name, gid), f'{name}: foreign publisher '
+                                f"{who}, not of this run (its samples are not the run's)",
+                                error=True)
+        try:
+            nodes = self.node.get_node_names_and_namespaces()
+        except Exception:  # noqa: BLE001
+            nodes = []
+        ns = self.node.get_namespace()
+        for pname in PANTO_NODES:
+            n = sum(1 for nm, nsp in nodes if nm == pname and nsp == ns)
+            if n > 1:
+                full = ns.rstrip('/') + '/' + pname
+                self._found(self.twins, (full,), f'{n} nodes named {full} on this domain: '
+                            'another panto_ros run shares it', error=True)
+
+    def _found(self, table: dict, key: tuple, text: str, error: bool) -> None:
+        known = table.get(key)
+        table[key] = text
+        if known == text:
+            return
+        log = self.node.get_logger()
+        (log.error if error else log.warning)(text)
+
+    def values(self) -> dict[str, str]:
+        """Diagnostics values: ``wrong_type`` and ``foreign`` (empty when none)."""
+        return {'wrong_type': '; '.join(self.wrong.values()),
+                'foreign': '; '.join([*self.foreign.values(), *self.twins.values()])}
+
+    def level(self) -> bytes | None:
+        """ERROR for foreign publishers or twins, WARN for wrong types, else None."""
+        if self.foreign or self.twins:
+            return ERROR
+        if self.wrong:
+            return WARN
+        return None
+
+
+def _node_label(info) -> str:
+    name = info.node_name
+    if not name or name.startswith('_NODE_NAME_UNKNOWN'):
+        return f'an unnamed node (gid {bytes(info.endpoint_gid).hex()[:16]})'
+    ns = info.node_namespace if info.node_namespace not in ('', '_NODE_NAMESPACE_UNKNOWN_') \
+        else '/'
+    return f'node {ns.rstrip("/")}/{name}'
+
+
 # --- main -------------------------------------------------------------------------------
 
 class PantoNode(Node):
@@ -328,8 +457,11 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
         except (ConfigError, ParameterException, ValueError,
                 *getattr(factory, 'start_errors', ())) as exc:
             # A bad model config or parameter file: say which, exit 2 (no traceback).
-            print(f'[ERROR] configuration: {exc}', file=sys.stderr, flush=True)
-            return 2
+            # An error may carry its own exit code and label (the recorder's write
+            # failure: EXIT_WRITE_FAILED).
+            label = getattr(exc, 'label', 'configuration')
+            print(f'[ERROR] {label}: {exc}', file=sys.stderr, flush=True)
+            return getattr(exc, 'exit_code', 2)
         node.stop_event = stop
         executor = make_executor(node)
         executor.add_node(node)

@@ -44,6 +44,7 @@ class LoopStats:
     stale_ticks: int = 0  # realtime ticks run on a stale wire state
     closed_ticks: int = 0  # realtime ticks whose previous answer came in time
     first_late_tick: int | None = None
+    scheduling: str = 'normal'  # the tick thread's: 'SCHED_FIFO <p>' or why not
     diag_ticks: int = 0  # ticks and overruns at the previous diagnostics
     diag_overruns: int = 0
     delays: int = 0  # loop delays measured
@@ -280,7 +281,9 @@ class RealtimeLoop:
         if prio > 0:
             try:  # pid 0: this thread (Linux schedules threads)
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+                self.node.stats.scheduling = f'SCHED_FIFO {prio}'
             except (OSError, AttributeError) as exc:
+                self.node.stats.scheduling = f'normal: SCHED_FIFO {prio} refused ({exc})'
                 self.node.get_logger().warning(f'SCHED_FIFO {prio} refused ({exc}); '
                                                'ticking with normal scheduling')
 

@@ -18,6 +18,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -29,6 +30,7 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     WIRE_JOINT,
+    GraphWatch,
     PantoNode,
     conditions_met,
     every,
@@ -40,7 +42,7 @@ from panto_ros.nodes.common import (
     step_of,
     stream_qos,
     to_stamp,
-    write_json,
+    write_report,
 )
 from panto_ros.nodes.loops import LOOPS, LoopStats
 from panto_ros.nodes.params import PANTOGRAPH_SIM, declare, on_set
@@ -73,7 +75,10 @@ class PantographSim(PantoNode):
         self.command = 0.0
         self.stale = False
         self.conditions = parse_wait_for(cfg.wait_for)
+        self.final = False  # the last diagnostics (in finish) carry final=True
         self._create_io()
+        self.graph = GraphWatch(self, {'wire/excitation': 'sensor_msgs/msg/JointState',
+                                       'actuator/command': 'geometry_msgs/msg/WrenchStamped'})
         self.add_on_set_parameters_callback(on_set(
             PANTOGRAPH_SIM, lambda: dataclasses.asdict(self.cfg), self._apply))
         self.create_timer(SUPERVISE_S, self._supervise)
@@ -221,6 +226,8 @@ class PantographSim(PantoNode):
         self.side.start(z, v)
         self.n = 0
         self.state = 'running'
+        # The catenary that answered t0 is this run's; commands may come from anyone.
+        self.graph.pin('wire/excitation')
         self.stats.started_wall = self.stats.step_wall = time.monotonic()
         self.publish_state(0, self.command)
         self.get_logger().info(f'loop closed: wire at t0 {z * 1e3:.3f} mm; running')
@@ -251,8 +258,10 @@ class PantographSim(PantoNode):
             'bad_wire': s.bad_wire, 'retransmits': s.retransmits,
             'polled_samples': s.polled, 'polled_max_age_s': s.polled_age,
             'watchdog_trips': s.watchdog_trips, 'state': self.state,
-            'pantograph': self.pantograph.name,
+            'pantograph': self.pantograph.name, 'run_id': self.cfg.run_id,
+            'scheduling': s.scheduling, 'final': self.final,
         }
+        out.update(self.graph.values())
         out.update(self.loop.timing())
         return out
 
@@ -262,8 +271,13 @@ class PantographSim(PantoNode):
         # Overruns since the previous report: WARN above 1 % of the period's ticks.
         period_ticks, period_overruns = s.overruns_since_last()
         overrunning = period_ticks > 0 and period_overruns > 0.01 * period_ticks
+        self.graph.check()
+        found = self.graph.level()
         if self.stale:
             level, text = ERROR, self.loop.stale_text()
+        elif found is not None:
+            gv = self.graph.values()
+            level, text = found, gv['foreign'] or gv['wrong_type']
         elif self.state in ('waiting', 'handshake'):
             level, text = WARN, f'{self.state}: loop not closed yet'
         elif s.rejected or s.bad_wire or overrunning:
@@ -291,7 +305,10 @@ class PantographSim(PantoNode):
         if self.stats.finished_wall is None:
             self.stats.finished_wall = time.monotonic()
         self.loop.flush()
+        self.final = True
         self._publish_diagnostics()
+        # The monitor judges the run on these final values: make sure they arrive.
+        self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
         tm = self.timing()
         tm['interrupted'] = interrupted
         d = tm['loop_delay_us']
@@ -301,7 +318,7 @@ class PantographSim(PantoNode):
             f'{d["p50"]:.0f} us p99 {d["p99"]:.0f} us; {self.stats.rejected} commands '
             f'refused, {self.stats.watchdog_trips} watchdog trips')
         if self.cfg.report_path:
-            write_json(self.cfg.report_path, tm)
+            write_report(self, self.cfg.report_path, tm, 'loop report')
 
 
 def main(args=None) -> int:

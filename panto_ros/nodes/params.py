@@ -167,6 +167,11 @@ def _diagnostics_period() -> Param:
                  range=DIAGNOSTICS_PERIOD_RANGE, read_only=False)
 
 
+def _run_id() -> Param:
+    return Param('run_id', str, '', 'Id of the run this node belongs to (panto run '
+                 'generates one); written into its reports and the line geometry.')
+
+
 def _mode(text: str = 'Loop mode (sets the stream QoS).') -> Param:
     return Param('mode', str, 'realtime', text, choices=MODES)
 
@@ -216,6 +221,7 @@ PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
     Param('report_path', str, '', 'Loop timing report (JSON) written at exit; empty: '
           'none.'),
     Param('frame_id', str, 'panhead', 'header.frame_id of the published samples.'),
+    _run_id(),
 ), checks=(_watchdog_vs_rate,))
 
 CATENARY = ParamTable('catenary', (
@@ -232,6 +238,7 @@ CATENARY = ParamTable('catenary', (
           'scheduling). Needs CAP_SYS_NICE.', range=(0, 99)),
     _diagnostics_period(),
     Param('frame_id', str, 'track', 'Frame of odometry and markers: x along the track.'),
+    _run_id(),
 ))
 
 QUALITY_MONITOR = ParamTable('quality_monitor', (
@@ -246,6 +253,10 @@ QUALITY_MONITOR = ParamTable('quality_monitor', (
     Param('report_path', str, '', 'JSON report written at shutdown; empty: none.'),
     Param('print_report', bool, True, 'Print the report on stdout at shutdown.',
           read_only=False),
+    Param('filter_hz', float, 20.0, "Low-pass cut-off (Hz) of the final report's "
+          'statistics, as panto analyze applies it (its --filter); 0: unfiltered.',
+          range=(0.0, 1000.0)),
+    _run_id(),
 ))
 
 RECORDER = ParamTable('recorder', (
@@ -261,6 +272,7 @@ RECORDER = ParamTable('recorder', (
     Param('compression', str, 'zstd', 'MCAP chunk compression.', choices=COMPRESSIONS),
     Param('flush_period_s', float, 1.0, 'Close the open chunk and refresh metadata.yaml '
           'this often (s).', range=(0.01, 3600.0)),
+    _run_id(),
 ))
 
 #: Every node's table by node name.

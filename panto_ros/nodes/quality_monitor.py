@@ -20,6 +20,17 @@ comes from ``limit_checks`` of the evaluated (else whole-run) report: OK when ev
 check passes, WARN when one fails, STALE before the first sample. At shutdown the
 monitor serves the samples still queued, prints the report and writes it as JSON to
 ``report_path`` (``panto run`` puts it in the bag folder as quality_report.json).
+
+The verdict of the final report is ``panto analyze``'s: the ``analysis`` section is
+panto_ros.analysis.analyze.ForceAnalysis fed with the monitor's samples (every unique
+contact_force stamp, t0 included, placed on the track by the odometry), with the same
+window (the line's evaluation window), filter (``filter_hz``, analyze's default 20 Hz)
+and limit checks, so the live report and ``panto analyze`` of the bag agree. The
+verdict (panto_ros.analysis.verdict) is ``degraded``, and ``passed`` false, when the
+loop figures pantograph_sim and the catenary publish on /diagnostics (the monitor
+keeps their last, final values), the monitor's own sample counts against the steps,
+or the graph (foreign publishers) say the samples cannot be trusted; the reasons are
+listed in ``reasons``.
 """
 
 from __future__ import annotations
@@ -33,23 +44,29 @@ from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import String
 
+from panto_ros.analysis import verdict
 from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
+    ERROR,
     LATCHED_QOS,
     OK,
     STALE,
     WARN,
+    GraphWatch,
     PantoNode,
     listener_qos,
     run_node,
     stamp_ns,
     status,
-    write_json,
+    write_report,
 )
 from panto_ros.nodes.params import QUALITY_MONITOR, declare, on_set
 from panto_ros.physics.quality import SlidingQuality, StreamingQuality, limit_checks
 
 PENDING_LIMIT = 100_000  # unpaired samples kept (100 s at 1 kHz) while geometry is missing
+FEED_BLOCK = 1000  # samples handed to the analysis at a time
+#: /diagnostics status names of the loop's peers -> the key the monitor keeps them under.
+PEERS = {'pantograph_sim: loop': 'loop', 'catenary: line': 'line'}
 
 
 class QualityMonitor(PantoNode):
@@ -65,6 +82,8 @@ class QualityMonitor(PantoNode):
         self.create_subscription(WrenchStamped, 'contact_force', self._on_force, qos)
         self.create_subscription(Odometry, 'train/odometry', self._on_odometry, qos)
         self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.geometry = None
@@ -79,6 +98,19 @@ class QualityMonitor(PantoNode):
         self.unpaired = 0
         self.nonfinite = 0
         self.first_stamp = None
+        # The analyze-equivalent pass (see the module docstring) and its inputs.
+        self.last_force = -1
+        self.last_odometry = -1
+        self.force_count = 0  # unique contact_force stamps (t0 included)
+        self.odometry_count = 0  # unique train/odometry stamps
+        self.repeats = 0  # re-sent samples (a stamp already seen) ignored
+        self._feed_f: tuple[list, list] = ([], [])
+        self._feed_o: tuple[list, list, list] = ([], [], [])
+        self._analysis = None
+        self.peers: dict[str, dict[str, str]] = {}
+        self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped',
+                                       'train/odometry': 'nav_msgs/msg/Odometry',
+                                       'line/geometry': 'std_msgs/msg/String'})
         self.diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                             self._publish_diagnostics)
 
@@ -110,14 +142,32 @@ class QualityMonitor(PantoNode):
             for sample in queued:
                 self._add(*sample)
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.activity += 1
+        for st in msg.status:
+            key = PEERS.get(st.name)
+            if key is not None:
+                self.peers[key] = {kv.key: kv.value for kv in st.values}
+
     def _on_force(self, msg: WrenchStamped) -> None:
         self.activity += 1
         t = stamp_ns(msg.header.stamp)
-        if t <= self.last_stamp:
+        if t <= self.last_force:
+            self.repeats += 1
             return
+        if not self.graph.is_pinned('contact_force'):
+            self.graph.pin()  # the first sample: the publishers now on are the run's
         f = msg.wrench.force.z
         if not math.isfinite(f):
             self.nonfinite += 1
+            return
+        self.last_force = t
+        self.force_count += 1
+        self._feed_f[0].append(t / 1e9)
+        self._feed_f[1].append(f)
+        if len(self._feed_f[0]) >= FEED_BLOCK:
+            self._feed()
+        if t <= self.last_stamp:
             return
         odo = self.odometry.pop(t, None)
         if odo is None:
@@ -128,10 +178,17 @@ class QualityMonitor(PantoNode):
     def _on_odometry(self, msg: Odometry) -> None:
         self.activity += 1
         t = stamp_ns(msg.header.stamp)
-        if t <= self.last_stamp:
+        if t <= self.last_odometry:
+            self.repeats += 1
             return
+        self.last_odometry = t
+        self.odometry_count += 1
         x = msg.pose.pose.position.x
         v = msg.twist.twist.linear.x
+        for col, val in zip(self._feed_o, (t / 1e9, x, v)):
+            col.append(val)
+        if t <= self.last_stamp:
+            return
         f = self.forces.pop(t, None)
         if f is None:
             self.odometry[t] = (x, v)
@@ -164,10 +221,75 @@ class QualityMonitor(PantoNode):
             self.evaluation.add(f, x, ts)
         self.sliding.add(f, x)
 
+    # --- the analyze-equivalent pass ----------------------------------------------------
+
+    def _feed(self, final: bool = False) -> None:
+        """Hand the buffered samples to the analysis (once the line geometry is known)."""
+        import numpy as np
+
+        from panto_ros.analysis.analyze import ForceAnalysis, Options
+        if self._analysis is None:
+            if self.geometry is None and not final:
+                if len(self._feed_f[0]) > PENDING_LIMIT:  # no geometry for ever: no window
+                    self.geometry = {}
+                else:
+                    return
+            cut = self.cfg.filter_hz or None
+            self._analysis = ForceAnalysis(Options(
+                filter_hz=cut, window='default', profile=self.cfg.limit_profile,
+                offline_threshold=self.cfg.offline_threshold, plots=False),
+                self.geometry or {})
+        if self._feed_o[0]:
+            self._analysis.add_odometry(*(np.array(c) for c in self._feed_o))
+            for c in self._feed_o:
+                c.clear()
+        if self._feed_f[0]:
+            self._analysis.add_force(*(np.array(c) for c in self._feed_f))
+            for c in self._feed_f:
+                c.clear()
+
+    def analysis(self) -> dict | None:
+        """Finish the analyze-equivalent pass: the report ``panto analyze`` gives the bag."""
+        self._feed(final=True)
+        try:
+            res = self._analysis.finish()
+        except (ValueError, AttributeError) as exc:
+            self.get_logger().warning(f'no final analysis: {exc}')
+            return None
+        rep = res.report.as_dict()
+        rep['checks'] = res.checks
+        rep.update({k: res.info[k] for k in ('speed_kmh', 'filter', 'window_source', 'gaps',
+                                             'samples_total')})
+        return rep
+
+    def degradation(self) -> tuple[list[str], list[str]]:
+        """Return (reasons, notes): why the samples cannot be trusted (analysis.verdict)."""
+        loop, line = self.peers.get('loop'), self.peers.get('line')
+        reasons, notes = verdict.loop_reasons(loop)
+        more, more_notes = verdict.line_reasons(line)
+        reasons += more
+        notes += more_notes
+        if loop and verdict._flag(loop, 'final'):
+            reasons += verdict.sample_reasons(int(verdict.number(loop, 'steps')),
+                                              self.force_count, self.odometry_count,
+                                              'quality_monitor')
+        else:
+            notes.append('no final loop figures from pantograph_sim: sample counts not '
+                         'checked')
+        own = self.graph.values()['foreign']
+        if own:
+            reasons.append(f'quality_monitor: {own}')
+        if self.nonfinite:
+            reasons.append(f'{self.nonfinite} non-finite contact forces received')
+        return reasons, notes + verdict.scheduling_note(loop, reasons)
+
     # --- reports ------------------------------------------------------------------------
 
-    def report(self) -> dict:
-        """Return the JSON report: whole run, evaluation and sliding windows, checks."""
+    def report(self, final: bool = False) -> dict:
+        """Return the JSON report: whole run, evaluation and sliding windows, checks.
+
+        ``final`` adds the analyze-equivalent ``analysis`` and the verdict on it.
+        """
         if self.geometry is None and self.queue:
             # No line geometry ever came: report the whole run without windows.
             self.geometry = {}
@@ -197,7 +319,20 @@ class QualityMonitor(PantoNode):
         else:
             out['sliding'] = None
         main = out['evaluation'] or out['whole']
-        out['passed'] = bool(main['checks']) and all(c['passed'] for c in main['checks'])
+        reasons, notes = self.degradation()
+        out.update({'run_id': self.cfg.run_id, 'notes': notes,
+                    'counts': {'contact_force': self.force_count,
+                               'train/odometry': self.odometry_count,
+                               'paired': self.whole.n,
+                               'repeats_ignored': self.repeats,
+                               'steps': (int(verdict.number(self.peers['loop'], 'steps'))
+                                         if 'loop' in self.peers else None)}})
+        if final:
+            out['analysis'] = self.analysis()
+            judged = out['analysis'] or {}
+        else:
+            judged = main
+        out.update(verdict.judge(judged.get('checks'), judged.get('samples', 0), reasons))
         return out
 
     def _publish_diagnostics(self) -> None:
@@ -205,8 +340,11 @@ class QualityMonitor(PantoNode):
         main = rep['evaluation'] if rep['evaluation'] and rep['evaluation']['samples'] \
             else rep['whole']
         failed = [c['name'] for c in main['checks'] if not c['passed']]
+        self.graph.check()
         if main['samples'] == 0:
             level, text = STALE, 'no samples yet'
+        elif rep['degraded']:
+            level, text = ERROR, 'degraded: ' + '; '.join(rep['reasons'])
         elif failed:
             level, text = WARN, 'limits exceeded: ' + ', '.join(failed)
         else:
@@ -223,6 +361,8 @@ class QualityMonitor(PantoNode):
                 values[f'sliding.{k}'] = rep['sliding'][k]
         for c in main['checks']:
             values[f'check.{c["name"]}'] = 'pass' if c['passed'] else 'FAIL'
+        values.update({'verdict': rep['verdict'], 'run_id': self.cfg.run_id,
+                       **self.graph.values()})
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(f'{self.get_name()}: current collection', level, text, values,
@@ -231,12 +371,12 @@ class QualityMonitor(PantoNode):
 
     def finish(self, interrupted: bool) -> None:
         """Print the report and write it as JSON."""
-        rep = self.report()
         self._publish_diagnostics()
+        rep = self.report(final=True)
         if self.cfg.print_report:
             print(format_report(rep), flush=True)
-        if self.cfg.report_path:
-            write_json(self.cfg.report_path, rep)
+        if self.cfg.report_path and write_report(self, self.cfg.report_path, rep,
+                                                 'quality report'):
             self.get_logger().info(f'report written to {self.cfg.report_path}')
 
 
@@ -260,10 +400,29 @@ def format_report(rep: dict) -> str:
     if sl:
         lines.append(f'  sliding    (last {sl["length"]:g} m): Fm {_n(sl["fm"])} N, '
                      f's {_n(sl["s"])} N')
-    main = rep.get('evaluation') or rep.get('whole') or {}
+    ana = rep.get('analysis')
+    if ana:
+        win = ana.get('window')
+        where = f'{win[0]:g}-{win[1]:g} m' if win else 'whole record'
+        lines.append(
+            f'  analysis   ({where}, {ana["samples"]} samples, filter: {ana["filter"]}; as '
+            f'panto analyze): Fm {_n(ana["fm"])} N, s {_n(ana["s"])} N, min '
+            f'{_n(ana["min"])} N, max {_n(ana["max"])} N')
+        main = ana
+    else:
+        main = rep.get('evaluation') or rep.get('whole') or {}
     for c in main.get('checks', []):
         lines.append(f'  [{"pass" if c["passed"] else "FAIL"}] {c["description"]}: '
                      f'{_n(c["value"])}')
+    if 'verdict' in rep:
+        lines.append(f'  verdict: {rep["verdict"].upper()}'
+                     + (' (the limit checks alone would '
+                        f'{"pass" if rep.get("checks_passed") else "fail"})'
+                        if rep.get('degraded') else ''))
+        for r in rep.get('reasons', []):
+            lines.append(f'    degraded: {r}')
+        for note in rep.get('notes', []):
+            lines.append(f'    note: {note}')
     return '\n'.join(lines)
 
 

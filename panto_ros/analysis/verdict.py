@@ -1,0 +1,152 @@
+"""The verdict of a run: passed, failed, degraded or no data, with the reasons (issue 11).
+
+A limit check is only as good as the samples under it. A run is **degraded**, and its
+report does not pass whatever the limit checks say, when:
+
+- realtime: the watchdog tripped (the pantograph ran on a stale wire state and applied
+  its ``watchdog_action``), the loop slipped (it fell ``max_lag_ticks`` behind and
+  dropped the backlog), or more than ``OVERRUN_LIMIT`` of the ticks overran;
+- the catenary bridged steps over lost contact-force samples, refused non-finite
+  forces, restarted, or reached the end of the line;
+- the samples a listener holds (the monitor's, or the bag's) are fewer than the steps
+  the pantograph took: every step is one contact_force sample (plus t0) and one
+  train/odometry sample;
+- a foreign publisher (another run's node) or a second node with a panto_ros name was
+  on the domain.
+
+A lockstep run whose watchdog tripped only waited for the catenary (lockstep moves on
+arriving answers alone, so the data equal ``panto simulate``'s): that is a note, not a
+reason. Losses without SCHED_FIFO are reasons like any others; the report adds that
+the loop ran with normal scheduling.
+
+The inputs are the pantograph_sim loop figures (loop_report.json, or the values of its
+``pantograph_sim: loop`` diagnostics) and the catenary's ``catenary: line``
+diagnostics values, both as mappings whose values may be strings (DiagnosticStatus
+values are). The quality monitor, ``panto analyze`` (from the /diagnostics and the
+stamps in the bag) and ``panto run`` all judge with these functions, so one run gets
+one set of reasons. No ROS import.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+#: Share of realtime ticks that may overrun before the run is degraded. The same 1 %
+#: raises pantograph_sim's WARN diagnostic; the realtime target is 0.1 % (README).
+OVERRUN_LIMIT = 0.01
+
+#: Verdict values.
+PASSED, FAILED, DEGRADED, NO_DATA = 'passed', 'failed', 'degraded', 'no data'
+
+
+def number(values: Mapping[str, Any] | None, key: str, default: float = 0.0) -> float:
+    """Return ``values[key]`` as a float (diagnostic values are strings)."""
+    if not values or values.get(key) in (None, '', 'None'):
+        return default
+    try:
+        return float(values[key])
+    except (TypeError, ValueError):
+        return default
+
+
+def _flag(values: Mapping[str, Any] | None, key: str) -> bool:
+    v = (values or {}).get(key)
+    return v is True or str(v).lower() == 'true'
+
+
+def loop_reasons(loop: Mapping[str, Any] | None) -> tuple[list[str], list[str]]:
+    """Return (reasons, notes) from pantograph_sim's loop figures."""
+    if not loop:
+        return [], ['no loop figures from pantograph_sim: loop health not checked']
+    reasons, notes = [], []
+    realtime = str(loop.get('mode')) == 'realtime'
+    trips = int(number(loop, 'watchdog_trips'))
+    if trips and realtime:
+        reasons.append(f'watchdog tripped {trips} time(s): {int(number(loop, "stale_ticks"))} '
+                       'ticks ran on a stale wire state')
+    elif trips:
+        notes.append(f'watchdog tripped {trips} time(s) in lockstep: the loop waited for the '
+                     'catenary, the data are unaffected')
+    if realtime:
+        ticks, overruns = number(loop, 'ticks'), number(loop, 'overruns')
+        if ticks and overruns / ticks > OVERRUN_LIMIT:
+            reasons.append(f'{int(overruns)} of {int(ticks)} ticks overran '
+                           f'({100 * overruns / ticks:.2f} % > {100 * OVERRUN_LIMIT:g} %)')
+        slips = int(number(loop, 'slips'))
+        if slips:
+            reasons.append(f'the loop slipped {slips} time(s) (fell behind its schedule and '
+                           'dropped the backlog)')
+    bad = int(number(loop, 'bad_wire'))
+    if bad:
+        reasons.append(f'{bad} unusable wire states ignored by pantograph_sim')
+    if loop.get('foreign'):
+        reasons.append(f'pantograph_sim: {loop["foreign"]}')
+    return reasons, notes
+
+
+def line_reasons(line: Mapping[str, Any] | None) -> tuple[list[str], list[str]]:
+    """Return (reasons, notes) from the catenary's diagnostics values."""
+    if not line:
+        return [], ['no diagnostics from the catenary: bridged steps not checked']
+    reasons = []
+    for key, text in (('gaps', 'steps bridged by the catenary over lost contact_force '
+                               'samples'),
+                      ('refused_nonfinite', 'non-finite contact forces refused by the '
+                                            'catenary'),
+                      ('refused_end_of_line', 'steps refused at the end of the line'),
+                      ('restarts', 'restarts of the line (contact_force at t0 again)'),
+                      ('refused_foreign', "contact_force samples refused as another run's")):
+        n = int(number(line, key))
+        if n:
+            reasons.append(f'{n} {text}')
+    if line.get('foreign'):
+        reasons.append(f'catenary: {line["foreign"]}')
+    return reasons, []
+
+
+def sample_reasons(steps: int | None, force: int, odometry: int, where: str) -> list[str]:
+    """Compare a listener's unique samples with the steps taken (t0 has no odometry)."""
+    if steps is None:
+        return []
+    out = []
+    for topic, have, want in (('contact_force', force, steps + 1),
+                              ('train/odometry', odometry, steps)):
+        if have < want:
+            out.append(f'{where}: {want - have} of {want} {topic} samples lost')
+        elif have > want:
+            out.append(f'{where}: {have - want} more {topic} samples than the {steps} steps '
+                       '(another run on the domain?)')
+    return out
+
+
+def scheduling_note(loop: Mapping[str, Any] | None, reasons: list[str]) -> list[str]:
+    """Say that a degraded realtime run had no SCHED_FIFO, when that is so."""
+    sched = str((loop or {}).get('scheduling') or '')
+    if reasons and str((loop or {}).get('mode')) == 'realtime' and \
+            not sched.startswith('SCHED_FIFO'):
+        return [f'the loop ran with normal scheduling ({sched or "SCHED_FIFO not asked"}); '
+                'see README on SCHED_FIFO']
+    return []
+
+
+def judge(checks: list[dict] | None, samples: int, reasons: list[str]) -> dict[str, Any]:
+    """Return the verdict fields: ``verdict``, ``passed``, ``degraded``, ``checks_passed``.
+
+    ``passed`` is True only when there are samples, every limit check passes and there
+    is no reason to doubt the samples.
+    """
+    checks_passed = bool(checks) and all(c['passed'] for c in checks)
+    if not samples or not checks:
+        verdict = NO_DATA
+    elif reasons:
+        verdict = DEGRADED
+    else:
+        verdict = PASSED if checks_passed else FAILED
+    return {'verdict': verdict, 'passed': verdict == PASSED, 'degraded': bool(reasons),
+            'reasons': list(reasons), 'checks_passed': checks_passed}
+
+
+def finite(v) -> float | None:
+    """Return ``v`` if it is a finite number, else None."""
+    return v if isinstance(v, (int, float)) and math.isfinite(v) else None
