@@ -35,7 +35,7 @@ def generate(folder: Path, hours: float, speed_kmh: float) -> dict:
     """Simulate and write the bag; return figures about it."""
     import numpy as np
 
-    from panto_ros.analysis import cdr
+    from panto_ros.bag import cdr
     from panto_ros.analysis.analyze import geometry_from_catenary
     from panto_ros.bag import BagWriter
     from panto_ros.config import load_catenary, load_pantograph

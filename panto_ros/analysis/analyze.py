@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 from typing import Any, Callable
+import warnings
 
 import numpy as np
 
@@ -372,60 +373,148 @@ def analyze_bag(path, options: Options, topics: Topics | None = None, *,
     number of force messages processed; ``total(n)`` once with the expected total.
     """
     from panto_ros.analysis import bagdata as bd
+    from panto_ros.bag import BagRecoveryWarning
     topics = topics or Topics()
     reader, notes = bd.open_bag(path)
-    with reader:
-        names = Topics(force=bd.require(reader, topics.force, bd.WRENCH),
-                       odometry=topics.odometry, head=topics.head, geometry=topics.geometry)
-        listing = reader.topics()
-        use_odo = options.speed_kmh is None
-        if use_odo:
-            names.odometry = bd.require(reader, topics.odometry, bd.ODOMETRY,
-                                        hint=' (give --speed when the bag has no odometry)')
-            if listing[names.odometry][1] == 0:
-                raise bd.BagError(f'{reader.path}: topic {names.odometry!r} has no messages; '
-                                  f'give --speed')
-        geometry = bd.line_geometry(reader, topics.geometry)
-        geometry_source = 'bag' if geometry else None
-        if geometry is None and catenary is not None:
-            geometry = geometry_from_catenary(catenary)
-            geometry_source = 'catenary config'
-        want = {names.force: bd.WRENCH}
-        if use_odo:
-            want[names.odometry] = bd.ODOMETRY
-        head = bd.resolve_topic(reader, topics.head)
-        has_head = (head is not None and listing[head][0] == bd.JOINT_STATE
-                    and options.plots)
-        if has_head:
-            names.head = head
-            want[head] = bd.JOINT_STATE
-        topics = names
-        n_total = listing[topics.force][1]
-        if total:
-            total(n_total)
-        if n_total == 0:
-            raise bd.BagError(f'{reader.path}: topic {topics.force!r} has no messages')
-        ana = ForceAnalysis(options, geometry)
-        clock = bd.Clock()
-        for topic, cols in bd.iter_topics(reader, want):
-            t = clock.seconds(topic, cols)
-            if topic == topics.force:
-                ana.add_force(t, cols['value'])
-                if progress:
-                    progress(t.size)
-            elif topic == topics.odometry:
-                ana.add_odometry(t, cols['x'], cols['v'])
-            else:
-                ana.add_head(t, cols['value'])
-        result = ana.finish()
-        result.info.update({
-            'bag': str(path), 'topics': {
-                'force': topics.force, 'odometry': topics.odometry if use_odo else None,
-                'panhead': topics.head if has_head else None,
-                'geometry': geometry_source},
-            'time_source': clock.describe(), 'recovered': reader.recovered,
-            'warnings': notes})
-        return result
+    with reader, warnings.catch_warnings():
+        # Damage found while reading is reported from reader.damage, not as warnings.
+        warnings.simplefilter('ignore', BagRecoveryWarning)
+        return _analyze_reader(reader, path, notes, options, topics, catenary, progress,
+                               total)
+
+
+class RunCheck:
+    """Signs, in the recorded data, that a bag holds more than one run (issue 11).
+
+    One run publishes one latched line geometry, and its contact-force stamps (the
+    simulated time) only grow in recorded order, except for re-sends, which repeat a
+    stamp and are rare (one per unanswered sample). A second run on the same topics adds
+    a second geometry (with another ``run_id`` when the nodes set one), and its stamps
+    interleave with the first run's: they go backwards, or repeat as often as they grow.
+    """
+
+    #: Share of repeated force stamps above which they are not re-sends.
+    REPEAT_SHARE = 0.01
+
+    def __init__(self):
+        self.n = 0
+        self.backward = 0
+        self.repeated = 0
+        self.frame_ids: list[str] = []
+        self._last: int | None = None
+
+    def add(self, stamp: np.ndarray, frame_id: str = '') -> None:
+        """Add a block of force stamps (ns) in recorded order."""
+        if stamp.size == 0:
+            return
+        if frame_id and frame_id not in self.frame_ids:
+            self.frame_ids.append(frame_id)
+        steps = np.diff(stamp)
+        self.backward += int(np.count_nonzero(steps < 0))
+        self.repeated += int(np.count_nonzero(steps == 0))
+        if self._last is not None:
+            self.backward += int(stamp[0] < self._last)
+            self.repeated += int(stamp[0] == self._last)
+        self._last = int(stamp[-1])
+        self.n += stamp.size
+
+    def report(self, geometry_count: int, run_ids: list[str], force_topic: str,
+               geometry_topic: str, stamps_used: bool) -> dict[str, Any]:
+        """Return the verdict with its reasons."""
+        reasons = []
+        if geometry_count > 1:
+            reasons.append(f'{geometry_topic} has {geometry_count} messages (one run '
+                           f'publishes one line geometry)')
+        if len(run_ids) > 1:
+            reasons.append(f'the line geometries carry {len(run_ids)} run ids: '
+                           f'{", ".join(run_ids)}')
+        if stamps_used and self.backward:
+            reasons.append(f'{force_topic} stamps go backwards {self.backward} times in '
+                           f'recorded order')
+        if stamps_used and self.repeated > max(1, self.REPEAT_SHARE * self.n):
+            reasons.append(f'{force_topic} repeats {self.repeated} of {self.n} stamps '
+                           f'(re-sends repeat far fewer)')
+        if len(self.frame_ids) > 1:
+            reasons.append(f'{force_topic} has {len(self.frame_ids)} frame ids: '
+                           f'{", ".join(self.frame_ids)}')
+        return {'more_than_one_run': bool(reasons), 'reasons': reasons, 'run_ids': run_ids,
+                'geometry_messages': geometry_count,
+                'force_stamps_backward': self.backward,
+                'force_stamps_repeated': self.repeated}
+
+
+def _analyze_reader(reader, path, notes, options, topics, catenary, progress, total
+                    ) -> Result:
+    """Run :func:`analyze_bag` on an open reader."""
+    from panto_ros.analysis import bagdata as bd
+    names = Topics(force=bd.require(reader, topics.force, bd.WRENCH),
+                   odometry=topics.odometry, head=topics.head, geometry=topics.geometry)
+    listing = reader.topics()
+    use_odo = options.speed_kmh is None
+    if use_odo:
+        names.odometry = bd.require(reader, topics.odometry, bd.ODOMETRY,
+                                    hint=' (give --speed when the bag has no odometry)')
+        if listing[names.odometry][1] == 0:
+            raise bd.BagError(f'{reader.path}: topic {names.odometry!r} has no messages; '
+                              f'give --speed')
+    geometry = bd.line_geometry(reader, topics.geometry)
+    geometry_source = 'bag' if geometry else None
+    if geometry is None and catenary is not None:
+        geometry = geometry_from_catenary(catenary)
+        geometry_source = 'catenary config'
+    want = {names.force: bd.WRENCH}
+    if use_odo:
+        want[names.odometry] = bd.ODOMETRY
+    head = bd.resolve_topic(reader, topics.head)
+    has_head = (head is not None and listing[head][0] == bd.JOINT_STATE
+                and options.plots)
+    if has_head:
+        names.head = head
+        want[head] = bd.JOINT_STATE
+    topics = names
+    n_total = listing[topics.force][1]
+    if total:
+        total(n_total)
+    if n_total == 0:
+        raise bd.BagError(f'{reader.path}: topic {topics.force!r} has no messages')
+    ana = ForceAnalysis(options, geometry)
+    clock = bd.Clock()
+    runs = RunCheck()
+    for topic, cols in bd.iter_topics(reader, want):
+        t = clock.seconds(topic, cols)
+        if topic == topics.force:
+            runs.add(cols['stamp'], cols.get('frame_id', ''))
+            ana.add_force(t, cols['value'])
+            if progress:
+                progress(t.size)
+        elif topic == topics.odometry:
+            ana.add_odometry(t, cols['x'], cols['v'])
+        else:
+            ana.add_head(t, cols['value'])
+    result = ana.finish()
+    geo_count, run_ids = bd.geometry_run_ids(reader, topics.geometry)
+    run_check = runs.report(geo_count, run_ids, topics.force,
+                            bd.resolve_topic(reader, topics.geometry) or topics.geometry,
+                            not clock.use_log.get(topics.force, False))
+    checked = bd.integrity(reader, topics.force)
+    if run_check['more_than_one_run']:
+        notes = notes + ['the bag may hold more than one run, the figures mix them: '
+                         + '; '.join(run_check['reasons'])]
+    notes = notes + checked['notes']
+    if checked['damaged_regions']:
+        lost = checked['messages_lost']
+        notes.append(f'data lost: {"an unknown number of" if lost is None else lost} '
+                     f'messages in {checked["damaged_chunks"]} damaged chunks '
+                     f'(force: {checked["force_messages_lost"]}); the report covers '
+                     f'the intact chunks only')
+    result.info.update({
+        'bag': str(path), 'topics': {
+            'force': topics.force, 'odometry': topics.odometry if use_odo else None,
+            'panhead': topics.head if has_head else None,
+            'geometry': geometry_source},
+        'time_source': clock.describe(), 'recovered': reader.recovered,
+        'integrity': checked, 'runs': run_check, 'warnings': notes})
+    return result
 
 
 def geometry_from_catenary(catenary) -> dict:

@@ -18,7 +18,7 @@ import warnings
 
 import numpy as np
 
-from panto_ros.bag import BagError, BagReader, BagRecoveryWarning
+from panto_ros.bag import BagCorruptionWarning, BagError, BagReader, BagRecoveryWarning
 
 WRENCH = 'geometry_msgs/msg/WrenchStamped'
 ODOMETRY = 'nav_msgs/msg/Odometry'
@@ -29,12 +29,56 @@ GENERIC_BATCH = 20000
 
 
 def open_bag(path) -> tuple[BagReader, list[str]]:
-    """Open a bag; return the reader and the recovery warnings it raised."""
+    """Open a bag; return the reader and the recovery warnings it raised.
+
+    Damage (CRC and framing failures) is not among the notes: it is in ``reader.damage``,
+    which also collects the damaged chunks found later, as they are read.
+    """
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', BagRecoveryWarning)
         reader = BagReader(path)
-    notes = [str(w.message) for w in caught if issubclass(w.category, BagRecoveryWarning)]
+    notes = [str(w.message) for w in caught if issubclass(w.category, BagRecoveryWarning)
+             and not issubclass(w.category, BagCorruptionWarning)]
     return reader, notes
+
+
+def integrity(reader: BagReader, force_topic: str | None = None) -> dict[str, Any]:
+    """Return what the CRC and framing checks found: damaged regions and messages lost."""
+    damage = reader.damage
+    lost = reader.messages_lost
+    force_lost: int | None = 0
+    for d in damage:
+        if d.lost is None:
+            force_lost = None
+        elif force_lost is not None and force_topic:
+            force_lost += d.lost.get(force_topic, 0)
+    return {'intact': not damage, 'damaged_regions': [d.as_dict() for d in damage],
+            'damaged_chunks': sum(1 for d in damage if d.region == 'chunk'),
+            'messages_lost': lost, 'force_messages_lost': force_lost,
+            'notes': [str(d) for d in damage]}
+
+
+def geometry_run_ids(reader: BagReader, topic: str) -> tuple[int, list[str]]:
+    """Return (number of line-geometry messages, distinct ``run_id`` values they carry)."""
+    found = resolve_topic(reader, topic)
+    if found is None or reader.topics()[found][0] != STRING:
+        return 0, []
+    count = reader.topics()[found][1]
+    if count <= 1:
+        geo = line_geometry(reader, found)
+        rid = geo.get('run_id') if geo else None
+        return count, [str(rid)] if rid is not None else []
+    ids: list[str] = []
+    dec = reader.decoder(found)
+    for _, _, _, data in reader.messages([found]):
+        try:
+            geo = json.loads(dec(data).data)
+        except ValueError:
+            continue
+        rid = geo.get('run_id') if isinstance(geo, dict) else None
+        if rid is not None and str(rid) not in ids:
+            ids.append(str(rid))
+    return count, ids
 
 
 def topic_listing(reader: BagReader) -> str:
@@ -81,21 +125,12 @@ def line_geometry(reader: BagReader, topic: str) -> dict | None:
     Only the chunks up to the first one holding the topic are read (a latched topic is
     recorded at the start), so this costs one chunk, not a pass over the bag.
     """
-    from panto_ros.bag.reader import MSG_DATA_OFFSET
     topics = reader.topics()
     topic = resolve_topic(reader, topic)
     if topic is None or topics[topic][0] != STRING:
         return None
-    text = None
-    for raw, index in reader.iter_blocks([topic]):
-        _, offsets = index[topic]
-        if len(offsets) == 0:
-            continue
-        off = int(offsets[0])
-        length = int.from_bytes(raw[off + 1:off + 9], 'little')
-        msg = reader.decoder(topic)(bytes(raw[off + MSG_DATA_OFFSET:off + 9 + length]))
-        text = msg.data
-        break
+    first = reader.first_message(topic)
+    text = reader.decoder(topic)(first[1]).data if first is not None else None
     if text is None:
         return None
     try:
@@ -125,7 +160,8 @@ def _fast_block(typ: str, raw: bytes, times, offsets, topic: str):
 def _columns(typ: str, block: dict, head: int | None) -> dict[str, np.ndarray]:
     """Reduce a decoded block to the columns the analysis uses."""
     stamp = np.asarray(block['stamp'], dtype=np.int64)
-    out = {'stamp': stamp, 'log_time': np.asarray(block['log_time'], dtype=np.int64)}
+    out = {'stamp': stamp, 'log_time': np.asarray(block['log_time'], dtype=np.int64),
+           'frame_id': block.get('frame_id', '')}
     if typ == WRENCH:
         out['value'] = np.asarray(block['force'])[:, 2].astype(float)
     elif typ == ODOMETRY:

@@ -6,9 +6,9 @@ A bag is a rosbag2 folder (``metadata.yaml`` + ``<folder>_0.mcap``, jazzy layout
 """
 
 from panto_ros.bag.decode import read_joint_state, read_odometry, read_topic, read_wrench
-from panto_ros.bag.errors import BagError, BagRecoveryWarning
+from panto_ros.bag.errors import BagCorruptionWarning, BagError, BagRecoveryWarning, Damage
 from panto_ros.bag.reader import BagReader
 from panto_ros.bag.writer import BagWriter
 
-__all__ = ['BagError', 'BagReader', 'BagRecoveryWarning', 'BagWriter', 'read_joint_state',
-           'read_odometry', 'read_topic', 'read_wrench']
+__all__ = ['BagCorruptionWarning', 'BagError', 'BagReader', 'BagRecoveryWarning', 'BagWriter',
+           'Damage', 'read_joint_state', 'read_odometry', 'read_topic', 'read_wrench']

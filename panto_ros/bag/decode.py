@@ -1,8 +1,8 @@
 """Decoding CDR payloads: a generic decoder and fast vectorised ones for hot types.
 
-The generic decoder is mcap_ros2's dynamic decoder built from the bag's ``ros2msg``
-schema (any type, one Python object per message). The fast decoders read whole chunks of
-``geometry_msgs/msg/WrenchStamped``, ``nav_msgs/msg/Odometry`` and
+The generic decoder is mcap_ros2's decoder (its public ``DecoderFactory``) built from
+the bag's ``ros2msg`` schema (any type, one Python object per message). The fast
+decoders read whole chunks of ``geometry_msgs/msg/WrenchStamped``, ``nav_msgs/msg/Odometry`` and
 ``sensor_msgs/msg/JointState`` into numpy arrays without a Python object per message: the
 CDR layout (XCDR1, little endian, as Fast DDS sends it for these plain types; alignment
 relative to the byte after the 4-byte encapsulation header) is walked with array
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from panto_ros.bag.errors import BagError
-from panto_ros.bag.reader import MSG_DATA_OFFSET
+from panto_ros.bag.framing import MSG_DATA_OFFSET
 
 if TYPE_CHECKING:
     from panto_ros.bag.reader import BagReader
@@ -31,13 +31,18 @@ _CDR_LE = 0x0100  # bytes 00 01 read as little-endian uint16
 
 def generic_decoder(name: str, encoding: str, data: bytes) -> Callable[[bytes], Any]:
     """Return cdr bytes -> object for a type with a ``ros2msg`` schema (mcap_ros2)."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory, McapROS2DecodeError
     if encoding != 'ros2msg':
         raise BagError(f'cannot decode {name}: schema encoding {encoding!r} is not ros2msg')
-    from mcap_ros2._dynamic import generate_dynamic
-    types = generate_dynamic(name, data.decode('utf-8'))
-    if name not in types:
-        raise BagError(f'cannot decode {name}: its schema did not parse')
-    return types[name]
+    try:
+        dec = DecoderFactory().decoder_for('cdr', Schema(id=0, name=name, encoding=encoding,
+                                                          data=bytes(data)))
+    except (McapROS2DecodeError, ValueError, UnicodeDecodeError) as exc:
+        raise BagError(f'cannot decode {name}: its schema did not parse ({exc})') from None
+    if dec is None:
+        raise BagError(f'cannot decode {name}: mcap_ros2 has no decoder for it')
+    return dec
 
 
 # ---------------------------------------------------------------------- array helpers

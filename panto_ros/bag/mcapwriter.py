@@ -11,7 +11,9 @@ and CRCs): magic, Header, chunks (each followed by its MessageIndex records; a s
 channel goes into the chunk that holds the next messages, so a recovered chunk is
 self-describing), Metadata records, DataEnd, then the summary: Schemas, Channels,
 Statistics, ChunkIndexes, MetadataIndexes (only when there is metadata), SummaryOffsets,
-Footer with the summary CRC, magic. No attachment index group is written.
+Footer with the summary CRC, magic. No attachment index group is written. Every CRC
+the format has is written: each chunk's uncompressed CRC, the data section CRC (in
+DataEnd, over every byte before it) and the summary CRC (in the footer).
 """
 
 from __future__ import annotations
@@ -37,8 +39,9 @@ from mcap.records import (
     SummaryOffset,
 )
 
-MAGIC = b'\x89MCAP0\r\n'
-_MSG_HEADER = struct.Struct('<BQHIQQ')  # opcode, length, channel, sequence, log, publish
+from panto_ros.bag.framing import FOOTER_CRC_PREFIX, MAGIC, MESSAGE_HEADER, OP_MESSAGE
+
+_MSG_BODY = MESSAGE_HEADER.size - 9  # message fields before the payload
 
 
 def _record_bytes(record: McapRecord) -> bytes:
@@ -79,10 +82,15 @@ class ChunkedMcapWriter:
         self._end = 0
         self._chunk_count = 0
         self._metadata_count = 0
+        self._crc = 0  # data section CRC: every byte written before DataEnd
+
+    def _write(self, data: bytes) -> None:
+        self._crc = zlib.crc32(data, self._crc)
+        self._stream.write(data)
 
     def start(self, profile: str, library: str) -> None:
         """Write the magic and the Header record."""
-        self._stream.write(MAGIC + _record_bytes(Header(profile=profile, library=library)))
+        self._write(MAGIC + _record_bytes(Header(profile=profile, library=library)))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         """Add a schema; return its id (1, 2, ...)."""
@@ -108,7 +116,8 @@ class ChunkedMcapWriter:
         """Append a message record to the open chunk (closed when it exceeds chunk_size)."""
         chunk = self._chunk
         offset = len(chunk)
-        chunk += _MSG_HEADER.pack(0x05, 22 + len(data), channel_id, 0, log_time, publish_time)
+        chunk += MESSAGE_HEADER.pack(OP_MESSAGE, _MSG_BODY + len(data), channel_id, 0, log_time,
+                                     publish_time)
         chunk += data
         entry = self._index.get(channel_id)
         if entry is None:
@@ -146,7 +155,7 @@ class ChunkedMcapWriter:
             offsets[cid] = pos
             pos += len(rec)
             parts.append(rec)
-        self._stream.write(b''.join(parts))
+        self._write(b''.join(parts))
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,
             chunk_start_offset=start, chunk_length=len(chunk_bytes),
@@ -169,14 +178,14 @@ class ChunkedMcapWriter:
         self.finalize_chunk()
         offset = self._stream.tell()
         rec = _record_bytes(Metadata(name=name, metadata=dict(data)))
-        self._stream.write(rec)
+        self._write(rec)
         self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(rec), name=name))
         self._metadata_count += 1
 
     def finish(self) -> None:
         """Close the open chunk and write DataEnd, the summary and the footer."""
         self.finalize_chunk()
-        self._stream.write(_record_bytes(DataEnd(data_section_crc=0)))
+        self._stream.write(_record_bytes(DataEnd(data_section_crc=self._crc)))
         summary_start = self._stream.tell()
         groups = [
             (Opcode.SCHEMA, list(self._schemas.values())),
@@ -206,8 +215,8 @@ class ChunkedMcapWriter:
         for so in offsets:
             summary += _record_bytes(so)
         crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 8 + 8 + 4, summary_start,
-                                     offset_start), crc)
         footer = _record_bytes(Footer(summary_start=summary_start,
-                                      summary_offset_start=offset_start, summary_crc=crc))
+                                      summary_offset_start=offset_start, summary_crc=0))
+        crc = zlib.crc32(footer[:FOOTER_CRC_PREFIX], crc)
+        footer = footer[:FOOTER_CRC_PREFIX] + struct.pack('<I', crc)
         self._stream.write(bytes(summary) + footer + MAGIC)

@@ -1,9 +1,18 @@
 """Streaming reader for rosbag2 bag folders and bare MCAP files, from any writer.
 
 A closed MCAP file is read through its summary (schemas, channels, statistics, chunk
-indexes; parsed with the ``mcap`` package). A file without a usable summary or footer
-(its writer was killed) is scanned from the start up to the last complete record; every
-complete chunk is recovered and a :class:`BagRecoveryWarning` says how much.
+indexes; parsed with the ``mcap`` package) once the summary CRC matches. A file without a
+usable summary or footer (its writer was killed, or the summary is damaged) is scanned
+from the start up to the last complete record; every intact chunk is recovered and a
+:class:`BagRecoveryWarning` says how much.
+
+Every CRC the file carries is checked: the summary CRC and the data section CRC when the
+file is opened, attachment CRCs, and each chunk's uncompressed CRC (with its
+decompression) when the chunk is read. A chunk that fails is never read as data: it is
+skipped, recorded as a :class:`~panto_ros.bag.errors.Damage` (chunk number, byte offset,
+time range, messages lost per topic, from its message index) in :attr:`BagReader.damage`,
+and announced with a :class:`BagCorruptionWarning`. Message indexes are checked against
+the (CRC-checked) records they point at before they are used.
 
 Messages are streamed one block (chunk) at a time, so memory stays bounded by the chunk
 size. The block-wise access (:meth:`BagReader.iter_blocks`) hands the vectorised decoders
@@ -17,45 +26,46 @@ import heapq
 import os
 from pathlib import Path
 import struct
-from typing import Any, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 import warnings
 
 import numpy as np
 import yaml
 
 from panto_ros.bag import qos as qos_mod
-from panto_ros.bag.errors import BagError, BagRecoveryWarning
+from panto_ros.bag.errors import BagCorruptionWarning, BagError, BagRecoveryWarning, Damage
+from panto_ros.bag.framing import (
+    DATA_END,
+    FOOTER,
+    FOOTER_CRC_PREFIX,
+    MAGIC,
+    MESSAGE,
+    MSG_DATA_OFFSET,
+    OP_ATTACHMENT,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_SCHEMA,
+    RECORD,
+    U16,
+    U32,
+    U64,
+    VALID_OPS,
+    crc32,
+    parse_chunk_header,
+    read_str_map,
+    read_string,
+)
 
-MAGIC = b'\x89MCAP0\r\n'
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-_OP_CHUNK, _OP_MESSAGE_INDEX, _OP_DATA_END = 0x06, 0x07, 0x0F
-_VALID_OPS = frozenset(range(0x01, 0x10))
-_U16 = struct.Struct('<H')
-_U32 = struct.Struct('<I')
-_U64 = struct.Struct('<Q')
-_REC = struct.Struct('<BQ')
-_MSG = struct.Struct('<HIQQ')
-#: Bytes from the start of a message record to its payload: opcode, length, channel
-#: id, sequence, log time, publish time.
-MSG_DATA_OFFSET = 1 + 8 + 2 + 4 + 8 + 8
+__all__ = ['BagReader', 'Block', 'Channel', 'McapFile', 'MSG_DATA_OFFSET', 'Schema']
 
-
-def _string(buf: bytes, pos: int) -> tuple[str, int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    return bytes(buf[pos:pos + n]).decode('utf-8'), pos + n
-
-
-def _str_map(buf: bytes, pos: int) -> tuple[dict[str, str], int]:
-    (n,) = _U32.unpack_from(buf, pos)
-    end = pos + 4 + n
-    pos += 4
-    out = {}
-    while pos < end:
-        key, pos = _string(buf, pos)
-        value, pos = _string(buf, pos)
-        out[key] = value
-    return out, end
+_UNCLOSED = 'unclosed'  # no footer and no trailing magic: the writer was killed
+_NO_MAP = 'no chunk map'  # a closed file whose summary has no chunk indexes
+_CRC_PIECE = 8 * 1024 * 1024
 
 
 @dataclass
@@ -83,7 +93,8 @@ class Channel:
 class Block:
     """A run of records to parse as a unit: a chunk, or top-level records of an unchunked file.
 
-    ``index`` is the file range of the MessageIndex records that follow a chunk, if any.
+    ``index`` is the file range of the MessageIndex records that follow a chunk, if any;
+    ``number`` the chunk's position among the file's chunks.
     """
 
     offset: int
@@ -94,30 +105,69 @@ class Block:
     uncompressed_size: int = 0
     index: tuple[int, int] | None = None
     index_channels: dict[int, int] = field(default_factory=dict)
+    number: int = 0
+
+
+class ChunkCorrupt(BagError):
+    """A chunk failed its CRC, decompression or header check (internal)."""
 
 
 def _decompress(data: bytes, compression: str, size: int) -> bytes:
     if compression == '':
-        return data
+        return bytes(data)
     if compression == 'zstd':
         import zstandard
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size or 0)
     if compression == 'lz4':
         import lz4.frame
         return lz4.frame.decompress(data)
-    raise BagError(f'unsupported chunk compression {compression!r}')
+    raise ChunkCorrupt(f'unsupported chunk compression {compression!r}')
 
 
-def _parse_chunk_header(rec: bytes) -> tuple[int, int, int, str, int]:
-    """Return (start, end, uncompressed size, compression, offset of records) of a chunk."""
-    start, end, usize = struct.unpack_from('<QQQ', rec, 0)
-    comp, pos = _string(rec, 8 * 3 + 4)
-    (rlen,) = _U64.unpack_from(rec, pos)
-    return start, end, usize, comp, pos + 8
+def _inflate(data: bytes, compression: str, size: int, crc: int) -> bytes:
+    """Decompress a chunk's records and check their size and CRC (ChunkCorrupt if not)."""
+    try:
+        out = _decompress(data, compression, size)
+    except ChunkCorrupt:
+        raise
+    except Exception as exc:  # noqa: BLE001 (zstd/lz4 raise their own error types)
+        raise ChunkCorrupt(f'{compression} decompression failed: {exc}') from None
+    if len(out) != size:
+        raise ChunkCorrupt(f'decompressed to {len(out)} bytes, the chunk says {size}')
+    if crc:
+        got = crc32(out)
+        if got != crc:
+            raise ChunkCorrupt(f'uncompressed CRC mismatch (stored {crc:#010x}, computed '
+                               f'{got:#010x})')
+    return out
+
+
+def _attachment_crc_ok(body: bytes) -> bool:
+    """Check an Attachment record body against its CRC (True if it carries none)."""
+    pos = 16  # log time, create time
+    _, pos = read_string(body, pos)  # name
+    _, pos = read_string(body, pos)  # media type
+    (n,) = U64.unpack_from(body, pos)
+    pos += 8 + n
+    (crc,) = U32.unpack_from(body, pos)
+    return crc == 0 or crc32(body[:pos]) == crc
 
 
 class McapFile:
-    """One MCAP file: its schemas, channels, message counts and blocks of records."""
+    """One MCAP file: its schemas, channels, message counts and blocks of records.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.mcap`` file.
+
+    Attributes
+    ----------
+    damage : list of Damage
+        Damaged regions found so far (at open, and as chunks are read).
+    recovered : bool
+        True if the file was read by scanning (no usable summary).
+    """
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -125,6 +175,9 @@ class McapFile:
         self.channels: dict[int, Channel] = {}
         self.counts: dict[int, int] = {}
         self.blocks: list[Block] = []
+        self.damage: list[Damage] = []
+        self._bad: dict[int, Damage] = {}  # chunk offset -> its damage
+        self._seen: set[tuple] = set()
         self.recovered = False
         self.profile = ''
         self.library = ''
@@ -151,38 +204,72 @@ class McapFile:
             raise BagError(f'{self.path}: unexpected end of file at byte {offset + len(data)}')
         return data
 
+    def _add_damage(self, damage: Damage) -> Damage:
+        key = (damage.region, damage.offset, damage.chunk)
+        if key in self._seen:
+            return damage
+        self._seen.add(key)
+        self.damage.append(damage)
+        warnings.warn(str(damage), BagCorruptionWarning, stacklevel=3)
+        return damage
+
     # -------------------------------------------------------------- opening
     def _open(self) -> None:
         if self.size == 0:
             raise BagError(f'{self.path}: empty file, not an MCAP bag')
         head = self._f.read(8)
         if head != MAGIC:
-            raise BagError(f'{self.path}: not an MCAP file (bad magic bytes {head[:8]!r})')
+            raise BagError(f'{self.path}: not an MCAP file (bad magic bytes {head[:8]!r} in '
+                           f'the file header)')
         rec = self._f.read(9)
-        if len(rec) == 9 and rec[0] == _OP_HEADER:
-            (n,) = _U64.unpack_from(rec, 1)
-            body = self._f.read(n)
-            if len(body) == n:
-                self.profile, pos = _string(body, 0)
-                self.library, _ = _string(body, pos)
-        if not self._open_summary():
-            self._scan()
+        if len(rec) == 9 and rec[0] == OP_HEADER:
+            (n,) = U64.unpack_from(rec, 1)
+            if n < self.size:
+                body = self._f.read(n)
+                try:
+                    self.profile, pos = read_string(body, 0)
+                    self.library, _ = read_string(body, pos)
+                except (ValueError, struct.error, UnicodeDecodeError):
+                    pass  # a damaged header: the data section CRC reports it
+        reason = self._open_summary()
+        if reason is not None:
+            self._scan(reason)
 
-    def _open_summary(self) -> bool:
-        """Read the summary through the mcap package; False if the file has none."""
-        if self.size < 8 + 9 + 20 + 8:
-            return False
-        tail = self.read_at(self.size - 8 - 29, 29 + 8)
-        if tail[-8:] != MAGIC or tail[0] != _OP_FOOTER:
-            return False
+    def _open_summary(self) -> str | None:
+        """Read the summary once its CRC matches; None, or why the file must be scanned."""
+        tail_len = FOOTER.size + len(MAGIC)
+        if self.size < len(MAGIC) + tail_len:
+            return _UNCLOSED
+        footer_pos = self.size - tail_len
+        tail = self.read_at(footer_pos, tail_len)
+        op, length, s_start, so_start, s_crc = FOOTER.unpack_from(tail, 0)
+        magic_ok = tail[-8:] == MAGIC
+        footer_ok = (op == OP_FOOTER and length == FOOTER.size - 9 and s_start <= footer_pos
+                     and so_start <= footer_pos and (so_start == 0 or so_start >= s_start))
+        if not magic_ok and not footer_ok:
+            return _UNCLOSED
+        if not magic_ok:
+            return 'trailing magic:the magic bytes at the end of the file are wrong'
+        if not footer_ok:
+            return 'footer:the footer record does not parse'
+        if s_start == 0:
+            return _NO_MAP
+        if s_start < len(MAGIC) + DATA_END.size:
+            return 'footer:the footer points at a summary before the data section'
+        if s_crc:
+            crc = crc32(self.read_at(s_start, footer_pos - s_start))
+            crc = crc32(tail[:FOOTER_CRC_PREFIX], crc)
+            if crc != s_crc:
+                return (f'summary:summary CRC mismatch (stored {s_crc:#010x}, computed '
+                        f'{crc:#010x}; the summary, its offsets or the footer are damaged)')
         from mcap.reader import SeekingReader
         try:
             self._f.seek(0)
             summary = SeekingReader(self._f, validate_crcs=False).get_summary()
-        except Exception:  # noqa: BLE001 (any parse failure means: scan the file)
-            return False
+        except Exception as exc:  # noqa: BLE001 (any parse failure means: scan the file)
+            return f'summary:the summary does not parse ({exc})'
         if summary is None:
-            return False
+            return _NO_MAP
         for sid, s in summary.schemas.items():
             self.schemas[sid] = Schema(sid, s.name, s.encoding, bytes(s.data))
         for cid, c in summary.channels.items():
@@ -191,11 +278,11 @@ class McapFile:
         if not summary.chunk_indexes:
             # Unchunked (or unindexed) file, or one without messages: the summary has no
             # map of the data section, so walk it (keeping the summary's channels).
-            return False
+            return _NO_MAP
         if summary.statistics is not None:
             self.counts = {int(k): int(v) for k, v in
                            summary.statistics.channel_message_counts.items()}
-        for ci in summary.chunk_indexes:
+        for number, ci in enumerate(summary.chunk_indexes):
             index = None
             if ci.message_index_length:
                 index = (ci.chunk_start_offset + ci.chunk_length, ci.message_index_length)
@@ -203,57 +290,139 @@ class McapFile:
                 offset=ci.chunk_start_offset, length=ci.chunk_length,
                 compression=ci.compression, start_time=ci.message_start_time,
                 end_time=ci.message_end_time, uncompressed_size=ci.uncompressed_size,
-                index=index, index_channels=dict(ci.message_index_offsets)))
+                index=index, index_channels=dict(ci.message_index_offsets), number=number))
+        self._check_data_section(s_start - DATA_END.size)
+        for ai in summary.attachment_indexes:
+            try:
+                body = self.read_at(ai.offset + 9, ai.length - 9)
+                ok = _attachment_crc_ok(body)
+            except (BagError, ValueError, struct.error):
+                ok = False
+            if not ok:
+                self._add_damage(Damage(str(self.path), 'attachment',
+                                        f'attachment {ai.name!r}: CRC mismatch',
+                                        offset=ai.offset))
         if summary.statistics is None:
             self._count_by_scanning()
-        return True
+        return None
+
+    def _check_data_section(self, data_end: int) -> None:
+        """Check the data section CRC stored in the DataEnd record (if the writer set it)."""
+        op, length, stored = DATA_END.unpack(self.read_at(data_end, DATA_END.size))
+        if op != OP_DATA_END or length != 4:
+            self._add_damage(Damage(str(self.path), 'data section',
+                                    'no DataEnd record before the summary', offset=data_end,
+                                    lost=None))
+            return
+        if not stored:
+            return
+        crc = 0
+        self._f.seek(0)
+        left = data_end
+        while left:
+            piece = self._f.read(min(left, _CRC_PIECE))
+            if not piece:
+                break
+            crc = crc32(piece, crc)
+            left -= len(piece)
+        if crc != stored:
+            self._add_damage(Damage(
+                str(self.path), 'data section',
+                f'data section CRC mismatch (stored {stored:#010x}, computed {crc:#010x}): '
+                f'bytes between the file header and the summary are damaged; chunk '
+                f'contents are checked by their own CRCs (a damaged chunk is reported on '
+                f'its own), message indexes against the records', offset=0))
 
     def _count_by_scanning(self) -> None:
         counts: dict[int, int] = {}
         for block in self.blocks:
-            for cid, _, _, _, _ in self._block_records(block):
+            buf = self.read_block(block)
+            if buf is None:
+                continue
+            for cid, _, _, _, _ in self._iter_records(buf):
                 counts[cid] = counts.get(cid, 0) + 1
         self.counts = counts
 
-    def _scan(self) -> None:
+    def _scan(self, reason: str) -> None:
         """Walk the data section up to the last complete record (no summary to trust)."""
         f = self._f
         f.seek(8)
         pos = 8
         good = 8
+        crc = crc32(MAGIC)
         counts: dict[int, int] = {}
         loose: Block | None = None
         clean_end = False
+        number = 0
+        bad: tuple[Damage, dict[int, int]] | None = None  # the last damaged chunk
+        bad_chunks: list[tuple[Damage, dict[int, int]]] = []
         while True:
             head = f.read(9)
             if len(head) < 9:
                 break
-            op, length = _REC.unpack(head)
-            if op not in _VALID_OPS or pos + 9 + length > self.size:
+            op, length = RECORD.unpack(head)
+            if op not in VALID_OPS or pos + 9 + length > self.size:
                 break
             body = f.read(length)
             if len(body) < length:
                 break
-            if op == _OP_DATA_END or op == _OP_FOOTER:
+            if op == OP_DATA_END or op == OP_FOOTER:
                 clean_end = True
                 good = pos + 9 + length
+                if op == OP_DATA_END and length >= 4:
+                    (stored,) = U32.unpack_from(body, 0)
+                    if stored and stored != crc:
+                        self._add_damage(Damage(
+                            str(self.path), 'data section',
+                            f'data section CRC mismatch (stored {stored:#010x}, computed '
+                            f'{crc:#010x}); chunks were checked by their own CRCs',
+                            offset=0))
                 break
-            if op == _OP_CHUNK:
+            crc = crc32(body, crc32(head, crc))
+            if op == OP_CHUNK:
+                start = end = None
                 try:
-                    start, end, usize, comp, rpos = _parse_chunk_header(body)
-                    inner = _decompress(body[rpos:], comp, usize)
-                    block = Block(pos, 9 + length, comp, start, end, usize)
+                    start, end, usize, ucrc, comp, rpos = parse_chunk_header(body)
+                    inner = _inflate(body[rpos:], comp, usize, ucrc)
+                    block = Block(pos, 9 + length, comp, start, end, usize, number=number)
+                    found: dict[int, int] = {}
                     for cid, _, _, _, _ in self._iter_records(inner, register=True):
-                        counts[cid] = counts.get(cid, 0) + 1
-                except Exception:  # noqa: BLE001 (a damaged chunk ends the recovery)
-                    break
-                self.blocks.append(block)
+                        found[cid] = found.get(cid, 0) + 1
+                except (ChunkCorrupt, ValueError, struct.error, UnicodeDecodeError) as exc:
+                    detail = str(exc) if isinstance(exc, ChunkCorrupt) else \
+                        f'chunk record header unreadable ({exc})'
+                    dmg = Damage(str(self.path), 'chunk', detail, chunk=number, offset=pos,
+                                 start_ns=start, end_ns=end, lost=None)
+                    bad = (dmg, {})
+                    bad_chunks.append(bad)
+                    self._bad[pos] = dmg
+                else:
+                    for cid, n in found.items():
+                        counts[cid] = counts.get(cid, 0) + n
+                    self.blocks.append(block)
+                    bad = None
+                number += 1
                 loose = None
-            elif op == _OP_SCHEMA or op == _OP_CHANNEL:
-                self._register(op, body)
-            elif op == _OP_MESSAGE:
-                (cid,) = _U16.unpack_from(body, 0)
-                (t,) = _U64.unpack_from(body, 6)
+            elif op == OP_MESSAGE_INDEX:
+                if bad is not None and length >= 6:
+                    cid, nbytes = struct.unpack_from('<HI', body, 0)
+                    bad[1][cid] = bad[1].get(cid, 0) + nbytes // 16
+            elif op == OP_SCHEMA or op == OP_CHANNEL:
+                try:
+                    self._register(op, body)
+                except (ValueError, struct.error, UnicodeDecodeError):
+                    pass  # an unreadable definition: its messages cannot be decoded anyway
+            elif op == OP_ATTACHMENT:
+                try:
+                    ok = _attachment_crc_ok(body)
+                except (ValueError, struct.error, UnicodeDecodeError):
+                    ok = False
+                if not ok:
+                    self._add_damage(Damage(str(self.path), 'attachment', 'CRC mismatch',
+                                            offset=pos))
+            elif op == OP_MESSAGE:
+                (cid,) = U16.unpack_from(body, 0)
+                (t,) = U64.unpack_from(body, 6)
                 counts[cid] = counts.get(cid, 0) + 1
                 if loose is None or loose.offset + loose.length != pos:
                     loose = Block(pos, 0, None, t, t)
@@ -264,28 +433,50 @@ class McapFile:
             pos += 9 + length
             good = pos
         self.counts = counts
-        if not clean_end:
+        for dmg, lost in bad_chunks:
+            if lost:
+                dmg.lost = {self._topic_name(cid): n for cid, n in lost.items()}
+            self._add_damage(dmg)
+        n = sum(counts.values())
+        chunks = sum(1 for b in self.blocks if b.compression is not None)
+        if reason == _UNCLOSED and not clean_end:
             self.recovered = True
-            n = sum(counts.values())
-            chunks = sum(1 for b in self.blocks if b.compression is not None)
             warnings.warn(
                 f'{self.path}: bag was not closed cleanly (no summary/footer); recovered '
                 f'{n} messages in {chunks} complete chunks, the first {good} of '
                 f'{self.size} bytes; {self.size - good} trailing bytes were ignored',
                 BagRecoveryWarning, stacklevel=4)
+            return
+        if reason not in (_UNCLOSED, _NO_MAP):
+            self.recovered = True
+            region, detail = reason.split(':', 1)
+            self._add_damage(Damage(
+                str(self.path), region, f'{detail}; the data section was scanned instead '
+                f'({n} messages in {chunks} intact chunks)', offset=self.size - FOOTER.size - 8
+                if region != 'summary' else None))
+        if not clean_end:
+            self.recovered = True
+            self._add_damage(Damage(
+                str(self.path), 'data section', f'records unreadable from byte {good}: '
+                f'{self.size - good} bytes up to the end of the file were skipped',
+                offset=good, lost=None))
+
+    def _topic_name(self, cid: int) -> str:
+        ch = self.channels.get(cid)
+        return ch.topic if ch else f'channel {cid}'
 
     def _register(self, op: int, body: bytes) -> None:
-        if op == _OP_SCHEMA:
-            (sid,) = _U16.unpack_from(body, 0)
-            name, pos = _string(body, 2)
-            enc, pos = _string(body, pos)
-            (n,) = _U32.unpack_from(body, pos)
+        if op == OP_SCHEMA:
+            (sid,) = U16.unpack_from(body, 0)
+            name, pos = read_string(body, 2)
+            enc, pos = read_string(body, pos)
+            (n,) = U32.unpack_from(body, pos)
             self.schemas.setdefault(sid, Schema(sid, name, enc, bytes(body[pos + 4:pos + 4 + n])))
         else:
             cid, sid = struct.unpack_from('<HH', body, 0)
-            topic, pos = _string(body, 4)
-            enc, pos = _string(body, pos)
-            meta, _ = _str_map(body, pos)
+            topic, pos = read_string(body, 4)
+            enc, pos = read_string(body, pos)
+            meta, _ = read_str_map(body, pos)
             self.channels.setdefault(cid, Channel(cid, topic, sid, enc, meta))
 
     # -------------------------------------------------------------- records
@@ -294,55 +485,97 @@ class McapFile:
         """Yield (channel id, log time, publish time, data start, data end) of messages."""
         pos = 0
         n = len(buf)
-        unpack_rec = _REC.unpack_from
-        unpack_msg = _MSG.unpack_from
+        unpack_rec = RECORD.unpack_from
+        unpack_msg = MESSAGE.unpack_from
         while pos + 9 <= n:
             op, length = unpack_rec(buf, pos)
             end = pos + 9 + length
             if end > n:
                 break
-            if op == _OP_MESSAGE:
+            if op == OP_MESSAGE:
                 cid, _, log, pub = unpack_msg(buf, pos + 9)
                 yield cid, log, pub, pos + MSG_DATA_OFFSET, end
-            elif register and (op == _OP_SCHEMA or op == _OP_CHANNEL):
+            elif register and (op == OP_SCHEMA or op == OP_CHANNEL):
                 self._register(op, buf[pos + 9:end])
             pos = end
 
     def block_data(self, block: Block) -> bytes:
-        """Return the record bytes of a block (decompressed for a chunk)."""
+        """Return the record bytes of a block (decompressed and CRC-checked for a chunk).
+
+        Raises ChunkCorrupt (a BagError) when the chunk fails a check.
+        """
         raw = self.read_at(block.offset, block.length)
         if block.compression is None:
             return raw
-        start, end, usize, comp, rpos = _parse_chunk_header(memoryview(raw)[9:])
-        return _decompress(raw[9 + rpos:], comp, usize)
+        try:
+            if raw[0] != OP_CHUNK:
+                raise ValueError(f'opcode {raw[0]:#04x} where the chunk index points')
+            _, _, usize, crc, comp, rpos = parse_chunk_header(memoryview(raw)[9:])
+        except (ValueError, struct.error, UnicodeDecodeError) as exc:
+            raise ChunkCorrupt(f'chunk record header unreadable ({exc})') from None
+        if comp != block.compression or (block.uncompressed_size
+                                         and usize != block.uncompressed_size):
+            raise ChunkCorrupt(f'chunk record header ({comp!r}, {usize} bytes) differs from '
+                               f'the chunk index ({block.compression!r}, '
+                               f'{block.uncompressed_size} bytes)')
+        return _inflate(memoryview(raw)[9 + rpos:], comp, usize, crc)
 
-    def _block_records(self, block: Block) -> Iterator[tuple[int, int, int, int, int]]:
-        yield from self._iter_records(self.block_data(block))
+    def read_block(self, block: Block) -> bytes | None:
+        """Return :meth:`block_data`, or None for a damaged chunk (recorded in ``damage``)."""
+        if block.offset in self._bad:
+            return None
+        try:
+            return self.block_data(block)
+        except ChunkCorrupt as exc:
+            dmg = Damage(str(self.path), 'chunk', str(exc), chunk=block.number,
+                         offset=block.offset, start_ns=block.start_time,
+                         end_ns=block.end_time, lost=self._index_counts(block))
+            self._bad[block.offset] = dmg
+            self._add_damage(dmg)
+            return None
+
+    def _index_counts(self, block: Block) -> dict[str, int] | None:
+        """Messages per topic of a chunk, from its MessageIndex records (None if unknown)."""
+        if block.index is None or not block.index_channels:
+            return None
+        base, length = block.index
+        try:
+            raw = self.read_at(base, length)
+            out = {}
+            for cid, off in block.index_channels.items():
+                p = off - base
+                op, _ = RECORD.unpack_from(raw, p)
+                if op != OP_MESSAGE_INDEX or U16.unpack_from(raw, p + 9)[0] != cid:
+                    return None
+                (nbytes,) = U32.unpack_from(raw, p + 11)
+                out[self._topic_name(cid)] = nbytes // 16
+            return out
+        except (BagError, struct.error):
+            return None
 
     def block_index(self, block: Block, buf: bytes, channel_ids: set[int]
                     ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Return {channel: (log times, record offsets)} of the messages in one block.
 
-        Uses the chunk's MessageIndex records (vectorised) when the file has them, else
-        walks the records.
+        Uses the chunk's MessageIndex records (vectorised) when the file has them and they
+        match the records they point at, else walks the records.
         """
         out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         if block.index is not None and block.index_channels:
             wanted = {c: off for c, off in block.index_channels.items() if c in channel_ids}
             if not wanted:
                 return out
-            base, length = block.index
-            raw = self.read_at(base, length)
-            for cid, off in wanted.items():
-                p = off - base
-                op, rlen = _REC.unpack_from(raw, p)
-                (nbytes,) = _U32.unpack_from(raw, p + 9 + 2)
-                pairs = np.frombuffer(raw, dtype='<u8', count=nbytes // 8, offset=p + 15)
-                times = pairs[0::2].astype(np.int64)
-                offsets = pairs[1::2].astype(np.int64)
-                order = np.argsort(offsets, kind='stable')
-                out[cid] = (times[order], offsets[order])
-            return out
+            try:
+                out = self._indexed(block, buf, wanted)
+            except (ValueError, struct.error, BagError) as exc:
+                self._add_damage(Damage(
+                    str(self.path), 'message index',
+                    f'the message index of chunk {block.number} does not match its records '
+                    f'({exc}); the records were walked instead', chunk=block.number,
+                    offset=block.index[0]))
+            else:
+                return out
+            out = {}
         lists: dict[int, tuple[list[int], list[int]]] = {}
         for cid, log, _, start, _ in self._iter_records(buf):
             if cid in channel_ids:
@@ -353,14 +586,77 @@ class McapFile:
             out[cid] = (np.asarray(times, dtype=np.int64), np.asarray(offsets, dtype=np.int64))
         return out
 
+    def _indexed(self, block: Block, buf: bytes, wanted: dict[int, int]
+                 ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Read and check the MessageIndex entries of ``wanted`` channels (ValueError)."""
+        base, length = block.index
+        raw = self.read_at(base, length)
+        data = np.frombuffer(buf, dtype=np.uint8)
+        out = {}
+        for cid, off in wanted.items():
+            p = off - base
+            op, _ = RECORD.unpack_from(raw, p)
+            (ch,) = U16.unpack_from(raw, p + 9)
+            if op != OP_MESSAGE_INDEX or ch != cid:
+                raise ValueError(f'no index record for channel {cid} at byte {off}')
+            (nbytes,) = U32.unpack_from(raw, p + 11)
+            pairs = np.frombuffer(raw, dtype='<u8', count=nbytes // 8, offset=p + 15)
+            times = pairs[0::2].astype(np.int64)
+            offsets = pairs[1::2].astype(np.int64)
+            order = np.argsort(offsets, kind='stable')
+            times, offsets = times[order], offsets[order]
+            # The index is outside the chunk's CRC: check each entry points at a message
+            # record of this channel with this log time before trusting it.
+            if offsets.size:
+                if offsets[0] < 0 or offsets[-1] + MSG_DATA_OFFSET > data.size:
+                    raise ValueError('offsets outside the chunk')
+                ok = data[offsets] == OP_MESSAGE
+                ok &= (data[offsets + 9].astype(np.int64)
+                       | (data[offsets + 10].astype(np.int64) << 8)) == cid
+                logs = data[(offsets + 15)[:, None] + np.arange(8)].view('<u8').reshape(-1)
+                ok &= logs.astype(np.int64) == times
+                if not ok.all():
+                    raise ValueError(f'{int(np.count_nonzero(~ok))} entries of channel {cid} '
+                                     f'do not point at its messages')
+            out[cid] = (times, offsets)
+        return out
+
 
 class BagReader:
     """Read a rosbag2 bag folder or a bare ``.mcap`` file (from panto_ros, ros2 bag, rosbags).
 
-    ``topics()`` maps topic -> (type, count); ``messages()`` streams
-    ``(topic, type, log_time_ns, cdr_bytes)`` in log-time order; the ``read_*`` methods of
-    :mod:`panto_ros.bag.decode` (also available here: :meth:`arrays`) decode hot types
-    into numpy arrays block by block.
+    Parameters
+    ----------
+    path : str or path-like
+        A rosbag2 bag folder (``metadata.yaml`` and its ``.mcap`` files, or just
+        ``.mcap`` files) or one ``.mcap`` file.
+
+    Raises
+    ------
+    BagError
+        The path is not a readable bag (no such file, not MCAP, unsupported storage or
+        compression); the message names the file and the cause.
+
+    Warns
+    -----
+    BagRecoveryWarning
+        A file was not closed cleanly and was read up to its last complete record.
+    BagCorruptionWarning
+        A CRC or framing check failed (at open, or when a damaged chunk is reached);
+        :attr:`damage` lists what was damaged and lost.
+
+    Notes
+    -----
+    :meth:`topics` maps topic -> (type, count); :meth:`messages` streams
+    ``(topic, type, log_time_ns, cdr_bytes)`` in log-time order; :meth:`arrays` (and the
+    ``read_*`` functions of :mod:`panto_ros.bag.decode`) decode hot types into numpy
+    arrays block by block. Damaged chunks are skipped by every method.
+
+    Examples
+    --------
+    >>> with BagReader('run1') as bag:                       # doctest: +SKIP
+    ...     force = bag.arrays('contact_force')['force'][:, 2]
+    ...     lost = bag.messages_lost
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -425,6 +721,42 @@ class BagReader:
                 entry['channels'].append((fi, cid))
 
     @property
+    def damage(self) -> list[Damage]:
+        """Damaged regions found so far (at open, and in the chunks read since)."""
+        return [d for f in self.files for d in f.damage]
+
+    @property
+    def messages_lost(self) -> int | None:
+        """Messages lost in damaged chunks found so far (None if a loss is of unknown size)."""
+        total = 0
+        for d in self.damage:
+            if d.messages_lost is None:
+                return None
+            total += d.messages_lost
+        return total
+
+    def verify(self, progress: Callable[[int], None] | None = None) -> list[Damage]:
+        """Read and check every chunk of the bag (no decoding); return :attr:`damage`.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with the number of bytes of each chunk checked.
+
+        Returns
+        -------
+        list of Damage
+            Every damaged region of the bag (empty for an intact bag).
+        """
+        for f in self.files:
+            for block in f.blocks:
+                if block.compression is not None:
+                    f.read_block(block)
+                if progress:
+                    progress(block.length)
+        return self.damage
+
+    @property
     def recovered(self) -> bool:
         """True if some file was not closed cleanly and was read by recovery."""
         return any(f.recovered for f in self.files)
@@ -487,7 +819,11 @@ class BagReader:
         for fi, cids in self._select(topics).items():
             f = self.files[fi]
             for block in f.blocks:
-                buf = f.block_data(block)
+                if block.index_channels and not cids.intersection(block.index_channels):
+                    continue  # none of the topics in this chunk: no need to read it
+                buf = f.read_block(block)
+                if buf is None:
+                    continue  # damaged: recorded in self.damage, never read as data
                 index = f.block_index(block, buf, cids)
                 if index:
                     yield buf, {f.channels[c].topic: v for c, v in index.items()}
@@ -525,7 +861,9 @@ class BagReader:
     def _block_messages(self, fi: int, block: Block, cids: set[int]
                         ) -> list[tuple[int, int, str, str, bytes]]:
         f = self.files[fi]
-        buf = f.block_data(block)
+        buf = f.read_block(block)
+        if buf is None:
+            return []
         out = []
         for cid, log, pub, start, end in f._iter_records(buf):
             if cid in cids:
@@ -548,9 +886,35 @@ class BagReader:
         for log, pub, topic, typ, data in heapq.merge(*lists, key=lambda m: m[0]):
             yield topic, typ, log, pub, data
 
+    def first_message(self, topic: str) -> tuple[int, bytes] | None:
+        """Return (log time ns, cdr bytes) of the first recorded message of ``topic``.
+
+        Only the chunks up to the first one holding the topic are read (a latched topic
+        is recorded at the start). None if the topic has no (intact) message.
+        """
+        for raw, index in self.iter_blocks([topic]):
+            times, offsets = index[topic]
+            if len(offsets) == 0:
+                continue
+            off = int(offsets[0])
+            (length,) = U64.unpack_from(raw, off + 1)
+            return int(times[0]), bytes(raw[off + MSG_DATA_OFFSET:off + 9 + length])
+        return None
+
     # -------------------------------------------------------------- decoding
-    def decoder(self, topic: str):
-        """Return a function cdr bytes -> message object for ``topic`` (mcap_ros2, generic)."""
+    def decoder(self, topic: str) -> Callable[[bytes], Any]:
+        """Return a function cdr bytes -> message object for ``topic`` (mcap_ros2, generic).
+
+        Parameters
+        ----------
+        topic : str
+            A topic of the bag.
+
+        Returns
+        -------
+        callable
+            Decodes one CDR payload into an object with the message's fields.
+        """
         from panto_ros.bag.decode import generic_decoder
         schema = self.schema(topic)
         if schema is None:

@@ -6,6 +6,13 @@ grow with the bag: the contact force (geometry_msgs/WrenchStamped, force.z) is p
 on the track with the odometry (nav_msgs/Odometry, pose.position.x) or a given
 ``--speed``, filtered (zero-phase, block-wise with overlap) and reduced to the physics
 core's indices with the limit checks. ``--plot DIR`` writes the report figures.
+
+Every CRC of the bag is checked while it is read. Damaged chunks are skipped and the
+report states what was lost (chunk, byte offset, time range, messages); the analysis
+covers the intact chunks. It also warns when the data show more than one run in the bag.
+Exit status: 0 (also with a warned loss), 1 a limit check failed with
+``--fail-on-limits``, 2 bad input or an unreadable bag, 3 data lost (damaged regions)
+with ``--strict``.
 """
 
 from __future__ import annotations
@@ -18,6 +25,9 @@ from panto_ros.analysis.analyze import Options, Topics, analyze_bag
 from panto_ros.analysis.progress import Progress, require_matplotlib
 from panto_ros.analysis.sweep import parse_window
 from panto_ros.physics import quality
+
+#: Exit status of ``--strict`` when the bag has damaged regions.
+EXIT_DAMAGED = 3
 
 
 def add_arguments(parser) -> None:
@@ -55,6 +65,10 @@ def add_arguments(parser) -> None:
     parser.add_argument('--plot', metavar='DIR', help='write PNG figures into DIR')
     parser.add_argument('--fail-on-limits', action='store_true',
                         help='exit with status 1 when a limit check fails')
+    parser.add_argument('--strict', action='store_true',
+                        help=f'exit with status {EXIT_DAMAGED} when the bag has any damaged '
+                             f'region (failed CRC, lost messages); without it the loss is '
+                             f'a warning in the report')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
@@ -100,6 +114,20 @@ def format_report(result) -> str:
                      f'{_fmt(c["value"])} (limit {lim})')
     if not result.checks:
         lines.append('    none (no samples in the window)')
+    integ = info.get('integrity')
+    if integ is not None:
+        if integ['intact']:
+            lines.append('  integrity: every CRC checked, no damage')
+        else:
+            lost = integ['messages_lost']
+            force = integ['force_messages_lost']
+            lines.append(f'  integrity: DAMAGED, {len(integ["damaged_regions"])} regions, '
+                         f'{"an unknown number of" if lost is None else lost} messages lost '
+                         f'({integ["damaged_chunks"]} chunks skipped; force messages lost: '
+                         f'{"unknown" if force is None else force})')
+    runs = info.get('runs')
+    if runs is not None and runs['more_than_one_run']:
+        lines.append('  runs: MORE THAN ONE RUN in this bag: ' + '; '.join(runs['reasons']))
     for note in info.get('warnings', []):
         lines.append(f'  warning: {note}')
     return '\n'.join(lines)
@@ -150,6 +178,10 @@ def run(args) -> int:
         print(json.dumps(_finite(result.as_dict()), indent=2, default=_json_default))
     else:
         print(format_report(result))
+    if args.strict and not result.info['integrity']['intact']:
+        print(f'panto analyze: --strict: {args.bag} is damaged (see the warnings); exit '
+              f'{EXIT_DAMAGED}', file=sys.stderr)
+        return EXIT_DAMAGED
     if args.fail_on_limits and not all(c['passed'] for c in result.checks):
         return 1
     return 0

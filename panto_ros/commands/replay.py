@@ -17,6 +17,12 @@ of the bag, as ``ros2 bag play --loop`` does.
 Publishers offer the QoS the recorded publishers offered when they all agree on it
 (rosbag2's ``adapt_offer_to_recorded_offers``), else reliable / volatile; history is
 keep-last with a deep queue.
+
+Damaged bags: every CRC is checked while the bag is read; a damaged chunk is skipped with
+a warning that names it (chunk, byte offset, time range, messages lost) and the intact
+chunks are played. ``--strict`` first checks every chunk and refuses to play a damaged
+bag (exit 3). Exit status: 0 played, 2 bad option or unreadable bag, 3 damaged bag with
+``--strict``, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -24,8 +30,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 
-from panto_ros.bag import BagError, BagReader, msgdefs
+from panto_ros.bag import BagError, BagReader, BagRecoveryWarning, msgdefs
+
+#: Exit status of ``--strict`` for a damaged bag.
+EXIT_DAMAGED = 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -48,6 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='give up waiting for subscribers after S seconds (default 10)')
     parser.add_argument('--delay', type=float, default=0.0, metavar='S',
                         help='sleep S seconds after creating the publishers')
+    parser.add_argument('--strict', action='store_true',
+                        help=f'check every chunk first and refuse to play a damaged bag '
+                             f'(exit {EXIT_DAMAGED}); without it damaged chunks are skipped '
+                             f'with a warning')
 
 
 def _offer(profiles: list[dict]) -> dict:
@@ -134,16 +148,36 @@ class Player:
         return acked
 
 
+def _warn(message, category, filename, lineno, file=None, line=None) -> None:
+    """Print bag warnings (damaged chunks, recovery) as one line each, no source line."""
+    print(f'panto replay: warning: {message}', file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
-    """Replay the bag; 0 at the end, 130 on Ctrl-C, 2 on a bad bag or option."""
+    """Replay the bag; 0 at the end, 130 on Ctrl-C, 2 on a bad bag or option, 3 --strict."""
     if not args.rate > 0:
         print('panto replay: --rate must be > 0', file=sys.stderr)
         return 2
+    with warnings.catch_warnings():
+        warnings.simplefilter('always', BagRecoveryWarning)
+        warnings.showwarning = _warn
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         reader = BagReader(args.bag)
         topics = list(args.topics) if args.topics else list(reader.topics())
         for t in topics:
             reader.topic_type(t)  # BagError listing the bag's topics if absent
+        if args.strict and reader.verify():
+            lost = reader.messages_lost
+            print(f'panto replay: --strict: {args.bag} is damaged '
+                  f'({len(reader.damage)} regions, '
+                  f'{"an unknown number of" if lost is None else lost} messages lost); '
+                  f'not playing it', file=sys.stderr)
+            reader.close()
+            return EXIT_DAMAGED
     except BagError as exc:
         print(f'panto replay: {exc}', file=sys.stderr)
         return 2
@@ -183,6 +217,13 @@ def run(args: argparse.Namespace) -> int:
                                    'message within 5 s')
         print(f'panto replay: published {player.published} messages from {args.bag} '
               f'({passes} pass{"es" if passes > 1 else ""})', file=sys.stderr)
+        damage = reader.damage
+        if damage:
+            lost = reader.messages_lost
+            print(f'panto replay: warning: {args.bag} is damaged: skipped '
+                  f'{sum(1 for d in damage if d.region == "chunk")} damaged chunks, '
+                  f'{"an unknown number of" if lost is None else lost} messages lost',
+                  file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         rc = 130
     except BagError as exc:

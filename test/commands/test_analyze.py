@@ -8,7 +8,7 @@ import pytest
 
 from panto_ros import cli
 from panto_ros.analysis.analyze import geometry_from_catenary
-from panto_ros.analysis.cdr import write_simulation_bag
+from panto_ros.bag.cdr import write_simulation_bag
 from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.physics import quality
 from panto_ros.physics.simulation import simulate
@@ -81,7 +81,7 @@ def test_text_report_and_plots(panto_bag, tmp_path, capsys):
 
 
 def test_speed_without_odometry(tmp_path, capsys):
-    from panto_ros.analysis import cdr
+    from panto_ros.bag import cdr
     from panto_ros.bag import BagWriter
     t = np.arange(1, 5001) * 1e-3
     f = 100 + 10 * np.sin(2 * np.pi * 4.3 * t)
@@ -203,7 +203,7 @@ def test_truncated_bag_reads_complete_chunks_with_warning(sim, tmp_path, capsys)
 
 
 def test_force_stamps_all_zero_fall_back_to_log_time(tmp_path, capsys):
-    from panto_ros.analysis import cdr
+    from panto_ros.bag import cdr
     from panto_ros.bag import BagWriter
     n = 2000
     t = np.arange(1, n + 1) * 1e-3
@@ -219,7 +219,7 @@ def test_force_stamps_all_zero_fall_back_to_log_time(tmp_path, capsys):
 
 
 def test_odometry_slower_than_force_is_interpolated(sim, tmp_path, capsys):
-    from panto_ros.analysis import cdr
+    from panto_ros.bag import cdr
     from panto_ros.bag import BagWriter
     res, line = sim
     stamp = np.round(res.time * 1e9).astype(np.int64)

@@ -220,3 +220,61 @@ def test_clock_flag_replaces_recorded_clock_with_bag_time(ros, lockstep_bag):
              'the bag time of the last message on /clock')
     values = [clock_ns(c) for c in by_topic(got, lock)['/clock']]
     assert all(v >= T0 for v in values)  # bag time only: no recorded simulation time
+
+
+@pytest.fixture(scope='module')
+def damaged_bag(tmp_path_factory):
+    """A bag of small chunks with one chunk's bytes flipped; return (path, kept, lost)."""
+    from geometry_msgs.msg import WrenchStamped
+    from mcap.reader import SeekingReader
+    from rclpy.serialization import serialize_message
+
+    from panto_ros.bag import BagWriter
+    folder = tmp_path_factory.mktemp('replay') / 'damaged'
+    sent = []
+    with BagWriter(folder, chunk_size=600) as w:
+        w.add_topic('/contact_force', 'geometry_msgs/msg/WrenchStamped')
+        for i in range(N):
+            f = WrenchStamped()
+            f.wrench.force.z = 100.0 + i
+            cdr = bytes(serialize_message(f))
+            w.write('/contact_force', cdr, T0 + i * 5_000_000)
+            sent.append((T0 + i * 5_000_000, cdr))
+    path = folder / 'damaged_0.mcap'
+    with open(path, 'rb') as fh:
+        chunks = SeekingReader(fh).get_summary().chunk_indexes
+    assert len(chunks) >= 3
+    bad = chunks[1]
+    data = bytearray(path.read_bytes())
+    data[bad.chunk_start_offset + bad.chunk_length - 10] ^= 0xFF
+    path.write_bytes(bytes(data))
+    lost = [c for t, c in sent if bad.message_start_time <= t <= bad.message_end_time]
+    kept = [c for t, c in sent if not bad.message_start_time <= t <= bad.message_end_time]
+    assert lost and kept
+    return folder, kept, lost, bad.chunk_start_offset
+
+
+def test_damaged_chunk_is_skipped_with_a_warning(ros, damaged_bag):
+    node, got, lock = ros
+    path, kept, lost, offset = damaged_bag
+    with lock:
+        got.clear()
+    proc = replay(path, '--rate', '4', '--no-clock')
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err
+    assert f'chunk 1 at byte {offset} is damaged' in err
+    assert f'{len(lost)} messages lost' in err
+    assert f'published {len(kept)} messages' in err
+    wait_for(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= len(kept),
+             'the intact messages')
+    assert by_topic(got, lock)['/contact_force'] == kept  # intact chunks, unchanged
+
+
+def test_strict_refuses_a_damaged_bag(damaged_bag, capsys):
+    from panto_ros.cli import main
+    path, kept, lost, offset = damaged_bag
+    assert main(['replay', str(path), '--strict']) == 3
+    err = capsys.readouterr().err
+    assert 'is damaged' in err and f'{len(lost)} messages lost' in err
+    assert 'Traceback' not in err
