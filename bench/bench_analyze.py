@@ -35,9 +35,8 @@ def generate(folder: Path, hours: float, speed_kmh: float) -> dict:
     """Simulate and write the bag; return figures about it."""
     import numpy as np
 
-    from panto_ros.bag import cdr
     from panto_ros.analysis.analyze import geometry_from_catenary
-    from panto_ros.bag import BagWriter
+    from panto_ros.bag import BagWriter, cdr
     from panto_ros.config import load_catenary, load_pantograph
     from panto_ros.physics.simulation import simulate
 

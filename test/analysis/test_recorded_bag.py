@@ -45,8 +45,8 @@ def test_recorder_bag_round_trip(tmp_path, capsys):
     from std_msgs.msg import String
 
     from panto_ros import cli
-    from panto_ros.bag import cdr
     from panto_ros.analysis.analyze import geometry_from_catenary
+    from panto_ros.bag import cdr
     from panto_ros.config import load_catenary, load_pantograph
     from panto_ros.physics import quality
     from panto_ros.physics.simulation import simulate

@@ -94,7 +94,7 @@ def _read(path):
 
 
 def _assert_sound(path):
-    """The invariant: clear error, or intact chunks recovered with the loss reported."""
+    """Check the invariant: a clear error, or intact chunks recovered, the loss reported."""
     stamp, force, x = _original()
     err, fw, od, reader, caught = _read(path)
     if err is not None:

@@ -81,8 +81,7 @@ def test_text_report_and_plots(panto_bag, tmp_path, capsys):
 
 
 def test_speed_without_odometry(tmp_path, capsys):
-    from panto_ros.bag import cdr
-    from panto_ros.bag import BagWriter
+    from panto_ros.bag import BagWriter, cdr
     t = np.arange(1, 5001) * 1e-3
     f = 100 + 10 * np.sin(2 * np.pi * 4.3 * t)
     with BagWriter(tmp_path / 'b') as w:
@@ -203,8 +202,7 @@ def test_truncated_bag_reads_complete_chunks_with_warning(sim, tmp_path, capsys)
 
 
 def test_force_stamps_all_zero_fall_back_to_log_time(tmp_path, capsys):
-    from panto_ros.bag import cdr
-    from panto_ros.bag import BagWriter
+    from panto_ros.bag import BagWriter, cdr
     n = 2000
     t = np.arange(1, n + 1) * 1e-3
     f = 80 + 5 * np.cos(2 * np.pi * 2.0 * t)
@@ -219,8 +217,7 @@ def test_force_stamps_all_zero_fall_back_to_log_time(tmp_path, capsys):
 
 
 def test_odometry_slower_than_force_is_interpolated(sim, tmp_path, capsys):
-    from panto_ros.bag import cdr
-    from panto_ros.bag import BagWriter
+    from panto_ros.bag import BagWriter, cdr
     res, line = sim
     stamp = np.round(res.time * 1e9).astype(np.int64)
     fw = cdr.wrench_stamped(stamp, res.force)
@@ -255,3 +252,119 @@ def test_big_endian_payloads_use_the_generic_decoder(tmp_path, capsys):
     assert rc == 0, err
     _close(doc['quality'], quality.compute(f, 10.0 * (t - t[0]), time=t, filter_hz=20.0,
                                            fs=1000.0))
+
+
+def _damage_chunk(folder, number, back=30):
+    """Flip a byte near the end of chunk ``number``; return its chunk index record."""
+    from mcap.reader import SeekingReader
+    path = next(folder.glob('*.mcap'))
+    with open(path, 'rb') as fh:
+        chunks = SeekingReader(fh).get_summary().chunk_indexes
+    ci = chunks[number]
+    data = bytearray(path.read_bytes())
+    data[ci.chunk_start_offset + ci.chunk_length - back] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return ci, len(chunks)
+
+
+def test_damaged_chunk_is_reported_and_the_rest_analysed(sim, tmp_path, capsys):
+    res, line = sim
+    folder = tmp_path / 'damaged'
+    stamp = np.round(res.time * 1e9).astype(np.int64)
+    from panto_ros.bag import BagWriter, cdr
+    fw = cdr.wrench_stamped(stamp, res.force)
+    od = cdr.odometry(stamp, res.position, np.full(stamp.size, res.speed))
+    with BagWriter(folder, chunk_size=64 * 1024) as w:
+        w.add_topic('contact_force', 'geometry_msgs/msg/WrenchStamped')
+        w.add_topic('train/odometry', 'nav_msgs/msg/Odometry')
+        for i in range(stamp.size):
+            w.write('contact_force', fw[i].tobytes(), int(stamp[i]))
+            w.write('train/odometry', od[i].tobytes(), int(stamp[i]))
+    ci, n_chunks = _damage_chunk(folder, 3)
+    assert n_chunks > 5
+    lost = (stamp >= ci.message_start_time) & (stamp <= ci.message_end_time)
+    assert 0 < lost.sum() < stamp.size
+    rc, doc, err = _json(capsys, folder, '--window', 'none')
+    assert rc == 0, err
+    assert 'Traceback' not in err and f'chunk 3 at byte {ci.chunk_start_offset}' in err
+    integ = doc['integrity']
+    assert integ['intact'] is False and integ['damaged_chunks'] == 1
+    assert integ['force_messages_lost'] == int(lost.sum())
+    (chunk,) = [d for d in integ['damaged_regions'] if d['region'] == 'chunk']
+    assert chunk['chunk'] == 3 and chunk['offset'] == ci.chunk_start_offset
+    assert chunk['start_ns'] == ci.message_start_time and chunk['end_ns'] == ci.message_end_time
+    assert chunk['lost_by_topic'] == {'contact_force': int(lost.sum()),
+                                      'train/odometry': int(lost.sum())}
+    assert doc['samples_total'] == stamp.size - lost.sum()
+    assert any('data lost' in w for w in doc['warnings'])
+    # The intact chunks, unchanged: the report equals the batch one on the kept samples.
+    keep = ~lost
+    want = quality.compute(res.force[keep], res.position[keep], time=res.time[keep],
+                           filter_hz=20.0, fs=1000.0)
+    for key in ('fm', 'max', 'min', 'distance'):
+        assert doc['quality'][key] == pytest.approx(getattr(want, key), rel=1e-6), key
+    assert cli.main(['analyze', str(folder), '--no-progress', '--strict']) == 3
+    out = capsys.readouterr()
+    assert 'integrity: DAMAGED' in out.out and '--strict' in out.err
+    assert 'Traceback' not in out.err
+
+
+def test_intact_bag_reports_integrity_and_strict_passes(panto_bag, capsys):
+    rc, doc, err = _json(capsys, panto_bag, '--strict')
+    assert rc == 0, err
+    assert doc['integrity']['intact'] is True and doc['integrity']['messages_lost'] == 0
+    assert doc['runs']['more_than_one_run'] is False
+
+
+def _two_run_bag(folder, res, offset_s, run_ids=('run-a', 'run-b'), resends=0):
+    """Interleave two runs (the second ``offset_s`` later in wall time) in one bag."""
+    import json as _json_mod
+
+    from panto_ros.bag import BagWriter, cdr
+    stamp = np.round(res.time * 1e9).astype(np.int64)
+    fw = cdr.wrench_stamped(stamp, res.force)
+    od = cdr.odometry(stamp, res.position, np.full(stamp.size, res.speed))
+    shift = int(offset_s * 1e9)
+    events = [(int(stamp[i]), 0, i) for i in range(stamp.size)]
+    if run_ids[1] is not None:
+        events += [(int(stamp[i]) + shift, 1, i) for i in range(stamp.size)]
+    for k in range(resends):  # a re-send repeats the unanswered sample right after it
+        i = 100 + 500 * k
+        events.append((int(stamp[i]) + 1, 0, i))
+    events.sort()
+    with BagWriter(folder) as w:
+        w.add_topic('line/geometry', 'std_msgs/msg/String')
+        w.add_topic('contact_force', 'geometry_msgs/msg/WrenchStamped')
+        w.add_topic('train/odometry', 'nav_msgs/msg/Odometry')
+        for run, rid in enumerate(run_ids):
+            if rid is not None:
+                w.write('line/geometry', cdr.string(_json_mod.dumps(
+                    {'run_id': rid, 'supports': [0.0, 5.0]})), run * shift)
+        for log, _, i in events:
+            w.write('contact_force', fw[i].tobytes(), log)
+            w.write('train/odometry', od[i].tobytes(), log)
+
+
+def test_two_runs_in_one_bag_are_warned(sim, tmp_path, capsys):
+    res, _ = sim
+    _two_run_bag(tmp_path / 'two', res, 0.3)
+    rc, doc, err = _json(capsys, tmp_path / 'two')
+    assert rc == 0, err
+    runs = doc['runs']
+    assert runs['more_than_one_run'] is True
+    assert runs['geometry_messages'] == 2 and runs['run_ids'] == ['run-a', 'run-b']
+    assert runs['force_stamps_backward'] > res.time.size // 2
+    assert 'more than one run' in err
+    assert cli.main(['analyze', str(tmp_path / 'two'), '--no-progress']) == 0
+    assert 'MORE THAN ONE RUN' in capsys.readouterr().out
+
+
+def test_one_run_with_resends_is_not_two_runs(sim, tmp_path, capsys):
+    res, _ = sim
+    _two_run_bag(tmp_path / 'one', res, 0.0, run_ids=('run-a', None), resends=5)
+    rc, doc, err = _json(capsys, tmp_path / 'one')
+    assert rc == 0, err
+    runs = doc['runs']
+    assert runs['force_stamps_repeated'] == 5 and runs['force_stamps_backward'] == 0
+    assert runs['more_than_one_run'] is False and runs['reasons'] == []
+    assert 'more than one run' not in err

@@ -224,7 +224,7 @@ def test_clock_flag_replaces_recorded_clock_with_bag_time(ros, lockstep_bag):
 
 @pytest.fixture(scope='module')
 def damaged_bag(tmp_path_factory):
-    """A bag of small chunks with one chunk's bytes flipped; return (path, kept, lost)."""
+    """Write small chunks and flip a byte of one; return (path, kept, lost, offset)."""
     from geometry_msgs.msg import WrenchStamped
     from mcap.reader import SeekingReader
     from rclpy.serialization import serialize_message
