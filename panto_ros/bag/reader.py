@@ -774,7 +774,14 @@ class BagReader:
 
     # -------------------------------------------------------------- topics
     def topics(self) -> dict[str, tuple[str, int]]:
-        """Return {topic: (type, message count)}."""
+        """Return the bag's topics.
+
+        Returns
+        -------
+        dict of str to (str, int)
+            ``{topic: (message type, message count)}``; counts from the file's statistics
+            (they include messages of damaged chunks).
+        """
         return {name: (t['type'], t['count']) for name, t in self._topics.items()}
 
     def topic_type(self, topic: str) -> str:
@@ -810,11 +817,24 @@ class BagReader:
     # -------------------------------------------------------------- streaming
     def iter_blocks(self, topics: Iterable[str] | str | None = None
                     ) -> Iterator[tuple[bytes, dict[str, tuple[np.ndarray, np.ndarray]]]]:
-        """Yield (record bytes, {topic: (log times, record offsets)}) one block at a time.
+        """Yield the blocks (chunks) holding ``topics``, one at a time, in file order.
 
-        Blocks come in file order; a message payload starts at ``offset +
-        MSG_DATA_OFFSET`` and its record length is the little-endian uint64 at
-        ``offset + 1``.
+        Parameters
+        ----------
+        topics : str or iterable of str, optional
+            Topics to index; all by default.
+
+        Yields
+        ------
+        bytes, dict of str to (ndarray, ndarray)
+            The block's (decompressed, CRC-checked) record bytes and ``{topic: (log
+            times, record offsets)}`` of the topics' messages in it. Damaged chunks are
+            skipped (see :attr:`damage`).
+
+        Notes
+        -----
+        A message payload starts at ``offset + MSG_DATA_OFFSET`` and its record length is
+        the little-endian uint64 at ``offset + 1``.
         """
         for fi, cids in self._select(topics).items():
             f = self.files[fi]
@@ -830,10 +850,18 @@ class BagReader:
 
     def messages(self, topics: Iterable[str] | str | None = None
                  ) -> Iterator[tuple[str, str, int, bytes]]:
-        """Yield (topic, type, log_time_ns, cdr bytes) in log-time order, streaming.
+        """Stream the messages in log-time order.
 
-        Only blocks whose time ranges overlap are merged, so memory stays bounded by a few
-        chunks.
+        Parameters
+        ----------
+        topics : str or iterable of str, optional
+            Topics to read; all by default.
+
+        Yields
+        ------
+        tuple of (str, str, int, bytes)
+            ``(topic, type, log_time_ns, cdr bytes)``. Only blocks whose time ranges
+            overlap are merged, so memory stays bounded by a few chunks.
         """
         for topic, typ, log, _, data in self.messages_with_publish_time(topics):
             yield topic, typ, log, data
@@ -932,6 +960,18 @@ class BagReader:
             yield topic, log, dec(data)
 
     def arrays(self, topic: str) -> dict[str, Any]:
-        """Decode a whole topic of a hot type into numpy arrays (fast, vectorised)."""
+        """Decode a whole topic of a hot type into numpy arrays (fast, vectorised).
+
+        Parameters
+        ----------
+        topic : str
+            A WrenchStamped, Odometry or JointState topic.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``log_time`` and ``stamp`` (int64 ns) and the type's fields, in log-time order
+            (see :mod:`panto_ros.bag.decode`).
+        """
         from panto_ros.bag import decode
         return decode.read_topic(self, topic)

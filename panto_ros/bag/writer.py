@@ -75,9 +75,37 @@ def _is_bag_folder(folder: Path) -> bool:
 class BagWriter:
     """Write a rosbag2 bag folder (MCAP storage) from serialized CDR messages.
 
-    ``BagWriter(folder)`` creates ``folder/metadata.yaml`` and ``folder/<name>_0.mcap``.
-    It refuses an existing non-empty folder unless ``overwrite=True``, and even then
-    replaces only a folder that holds nothing but a bag. Thread safe.
+    Parameters
+    ----------
+    folder : str or path-like
+        The bag folder to create; it receives ``metadata.yaml`` and ``<name>_0.mcap``.
+    overwrite : bool, default False
+        Replace an existing non-empty folder; even then only a folder that holds nothing
+        but a bag (plain files, a ``metadata.yaml`` or ``.mcap``) is replaced.
+    compression : {'zstd', 'lz4', 'none', None}, default 'zstd'
+        MCAP chunk compression.
+    chunk_size : int, default 1 MiB
+        Uncompressed bytes after which a chunk is closed.
+    flush_interval_s : float, default 1.0
+        Longest time a chunk stays open; ``metadata.yaml`` is rewritten at the same
+        moments, so a killed writer leaves every closed chunk readable.
+
+    Raises
+    ------
+    BagError
+        The folder exists (without ``overwrite``), is not a bag, or cannot be created;
+        or the compression is unknown.
+
+    Notes
+    -----
+    Thread safe. Every CRC of the MCAP format is written (chunk, data section, summary).
+    Use as a context manager, or call :meth:`close`, to write the summary and footer.
+
+    Examples
+    --------
+    >>> with BagWriter('run1') as w:                                # doctest: +SKIP
+    ...     w.add_topic('contact_force', 'geometry_msgs/msg/WrenchStamped')
+    ...     w.write('contact_force', cdr_bytes, log_time_ns)
     """
 
     def __init__(self, folder: str | os.PathLike, overwrite: bool = False,
@@ -131,11 +159,25 @@ class BagWriter:
 
     def add_topic(self, name: str, msg_type: str, offered_qos: Any = None,
                   type_hash: str | None = None, definition: str | None = None) -> None:
-        """Register a topic of ``msg_type`` (``pkg/msg/Type``) before writing to it.
+        """Register a topic before writing to it.
 
-        ``offered_qos`` is the publishers' offered QoS: None, a profile dict
-        (:func:`panto_ros.bag.qos.profile`), an rclpy QoSProfile, or a list of them.
-        ``definition`` overrides the ``ros2msg`` text looked up in ``share/<pkg>/msg``.
+        Parameters
+        ----------
+        name : str
+            Topic name, as recorded.
+        msg_type : str
+            Message type, ``pkg/msg/Type`` (or ``pkg/Type``).
+        offered_qos : None, dict, rclpy QoSProfile or list of them, optional
+            The publishers' offered QoS (see :func:`panto_ros.bag.qos.profile`).
+        type_hash : str, optional
+            The ``RIHS01_...`` type hash; looked up for installed types by default.
+        definition : str, optional
+            The ``ros2msg`` definition, instead of the one in ``share/<pkg>/msg``.
+
+        Raises
+        ------
+        BagError
+            The topic was added with another type, or the bag is closed.
         """
         msg_type = msgdefs.normalize_type(msg_type)
         profiles = qos.normalize(offered_qos)
@@ -163,7 +205,24 @@ class BagWriter:
     # ------------------------------------------------------------------ writing
     def write(self, topic: str, cdr: bytes, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
-        """Append one serialized (CDR) message; times in ns (log time = time received)."""
+        """Append one serialized message.
+
+        Parameters
+        ----------
+        topic : str
+            A topic added with :meth:`add_topic`.
+        cdr : bytes
+            The CDR payload (with its 4-byte encapsulation header).
+        log_time_ns : int
+            When the recorder received it (ns).
+        publish_time_ns : int, optional
+            When it was published (ns); the log time by default.
+
+        Raises
+        ------
+        BagError
+            The topic was not added, or the bag is closed.
+        """
         log_time_ns = int(log_time_ns)
         pub = log_time_ns if publish_time_ns is None else int(publish_time_ns)
         with self._lock:

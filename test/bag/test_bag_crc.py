@@ -93,7 +93,7 @@ def _read(path):
     return None, fw, od, reader, caught
 
 
-def _assert_sound(path):
+def _assert_sound(path, closed=True):
     """Check the invariant: a clear error, or intact chunks recovered, the loss reported."""
     stamp, force, x = _original()
     err, fw, od, reader, caught = _read(path)
@@ -114,7 +114,7 @@ def _assert_sound(path):
         assert missing == 0 and od['stamp'].size == N  # nothing lost, nothing to report
     lost = [d.lost.get('contact_force', 0) for d in damage
             if d.region == 'chunk' and d.lost is not None]
-    if missing and all(d.lost is not None for d in damage if d.region == 'chunk'):
+    if closed and missing and all(d.lost is not None for d in damage if d.region == 'chunk'):
         assert sum(lost) == missing
     if damage:
         assert any(issubclass(w.category, BagCorruptionWarning) for w in caught)
@@ -227,3 +227,47 @@ def test_verify_reads_every_chunk(bag):
     chunks = [d for d in damage if d.region == 'chunk']
     assert [d.chunk for d in chunks] == [len(cis) - 2]
     assert chunks[0].messages_lost > 0
+
+
+def test_killed_writer_recovery_skips_a_damaged_chunk_and_reads_on(tmp_path):
+    path = _write(tmp_path / 'killed')
+    _, cis = _layout(path)
+    last = cis[-2]
+    data = bytearray(path.read_bytes())
+    # As a killed writer leaves it: complete chunks (and their indexes), then a torn one.
+    cut = last.chunk_start_offset + last.chunk_length + last.message_index_length + 50
+    data = data[:cut]
+    data[cis[2].chunk_start_offset + 100] ^= 0xFF
+    path.write_bytes(bytes(data))
+    outcome, damage, missing = _assert_sound(path, closed=False)
+    assert outcome == 'recovered'
+    (d,) = [d for d in damage if d.region == 'chunk']
+    assert d.chunk == 2 and d.offset == cis[2].chunk_start_offset
+    # The chunks after the damaged one are recovered too: only chunk 2 and the torn
+    # tail are missing.
+    stamp, _, _ = _original()
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        with BagReader(path) as reader:
+            got = reader.arrays('contact_force')['stamp']
+    assert got.max() >= last.message_start_time
+    lost_range = (stamp >= cis[2].message_start_time) & (stamp <= cis[2].message_end_time)
+    assert not np.isin(stamp[lost_range], got).any()
+    assert d.lost['contact_force'] == lost_range.sum()
+
+
+@pytest.mark.parametrize('compression', ['lz4', 'zstd'])
+def test_decompression_errors_are_chunk_damage(tmp_path, compression):
+    path = _write(tmp_path / compression, compression=compression)
+    _, cis = _layout(path)
+    ci = cis[4]
+    # Damage the frame header of the compressed records (just after the chunk header).
+    start = ci.chunk_start_offset + 9 + 8 * 3 + 4 + 4 + len(compression) + 8
+    data = bytearray(path.read_bytes())
+    data[start:start + 4] = b'\xde\xad\xbe\xef'
+    path.write_bytes(bytes(data))
+    outcome, damage, missing = _assert_sound(path)
+    assert outcome == 'recovered' and missing > 0
+    (d,) = [d for d in damage if d.region == 'chunk']
+    assert d.chunk == 4 and ('decompression failed' in d.detail or 'CRC' in d.detail)
+    assert d.lost['contact_force'] == missing
