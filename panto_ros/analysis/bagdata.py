@@ -18,7 +18,7 @@ import warnings
 
 import numpy as np
 
-from panto_ros.bag import BagCorruptionWarning, BagError, BagReader, BagRecoveryWarning
+from panto_ros.bag import BagCorruptionWarning, BagError, BagReader, BagRecoveryWarning, decode
 
 WRENCH = 'geometry_msgs/msg/WrenchStamped'
 ODOMETRY = 'nav_msgs/msg/Odometry'
@@ -151,7 +151,6 @@ def head_index(names: list[str], n_joints: int) -> int:
 def _fast_block(typ: str, raw: bytes, times, offsets, topic: str):
     # The bag library's per-chunk decoder; iter_topic_blocks() wraps the same call but
     # reads the file once per topic, and this pass serves all topics at once.
-    from panto_ros.bag import decode
     block = decode.decode_block(typ, raw, offsets, topic)
     block['log_time'] = times
     return block
@@ -185,7 +184,6 @@ def iter_topics(reader: BagReader, topics: dict[str, str]
     Columns: ``stamp`` and ``log_time`` (int64 ns) and ``value`` (force.z, or the
     panhead joint position) or ``x`` and ``v`` (odometry).
     """
-    from panto_ros.bag import decode
     names = list(topics)
     first = True
     try:

@@ -2,7 +2,11 @@
 
 A bag is a rosbag2 folder (``metadata.yaml`` + ``<folder>_0.mcap``, jazzy layout) that
 ``ros2 bag``, rosbags, Foxglove and the ``mcap`` tools open. The reader also takes bare
-``.mcap`` files from other writers and recovers bags whose writer was killed.
+``.mcap`` files from other writers, recovers bags whose writer was killed, and checks
+every CRC the file carries (damaged chunks are skipped and listed as :class:`Damage`).
+Modules: :mod:`.framing` (MCAP record layouts), :mod:`.reader`, :mod:`.decode`
+(vectorised CDR decoding), :mod:`.cdr` (vectorised CDR serialisation, for writing large
+bags in tests and benchmarks), :mod:`.mcapwriter` and :mod:`.writer`.
 """
 
 from panto_ros.bag.decode import read_joint_state, read_odometry, read_topic, read_wrench

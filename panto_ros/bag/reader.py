@@ -32,6 +32,7 @@ import warnings
 import numpy as np
 import yaml
 
+from panto_ros.bag import decode
 from panto_ros.bag import qos as qos_mod
 from panto_ros.bag.errors import BagCorruptionWarning, BagError, BagRecoveryWarning, Damage
 from panto_ros.bag.framing import (
@@ -943,11 +944,10 @@ class BagReader:
         callable
             Decodes one CDR payload into an object with the message's fields.
         """
-        from panto_ros.bag.decode import generic_decoder
         schema = self.schema(topic)
         if schema is None:
             raise BagError(f'{self.path}: topic {topic} has no schema to decode with')
-        return generic_decoder(schema.name, schema.encoding, schema.data)
+        return decode.generic_decoder(schema.name, schema.encoding, schema.data)
 
     def decoded_messages(self, topics: Iterable[str] | str | None = None
                          ) -> Iterator[tuple[str, int, Any]]:
@@ -973,5 +973,4 @@ class BagReader:
             ``log_time`` and ``stamp`` (int64 ns) and the type's fields, in log-time order
             (see :mod:`panto_ros.bag.decode`).
         """
-        from panto_ros.bag import decode
         return decode.read_topic(self, topic)

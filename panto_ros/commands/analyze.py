@@ -117,7 +117,7 @@ def format_report(result) -> str:
     integ = info.get('integrity')
     if integ is not None:
         if integ['intact']:
-            lines.append('  integrity: every CRC checked, no damage')
+            lines.append('  integrity: no damage found by the CRC and framing checks')
         else:
             lost = integ['messages_lost']
             force = integ['force_messages_lost']
