@@ -419,9 +419,17 @@ class RunCheck:
         self.n += stamp.size
 
     def report(self, geometry_count: int, run_ids: list[str], force_topic: str,
-               geometry_topic: str, stamps_used: bool) -> dict[str, Any]:
-        """Return the verdict with its reasons."""
+               geometry_topic: str, stamps_used: bool, publishers: int = 1
+               ) -> dict[str, Any]:
+        """Return the verdict with its reasons.
+
+        ``publishers``: how many publishers of the force topic the recorder saw when it
+        subscribed (the offered QoS profiles it recorded, one per publisher).
+        """
         reasons = []
+        if publishers > 1:
+            reasons.append(f'{force_topic} had {publishers} publishers when the recording '
+                           f'started (one run has one pantograph)')
         if geometry_count > 1:
             reasons.append(f'{geometry_topic} has {geometry_count} messages (one run '
                            f'publishes one line geometry)')
@@ -438,7 +446,7 @@ class RunCheck:
             reasons.append(f'{force_topic} has {len(self.frame_ids)} frame ids: '
                            f'{", ".join(self.frame_ids)}')
         return {'more_than_one_run': bool(reasons), 'reasons': reasons, 'run_ids': run_ids,
-                'geometry_messages': geometry_count,
+                'geometry_messages': geometry_count, 'force_publishers': publishers,
                 'force_stamps_backward': self.backward,
                 'force_stamps_repeated': self.repeated}
 
@@ -495,7 +503,8 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
     geo_count, run_ids = bd.geometry_run_ids(reader, topics.geometry)
     run_check = runs.report(geo_count, run_ids, topics.force,
                             bd.resolve_topic(reader, topics.geometry) or topics.geometry,
-                            not clock.use_log.get(topics.force, False))
+                            not clock.use_log.get(topics.force, False),
+                            len(reader.offered_qos(topics.force)))
     checked = bd.integrity(reader, topics.force)
     if run_check['more_than_one_run']:
         notes = notes + ['the bag may hold more than one run, the figures mix them: '

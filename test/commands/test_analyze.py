@@ -320,11 +320,12 @@ def _two_run_bag(folder, res, offset_s, run_ids=('run-a', 'run-b'), resends=0):
     """Interleave two runs (the second ``offset_s`` later in wall time) in one bag."""
     import json as _json_mod
 
-    from panto_ros.bag import BagWriter, cdr
+    from panto_ros.bag import BagWriter, cdr, qos
     stamp = np.round(res.time * 1e9).astype(np.int64)
     fw = cdr.wrench_stamped(stamp, res.force)
     od = cdr.odometry(stamp, res.position, np.full(stamp.size, res.speed))
     shift = int(offset_s * 1e9)
+    publishers = [qos.profile() for rid in run_ids if rid is not None]
     events = [(int(stamp[i]), 0, i) for i in range(stamp.size)]
     if run_ids[1] is not None:
         events += [(int(stamp[i]) + shift, 1, i) for i in range(stamp.size)]
@@ -334,7 +335,7 @@ def _two_run_bag(folder, res, offset_s, run_ids=('run-a', 'run-b'), resends=0):
     events.sort()
     with BagWriter(folder) as w:
         w.add_topic('line/geometry', 'std_msgs/msg/String')
-        w.add_topic('contact_force', 'geometry_msgs/msg/WrenchStamped')
+        w.add_topic('contact_force', 'geometry_msgs/msg/WrenchStamped', publishers)
         w.add_topic('train/odometry', 'nav_msgs/msg/Odometry')
         for run, rid in enumerate(run_ids):
             if rid is not None:
@@ -354,6 +355,7 @@ def test_two_runs_in_one_bag_are_warned(sim, tmp_path, capsys):
     assert runs['more_than_one_run'] is True
     assert runs['geometry_messages'] == 2 and runs['run_ids'] == ['run-a', 'run-b']
     assert runs['force_stamps_backward'] > res.time.size // 2
+    assert runs['force_publishers'] == 2 and any('2 publishers' in r for r in runs['reasons'])
     assert 'more than one run' in err
     assert cli.main(['analyze', str(tmp_path / 'two'), '--no-progress']) == 0
     assert 'MORE THAN ONE RUN' in capsys.readouterr().out
@@ -367,4 +369,5 @@ def test_one_run_with_resends_is_not_two_runs(sim, tmp_path, capsys):
     runs = doc['runs']
     assert runs['force_stamps_repeated'] == 5 and runs['force_stamps_backward'] == 0
     assert runs['more_than_one_run'] is False and runs['reasons'] == []
+    assert runs['force_publishers'] == 1
     assert 'more than one run' not in err
