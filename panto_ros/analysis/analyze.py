@@ -261,8 +261,9 @@ class ForceAnalysis:
             return
         if self.first_x is None:
             self.first_x, self.first_t = float(x[0]), float(t[0])
+        # Steps across block boundaries count too (a skipped damaged chunk is a gap).
+        steps = np.diff(t) if self.last_t is None else np.diff(t, prepend=self.last_t)
         self.last_x, self.last_t = float(x[-1]), float(t[-1])
-        steps = np.diff(t)
         if steps.size and self.fs:
             self.gaps += int(np.count_nonzero(steps > 1.5 / self.fs))
         self.acc.add_block(t, x, f_stat, f_raw)

@@ -330,9 +330,9 @@ class McapFile:
             self._add_damage(Damage(
                 str(self.path), 'data section',
                 f'data section CRC mismatch (stored {stored:#010x}, computed {crc:#010x}): '
-                f'bytes between the file header and the summary are damaged; chunk '
-                f'contents are checked by their own CRCs (a damaged chunk is reported on '
-                f'its own), message indexes against the records', offset=0))
+                f'bytes between the file header and the summary are damaged (each chunk '
+                f'is also checked by its own CRC, each message index against its chunk)',
+                offset=0))
 
     def _count_by_scanning(self) -> None:
         counts: dict[int, int] = {}

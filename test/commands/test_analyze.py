@@ -296,6 +296,7 @@ def test_damaged_chunk_is_reported_and_the_rest_analysed(sim, tmp_path, capsys):
     assert chunk['lost_by_topic'] == {'contact_force': int(lost.sum()),
                                       'train/odometry': int(lost.sum())}
     assert doc['samples_total'] == stamp.size - lost.sum()
+    assert doc['gaps'] == 1  # the skipped chunk leaves one gap in the force stamps
     assert any('data lost' in w for w in doc['warnings'])
     # The intact chunks, unchanged: the report equals the batch one on the kept samples.
     keep = ~lost
@@ -313,6 +314,7 @@ def test_intact_bag_reports_integrity_and_strict_passes(panto_bag, capsys):
     rc, doc, err = _json(capsys, panto_bag, '--strict')
     assert rc == 0, err
     assert doc['integrity']['intact'] is True and doc['integrity']['messages_lost'] == 0
+    assert doc['gaps'] == 0
     assert doc['runs']['more_than_one_run'] is False
 
 
