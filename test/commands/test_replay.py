@@ -259,8 +259,8 @@ def test_damaged_chunk_is_skipped_with_a_warning(ros, damaged_bag):
     assert f'chunk 1 at byte {offset} is damaged' in err
     assert f'{len(lost)} messages lost' in err
     assert f'published {len(kept)} messages' in err
-    wait_for(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= len(kept),
-             'the intact messages')
+    wait_until(lambda: len(by_topic(got, lock).get('/contact_force', [])) >= len(kept), 20,
+               'the intact messages')
     assert by_topic(got, lock)['/contact_force'] == kept  # intact chunks, unchanged
 
 
