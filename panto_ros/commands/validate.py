@@ -3,7 +3,9 @@
 Per row: the paper's value, the computed value, the tolerance and a status,
 ``reproduced``, ``deviation`` (outside tolerance, with the documented reason) or
 ``failed`` (outside it unexplained, or the case could not run). Exits 1 on any
-``failed``.
+``failed``. ``--golden FILE`` also fails every row whose computed value moved from the
+one pinned in FILE (:mod:`panto_ros.validation.golden`), deviations included;
+``--update-golden FILE`` writes the rows as the new pins (all cases only).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import json
 import sys
 
 from panto_ros import validation
+from panto_ros.validation import golden
 
 
 def add_arguments(parser) -> None:
@@ -20,6 +23,13 @@ def add_arguments(parser) -> None:
                         help='case names or prefixes (default: all), e.g. ec160 en50318')
     parser.add_argument('--json', action='store_true', help='print a JSON list of rows')
     parser.add_argument('--list', action='store_true', help='list the cases and exit')
+    pins = parser.add_mutually_exclusive_group()
+    pins.add_argument('--golden', metavar='FILE',
+                      help='also fail every row whose computed value moved from FILE '
+                           '(e.g. test/validation/golden.json)')
+    pins.add_argument('--update-golden', metavar='FILE',
+                      help='pin the computed value of every row in FILE (a deliberate act: '
+                           'review the diff); needs all cases')
 
 
 def _fmt(value) -> str:
@@ -41,11 +51,44 @@ def run(args) -> int:
         for c in cases:
             print(f'{c.name:28s} {c.description}')
         return 0
+    if args.update_golden and args.cases:
+        print('panto validate: --update-golden pins every row; give no CASE',
+              file=sys.stderr)
+        return 2
+    pinned = None
+    if args.golden:
+        try:
+            pinned = golden.load(args.golden)
+        except (OSError, ValueError, KeyError) as exc:
+            print(f'panto validate: --golden {args.golden}: {exc}', file=sys.stderr)
+            return 2
     rows = []
     for case in cases:
         if not args.json:
             print(f'# {case.name}: {case.description}', file=sys.stderr, flush=True)
         rows.extend(validation.run_case(case))
+    if args.update_golden:
+        old = {}
+        try:
+            old = golden.load(args.update_golden)
+        except (OSError, ValueError, KeyError):
+            pass  # a new file: default tolerances
+        try:
+            golden.write(args.update_golden, rows, old)
+        except (OSError, ValueError) as exc:
+            print(f'panto validate: --update-golden {args.update_golden}: {exc}',
+                  file=sys.stderr)
+            return 2
+        print(f'# pinned {len(rows)} rows in {args.update_golden}', file=sys.stderr)
+    if pinned is not None:
+        moved = golden.compare(rows, pinned, complete=not args.cases)
+        for r in rows:
+            if r.case in moved:
+                r.status = 'failed'
+                r.note = (f'{r.note}; ' if r.note else '') + f'golden: {moved[r.case]}'
+        for name in moved.keys() - {r.case for r in rows}:
+            rows.append(validation.Row(name, '', None, '', 'failed',
+                                       f'golden: {moved[name]}'))
     if args.json:
         print(json.dumps([r.as_dict() for r in rows], indent=2))
     else:

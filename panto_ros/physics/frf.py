@@ -1,37 +1,38 @@
-"""Panhead frequency response measured the way a laboratory rig measures it.
+"""Panhead frequency response: exact for a linear model, as a rig measures it otherwise.
 
-Method (stepped sine, displacement-driven exciter): the pantograph stands pressed
-against an exciter whose end moves as ``z_e(t) = A sin(2 pi f t)`` about the nominal
-wire height; the exciter meets the panhead's contact point through a linear spring
-``k_e`` (the load cell and contact stiffness; default 50 kN/m, the EN 50318 contact
-stiffness and the k0 of paper 000's fifth body), attached both ways so the head cannot
-leave it. The rig measures the head displacement ``z_h`` and the force on the head
-``F = -fc = -k_e (z_h - z_e)``. At each frequency the model is integrated in time (RK4 on
-the model's own ``rhs``, ``project`` after each step) from the state the previous
-frequency left, dwelling window by window until the fundamental Fourier components of
-``z_h`` and ``F`` over an integer number of cycles change by less than ``settle_tol``.
+Both methods put the pantograph against a displacement-driven exciter whose end moves
+as ``z_e(t) = A sin(2 pi f t)`` about the nominal wire height and meets the panhead's
+contact point through a linear spring ``k_e`` (the load cell and contact stiffness;
+default 50 kN/m, the EN 50318 contact stiffness and the k0 of paper 000's fifth body),
+attached both ways. The rig measures the head displacement ``z_h`` and the force on the
+head ``F = -fc = -k_e (z_h - z_e)``; per frequency:
 
-Reported, per frequency:
-
-* transmissibility ``T = Z_h / Z_e``: the paper-000 Fig. 9 quantity; its peaks are the
-  resonances of the pantograph with its head held by the exciter spring, i.e. for a
-  linear model the eigenfrequencies of ``(M, K + k_e e_h e_h^T)``. These are ``peaks_hz``.
-* receptance ``H = Z_h / F`` (m/N): the pantograph's own, independent of ``k_e``; its
-  peaks are the free pantograph's resonances.
+* transmissibility ``T = Z_h / Z_e`` (paper 000 Fig. 9): its peaks are the resonances
+  with the head held by the exciter spring, the modes of ``(M, C, K + k_e e_h e_h^T)``
+  (``peaks_hz``);
+* receptance ``H = Z_h / F`` (m/N), the pantograph's own, independent of ``k_e``: its
+  peaks are the free pantograph's natural frequencies (``receptance_peaks_hz``);
 * apparent mass ``F / (-w^2 Z_h)`` (kg).
 
-Resonances (``peaks_hz``): at each maximum of ``|T|`` on the grid, seven more points
-are measured across it; a rational fraction with one pole pair per maximum (one more
-if a maximum finds no pole; :func:`fit_poles`, the curve fit of modal-test software)
-is fitted to every measured point within a factor 2.5 of the maxima, and the pole
-nearest each maximum gives its natural frequency ``|lambda|`` and damping ratio. For a
-linear model these are its damped poles, whose moduli differ from the eigenfrequencies
-of ``(M, K + k_e e_h e_h^T)`` only at second order in the damping. The frequencies of
-the largest ``|T|`` (peak picking, shifted by damping and by the other modes) are
-listed too (``peak_max_hz``).
+``exact`` (a model with ``linear_mck()``, or ``linearise()`` on request): the
+harmonic solution ``(K + k_e e_h e_h^T - w^2 M + i w C) q = k_e e_h Z_e``, and the
+modes from the eigenvalues ``lambda`` of the first-order system (``|lambda| / 2 pi``
+and damping ratio ``-Re lambda / |lambda|``; undamped: the eigenfrequencies).
 
-Nothing here knows the model's structure: it works for any
-:class:`panto_ros.physics.pantograph.base.Pantograph`.
+``stepped sine`` (the rig emulation, for non-linear models): at each frequency the
+model is integrated in time (RK4 on its own ``rhs``, ``project`` after each step) from
+the state the previous frequency left, window by window until the fundamental Fourier
+components of ``z_h`` and ``F`` over whole cycles change by less than ``settle_tol``.
+A point that does not settle within ``max_dwell`` is reported (``unsettled_hz``) and
+left out of the peaks. At each maximum of ``|T|`` over settled points seven more are
+measured across it, and a rational fraction (:func:`fit_poles`, Levy /
+Sanathanan-Koerner, the curve fit of modal-test software) fitted to the settled points
+within a factor 2.5 of the maxima gives each resonance's ``|lambda|`` and damping.
+``peak_max_hz`` lists the frequencies of the largest ``|T|`` (peak picking, which the
+damping and the other modes shift).
+
+Nothing here knows the model's structure beyond the
+:class:`panto_ros.physics.pantograph.base.Pantograph` interface.
 """
 
 from __future__ import annotations
@@ -75,6 +76,8 @@ class FrfResult:
     exciter_stiffness: float
     unsettled_hz: list
     method: str
+    #: per frequency: whether the point is a settled (or exact) response
+    settled: np.ndarray = None
 
     def as_dict(self) -> dict:
         """Return the JSON form."""
@@ -90,6 +93,8 @@ class FrfResult:
                       for f, z in self.poles],
             'receptance_peaks_hz': [round(f, 4) for f in self.receptance_peaks_hz],
             'unsettled_hz': self.unsettled_hz,
+            'settled': (None if self.settled is None
+                        else [bool(v) for v in self.settled]),
             'freq_hz': self.freqs.tolist(),
             'transmissibility_abs': np.abs(self.transmissibility).tolist(),
             'transmissibility_phase_deg': np.degrees(np.angle(self.transmissibility)).tolist(),
@@ -225,18 +230,176 @@ def default_grid(fmin: float = 0.1, fmax: float = 20.0, points: int = 80) -> np.
     return np.geomspace(fmin, fmax, points)
 
 
-def frequency_response(model, freqs=None, *, amplitude: float = 0.01,
+METHODS = ('auto', 'exact', 'stepped-sine')
+
+
+def frequency_response(model, freqs=None, *, method: str = 'auto', amplitude: float = 0.01,
                        exciter_stiffness: float = DEFAULT_EXCITER_STIFFNESS,
                        refine: bool = True, **rig_options) -> FrfResult:
-    """Stepped-sine frequency response of ``model``'s panhead (see module docstring).
+    """Frequency response of ``model``'s panhead on the exciter (see the module docstring).
 
-    ``freqs`` ascending (Hz), default 80 log-spaced points over 0.1-20 Hz. Each peak of
-    |T| on the grid is identified by the rational-fraction fit (``refine``) or placed
-    by a parabola through the grid points.
+    Parameters
+    ----------
+    model : Pantograph
+        Any pantograph model.
+    freqs : array_like of float, optional
+        Frequencies (Hz), positive and ascending; default :func:`default_grid`, 80
+        log-spaced points over 0.1-20 Hz.
+    method : {'auto', 'exact', 'stepped-sine'}
+        ``exact``: the harmonic solution of the model's ``linear_mck()`` or, for a
+        non-linear model, of its ``linearise()`` (the small-amplitude limit).
+        ``stepped-sine``: time integration as a rig measures it. ``auto``: ``exact``
+        when the model is linear (``linear_mck()`` is not None), else ``stepped-sine``.
+    amplitude : float
+        Exciter displacement amplitude (m); the exact response does not depend on it.
+    exciter_stiffness : float
+        Spring ``k_e`` between the exciter and the contact point (N/m).
+    refine : bool
+        Stepped sine only: identify each peak of ``|T|`` by measuring across it and
+        fitting a rational fraction; ``False`` places it by a parabola on the grid.
+    **rig_options
+        Stepped sine only: options of :class:`SineRig` (``dt_max``,
+        ``steps_per_cycle``, ``window_time``, ``settle_tol``, ``max_dwell``).
+
+    Returns
+    -------
+    FrfResult
+        The transmissibility, receptance and apparent mass at ``freqs``, the resonances
+        on the exciter (``peaks_hz``, ``peak_damping``), the receptance peaks and, for
+        the stepped sine, the frequencies that did not settle (``unsettled_hz``).
+
+    Raises
+    ------
+    ValueError
+        Bad frequencies, an unknown method, or ``exact`` for a model without a
+        linearisation in ``[q, q']`` state coordinates.
     """
     freqs = default_grid() if freqs is None else np.asarray(freqs, dtype=float)
-    if np.any(freqs <= 0) or np.any(np.diff(freqs) <= 0):
+    if freqs.ndim != 1 or not len(freqs) or np.any(freqs <= 0) or np.any(np.diff(freqs) <= 0):
         raise ValueError('frequencies must be positive and ascending')
+    if method not in METHODS:
+        raise ValueError(f'unknown FRF method {method!r}; choose from {", ".join(METHODS)}')
+    if not exciter_stiffness > 0:
+        raise ValueError(f'exciter stiffness must be > 0, got {exciter_stiffness!r}')
+    if method == 'auto':
+        method = 'exact' if model.linear_mck() is not None else 'stepped-sine'
+    if method == 'exact':
+        return exact_response(model, freqs, amplitude=amplitude,
+                              exciter_stiffness=exciter_stiffness)
+    return _stepped_sine(model, freqs, amplitude, exciter_stiffness, refine, rig_options)
+
+
+def linear_system(model, exciter_stiffness: float = DEFAULT_EXCITER_STIFFNESS):
+    """Return ``(M, C, K, e_h, source)`` of the model's linear(ised) form.
+
+    ``source`` is ``'linear_mck'`` for a linear model, ``'linearise'`` otherwise. ``e_h``
+    (the head's row) is read off ``head``'s velocity about the static state on the
+    exciter spring, which for a state ``[q, q']`` is the Jacobian of the head height.
+    Raises ValueError when there is no linearisation or the state is not ``[q, q']``.
+    """
+    label = model.name or type(model).__name__
+    mck, source = model.linear_mck(), 'linear_mck'
+    if mck is None:
+        mck, source = model.linearise(), 'linearise'
+    if mck is None:
+        raise ValueError(f'{label} has no linearisation; use the stepped sine')
+    m, c, k = (np.asarray(a, dtype=float) for a in mck)
+    n = m.shape[0]
+    if model.n_state != 2 * n:
+        raise ValueError(f'{label}: state of length {model.n_state} is not [q, dq] of the '
+                         f'{n} linearised coordinates; use the stepped sine')
+    try:
+        x0 = np.array(model.static_state(0.0, exciter_stiffness), dtype=float)
+        x0[n:] = 0.0
+    except ValueError:
+        x0 = np.zeros(model.n_state)
+    e = np.eye(model.n_state)
+    v0 = model.head(x0)[1]
+    head = np.array([model.head(x0 + e[n + i])[1] - v0 for i in range(n)])
+    return m, c, k, head, source
+
+
+def _modes(m, c, k, head=None):
+    """Return ``(f_n, zeta)`` of the underdamped modes of ``M q'' + C q' + K q = 0``.
+
+    ``|lambda| / 2 pi`` and ``-Re lambda / |lambda|`` of each eigenvalue pair of the
+    first-order system, ascending; with ``head``, only the modes the head takes part in.
+    Modes of damping ratio ``1 / sqrt 2`` and above make no resonance peak and are left
+    out.
+    """
+    n = m.shape[0]
+    a = np.zeros((2 * n, 2 * n))
+    a[:n, n:] = np.eye(n)
+    a[n:, :n] = -np.linalg.solve(m, k)
+    a[n:, n:] = -np.linalg.solve(m, c)
+    lam, vec = np.linalg.eig(a)
+    out = []
+    for j in np.nonzero(lam.imag > 0)[0]:
+        r = lam[j]
+        zeta = float(-r.real / abs(r))
+        if abs(zeta) < 1e-12:
+            zeta = 0.0  # round-off of an undamped mode's eigenvalue
+        if zeta >= math.sqrt(0.5):
+            continue
+        if head is not None:
+            shape = vec[:n, j]
+            if abs(head @ shape) <= 1e-9 * np.linalg.norm(shape) * np.linalg.norm(head):
+                continue
+        out.append((float(abs(r) / (2.0 * math.pi)), zeta))
+    return sorted(out)
+
+
+def exact_response(model, freqs, *, amplitude: float = 0.01,
+                   exciter_stiffness: float = DEFAULT_EXCITER_STIFFNESS) -> FrfResult:
+    """Exact harmonic response of the model's linear(ised) form on the exciter spring.
+
+    Solves ``(K + k_e e_h e_h^T - w^2 M + i w C) q = k_e e_h`` per frequency (unit
+    exciter displacement); ``T = e_h . q``, ``F = -k_e (T - 1)``, ``H = T / F``. The
+    resonances on the exciter are the modes of ``(M, C, K + k_e e_h e_h^T)`` in the band
+    of ``freqs``, the receptance peaks those of ``(M, C, K)`` (the natural frequencies);
+    ``peak_max_hz`` are the maxima of ``|T|`` on a fine grid (200 points a decade).
+    """
+    freqs = np.asarray(freqs, dtype=float)
+    k_e = float(exciter_stiffness)
+    m, c, k, head, source = linear_system(model, k_e)
+    kk = k + k_e * np.outer(head, head)
+
+    def trans(f):
+        w = 2.0 * np.pi * np.asarray(f, dtype=float)
+        dyn = kk[None] - (w ** 2)[:, None, None] * m[None] + 1j * w[:, None, None] * c[None]
+        rhs = np.broadcast_to(k_e * head.astype(complex), (len(w), len(head)))
+        with np.errstate(all='ignore'):
+            q = np.linalg.solve(dyn, rhs[..., None])[..., 0]
+        return q @ head
+    t = trans(freqs)
+    force = -k_e * (t - 1.0)
+    w = 2.0 * np.pi * freqs
+    with np.errstate(divide='ignore', invalid='ignore'):
+        recept = t / force
+        app = force / (-(w ** 2) * t)
+    lo, hi = freqs[0], freqs[-1]
+    coupled = [(f, z) for f, z in _modes(m, c, kk, head) if lo <= f <= hi]
+    free = [(f, z) for f, z in _modes(m, c, k, head) if lo <= f <= hi]
+    fine = np.geomspace(lo, hi, max(3, int(200 * math.log10(hi / lo)) + 1))
+    with np.errstate(all='ignore'):
+        fine_mag = np.abs(trans(fine))
+    fine_mag = np.clip(np.nan_to_num(fine_mag, posinf=np.finfo(float).max), 1e-300, None)
+    # an undamped mode's |T| is infinite at the mode itself, which the grid only nears
+    undamped = [f for f, z in coupled if z == 0.0]
+    step = fine[1] / fine[0]
+    maxima = sorted(undamped + [f for f in _grid_peaks(fine, fine_mag)
+                                if all(abs(math.log(f / u)) > math.log(step) for u in undamped)])
+    where = 'linear_mck()' if source == 'linear_mck' else 'linearise() (small-amplitude limit)'
+    return FrfResult(freqs, t, recept, app, [f for f, _ in coupled], [z for _, z in coupled],
+                     maxima, coupled, [f for f, _ in free], amplitude, k_e, [],
+                     f'exact linear response of {where} on an exciter spring of '
+                     f'{k_e:g} N/m; resonances are the modes of (M, C, K + k_e e_h e_h^T), '
+                     f'receptance peaks those of (M, C, K)',
+                     np.ones(len(freqs), dtype=bool))
+
+
+def _stepped_sine(model, freqs, amplitude, exciter_stiffness, refine, rig_options):
+    """Stepped-sine measurement (see the module docstring)."""
     rig = SineRig(model, amplitude, exciter_stiffness, **rig_options)
     points = []
     state = None
@@ -246,22 +409,27 @@ def frequency_response(model, freqs=None, *, amplitude: float = 0.01,
         state = p.state
     head = np.array([p.head for p in points])
     force = np.array([p.force for p in points])
+    settled = np.array([p.settled for p in points], dtype=bool)
     w = 2.0 * np.pi * freqs
     trans = head / (-1j * amplitude)  # z_e = A sin(w t) has the phasor -i A
     recept = head / force
     app = force / (-(w ** 2) * head)
     mag = np.abs(trans)
-    maxima_idx = [i for i in range(1, len(freqs) - 1)
-                  if mag[i] > mag[i - 1] and mag[i] >= mag[i + 1]]
+    # peaks only from settled points: an unsettled one carries transients, not the FRF
+    ok = np.nonzero(settled)[0]
+    maxima_idx = [ok[j] for j in range(1, len(ok) - 1)
+                  if mag[ok[j]] > mag[ok[j - 1]] and mag[ok[j]] >= mag[ok[j + 1]]]
+    below = {ok[j]: ok[j - 1] for j in range(1, len(ok))}
+    above = {ok[j]: ok[j + 1] for j in range(len(ok) - 1)}
     peaks, damping, maxima, poles = [], [], [], []
     if refine and maxima_idx:
         extra = []
         for i in maxima_idx:
-            extra.extend(_measure_across(rig, points[i - 1], points[i + 1]))
+            extra.extend(_measure_across(rig, points[below[i]], points[above[i]]))
         # fit over the band of the maxima (a factor 2.5 either side): far points carry
         # little about the modes and their small errors would pull the fit
         lo_f, hi_f = freqs[maxima_idx[0]] / 2.5, freqs[maxima_idx[-1]] * 2.5
-        allp = sorted([p for p in points + extra if lo_f <= p.freq <= hi_f],
+        allp = sorted([p for p in points + extra if p.settled and lo_f <= p.freq <= hi_f],
                       key=lambda p: p.freq)
         fa = np.array([p.freq for p in allp])
         ta = np.array([p.head for p in allp]) / (-1j * amplitude)
@@ -272,10 +440,11 @@ def frequency_response(model, freqs=None, *, amplitude: float = 0.01,
                      if freqs[0] <= fn <= freqs[-1] and 1e-6 < z < 0.5]
             peaks, damping, maxima = [], [], []
             for i in maxima_idx:
-                near = [p for p in allp if freqs[i - 1] <= p.freq <= freqs[i + 1]]
+                f_lo, f_hi = freqs[below[i]], freqs[above[i]]
+                near = [p for p in allp if f_lo <= p.freq <= f_hi]
                 fmax = max(near, key=lambda p: abs(p.head)).freq
                 cand = [(abs(math.log(fn / fmax)), fn, z) for fn, z in poles
-                        if freqs[i - 1] / 1.3 <= fn <= freqs[i + 1] * 1.3]
+                        if f_lo / 1.3 <= fn <= f_hi * 1.3]
                 if cand:
                     _, fn, z = min(cand)
                 else:
@@ -287,18 +456,21 @@ def frequency_response(model, freqs=None, *, amplitude: float = 0.01,
                 break
     else:
         for i in maxima_idx:
-            fn = _grid_peaks(freqs[i - 1:i + 2], mag[i - 1:i + 2])[0]
+            idx = [below[i], i, above[i]]
+            fn = _grid_peaks(freqs[idx], mag[idx])[0]
             peaks.append(fn)
             damping.append(float('nan'))
             maxima.append(fn)
     return FrfResult(freqs, trans, recept, app, peaks, damping, maxima, poles,
-                     _grid_peaks(freqs, np.abs(recept)), amplitude, exciter_stiffness,
+                     _grid_peaks(freqs[ok], np.abs(recept[ok])), amplitude, exciter_stiffness,
                      [p.freq for p in points if not p.settled],
                      f'stepped sine, displacement-driven exciter through {exciter_stiffness:g} '
                      f'N/m, amplitude {amplitude:g} m, RK4 at <= {rig.dt_max * 1e3:g} ms and '
                      f'>= {rig.steps_per_cycle} steps per cycle, settle to '
                      f'{rig.settle_tol:g} between {rig.window_time:g} s windows; resonances '
-                     f'by a rational-fraction fit (9 points across each maximum of |T|)')
+                     f'by a rational-fraction fit (9 points across each maximum of |T|), '
+                     f'settled points only',
+                     settled)
 
 
 def head_vector(model, n: int) -> np.ndarray:

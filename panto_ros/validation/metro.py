@@ -151,8 +151,8 @@ def run_step_lift() -> list[Check]:
 def run_frf() -> list[Check]:
     """0.01 m sine on body 5 at 1.4 m through k0, 0.1-20 Hz (Figs. 8-9)."""
     m = _model()
-    res = frf.frequency_response(m, frf.default_grid(0.1, 20.0, 40), amplitude=0.01,
-                                 exciter_stiffness=m.extra['k0'])
+    res = frf.frequency_response(m, frf.default_grid(0.1, 20.0, 40), method='stepped-sine',
+                                 amplitude=0.01, exciter_stiffness=m.extra['k0'])
     lin = frf.linear_peaks(m, m.extra['k0'])
     s = m.fk.solve(m.theta_work)
     m_eq = m.frame_mass(s)[0] / s['dg'][1] ** 2 + m.m[3]

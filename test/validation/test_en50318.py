@@ -2,13 +2,12 @@
 
 import pytest
 
-from panto_ros.validation import run_case
 from panto_ros.validation.en50318 import CASES, RANGES
 
 
 @pytest.mark.parametrize('case', CASES, ids=[c.name for c in CASES])
-def test_en50318_case(case):
-    rows = run_case(case)
+def test_en50318_case(case, case_rows):
+    rows = case_rows(case)
     speed = int(case.name.split('/')[1])
     assert [r.case for r in rows] == [f'{case.name}/{q}' for q in RANGES[speed]]
     bad = [(r.case, r.computed, r.reference, r.note) for r in rows if r.status != 'reproduced']

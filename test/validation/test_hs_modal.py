@@ -4,13 +4,12 @@ import math
 
 import pytest
 
-from panto_ros.validation import run_case
 from panto_ros.validation.hs_modal import CASES, limit
 
 
 @pytest.mark.parametrize('case', CASES, ids=[c.name for c in CASES])
-def test_case(case):
-    rows = run_case(case)
+def test_case(case, case_rows):
+    rows = case_rows(case)
     assert rows
     for row in rows:
         assert row.status in ('reproduced', 'deviation'), (row.case, row.note)
@@ -19,9 +18,9 @@ def test_case(case):
         assert isinstance(row.computed, float) and math.isfinite(row.computed)
 
 
-def test_table7_and_contact_spring_reproduced():
+def test_table7_and_contact_spring_reproduced(case_rows):
     for name in ('hs_modal/table7', 'hs_modal/contact_spring'):
-        rows = run_case(next(c for c in CASES if c.name == name))
+        rows = case_rows(next(c for c in CASES if c.name == name))
         assert all(r.status == 'reproduced' for r in rows), name
 
 

@@ -2,7 +2,6 @@
 
 import pytest
 
-from panto_ros.validation import run_case
 from panto_ros.validation.metro import CASES
 
 
@@ -13,8 +12,8 @@ def _params():
 
 
 @pytest.mark.parametrize('case', list(_params()))
-def test_case(case):
-    rows = run_case(case)
+def test_case(case, case_rows):
+    rows = case_rows(case)
     assert rows
     bad = [r for r in rows if r.status not in ('reproduced', 'deviation')]
     assert not bad, bad
@@ -23,14 +22,14 @@ def test_case(case):
             assert r.note, r
 
 
-def test_s_curve_within_ten_percent():
-    rows = run_case(CASES[0])
+def test_s_curve_within_ten_percent(case_rows):
+    rows = case_rows(CASES[0])
     assert rows[0].status == 'reproduced'
     assert abs(rows[0].computed - 29.37) <= 2.937
 
 
-def test_statics_coefficients_are_what_the_model_gives():
-    rows = {r.case.split(': ')[1]: r for r in run_case(CASES[1])}
+def test_statics_coefficients_are_what_the_model_gives(case_rows):
+    rows = {r.case.split(': ')[1]: r for r in case_rows(CASES[1])}
     # the faithful model misses the paper here; pin what it gives (NOTES.md ranges)
     assert 6700 <= rows['a1 (N)'].computed <= 7200
     assert 23.5 <= rows['a2 (-)'].computed <= 24.5
