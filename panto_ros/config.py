@@ -28,6 +28,11 @@ from panto_ros.physics.params import ConfigError, ParamReader
 
 PACKAGE = 'panto_ros'
 KINDS = ('pantographs', 'catenaries')
+#: Parameters naming a file or folder, per ``model:``; a relative one is relative to
+#: the config folder (config/), and is made absolute here before the model is built.
+PATH_PARAMETERS = {
+    ('pantographs', 'modal'): (('aero', 'tables'),),
+}
 
 
 def share_dir() -> Path:
@@ -98,7 +103,22 @@ def _model_file(kind: str, name_or_path, overrides: dict | None):
     top.done()
     for key, value in (overrides or {}).items():
         _set_dotted(params, key, value, str(path))
+    for keys in PATH_PARAMETERS.get((kind, model), ()):
+        _resolve_path(params, keys)
     return path, model, ParamReader(params, f'{path}: parameters')
+
+
+def _resolve_path(params: dict, keys: tuple[str, ...]) -> None:
+    """Make the path at ``params[keys[0]][keys[1]]...`` relative to the config folder."""
+    node = params
+    for key in keys[:-1]:
+        if not isinstance(node.get(key), dict):
+            return  # missing or malformed: the model's own reader names the error
+        node[key] = _copy(node[key])
+        node = node[key]
+    value = node.get(keys[-1])
+    if isinstance(value, str) and value and not os.path.isabs(value):
+        node[keys[-1]] = str(config_dir() / value)
 
 
 def _set_dotted(params: dict, key: str, value: Any, where: str) -> None:
@@ -110,9 +130,12 @@ def _set_dotted(params: dict, key: str, value: Any, where: str) -> None:
         if isinstance(node, list):
             try:
                 idx = int(part)
+                if idx < 0:
+                    raise IndexError(part)  # not Python's count from the end
                 node[idx]  # noqa: B018 - bounds check
             except (ValueError, IndexError):
-                raise ConfigError(f'{where}: override {key!r}: no element {part!r}') from None
+                raise ConfigError(f'{where}: override {key!r}: no element {part!r} (a list '
+                                  f'index is 0 to {len(node) - 1})') from None
             if last:
                 node[idx] = value
             else:
@@ -139,13 +162,56 @@ def _copy(value):
 
 
 def load_pantograph(name_or_path, overrides: dict | None = None):
-    """Build a pantograph model from a shipped name or a YAML path."""
+    """Build a pantograph model from a shipped name or a YAML path.
+
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A shipped config name (``config/pantographs/NAME.yaml``, e.g.
+        ``'en50318_reference'``), or a path: anything with a ``/`` or a ``.yaml`` /
+        ``.yml`` suffix.
+    overrides : dict, optional
+        Dotted parameter keys to replace before the model is built, e.g.
+        ``{'masses.1': 8.0, 'static_force': 120.0}``; list indices count from 0.
+
+    Returns
+    -------
+    Pantograph
+        The model the file's ``model:`` key names, named after the file's stem.
+
+    Raises
+    ------
+    ConfigError
+        Unknown name, missing or broken file, unknown or invalid parameter or override;
+        the message names the file and the key.
+    """
     path, model, params = _model_file('pantographs', name_or_path, overrides)
     return _pantograph.build(model, params, Path(path).stem)
 
 
 def load_catenary(name_or_path, overrides: dict | None = None):
-    """Build a catenary model from a shipped name or a YAML path."""
+    """Build a catenary model from a shipped name or a YAML path.
+
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A shipped config name (``config/catenaries/NAME.yaml``, e.g. ``'simple'``), or
+        a path: anything with a ``/`` or a ``.yaml`` / ``.yml`` suffix.
+    overrides : dict, optional
+        Dotted parameter keys to replace before the model is built, e.g.
+        ``{'dropper.stiffness': 1e5}``; list indices count from 0.
+
+    Returns
+    -------
+    Catenary
+        The model the file's ``model:`` key names, named after the file's stem.
+
+    Raises
+    ------
+    ConfigError
+        Unknown name, missing or broken file, unknown or invalid parameter or override;
+        the message names the file and the key.
+    """
     path, model, params = _model_file('catenaries', name_or_path, overrides)
     return _catenary.build(model, params, Path(path).stem)
 

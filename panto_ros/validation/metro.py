@@ -14,8 +14,8 @@ import numpy as np
 
 from panto_ros.config import load_pantograph
 from panto_ros.physics import frf
-from panto_ros.physics.pantograph import multibody as mb
 from panto_ros.validation import Case, Check
+from panto_ros.validation import metro_analyses as mb
 
 CONFIG = 'metro_multibody'
 

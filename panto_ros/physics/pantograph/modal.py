@@ -28,8 +28,6 @@ working position (preload F0 against the wire at nominal height): the head is at
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from panto_ros.physics.pantograph.aero import DIRECTIONS, TunnelEntry, UpliftTable
@@ -192,9 +190,8 @@ class ModalPantograph(Pantograph):
             rise_length_m=aero.number('rise_length_m', positive=True),
             tunnel_factor=aero.number('tunnel_factor', minimum=1.0))
         aero.done()
-        if not os.path.isabs(table_dir):
-            from panto_ros.config import config_dir  # lazy: config imports the registry
-            table_dir = os.path.join(config_dir(), table_dir)
+        # a relative path is as given; panto_ros.config makes a config file's tables
+        # relative to the config folder before it calls here
         try:
             table = UpliftTable.from_csv(table_dir)
         except (OSError, KeyError, ValueError) as exc:

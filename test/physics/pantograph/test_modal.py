@@ -175,3 +175,26 @@ def test_arm_drag_does_work_with_the_knuckle_sign():
     assert up.gen_drag[0] == pytest.approx(expect_up) and expect_up > 0
     assert down.gen_drag[0] == pytest.approx(expect_down) and expect_down < 0
     assert up.gen_aero[0] == pytest.approx(up.gen_uplift[0] + up.gen_drag[0])
+
+
+def test_config_resolves_the_table_folder(tmp_path, monkeypatch):
+    # a user's copy of hs_modal.yaml keeps "tables: data/hs_modal", relative to the
+    # config folder (panto_ros.config resolves it; the model takes the path as given)
+    import ast
+    import shutil
+
+    from panto_ros.physics.pantograph import modal
+    copy = tmp_path / 'mine.yaml'
+    shutil.copy(config_dir() / 'pantographs' / 'hs_modal.yaml', copy)
+    monkeypatch.chdir(tmp_path)
+    mine = load_pantograph(str(copy))
+    assert mine.uplift_table.components() == load_pantograph('hs_modal').uplift_table \
+        .components()
+    with pytest.raises(ConfigError, match='aero.tables: cannot read /nowhere'):
+        load_pantograph(str(copy), {'aero.tables': '/nowhere'})
+    # and the physics module does not reach up into panto_ros.config
+    tree = ast.parse(open(modal.__file__, encoding='utf-8').read())
+    names = {getattr(n, 'module', None) for n in ast.walk(tree)
+             if isinstance(n, ast.ImportFrom)}
+    names |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert not any(str(m).startswith('panto_ros.config') for m in names)
