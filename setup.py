@@ -83,6 +83,7 @@ setup(
         'zstandard>=0.21',
         'lz4>=4',
         'threadpoolctl>=3',
+        'tqdm>=4.60',
     ],
     extras_require={
         'test': ['pytest>=7', 'ruff>=0.4', 'rosbags>=0.10', 'matplotlib>=3.7',

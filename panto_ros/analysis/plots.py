@@ -150,3 +150,13 @@ def write_all(data: dict, folder: str | os.PathLike, title: str = '') -> list[st
     plt.close(fig)
     written.append(str(path))
     return written
+
+
+def require_matplotlib(option: str) -> None:
+    """Fail early, before any work, when the plotting library is missing."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        from panto_ros.physics.params import ConfigError
+        raise ConfigError(f'{option} needs matplotlib: pip install "panto_ros[plot]" '
+                          f'(or pip install matplotlib)') from None

@@ -51,7 +51,12 @@ STUDY_KEYS = {'pantograph', 'catenary', 'speed', 'distance', 'parameter', 'value
 COLUMNS = ('value', 'speed_kmh', 'fm', 's', 'min', 'max', 'stat_max', 'stat_min',
            'offline_rate', 'loss_of_contact_percent', 'loss_events', 'samples',
            'distance', 'dominant_hz', 'fm_limit_low', 'fm_limit_high', 'checks_passed',
-           'failed_checks')
+           'failed_checks', 'status')
+#: figures of a point, None (empty in the CSV, null in JSON) when it has no samples
+FIGURES = ('fm', 's', 'min', 'max', 'stat_max', 'stat_min', 'offline_rate',
+           'loss_of_contact_percent', 'distance', 'dominant_hz')
+#: ``status`` of a point with no sample inside the evaluation window
+NO_DATA = 'no data'
 
 
 @dataclass
@@ -215,6 +220,10 @@ def _split_target(name: str) -> tuple[str, str]:
     if head not in ('pantograph', 'catenary') or not key:
         raise ConfigError(f'sweep parameter {name!r}: expected speed, pantograph.<key> or '
                           f'catenary.<key> (for example pantograph.masses.1)')
+    for part in key.split('.'):
+        if part.lstrip('-').isdigit() and int(part) < 0:
+            raise ConfigError(f'sweep parameter {name!r}: list index {part} is negative; '
+                              f'indices count from 0 (e.g. pantograph.masses.0)')
     return head, key
 
 
@@ -321,26 +330,36 @@ def run_point(spec: RunSpec) -> dict:
     result = simulate(panto, line, speed=spec.speed_kmh / 3.6, distance=spec.distance,
                       dt=spec.dt, substeps=spec.substeps)
     report = result.quality(spec.filter_hz, spec.window)
-    checks = quality.limit_checks(report, spec.speed_kmh, spec.profile)
     window = result.evaluation_window if spec.window == 'default' else spec.window
+    lo, hi = quality.en50367_mean_limits(spec.speed_kmh)
+    row = {'index': spec.index, 'value': spec.value, 'speed_kmh': spec.speed_kmh,
+           'loss_events': report.loss_events, 'samples': report.samples,
+           'fm_limit_low': lo, 'fm_limit_high': hi}
+    if report.samples == 0:
+        # nothing to judge (e.g. a run shorter than the line's evaluation window): no
+        # figures, and no check passes
+        where = 'the whole run' if window is None else f'{window[0]:g}-{window[1]:g} m'
+        run_m = float(result.position[-1] - result.position[0]) if result.position.size else 0.0
+        why = f'no sample in the evaluation window ({where}) of a {run_m:.1f} m run'
+        row.update({k: None for k in FIGURES})
+        row.update(checks_passed=False, failed_checks=NO_DATA, status=NO_DATA,
+                   checks=[{'name': NO_DATA, 'passed': False, 'description': why}])
+        return row
+    checks = quality.limit_checks(report, spec.speed_kmh, spec.profile)
     force = result.force
     if window is not None:
         force = force[(result.position >= window[0]) & (result.position < window[1])]
     welch = stream.WelchSpectrum(1.0 / spec.dt)
     welch.add(force)
     dominant = stream.dominant_frequency(*welch.result())
-    lo, hi = quality.en50367_mean_limits(spec.speed_kmh)
-    row = {'index': spec.index, 'value': spec.value, 'speed_kmh': spec.speed_kmh,
-           'fm': report.fm, 's': report.s, 'min': report.min, 'max': report.max,
-           'stat_max': report.stat_max, 'stat_min': report.stat_min,
-           'offline_rate': report.offline_rate,
-           'loss_of_contact_percent': report.loss_of_contact_percent,
-           'loss_events': report.loss_events, 'samples': report.samples,
-           'distance': report.distance, 'dominant_hz': dominant, 'fm_limit_low': lo,
-           'fm_limit_high': hi,
-           'checks_passed': all(c['passed'] for c in checks),
-           'failed_checks': ' '.join(c['name'] for c in checks if not c['passed']),
-           'checks': checks}
+    row.update({'fm': report.fm, 's': report.s, 'min': report.min, 'max': report.max,
+                'stat_max': report.stat_max, 'stat_min': report.stat_min,
+                'offline_rate': report.offline_rate,
+                'loss_of_contact_percent': report.loss_of_contact_percent,
+                'distance': report.distance, 'dominant_hz': dominant,
+                'checks_passed': all(c['passed'] for c in checks),
+                'failed_checks': ' '.join(c['name'] for c in checks if not c['passed']),
+                'checks': checks, 'status': 'ok'})
     return row
 
 
@@ -405,6 +424,8 @@ def write_csv(rows: list[dict], path: str | os.PathLike, parameter: str) -> None
 
 
 def _cell(v):
+    if v is None:
+        return ''
     if isinstance(v, float):
         return repr(v)
     return v
@@ -430,8 +451,16 @@ def plot(rows: list[dict], path: str | os.PathLike, study: Study) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     x = np.array([r['value'] for r in rows])
-    get = lambda k: np.array([r[k] for r in rows], dtype=float)  # noqa: E731
+    get = lambda k: np.array([np.nan if r[k] is None else r[k] for r in rows],  # noqa: E731
+                             dtype=float)
     fig, axes = plt.subplots(5, 1, figsize=(7, 11), sharex=True)
+    empty = [r['value'] for r in rows if r.get('status') == NO_DATA]
+    for a in axes:
+        for v in empty:
+            a.axvline(v, color='0.6', ls=':', lw=1.0)
+    for v in empty:
+        axes[0].annotate(NO_DATA, (v, 0.5), xycoords=('data', 'axes fraction'), rotation=90,
+                         ha='right', va='center', fontsize=8, color='0.4')
     ax = axes[0]
     ax.plot(x, get('fm'), 'o-', label='Fm')
     if study.profile == 'en50367':
@@ -483,6 +512,10 @@ def format_table(rows: list[dict], parameter: str) -> str:
             f'{"max N":>8} {"offline %":>9} {"f dom Hz":>8}  checks')
     lines = [head]
     for r in rows:
+        if r.get('status') == NO_DATA:
+            lines.append(f'{r["value"]:>22g} {r["speed_kmh"]:>7g} {NO_DATA:>8}  '
+                         f'{r["checks"][0]["description"]}')
+            continue
         ok = 'pass' if r['checks_passed'] else f'FAIL {r["failed_checks"]}'
         lines.append(f'{r["value"]:>22g} {r["speed_kmh"]:>7g} {r["fm"]:>8.3f} {r["s"]:>8.3f} '
                      f'{r["min"]:>8.3f} {r["max"]:>8.3f} {100 * r["offline_rate"]:>9.3f} '

@@ -14,8 +14,10 @@ import json
 import math
 import sys
 
+from tqdm import tqdm
+
 from panto_ros.analysis.analyze import Options, Topics, analyze_bag
-from panto_ros.analysis.progress import Progress, require_matplotlib
+from panto_ros.analysis.plots import require_matplotlib
 from panto_ros.analysis.sweep import parse_window
 from panto_ros.physics import quality
 
@@ -124,10 +126,13 @@ def run(args) -> int:
                    offline_threshold=args.offline_threshold, plots=bool(args.plot))
     topics = Topics(force=args.force_topic, odometry=args.odometry_topic,
                     head=args.panhead_topic, geometry=args.geometry_topic)
-    bar = Progress(None, 'analyze', enabled=False if args.no_progress else None, unit=' msgs')
+    # disable=None: drawn only on a terminal, so logs and pipes stay clean
+    bar = tqdm(desc='analyze', unit='msg', unit_scale=True, file=sys.stderr,
+               disable=True if args.no_progress else None)
 
     def set_total(n):
         bar.total = n
+        bar.refresh()
 
     try:
         with bar:

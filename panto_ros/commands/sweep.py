@@ -11,8 +11,10 @@ import json
 from pathlib import Path
 import sys
 
+from tqdm import tqdm
+
 from panto_ros.analysis import sweep as sw
-from panto_ros.analysis.progress import Progress, require_matplotlib
+from panto_ros.analysis.plots import require_matplotlib
 from panto_ros.physics.params import ConfigError
 
 
@@ -108,9 +110,16 @@ def run(args) -> int:
     where = f'Dask scheduler {args.cluster}' if args.cluster else \
         f'{min(args.jobs or sw.os.cpu_count() or 1, len(specs))} process(es)'
     print(f'panto sweep: {len(specs)} runs of {study.parameter} on {where}', file=sys.stderr)
-    bar = Progress(len(specs), 'sweep', enabled=False if args.no_progress else None)
-    with bar:
+    # disable=None: drawn only on a terminal, so logs and pipes stay clean
+    with tqdm(total=len(specs), desc='sweep', unit='run', file=sys.stderr,
+              disable=True if args.no_progress else None) as bar:
         rows = sw.run(specs, jobs=args.jobs, cluster=args.cluster, progress=bar.update)
+    empty = [r['value'] for r in rows if r['status'] == sw.NO_DATA]
+    if empty:
+        print(f'panto sweep: warning: {len(empty)} of {len(rows)} point(s) have no sample in '
+              f'the evaluation window ({", ".join(f"{v:g}" for v in empty)}): marked '
+              f'"{sw.NO_DATA}", checks not passed; run a longer --distance or choose '
+              f'--window', file=sys.stderr)
     csv_path = out / f'{study.name}.csv'
     sw.write_csv(rows, csv_path, study.parameter)
     written = [str(csv_path)]

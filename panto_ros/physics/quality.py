@@ -148,6 +148,31 @@ class StreamingQuality:
     does. Welford's update per sample and Chan's merge per block keep the mean and the
     sum of squared deviations exact to rounding, so the result agrees with
     :func:`compute` on the same samples.
+
+    Parameters
+    ----------
+    window : tuple of float, optional
+        Train positions ``(start, end)`` (m): only samples with
+        ``start <= position < end`` count; default every sample.
+    offline_threshold : float
+        Contact force (N) at or below which a sample counts as a loss of contact.
+
+    Attributes
+    ----------
+    n : int
+        Samples counted so far.
+    min, max : float
+        Extremes of the counted force (N).
+    distance, duration : float
+        Train distance (m) and time (s) covered by the counted samples.
+    offline_distance, offline_duration : float
+        The part of them off the wire.
+    events : int
+        Losses of contact (runs of off-line samples).
+
+    See Also
+    --------
+    compute : the batch form; :meth:`report` returns the same :class:`QualityReport`.
     """
 
     def __init__(self, window: tuple[float, float] | None = None,
@@ -270,7 +295,20 @@ class StreamingQuality:
         return math.sqrt(self._m2 / (self.n - 1)) if self.n > 1 else 0.0
 
     def report(self, filter_hz: float | None = None) -> QualityReport:
-        """Return the indices so far (``filter_hz`` records the filter the caller used)."""
+        """Return the indices of the samples counted so far.
+
+        Parameters
+        ----------
+        filter_hz : float, optional
+            The low-pass cut-off (Hz) the caller applied to the force, recorded in the
+            report; this class filters nothing itself.
+
+        Returns
+        -------
+        QualityReport
+            Fm, s, extremes, statistical extremes ``Fm +/- 3 s``, loss of contact; an
+            empty report (NaN figures, zero samples) before any sample.
+        """
         if self.n == 0:
             return _empty_report(filter_hz, self.window)
         fm, s = self.fm, self.s

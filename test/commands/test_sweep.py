@@ -1,6 +1,12 @@
 """``panto sweep`` end to end: a small sweep, outputs, a Dask cluster, bad input."""
 
 import csv
+import io
+import json
+from pathlib import Path
+import re
+import shlex
+import sys
 
 import pytest
 
@@ -68,3 +74,78 @@ def test_dask_cluster_gives_identical_results(tmp_path, processes):
         assert cli.main(['sweep', *args, '--cluster', cluster.scheduler_address,
                          '--out', str(tmp_path / 'dask'), '--name', 'x']) == 0
     assert _rows(tmp_path / 'local' / 'x.csv') == _rows(tmp_path / 'dask' / 'x.csv')
+
+
+def test_point_without_samples_is_no_data(tmp_path, capsys):
+    # 25 m of the monorail rail end before its evaluation window (30-50 m): nothing to
+    # judge, so no figure and no passed check (issue 11: it was NaN and checks_passed)
+    rc = cli.main(['sweep', *SMALL[:6], '--distance', '25', *SMALL[8:10], '--values', '1,7',
+                   '--out', str(tmp_path), '--name', 'short', '--json', '--no-progress'])
+    assert rc == 0
+    out = capsys.readouterr()
+    assert 'warning: 2 of 2 point(s) have no sample in the evaluation window' in out.err
+    data = json.loads(out.out)
+    for row in data['rows']:
+        assert row['status'] == 'no data' and row['checks_passed'] is False
+        assert row['samples'] == 0 and row['fm'] is None and row['s'] is None
+        assert [c['name'] for c in row['checks']] == ['no data']
+        assert not row['checks'][0]['passed']
+    for row in _rows(tmp_path / 'short.csv'):
+        assert row['status'] == 'no data' and row['checks_passed'] == 'False'
+        assert row['fm'] == '' and row['failed_checks'] == 'no data'
+    assert (tmp_path / 'short.png').stat().st_size > 1000
+
+
+def test_sweep_rows_carry_their_status(tmp_path):
+    from panto_ros.analysis import sweep
+    rows = [{'value': 1.0, 'speed_kmh': 40.0, 'status': 'no data', 'checks': [
+        {'name': 'no data', 'passed': False, 'description': 'no sample in the window'}]}]
+    assert 'no data  no sample in the window' in sweep.format_table(rows, 'x')
+
+
+@pytest.mark.parametrize('argv', [
+    ['--param', 'pantograph.masses.-1', '--values', '1,3'],
+    ['--param', 'pantograph.masses.1', '--values', '1,3', '--set', 'pantograph.masses.-1=3'],
+])
+def test_negative_list_index_is_refused(tmp_path, capsys, argv):
+    rc = cli.main(['sweep', *SMALL[:-3], *argv, '--out', str(tmp_path), '--no-progress'])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert 'masses.-1' in err and ('negative' in err or "no element '-1'" in err)
+    assert 'Traceback' not in err
+    assert not list(tmp_path.iterdir())
+
+
+def test_readme_example_runs_as_written(tmp_path, monkeypatch):
+    readme = (Path(__file__).resolve().parents[2] / 'README.md').read_text(encoding='utf-8')
+    blocks = re.findall(r'```\n(panto sweep [^\n]*)\n```', readme)
+    assert len(blocks) == 1, blocks
+    argv = shlex.split(blocks[0])
+    assert '--catenary' in argv
+    # the command table shows the same required options
+    usage = next(line for line in readme.splitlines() if line.startswith('| `panto sweep'))
+    assert '--catenary NAME' in usage
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(argv[1:]) == 0
+    rows = _rows(tmp_path / 'sweep.csv')
+    assert [float(r['pantograph.masses.1']) for r in rows] == [1.0, 3.0, 5.0, 7.0]
+    assert all(r['status'] == 'ok' for r in rows)
+    assert (tmp_path / 'sweep.png').stat().st_size > 1000
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize('tty', [True, False])
+def test_progress_bar_only_on_a_terminal(tmp_path, monkeypatch, tty):
+    # tqdm with disable=None: drawn on a terminal, silent in logs and pipes
+    err = _Tty() if tty else io.StringIO()
+    monkeypatch.setattr(sys, 'stderr', err)
+    rc = cli.main(['sweep', *SMALL[:-1], '--values', '1', '--no-plot', '--jobs', '1',
+                   '--out', str(tmp_path)])
+    assert rc == 0
+    text = err.getvalue()
+    assert ('sweep: 100%' in text and '1/1' in text) is tty
+    assert 'panto sweep: 1 runs' in text

@@ -1,49 +1,14 @@
 """Two-coordinate model of the 160EC pantograph (003_81661b13220cdf9d.txt, eqs. 2-4 and 10).
 
-The paper writes the equations of a single-arm pantograph in two generalised coordinates,
-the lower-arm angle alpha and the panhead's vertical coordinate y, as (eq. 4)::
-
-    [Ja(a)  ky(a)] [a'']   [Qa - ha(a) a'^2 - Da(a) a'    ]
-    [ky(a)  M6   ] [y''] = [Qy - hy(a) a'^2 - D7 y' - y/K7]
-
-with the kinetic energy T = 1/2 Ja a'^2 + ky a' y' + 1/2 M6 y'^2 (NOTES.md). That form is
-exactly what a frame of one degree of freedom with a panhead on a suspension spring gives
-when y is the suspension's extension (the head sits at h(alpha) + y): then
-``Ja = Jf + M6 h'^2``, ``ky = M6 h'``, ``ha = Ja'/2`` and ``hy = ky' = M6 h''``; K7 is a
-compliance (1/ks) so that y/K7 is a force, and the head's weight belongs in Qy.
-
-The paper gives no lengths, masses or inertias. This module fills them with stated
-assumptions (see ``ec160_lagrange.yaml`` for the numbers and their sources):
-
-* Frame kinematics: the idealised single-arm linkage with equal lower and upper arms of
-  length L, the coupling rod holding the upper arm at the mirror angle, so the frame top
-  (the head's suspension base) moves on the vertical through the base pivot,
-  ``h(alpha) = 2 L sin(alpha)``, alpha measured from the horizontal. The 160EC's real
-  four-bar only approximates that path.
-* Both arms are uniform slender rods; the upper arm carries a fraction ``f`` of the frame
-  mass. The arm masses are set so the frame's equivalent mass at the head equals 004's
-  ``ma = 37.12 kg`` at the working angle alpha0; the head mass is 004's ``ms = 19.87 kg``,
-  the suspension 004's ``ks = 16000 N/m`` (K7 = 1/ks) and the frame spring 004's
-  ``ka = 50 N/m``, acting vertically at the frame top with its free length at alpha0.
-* The drive torque on the lower arm is the paper's prescribed characteristic (Fig. 8):
-  1200 N m at 0 rad to 250 N m at 1.6 rad; only the end points are printed, so it is
-  taken as linear between them (piecewise linear through any listed points).
-* Working angle alpha0: where T(alpha)/h'(alpha) is stationary, i.e. where the drive's
-  torque slope matches the geometric change of the lever, so that drive and gravity add
-  no stiffness there and the linearised model at alpha0 is exactly 004's two-mass model
-  (ka, ks, ma, ms). For the linear drive this is alpha0 = 0.620 rad.
-* Arm length L: set so the drive holds the pantograph at alpha0 against gravity with the
-  assumed static contact force F0. (With 004's masses this gives a short frame; see the
-  validation notes.)
-
-``form='kane'`` evaluates the same dynamics by Kane's method (eq. 10 with the constraint
-forces eliminated, as the method does): body by body, partial velocities and angular
-velocities, generalised active and inertia forces. The two forms share only the
-parameters, so their agreement checks the closed-form Lagrange coefficients.
-
-Heights published by :meth:`head` are displacements from the working position (the head
-at alpha0 under F0). ``fc`` acts down on the head, ``fa`` up on the frame top (a lift or
-control force added to the drive torque through the lever h'(alpha)).
+Eq. (4) in the lower-arm angle alpha and the panhead coordinate y, read as a frame of
+one degree of freedom, ``h(alpha) = 2 L sin(alpha)``, with the head on a suspension
+spring (``Ja = Jf + M6 h'^2``, ``ky = M6 h'``, ``ha = Ja'/2``, ``hy = M6 h''``, K7 = 1/ks).
+The paper gives no lengths, masses or inertias: the stated assumptions (equal slender
+arms, 004's masses and springs at the working angle alpha0 = 0.620 rad, the Fig. 8 drive
+torque taken linear, L from the static balance) are in ``ec160_lagrange.yaml`` and
+docs/models.md. ``form='kane'`` evaluates the same dynamics by Kane's method (eq. 10),
+a check of the Lagrange coefficients. Heights are displacements from the working
+position; ``fc`` acts down on the head, ``fa`` up on the frame top.
 """
 
 from __future__ import annotations
