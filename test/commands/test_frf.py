@@ -264,3 +264,18 @@ def test_exact_needs_a_linearisation(capsys):
         frf.frequency_response(TwoMass(), [1.0, 2.0], method='fft')
     assert frf_cmd.run(_cli('--pantograph', 'ec160_two_mass', '--amplitude', '0')) == 2
     assert '--amplitude must be a positive number' in capsys.readouterr().err
+
+
+def test_exact_on_request_linearises_a_non_linear_model():
+    # 003's Lagrange model linearises at alpha0 to 004's two-mass model (its config says
+    # so): the head row is the Jacobian of the head height there, not a secant
+    from panto_ros.config import load_pantograph
+    model = load_pantograph('ec160_lagrange')
+    assert model.linear_mck() is None
+    res = frf.frequency_response(model, method='exact')
+    assert 'linearise()' in res.method
+    assert res.receptance_peaks_hz == pytest.approx([0.149, 5.597], abs=5e-4)
+    m, _, k, head, source = frf.linear_system(model)
+    assert source == 'linearise'
+    assert res.peaks_hz == pytest.approx(
+        frf.linear_peaks(mck=(m, None, k), head=head), rel=2e-3)
