@@ -69,3 +69,28 @@ def test_compare_and_write_round_trip(tmp_path):
     assert golden.compare(rows[:1], pinned)['a/z'] == 'pinned, but not computed'
     with pytest.raises(ValueError, match='two validation rows'):
         golden.write(path, rows + rows[:1])
+
+
+@pytest.mark.slow  # re-pinning needs every case, the slow ones included
+def test_validate_command_checks_and_updates_the_pins(tmp_path, monkeypatch, capsys,
+                                                      case_rows):
+    import json
+
+    from panto_ros import cli, validation
+    # a pinned value nudged by 1e-4: the row passes its paper tolerance, not its pin
+    data = json.loads(GOLDEN.read_text(encoding='utf-8'))
+    data['rows']['ec160/omega2_1']['computed'] *= 1 + 1e-4
+    nudged = tmp_path / 'nudged.json'
+    nudged.write_text(json.dumps(data), encoding='utf-8')
+    assert cli.main(['validate', 'ec160/modes', '--golden', str(nudged)]) == 1
+    out = capsys.readouterr().out
+    line = next(r for r in out.splitlines() if r.startswith('ec160/omega2_1'))
+    assert 'failed' in line and 'golden: computed' in line
+    assert cli.main(['validate', 'ec160/modes', '--golden', str(GOLDEN)]) == 0
+    capsys.readouterr()
+    # re-pinning takes every case (the session's rows stand in for a second full run)
+    assert cli.main(['validate', 'ec160', '--update-golden', str(nudged)]) == 2
+    monkeypatch.setattr(validation, 'run_case', case_rows)
+    fresh = tmp_path / 'fresh.json'
+    assert cli.main(['validate', '--update-golden', str(fresh)]) == 0
+    assert golden.load(fresh) == PINNED
