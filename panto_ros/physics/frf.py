@@ -333,11 +333,12 @@ def _modes(m, c, k, head=None):
     a[n:, :n] = -np.linalg.solve(m, k)
     a[n:, n:] = -np.linalg.solve(m, c)
     lam, vec = np.linalg.eig(a)
+    undamped = not np.any(c)
     out = []
     for j in np.nonzero(lam.imag > 0)[0]:
         r = lam[j]
         zeta = float(-r.real / abs(r))
-        if abs(zeta) < 1e-12:
+        if undamped or abs(zeta) < 1e-12:
             zeta = 0.0  # round-off of an undamped mode's eigenvalue
         if zeta >= math.sqrt(0.5):
             continue
