@@ -130,6 +130,10 @@ class ForceAnalysis:
         self.fs = None
         self.n_force = 0
         self.n_head = 0
+        self.n_odometry = 0  # unique odometry stamps
+        self.repeats = 0  # force samples that repeat the stamp before (re-sends)
+        self._uniq_last = None
+        self._odo_last = np.nan
         self.gaps = 0
         self.backward = 0
         self._last_t = None
@@ -160,10 +164,18 @@ class ForceAnalysis:
 
     # ------------------------------------------------------------------ input
     def add_force(self, t: np.ndarray, f: np.ndarray) -> None:
-        """Add contact-force samples (s, N) in time order."""
+        """Add contact-force samples (s, N) in time order.
+
+        A sample with the stamp of the one before is a re-send of it (pantograph_sim
+        sends an unanswered sample again): it is counted in ``repeats``, not used, so a
+        bag gives the figures the live monitor gives.
+        """
         if t.size == 0:
             return
         t, f = self._ordered(t, f)
+        t, f = self._unique(t, f)
+        if t.size == 0:
+            return
         self._pend_t.append(t)
         self._pend_f.append(f)
         self.n_force += t.size
@@ -174,7 +186,12 @@ class ForceAnalysis:
         if self.odo is None or t.size == 0:
             return
         order = np.argsort(t, kind='stable')
-        self.odo.add(t[order], x[order], v[order])
+        t, x, v = t[order], x[order], v[order]
+        keep = np.diff(t, prepend=self._odo_last) != 0
+        self._odo_last = float(t[-1])
+        t, x, v = t[keep], x[keep], v[keep]
+        self.n_odometry += t.size
+        self.odo.add(t, x, v)
         self._speed_sum += float(np.sum(v))
         self._speed_n += v.size
         self._resolve(final=False)
@@ -187,6 +204,15 @@ class ForceAnalysis:
         self._head_z.append(z)
         self.n_head += t.size
         self._resolve_head(final=False)
+
+    def _unique(self, t, f):
+        prev = self._uniq_last
+        keep = np.diff(t, prepend=prev if prev is not None else np.nan) != 0
+        self._uniq_last = float(t[-1])
+        if not keep.all():
+            self.repeats += int(t.size - np.count_nonzero(keep))
+            t, f = t[keep], f[keep]
+        return t, f
 
     def _ordered(self, t, f):
         if t.size > 1 and np.any(np.diff(t) < 0):
@@ -326,6 +352,8 @@ class ForceAnalysis:
             'time_span_s': [self.first_t, self.last_t],
             'track_span_m': [self.first_x, self.last_x],
             'gaps': self.gaps,
+            'repeated_stamps': self.repeats,
+            'odometry_samples': self.n_odometry,
             'out_of_order_blocks': self.backward,
             'dominant_frequency_hz': f_dom,
             'spectrum_resolution_hz': float(freqs[1] - freqs[0]) if freqs.size > 1 else None,
@@ -524,7 +552,75 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
             'geometry': geometry_source},
         'time_source': clock.describe(), 'recovered': reader.recovered,
         'integrity': checked, 'runs': run_check, 'warnings': notes})
+    result.info.update(bag_verdict(reader, ana, result, use_odo))
     return result
+
+
+DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'
+
+
+def peer_diagnostics(reader) -> dict[str, dict[str, str]]:
+    """Return the last values of the loop's peers' statuses in the bag's /diagnostics.
+
+    Keys as in the quality monitor: 'loop' (``pantograph_sim: loop``) and 'line'
+    (``catenary: line``). One pass over the /diagnostics messages only (1 Hz).
+    """
+    from panto_ros.analysis import bagdata as bd
+    from panto_ros.nodes.quality_monitor import PEERS
+    topic = bd.resolve_topic(reader, '/diagnostics')
+    if topic is None or reader.topics()[topic][0] != DIAGNOSTICS:
+        return {}
+    dec = reader.decoder(topic)
+    out: dict[str, dict[str, str]] = {}
+    for _, _, _, data in reader.messages([topic]):
+        try:
+            msg = dec(data)
+        except Exception:  # noqa: BLE001 (one undecodable message: skip it)
+            continue
+        for st in msg.status:
+            key = PEERS.get(st.name)
+            if key is not None:
+                out[key] = {kv.key: kv.value for kv in st.values}
+    return out
+
+
+def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> dict:
+    """Judge a bag as the quality monitor judges its run (panto_ros.analysis.verdict).
+
+    Reasons: the final loop and line figures recorded on /diagnostics, the unique
+    contact_force and odometry stamps in the bag against the steps taken, damaged
+    chunks, more than one run, and a recorder that stopped writing (``write_error`` in
+    the bag metadata's custom data).
+    """
+    from panto_ros.analysis import verdict
+    peers = peer_diagnostics(reader)
+    loop, line = peers.get('loop'), peers.get('line')
+    reasons, notes = verdict.loop_reasons(loop)
+    more, more_notes = verdict.line_reasons(line)
+    reasons += more
+    notes += more_notes
+    if loop and verdict._flag(loop, 'final'):
+        if use_odo:
+            reasons += verdict.sample_reasons(int(verdict.number(loop, 'steps')),
+                                              ana.n_force, ana.n_odometry, 'bag')
+    elif loop:
+        notes.append('the bag has no final loop figures from pantograph_sim: sample '
+                     'counts not checked')
+    integ = result.info.get('integrity') or {}
+    if integ.get('damaged_regions'):
+        lost = integ.get('messages_lost')
+        reasons.append(f'bag: {"an unknown number of" if lost is None else lost} messages '
+                       f'lost in {integ.get("damaged_chunks")} damaged chunks')
+    runs = result.info.get('runs') or {}
+    if runs.get('more_than_one_run'):
+        reasons.append('bag: more than one run: ' + '; '.join(runs['reasons']))
+    custom = (getattr(reader, 'metadata', None) or {}).get('custom_data') or {}
+    if custom.get('write_error'):
+        reasons.append(f'bag: the recorder stopped writing: {custom["write_error"]}')
+    out = verdict.judge(result.checks, result.report.samples, reasons)
+    out['notes'] = notes + verdict.scheduling_note(loop, reasons)
+    out['run_id'] = str((loop or {}).get('run_id') or custom.get('run_id') or '')
+    return out
 
 
 def geometry_from_catenary(catenary) -> dict:

@@ -130,6 +130,15 @@ def format_report(result) -> str:
     runs = info.get('runs')
     if runs is not None and runs['more_than_one_run']:
         lines.append('  runs: MORE THAN ONE RUN in this bag: ' + '; '.join(runs['reasons']))
+    if info.get('verdict'):
+        lines.append(f'  verdict: {info["verdict"].upper()}'
+                     + (' (the limit checks alone would '
+                        f'{"pass" if info.get("checks_passed") else "fail"})'
+                        if info.get('degraded') else ''))
+        for r in info.get('reasons', []):
+            lines.append(f'    degraded: {r}')
+        for note in info.get('notes', []):
+            lines.append(f'    note: {note}')
     for note in info.get('warnings', []):
         lines.append(f'  warning: {note}')
     return '\n'.join(lines)

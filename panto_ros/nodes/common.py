@@ -210,7 +210,7 @@ class GraphWatch:
         self.wrong: dict[tuple, str] = {}
         self.foreign: dict[tuple, str] = {}
         self.twins: dict[str, str] = {}
-        self._logged: set[tuple] = set()
+        self._wanted: set[str] = set()
 
     def _infos(self, topic: str):
         try:
@@ -218,17 +218,21 @@ class GraphWatch:
         except Exception:  # noqa: BLE001 (the graph is gone at shutdown)
             return []
 
-    def pin(self, topic: str | None = None) -> None:
-        """Take the publishers now on ``topic`` (default: every watched one) as the run's."""
-        want = None if topic is None else self.node.resolve_topic_name(topic)
-        for name, typ in self.topics.items():
-            if want is None or name == want:
-                self.pinned[name] = {bytes(i.endpoint_gid) for i in self._infos(name)
-                                     if i.topic_type == typ}
+    def pin(self, topic: str) -> bool:
+        """Take the publishers now on ``topic`` as the run's; False if the graph shows none.
 
-    def is_pinned(self, topic: str) -> bool:
-        """Whether ``topic``'s publishers have been pinned."""
-        return self.node.resolve_topic_name(topic) in self.pinned
+        Called when the topic's first sample of the run arrives (the graph may lag the
+        sample by a little: then the next sample pins).
+        """
+        name = self.node.resolve_topic_name(topic)
+        gids = {bytes(i.endpoint_gid) for i in self._infos(name)
+                if i.topic_type == self.topics[name]}
+        if gids:
+            self.pinned[name] = gids
+            self._wanted.discard(name)
+        else:
+            self._wanted.add(name)  # check() tries again
+        return bool(gids)
 
     def has_foreign(self, topic: str | None = None) -> bool:
         """Whether a foreign publisher (on ``topic``, or any) or a twin node was seen."""
@@ -239,6 +243,8 @@ class GraphWatch:
 
     def check(self) -> None:
         """Look at the graph now; log what is new."""
+        for name in list(self._wanted):
+            self.pin(name)
         for name, typ in self.topics.items():
             for info in self._infos(name):
                 gid = bytes(info.endpoint_gid)

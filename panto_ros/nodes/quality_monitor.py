@@ -107,7 +107,13 @@ class QualityMonitor(PantoNode):
         self._feed_f: tuple[list, list] = ([], [])
         self._feed_o: tuple[list, list, list] = ([], [], [])
         self._analysis = None
+        # scipy's import takes seconds on a loaded machine: pay it now, not in the first
+        # callback of the run (a best-effort listener would lose those seconds).
+        import scipy.signal  # noqa: F401
+
+        from panto_ros.analysis import analyze  # noqa: F401
         self.peers: dict[str, dict[str, str]] = {}
+        self._pinned_force = self._pinned_odometry = False
         self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped',
                                        'train/odometry': 'nav_msgs/msg/Odometry',
                                        'line/geometry': 'std_msgs/msg/String'})
@@ -133,6 +139,8 @@ class QualityMonitor(PantoNode):
         first = self.geometry is None
         self.geometry = geo
         if first:
+            self.graph.pin('line/geometry')
+        if first:
             window = geo.get('evaluation_window')
             self.evaluation = (StreamingQuality(tuple(window), self.cfg.offline_threshold)
                                if window else None)
@@ -155,8 +163,9 @@ class QualityMonitor(PantoNode):
         if t <= self.last_force:
             self.repeats += 1
             return
-        if not self.graph.is_pinned('contact_force'):
-            self.graph.pin()  # the first sample: the publishers now on are the run's
+        if not self._pinned_force:
+            # The first sample: the publishers now on the topic are the run's.
+            self._pinned_force = self.graph.pin('contact_force')
         f = msg.wrench.force.z
         if not math.isfinite(f):
             self.nonfinite += 1
@@ -183,6 +192,8 @@ class QualityMonitor(PantoNode):
             return
         self.last_odometry = t
         self.odometry_count += 1
+        if not self._pinned_odometry:
+            self._pinned_odometry = self.graph.pin('train/odometry')
         x = msg.pose.pose.position.x
         v = msg.twist.twist.linear.x
         for col, val in zip(self._feed_o, (t / 1e9, x, v)):
