@@ -16,3 +16,5 @@ realtime_priority: 10           # realtime: SCHED_FIFO of pantograph_sim and cat
                                 # their threads; the tick thread one above)
                                 # (0: normal scheduling; refused with a warning if not allowed)
 record: true                    # start the recorder (bag folder: --bag)
+network: false                  # false: DDS discovery on this host only; true: the
+                                # environment decides (README: "Network safety")

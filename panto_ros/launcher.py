@@ -1,34 +1,45 @@
 """``panto run``'s engine: the HIL loop as four OS processes, their signals and exit codes.
 
-Plan (``plan_run``): a run config (config/hil.yaml and command-line overrides) becomes,
-per node, the shipped ROS parameter file config/params/<node>.yaml plus a generated
-file with the run's own values; each node gets both with ``--ros-args --params-file``
-(the later file wins). The plan also sets the start conditions so that no sample is
-lost: pantograph_sim waits until contact_force is matched by the catenary, the monitor
-and the recorder (and panhead/state and /clock by the recorder); the catenary holds
-its t0 answer until train/odometry and wire/excitation are matched likewise.
+Config (``load_run_config``, ``apply_overrides``): config/hil.yaml, a run config file,
+command-line options or launch arguments, every value checked against one table
+(``FIELDS``) whose errors name the option or key.
+
+Plan (``plan_run``): a run config becomes, per node, the shipped ROS parameter file
+config/params/<node>.yaml plus a generated file with the run's own values; each node
+gets both with ``--ros-args --params-file`` (the later file wins). Before anything
+starts or is written, the plan loads both model configs and checks every node's
+merged parameters against the node's parameter table (panto_ros.nodes.params), so a
+configuration error never half-runs. The plan also sets the start conditions so that
+no sample is lost (pantograph_sim waits until contact_force is matched by the
+catenary, the monitor and the recorder, and panhead/state and /clock by the recorder;
+the catenary holds its t0 answer until train/odometry and wire/excitation are matched
+likewise) and the discovery range of the nodes: this host only unless ``network``.
+``launch/panto_ros.launch.py`` starts the same plan, so the two cannot drift.
 
 Processes (``Launcher``): each node is ``sys.executable -m panto_ros.nodes.<node>``
 with the parent's whole environment (the ROS wheels' LD_LIBRARY_PATH bootstrap must
 survive; PLATFORM.md), OPENBLAS_NUM_THREADS=1 unless set (small per-step solves are
 several times faster single-threaded on 2 cores), in its own session so that a Ctrl-C
 in the terminal reaches the launcher alone and the nodes are stopped in order, and
-with PR_SET_PDEATHSIG so a killed launcher leaves no orphans. Output lines are echoed
-with the node's name in front.
+with PR_SET_PDEATHSIG so a killed launcher leaves no orphans.
 
-End of a run: pantograph_sim exits 0 by itself after ``duration``. Then the catenary
-is stopped (SIGINT; it waits until its last samples are acknowledged), then the
-monitor (it serves what is queued, writes quality_report.json) and the recorder (it
-closes the bag). Ctrl-C or SIGTERM stops the simulation first, then the same order.
-Any node that exits on its own before that is a failure: the others are stopped the
-same way (so the bag is still closed cleanly) and the run exits 1, naming the node.
-A node that does not stop within ``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL.
+A run (``run(plan) -> RunOutcome``): pantograph_sim exits 0 by itself after
+``duration``; then the catenary is stopped (SIGINT; it waits until its last samples are
+acknowledged), then the monitor (it writes quality_report.json) and the recorder (it
+closes the bag). SIGINT or SIGTERM stops the simulation first, then the same order.
+A node that exits on its own before that is a failure: the others are stopped the
+same way (so the bag is still closed cleanly). A node that does not stop within
+``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes: 0 finished,
+1 a node died or failed or the run timed out, 2 configuration error (raised as
+ConfigError before the run), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the
+shell convention, so a supervisor can tell its own stop from a user's Ctrl-C).
 """
 
 from __future__ import annotations
 
 import collections
 from dataclasses import dataclass, field
+import enum
 import importlib.util
 import math
 import os
@@ -38,11 +49,12 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Callable
+from typing import Any, Callable, Mapping
 
 import yaml
 
 from panto_ros import config as model_config
+from panto_ros.nodes import params as node_params
 from panto_ros.physics.params import ConfigError, ParamReader
 
 NODE_MODULES = {
@@ -54,8 +66,56 @@ NODE_MODULES = {
 #: Start order (listeners first) and stop order after the simulation is done.
 START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'pantograph_sim')
 STOP_ORDER = ('pantograph_sim', 'catenary', ('quality_monitor', 'recorder'))
+#: The node whose own exit (0, after ``duration``) ends a run.
+FINISHER = 'pantograph_sim'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
-MODES = ('realtime', 'lockstep')
+MODES = node_params.MODES
+#: Train speed (km/h): the range every node that takes a speed accepts.
+SPEED_KMH_MAX = node_params.SPEED_KMH_RANGE[1]
+#: Loop rate (Hz), the range both ends of the loop accept.
+RATE_HZ_RANGE = node_params.RATE_HZ_RANGE
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_CONFIG = 2
+EXIT_SIGINT = 128 + signal.SIGINT    # 130
+EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
+
+#: RunConfig field -> (type, limits). The one table behind the run config file, the
+#: command-line options and the launch arguments. ``duration`` and ``bag`` may be None.
+FIELDS: dict[str, tuple[type, dict]] = {}
+
+
+def _limits(node: str, param: str, **extra) -> dict:
+    """Return a node parameter's range as FIELDS limits, so the run and the node agree."""
+    lo, hi = node_params.TABLES[node][param].range
+    return {'minimum': lo, 'maximum': hi, **extra}
+
+
+FIELDS.update({
+    'pantograph': (str, {}),
+    'catenary': (str, {}),
+    # A run needs a moving train: 0 (the node's "model default") is refused here.
+    'speed_kmh': (float, {'positive': True, 'maximum': SPEED_KMH_MAX}),
+    'mode': (str, {'choices': MODES}),
+    'rate_hz': (float, {'minimum': RATE_HZ_RANGE[0], 'maximum': RATE_HZ_RANGE[1]}),
+    'substeps': (int, _limits('pantograph_sim', 'substeps')),
+    'duration': (float, {'positive': True,
+                         'maximum': _limits('pantograph_sim', 'duration_s')['maximum']}),
+    'start_position': (float, {'nonneg': True,
+                               'maximum': _limits('catenary', 'start_position')['maximum']}),
+    'limit_profile': (str, {'choices': node_params.LIMIT_PROFILES}),
+    'watchdog_s': (float, _limits('pantograph_sim', 'watchdog_s')),
+    'watchdog_action': (str, {'choices': node_params.WATCHDOG_ACTIONS}),
+    'realtime_priority': (int, {'minimum': 0, 'maximum': 99}),
+    'record': (bool, {}),
+    'bag': (str, {}),
+    'overwrite': (bool, {}),
+    'start_timeout': (float, {'positive': True, 'maximum': _limits(
+        'pantograph_sim', 'start_timeout_s')['maximum']}),
+    'network': (bool, {}),
+})
+_OPTIONAL = ('duration', 'bag')
 
 
 @dataclass
@@ -78,7 +138,89 @@ class RunConfig:
     bag: str | None = None
     overwrite: bool = False
     start_timeout: float = 120.0
+    network: bool = False  # False: DDS discovery on this host only
     params: dict = field(default_factory=dict)  # extra ROS parameters per node
+
+
+def check_value(name: str, value: Any, label: str | None = None) -> Any:
+    """Check one RunConfig value against ``FIELDS``; errors name ``label`` (the option).
+
+    Returns the value as its field's type (an int for a float field becomes a float).
+    """
+    label = label or name
+    kind, lim = FIELDS[name]
+    if value is None and name in _OPTIONAL:
+        return None
+    if kind is float or kind is int:
+        ok = not isinstance(value, bool) and isinstance(value, (int, float) if kind is float
+                                                         else int)
+        if not ok:
+            raise ConfigError(f'{label} must be {"a number" if kind is float else "an integer"}'
+                              f', got {value!r}')
+        value = kind(value)
+        if not math.isfinite(value):
+            raise ConfigError(f'{label} must be a finite number, got {value!r}')
+        lo = 0 if lim.get('positive') or lim.get('nonneg') else lim.get('minimum')
+        hi = lim.get('maximum')
+        low_ok = lo is None or (value > lo if lim.get('positive') else value >= lo)
+        if not (low_ok and (hi is None or value <= hi)):
+            left = '(' if lim.get('positive') else '['
+            if hi is None:
+                want = f'> {lo:g}' if lim.get('positive') else f'>= {lo:g}'
+            else:
+                want = f'in {left}{lo:g}, {hi:g}]'
+            raise ConfigError(f'{label} must be {want}, got {value:g}')
+        return value
+    if not isinstance(value, kind):
+        what = 'true or false' if kind is bool else 'a string'
+        raise ConfigError(f'{label} must be {what}, got {value!r}')
+    if lim.get('choices') and value not in lim['choices']:
+        raise ConfigError(f'{label} must be one of {", ".join(lim["choices"])}, '
+                          f'got {value!r}')
+    return value
+
+
+def parse_value(name: str, text: str, label: str | None = None) -> Any:
+    """Parse a launch argument's text as field ``name`` and check it."""
+    label = label or name
+    kind = FIELDS[name][0]
+    text = text.strip()
+    if kind is bool:
+        if text.lower() not in ('true', 'false'):
+            raise ConfigError(f'{label} must be true or false, got {text!r}')
+        return text.lower() == 'true'
+    if kind in (float, int):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise ConfigError(f'{label} must be {"a number" if kind is float else "an integer"}'
+                              f', got {text!r}') from None
+        return check_value(name, value, label)
+    return check_value(name, text, label)
+
+
+def check_run_config(cfg: RunConfig) -> RunConfig:
+    """Check every field of ``cfg`` (errors name the field); return it."""
+    for name in FIELDS:
+        setattr(cfg, name, check_value(name, getattr(cfg, name)))
+    for node in cfg.params:
+        if node not in NODE_MODULES:
+            raise ConfigError(f'params: unknown node {node!r}; known: {sorted(NODE_MODULES)}')
+    return cfg
+
+
+def apply_overrides(cfg: RunConfig, values: Mapping[str, Any],
+                    labels: Mapping[str, str] | None = None) -> RunConfig:
+    """Set ``values`` (field -> value; None: keep) on ``cfg``, each checked.
+
+    ``labels`` names each field as the user wrote it (``--speed``) in the errors.
+    """
+    for name, value in values.items():
+        if name not in FIELDS:
+            raise ConfigError(f'unknown run setting {name!r}; known: {", ".join(FIELDS)}')
+        if value is not None:
+            setattr(cfg, name, check_value(name, value, (labels or {}).get(name, name)))
+    return cfg
 
 
 def load_run_config(path: str | os.PathLike | None = None) -> RunConfig:
@@ -89,35 +231,18 @@ def load_run_config(path: str | os.PathLike | None = None) -> RunConfig:
     if not path.is_file():
         raise ConfigError(f'{path}: no such run config')
     p = ParamReader(model_config.read_yaml(path), str(path))
-    d = RunConfig()
-    cfg = RunConfig(
-        pantograph=p.string('pantograph', d.pantograph),
-        catenary=p.string('catenary', d.catenary),
-        speed_kmh=p.number('speed_kmh', d.speed_kmh, positive=True, maximum=600.0),
-        mode=p.string('mode', d.mode, choices=MODES),
-        rate_hz=p.number('rate_hz', d.rate_hz, minimum=10.0, maximum=20000.0),
-        substeps=p.integer('substeps', d.substeps, minimum=1, maximum=64),
-        duration=p.number('duration', positive=True) if p.has('duration') else None,
-        start_position=p.number('start_position', d.start_position, nonneg=True),
-        limit_profile=p.string('limit_profile', d.limit_profile,
-                               choices=('en50367', 'monorail')),
-        watchdog_s=p.number('watchdog_s', d.watchdog_s, minimum=1e-3, maximum=60.0),
-        watchdog_action=p.string('watchdog_action', d.watchdog_action,
-                                 choices=('hold', 'zero_command')),
-        realtime_priority=p.integer('realtime_priority', d.realtime_priority, minimum=0,
-                                    maximum=99),
-        record=p.boolean('record', d.record),
-        bag=p.string('bag') if p.has('bag') else None,
-        overwrite=p.boolean('overwrite', d.overwrite),
-        start_timeout=p.number('start_timeout', d.start_timeout, positive=True),
-        params=dict(p.section('params', {}).data),
-    )
+    values = {name: check_value(name, p.data[name], f'{path}: {name!r}')
+              for name in FIELDS if p.has(name)}
+    params = dict(p.section('params', {}).data)
     p.done()
-    for node in cfg.params:
+    for node, extra in params.items():
         if node not in NODE_MODULES:
             raise ConfigError(f'{path}: params: unknown node {node!r}; known: '
                               f'{sorted(NODE_MODULES)}')
-    return cfg
+        if not isinstance(extra, dict):
+            raise ConfigError(f'{path}: params: {node}: expected a mapping of parameters, '
+                              f'got {extra!r}')
+    return RunConfig(**values, params=params)
 
 
 @dataclass
@@ -150,10 +275,29 @@ class RunPlan:
     line_length: float
     report_path: Path
     loop_report_path: Path
+    record: bool = True
+    start_timeout: float = 120.0
+    discovery: str = ''  # how far the nodes' DDS discovery reaches, in words
+
+    def default_timeout(self) -> float:
+        """Wall-clock limit of the whole run: the duration plus start and stop slack."""
+        if self.mode == 'realtime':
+            return self.duration + self.start_timeout + 30.0
+        # Lockstep speed depends on the machine: allow 20 wall seconds per simulated one.
+        return 20.0 * self.duration + self.start_timeout + 30.0
+
+    def node(self, name: str) -> NodeSpec:
+        """Return the spec of node ``name``."""
+        for spec in self.nodes:
+            if spec.name == name:
+                return spec
+        raise KeyError(name)
 
 
 def steps_for(cfg: RunConfig, line_length: float) -> tuple[int, float]:
     """Return the step count and simulated duration; refuse a run past the line's end."""
+    check_value('speed_kmh', cfg.speed_kmh)
+    check_value('rate_hz', cfg.rate_hz)
     speed = cfg.speed_kmh / 3.6
     room = line_length - cfg.start_position
     if room <= 0:
@@ -174,12 +318,54 @@ def steps_for(cfg: RunConfig, line_length: float) -> tuple[int, float]:
     return steps, steps / cfg.rate_hz
 
 
+def discovery_env(network: bool, environ: Mapping[str, str] | None = None
+                  ) -> tuple[dict, str]:
+    """Return the nodes' discovery environment and a sentence saying what it allows.
+
+    Without ``network`` the nodes discover peers on this host only
+    (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, no static peers): nothing on the LAN can
+    publish commands or set parameters. With ``network`` the caller's environment
+    decides (the ROS default is SUBNET: multicast discovery on the LAN).
+    """
+    environ = os.environ if environ is None else environ
+    domain = environ.get('ROS_DOMAIN_ID') or '0'
+    if not network:
+        return ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': ''},
+                f'discovery: this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, '
+                f'ROS_DOMAIN_ID={domain}); --network to reach other hosts')
+    rng = environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or 'SUBNET (the default)'
+    peers = environ.get('ROS_STATIC_PEERS')
+    text = (f'discovery: network (ROS_AUTOMATIC_DISCOVERY_RANGE={rng}, '
+            f'ROS_DOMAIN_ID={domain}{", ROS_STATIC_PEERS=" + peers if peers else ""}); '
+            'any host that reaches this domain can publish commands and set parameters')
+    return {}, text
+
+
+def _shipped_parameters(path: Path, node: str) -> dict:
+    """Return the ros__parameters of ``node`` in a shipped parameter file."""
+    data = model_config.read_yaml(path) or {}
+    section = data.get(node) or data.get('/**') or {}
+    return dict(section.get('ros__parameters') or {})
+
+
+def check_node_parameters(name: str, values: Mapping[str, Any]) -> list[str]:
+    """Check a node's merged parameters against its table (pure data, no rclpy)."""
+    return node_params.validate(name, values)
+
+
 def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
              params_dir: Path | None = None) -> RunPlan:
-    """Turn a run config into node processes; writes the generated parameter files."""
+    """Turn a run config into node processes; writes the generated parameter files.
+
+    Every configuration error (a field out of range, a broken model file, a node
+    parameter its table refuses, an existing bag) raises ConfigError here, before any
+    node starts and before anything but ``workdir`` is written. ``line_length`` (m)
+    skips loading the catenary model (tests); the pantograph model is always loaded.
+    """
+    check_run_config(cfg)
+    model_config.load_pantograph(cfg.pantograph)
     if line_length is None:
         line_length = model_config.load_catenary(cfg.catenary).length
-    model_config.resolve('pantographs', cfg.pantograph)
     steps, duration = steps_for(cfg, line_length)
     bag = Path(cfg.bag) if cfg.bag else Path(time.strftime('panto_run_%Y_%m_%d-%H_%M_%S',
                                                            time.gmtime()))
@@ -229,21 +415,25 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             if cfg.realtime_priority else 0
     for node, extra in cfg.params.items():
         run_params[node].update(extra)
+    names = [n for n in START_ORDER if record or n != 'recorder']
+    shipped = {n: params_dir / f'{n}.yaml' for n in names}
+    errors = []
+    for name in names:
+        merged = _shipped_parameters(shipped[name], name) if shipped[name].is_file() else {}
+        errors += check_node_parameters(name, {**merged, **run_params[name]})
+    if errors:
+        raise ConfigError('node parameters refused before start:\n  ' + '\n  '.join(errors))
+    disc_env, discovery = discovery_env(cfg.network)
     workdir.mkdir(parents=True, exist_ok=True)
     nodes = []
-    for name in START_ORDER:
-        if name == 'recorder' and not record:
-            continue
-        files = []
-        shipped = params_dir / f'{name}.yaml'
-        if shipped.is_file():
-            files.append(shipped)
+    for name in names:
+        files = [shipped[name]] if shipped[name].is_file() else []
         generated = workdir / f'{name}.yaml'
         with open(generated, 'w', encoding='utf-8') as f:
             yaml.safe_dump({name: {'ros__parameters': run_params[name]}}, f,
                            default_flow_style=False, sort_keys=True)
         files.append(generated)
-        env = {}
+        env = dict(disc_env)
         if cfg.mode == 'realtime' and name in ('pantograph_sim', 'catenary') \
                 and cfg.realtime_priority > 0:
             # The whole process (DDS receive threads, executor) at SCHED_FIFO; the tick
@@ -251,7 +441,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             env['PANTO_RT_PRIORITY'] = str(cfg.realtime_priority)
         nodes.append(NodeSpec(name, NODE_MODULES[name], files, run_params[name], env))
     return RunPlan(nodes=nodes, bag=bag, steps=steps, duration=duration, mode=cfg.mode,
-                   line_length=line_length, report_path=report, loop_report_path=loop_report)
+                   line_length=line_length, report_path=report, loop_report_path=loop_report,
+                   record=record, start_timeout=cfg.start_timeout, discovery=discovery)
 
 
 def recorded_topics(params: dict) -> Callable[[str], bool]:
@@ -302,6 +493,19 @@ def describe_exit(code: int | None) -> str:
         except ValueError:
             return f'killed by signal {-code}'
     return f'exit code {code}' + (' (configuration error)' if code == 2 else '')
+
+
+class Outcome(str, enum.Enum):
+    """How a run ended (a str, so it also compares equal to its value)."""
+
+    #: pantograph_sim ran its duration and exited 0; the others were stopped in order.
+    FINISHED = 'finished'
+    #: A node exited on its own before the end (``RunOutcome.node`` names it).
+    DIED = 'died'
+    #: SIGINT, SIGTERM or the caller's stop event (``RunOutcome.signal``).
+    INTERRUPTED = 'interrupted'
+    #: The run did not end within its wall-clock limit.
+    TIMEOUT = 'timeout'
 
 
 class NodeProcess:
@@ -375,22 +579,22 @@ class Launcher:
         return {n: p.returncode for n, p in self.procs.items() if p.returncode is not None}
 
     def wait(self, finisher: str, *, timeout: float, interrupted: threading.Event,
-             poll: float = 0.05) -> tuple[str, str | None, int | None]:
+             poll: float = 0.05) -> tuple[Outcome, str | None, int | None]:
         """Wait until ``finisher`` exits 0, a node dies, an interrupt, or the timeout.
 
-        Returns (outcome, node, status) with outcome 'finished', 'died', 'interrupted' or
-        'timeout'.
+        Returns (outcome, node, status): ``node`` and ``status`` are the node that exited
+        and its exit status (FINISHED, DIED), else None.
         """
         end = time.monotonic() + timeout
         while True:
             for name, code in self.exited().items():
                 if name == finisher and code == 0:
-                    return 'finished', name, 0
-                return 'died', name, code
+                    return Outcome.FINISHED, name, 0
+                return Outcome.DIED, name, code
             if interrupted.is_set():
-                return 'interrupted', None, None
+                return Outcome.INTERRUPTED, None, None
             if time.monotonic() > end:
-                return 'timeout', None, None
+                return Outcome.TIMEOUT, None, None
             interrupted.wait(poll)
 
     def stop(self, order=STOP_ORDER) -> dict[str, int | None]:
@@ -428,3 +632,151 @@ class Launcher:
                     pass
             if all(p.returncode is not None for p in procs):
                 return
+
+
+@dataclass
+class RunOutcome:
+    """What a run did: how it ended, its exit code, the reports it left.
+
+    ``exit_code`` is what ``panto run`` exits with: 0 (FINISHED and every node stopped
+    cleanly, the bag written when recording), 1 (DIED, TIMEOUT, a node that failed on
+    stop or a missing bag), 130 (INTERRUPTED by SIGINT or the stop event) or 143
+    (INTERRUPTED by SIGTERM).
+    """
+
+    outcome: Outcome
+    exit_code: int
+    #: The node that ended the wait (FINISHED: pantograph_sim; DIED: the dead one).
+    node: str | None = None
+    #: The signal that interrupted the run (INTERRUPTED), if one did.
+    signal: int | None = None
+    #: Exit status of every node (negative: killed by that signal).
+    codes: dict[str, int | None] = field(default_factory=dict)
+    #: What went wrong, one sentence each (also given to ``log``).
+    messages: list[str] = field(default_factory=list)
+    #: quality_monitor's quality_report.json and pantograph_sim's loop report, if written.
+    report: dict | None = None
+    loop_report: dict | None = None
+    #: The bag folder, when the recorder closed one (metadata.yaml is there).
+    bag: Path | None = None
+    #: The last output lines of every node.
+    tails: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """Whether the run finished and nothing failed (exit code 0)."""
+        return self.exit_code == EXIT_OK
+
+
+def _read_json(path: Path):
+    import json
+    try:
+        with open(path, encoding='utf-8') as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def run(plan: RunPlan, *, timeout: float | None = None,
+        echo: Callable[[str], None] | None = print,
+        log: Callable[[str], None] | None = _stderr,
+        stop: threading.Event | None = None, handle_signals: bool = True,
+        on_start: Callable[[Launcher], None] | None = None, stop_timeout: float = 15.0,
+        env: dict | None = None) -> RunOutcome:
+    """Start the plan's nodes, wait for the end of the run, stop them in order.
+
+    Parameters
+    ----------
+    plan
+        From ``plan_run`` (configuration errors were raised there).
+    timeout
+        Wall-clock limit (s); default ``plan.default_timeout()``.
+    echo
+        Receives every node output line as ``[node] line``; None: not echoed.
+    log
+        Receives the launcher's own messages (a node died, interrupted, ...).
+    stop
+        Setting this event stops the run as SIGINT would (outcome INTERRUPTED, 130).
+    handle_signals
+        Catch SIGINT and SIGTERM for the duration of the run (main thread only) and
+        stop the nodes in order, instead of dying with the launcher.
+    on_start
+        Called with the Launcher once every process has started (tests use it to
+        disturb a running loop).
+    stop_timeout
+        Seconds a node gets after SIGINT before SIGTERM, then SIGKILL.
+    env
+        Base environment of the nodes (default: this process's).
+
+    Returns
+    -------
+    RunOutcome
+        How the run ended, the exit code, the reports and the bag.
+    """
+    timeout = plan.default_timeout() if timeout is None else timeout
+    interrupted = stop if stop is not None else threading.Event()
+    received: list[int] = []
+    launcher = Launcher(plan.nodes, env=env, echo=echo, stop_timeout=stop_timeout)
+    previous = {}
+
+    def on_signal(signum, frame):
+        received.append(signum)
+        interrupted.set()
+
+    if handle_signals and threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, on_signal)
+    messages: list[str] = []
+
+    def say(text: str) -> None:
+        messages.append(text)
+        if log is not None:
+            log(f'panto run: {text}')
+    try:
+        launcher.start()
+        if on_start is not None:
+            on_start(launcher)
+        finisher = FINISHER if any(s.name == FINISHER for s in plan.nodes) else None
+        outcome, node, status = launcher.wait(finisher, timeout=timeout,
+                                              interrupted=interrupted)
+        if outcome is Outcome.FINISHED:
+            codes = launcher.stop(order=STOP_ORDER[1:])
+        else:
+            codes = launcher.stop()
+        sig = received[0] if received else None
+        if outcome is Outcome.DIED:
+            say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
+            code = EXIT_FAILED
+        elif outcome is Outcome.TIMEOUT:
+            say(f'the run did not finish within {timeout:.0f} s wall time; stopped the nodes')
+            code = EXIT_FAILED
+        elif outcome is Outcome.INTERRUPTED:
+            name = signal.Signals(sig).name if sig else 'stop requested'
+            say(f'interrupted ({name}); nodes stopped')
+            code = 128 + sig if sig else EXIT_SIGINT
+        else:
+            code = EXIT_OK
+        for n, c in codes.items():
+            if c != 0 and n != node:
+                say(f'node {n!r} failed on stop ({describe_exit(c)})')
+                code = code or EXIT_FAILED
+        bag = None
+        if plan.record and (plan.bag / 'metadata.yaml').is_file():
+            bag = plan.bag
+        elif plan.record:
+            say(f'the recorder left no bag at {plan.bag}')
+            code = code or EXIT_FAILED
+        return RunOutcome(
+            outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
+            messages=messages, report=_read_json(plan.report_path),
+            loop_report=_read_json(plan.loop_report_path), bag=bag,
+            tails={n: list(p.tail) for n, p in launcher.procs.items()})
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for p in launcher.procs.values():
+            p.signal(signal.SIGKILL)

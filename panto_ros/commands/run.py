@@ -1,24 +1,29 @@
 """``panto run``: the whole HIL loop as ROS 2 processes, recorded to a bag.
 
 Starts recorder, quality_monitor, catenary and pantograph_sim as separate processes
-(panto_ros.launcher), runs for ``--duration`` simulated seconds (default: the rest of
-the line), stops them in order, prints the quality report and the loop timing, and
-exits 0; 1 when a node died or failed (naming it), 2 on a configuration error, 130
-when interrupted (Ctrl-C; the nodes are still stopped in order and the bag closed).
+(``panto_ros.launcher.run``), runs for ``--duration`` simulated seconds (default: the
+rest of the line), stops them in order, prints the quality report and the loop timing.
 
-DDS isolation is the caller's: set ROS_DOMAIN_ID (and for example
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) to keep the run away from other ROS systems.
+Exit codes: 0 the run finished; 1 a node died or failed (named), the run timed out, or
+the recorder left no bag; 2 a configuration error (a bad option, a broken model file,
+a value outside a node's parameter range, an existing bag), found before any node
+starts, with nothing written; 130 interrupted by SIGINT (Ctrl-C); 143 stopped by
+SIGTERM (128 + 15, the shell convention). Interrupted or not, the nodes are stopped in
+order and the bag is closed.
+
+DDS: the nodes discover peers on this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST) unless ``--network`` is given; the run says which. Choose the domain with
+ROS_DOMAIN_ID.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
 from pathlib import Path
-import signal
+import shutil
 import sys
 import tempfile
-import threading
 
 from panto_ros.physics.params import ConfigError
 
@@ -45,42 +50,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='give up if the loop has not closed after S wall seconds')
     parser.add_argument('--timeout', type=float, metavar='S',
                         help='wall-clock limit of the whole run (default: from duration)')
+    parser.add_argument('--network', action='store_true', default=None,
+                        help='let DDS discovery reach other hosts (default: this host only; '
+                        'see the README on network safety)')
     parser.add_argument('--quiet', action='store_true',
                         help="do not echo the nodes' log lines (errors are still shown)")
 
 
+#: RunConfig field -> the option that sets it (for the error messages).
+OPTIONS = {
+    'duration': '--duration', 'mode': '--mode', 'bag': '--bag', 'pantograph': '--pantograph',
+    'catenary': '--catenary', 'speed_kmh': '--speed', 'rate_hz': '--rate',
+    'start_timeout': '--start-timeout', 'record': '--no-record', 'network': '--network',
+    'overwrite': '--overwrite',
+}
+_ARGS = {'speed_kmh': 'speed', 'rate_hz': 'rate'}
+
+
 def _config(args):
-    from panto_ros.launcher import load_run_config
+    """Build the run config from the file and the options; errors name the option."""
+    from panto_ros.launcher import apply_overrides, load_run_config
     cfg = load_run_config(args.config)
-    for attr, key in (('duration', 'duration'), ('mode', 'mode'), ('bag', 'bag'),
-                      ('pantograph', 'pantograph'), ('catenary', 'catenary'),
-                      ('speed', 'speed_kmh'), ('rate', 'rate_hz'),
-                      ('start_timeout', 'start_timeout'), ('record', 'record')):
-        value = getattr(args, attr, None)
-        if value is not None:
-            setattr(cfg, key, value)
-    if args.overwrite:
-        cfg.overwrite = True
-    if cfg.duration is not None and not cfg.duration > 0:
-        raise ConfigError(f'--duration must be > 0, got {cfg.duration!r}')
-    if cfg.speed_kmh <= 0:
-        raise ConfigError(f'--speed must be > 0, got {cfg.speed_kmh!r}')
+    values = {name: getattr(args, _ARGS.get(name, name), None) for name in OPTIONS}
+    for flag in ('overwrite', 'network'):
+        values[flag] = True if values[flag] else None
+    apply_overrides(cfg, values, OPTIONS)
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ConfigError(f'--timeout must be a finite number > 0, got {args.timeout!r}')
     return cfg
 
 
-def _read_json(path: Path):
-    try:
-        with open(path, encoding='utf-8') as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
+def print_results(plan, out=sys.stdout, *, loop: dict | None = None,
+                  report: dict | None = None) -> dict | None:
+    """Print the monitor's report and the loop timing; return the quality report.
 
-
-def print_results(plan, out=sys.stdout) -> dict | None:
-    """Print the monitor's report and the loop timing; return the quality report."""
+    ``loop`` and ``report`` default to the files the plan names.
+    """
+    from panto_ros.launcher import _read_json
     from panto_ros.nodes.quality_monitor import format_report
-    rep = _read_json(plan.report_path)
-    loop = _read_json(plan.loop_report_path)
+    rep = report if report is not None else _read_json(plan.report_path)
+    loop = loop if loop is not None else _read_json(plan.loop_report_path)
     if loop:
         text = (f'loop: {loop.get("mode")}, {loop.get("steps")} steps '
                 f'({loop.get("sim_time", 0):.3f} s simulated) in '
@@ -111,71 +120,29 @@ def _us(v) -> str:
 
 def run(args) -> int:
     """Run the HIL loop; see the module docstring for the exit codes."""
-    from panto_ros.launcher import Launcher, describe_exit, plan_run
+    from panto_ros import launcher
     cfg = _config(args)
     workdir = Path(tempfile.mkdtemp(prefix='panto_run_'))
-    plan = plan_run(cfg, workdir)
-    if plan.mode == 'realtime':
-        timeout = args.timeout or plan.duration + cfg.start_timeout + 30.0
-    else:
-        # Lockstep speed depends on the machine: allow 20 wall seconds per simulated one.
-        timeout = args.timeout or 20.0 * plan.duration + cfg.start_timeout + 30.0
-    print(f'panto run: {plan.mode}, {cfg.pantograph} on {cfg.catenary} at '
-          f'{cfg.speed_kmh:g} km/h, {plan.duration:.3f} s simulated ({plan.steps} steps at '
-          f'{cfg.rate_hz:g} Hz); bag {plan.bag if cfg.record else "(not recorded)"}',
-          flush=True)
-
-    def echo(line: str) -> None:
-        if not args.quiet or '[ERROR]' in line or '[WARN]' in line or 'Traceback' in line:
-            print(line, flush=True)
-
-    launcher = Launcher(plan.nodes, echo=echo)
-    interrupted = threading.Event()
-    previous = {}
-
-    def on_signal(signum, frame):
-        interrupted.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, on_signal)
-    code = 0
     try:
-        launcher.start()
-        outcome, node, status = launcher.wait('pantograph_sim', timeout=timeout,
-                                              interrupted=interrupted)
-        if outcome == 'finished':
-            launcher.stop(order=('catenary', ('quality_monitor', 'recorder')))
-        else:
-            launcher.stop()
-        failed = {n: c for n, c in launcher.exited().items()
-                  if c != 0 and n != node}
-        if outcome == 'died':
-            print(f'panto run: node {node!r} died ({describe_exit(status)}); stopped the '
-                  'others', file=sys.stderr, flush=True)
-            tail = list(launcher.procs[node].tail)[-10:]
-            if tail and args.quiet:
-                print('\n'.join(f'  [{node}] {t}' for t in tail), file=sys.stderr)
-            code = 1
-        elif outcome == 'timeout':
-            print(f'panto run: the run did not finish within {timeout:.0f} s wall time; '
-                  'stopped the nodes', file=sys.stderr, flush=True)
-            code = 1
-        elif outcome == 'interrupted':
-            print('panto run: interrupted; nodes stopped', file=sys.stderr, flush=True)
-            code = 130
-        for n, c in failed.items():
-            print(f'panto run: node {n!r} failed on stop ({describe_exit(c)})',
-                  file=sys.stderr, flush=True)
-            code = code or 1
-        print_results(plan)
-        if cfg.record and (plan.bag / 'metadata.yaml').is_file():
-            print(f'bag: {plan.bag}')
-        elif cfg.record:
-            print(f'panto run: the recorder left no bag at {plan.bag}', file=sys.stderr)
-            code = code or 1
+        plan = launcher.plan_run(cfg, workdir)
+        print(f'panto run: {plan.mode}, {cfg.pantograph} on {cfg.catenary} at '
+              f'{cfg.speed_kmh:g} km/h, {plan.duration:.3f} s simulated ({plan.steps} steps '
+              f'at {cfg.rate_hz:g} Hz); bag {plan.bag if cfg.record else "(not recorded)"}',
+              flush=True)
+        print(f'panto run: {plan.discovery}', flush=True)
+
+        def echo(line: str) -> None:
+            if not args.quiet or '[ERROR]' in line or '[WARN]' in line or 'Traceback' in line:
+                print(line, flush=True)
+
+        result = launcher.run(plan, timeout=args.timeout, echo=echo)
+        if result.outcome is launcher.Outcome.DIED and args.quiet:
+            tail = result.tails.get(result.node, [])[-10:]
+            if tail:
+                print('\n'.join(f'  [{result.node}] {t}' for t in tail), file=sys.stderr)
+        print_results(plan, loop=result.loop_report, report=result.report)
+        if result.bag is not None:
+            print(f'bag: {result.bag}')
+        return result.exit_code
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        for p in launcher.procs.values():
-            p.signal(signal.SIGKILL)
-    return code
+        shutil.rmtree(workdir, ignore_errors=True)
