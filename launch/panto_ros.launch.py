@@ -1,78 +1,107 @@
 """The HIL loop for users of a full ROS 2 install: ``ros2 launch panto_ros panto_ros.launch.py``.
 
-Starts pantograph_sim, catenary, quality_monitor and (``record:=true``) the recorder
-with the shipped parameter files (share/panto_ros/config/params) and the launch
-arguments below on top. ``panto run`` does the same without launch (pip installs have
-no launch_ros) and also stops the nodes in order and prints the report; with launch,
-the simulation ends after ``duration`` and Ctrl-C stops the rest.
+The nodes, their parameter files and start conditions come from ``panto run``'s own
+plan (``panto_ros.launcher.plan_from_launch_arguments`` -> ``plan_run``), so the two
+cannot drift: every argument left empty keeps config/hil.yaml's value (or that of
+``config:=FILE``), every value is checked before any node starts, and the nodes
+discover peers on this host only unless ``network:=true``. The end is ``panto run``'s
+too: pantograph_sim exits after ``duration``, then the catenary is stopped, then the
+monitor (it writes the report, printed here) and the recorder (it closes the bag).
+A node that exits on its own stops the launch. ``sim:=false`` starts everything but
+the simulated pantograph, for a real rig on the same topics; Ctrl-C then ends it.
 
 Example: ``ros2 launch panto_ros panto_ros.launch.py mode:=lockstep duration:=5.0
-bag:=/tmp/run1``. To put a real rig in place of pantograph_sim, pass ``sim:=false`` and
-remap the rig's topics to contact_force, wire/excitation and actuator/command.
+bag:=/tmp/run1``. ``ros2 launch panto_ros panto_ros.launch.py --show-args`` lists the
+arguments.
 """
 
 import os
+from pathlib import Path
+import signal
+import tempfile
 
-from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
-from launch.conditions import IfCondition
-from launch.event_handlers import OnProcessExit
-from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit, OnShutdown
+from launch.events import Shutdown, matches_action
+from launch.events.process import SignalProcess
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from launch import LaunchDescription
+from panto_ros import launcher
 
-ARGS = {
-    'mode': ('realtime', 'realtime or lockstep'),
-    'pantograph': ('en50318_reference', 'pantograph config name or path'),
-    'catenary': ('simple', 'catenary config name or path'),
-    'speed_kmh': ('250.0', 'train speed (km/h)'),
-    'rate_hz': ('1000.0', 'loop rate (Hz)'),
-    'duration': ('8.64', 'simulated seconds (within the line: 600 m at 250 km/h = 8.64 s)'),
-    'bag': ('panto_bag', 'bag folder written by the recorder'),
-    'record': ('true', 'start the recorder'),
-    'sim': ('true', 'start pantograph_sim (false: a rig publishes contact_force)'),
-}
+#: Set in the nodes' environment unless the user set them (as ``panto run`` does).
+NODE_ENV_DEFAULTS = {'OPENBLAS_NUM_THREADS': '1', 'PYTHONUNBUFFERED': '1'}
+
+
+def _nodes(context, *args, **kwargs):
+    """Plan the run from the launch arguments and return its nodes and stop order."""
+    values = {name: LaunchConfiguration(name).perform(context)
+              for name in launcher.LAUNCH_ARGUMENTS}
+    sim = LaunchConfiguration('sim').perform(context).strip().lower()
+    if sim not in ('true', 'false'):
+        raise launcher.ConfigError(f'launch argument sim:={sim} must be true or false')
+    sim = sim == 'true'
+    workdir = Path(tempfile.mkdtemp(prefix='panto_launch_'))
+    plan = launcher.plan_from_launch_arguments(values, workdir)
+    env = {k: v for k, v in NODE_ENV_DEFAULTS.items() if k not in os.environ}
+    nodes = {}
+    for spec in plan.nodes:
+        if spec.name == launcher.FINISHER and not sim:
+            continue
+        nodes[spec.name] = Node(
+            package='panto_ros', executable=spec.name, name=spec.name, output='screen',
+            parameters=[str(f) for f in spec.params_files],
+            additional_env={**env, **spec.env})
+    print(f'[panto_ros.launch] {plan.mode}, {plan.steps} steps; {plan.discovery}; bag '
+          f'{plan.bag if plan.record else "(not recorded)"}', flush=True)
+    stopping, exited, shutdown = set(), set(), []
+
+    def sigint(names):
+        stopping.update(names)
+        return [EmitEvent(event=SignalProcess(signal_number=signal.SIGINT,
+                                              process_matcher=matches_action(nodes[n])))
+                for n in names if n in nodes and n not in exited]
+
+    # panto run's stop order: each group gets SIGINT once the one before has exited.
+    groups = [(g,) if isinstance(g, str) else tuple(g) for g in launcher.STOP_ORDER]
+
+    def on_exit(name):
+        def handler(event, context):
+            exited.add(name)
+            if name == 'quality_monitor':
+                from panto_ros.commands.run import print_results
+                print_results(plan)
+            if shutdown:  # launch is stopping every node itself: no second SIGINT
+                return None
+            if name not in stopping and not (name == launcher.FINISHER
+                                             and event.returncode == 0):
+                return [EmitEvent(event=Shutdown(reason=f'{name} exited on its own '
+                                                 f'(exit code {event.returncode})'))]
+            actions = []
+            for group, following in zip(groups, groups[1:]):
+                if name in group and all(n in exited for n in group if n in nodes):
+                    stopping.update(group)
+                    actions += sigint(following)
+            return actions
+        return handler
+
+    def on_shutdown(event, context):
+        shutdown.append(event)  # Ctrl-C or a failure: launch stops every node itself
+
+    handlers = [RegisterEventHandler(OnProcessExit(target_action=action,
+                                                   on_exit=on_exit(name)))
+                for name, action in nodes.items()]
+    handlers.append(RegisterEventHandler(OnShutdown(on_shutdown=on_shutdown)))
+    return list(nodes.values()) + handlers
 
 
 def generate_launch_description():
-    """Declare the arguments and the four nodes."""
-    params = os.path.join(get_package_share_directory('panto_ros'), 'config', 'params')
-    cfg = {name: LaunchConfiguration(name) for name in ARGS}
-    mode = {'mode': cfg['mode']}
-    record = PythonExpression(["'", cfg['record'], "' == 'true'"])
-    listeners = PythonExpression(["2 if '", cfg['record'], "' == 'true' else 1"])
-    sim = Node(
-        package='panto_ros', executable='pantograph_sim', name='pantograph_sim',
-        output='screen', condition=IfCondition(cfg['sim']),
-        parameters=[os.path.join(params, 'pantograph_sim.yaml'), {
-            **mode, 'pantograph': cfg['pantograph'], 'rate_hz': cfg['rate_hz'],
-            'speed_kmh': cfg['speed_kmh'], 'duration_s': cfg['duration'],
-            'wait_for': [PythonExpression(["'contact_force>=' + str(1 + ", listeners, ')'])],
-            'report_path': PathJoinSubstitution([cfg['bag'], 'loop_report.json'])}])
-    nodes = [
-        Node(package='panto_ros', executable='recorder', name='recorder', output='screen',
-             condition=IfCondition(record),
-             parameters=[os.path.join(params, 'recorder.yaml'), {'bag': cfg['bag']}]),
-        Node(package='panto_ros', executable='quality_monitor', name='quality_monitor',
-             output='screen',
-             parameters=[os.path.join(params, 'quality_monitor.yaml'), {
-                 **mode, 'report_path': PathJoinSubstitution([cfg['bag'],
-                                                              'quality_report.json'])}]),
-        Node(package='panto_ros', executable='catenary', name='catenary', output='screen',
-             parameters=[os.path.join(params, 'catenary.yaml'), {
-                 **mode, 'catenary': cfg['catenary'], 'speed_kmh': cfg['speed_kmh'],
-                 'rate_hz': cfg['rate_hz'],
-                 'wait_for': [PythonExpression(["'train/odometry>=' + str(", listeners,
-                                                ')'])]}]),
-        sim,
-        # The simulation exits after `duration`: end the launch with it, which sends
-        # SIGINT to the others (the monitor writes its report, the recorder closes).
-        RegisterEventHandler(OnProcessExit(target_action=sim,
-                                           on_exit=[EmitEvent(event=Shutdown(
-                                               reason='simulation finished'))])),
-    ]
-    return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=default, description=text)
-         for name, (default, text) in ARGS.items()] + nodes)
+    """Declare the arguments (the run config's fields) and plan the nodes from them."""
+    args = [DeclareLaunchArgument(name, default_value='', description=text + ' (empty: '
+                                  "the run config's value)")
+            for name, text in launcher.LAUNCH_ARGUMENTS.items()]
+    args.append(DeclareLaunchArgument(
+        'sim', default_value='true',
+        description='false: do not start pantograph_sim (a rig publishes contact_force)'))
+    return LaunchDescription(args + [OpaqueFunction(function=_nodes)])

@@ -445,6 +445,40 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
                    record=record, start_timeout=cfg.start_timeout, discovery=discovery)
 
 
+#: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
+#: empty by default, which keeps the run config's value (config/hil.yaml or ``config``).
+LAUNCH_ARGUMENTS = {
+    'config': 'run config file (default: the shipped config/hil.yaml)',
+    'mode': 'realtime or lockstep',
+    'pantograph': 'pantograph config name or path',
+    'catenary': 'catenary config name or path',
+    'speed_kmh': 'train speed (km/h)',
+    'rate_hz': 'loop rate (Hz)',
+    'duration': 'simulated seconds (default: the rest of the line)',
+    'bag': 'bag folder written by the recorder (default: panto_run_<UTC time>)',
+    'record': 'true: start the recorder',
+    'overwrite': 'true: replace an existing bag folder',
+    'network': 'true: DDS discovery beyond this host (default: this host only)',
+}
+
+
+def plan_from_launch_arguments(values: Mapping[str, str], workdir: Path) -> RunPlan:
+    """Plan a run from launch argument texts (name -> text; empty: the config's value).
+
+    The launch file's path to ``plan_run``: the same checks, defaults and parameters
+    as ``panto run``, with errors naming the launch argument.
+    """
+    values = dict(values)
+    cfg = load_run_config(values.pop('config', '') or None)
+    unknown = sorted(set(values) - set(FIELDS))
+    if unknown:
+        raise ConfigError(f'unknown launch argument(s) {unknown}; known: '
+                          f'{", ".join(LAUNCH_ARGUMENTS)}')
+    apply_overrides(cfg, {name: parse_value(name, text, f'launch argument {name}:={text}')
+                          for name, text in values.items() if text.strip()})
+    return plan_run(cfg, workdir)
+
+
 def recorded_topics(params: dict) -> Callable[[str], bool]:
     """Whether the recorder with ``params`` (its ``topics`` and ``exclude``) records a topic."""
     import fnmatch
