@@ -9,16 +9,25 @@ from threading import Event
 import pytest
 import yaml
 
+from panto_ros import launcher
 from panto_ros.launcher import (
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
     Launcher,
     NodeSpec,
+    Outcome,
     RunConfig,
+    RunPlan,
+    check_value,
     child_env,
     describe_exit,
+    discovery_env,
     load_run_config,
+    plan_from_launch_arguments,
     plan_run,
     steps_for,
 )
+from panto_ros.nodes import params as node_params
 from panto_ros.physics.params import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,7 +142,7 @@ def test_launcher_reports_a_dead_node_and_stops_the_rest(tmp_path, monkeypatch):
     launcher = Launcher(specs, echo=lines.append, stop_timeout=5)
     launcher.start()
     outcome, node, code = launcher.wait('sleepy', timeout=30, interrupted=Event())
-    assert (outcome, node, code) == ('died', 'crashy', 3)
+    assert (outcome, node, code) == (Outcome.DIED, 'crashy', 3)
     codes = launcher.stop(order=('sleepy', 'crashy'))
     assert codes == {'sleepy': 0, 'crashy': 3}
     assert '[crashy] bye' in lines
@@ -159,3 +168,174 @@ def test_plan_counts_the_recorder_only_on_topics_it_records(tmp_path):
     plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
     assert plan.nodes[-2].parameters['wait_for'] == ['train/odometry>=1',
                                                      'wire/excitation>=1']
+
+
+def test_run_fields_keep_the_nodes_ranges():
+    # One speed range for every node and the run; the run refuses 0 (no moving train).
+    for node in ('catenary', 'pantograph_sim'):
+        assert node_params.TABLES[node]['speed_kmh'].range == (0.0, launcher.SPEED_KMH_MAX)
+        assert node_params.TABLES[node]['rate_hz'].range == launcher.RATE_HZ_RANGE
+    assert check_value('speed_kmh', launcher.SPEED_KMH_MAX) == launcher.SPEED_KMH_MAX
+    assert check_value('speed_kmh', 250) == 250.0 and isinstance(check_value('rate_hz', 10),
+                                                                  float)
+
+
+@pytest.mark.parametrize('name, value, message', [
+    ('speed_kmh', float('nan'), '--x must be a finite number, got nan'),
+    ('speed_kmh', 0.0, r'--x must be in \(0, 600\], got 0'),
+    ('speed_kmh', 600.5, r'--x must be in \(0, 600\], got 600.5'),
+    ('rate_hz', 0.0, r'--x must be in \[10, 20000\], got 0'),
+    ('rate_hz', -5.0, r'--x must be in \[10, 20000\], got -5'),
+    ('duration', float('inf'), '--x must be a finite number, got inf'),
+    ('substeps', 2.5, '--x must be an integer, got 2.5'),
+    ('mode', 'fast', '--x must be one of realtime, lockstep'),
+    ('record', 'yes', '--x must be true or false'),
+    ('speed_kmh', True, '--x must be a number, got True'),
+])
+def test_check_value_names_the_option(name, value, message):
+    with pytest.raises(ConfigError, match=message):
+        check_value(name, value, '--x')
+
+
+def test_plan_refuses_a_broken_model_file_before_writing(tmp_path):
+    text = (ROOT / 'config' / 'pantographs' / 'en50318_reference.yaml').read_text()
+    assert '  masses: [' in text
+    bad = tmp_path / 'negative_mass.yaml'
+    bad.write_text(text.replace('  masses: [', '  masses: [-1.0, ', 1))
+    cfg = RunConfig(pantograph=str(bad), duration=1.0, bag=str(tmp_path / 'b'))
+    with pytest.raises(ConfigError, match=r"negative_mass.yaml: parameters: 'masses\[0\]' "
+                       'must be > 0'):
+        plan_run(cfg, tmp_path / 'p', line_length=600.0)
+    assert not (tmp_path / 'p').exists() and not (tmp_path / 'b').exists()
+
+
+def test_plan_validates_every_node_parameter_before_start(tmp_path):
+    cfg = RunConfig(duration=1.0, bag=str(tmp_path / 'b'), record=False,
+                    params={'quality_monitor': {'window_length': -3.0},
+                            'catenary': {'nonsense': 1}})
+    with pytest.raises(ConfigError) as err:
+        plan_run(cfg, tmp_path / 'p', line_length=600.0)
+    text = str(err.value)
+    assert "quality_monitor: parameter 'window_length': -3.0 is out of range" in text
+    assert "catenary: unknown parameter 'nonsense'" in text
+    assert not (tmp_path / 'p').exists()
+    # A value the run config allows but a node does not: caught as well.
+    cfg = RunConfig(duration=1.0, record=False, bag=str(tmp_path / 'b'),
+                    params={'pantograph_sim': {'watchdog_s': 1e-4}})
+    with pytest.raises(ConfigError, match="pantograph_sim: parameter 'watchdog_s'"):
+        plan_run(cfg, tmp_path / 'p', line_length=600.0)
+
+
+def test_discovery_is_this_host_only_unless_network(tmp_path, monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', '42')
+    env, text = discovery_env(False, {'ROS_DOMAIN_ID': '42',
+                                      'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+                                      'ROS_STATIC_PEERS': '10.0.0.2'})
+    assert env == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': ''}
+    assert text.startswith('discovery: this host only') and 'ROS_DOMAIN_ID=42' in text
+    env, text = discovery_env(True, {'ROS_STATIC_PEERS': '10.0.0.2'})
+    assert env == {}
+    assert 'network (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (the default)' in text
+    assert 'ROS_STATIC_PEERS=10.0.0.2' in text and 'ROS_DOMAIN_ID=0' in text
+    plan = plan_run(RunConfig(duration=1.0, record=False, bag=str(tmp_path / 'b')),
+                    tmp_path / 'p', line_length=600.0)
+    assert all(n.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST' for n in plan.nodes)
+    assert plan.discovery.startswith('discovery: this host only')
+    plan = plan_run(RunConfig(duration=1.0, record=False, bag=str(tmp_path / 'b'),
+                              network=True), tmp_path / 'p', line_length=600.0)
+    assert all('ROS_AUTOMATIC_DISCOVERY_RANGE' not in n.env for n in plan.nodes)
+    assert plan.discovery.startswith('discovery: network')
+
+
+def test_launch_arguments_plan_what_panto_run_plans(tmp_path):
+    values = {name: '' for name in launcher.LAUNCH_ARGUMENTS}
+    values.update(mode='lockstep', duration='2', bag=str(tmp_path / 'b'), record='false')
+    plan = plan_from_launch_arguments(values, tmp_path / 'l')
+    same = plan_run(RunConfig(mode='lockstep', duration=2.0, bag=str(tmp_path / 'b'),
+                              record=False), tmp_path / 'r')
+    assert [(n.name, n.parameters, n.env) for n in plan.nodes] == \
+        [(n.name, n.parameters, n.env) for n in same.nodes]
+    for bad, message in ((dict(speed_kmh='nan'), 'launch argument speed_kmh:=nan must be '
+                          'a finite number'),
+                         (dict(rate_hz='fast'), 'launch argument rate_hz:=fast must be a '
+                          'number'),
+                         (dict(record='maybe'), 'launch argument record:=maybe must be true '
+                          'or false')):
+        with pytest.raises(ConfigError, match=message):
+            plan_from_launch_arguments({**values, **bad}, tmp_path / 'x')
+
+
+def _fake_plan(tmp_path, monkeypatch, sim_body):
+    """Return a plan of two plain scripts named like the nodes (no ROS)."""
+    monkeypatch.setenv('PYTHONPATH', str(tmp_path))
+    sleeper = ('import signal, sys, time\n'
+               'signal.signal(signal.SIGINT, lambda *a: sys.exit(0))\n'
+               'print("up", flush=True)\n'
+               'while True: time.sleep(0.02)\n')
+    specs = [_script(tmp_path, 'catenary', sleeper), _script(tmp_path, 'pantograph_sim',
+                                                              sim_body)]
+    for s in specs:
+        s.argv = (lambda m=s.module: [sys.executable, '-m', m])
+    return RunPlan(nodes=specs, bag=tmp_path / 'bag', steps=1, duration=1.0,
+                   mode='lockstep', line_length=600.0,
+                   report_path=tmp_path / 'bag' / 'quality_report.json',
+                   loop_report_path=tmp_path / 'bag' / 'loop_report.json', record=False)
+
+
+def test_run_outcome_finished(tmp_path, monkeypatch):
+    plan = _fake_plan(tmp_path, monkeypatch, 'print("done", flush=True)\n')
+    (tmp_path / 'bag').mkdir()
+    (tmp_path / 'bag' / 'loop_report.json').write_text('{"steps": 1}')
+    lines, logs = [], []
+    out = launcher.run(plan, timeout=60, echo=lines.append, log=logs.append)
+    assert out.outcome is Outcome.FINISHED and out.exit_code == 0 and out.ok
+    assert out.node == 'pantograph_sim' and out.codes == {'catenary': 0, 'pantograph_sim': 0}
+    assert out.loop_report == {'steps': 1} and out.report is None and out.bag is None
+    assert out.messages == [] and logs == [] and '[pantograph_sim] done' in lines
+
+
+def test_run_outcome_died(tmp_path, monkeypatch):
+    plan = _fake_plan(tmp_path, monkeypatch, 'import sys; print("bad", flush=True); '
+                      'sys.exit(2)\n')
+    logs = []
+    out = launcher.run(plan, timeout=60, echo=None, log=logs.append)
+    assert out.outcome is Outcome.DIED and out.exit_code == 1 and not out.ok
+    assert out.node == 'pantograph_sim' and out.codes['pantograph_sim'] == 2
+    assert out.messages == ["node 'pantograph_sim' died (exit code 2 (configuration "
+                            "error)); stopped the others"]
+    assert logs == ['panto run: ' + out.messages[0]] and out.tails['pantograph_sim'] == ['bad']
+
+
+def test_run_outcome_missing_bag_fails(tmp_path, monkeypatch):
+    plan = _fake_plan(tmp_path, monkeypatch, 'pass\n')
+    plan.record = True
+    out = launcher.run(plan, timeout=60, echo=None, log=None)
+    assert out.outcome is Outcome.FINISHED and out.exit_code == 1
+    assert out.messages == [f'the recorder left no bag at {tmp_path / "bag"}']
+
+
+@pytest.mark.parametrize('how, code', [('event', EXIT_SIGINT), (signal.SIGINT, EXIT_SIGINT),
+                                       (signal.SIGTERM, EXIT_SIGTERM)])
+def test_run_outcome_interrupted(tmp_path, monkeypatch, how, code):
+    import threading
+    forever = 'import time\nprint("up", flush=True)\nwhile True: time.sleep(0.02)\n'
+    plan = _fake_plan(tmp_path, monkeypatch, forever)
+    stop = Event()
+
+    def interrupt(lnch):
+        def fire():
+            wait = 0
+            while not all(p.tail for p in lnch.procs.values()) and wait < 300:
+                wait += 1
+                stop.wait(0.05)
+            if how == 'event':
+                stop.set()
+            else:
+                os.kill(os.getpid(), how)
+        threading.Thread(target=fire, daemon=True).start()
+    out = launcher.run(plan, timeout=60, echo=None, log=None, stop=stop, on_start=interrupt)
+    assert out.outcome is Outcome.INTERRUPTED and out.exit_code == code
+    assert out.signal == (None if how == 'event' else how)
+    # Stopped in order with SIGINT: the simulation script has no handler for it.
+    assert out.codes == {'catenary': 0, 'pantograph_sim': -signal.SIGINT}
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored

@@ -68,8 +68,21 @@ def test_panto_run_realtime(domain, tmp_path):
     assert 'overruns' in text and 'current-collection quality' in text
     loop = json.loads((bag / 'loop_report.json').read_text())
     assert loop['ticks'] == 3000 and loop['steps'] == 3000
-    assert 0 <= loop['overruns'] <= loop['ticks']
-    assert loop['jitter_us']['p50'] >= 0
+    # Ticks on absolute deadlines: 3000 ticks at 1 kHz cannot end before 3 s of wall
+    # time (a loop that does not wait, or waits on the wrong clock, runs faster).
+    assert loop['wall_time'] >= 3.0 - 2e-3, loop
+    # clock_nanosleep(TIMER_ABSTIME) never returns before the deadline: every wake-up is
+    # late by more than 0 and, even on a loaded machine, the median by less than a tick.
+    j = loop['jitter_us']
+    assert 0 < j['p50'] <= j['p99'] <= j['max'], j
+    assert j['p50'] < 1000.0, j
+    # An overrun is a tick whose work ended past the next deadline: a loop of a few
+    # microseconds of work per tick overruns on a minority of ticks, even under load
+    # (a counter that counts every tick, or none that can be right, fails here).
+    assert loop['overrun_rate'] == pytest.approx(loop['overruns'] / loop['ticks'])
+    assert loop['overruns'] < 0.5 * loop['ticks'], loop
+    # Most ticks found the previous tick's answer in time (the loop closed).
+    assert loop['closed_ticks'] > 0.5 * loop['ticks'], loop
     report = json.loads((bag / 'quality_report.json').read_text())
     # Best effort may drop a few samples in realtime; most must arrive.
     assert report['whole']['samples'] > 2700
