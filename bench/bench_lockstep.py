@@ -5,9 +5,10 @@
    with the EventsExecutor the nodes use: exchanges per wall second. One lockstep step
    needs one such round trip (contact_force out, wire/excitation back), so this is
    the practical limit.
-2. ``panto run --mode lockstep`` with all four nodes (recorder included unless
-   ``--no-record``) for ``--duration`` simulated seconds: steps per wall second from
-   pantograph_sim's loop report (first step to last, startup excluded).
+2. A lockstep run as ``panto run --mode lockstep`` does it (``panto_ros.launcher.run``),
+   all four nodes (recorder included unless ``--no-record``), for ``--duration``
+   simulated seconds: steps per wall second from pantograph_sim's loop report (first
+   step to last, startup excluded).
 
 Prints both and the ratio (issue 3 target: >= 70 % of the ping-pong limit). Not a test.
 
@@ -16,7 +17,6 @@ Prints both and the ratio (issue 3 target: >= 70 % of the ping-pong limit). Not 
 """
 
 import argparse
-import json
 import os
 from pathlib import Path
 import random
@@ -26,6 +26,9 @@ import tempfile
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from panto_ros import launcher  # noqa: E402 - the source tree first
 
 
 def _qos():
@@ -135,23 +138,24 @@ def main():
     if args.role == 'ping':
         print(f'{ping(args.executor, args.exchanges):.1f}')
         return 0
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(110, 200)),
+    # The caller's domain when set (shared machines give each user a block).
+    env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID')
+               or str(random.randint(110, 200)),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1',
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
     limits = {kind: pingpong(kind, args.exchanges, env) for kind in ('single', 'events')}
     for kind, rate in limits.items():
         print(f'ping-pong ({kind} executor): {rate:,.0f} exchanges/s')
-    bag = Path(tempfile.mkdtemp(prefix='bench_lockstep_')) / 'bag'
-    cmd = [sys.executable, '-m', 'panto_ros.cli', 'run', '--mode', 'lockstep',
-           '--duration', str(args.duration), '--bag', str(bag), '--quiet',
-           '--speed', str(min(250.0, 0.9 * 600 / args.duration * 3.6))]
-    if args.no_record:
-        cmd.append('--no-record')
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
-    if r.returncode != 0:
-        print(r.stdout, r.stderr)
+    work = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
+    cfg = launcher.RunConfig(mode='lockstep', duration=args.duration, bag=str(work / 'bag'),
+                             record=not args.no_record,
+                             speed_kmh=min(250.0, 0.9 * 600 / args.duration * 3.6))
+    out = launcher.run(launcher.plan_run(cfg, work / 'params'), timeout=1200, echo=None,
+                       env=env)
+    if not out.ok:
+        print(out.outcome.value, out.messages, {n: t[-10:] for n, t in out.tails.items()})
         return 1
-    loop = json.loads((bag / 'loop_report.json').read_text())
+    loop = out.loop_report
     rate = loop['steps_per_wall_s']
     nodes = 'four nodes' if not args.no_record else 'three nodes (no recorder)'
     print(f'lockstep, {nodes}: {loop["steps"]} steps in {loop["wall_time"]:.2f} s = '

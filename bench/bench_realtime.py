@@ -1,6 +1,7 @@
 """Realtime loop at 1 kHz with all four nodes: overruns, tick jitter, loop delay.
 
-Runs ``panto run --mode realtime`` (recorder included unless ``--no-record``) for
+Runs the loop as ``panto run --mode realtime`` does (``panto_ros.launcher.run``; recorder
+included unless ``--no-record``) for
 ``--duration`` simulated = wall seconds (default 60; the train runs at a speed that
 keeps it on the 600 m line) and prints, from pantograph_sim's loop report:
 
@@ -19,15 +20,16 @@ keeps it on the 600 m line) and prints, from pantograph_sim's loop report:
 """
 
 import argparse
-import json
 import os
 from pathlib import Path
 import random
-import subprocess
 import sys
 import tempfile
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from panto_ros import launcher  # noqa: E402 - the source tree first
 
 
 def main():
@@ -36,24 +38,20 @@ def main():
     ap.add_argument('--priority', type=int, default=10)
     ap.add_argument('--no-record', action='store_true')
     args = ap.parse_args()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(110, 200)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1',
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
+    # The caller's domain when set (shared machines give each user a block).
+    env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID')
+               or str(random.randint(110, 200)), OPENBLAS_NUM_THREADS='1')
     work = Path(tempfile.mkdtemp(prefix='bench_realtime_'))
-    cfg = work / 'run.yaml'
-    cfg.write_text(f'realtime_priority: {args.priority}\n')
     speed = min(250.0, 0.95 * 600 / args.duration * 3.6)
-    cmd = [sys.executable, '-m', 'panto_ros.cli', 'run', '--config', str(cfg), '--mode',
-           'realtime', '--duration', str(args.duration), '--speed', f'{speed:.3f}',
-           '--bag', str(work / 'bag'), '--quiet']
-    if args.no_record:
-        cmd.append('--no-record')
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True,
-                       timeout=args.duration + 300)
-    if r.returncode != 0:
-        print(r.stdout, r.stderr)
+    cfg = launcher.RunConfig(mode='realtime', duration=args.duration, speed_kmh=speed,
+                             bag=str(work / 'bag'), record=not args.no_record,
+                             realtime_priority=args.priority)
+    plan = launcher.plan_run(cfg, work / 'params')
+    out = launcher.run(plan, timeout=args.duration + 300, echo=None, env=env)
+    if not out.ok:
+        print(out.outcome.value, out.messages, {n: t[-10:] for n, t in out.tails.items()})
         return 1
-    loop = json.loads((work / 'bag' / 'loop_report.json').read_text())
+    loop = out.loop_report
     j, d = loop['jitter_us'], loop['loop_delay_us']
     nodes = 'four nodes' if not args.no_record else 'three nodes (no recorder)'
     print(f'realtime 1 kHz, {nodes}, {loop["ticks"]} ticks ({args.duration:g} s), '

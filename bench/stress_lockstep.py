@@ -1,4 +1,4 @@
-"""Loop ``panto run --mode lockstep`` under CPU load and catch a stalled loop.
+"""Loop lockstep runs (``panto_ros.launcher.run``, as ``panto run``) under CPU load; catch stalls.
 
 Each run gets its own ROS domain. A run counts as stalled when pantograph_sim reports
 "not answering" and no "answering again" follows within ``--stall-s`` wall seconds;
@@ -36,66 +36,66 @@ def hog():
         pass
 
 
-def children(pid):
-    """Return the pids of the direct children of ``pid``."""
-    out = subprocess.run(['ps', '-o', 'pid=,args=', '--ppid', str(pid)],
-                         capture_output=True, text=True).stdout
-    return [(int(ln.split()[0]), ln) for ln in out.splitlines() if ln.strip()]
-
-
 def one_run(i, args, logdir, domain):
+    from panto_ros import launcher
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PANTO_EXECUTOR=args.executor, OPENBLAS_NUM_THREADS='1',
-               PYTHONPATH=str(ROOT))
+               PANTO_EXECUTOR=args.executor, OPENBLAS_NUM_THREADS='1')
     work = Path(tempfile.mkdtemp(prefix='stress_'))
-    cmd = [sys.executable, '-m', 'panto_ros.cli', 'run', '--mode', 'lockstep',
-           '--duration', str(args.duration), '--timeout', str(args.timeout)]
-    cmd += ['--bag', str(work / 'bag')] if args.record else ['--no-record']
-    t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, cwd=work)
+    cfg = launcher.RunConfig(mode='lockstep', duration=args.duration, record=args.record,
+                             bag=str(work / 'bag'))
+    plan = launcher.plan_run(cfg, work / 'params')
     lines = []
-    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
-    reader.start()
-    stalled = None
-    seen = 0
-    while proc.poll() is None:
-        time.sleep(0.2)
-        text = ''.join(lines)
-        bad = text.rfind('not answering')
-        if bad > seen and text.find('answering again', bad) < 0 \
-                and text.find(' steps (', bad) < 0:  # the last step: finishing
-            first = time.monotonic()
-            while proc.poll() is None and time.monotonic() - first < args.stall_s:
-                time.sleep(0.2)
-                later = ''.join(lines)
-                if later.find('answering again', bad) >= 0 or later.find(' steps (', bad) >= 0:
-                    break
-            else:
-                if proc.poll() is None:
-                    stalled = dump(i, proc, logdir)
-                    proc.kill()
-                    break
-            seen = bad
-    proc.wait()
-    reader.join(5)
+    stop = threading.Event()
+    stalled = []
+
+    def watch(lnch):
+        def loop():
+            seen = 0
+            while not stop.wait(0.2):
+                text = '\n'.join(lines)
+                bad = text.rfind('not answering')
+                if bad > seen and text.find('answering again', bad) < 0 \
+                        and text.find(' steps (', bad) < 0:  # the last step: finishing
+                    first = time.monotonic()
+                    while not stop.is_set() and time.monotonic() - first < args.stall_s:
+                        time.sleep(0.2)
+                        later = '\n'.join(lines)
+                        if later.find('answering again', bad) >= 0 \
+                                or later.find(' steps (', bad) >= 0:
+                            break
+                    else:
+                        if not stop.is_set():
+                            stalled.append(dump(i, lnch, logdir))
+                            stop.set()
+                            return
+                    seen = bad
+        threading.Thread(target=loop, daemon=True).start()
+
+    t0 = time.monotonic()
+    try:
+        out = launcher.run(plan, timeout=args.timeout, echo=lines.append, log=lines.append,
+                           stop=stop, handle_signals=False, on_start=watch, stop_timeout=3.0,
+                           env=env)
+    finally:
+        stop.set()
     wall = time.monotonic() - t0
-    text = ''.join(lines)
-    name = f'run{i:03d}_{args.executor}_{"stall" if stalled else proc.returncode}.log'
-    (logdir / name).write_text(text + (stalled or ''))
+    text = '\n'.join(lines)
+    code = out.exit_code
+    name = f'run{i:03d}_{args.executor}_{"stall" if stalled else code}.log'
+    (logdir / name).write_text(text + ''.join(stalled))
     shutil.rmtree(work, ignore_errors=True)
     steps_s = [ln for ln in text.splitlines() if 'steps/s' in ln]
-    return proc.returncode, stalled is not None, wall, text.count('not answering'), \
+    return code, bool(stalled), wall, text.count('not answering'), \
         (steps_s[-1] if steps_s else '')
 
 
-def dump(i, proc, logdir):
+def dump(i, lnch, logdir):
     out = [f'\n===== STALL in run {i}: py-spy dumps =====\n']
     spy = shutil.which('py-spy') or str(Path(sys.executable).parent / 'py-spy')
-    for pid, line in children(proc.pid):
-        out.append(f'--- {line}\n')
+    for name, p in lnch.procs.items():
+        out.append(f'--- {name} (pid {p.proc.pid}): {" ".join(p.spec.argv())}\n')
         if os.path.exists(spy):
-            r = subprocess.run([spy, 'dump', '--native', '--pid', str(pid)],
+            r = subprocess.run([spy, 'dump', '--native', '--pid', str(p.proc.pid)],
                                capture_output=True, text=True, timeout=60)
             out.append(r.stdout + r.stderr)
     return ''.join(out)
