@@ -350,6 +350,7 @@ def declare(node, table: ParamTable | str):
     gives that the table refuses raises ConfigError naming the node and parameter
     (rclpy's own type and range errors are ParameterException).
     """
+    from rclpy.exceptions import ParameterUninitializedException
     from rclpy.parameter import Parameter
     t = _table(table)
     for p in t.rows:
@@ -359,7 +360,10 @@ def declare(node, table: ParamTable | str):
         node.declare_parameter(p.name, default, descriptor(p))
     values = {}
     for p in t.rows:
-        value = node.get_parameter(p.name).value
+        try:
+            value = node.get_parameter(p.name).value
+        except ParameterUninitializedException:  # an array declared by type, not set
+            value = _copy(p.default)
         if p.type is list:
             value = [str(v) for v in (value or [])]
         values[p.name] = value
