@@ -39,7 +39,9 @@ sys.exit(service.run())
 
 def _missing() -> str | None:
     for module in ('launch', 'launch_ros', 'ament_index_python'):
-        if importlib.util.find_spec(module) is None:
+        spec = importlib.util.find_spec(module)
+        # This repository's launch/ folder is a namespace package "launch": not the library.
+        if spec is None or spec.origin is None:
             return (f'{module} is not installed (not on PyPI; install the jazzy sources '
                     'of ros2/launch and ros2/launch_ros with pip --no-deps)')
     exe = Path(sys.prefix) / 'lib' / 'panto_ros' / 'pantograph_sim'
