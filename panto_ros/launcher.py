@@ -814,3 +814,73 @@ def run(plan: RunPlan, *, timeout: float | None = None,
             signal.signal(sig, handler)
         for p in launcher.procs.values():
             p.signal(signal.SIGKILL)
+
+
+class RunHandle:
+    """A run in a background thread (``start``): the processes while it runs, its outcome.
+
+    For callers that act on a running loop (tests that publish commands or freeze a
+    node): ``launcher`` gives the processes, ``stop()`` ends the run as SIGINT would
+    (nodes stopped in order) and ``wait()`` returns the RunOutcome.
+    """
+
+    def __init__(self, plan: RunPlan, **kwargs):
+        self.plan = plan
+        self.launcher: Launcher | None = None
+        self._stop = threading.Event()
+        self._started = threading.Event()
+        self._outcome: RunOutcome | None = None
+        self._error: BaseException | None = None
+        user_on_start = kwargs.pop('on_start', None)
+
+        def on_start(lnch: Launcher) -> None:
+            self.launcher = lnch
+            self._started.set()
+            if user_on_start is not None:
+                user_on_start(lnch)
+
+        def target() -> None:
+            try:
+                self._outcome = run(plan, stop=self._stop, handle_signals=False,
+                                    on_start=on_start, **kwargs)
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller's wait()
+                self._error = exc
+            finally:
+                self._started.set()
+
+        self._thread = threading.Thread(target=target, name='panto-run', daemon=True)
+        self._thread.start()
+        self._started.wait()
+        if self._error is not None:
+            raise self._error
+
+    @property
+    def procs(self) -> dict[str, NodeProcess]:
+        """The node processes by name."""
+        return self.launcher.procs if self.launcher is not None else {}
+
+    def done(self) -> bool:
+        """Whether the run has ended (its outcome is ready)."""
+        return not self._thread.is_alive()
+
+    def wait(self, timeout: float | None = None) -> RunOutcome:
+        """Wait for the end of the run and return its outcome."""
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise TimeoutError(f'the run did not end within {timeout} s')
+        if self._error is not None:
+            raise self._error
+        return self._outcome
+
+    def stop(self, timeout: float | None = None) -> RunOutcome:
+        """Stop the run (nodes in order, as on SIGINT) and return its outcome."""
+        self._stop.set()
+        return self.wait(timeout)
+
+
+def start(plan: RunPlan, **kwargs) -> RunHandle:
+    """Start ``run(plan, **kwargs)`` in the background; returns once every node started.
+
+    Signals stay with the caller (``handle_signals`` is off); ``stop`` is the handle's.
+    """
+    return RunHandle(plan, **kwargs)

@@ -339,3 +339,22 @@ def test_run_outcome_interrupted(tmp_path, monkeypatch, how, code):
     # Stopped in order with SIGINT: the simulation script has no handler for it.
     assert out.codes == {'catenary': 0, 'pantograph_sim': -signal.SIGINT}
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handlers restored
+
+
+def test_start_runs_in_the_background_until_stopped(tmp_path, monkeypatch):
+    forever = 'import time\nprint("up", flush=True)\nwhile True: time.sleep(0.02)\n'
+    plan = _fake_plan(tmp_path, monkeypatch, forever)
+    handle = launcher.start(plan, timeout=60, echo=None, log=None)
+    try:
+        assert sorted(handle.procs) == ['catenary', 'pantograph_sim']
+        assert not handle.done()
+        assert all(p.returncode is None for p in handle.procs.values())
+        with pytest.raises(TimeoutError):
+            handle.wait(timeout=0.2)
+        out = handle.stop(timeout=60)
+    finally:
+        for p in handle.procs.values():
+            p.signal(signal.SIGKILL)
+    assert handle.done() and out.outcome is Outcome.INTERRUPTED
+    assert out.exit_code == EXIT_SIGINT and out.signal is None
+    assert out.codes == {'catenary': 0, 'pantograph_sim': -signal.SIGINT}
