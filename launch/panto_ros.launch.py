@@ -15,8 +15,10 @@ bag:=/tmp/run1``. ``ros2 launch panto_ros panto_ros.launch.py --show-args`` list
 arguments.
 """
 
+import atexit
 import os
 from pathlib import Path
+import shutil
 import signal
 import tempfile
 
@@ -43,6 +45,7 @@ def _nodes(context, *args, **kwargs):
         raise launcher.ConfigError(f'launch argument sim:={sim} must be true or false')
     sim = sim == 'true'
     workdir = Path(tempfile.mkdtemp(prefix='panto_launch_'))
+    atexit.register(shutil.rmtree, workdir, True)  # the generated parameter files
     plan = launcher.plan_from_launch_arguments(values, workdir)
     env = {k: v for k, v in NODE_ENV_DEFAULTS.items() if k not in os.environ}
     nodes = {}

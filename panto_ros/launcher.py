@@ -332,7 +332,7 @@ def discovery_env(network: bool, environ: Mapping[str, str] | None = None
     if not network:
         return ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': ''},
                 f'discovery: this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, '
-                f'ROS_DOMAIN_ID={domain}); --network to reach other hosts')
+                f'ROS_DOMAIN_ID={domain}); --network (network:=true) to reach other hosts')
     rng = environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or 'SUBNET (the default)'
     peers = environ.get('ROS_STATIC_PEERS')
     text = (f'discovery: network (ROS_AUTOMATIC_DISCOVERY_RANGE={rng}, '

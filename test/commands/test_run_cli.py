@@ -162,8 +162,8 @@ def test_signal_exit_codes_and_localhost_discovery(run_domain, tmp_path, sig, co
     try:
         line = run.wait_for('panto run: discovery:', 60)
         assert line == ('panto run: discovery: this host only (ROS_AUTOMATIC_DISCOVERY_RANGE'
-                        f'=LOCALHOST, ROS_DOMAIN_ID={run_domain}); --network to reach other '
-                        'hosts')
+                        f'=LOCALHOST, ROS_DOMAIN_ID={run_domain}); --network (network:=true) '
+                        'to reach other hosts')
         run.wait_for('loop closed', 90)
         run.wait_for('recording /contact_force', 30)
         nodes = _children(run.proc.pid)
