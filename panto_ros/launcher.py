@@ -621,12 +621,14 @@ class Launcher:
         """
         end = time.monotonic() + timeout
         while True:
+            # The interrupt first: a SIGTERM to the whole process group (systemd, a
+            # container stop) also ends nodes, and that is the interrupt, not a death.
+            if interrupted.is_set():
+                return Outcome.INTERRUPTED, None, None
             for name, code in self.exited().items():
                 if name == finisher and code == 0:
                     return Outcome.FINISHED, name, 0
                 return Outcome.DIED, name, code
-            if interrupted.is_set():
-                return Outcome.INTERRUPTED, None, None
             if time.monotonic() > end:
                 return Outcome.TIMEOUT, None, None
             interrupted.wait(poll)

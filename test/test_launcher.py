@@ -358,3 +358,17 @@ def test_start_runs_in_the_background_until_stopped(tmp_path, monkeypatch):
     assert handle.done() and out.outcome is Outcome.INTERRUPTED
     assert out.exit_code == EXIT_SIGINT and out.signal is None
     assert out.codes == {'catenary': 0, 'pantograph_sim': -signal.SIGINT}
+
+
+def test_an_interrupt_wins_over_the_nodes_it_ended(tmp_path, monkeypatch):
+    # SIGTERM to the whole process group ends the nodes too: that is an interrupt.
+    monkeypatch.setenv('PYTHONPATH', str(tmp_path))
+    spec = _script(tmp_path, 'crashy', 'import sys; sys.exit(3)')
+    spec.argv = lambda: [sys.executable, '-m', 'crashy']
+    lnch = Launcher([spec], echo=None)
+    lnch.start()
+    lnch.procs['crashy'].proc.wait(30)
+    assert lnch.wait('other', timeout=5, interrupted=Event()) == (Outcome.DIED, 'crashy', 3)
+    stop = Event()
+    stop.set()
+    assert lnch.wait('other', timeout=5, interrupted=stop) == (Outcome.INTERRUPTED, None, None)
