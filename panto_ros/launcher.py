@@ -33,6 +33,7 @@ same way (so the bag is still closed cleanly). A node that does not stop within
 1 a node died or failed or the run timed out, 2 configuration error (raised as
 ConfigError before the run), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the
 shell convention, so a supervisor can tell its own stop from a user's Ctrl-C).
+``start(plan)`` runs the same in a background thread and returns a RunHandle.
 """
 
 from __future__ import annotations
