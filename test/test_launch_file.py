@@ -56,8 +56,8 @@ pytestmark = pytest.mark.skipif(_missing() is not None, reason=_missing() or '')
 class Launch:
     """The launch file running in a child process; its output lines collected."""
 
-    def __init__(self, log_dir: Path, *args: str):
-        env = dict(os.environ)
+    def __init__(self, log_dir: Path, *args: str, env: dict | None = None):
+        env = dict(os.environ, **(env or {}))
         env['PYTHONPATH'] = os.pathsep.join([str(ROOT), env.get('PYTHONPATH', '')])
         paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
         env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *paths])
@@ -115,7 +115,10 @@ def _bag_counts(bag: Path) -> dict:
 
 def test_launch_file_runs_the_plan_of_panto_run(launch_domain, tmp_path):
     bag = tmp_path / 'bag'
-    run = Launch(tmp_path / 'log', 'mode:=lockstep', 'duration:=1.0', f'bag:={bag}')
+    # Discovery OFF in the caller's environment: the loop closes only if the launch file
+    # gives its nodes LOCALHOST, as panto run does (and no packet can leave the host).
+    run = Launch(tmp_path / 'log', 'mode:=lockstep', 'duration:=1.0', f'bag:={bag}',
+                 env={'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF'})
     try:
         code = run.finish(timeout=180)
     finally:
