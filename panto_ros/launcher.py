@@ -789,7 +789,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
             say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
             code = EXIT_FAILED
         elif outcome is Outcome.TIMEOUT:
-            say(f'the run did not finish within {timeout:.0f} s wall time; stopped the nodes')
+            say(f'the run did not finish within {timeout:g} s wall time; stopped the nodes')
             code = EXIT_FAILED
         elif outcome is Outcome.INTERRUPTED:
             name = signal.Signals(sig).name if sig else 'stop requested'

@@ -372,3 +372,12 @@ def test_an_interrupt_wins_over_the_nodes_it_ended(tmp_path, monkeypatch):
     stop = Event()
     stop.set()
     assert lnch.wait('other', timeout=5, interrupted=stop) == (Outcome.INTERRUPTED, None, None)
+
+
+def test_run_outcome_timeout(tmp_path, monkeypatch):
+    forever = 'import time\nprint("up", flush=True)\nwhile True: time.sleep(0.02)\n'
+    plan = _fake_plan(tmp_path, monkeypatch, forever)
+    out = launcher.run(plan, timeout=0.5, echo=None, log=None, stop_timeout=5)
+    assert out.outcome is Outcome.TIMEOUT and out.exit_code == 1
+    assert out.messages[0] == 'the run did not finish within 0.5 s wall time; stopped the nodes'
+    assert out.outcome == 'timeout'  # an Outcome is also its string (older callers)
