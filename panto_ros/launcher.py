@@ -31,8 +31,20 @@ A node that exits on its own before that is a failure: the others are stopped th
 same way (so the bag is still closed cleanly). A node that does not stop within
 ``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes: 0 finished,
 1 a node died or failed or the run timed out, 2 configuration error (raised as
-ConfigError before the run), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the
-shell convention, so a supervisor can tell its own stop from a user's Ctrl-C).
+ConfigError before the run), 4 finished but the verdict is degraded (the watchdog
+tripped, samples were lost or bridged, overruns above 1 %, a foreign peer; see
+panto_ros.analysis.verdict) unless ``allow_degraded``, 5 the recorder could not write
+the bag (unwritable folder, full disk or file-size limit; the partial bag stays
+readable), 6 the domain already carries a panto_ros run (nothing started), 130 SIGINT
+(Ctrl-C), 143 SIGTERM (128 + the signal, the shell convention, so a supervisor can
+tell its own stop from a user's Ctrl-C).
+
+One run per domain (``claim_domain``): an exclusive ``flock`` per ROS domain on this
+host, held for the run, refuses a second run however close together they start; with
+``network`` a DDS probe also looks for panto_ros nodes of other hosts. Every node gets
+the plan's ``run_id`` (written into the line geometry, both reports and the bag's
+metadata) and watches the graph for foreign publishers on its inputs
+(panto_ros.nodes.common.GraphWatch).
 ``start(plan)`` runs the same in a background thread and returns a RunHandle.
 """
 
@@ -79,6 +91,13 @@ RATE_HZ_RANGE = node_params.RATE_HZ_RANGE
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
+#: The run finished but its verdict is degraded (quality_report.json ``reasons``), and
+#: ``allow_degraded`` was not given.
+EXIT_DEGRADED = 4
+#: The recorder could not write the bag (unwritable folder, full disk, file-size limit).
+EXIT_WRITE_FAILED = 5
+#: The ROS domain already carries a panto_ros run (lock held, or nodes found); nothing ran.
+EXIT_DOMAIN_BUSY = 6
 EXIT_SIGINT = 128 + signal.SIGINT    # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
 
@@ -279,6 +298,8 @@ class RunPlan:
     record: bool = True
     start_timeout: float = 120.0
     discovery: str = ''  # how far the nodes' DDS discovery reaches, in words
+    run_id: str = ''  # given to every node (parameter run_id), in every report
+    network: bool = False  # discovery beyond this host (the domain probe looks there)
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -411,6 +432,9 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         },
         'recorder': {'bag': str(bag), 'overwrite': bool(cfg.overwrite)},
     }
+    run_id = new_run_id()
+    for values in run_params.values():
+        values['run_id'] = run_id
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
@@ -443,7 +467,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         nodes.append(NodeSpec(name, NODE_MODULES[name], files, run_params[name], env))
     return RunPlan(nodes=nodes, bag=bag, steps=steps, duration=duration, mode=cfg.mode,
                    line_length=line_length, report_path=report, loop_report_path=loop_report,
-                   record=record, start_timeout=cfg.start_timeout, discovery=discovery)
+                   record=record, start_timeout=cfg.start_timeout, discovery=discovery,
+                   run_id=run_id, network=bool(cfg.network))
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
@@ -718,13 +743,179 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def new_run_id() -> str:
+    """Return a fresh run id: UTC time and 8 random hex digits."""
+    import uuid
+    return time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()) + '-' + uuid.uuid4().hex[:8]
+
+
+class DomainBusy(Exception):
+    """The ROS domain already carries a panto_ros run; nothing was started."""
+
+    exit_code = EXIT_DOMAIN_BUSY
+
+
+def domain_id(environ: Mapping[str, str] | None = None) -> int:
+    """Return the ROS_DOMAIN_ID the nodes will use (0 when unset)."""
+    text = (os.environ if environ is None else environ).get('ROS_DOMAIN_ID') or '0'
+    try:
+        return int(text)
+    except ValueError:
+        raise ConfigError(f'ROS_DOMAIN_ID={text!r} is not an integer') from None
+
+
+def _busy_message(domain: int, what: str) -> str:
+    return (f'ROS domain {domain} already carries a panto_ros run ({what}); two runs on '
+            f'one domain mix their samples. Choose another domain, e.g. '
+            f'ROS_DOMAIN_ID={(domain + 1) % 233} panto run ..., or stop the other run')
+
+
+class DomainLock:
+    """An exclusive lock per ROS domain on this host, held for the whole run.
+
+    ``fcntl.flock`` on ``<tmp>/panto_ros-domain-<id>.lock``: two ``panto run`` on one
+    domain on this host cannot both hold it, however close together they start (a DDS
+    probe alone races: discovery takes about 0.6 s). The kernel drops the lock when
+    the process ends, so a killed run leaves no stale lock. The file holds the pid and
+    run id of the holder, for the message.
+    """
+
+    def __init__(self, domain: int, run_id: str = ''):
+        import fcntl
+        import tempfile
+        self.domain = domain
+        self.path = Path(tempfile.gettempdir()) / f'panto_ros-domain-{domain}.lock'
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        except PermissionError:  # another user's lock file: flock works read-only too
+            fd = os.open(self.path, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = ''
+            try:
+                holder = os.pread(fd, 200, 0).decode(errors='replace').strip()
+            except OSError:
+                pass
+            os.close(fd)
+            raise DomainBusy(_busy_message(domain, f'lock {self.path} held'
+                                           + (f' by {holder}' if holder else ''))) from None
+        self.fd = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f'pid {os.getpid()} run {run_id}\n'.encode(), 0)
+        except OSError:
+            pass
+
+    def release(self) -> None:
+        """Drop the lock (idempotent)."""
+        if self.fd is not None:
+            os.close(self.fd)  # closing the descriptor releases the flock
+            self.fd = None
+
+
+#: Seconds the --network probe listens for panto_ros nodes of other hosts.
+PROBE_S = 2.0
+
+
+def probe_domain(domain: int, seconds: float = PROBE_S) -> list[str]:
+    """Return the panto_ros nodes (``/ns/name``) DDS discovery finds on ``domain``.
+
+    For ``--network`` runs, whose peers may be on other hosts the lock cannot see.
+    Listens for ``seconds`` (discovery takes about 0.6 s on a quiet network).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from panto_ros.nodes.common import PANTO_NODES
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = None
+    try:
+        node = Node('panto_run_probe', context=ctx, start_parameter_services=False,
+                    enable_rosout=False)
+        end = time.monotonic() + seconds
+        found: list[str] = []
+        while time.monotonic() < end and not found:
+            found = [f'{ns.rstrip("/")}/{name}' for name, ns in
+                     node.get_node_names_and_namespaces() if name in PANTO_NODES]
+            time.sleep(0.1)
+        return found
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def claim_domain(plan: RunPlan, environ: Mapping[str, str] | None = None) -> DomainLock:
+    """Take the domain for ``plan``'s run, or raise DomainBusy naming it.
+
+    The per-domain lock always; with ``plan.network`` also a DDS probe for panto_ros
+    nodes of other hosts (the lock's holder has released it if the probe fails).
+    """
+    domain = domain_id(environ)
+    lock = DomainLock(domain, plan.run_id)
+    if plan.network:
+        found = probe_domain(domain)
+        if found:
+            lock.release()
+            raise DomainBusy(_busy_message(domain, 'nodes found: ' + ', '.join(found)))
+    return lock
+
+
+def _recorder_reasons(plan: RunPlan, loop: dict | None) -> list[str]:
+    """Compare the contact_force samples in the bag with what pantograph_sim sent.
+
+    Every step is one sample, plus t0 and each re-send (``retransmits``): a bag with
+    fewer lost some on the way (a best-effort recorder under load).
+    """
+    if not plan.record or not loop or not loop.get('final'):
+        return []
+    meta = model_config.read_yaml(plan.bag / 'metadata.yaml') if \
+        (plan.bag / 'metadata.yaml').is_file() else None
+    info = (meta or {}).get('rosbag2_bagfile_information') or {}
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info.get('topics_with_message_count') or []}
+    if '/contact_force' not in counts:
+        return []
+    sent = int(loop.get('steps') or 0) + 1 + int(loop.get('retransmits') or 0)
+    have = int(counts['/contact_force'])
+    if have < sent:
+        return [f'recorder: {sent - have} of {sent} contact_force samples lost']
+    return []
+
+
+def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[dict | None,
+                                                                               bool]:
+    """Add the recorder's losses to the quality report; return it and whether degraded."""
+    if report is None:
+        return None, False
+    extra = _recorder_reasons(plan, loop)
+    if extra:
+        from panto_ros.analysis import verdict
+        reasons = list(report.get('reasons') or []) + extra
+        judged = (report.get('analysis') or report.get('evaluation') or {})
+        report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
+                                    reasons))
+        try:
+            from panto_ros.nodes.common import write_json
+            write_json(str(plan.report_path), report)
+        except OSError as exc:
+            say(f"could not add the recorder's losses to {plan.report_path}: {exc}")
+    return report, bool(report.get('degraded'))
+
+
 def run(plan: RunPlan, *, timeout: float | None = None,
         echo: Callable[[str], None] | None = print,
         log: Callable[[str], None] | None = _stderr,
         stop: threading.Event | None = None, handle_signals: bool = True,
         on_start: Callable[[Launcher], None] | None = None, stop_timeout: float = 15.0,
-        env: dict | None = None) -> RunOutcome:
+        env: dict | None = None, allow_degraded: bool = False) -> RunOutcome:
     """Start the plan's nodes, wait for the end of the run, stop them in order.
+
+    First the domain is claimed (``claim_domain``): DomainBusy is raised, and nothing
+    started, when another panto_ros run holds it.
 
     Parameters
     ----------
@@ -748,6 +939,8 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         Seconds a node gets after SIGINT before SIGTERM, then SIGKILL.
     env
         Base environment of the nodes (default: this process's).
+    allow_degraded
+        A finished run whose verdict is degraded exits 0, not ``EXIT_DEGRADED``.
 
     Returns
     -------
@@ -755,6 +948,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         How the run ended, the exit code, the reports and the bag.
     """
     timeout = plan.default_timeout() if timeout is None else timeout
+    lock = claim_domain(plan, env)
     interrupted = stop if stop is not None else threading.Event()
     received: list[int] = []
     launcher = Launcher(plan.nodes, env=env, echo=echo, stop_timeout=stop_timeout)
@@ -785,7 +979,11 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         else:
             codes = launcher.stop()
         sig = received[0] if received else None
-        if outcome is Outcome.DIED:
+        if outcome is Outcome.DIED and node == 'recorder' and status == EXIT_WRITE_FAILED:
+            say(f'the recorder could not write the bag {plan.bag} (see its error); stopped '
+                'the others')
+            code = EXIT_WRITE_FAILED
+        elif outcome is Outcome.DIED:
             say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
             code = EXIT_FAILED
         elif outcome is Outcome.TIMEOUT:
@@ -798,7 +996,10 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         else:
             code = EXIT_OK
         for n, c in codes.items():
-            if c != 0 and n != node:
+            if n == 'recorder' and c == EXIT_WRITE_FAILED and n != node:
+                say(f'the recorder could not write all of the bag {plan.bag} (see its error)')
+                code = code or EXIT_WRITE_FAILED
+            elif c != 0 and n != node:
                 say(f'node {n!r} failed on stop ({describe_exit(c)})')
                 code = code or EXIT_FAILED
         bag = None
@@ -807,12 +1008,21 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         elif plan.record:
             say(f'the recorder left no bag at {plan.bag}')
             code = code or EXIT_FAILED
+        loop = _read_json(plan.loop_report_path)
+        report, degraded = _judge(plan, _read_json(plan.report_path), loop, say)
+        if degraded and code == EXIT_OK:
+            if allow_degraded:
+                say('the verdict is degraded (allowed by --allow-degraded)')
+            else:
+                say(f'the verdict is degraded, exit {EXIT_DEGRADED} (--allow-degraded to '
+                    'accept it): ' + '; '.join(report.get('reasons') or []))
+                code = EXIT_DEGRADED
         return RunOutcome(
             outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
-            messages=messages, report=_read_json(plan.report_path),
-            loop_report=_read_json(plan.loop_report_path), bag=bag,
+            messages=messages, report=report, loop_report=loop, bag=bag,
             tails={n: list(p.tail) for n, p in launcher.procs.items()})
     finally:
+        lock.release()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         for p in launcher.procs.values():

@@ -7,9 +7,13 @@ rest of the line), stops them in order, prints the quality report and the loop t
 Exit codes: 0 the run finished; 1 a node died or failed (named), the run timed out, or
 the recorder left no bag; 2 a configuration error (a bad option, a broken model file,
 a value outside a node's parameter range, an existing bag), found before any node
-starts, with nothing written; 130 interrupted by SIGINT (Ctrl-C); 143 stopped by
-SIGTERM (128 + 15, the shell convention). Interrupted or not, the nodes are stopped in
-order and the bag is closed.
+starts, with nothing written; 4 the run finished but its verdict is degraded (the
+watchdog tripped, samples were lost or bridged, more than 1 % of the ticks overran, a
+foreign peer on the domain: the reasons are in the report) unless ``--allow-degraded``;
+5 the recorder could not write the bag (the partial bag stays readable); 6 the ROS
+domain already carries a panto_ros run (nothing started; choose another ROS_DOMAIN_ID);
+130 interrupted by SIGINT (Ctrl-C); 143 stopped by SIGTERM (128 + 15, the shell
+convention). Interrupted or not, the nodes are stopped in order and the bag is closed.
 
 DDS: the nodes discover peers on this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=
 LOCALHOST) unless ``--network`` is given; the run says which. Choose the domain with
@@ -53,6 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--network', action='store_true', default=None,
                         help='let DDS discovery reach other hosts (default: this host only; '
                         'see the README on network safety)')
+    parser.add_argument('--allow-degraded', action='store_true',
+                        help='exit 0 even when the verdict is degraded (watchdog, lost or '
+                        'bridged samples, overruns, a foreign peer); the report still says '
+                        'degraded')
     parser.add_argument('--quiet', action='store_true',
                         help="do not echo the nodes' log lines (errors are still shown)")
 
@@ -135,7 +143,12 @@ def run(args) -> int:
             if not args.quiet or '[ERROR]' in line or '[WARN]' in line or 'Traceback' in line:
                 print(line, flush=True)
 
-        result = launcher.run(plan, timeout=args.timeout, echo=echo)
+        try:
+            result = launcher.run(plan, timeout=args.timeout, echo=echo,
+                                  allow_degraded=args.allow_degraded)
+        except launcher.DomainBusy as exc:
+            print(f'panto run: error: {exc}', file=sys.stderr, flush=True)
+            return launcher.EXIT_DOMAIN_BUSY
         if result.outcome is launcher.Outcome.DIED and args.quiet:
             tail = result.tails.get(result.node, [])[-10:]
             if tail:
