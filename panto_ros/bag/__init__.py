@@ -10,9 +10,16 @@ bags in tests and benchmarks), :mod:`.mcapwriter` and :mod:`.writer`.
 """
 
 from panto_ros.bag.decode import read_joint_state, read_odometry, read_topic, read_wrench
-from panto_ros.bag.errors import BagCorruptionWarning, BagError, BagRecoveryWarning, Damage
+from panto_ros.bag.errors import (
+    BagCorruptionWarning,
+    BagError,
+    BagRecoveryWarning,
+    BagWriteError,
+    Damage,
+)
 from panto_ros.bag.reader import BagReader
 from panto_ros.bag.writer import BagWriter
 
-__all__ = ['BagCorruptionWarning', 'BagError', 'BagReader', 'BagRecoveryWarning', 'BagWriter',
-           'Damage', 'read_joint_state', 'read_odometry', 'read_topic', 'read_wrench']
+__all__ = ['BagCorruptionWarning', 'BagError', 'BagReader', 'BagRecoveryWarning', 'BagWriteError',
+           'BagWriter', 'Damage', 'read_joint_state', 'read_odometry', 'read_topic',
+           'read_wrench']

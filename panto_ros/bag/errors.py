@@ -9,6 +9,17 @@ class BagError(Exception):
     """A bag cannot be written or read; the message names the file and the cause."""
 
 
+class BagWriteError(BagError):
+    """The operating system refused to write the bag (no such folder, disk full, EFBIG).
+
+    What was written before stays readable (complete chunks; see BagReader recovery).
+    ``exit_code`` is what the recorder exits with (``panto run`` exit 5).
+    """
+
+    exit_code = 5
+    label = 'recorder: cannot write the bag'
+
+
 class BagRecoveryWarning(UserWarning):
     """A bag was not closed cleanly and was read only up to its last complete record."""
 

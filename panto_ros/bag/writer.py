@@ -27,7 +27,7 @@ import yaml
 
 from panto_ros import __version__
 from panto_ros.bag import msgdefs, qos
-from panto_ros.bag.errors import BagError
+from panto_ros.bag.errors import BagError, BagWriteError
 from panto_ros.bag.mcapwriter import ChunkedMcapWriter
 
 METADATA_VERSION = 9
@@ -121,10 +121,22 @@ class BagWriter:
         self.mcap_name = f'{name}_0.mcap'
         self.mcap_path = self.folder / self.mcap_name
         self._lock = threading.Lock()
-        self._file = _RawFile(self.mcap_path)
+        #: rosbag2 ``custom_data`` of metadata.yaml (str -> str): the recorder puts the
+        #: run_id there, and ``write_error`` when the OS refused a write.
+        self.custom_data: dict[str, str] = {}
+        #: Why writing stopped (OSError text), None while all is well.
+        self.failed: str | None = None
+        try:
+            self._file = _RawFile(self.mcap_path)
+        except OSError as exc:
+            raise BagWriteError(f'{self.mcap_path}: {exc.strerror or exc}') from exc
         self._writer = ChunkedMcapWriter(self._file, chunk_size=int(chunk_size),
                                          compression=_COMPRESSION[compression])
-        self._writer.start(profile='ros2', library=f'panto_ros {__version__}')
+        try:
+            self._writer.start(profile='ros2', library=f'panto_ros {__version__}')
+        except OSError as exc:
+            self._file.close()
+            raise BagWriteError(f'{self.mcap_path}: {exc.strerror or exc}') from exc
         self._compression = compression or ''
         self._flush_interval = float(flush_interval_s)
         self._last_flush = time.monotonic()
@@ -135,7 +147,12 @@ class BagWriter:
         self._start_ns: int | None = None
         self._end_ns: int | None = None
         self._closed = False
-        self._write_metadata()
+        try:
+            self._write_metadata()
+        except OSError as exc:
+            self._file.close()
+            raise BagWriteError(f'{self.folder / "metadata.yaml"}: {exc.strerror or exc}'
+                                ) from exc
 
     # ------------------------------------------------------------------ setup
     def _prepare_folder(self, overwrite: bool) -> None:
@@ -155,7 +172,7 @@ class BagWriter:
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise BagError(f'{folder}: cannot create bag folder: {exc}') from exc
+            raise BagWriteError(f'{folder}: cannot create bag folder: {exc}') from exc
 
     def add_topic(self, name: str, msg_type: str, offered_qos: Any = None,
                   type_hash: str | None = None, definition: str | None = None) -> None:
@@ -234,8 +251,13 @@ class BagWriter:
                                f'(add_topic first); topics: {known}')
             if self._closed:
                 self._check_open()
-            self._writer.add_message(channel_id=info['channel'], log_time=log_time_ns,
-                                     data=cdr, publish_time=pub)
+            if self.failed:
+                raise BagWriteError(self.failed)
+            try:
+                self._writer.add_message(channel_id=info['channel'], log_time=log_time_ns,
+                                         data=cdr, publish_time=pub)
+            except OSError as exc:
+                raise self._failure(exc) from exc
             info['count'] += 1
             self._message_count += 1
             if self._start_ns is None or log_time_ns < self._start_ns:
@@ -245,13 +267,34 @@ class BagWriter:
             self._pending += 1
             now = time.monotonic()
             if now - self._last_flush >= self._flush_interval:
-                self._flush_locked(now)
+                self._flush_guarded(now)
 
     def flush(self) -> None:
         """Close the open chunk and rewrite metadata.yaml, so all data so far is durable."""
         with self._lock:
             self._check_open()
-            self._flush_locked(time.monotonic())
+            if self.failed:
+                raise BagWriteError(self.failed)
+            self._flush_guarded(time.monotonic())
+
+    def _flush_guarded(self, now: float) -> None:
+        try:
+            self._flush_locked(now)
+        except OSError as exc:
+            raise self._failure(exc) from exc
+
+    def _failure(self, exc: OSError) -> BagWriteError:
+        """Note the first write failure (in metadata.yaml too, if it can be written)."""
+        if self.failed is None:
+            size = self._file.tell() if not self._file._f.closed else 0
+            self.failed = (f'{self.mcap_path}: {exc.strerror or exc} after '
+                           f'{self._message_count} messages ({size} bytes)')
+            self.custom_data['write_error'] = self.failed
+            try:
+                self._write_metadata()
+            except OSError:
+                pass
+        return BagWriteError(self.failed)
 
     def _flush_locked(self, now: float) -> None:
         if self._pending:
@@ -303,7 +346,7 @@ class BagWriter:
                 'duration': {'nanoseconds': duration},
                 'message_count': self._message_count,
             }],
-            'custom_data': None,
+            'custom_data': dict(self.custom_data) or None,
             'ros_distro': os.environ.get('ROS_DISTRO', 'jazzy'),
         }
 
@@ -321,15 +364,28 @@ class BagWriter:
             if self._closed:
                 return
             self._closed = True
+            if self.failed:
+                # No summary after a refused write: the file ends after its last complete
+                # chunk (or inside a partial one), which recovery reads as a crash.
+                self._file.close()
+                return
+            error = None
             try:
                 meta = yaml.safe_dump(self.metadata(), sort_keys=False,
                                       default_flow_style=False)
                 self._writer.add_metadata('rosbag2', {'serialized_metadata': meta})
                 self._writer.finish()
                 self._file.fsync()
+            except OSError as exc:
+                error = self._failure(exc)
             finally:
                 self._file.close()
-                self._write_metadata()
+                try:
+                    self._write_metadata()
+                except OSError as exc:
+                    error = error or self._failure(exc)
+            if error is not None:
+                raise error
 
     def __enter__(self) -> BagWriter:
         return self

@@ -134,7 +134,7 @@ def format_report(result) -> str:
         lines.append(f'  verdict: {info["verdict"].upper()}'
                      + (' (the limit checks alone would '
                         f'{"pass" if info.get("checks_passed") else "fail"})'
-                        if info.get('degraded') else ''))
+                        if info.get('verdict') == 'degraded' else ''))
         for r in info.get('reasons', []):
             lines.append(f'    degraded: {r}')
         for note in info.get('notes', []):

@@ -429,7 +429,7 @@ def format_report(rep: dict) -> str:
         lines.append(f'  verdict: {rep["verdict"].upper()}'
                      + (' (the limit checks alone would '
                         f'{"pass" if rep.get("checks_passed") else "fail"})'
-                        if rep.get('degraded') else ''))
+                        if rep.get('verdict') == 'degraded' else ''))
         for r in rep.get('reasons', []):
             lines.append(f'    degraded: {r}')
         for note in rep.get('notes', []):

@@ -30,7 +30,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from panto_ros.bag import BagError, BagWriter, msgdefs, qos
+from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
 from panto_ros.nodes.common import PantoNode, run_node
 from panto_ros.nodes.params import RECORDER, declare, on_set
 
@@ -58,6 +58,8 @@ class Recorder(PantoNode):
                                 compression=cfg.compression,
                                 flush_interval_s=cfg.flush_period_s)
         self._closed = False
+        if cfg.run_id:
+            self.writer.custom_data['run_id'] = cfg.run_id
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._subs = {}
         self._ignored: set[str] = set()
@@ -155,7 +157,26 @@ class Recorder(PantoNode):
         else:
             recv = info.get('received_timestamp') or time.time_ns()
         sent = info.get('source_timestamp') or recv
-        self.writer.write(topic, data, recv, sent)
+        if self.writer.failed:
+            return
+        try:
+            self.writer.write(topic, data, recv, sent)
+        except BagWriteError as exc:
+            self._write_failed(exc)
+
+    def _write_failed(self, exc: BagWriteError) -> None:
+        """Say once that the bag cannot be written, and end the recording (exit 5).
+
+        The file keeps what was written (complete chunks, read by recovery) and
+        metadata.yaml says why it ends (``custom_data: write_error``).
+        """
+        if self.exit_code == BagWriteError.exit_code:
+            return
+        self.exit_code = BagWriteError.exit_code
+        self.done = True
+        self.get_logger().error(f'cannot write the bag: {exc}; recording stopped. What was '
+                                'written stays readable (panto analyze reads it, with the '
+                                'loss stated)')
 
     def _drain(self, topic: str, sub) -> None:
         """Take the samples already queued on ``sub`` without a wait-set round trip."""
@@ -168,12 +189,17 @@ class Recorder(PantoNode):
                     if got is None:
                         return
                     self._record(topic, got[0], got[1])
+                    if self.writer.failed:
+                        return
         except Exception:  # noqa: BLE001 (handle gone at shutdown: the executor stops)
             return
 
     def _flush(self) -> None:
-        if not self._closed:
-            self.writer.flush()
+        if not self._closed and not self.writer.failed:
+            try:
+                self.writer.flush()
+            except BagWriteError as exc:
+                self._write_failed(exc)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -186,7 +212,12 @@ class Recorder(PantoNode):
             return self.counts if hasattr(self, 'writer') else {}
         self._closed = True
         counts = self.counts
-        self.writer.close()
+        try:
+            self.writer.close()
+        except BagWriteError as exc:
+            self._write_failed(exc)
+        if self.writer.failed:
+            return counts
         lines = ', '.join(f'{t}: {n}' for t, n in counts.items()) or 'no topics'
         msg = f'bag {self.writer.folder} closed: {sum(counts.values())} messages ({lines})'
         try:
@@ -194,7 +225,6 @@ class Recorder(PantoNode):
         except Exception:  # noqa: BLE001 (logging unavailable after shutdown)
             print(msg, file=sys.stderr)
         return counts
-
 
     def finish(self, interrupted: bool) -> None:
         """Close the bag."""
