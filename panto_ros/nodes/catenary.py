@@ -235,6 +235,8 @@ class CatenaryNode(PantoNode):
                 self.stats.duplicates += 1  # a re-sent t0 sample: the same answer again
                 self._publish_wire(0, *line.catenary.wire(), self.force)
                 return
+            if self.started:
+                self.graph.check()  # a t0 after the start: whose is it?
             if self.started and self.graph.has_foreign('contact_force'):
                 # Another run's t0, most likely: restarting would mix the two runs.
                 self.stats.foreign += 1
