@@ -42,9 +42,15 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+import scipy.signal  # noqa: F401 (see below)
 from std_msgs.msg import String
 
+# The analysis (scipy.signal) is imported with the module, before the node and its
+# subscriptions exist: the import takes seconds on a loaded machine, and a subscription
+# whose node does not spin yet counts as matched for the loop's start conditions while
+# its best-effort queue overflows.
 from panto_ros.analysis import verdict
+from panto_ros.analysis.analyze import ForceAnalysis, Options
 from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     ERROR,
@@ -79,11 +85,6 @@ class QualityMonitor(PantoNode):
             QUALITY_MONITOR, lambda: dataclasses.asdict(self.cfg), self._apply))
 
         qos = listener_qos(cfg.mode)
-        self.create_subscription(WrenchStamped, 'contact_force', self._on_force, qos)
-        self.create_subscription(Odometry, 'train/odometry', self._on_odometry, qos)
-        self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
-                                 DIAGNOSTICS_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.geometry = None
@@ -107,11 +108,6 @@ class QualityMonitor(PantoNode):
         self._feed_f: tuple[list, list] = ([], [])
         self._feed_o: tuple[list, list, list] = ([], [], [])
         self._analysis = None
-        # scipy's import takes seconds on a loaded machine: pay it now, not in the first
-        # callback of the run (a best-effort listener would lose those seconds).
-        import scipy.signal  # noqa: F401
-
-        from panto_ros.analysis import analyze  # noqa: F401
         self.peers: dict[str, dict[str, str]] = {}
         self._pinned_force = self._pinned_odometry = False
         self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped',
@@ -119,6 +115,13 @@ class QualityMonitor(PantoNode):
                                        'line/geometry': 'std_msgs/msg/String'})
         self.diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                             self._publish_diagnostics)
+        # Subscriptions last: once they match, the loop may start (its start conditions
+        # count them), so nothing slow may come after them.
+        self.create_subscription(WrenchStamped, 'contact_force', self._on_force, qos)
+        self.create_subscription(Odometry, 'train/odometry', self._on_odometry, qos)
+        self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
@@ -237,8 +240,6 @@ class QualityMonitor(PantoNode):
     def _feed(self, final: bool = False) -> None:
         """Hand the buffered samples to the analysis (once the line geometry is known)."""
         import numpy as np
-
-        from panto_ros.analysis.analyze import ForceAnalysis, Options
         if self._analysis is None:
             if self.geometry is None and not final:
                 if len(self._feed_f[0]) > PENDING_LIMIT:  # no geometry for ever: no window
