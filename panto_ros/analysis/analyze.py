@@ -271,9 +271,15 @@ class ForceAnalysis:
 
     def _start(self, t: np.ndarray) -> None:
         self.t0 = float(t[0])
-        dts = np.diff(t)
-        dts = dts[dts > 0]
-        self.fs = 1.0 / float(np.median(dts)) if dts.size else 1.0
+        rate = self.geometry.get('rate_hz')
+        if isinstance(rate, (int, float)) and rate > 0:
+            # The line's own step rate (panto_ros geometry): the same however many of
+            # the first samples a listener lost.
+            self.fs = float(rate)
+        else:
+            dts = np.diff(t)
+            dts = dts[dts > 0]
+            self.fs = 1.0 / float(np.median(dts)) if dts.size else 1.0
         cutoff = self.opt.filter_hz
         if cutoff is not None and not cutoff < self.fs / 2:
             raise ValueError(f'filter cut-off {cutoff:g} Hz is not below the Nyquist '

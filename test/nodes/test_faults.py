@@ -61,7 +61,7 @@ def _same_analysis(rep: dict, res) -> None:
 
 def test_frozen_catenary_realtime_is_degraded(domain, tmp_path):
     bag = tmp_path / 'bag'
-    proc = panto('run', '--mode', 'realtime', '--duration', '10', '--bag', str(bag))
+    proc = panto('run', '--mode', 'realtime', '--duration', '8', '--bag', str(bag))
     out = Output(proc)
     try:
         out.wait_for('loop closed', 90)
