@@ -97,7 +97,11 @@ def test_plan_with_recorder_waits_for_it(tmp_path):
     assert sim['wait_for'] == ['contact_force>=3', 'panhead/state>=1', '/clock>=1']
     cat = plan.nodes[-2].parameters
     assert cat['wait_for'] == ['train/odometry>=2', 'wire/excitation>=2']
-    assert plan.nodes[0].parameters == {'bag': str(tmp_path / 'b'), 'overwrite': False}
+    assert plan.nodes[0].parameters == {'bag': str(tmp_path / 'b'), 'overwrite': False,
+                                        'run_id': plan.run_id}
+    # One run id for every node of the run, a new one for the next run.
+    assert plan.run_id and {n.parameters['run_id'] for n in plan.nodes} == {plan.run_id}
+    assert plan_run(cfg, tmp_path / 'q', line_length=600.0).run_id != plan.run_id
 
 
 def test_plan_refuses_existing_bag(tmp_path):
@@ -253,8 +257,10 @@ def test_launch_arguments_plan_what_panto_run_plans(tmp_path):
     plan = plan_from_launch_arguments(values, tmp_path / 'l')
     same = plan_run(RunConfig(mode='lockstep', duration=2.0, bag=str(tmp_path / 'b'),
                               record=False), tmp_path / 'r')
-    assert [(n.name, n.parameters, n.env) for n in plan.nodes] == \
-        [(n.name, n.parameters, n.env) for n in same.nodes]
+    def params(p):  # each plan has a run id of its own
+        return [(n.name, {k: v for k, v in n.parameters.items() if k != 'run_id'}, n.env)
+                for n in p.nodes]
+    assert params(plan) == params(same)
     for bad, message in ((dict(speed_kmh='nan'), 'launch argument speed_kmh:=nan must be '
                           'a finite number'),
                          (dict(rate_hz='fast'), 'launch argument rate_hz:=fast must be a '

@@ -605,7 +605,7 @@ def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> di
     more, more_notes = verdict.line_reasons(line)
     reasons += more
     notes += more_notes
-    if loop and verdict._flag(loop, 'final'):
+    if loop and verdict.flag(loop, 'final'):
         if use_odo:
             reasons += verdict.sample_reasons(int(verdict.number(loop, 'steps')),
                                               ana.n_force, ana.n_odometry, 'bag')

@@ -29,7 +29,6 @@ one set of reasons. No ROS import.
 
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping
 
 #: Share of realtime ticks that may overrun before the run is degraded. The same 1 %
@@ -50,7 +49,8 @@ def number(values: Mapping[str, Any] | None, key: str, default: float = 0.0) -> 
         return default
 
 
-def _flag(values: Mapping[str, Any] | None, key: str) -> bool:
+def flag(values: Mapping[str, Any] | None, key: str) -> bool:
+    """Return whether ``values[key]`` is true (True or the string 'True')."""
     v = (values or {}).get(key)
     return v is True or str(v).lower() == 'true'
 
@@ -145,8 +145,3 @@ def judge(checks: list[dict] | None, samples: int, reasons: list[str]) -> dict[s
         verdict = PASSED if checks_passed else FAILED
     return {'verdict': verdict, 'passed': verdict == PASSED, 'degraded': bool(reasons),
             'reasons': list(reasons), 'checks_passed': checks_passed}
-
-
-def finite(v) -> float | None:
-    """Return ``v`` if it is a finite number, else None."""
-    return v if isinstance(v, (int, float)) and math.isfinite(v) else None

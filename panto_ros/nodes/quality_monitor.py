@@ -281,7 +281,7 @@ class QualityMonitor(PantoNode):
         more, more_notes = verdict.line_reasons(line)
         reasons += more
         notes += more_notes
-        if loop and verdict._flag(loop, 'final'):
+        if loop and verdict.flag(loop, 'final'):
             reasons += verdict.sample_reasons(int(verdict.number(loop, 'steps')),
                                               self.force_count, self.odometry_count,
                                               'quality_monitor')
