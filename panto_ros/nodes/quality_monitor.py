@@ -167,8 +167,10 @@ class QualityMonitor(PantoNode):
             self.repeats += 1
             return
         if not self._pinned_force:
-            # The first sample: the publishers now on the topic are the run's.
-            self._pinned_force = self.graph.pin('contact_force')
+            # The first sample: the publishers now on the topic are the run's (when the
+            # graph shows none yet, GraphWatch.check tries again).
+            self._pinned_force = True
+            self.graph.pin('contact_force')
         f = msg.wrench.force.z
         if not math.isfinite(f):
             self.nonfinite += 1
@@ -196,7 +198,8 @@ class QualityMonitor(PantoNode):
         self.last_odometry = t
         self.odometry_count += 1
         if not self._pinned_odometry:
-            self._pinned_odometry = self.graph.pin('train/odometry')
+            self._pinned_odometry = True
+            self.graph.pin('train/odometry')
         x = msg.pose.pose.position.x
         v = msg.twist.twist.linear.x
         for col, val in zip(self._feed_o, (t / 1e9, x, v)):

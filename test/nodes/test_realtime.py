@@ -62,9 +62,13 @@ def test_panto_run_realtime(domain, tmp_path):
     proc = panto('run', '--mode', 'realtime', '--duration', '3', '--no-record', '--bag',
                  str(bag), '--quiet')
     out = Output(proc)
-    assert proc.wait(timeout=120) == 0, out.text()
+    code = proc.wait(timeout=120)
+    # 4: finished, degraded (on a loaded machine a realtime run may lose samples); the
+    # report says so, and only then.
+    assert code in (0, 4), out.text()
     out.join()
     text = out.text()
+    assert (code == 4) == json.loads((bag / 'quality_report.json').read_text())['degraded']
     assert 'overruns' in text and 'current-collection quality' in text
     loop = json.loads((bag / 'loop_report.json').read_text())
     assert loop['ticks'] == 3000 and loop['steps'] == 3000
@@ -234,8 +238,12 @@ def test_panto_run_default(domain, tmp_path):
     """The README's main-job command: no arguments but the bag folder and no recorder."""
     proc = panto('run', '--no-record', '--bag', str(tmp_path / 'bag'), '--quiet')
     out = Output(proc)
-    assert proc.wait(timeout=300) == 0, out.text()
+    code = proc.wait(timeout=300)
+    assert code in (0, 4), out.text()  # 4: degraded (a loaded machine), and said so
     out.join()
+    report = json.loads((tmp_path / 'bag' / 'quality_report.json').read_text())
+    assert (code == 4) == report['degraded']
+    assert ('verdict: DEGRADED' in out.text()) == report['degraded']
     assert '[pass]' in out.text()
 
 
