@@ -572,7 +572,7 @@ def peer_diagnostics(reader) -> dict[str, dict[str, str]]:
     (``catenary: line``). One pass over the /diagnostics messages only (1 Hz).
     """
     from panto_ros.analysis import bagdata as bd
-    from panto_ros.nodes.quality_monitor import PEERS
+    from panto_ros.analysis.verdict import PEERS
     topic = bd.resolve_topic(reader, '/diagnostics')
     if topic is None or reader.topics()[topic][0] != DIAGNOSTICS:
         return {}

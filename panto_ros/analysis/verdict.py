@@ -35,6 +35,10 @@ from typing import Any, Mapping
 #: raises pantograph_sim's WARN diagnostic; the realtime target is 0.1 % (README).
 OVERRUN_LIMIT = 0.01
 
+#: /diagnostics status names of the loop's peers -> the key their last values are kept
+#: under (by the quality monitor live, by panto analyze from the bag).
+PEERS = {'pantograph_sim: loop': 'loop', 'catenary: line': 'line'}
+
 #: Verdict values.
 PASSED, FAILED, DEGRADED, NO_DATA = 'passed', 'failed', 'degraded', 'no data'
 

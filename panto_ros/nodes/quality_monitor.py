@@ -42,15 +42,10 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
-import scipy.signal  # noqa: F401 (see below)
 from std_msgs.msg import String
 
-# The analysis (scipy.signal) is imported with the module, before the node and its
-# subscriptions exist: the import takes seconds on a loaded machine, and a subscription
-# whose node does not spin yet counts as matched for the loop's start conditions while
-# its best-effort queue overflows.
 from panto_ros.analysis import verdict
-from panto_ros.analysis.analyze import ForceAnalysis, Options
+from panto_ros.analysis.verdict import PEERS
 from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     ERROR,
@@ -71,8 +66,6 @@ from panto_ros.physics.quality import SlidingQuality, StreamingQuality, limit_ch
 
 PENDING_LIMIT = 100_000  # unpaired samples kept (100 s at 1 kHz) while geometry is missing
 FEED_BLOCK = 1000  # samples handed to the analysis at a time
-#: /diagnostics status names of the loop's peers -> the key the monitor keeps them under.
-PEERS = {'pantograph_sim: loop': 'loop', 'catenary: line': 'line'}
 
 
 class QualityMonitor(PantoNode):
@@ -243,6 +236,8 @@ class QualityMonitor(PantoNode):
     def _feed(self, final: bool = False) -> None:
         """Hand the buffered samples to the analysis (once the line geometry is known)."""
         import numpy as np
+
+        from panto_ros.analysis.analyze import ForceAnalysis, Options
         if self._analysis is None:
             if self.geometry is None and not final:
                 if len(self._feed_f[0]) > PENDING_LIMIT:  # no geometry for ever: no window
@@ -296,6 +291,9 @@ class QualityMonitor(PantoNode):
             reasons.append(f'quality_monitor: {own}')
         if self.nonfinite:
             reasons.append(f'{self.nonfinite} non-finite contact forces received')
+        if not self.geometry:
+            notes.append('no line/geometry received: no evaluation window, the whole '
+                         'record is judged')
         return reasons, notes + verdict.scheduling_note(loop, reasons)
 
     # --- reports ------------------------------------------------------------------------
@@ -449,7 +447,32 @@ def _n(value, digits: int = 1) -> str:
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run panto_ros quality_monitor``."""
+    if not _load_analysis():
+        return 0
     return run_node(QualityMonitor, args, drain_on_stop=True)
+
+
+def _load_analysis() -> bool:
+    """Import the analysis (scipy.signal) before the node exists; False if stopped meanwhile.
+
+    The import takes seconds on a loaded machine. Done in a callback, it would stall
+    the first samples of the run (a best-effort queue overflows); done in the node's
+    constructor, the node's subscriptions could already count as matched for the
+    loop's start conditions. A SIGINT or SIGTERM that comes meanwhile (a run stopped at
+    its start) ends the process quietly instead of with a KeyboardInterrupt traceback.
+    """
+    import signal
+    stopped = []
+    previous = {sig: signal.signal(sig, lambda n, f: stopped.append(n))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        import scipy.signal  # noqa: F401
+
+        from panto_ros.analysis import analyze  # noqa: F401
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return not stopped
 
 
 if __name__ == '__main__':

@@ -274,3 +274,35 @@ def test_bag_write_failures_exit_5_without_tracebacks(domain, tmp_path):
     assert res.info['degraded'] is True
     assert any('the recorder stopped writing' in r and 'File too large' in r
                for r in res.info['reasons']), res.info['reasons']
+
+
+def test_network_probe_and_twin_nodes(domain):
+    """Find a panto_ros node already on the domain: the probe and the twin diagnostic.
+
+    Both on this host only (LOCALHOST discovery): the --network probe finds the node,
+    and a node of the run reports its twin.
+    """
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(ROOT), env.get('PYTHONPATH', '')])
+    cat = subprocess.Popen([sys.executable, '-m', 'panto_ros.nodes.catenary', '--ros-args',
+                            '-p', 'diagnostics_period_s:=0.2'], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = Probe(domain, 'catenary')  # a second node of the catenary's name
+    seen: list = []
+    try:
+        _diagnostics(probe, seen)
+        st = wait_until(lambda: next((s for s in seen if s.name == 'catenary: line'
+                                      and '2 nodes named /catenary' in s.message), None),
+                        60, lambda: f'the twin reported; got {[s.message for s in seen[-2:]]}',
+                        proc=cat)
+        assert st.level == DiagnosticStatus.ERROR
+        assert 'another panto_ros run' in st.message
+        found = launcher.probe_domain(domain, seconds=10.0)
+        assert '/catenary' in found
+    finally:
+        probe.close()
+        cat.send_signal(signal.SIGINT)
+        try:
+            cat.wait(timeout=20)
+        finally:
+            cat.kill()
