@@ -351,7 +351,10 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
             node.destroy_node()
         rclpy.try_shutdown()
         # rclpy's shutdown leaves SIGINT at its default action, which would kill the
-        # exiting process on a late second Ctrl-C: keep ignoring it.
+        # exiting process on a late second Ctrl-C: ignore it from here on. SIG_IGN, not
+        # a Python handler: interpreter finalisation resets Python handlers to the
+        # default action (and so a late signal killed a closing recorder under load),
+        # but it leaves an ignored signal ignored.
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, on_signal)
+            signal.signal(sig, signal.SIG_IGN)
     return code
