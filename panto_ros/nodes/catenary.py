@@ -263,6 +263,14 @@ class CatenaryNode(PantoNode):
         if n < line.n:
             self.stats.old += 1
             return
+        if n > line.n + 1 and self.cfg.mode == 'lockstep' and \
+                self.graph.has_foreign('contact_force'):
+            # Lockstep never skips a step: a jump is another run's sample.
+            self.stats.foreign += 1
+            self.get_logger().error(f'contact_force for step {n} at step {line.n} while a '
+                                    'foreign publisher is on the topic: refused',
+                                    throttle_duration_sec=1.0)
+            return
         last = line.x0 + line.speed * n * line.dt
         if last > line.catenary.length + 1e-9:
             self.stats.end_refused += 1
