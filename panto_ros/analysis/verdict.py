@@ -129,8 +129,10 @@ def scheduling_note(loop: Mapping[str, Any] | None, reasons: list[str]) -> list[
     sched = str((loop or {}).get('scheduling') or '')
     if reasons and str((loop or {}).get('mode')) == 'realtime' and \
             not sched.startswith('SCHED_FIFO'):
-        return [f'the loop ran with normal scheduling ({sched or "SCHED_FIFO not asked"}); '
-                'see README on SCHED_FIFO']
+        why = sched if sched not in ('', 'normal') else \
+            'SCHED_FIFO not asked: realtime_priority 0'
+        return [f'the loop ran with normal scheduling ({why}); SCHED_FIFO needs root or '
+                'CAP_SYS_NICE (README)']
     return []
 
 
