@@ -23,6 +23,7 @@ source: >-
   2 behind the contact span and 3 ahead, every mode to 50 Hz (the issue asks for at least 40 Hz);
   a choice of this project, compared with the full model in docs/en50318.md.
 parameters:
+  line: {repeat: false}
   window: {spans: 6, behind: 2, modes_up_to: 50.0}
   spans: {number: 10, length: 60.0}
   contact_wire: {mass: 1.35, tension: 20000.0, bending_stiffness: 195.0}

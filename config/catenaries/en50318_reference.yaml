@@ -21,6 +21,8 @@ source: >-
   0.3-0.6 % of critical over 10-20 Hz; both wires anchored at the line ends.
   Statistics over spans 5 and 6 (240-360 m), the two central spans.
 parameters:
+  line: {repeat: false}
+  window: {moving: false, behind: 2, ahead: 3, absorber_spans: 1}
   spans: {number: 10, length: 60.0}
   contact_wire: {mass: 1.35, tension: 20000.0, bending_stiffness: 195.0}
   messenger: {mass: 1.07, tension: 16000.0, bending_stiffness: 131.7}

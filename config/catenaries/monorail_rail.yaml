@@ -21,6 +21,7 @@ source: >-
   droppers. nominal_height is only a label here (the rail is at the beam's side).
   Statistics leave out the first and last 6 spans (30 m) for the start-up transient.
 parameters:
+  line: {repeat: false}
   span: 5.0
   n_spans: 60
   k0: 1126000.0

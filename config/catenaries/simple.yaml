@@ -13,6 +13,7 @@ source: >-
   wire_mass. No presag (the reference line's contact wire is level). Statistics leave
   out the first and last span.
 parameters:
+  line: {repeat: false}
   span: 60.0
   n_spans: 10
   k0: 2912.5

@@ -7,7 +7,7 @@ import json
 import sys
 import time
 
-from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.config import ConfigError, load_catenary, load_pantograph
 from panto_ros.physics import quality
 from panto_ros.physics.simulation import simulate
 
@@ -33,9 +33,15 @@ def add_arguments(parser) -> None:
                              "(default: the line's evaluation window)")
     parser.add_argument('--profile', choices=['en50367', 'monorail'], default='en50367',
                         help='limits to check')
+    parser.add_argument('--pantographs', type=int, default=1, metavar='N',
+                        help='number of pantographs on the line (default 1)')
+    parser.add_argument('--spacing', type=float, default=200.0, metavar='M',
+                        help='distance between consecutive pantographs, m (default 200)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     parser.add_argument('--output', default=None, metavar='FILE.csv',
-                        help='write the time histories as CSV')
+                        help='write the time histories as CSV (pantograph 1; for several, '
+                             'FILE_2.csv ... for the others); without it a long run '
+                             'streams its statistics and keeps no histories')
 
 
 def format_report(report: quality.QualityReport, title: str) -> str:
@@ -58,40 +64,115 @@ def format_report(report: quality.QualityReport, title: str) -> str:
     return '\n'.join(lines)
 
 
+#: Runs longer than this many steps stream their statistics unless --output is given.
+STREAM_STEPS = 200_000
+
+
+def _report_dict(report: quality.QualityReport) -> dict:
+    out = {k: getattr(report, k) for k in ('fm', 's', 'min', 'max', 'stat_max',
+                                           'stat_min', 'offline_rate',
+                                           'loss_of_contact_percent', 'samples')}
+    out.update(loss_events=report.loss_events, distance=report.distance,
+               window=list(report.window) if report.window else None,
+               filter_hz=report.filter_hz, checks=report.checks)
+    return out
+
+
+def _write_csv(path: str, result) -> None:
+    with open(path, 'w', newline='', encoding='utf-8') as f:
+        w = csv.writer(f)
+        w.writerow(['time_s', 'position_m', 'contact_force_n', 'head_z_m', 'head_v_m_s',
+                    'wire_z_m', 'wire_v_m_s'])
+        for row in zip(result.time, result.position, result.force, result.head_z,
+                       result.head_v, result.wire_z, result.wire_v):
+            w.writerow([f'{v:.9g}' for v in row])
+
+
 def run(args) -> int:
     """Run the simulation and print the report."""
     if not args.speed > 0:
         print('panto simulate: --speed must be > 0 km/h', file=sys.stderr)
         return 2
-    panto = load_pantograph(args.pantograph)
+    if args.pantographs < 1:
+        print('panto simulate: --pantographs must be >= 1', file=sys.stderr)
+        return 2
+    n_p = args.pantographs
+    if n_p > 1 and not args.spacing > 0:
+        print('panto simulate: --spacing must be > 0 m', file=sys.stderr)
+        return 2
+    if args.distance is not None and not args.distance > 0:
+        print('panto simulate: --distance must be > 0 m', file=sys.stderr)
+        return 2
+    models = [load_pantograph(args.pantograph) for _ in range(n_p)]
+    panto = models[0]
     line = load_catenary(args.catenary)
+    x0 = (n_p - 1) * args.spacing
+    if args.distance is not None and x0 + args.distance > line.length + 1e-9:
+        # Past the end of a finite line: the same spans, repeated without end.
+        try:
+            line = load_catenary(args.catenary, {'line.repeat': True})
+        except ConfigError as e:
+            print(f'panto simulate: the line {line.name!r} is {line.length:g} m long and '
+                  f'cannot be repeated ({e})', file=sys.stderr)
+            return 2
+        print(f'panto simulate: {args.distance:g} m is past the end of the '
+              f'{line.name!r} line; running its spans repeated (line.repeat)',
+              file=sys.stderr)
+    elif args.distance is None and n_p > 1:
+        args.distance = line.length - x0
+        if not args.distance > 0:
+            print(f'panto simulate: {n_p} pantographs {args.spacing:g} m apart do not fit '
+                  f'on the {line.length:g} m line', file=sys.stderr)
+            return 2
     speed = args.speed / 3.6
-    t0 = time.perf_counter()
-    result = simulate(panto, line, speed=speed, distance=args.distance, dt=args.dt,
-                      substeps=args.substeps)
-    wall = time.perf_counter() - t0
+    distance = args.distance if args.distance is not None else line.length
+    steps = distance / (speed * args.dt)
+    record = bool(args.output) or steps <= STREAM_STEPS
     window = tuple(args.window) if args.window else 'default'
-    report = result.quality(filter_hz=args.filter, window=window)
-    report.checks = quality.limit_checks(report, args.speed, args.profile)
+    t0 = time.perf_counter()
+    result = simulate(None if n_p > 1 else panto, line, speed=speed, distance=args.distance,
+                      dt=args.dt, substeps=args.substeps,
+                      pantographs=models if n_p > 1 else None,
+                      spacing=args.spacing if n_p > 1 else 0.0, record=record,
+                      filter_hz=args.filter, window=window)
+    wall = time.perf_counter() - t0
+    results = result.pantographs or [result]
+    reports = []
+    for r in results:
+        rep = r.quality(filter_hz=args.filter, window=window)
+        rep.checks = quality.limit_checks(rep, args.speed, args.profile)
+        reports.append(rep)
+    report = reports[0]
     if args.output:
-        with open(args.output, 'w', newline='', encoding='utf-8') as f:
-            w = csv.writer(f)
-            w.writerow(['time_s', 'position_m', 'contact_force_n', 'head_z_m', 'head_v_m_s',
-                        'wire_z_m', 'wire_v_m_s'])
-            for row in zip(result.time, result.position, result.force, result.head_z,
-                           result.head_v, result.wire_z, result.wire_v):
-                w.writerow([f'{v:.9g}' for v in row])
+        _write_csv(args.output, results[0])
+        stem, dot, ext = args.output.rpartition('.')
+        for k, r in enumerate(results[1:], start=2):
+            _write_csv(f'{stem}_{k}.{ext}' if dot else f'{args.output}_{k}', r)
+    sim_time = result.simulated_time
     if args.json:
-        out = {k: getattr(report, k) for k in ('fm', 's', 'min', 'max', 'stat_max',
-                                               'stat_min', 'offline_rate',
-                                               'loss_of_contact_percent', 'samples')}
-        out.update(loss_events=report.loss_events, distance=report.distance,
-                   window=list(report.window) if report.window else None,
-                   filter_hz=report.filter_hz, speed_kmh=args.speed,
-                   pantograph=panto.name, catenary=line.name, checks=report.checks,
-                   wall_time_s=wall, simulated_time_s=float(result.time[-1]))
+        out = _report_dict(report)
+        out.update(speed_kmh=args.speed, pantograph=panto.name, catenary=line.name,
+                   wall_time_s=wall, simulated_time_s=sim_time)
+        # Same key order as before for one pantograph.
+        order = ['fm', 's', 'min', 'max', 'stat_max', 'stat_min', 'offline_rate',
+                 'loss_of_contact_percent', 'samples', 'loss_events', 'distance', 'window',
+                 'filter_hz', 'speed_kmh', 'pantograph', 'catenary', 'checks',
+                 'wall_time_s', 'simulated_time_s']
+        out = {k: out[k] for k in order}
+        if n_p > 1:
+            out['spacing_m'] = args.spacing
+            out['pantographs'] = [
+                dict(_report_dict(rep), index=k + 1, offset_m=-k * args.spacing)
+                for k, rep in enumerate(reports)]
         print(json.dumps(out, indent=2))
     else:
-        print(format_report(report, f'{panto.name} on {line.name} at {args.speed:g} km/h '
-                                    f'({result.time[-1]:.2f} s simulated in {wall:.2f} s)'))
+        title = (f'{panto.name} on {line.name} at {args.speed:g} km/h '
+                 f'({sim_time:.2f} s simulated in {wall:.2f} s)')
+        if n_p == 1:
+            print(format_report(report, title))
+        else:
+            print(title)
+            for k, rep in enumerate(reports):
+                print(format_report(rep, f'pantograph {k + 1} '
+                                         f'({k * args.spacing:g} m behind pantograph 1)'))
     return 0

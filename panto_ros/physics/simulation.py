@@ -13,11 +13,18 @@ run reproduces ``simulate()`` value for value:
    pantograph over the tick against the wire at t_n extrapolated linearly, and returns
    the contact force at t_n+1; ``CatenarySide.advance(F_n+1)`` moves the train by
    v dt and advances the line under that force, returning the wire at t_n+1.
+
+Several pantographs on one line: one ``PantographSide`` each, one ``CatenarySide``
+with their contact points (``offsets``); the line takes all contact forces in one step
+(``start_multi``/``advance_multi``). The monolithic variant for linear pantographs on
+the FE line (``simulate_monolithic``: line, penalty contact and pantograph in one
+Newmark step, EN 50318's reference computation) is at the end of this module.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 from typing import Callable
 
 import numpy as np
@@ -67,9 +74,30 @@ class PantographSide:
 
 
 class CatenarySide:
-    """The line half of the coupled step (the ``catenary`` node's physics)."""
+    """The line half of the coupled step (the ``catenary`` node's physics).
 
-    def __init__(self, catenary: Catenary, speed: float, dt: float, x0: float = 0.0):
+    One contact point (the default) uses ``start(F0)`` and ``advance(F)``, each
+    returning the wire state ``(z, v)`` at the contact point.
+
+    Several contact points (N pantographs on one line, ``offsets`` given):
+
+    - ``offsets``: the along-track position of each contact point relative to
+      pantograph 1's, in m (``offsets[0] == 0``; a pantograph ``spacing`` metres behind
+      has ``-spacing``). ``x0`` and ``position`` stay pantograph 1's;
+      ``positions`` lists all of them (m, floats, at the line's current time).
+    - ``start_multi(forces)``: ``forces[i]`` is pantograph i's static contact force
+      (N); the line settles under all of them and returns ``[(z_i, v_i)]``, the wire
+      height (m) and its rate along the path (m/s) at each contact point.
+    - ``advance_multi(forces)``: one tick under ``forces[i]`` (N, the contact forces at
+      t_n+1 from each pantograph's ``PantographSide.advance``); returns ``[(z_i, v_i)]``
+      at t_n+1. A node collects the N forces of a tick (same stamp) before calling it.
+    - ``n_contacts`` is N. The line models that couple N points implement
+      ``Catenary.reset_multi/step_multi/wires`` (the FE line and its moving window;
+      the simple line keeps independent points, it has no waves to couple them).
+    """
+
+    def __init__(self, catenary: Catenary, speed: float, dt: float, x0: float = 0.0,
+                 offsets=None):
         if not speed >= 0:
             raise ValueError(f'train speed must be >= 0, got {speed!r}')
         self.catenary = catenary
@@ -77,11 +105,25 @@ class CatenarySide:
         self.dt = float(dt)
         self.x0 = float(x0)
         self.n = 0
+        off = np.zeros(1) if offsets is None else np.asarray(offsets, dtype=float)
+        if off.ndim != 1 or off.size == 0 or off[0] != 0.0 or not np.all(np.isfinite(off)):
+            raise ValueError(f'offsets must start with 0 (pantograph 1), got {offsets!r}')
+        self.offsets = off
+
+    @property
+    def n_contacts(self) -> int:
+        """Number of contact points (pantographs) on the line."""
+        return self.offsets.size
 
     @property
     def position(self) -> float:
-        """Train (contact point) position along the track (m)."""
+        """Train (pantograph 1's contact point) position along the track (m)."""
         return self.x0 + self.speed * self.n * self.dt
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Every contact point's position along the track (m)."""
+        return self.position + self.offsets
 
     @property
     def time(self) -> float:
@@ -100,15 +142,42 @@ class CatenarySide:
         self.catenary.step(self.dt, self.position, force)
         return self.catenary.wire()
 
+    def start_multi(self, static_forces) -> list[tuple[float, float]]:
+        """Settle under every pantograph's static force; return each wire state."""
+        self._check_forces(static_forces)
+        self.n = 0
+        self.catenary.reset_multi(self.positions, static_forces)
+        return self.catenary.wires()
+
+    def advance_multi(self, forces) -> list[tuple[float, float]]:
+        """Advance one tick under every contact force; return each wire state."""
+        self._check_forces(forces)
+        self.n += 1
+        self.catenary.step_multi(self.dt, self.positions, forces)
+        return self.catenary.wires()
+
+    def _check_forces(self, forces) -> None:
+        if len(forces) != self.n_contacts:
+            raise ValueError(f'{len(forces)} contact force(s) for {self.n_contacts} '
+                             'contact point(s)')
+
     def finished(self, distance: float) -> bool:
         """Whether the train has covered ``distance`` metres or reached the line's end."""
+        lead = self.position + float(self.offsets.max())
         return (self.position - self.x0 >= distance - 1e-9
-                or self.position >= self.catenary.length - 1e-9)
+                or lead >= self.catenary.length - 1e-9)
 
 
 @dataclass
 class SimulationResult:
-    """Time histories of a batch run, one sample per tick from t_1 on."""
+    """Time histories of a batch run, one sample per tick from t_1 on.
+
+    A streamed run (``simulate(record=False)``) keeps no histories: the arrays are
+    empty, ``streamed`` holds the quality report computed on the way and
+    ``final_time`` the simulated time. A run with several pantographs has one result
+    per pantograph in ``pantographs`` (pantograph 1, the leading one, first); the
+    top-level fields are pantograph 1's.
+    """
 
     time: np.ndarray
     position: np.ndarray
@@ -122,29 +191,143 @@ class SimulationResult:
     initial_force: float
     evaluation_window: tuple[float, float] | None = None
     states: np.ndarray | None = field(default=None, repr=False)
+    streamed: quality.QualityReport | None = None
+    final_time: float | None = None
+    pantographs: list['SimulationResult'] = field(default_factory=list, repr=False)
 
     def quality(self, filter_hz: float | None = None,
                 window: tuple[float, float] | None | str = 'default') -> quality.QualityReport:
         """Quality report; the window defaults to the line's evaluation window."""
+        if self.streamed is not None:
+            if filter_hz != self.streamed.filter_hz or (
+                    window != 'default' and window != self.streamed.window):
+                raise ValueError('a streamed run has only the report it was run with '
+                                 f'(filter {self.streamed.filter_hz}, window '
+                                 f'{self.streamed.window}); pass them to simulate()')
+            return self.streamed
         if window == 'default':
             window = self.evaluation_window
         return quality.compute(self.force, self.position, time=self.time,
                                filter_hz=filter_hz, fs=1.0 / self.dt, window=window)
 
+    @property
+    def simulated_time(self) -> float:
+        """Simulated time at the end of the run (s)."""
+        return float(self.time[-1]) if self.time.size else float(self.final_time or 0.0)
 
-def simulate(pantograph: Pantograph, catenary: Catenary, *, speed: float,
+
+class _Stream:
+    """Quality indices accumulated block by block (bounded memory for any distance).
+
+    With a low-pass, each block is filtered zero-phase together with ``PAD`` seconds of
+    the blocks around it and only its own samples are kept: the filter's edge
+    transient has decayed far below the statistics' resolution within the pad.
+    """
+
+    PAD = 1.0       # s of neighbouring samples each side of a filtered block
+    BLOCK = 20_000  # samples per block
+
+    def __init__(self, window, filter_hz, fs):
+        self.q = quality.StreamingQuality(window=window)
+        self.filter_hz = filter_hz
+        self.fs = fs
+        self.pad = int(round(self.PAD * fs)) if filter_hz else 0
+        self.prev = None   # the block waiting for its right pad (t, x, f)
+        self.tail = None   # the last ``pad`` samples before ``prev``
+
+    def add(self, t, x, f) -> None:
+        if not self.filter_hz:
+            self.q.add_block(t, x, f)
+            return
+        block = (np.asarray(t), np.asarray(x), np.asarray(f))
+        if self.prev is not None:
+            self._emit(self.prev, block[2][:self.pad])
+        self.prev = block
+
+    def _emit(self, block, right) -> None:
+        t, x, f = block
+        left = self.tail if self.tail is not None else np.zeros(0)
+        full = np.concatenate([left, f, right])
+        ff = quality.lowpass(full, self.fs, self.filter_hz)[left.size:left.size + f.size]
+        self.q.add_block(t, x, ff, f)
+        self.tail = np.concatenate([left, f])[-self.pad:]
+
+    def report(self) -> quality.QualityReport:
+        if self.prev is not None:
+            self._emit(self.prev, np.zeros(0))
+            self.prev = None
+        return self.q.report(self.filter_hz)
+
+
+def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
              distance: float | None = None, dt: float = 1e-3, substeps: int = 4,
-             contact: PenaltyContact | None = None, x0: float = 0.0,
+             contact: PenaltyContact | None = None, x0: float | None = None,
              actuator: Callable[[float], float] | None = None,
-             record_states: bool = False, exact: bool = True) -> SimulationResult:
+             record_states: bool = False, exact: bool = True,
+             pantographs: list[Pantograph] | None = None, spacing: float = 0.0,
+             record: bool = True, filter_hz: float | None = None,
+             window: tuple[float, float] | None | str = 'default') -> SimulationResult:
     """Run the coupled step from t0 until the train has covered ``distance`` metres.
 
-    ``speed`` in m/s; ``distance`` defaults to the rest of the line from ``x0``;
-    ``actuator(t)`` gives the actuator force (N) applied over the tick starting at t.
-    ``exact`` uses the exact linear update for linear models (see integrate.py).
+    Parameters
+    ----------
+    pantograph : Pantograph or None
+        The pantograph model (None when ``pantographs`` is given).
+    catenary : Catenary
+        The line; an endless one (``length`` infinite) needs ``distance``.
+    speed : float
+        Train speed (m/s), > 0.
+    distance : float, optional
+        Distance to run (m); defaults to the rest of the line from ``x0``.
+    dt : float
+        Tick (s), default 1 ms.
+    substeps : int
+        Runge-Kutta sub-steps per tick for nonlinear models.
+    contact : PenaltyContact, optional
+        Contact law (default: EN 50318's 50 kN/m penalty).
+    x0 : float, optional
+        Start position of pantograph 1's contact point (m); defaults to
+        ``(N - 1) * spacing`` so the last pantograph starts at 0.
+    actuator : callable, optional
+        ``actuator(t)`` is the actuator force (N) over the tick starting at t, applied
+        to every pantograph.
+    record_states : bool
+        Keep every pantograph state (``states``).
+    exact : bool
+        Exact linear update for linear models (integrate.py).
+    pantographs : list of Pantograph, optional
+        Several pantographs on one line, pantograph 1 (leading) first; each gets its own
+        ``PantographSide``, the line couples their contact points.
+    spacing : float
+        Distance (m) between consecutive pantographs, pantograph i+1 behind pantograph i.
+    record : bool
+        Keep the time histories (default). False streams the quality indices in
+        blocks instead (memory independent of the distance); the report then uses
+        ``filter_hz`` and ``window``.
+    filter_hz : float, optional
+        Low-pass of a streamed report (s); ignored when ``record``.
+    window : (float, float) or None or 'default'
+        Evaluation window of a streamed report (default: the line's).
+
+    Returns
+    -------
+    SimulationResult
+        Pantograph 1's histories (or streamed report), with one result per pantograph
+        in ``pantographs`` when several were given.
     """
     contact = contact or PenaltyContact()
+    models = list(pantographs) if pantographs else [pantograph]
+    if any(m is None for m in models):
+        raise ValueError('simulate() needs a pantograph or a list of pantographs')
+    n_p = len(models)
+    if not spacing >= 0 or (n_p > 1 and not spacing > 0):
+        raise ValueError(f'spacing must be > 0 m between pantographs, got {spacing!r}')
+    offsets = -spacing * np.arange(n_p)
+    if x0 is None:
+        x0 = (n_p - 1) * spacing
     if distance is None:
+        if not math.isfinite(catenary.length):
+            raise ValueError(f'the line {catenary.name!r} never ends: give a distance')
         distance = catenary.length - x0
     if not distance > 0:
         raise ValueError(f'distance must be > 0, got {distance!r}')
@@ -153,25 +336,227 @@ def simulate(pantograph: Pantograph, catenary: Catenary, *, speed: float,
     if x0 + distance > catenary.length + 1e-9:
         raise ValueError(f'the line is {catenary.length:g} m long; cannot run '
                          f'{distance:g} m from {x0:g} m')
-    pantograph.set_speed(speed)
-    panto = PantographSide(pantograph, contact, dt, substeps, exact)
-    line = CatenarySide(catenary, speed, dt, x0)
-    f0 = panto.initial_force(0.0)
-    zw, vw = line.start(f0)
-    panto.start(zw, vw)
+    if x0 + offsets[-1] < -1e-9:
+        raise ValueError(f'pantograph {n_p} would start at {x0 + offsets[-1]:g} m, before '
+                         'the line starts')
+    for m in models:
+        m.set_speed(speed)
+    sides = [PantographSide(m, contact, dt, substeps, exact) for m in models]
+    line = CatenarySide(catenary, speed, dt, x0, offsets if n_p > 1 else None)
+    f0 = [side.initial_force(0.0) for side in sides]
+    if n_p == 1:
+        wires = [line.start(f0[0])]
+    else:
+        wires = line.start_multi(f0)
+    for side, (zw, vw) in zip(sides, wires):
+        side.start(zw, vw)
     n_steps = int(round(distance / (speed * dt)))
-    out = np.empty((n_steps, 7))
-    states = np.empty((n_steps, pantograph.n_state)) if record_states else None
+    ev = catenary.evaluation_window()
+    if ev is not None and not math.isfinite(ev[1]):
+        # An endless line evaluates from its first evaluated span to the run's end.
+        ev = (ev[0], x0 + distance + 0.5 * speed * dt)
+    if window == 'default':
+        window = ev
+    block = n_steps if record else min(n_steps, _Stream.BLOCK)
+    outs = [np.empty((block, 7)) for _ in range(n_p)]
+    streams = None if record else [_Stream(window, filter_hz, 1.0 / dt) for _ in range(n_p)]
+    states = ([np.empty((n_steps, m.n_state)) for m in models]
+              if record_states and record else None)
+    j = 0
     for i in range(n_steps):
-        fa = actuator(panto.t) if actuator is not None else 0.0
-        f = panto.advance(zw, vw, fa)
-        zh, vh = panto.head()
-        zw, vw = line.advance(f)
-        out[i] = (line.time, line.position, f, zh, vh, zw, vw)
-        if states is not None:
-            states[i] = panto.x
-    return SimulationResult(
-        time=out[:, 0], position=out[:, 1], force=out[:, 2], head_z=out[:, 3],
-        head_v=out[:, 4], wire_z=out[:, 5], wire_v=out[:, 6], speed=speed, dt=dt,
-        initial_force=f0, evaluation_window=catenary.evaluation_window(), states=states)
+        fa = actuator(sides[0].t) if actuator is not None else 0.0
+        forces = [side.advance(zw, vw, fa) for side, (zw, vw) in zip(sides, wires)]
+        if n_p == 1:
+            wires = [line.advance(forces[0])]
+        else:
+            wires = line.advance_multi(forces)
+        t, xs = line.time, line.positions
+        for k in range(n_p):
+            zh, vh = sides[k].head()
+            outs[k][j] = (t, xs[k], forces[k], zh, vh, wires[k][0], wires[k][1])
+            if states is not None:
+                states[k][i] = sides[k].x
+        j += 1
+        if streams is not None and (j == block or i == n_steps - 1):
+            for k in range(n_p):
+                o = outs[k][:j]
+                streams[k].add(o[:, 0], o[:, 1], o[:, 2])
+            j = 0
+    results = []
+    for k in range(n_p):
+        if record:
+            o = outs[k]
+            r = SimulationResult(
+                time=o[:, 0], position=o[:, 1], force=o[:, 2], head_z=o[:, 3],
+                head_v=o[:, 4], wire_z=o[:, 5], wire_v=o[:, 6], speed=speed, dt=dt,
+                initial_force=f0[k], evaluation_window=ev,
+                states=states[k] if states is not None else None)
+        else:
+            e = np.zeros(0)
+            r = SimulationResult(
+                time=e, position=e, force=e, head_z=e, head_v=e, wire_z=e, wire_v=e,
+                speed=speed, dt=dt, initial_force=f0[k], evaluation_window=ev,
+                streamed=streams[k].report(), final_time=line.time)
+        results.append(r)
+    main = results[0]
+    if n_p > 1:
+        main.pantographs = results
+    return main
 
+
+class NewmarkPantograph:
+    """A linear pantograph (``linear_mck``) integrated by the same Newmark rule.
+
+    The constant load (static uplift) and the contact-force input vector are read from
+    the model's ``rhs`` so any linear model with a single contact point fits.
+    """
+
+    def __init__(self, pantograph, dt: float, contact_stiffness: float):
+        mck = pantograph.linear_mck()
+        if mck is None:
+            raise ValueError(f'{pantograph.name or "pantograph"} is not linear: the '
+                             'monolithic FE step needs linear_mck()')
+        M, C, K = (np.asarray(m, dtype=float) for m in mck)
+        n = M.shape[0]
+        self.n = n
+        z = np.zeros(2 * n)
+        r0 = pantograph.rhs(0.0, z, 0.0, 0.0)[n:]
+        r1 = pantograph.rhs(0.0, z, 1.0, 0.0)[n:]
+        self.f0 = M @ r0
+        self.b = M @ (r1 - r0)           # response vector of +1 N contact force
+        sel = np.zeros(n)
+        for i in range(n):
+            e = np.zeros(2 * n)
+            e[i] = 1.0
+            sel[i] = pantograph.head(e)[0]
+        self.sel = sel
+        self.M, self.C, self.K = M, C, K
+        self.pantograph = pantograph
+        self.kc = contact_stiffness
+        self.dt = dt
+        a0, a1 = 4.0 / dt ** 2, 2.0 / dt
+        self.A = K + a0 * M + a1 * C
+        self.Ainv = np.linalg.inv(self.A)
+        self.h = self.Ainv @ self.b
+        self.ch = -float(sel @ self.h)
+        # The step as one linear map of the state z = (y, yd, ydd): the head-free
+        # prediction y0 = P z + c0, and z' = W_y y' + W_z z with y' = y0 + h F.
+        eye, zero = np.eye(n), np.zeros((n, n))
+        P = self.Ainv @ np.hstack([a0 * M + a1 * C, (4.0 / dt) * M + C, M])
+        c0 = self.Ainv @ self.f0
+        Wy = np.vstack([eye, a1 * eye, a0 * eye])
+        Wz = np.block([[zero, zero, zero], [-a1 * eye, -eye, zero],
+                       [-a0 * eye, -(4.0 / dt) * eye, -eye]])
+        self._R = Wy @ P + Wz
+        self._r0 = Wy @ c0
+        self._rF = Wy @ self.h
+        self._sel_P = sel @ P
+        self._sel_c0 = float(sel @ c0)
+        self.z = np.zeros(3 * n)
+
+    @property
+    def y(self) -> np.ndarray:
+        """Displacements."""
+        return self.z[:self.n]
+
+    @property
+    def yd(self) -> np.ndarray:
+        """Velocities."""
+        return self.z[self.n:2 * self.n]
+
+    @property
+    def ydd(self) -> np.ndarray:
+        """Accelerations."""
+        return self.z[2 * self.n:]
+
+    def settle(self, wire_height: float) -> None:
+        """Settle in the static state pressed on a wire at ``wire_height``."""
+        x = self.pantograph.static_state(wire_height, self.kc)
+        self.z = np.zeros(3 * self.n)
+        self.z[:self.n] = np.asarray(x[:self.n], dtype=float)
+
+    def static_force(self, wire_height: float) -> float:
+        """Contact force of the static state on a wire at ``wire_height``."""
+        x = self.pantograph.static_state(wire_height, self.kc)
+        return self.kc * max(0.0, float(self.sel @ x[:self.n]) - wire_height)
+
+    def predict(self, dt: float) -> tuple[float, float]:
+        """Head height at t_n+1 without contact force, and its drop per newton."""
+        if dt != self.dt:
+            raise ValueError('pantograph built for another time step')
+        z = self.z
+        self._z0 = self._R @ z
+        self._z0 += self._r0
+        return float(self._sel_P @ z) + self._sel_c0, self.ch
+
+    def finish(self, force: float) -> None:
+        """Complete the step with the contact force solved for."""
+        z = self._rF * force
+        z += self._z0
+        self.z = z
+
+    def head(self) -> tuple[float, float]:
+        """Head height and velocity."""
+        return float(self.sel @ self.y), float(self.sel @ self.yd)
+
+
+def simulate_monolithic(cat, pantograph: Pantograph, *, speed: float, dt: float, x0: float,
+                        x1: float, contact_stiffness: float | None = None) -> dict:
+    """Monolithic run of a linear pantograph on the FE line from ``x0`` to ``x1``.
+
+    Line, penalty contact and pantograph are solved in one Newmark step
+    (``cat.coupled_step``), the EN 50318 reference computation; ``cat`` is a
+    FemCatenary or its moving window.
+
+    Parameters
+    ----------
+    cat : FemCatenary or MovingWindowFem
+        The line (its ``contact_stiffness`` is set to the one used).
+    pantograph : Pantograph
+        A linear model (``linear_mck()``).
+    speed, dt : float
+        Train speed (m/s) and step (s).
+    x0, x1 : float
+        Start and end positions (m); the run starts from the static equilibrium of
+        line and pantograph at ``x0``.
+    contact_stiffness : float, optional
+        Penalty stiffness (N/m); default the line's.
+
+    Returns
+    -------
+    dict
+        ``time``, ``position``, ``force``, ``head_z``, ``wire_z`` (one per step),
+        ``uplift`` (contact-wire displacement at the supports ``support_x``,
+        steps x supports), ``dt``, ``speed``.
+    """
+    kc = contact_stiffness or cat.contact_stiffness
+    cat.contact_stiffness = kc
+    panto = NewmarkPantograph(pantograph, dt, kc)
+    f = panto.static_force(0.0)
+    for _ in range(20):
+        cat.reset(x0, f)
+        w0 = cat.wire()[0]
+        f_new = panto.static_force(w0)
+        if abs(f_new - f) < 1e-9:
+            break
+        f = f_new
+    cat.reset(x0, f)
+    panto.settle(cat.wire()[0])
+    n = int(round((x1 - x0) / (speed * dt)))
+    out = np.empty((n, 5))
+    windowed = hasattr(cat, 'support_uplift_at')
+    if windowed:  # the supports the run passes, read while the window holds them
+        span = cat.span
+        sx = span * np.arange(math.floor(x0 / span), math.ceil(x1 / span) + 2)
+    else:
+        sx = cat.support_x.copy()
+        sup = 4 * cat.support_nodes
+    up = np.empty((n, sx.size))
+    for i in range(n):
+        x = x0 + speed * dt * (i + 1)
+        F = cat.coupled_step(dt, x, panto)
+        out[i] = ((i + 1) * dt, x, F, panto.head()[0], cat.wire()[0])
+        up[i] = cat.support_uplift_at(sx) if windowed else cat.u[sup]
+    return {'time': out[:, 0], 'position': out[:, 1], 'force': out[:, 2],
+            'head_z': out[:, 3], 'wire_z': out[:, 4], 'uplift': up,
+            'support_x': sx, 'dt': dt, 'speed': speed}

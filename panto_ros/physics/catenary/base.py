@@ -15,16 +15,67 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+import math
 
 
 @dataclass
 class LineGeometry:
-    """Static geometry for tools: span boundaries (supports) and dropper positions (m)."""
+    """Static geometry for tools: span boundaries (supports) and dropper positions (m).
+
+    A finite line lists all of them over ``length``. An endless line (``period`` set)
+    lists one section, [0, period], which repeats along the track without end; use
+    :func:`geometry_around` for the supports and droppers near a position.
+    """
 
     supports: list[float] = field(default_factory=list)
     droppers: list[float] = field(default_factory=list)
     length: float = 0.0
     nominal_height: float = 5.3
+    period: float | None = None
+
+    @property
+    def endless(self) -> bool:
+        """Whether the section repeats without end."""
+        return self.period is not None
+
+
+def read_line(p) -> bool:
+    """Read a config's optional ``line`` section; return whether its spans repeat.
+
+    ``line: {repeat: true}`` makes the configured spans one section of an endless line
+    (``Catenary.length`` is then infinite); the default is the finite line as configured.
+    """
+    if not p.has('line'):
+        return False
+    sec = p.section('line')
+    repeat = sec.boolean('repeat', False)
+    sec.done()
+    return repeat
+
+
+def geometry_around(geo: LineGeometry, x: float, before: float,
+                    after: float) -> LineGeometry:
+    """Return the supports and droppers in [x - before, x + after] (m, track positions).
+
+    Works for finite lines (a cut of the listed geometry) and for endless ones (the
+    section tiled over the range); the result is a finite geometry from the range's
+    start, with absolute positions.
+    """
+    lo, hi = x - before, x + after
+    if not hi >= lo:
+        raise ValueError(f'empty range [{lo:g}, {hi:g}] m')
+    if geo.period is None:
+        sup = [s for s in geo.supports if lo <= s <= hi]
+        drp = [d for d in geo.droppers if lo <= d <= hi]
+    else:
+        p = float(geo.period)
+        k0, k1 = math.floor(lo / p), math.ceil(hi / p)
+        one_s = [s for s in geo.supports if s < p - 1e-9]
+        sup = [k * p + s for k in range(k0, k1 + 1) for s in one_s if lo <= k * p + s <= hi]
+        drp = [k * p + d for k in range(k0, k1 + 1) for d in geo.droppers
+               if lo <= k * p + d <= hi]
+    return LineGeometry(supports=sup, droppers=drp, length=hi - lo,
+                        nominal_height=geo.nominal_height)
 
 
 class Catenary(abc.ABC):
@@ -56,3 +107,21 @@ class Catenary(abc.ABC):
     def evaluation_window(self) -> tuple[float, float] | None:
         """Track positions (m) the standard evaluates over, or None for the whole run."""
         return None
+
+    # -------------------------------------------------------- several contact points
+    # Lines that couple N pantographs override these three; the defaults serve one.
+    def reset_multi(self, xs, static_forces) -> None:
+        """Put the line in static equilibrium under ``static_forces[i]`` (N) at ``xs[i]`` (m)."""
+        if len(xs) != 1:
+            raise ValueError(f'{type(self).__name__} takes one contact point, got {len(xs)}')
+        self.reset(float(xs[0]), float(static_forces[0]))
+
+    def wires(self) -> list[tuple[float, float]]:
+        """Wire height and rate at every contact point, in the order of ``reset_multi``."""
+        return [self.wire()]
+
+    def step_multi(self, dt: float, xs, forces) -> None:
+        """Advance by ``dt`` while contact point i moves to ``xs[i]`` under ``forces[i]``."""
+        if len(xs) != 1:
+            raise ValueError(f'{type(self).__name__} takes one contact point, got {len(xs)}')
+        self.step(dt, float(xs[0]), float(forces[0]))

@@ -57,7 +57,7 @@ from scipy.linalg import blas, lapack
 import scipy.sparse
 
 from panto_ros.physics.catenary import beam
-from panto_ros.physics.catenary.base import Catenary, LineGeometry
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
 from panto_ros.physics.params import ConfigError, ParamReader
 
 G = 9.81  # m/s^2
@@ -100,6 +100,8 @@ class _Factor:
         al, be = cat.alpha, cat.beta
         # A = K + a0 M + a1 (alpha M + beta K)
         ab = (1.0 + a1 * be) * cat.Kb + (a0 + a1 * al) * cat.Mb
+        for sl, c in cat.cx_parts:
+            ab[0, sl] += a1 * c
         ab[0, cat.fixed] = 1.0
         # Upper band storage: LAPACK's two triangular sweeps (U^T then U) are about 20 %
         # faster than with the lower factor on this band (the L^T sweep is the slow one).
@@ -120,6 +122,10 @@ class _Factor:
         self.p_v = self.cv_m - self.cm_ck * self.cv_k
         self.q_u = self.cu_k / self.ck
         self.q_v = self.cv_k / self.ck
+        # The open ends' diagonal damping D adds D (a1 u + v) / ck to the predictor's
+        # right-hand side (the share of it that K y2 / ck does not already hold).
+        self.cx_parts = [(sl, c / self.ck) for sl, c in cat.cx_parts]
+        self.a1 = a1
         # Dropper responses and their mutual flexibility.
         nd = cat.n_droppers
         D = np.zeros((cat.ndof, nd))
@@ -170,8 +176,6 @@ class _Factor:
         out = self.blocks.get(e)
         if out is not None:
             return out
-        if len(self.blocks) > 4:
-            self.blocks.clear()
         n = cat.ndof
         idx = (4 * e, 4 * e + 1, 4 * e + 4, 4 * e + 5)
         lo = max(0, 4 * e - self.reach)
@@ -213,7 +217,8 @@ class FemCatenary(Catenary):
                  band: float = 20.0, evaluation_spans: tuple[int, int] | None = None,
                  contact_stiffness: float = 50_000.0, coupling: str = 'force',
                  nominal_height: float = 5.3, gravity: float = G, name: str = '',
-                 where: str = 'fem'):
+                 open_ends: tuple[bool, bool] = (False, False), absorber_length: float = 0.0,
+                 absorber_strength: float = 0.0, where: str = 'fem'):
         self.name = name
         self.n_spans = int(n_spans)
         self.span = float(span)
@@ -241,6 +246,11 @@ class FemCatenary(Catenary):
         self.coupling = coupling
         self.nominal_height = float(nominal_height)
         self.gravity = float(gravity)
+        # Open ends (a window cut out of a longer line, see window.py): no anchor, the
+        # support's springs, the wires' wave impedances as dashpots and a damping layer.
+        self.open_ends = (bool(open_ends[0]), bool(open_ends[1]))
+        self.absorber_length = float(absorber_length)
+        self.absorber_strength = float(absorber_strength)
         self._check(where)
         self._mesh()
         self._assemble()
@@ -309,7 +319,15 @@ class FemCatenary(Catenary):
         self.d_c = 4 * self.dropper_nodes
         self.d_m = 4 * self.dropper_nodes + 2
         self.inner_supports = self.support_nodes[1:-1]
-        self.fixed = np.array([0, 2, 4 * (nn - 1), 4 * (nn - 1) + 2])
+        # Supports with their steady arm and messenger support springs: the inner ones,
+        # and an open end's (the line goes on through it).
+        sprung = [self.support_nodes[0]] if self.open_ends[0] else []
+        sprung += self.inner_supports.tolist()
+        sprung += [self.support_nodes[-1]] if self.open_ends[1] else []
+        self.sprung_supports = np.asarray(sprung, dtype=int)
+        fixed = [] if self.open_ends[0] else [0, 2]
+        fixed += [] if self.open_ends[1] else [4 * (nn - 1), 4 * (nn - 1) + 2]
+        self.fixed = np.asarray(fixed, dtype=int)
         self.fixed_set = set(self.fixed.tolist())
 
     def _assemble(self) -> None:
@@ -339,7 +357,7 @@ class FemCatenary(Catenary):
             add(Kb, m, c, -k)
             Mb[0, c] += self.clamp_c + 0.5 * self.dropper_mass
             Mb[0, m] += self.clamp_m + 0.5 * self.dropper_mass
-        for s in self.inner_supports:
+        for s in self.sprung_supports:
             Kb[0, 4 * s] += self.k_arm
             Mb[0, 4 * s] += self.m_arm
             Kb[0, 4 * s + 2] += self.k_sup
@@ -364,6 +382,43 @@ class FemCatenary(Catenary):
         Mc.eliminate_zeros()
         Mc.sort_indices()
         self.Mcsr = Mc
+        self._absorbers()
+
+    def _absorbers(self) -> None:
+        """Diagonal damping of the open ends: wave-impedance dashpots and a damping layer.
+
+        A taut string ending in a dashpot of its impedance sqrt(T rho) takes a wave in
+        without reflection; the wires are tensioned beams coupled by droppers, so the
+        match is not exact at low frequency and a mass-proportional layer alpha(d) rho
+        (quadratic ramp from 0 to ``absorber_strength`` over ``absorber_length``) damps
+        what the dashpot sends back. Stored as (dof slice, coefficients) per end, the
+        form the predictor adds to its right-hand side.
+        """
+        self.cx_parts = []
+        if not any(self.open_ends):
+            return
+        n = self.nn
+        h = np.diff(self.x)
+        lumped = np.zeros(n)
+        lumped[:-1] += 0.5 * h
+        lumped[1:] += 0.5 * h
+        L = self.x[-1]
+        for end, is_open in enumerate(self.open_ends):
+            if not is_open:
+                continue
+            d = self.x if end == 0 else L - self.x
+            c = np.zeros(self.ndof)
+            if self.absorber_length > 0:
+                ramp = np.clip(1.0 - d / self.absorber_length, 0.0, None) ** 2
+                alpha = self.absorber_strength * ramp * lumped
+                c[0::4] += alpha * self.cw['mass']
+                c[2::4] += alpha * self.mw['mass']
+            node = 0 if end == 0 else n - 1
+            c[4 * node] += math.sqrt(self.cw['tension'] * self.cw['mass'])
+            c[4 * node + 2] += math.sqrt(self.mw['tension'] * self.mw['mass'])
+            nz = np.flatnonzero(c)
+            sl = slice(int(nz[0]), int(nz[-1]) + 1)
+            self.cx_parts.append((sl, c[sl].copy()))
 
     def design_height(self, x: np.ndarray) -> np.ndarray:
         """Contact-wire design height at ``x`` (m): level, or a parabolic presag."""
@@ -373,22 +428,28 @@ class FemCatenary(Catenary):
     def _wire_static(self, wire: dict, off: int, held: np.ndarray, heights: np.ndarray,
                      point_loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Solve one wire held at nodes ``held``; return (w, theta) and the reactions."""
+        import scipy.sparse.linalg
         n = self.nn
-        K = np.zeros((2 * n, 2 * n))
+        rows, cols, vals = [], [], []
         f = np.zeros(2 * n)
         for e in range(n - 1):
             h = self.x[e + 1] - self.x[e]
             ke = beam.stiffness(h, wire['bending_stiffness'], wire['tension'])
-            d = slice(2 * e, 2 * e + 4)
-            K[d, d] += ke
+            d = np.arange(2 * e, 2 * e + 4)
+            rows.append(np.repeat(d, 4))
+            cols.append(np.tile(d, 4))
+            vals.append(ke.ravel())
             f[d] += beam.load(h, -wire['mass'] * self.gravity)
+        K = scipy.sparse.csr_matrix((np.concatenate(vals),
+                                     (np.concatenate(rows), np.concatenate(cols))),
+                                    shape=(2 * n, 2 * n))
         f[0::2] += point_loads
         wdofs = 2 * held
         free = np.setdiff1d(np.arange(2 * n), wdofs)
         u = np.zeros(2 * n)
         u[wdofs] = heights
-        Kff = K[np.ix_(free, free)]
-        u[free] = np.linalg.solve(Kff, f[free] - K[np.ix_(free, wdofs)] @ heights)
+        Kff = K[free][:, free].tocsc()
+        u[free] = scipy.sparse.linalg.spsolve(Kff, f[free] - K[free][:, wdofs] @ heights)
         reactions = K[wdofs] @ u - f[wdofs]
         return u, reactions
 
@@ -400,7 +461,7 @@ class FemCatenary(Catenary):
         heights = self.design_height(self.x[held])
         loads = np.zeros(n)
         loads[self.dropper_nodes] -= (self.clamp_c + 0.5 * self.dropper_mass) * g
-        loads[self.inner_supports] -= self.m_arm * g
+        loads[self.sprung_supports] -= self.m_arm * g
         uc, rc = self._wire_static(self.cw, 0, held, heights, loads)
         ns = self.support_nodes.size
         self.arm_static_force = rc[:ns]
@@ -414,7 +475,7 @@ class FemCatenary(Catenary):
         # Messenger: carries the dropper tensions (plus its clamps) from its supports.
         loads = np.zeros(n)
         loads[self.dropper_nodes] -= t0 + (self.clamp_m + 0.5 * self.dropper_mass) * g
-        loads[self.inner_supports] -= self.m_sup * g
+        loads[self.sprung_supports] -= self.m_sup * g
         um, rm = self._wire_static(self.mw, 2, self.support_nodes,
                                    np.full(ns, self.system_height), loads)
         self.support_static_force = rm
@@ -432,9 +493,28 @@ class FemCatenary(Catenary):
         self.z0 = z0
 
     @classmethod
-    def from_params(cls, p: ParamReader, name: str = '') -> 'FemCatenary':
-        """Build from a config's ``parameters`` mapping."""
-        return cls(**cls.read_params(p, name))
+    def from_params(cls, p: ParamReader, name: str = ''):
+        """Build from a config's ``parameters`` mapping.
+
+        With ``line: {repeat: true}`` (the spans repeated without end) or
+        ``window: {moving: true}`` the line is a :class:`.window.MovingWindowFem`.
+        """
+        repeat = read_line(p)
+        window = None
+        if p.has('window'):
+            w = p.section('window')
+            window = {'moving': w.boolean('moving', False),
+                      'behind': w.integer('behind', 2, minimum=1),
+                      'ahead': w.integer('ahead', 3, minimum=1),
+                      'absorber_spans': w.integer('absorber_spans', 1, minimum=0)}
+            w.done()
+        kw = cls.read_params(p, name)
+        if not (repeat or (window and window.pop('moving'))):
+            return cls(**kw)
+        from panto_ros.physics.catenary.window import MovingWindowFem
+        window = window or {}
+        window.pop('moving', None)
+        return MovingWindowFem(kw, repeat=repeat, name=name, where=kw['where'], **window)
 
     @staticmethod
     def read_params(p: ParamReader, name: str = '') -> dict:
@@ -549,6 +629,13 @@ class FemCatenary(Catenary):
 
     def static_response(self, x0: float, force: float) -> np.ndarray:
         """Return the static displacement under ``force`` (N, up) at ``x0``, slack included."""
+        self._static_factor()
+        _, sl, N6, _ = self._element(x0)
+        b = np.zeros(self.ndof)
+        b[sl] = N6 * force
+        return self._static_solve(b)
+
+    def _static_factor(self) -> None:
         if self._static is None:
             Kb = self.Kb.copy()
             Kb[0, self.fixed] = 1.0
@@ -562,10 +649,12 @@ class FemCatenary(Catenary):
             D[self.d_m, np.arange(nd)] = -1.0
             Gd = lapack.dpbtrs(chol, D, lower=1)[0]
             self._static = (chol, Gd, Gd[self.d_c] - Gd[self.d_m])
+
+    def _static_solve(self, b: np.ndarray) -> np.ndarray:
+        """Return the static displacement under the nodal load ``b``, slack included."""
+        self._static_factor()
         chol, Gd, H = self._static
-        _, sl, N6, _ = self._element(x0)
-        b = np.zeros(self.ndof)
-        b[sl] = N6 * force
+        b = b.copy()
         b[self.fixed] = 0.0
         u_lin = lapack.dpbtrs(chol, b, lower=1)[0]
         s_lin = u_lin[self.d_c] - u_lin[self.d_m]
@@ -620,6 +709,40 @@ class FemCatenary(Catenary):
         self.last_force = float(static_force)
         _, sl, N6, dN6 = self._element(self.pos)
         self._wz, self._wv = self._wire_at(sl, N6, dN6, self.u, self.v, 0.0)
+        self._wzs = [(self._wz, self._wv)]
+        self.positions = np.array([self.pos])
+
+    def reset_multi(self, xs, static_forces) -> None:
+        """Put the line in static equilibrium under ``static_forces[i]`` at ``xs[i]``."""
+        xs = [float(x) for x in xs]
+        fs = [float(f) for f in static_forces]
+        b = np.zeros(self.ndof)
+        for x, f in zip(xs, fs):
+            _, sl, N6, _ = self._element(x)
+            b[sl] += N6 * f
+        self.reset(xs[0], 0.0)
+        if any(fs):
+            self.u = self._static_solve(b)
+            self._s = self.u[self.d_c] - self.u[self.d_m]
+        self.positions = np.asarray(xs)
+        self._wzs = []
+        for x in xs:
+            _, sl, N6, dN6 = self._element(x)
+            self._wzs.append(self._wire_at(sl, N6, dN6, self.u, self.v, 0.0))
+        self._wz, self._wv = self._wzs[0]
+
+    def wires(self) -> list[tuple[float, float]]:
+        """Wire height and rate along the path at every contact point."""
+        return list(self._wzs)
+
+    def adopt(self, other: 'FemCatenary') -> None:
+        """Take over the time, contact points and last outputs of ``other`` (same mesh)."""
+        self.t = other.t
+        self.speed = other.speed
+        self.last_force = other.last_force
+        self._f_given = other._f_given
+        self._wz, self._wv = other._wz, other._wv
+        self._wzs = list(other._wzs)
 
     def wire(self) -> tuple[float, float]:
         """Contact-wire height (m) and its rate along the moving contact point (m/s).
@@ -649,6 +772,8 @@ class FemCatenary(Catenary):
         daxpy(self.a, y1)
         # Rows of M at anchored dofs are zero, so rhs is zero there as A x = rhs needs.
         rhs = self._mass_product(y1)
+        for sl, c in fac.cx_parts:
+            rhs[sl] += c * (fac.a1 * u[sl] + v[sl])
         out, info = lapack.dpbtrs(fac.chol, rhs, lower=0, overwrite_b=1)
         if info != 0:
             raise ValueError(f'banded solve failed (info {info})')
@@ -758,8 +883,58 @@ class FemCatenary(Catenary):
         self.speed = speed
         self.last_force = f_used
         self._wz, self._wv = self._wire_at(sl, N6, dN6, self.u, self.v, speed)
+        self._wzs[0] = (self._wz, self._wv)
+        self.positions[0] = self.pos
 
-    def coupled_step(self, dt: float, x_next: float, panto: 'LinearPantographState') -> float:
+    def step_multi(self, dt: float, xs, forces) -> None:
+        """Advance by ``dt``, contact point i moving to ``xs[i]`` under ``forces[i]`` (N).
+
+        The forces are prescribed (``coupling: force``): each acts through the shape
+        functions at its point, and the slack droppers are solved for their sum.
+        """
+        if len(xs) == 1:
+            self.step(dt, float(xs[0]), float(forces[0]))
+            return
+        if self.coupling != 'force':
+            raise ValueError('several contact points need coupling: force')
+        fac = self.factor(dt)
+        u_lin = self._predict(fac)
+        els = [self._element(float(x)) for x in xs]
+        fs = [float(f) for f in forces]
+        blocks = [fac.element_block(self, e[0]) for e in els]
+        dg = np.zeros(self.n_droppers)
+        for el, f, blk in zip(els, fs, blocks):
+            dg += (el[2][_W4] @ blk[3]) * f
+        t0p = self._sd + (2.0 / fac.dt) * self._s
+        t0p *= self._cd
+        t0p += self.T0
+        s_lin = u_lin[self.d_c] - u_lin[self.d_m]
+        ke = fac.k_eff
+        S = self.slack
+        if S.size == 0 and (t0p - ke * (s_lin + dg)).min() >= 0.0:
+            self._s_next = s_lin + dg
+            r = None
+        else:
+            self._s_next = None
+            S, r, _ = active_set(S, t0p, ke, s_lin, dg, fac.H, 0.0, 0.0,
+                                 self.contact_stiffness, None, 1.0)
+        self.slack = S
+        for el, f, (lo, hi, blk, _, _) in zip(els, fs, blocks):
+            u_lin[lo:hi] += (el[2][_W4] @ blk) * f
+        if r is not None and S.size:
+            u_lin += r @ fac.GdT[S]
+        self._newmark_update(dt, u_lin)
+        speed = (float(xs[0]) - self.positions[0]) / dt
+        self.t += dt
+        self.pos = float(xs[0])
+        self.positions = np.asarray(xs, dtype=float).copy()
+        self.speed = speed
+        self.last_force = fs[0]
+        self._wzs = [self._wire_at(sl, N6, dN6, self.u, self.v, speed)
+                     for (_, sl, N6, dN6) in els]
+        self._wz, self._wv = self._wzs[0]
+
+    def coupled_step(self, dt: float, x_next: float, panto) -> float:
         """Advance line, contact and a linear pantograph together (monolithic Newmark).
 
         Returns the contact force at the end of the step (N).
@@ -777,6 +952,8 @@ class FemCatenary(Catenary):
         self.speed = speed
         self.last_force = F
         self._wz, self._wv = self._wire_at(sl, N6, dN6, self.u, self.v, speed)
+        self._wzs[0] = (self._wz, self._wv)
+        self.positions[0] = self.pos
         return F
 
 
@@ -855,131 +1032,10 @@ def _small_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
-class LinearPantographState:
-    """A linear pantograph (``linear_mck``) integrated by the same Newmark rule.
+def run_coupled(*args, **kwargs) -> dict:
+    """Run monolithically: :func:`panto_ros.physics.simulation.simulate_monolithic`.
 
-    The constant load (static uplift) and the contact-force input vector are read from
-    the model's ``rhs`` so any linear model with a single contact point fits.
+    Kept so callers of this name (the EN 50318 validation) run unchanged.
     """
-
-    def __init__(self, pantograph, dt: float, contact_stiffness: float):
-        mck = pantograph.linear_mck()
-        if mck is None:
-            raise ValueError(f'{pantograph.name or "pantograph"} is not linear: the '
-                             'monolithic FE step needs linear_mck()')
-        M, C, K = (np.asarray(m, dtype=float) for m in mck)
-        n = M.shape[0]
-        self.n = n
-        z = np.zeros(2 * n)
-        r0 = pantograph.rhs(0.0, z, 0.0, 0.0)[n:]
-        r1 = pantograph.rhs(0.0, z, 1.0, 0.0)[n:]
-        self.f0 = M @ r0
-        self.b = M @ (r1 - r0)           # response vector of +1 N contact force
-        sel = np.zeros(n)
-        for i in range(n):
-            e = np.zeros(2 * n)
-            e[i] = 1.0
-            sel[i] = pantograph.head(e)[0]
-        self.sel = sel
-        self.M, self.C, self.K = M, C, K
-        self.pantograph = pantograph
-        self.kc = contact_stiffness
-        self.dt = dt
-        a0, a1 = 4.0 / dt ** 2, 2.0 / dt
-        self.A = K + a0 * M + a1 * C
-        self.Ainv = np.linalg.inv(self.A)
-        self.h = self.Ainv @ self.b
-        self.ch = -float(sel @ self.h)
-        # The step as one linear map of the state z = (y, yd, ydd): the head-free
-        # prediction y0 = P z + c0, and z' = W_y y' + W_z z with y' = y0 + h F.
-        eye, zero = np.eye(n), np.zeros((n, n))
-        P = self.Ainv @ np.hstack([a0 * M + a1 * C, (4.0 / dt) * M + C, M])
-        c0 = self.Ainv @ self.f0
-        Wy = np.vstack([eye, a1 * eye, a0 * eye])
-        Wz = np.block([[zero, zero, zero], [-a1 * eye, -eye, zero],
-                       [-a0 * eye, -(4.0 / dt) * eye, -eye]])
-        self._R = Wy @ P + Wz
-        self._r0 = Wy @ c0
-        self._rF = Wy @ self.h
-        self._sel_P = sel @ P
-        self._sel_c0 = float(sel @ c0)
-        self.z = np.zeros(3 * n)
-
-    @property
-    def y(self) -> np.ndarray:
-        """Displacements."""
-        return self.z[:self.n]
-
-    @property
-    def yd(self) -> np.ndarray:
-        """Velocities."""
-        return self.z[self.n:2 * self.n]
-
-    @property
-    def ydd(self) -> np.ndarray:
-        """Accelerations."""
-        return self.z[2 * self.n:]
-
-    def settle(self, wire_height: float) -> None:
-        """Settle in the static state pressed on a wire at ``wire_height``."""
-        x = self.pantograph.static_state(wire_height, self.kc)
-        self.z = np.zeros(3 * self.n)
-        self.z[:self.n] = np.asarray(x[:self.n], dtype=float)
-
-    def static_force(self, wire_height: float) -> float:
-        """Contact force of the static state on a wire at ``wire_height``."""
-        x = self.pantograph.static_state(wire_height, self.kc)
-        return self.kc * max(0.0, float(self.sel @ x[:self.n]) - wire_height)
-
-    def predict(self, dt: float) -> tuple[float, float]:
-        """Head height at t_n+1 without contact force, and its drop per newton."""
-        if dt != self.dt:
-            raise ValueError('pantograph built for another time step')
-        z = self.z
-        self._z0 = self._R @ z
-        self._z0 += self._r0
-        return float(self._sel_P @ z) + self._sel_c0, self.ch
-
-    def finish(self, force: float) -> None:
-        """Complete the step with the contact force solved for."""
-        z = self._rF * force
-        z += self._z0
-        self.z = z
-
-    def head(self) -> tuple[float, float]:
-        """Head height and velocity."""
-        return float(self.sel @ self.y), float(self.sel @ self.yd)
-
-
-def run_coupled(cat: FemCatenary, pantograph, *, speed: float, dt: float, x0: float,
-                x1: float, contact_stiffness: float | None = None) -> dict:
-    """Monolithic run from ``x0`` to ``x1`` at ``speed`` (m/s); returns time histories.
-
-    Starts from the static equilibrium of line and pantograph at ``x0``. Keys: time,
-    position, force, head_z, wire_z, uplift (support displacements, steps x supports).
-    """
-    kc = contact_stiffness or cat.contact_stiffness
-    cat.contact_stiffness = kc
-    panto = LinearPantographState(pantograph, dt, kc)
-    f = panto.static_force(0.0)
-    for _ in range(20):
-        cat.reset(x0, f)
-        w0 = cat.wire()[0]
-        f_new = panto.static_force(w0)
-        if abs(f_new - f) < 1e-9:
-            break
-        f = f_new
-    cat.reset(x0, f)
-    panto.settle(cat.wire()[0])
-    n = int(round((x1 - x0) / (speed * dt)))
-    out = np.empty((n, 5))
-    up = np.empty((n, cat.support_nodes.size))
-    sup = 4 * cat.support_nodes
-    for i in range(n):
-        x = x0 + speed * dt * (i + 1)
-        F = cat.coupled_step(dt, x, panto)
-        out[i] = ((i + 1) * dt, x, F, panto.head()[0], cat._wz)
-        up[i] = cat.u[sup]
-    return {'time': out[:, 0], 'position': out[:, 1], 'force': out[:, 2],
-            'head_z': out[:, 3], 'wire_z': out[:, 4], 'uplift': up,
-            'support_x': cat.support_x.copy(), 'dt': dt, 'speed': speed}
+    from panto_ros.physics.simulation import simulate_monolithic
+    return simulate_monolithic(*args, **kwargs)

@@ -25,9 +25,11 @@ reflections come back (docs/en50318.md gives the comparison with the full model)
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from panto_ros.physics.catenary.base import Catenary, LineGeometry
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
 from panto_ros.physics.catenary.fem import FemCatenary, active_set, one_blas_thread
 from panto_ros.physics.params import ConfigError, ParamReader
 
@@ -47,8 +49,10 @@ class ModalWindowCatenary(Catenary):
     """Modal reduction of a W-span window of the FE line, moved span by span."""
 
     def __init__(self, line_kwargs: dict, *, spans: int = 5, behind: int = 2,
-                 modes_up_to: float = 50.0, name: str = '', where: str = 'modal_window'):
+                 modes_up_to: float = 50.0, repeat: bool = False, name: str = '',
+                 where: str = 'modal_window'):
         self.name = name
+        self.repeat = bool(repeat)
         n_line = int(line_kwargs['n_spans'])
         if spans < 3:
             raise ConfigError(f'{where}: window.spans = {spans} is too small (>= 3)')
@@ -60,7 +64,7 @@ class ModalWindowCatenary(Catenary):
             raise ConfigError(f'{where}: window.modes_up_to = {modes_up_to:g} Hz is below the '
                               f'{MIN_BAND:g} Hz the real-time line must keep')
         self.n_line = n_line
-        self.W = min(spans, n_line)
+        self.W = spans if self.repeat else min(spans, n_line)
         self.behind = behind
         self.modes_up_to = float(modes_up_to)
         kw = dict(line_kwargs)
@@ -85,9 +89,10 @@ class ModalWindowCatenary(Catenary):
         behind = w.integer('behind', 2)
         up_to = w.number('modes_up_to', 50.0, positive=True)
         w.done()
+        repeat = read_line(p)
         kw = FemCatenary.read_params(p, name)
-        return cls(kw, spans=spans, behind=behind, modes_up_to=up_to, name=name,
-                   where=p.where)
+        return cls(kw, spans=spans, behind=behind, modes_up_to=up_to, repeat=repeat,
+                   name=name, where=p.where)
 
     # ------------------------------------------------------------------ modes
     def _modes(self) -> None:
@@ -152,26 +157,32 @@ class ModalWindowCatenary(Catenary):
     # ------------------------------------------------------------------ interface
     @property
     def length(self) -> float:
-        """Length of the line (m)."""
-        return self.span * self.n_line
+        """Length of the line (m); infinite when the spans repeat."""
+        return math.inf if self.repeat else self.span * self.n_line
 
     def geometry(self) -> LineGeometry:
-        """Supports and droppers of the whole line."""
-        supports = [i * self.span for i in range(self.n_line + 1)]
-        droppers = [i * self.span + p for i in range(self.n_line)
+        """Supports and droppers of the whole line, or one section of an endless one."""
+        n = 1 if self.repeat else self.n_line
+        supports = [i * self.span for i in range(n + 1)]
+        droppers = [i * self.span + p for i in range(n)
                     for p in self.fe.dropper_pos.tolist()]
-        return LineGeometry(supports=supports, droppers=droppers, length=self.length,
-                            nominal_height=self.fe.nominal_height)
+        return LineGeometry(supports=supports, droppers=droppers, length=n * self.span,
+                            nominal_height=self.fe.nominal_height,
+                            period=self.span if self.repeat else None)
 
     def evaluation_window(self):
         """Track positions [first, last) of the evaluated spans."""
         if self._window_eval is None:
             return None
         a, b = self._window_eval
+        if self.repeat:  # endless: from the first evaluated span on
+            return a * self.span, math.inf
         return a * self.span, b * self.span
 
     def _window_start(self, x: float) -> int:
         k = int(x // self.span)
+        if self.repeat:
+            return max(k - self.behind, 0)
         return min(max(k - self.behind, 0), self.n_line - self.W)
 
     def _row(self, x: float):

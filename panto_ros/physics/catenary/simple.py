@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from panto_ros.physics.catenary.base import Catenary, LineGeometry
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
 from panto_ros.physics.params import ConfigError, ParamReader
 
 
@@ -46,7 +46,7 @@ class SimpleCatenary(Catenary):
                  damping: float, presag: float = 0.0, dropper_spacing: float = 0.0,
                  dropper_offset: float = 0.0, dropper_variation: float = 0.0,
                  nominal_height: float = 5.3, evaluation_spans: tuple[int, int] | None = None,
-                 irregularity: dict | None = None, name: str = ''):
+                 irregularity: dict | None = None, repeat: bool = False, name: str = ''):
         if not span > 0:
             raise ValueError(f'span must be > 0, got {span!r}')
         if n_spans < 1:
@@ -70,12 +70,14 @@ class SimpleCatenary(Catenary):
         self.nominal_height = float(nominal_height)
         self.evaluation_spans = evaluation_spans
         self.name = name
+        self.repeat = bool(repeat)
         self._irr = None
         if irregularity:
             self._irr = _irregularity(**irregularity)
         self._x = 0.0
         self._u = 0.0
         self._v = 0.0
+        self._points = None
 
     @classmethod
     def from_params(cls, p: ParamReader, name: str = '') -> 'SimpleCatenary':
@@ -120,12 +122,12 @@ class SimpleCatenary(Catenary):
         return cls(span=span, n_spans=n_spans, k0=k0, variation=variation, damping=damping,
                    presag=presag, dropper_spacing=spacing, dropper_offset=offset,
                    dropper_variation=dvar, nominal_height=height, evaluation_spans=window,
-                   irregularity=irr, name=name)
+                   irregularity=irr, repeat=read_line(p), name=name)
 
     @property
     def length(self) -> float:
-        """Total length of the line (m)."""
-        return self.span * self.n_spans
+        """Total length of the line (m); infinite when the spans repeat (``line.repeat``)."""
+        return math.inf if self.repeat else self.span * self.n_spans
 
     def _local(self, x: float) -> float:
         return x % self.span
@@ -150,17 +152,19 @@ class SimpleCatenary(Catenary):
 
     def geometry(self) -> LineGeometry:
         """Supports at every span boundary; droppers where the dropper term places them."""
-        supports = [i * self.span for i in range(self.n_spans + 1)]
+        n = 1 if self.repeat else self.n_spans
+        supports = [i * self.span for i in range(n + 1)]
         droppers = []
         if self.dropper_spacing > 0:
-            for i in range(self.n_spans):
+            for i in range(n):
                 s = self.dropper_offset
                 while s < self.span - 1e-9:
                     if s > 1e-9:
                         droppers.append(i * self.span + s)
                     s += self.dropper_spacing
-        return LineGeometry(supports=supports, droppers=droppers, length=self.length,
-                            nominal_height=self.nominal_height)
+        return LineGeometry(supports=supports, droppers=droppers, length=n * self.span,
+                            nominal_height=self.nominal_height,
+                            period=self.span if self.repeat else None)
 
     def reset(self, x0: float, static_force: float) -> None:
         """Start at rest with the static deflection under ``static_force``."""
@@ -188,11 +192,39 @@ class SimpleCatenary(Catenary):
         self._u = u_new
         self._x = float(x_next)
 
+    # Several pantographs: independent contact points (a point stiffness carries no
+    # wave from one to the other), each with the single point's state and update.
+    def reset_multi(self, xs, static_forces) -> None:
+        """Start every contact point at rest with its static deflection."""
+        self._points = []
+        for x, f in zip(xs, static_forces):
+            self.reset(float(x), float(f))
+            self._points.append((self._x, self._u, self._v))
+
+    def wires(self) -> list[tuple[float, float]]:
+        """Wire height and velocity at every contact point."""
+        if self._points is None:
+            return [self.wire()]
+        return [(self.unloaded_height(x) + u, v) for x, u, v in self._points]
+
+    def step_multi(self, dt: float, xs, forces) -> None:
+        """Advance every contact point by ``dt`` to ``xs[i]`` under ``forces[i]``."""
+        if self._points is None or len(self._points) != len(xs):
+            raise ValueError('step_multi() needs reset_multi() with as many contact points')
+        out = []
+        for (x, u, v), xn, f in zip(self._points, xs, forces):
+            self._x, self._u, self._v = x, u, v
+            self.step(dt, float(xn), float(f))
+            out.append((self._x, self._u, self._v))
+        self._points = out
+
     def evaluation_window(self):
         """Track span range [first, last) that statistics are taken over."""
         if self.evaluation_spans is None:
             return None
         a, b = self.evaluation_spans
+        if self.repeat:  # endless: from the first evaluated span on
+            return a * self.span, math.inf
         return a * self.span, b * self.span
 
 
