@@ -155,6 +155,10 @@ class MovingWindowFem(Catenary):
         self.shifts = 0
         self.pos = xs.copy()
 
+    def reset_multi(self, xs, static_forces) -> None:
+        """Settle statically under ``static_forces[i]`` (N) at ``xs[i]`` (m)."""
+        self.reset(xs, static_forces)
+
     def _check_positions(self, xs) -> None:
         if np.any(xs < 0) or (not self.repeat and np.any(xs > self.length + 1e-9)):
             raise ValueError(f'contact point(s) {np.round(xs, 3).tolist()} m outside the line '

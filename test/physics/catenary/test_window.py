@@ -1,0 +1,148 @@
+"""Moving-window FE line: reflection, state carried over shifts, EN 50318, N contacts."""
+
+import math
+
+import numpy as np
+import pytest
+
+from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.physics.catenary.base import geometry_around
+from panto_ros.physics.simulation import simulate, simulate_monolithic
+from panto_ros.validation import Check, judge
+from panto_ros.validation.en50318 import RANGES, statistics
+
+ENDLESS = {'line.repeat': True}
+
+
+@pytest.fixture(scope='module')
+def panto():
+    return load_pantograph('en50318_reference')
+
+
+def test_reflection_from_the_window_ends_is_negligible(panto):
+    # Reference: a fixed line so long that no wave comes back to the pantograph during
+    # the run (from 600 m to 1080 m at 300 km/h, 5.8 s: the wave from the start needs
+    # 5 s to reach the anchor at 0 and never catches the train again, the one ahead
+    # reaches the anchor at 1800 m after 9.9 s).
+    v = 300 / 3.6
+    long = load_catenary('en50318_reference', {'spans.number': 30})
+    ref = simulate(panto, long, speed=v, x0=600.0, distance=480.0)
+    cat = load_catenary('en50318_reference', ENDLESS)
+    win = simulate(panto, cat, speed=v, x0=600.0, distance=480.0)
+    assert cat.W == 8 and cat.shifts == 8           # the window moved span by span
+    sel = ref.position >= 660.0                      # one span of start-up left out
+    s_ref = ref.force[sel].std(ddof=1)
+    diff = np.abs(win.force - ref.force)
+    # Tolerance: every sample within 1 % of the force's standard deviation, s and Fm
+    # within 0.1 % (measured: 0.3 % of s at worst, 0.005 % on s).
+    assert diff.max() < 0.01 * s_ref
+    assert win.force[sel].std(ddof=1) == pytest.approx(s_ref, rel=1e-3)
+    assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-3)
+    # Without the damping layer (dashpots only) the same check sees the reflection.
+    bare = load_catenary('en50318_reference', dict(ENDLESS, **{'window.absorber_spans': 0}))
+    worse = simulate(panto, bare, speed=v, x0=600.0, distance=480.0)
+    assert np.abs(worse.force - ref.force).max() > 3 * diff.max()
+
+
+def test_window_over_the_whole_short_line_is_the_fixed_line(panto):
+    short = {'spans.number': 3, 'evaluation_spans': [1, 2]}
+    fixed = load_catenary('en50318_reference', short)
+    moving = load_catenary('en50318_reference', dict(short, **{'window.moving': True}))
+    assert moving.W == 3
+    a = simulate(panto, fixed, speed=80.0, distance=150.0)
+    b = simulate(panto, moving, speed=80.0, distance=150.0)
+    assert np.array_equal(a.force, b.force)
+
+
+def test_endless_line_runs_past_its_sections_with_bounded_state(panto):
+    cat = load_catenary('en50318_reference', ENDLESS)
+    assert math.isinf(cat.length)
+    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=800.0)   # > 600 m configured
+    assert cat.shifts == int(800.0 // 60.0) - 3     # behind 2 + absorber 1 before moving
+    assert cat.fe.ndof == load_catenary('en50318_reference', {'spans.number': 8}).ndof
+    assert np.all(np.isfinite(r.force))
+    # The force keeps its periodic character span after span across the shifts.
+    s1 = r.force[(r.position >= 300) & (r.position < 540)].std(ddof=1)
+    s2 = r.force[(r.position >= 540) & (r.position < 780)].std(ddof=1)
+    assert s2 == pytest.approx(s1, rel=0.05)
+    assert r.position[-1] == pytest.approx(800.0)
+
+
+@pytest.mark.parametrize('speed', [250, 300])
+def test_en50318_rows_from_the_moving_window(panto, speed):
+    # The 16 rows computed with the moving window (over the 10-span reference line,
+    # its anchors kept when the window reaches them) and with the endless line.
+    fixed = load_catenary('en50318_reference')
+    ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6, dt=1e-3,
+                                                x0=0.0, x1=420.0))
+    for override, fm_tol, s_tol in (({'window.moving': True}, 1e-4, 1e-4),
+                                    (ENDLESS, 5e-3, 0.03)):
+        cat = load_catenary('en50318_reference', override)
+        hist = simulate_monolithic(cat, panto, speed=speed / 3.6, dt=1e-3, x0=0.0, x1=420.0)
+        assert cat.shifts >= 2
+        stats = statistics(cat, hist)
+        rows = [judge(Check(f'en50318/{speed}/{q}', RANGES[speed][q], float(stats[q])))
+                for q in RANGES[speed]]
+        assert len(rows) == 8
+        assert [r.case for r in rows if r.status != 'reproduced'] == []
+        assert stats['fm'] == pytest.approx(ref['fm'], rel=fm_tol)
+        assert stats['s'] == pytest.approx(ref['s'], rel=s_tol)
+
+
+def test_two_contact_points_superpose_on_the_fe_line():
+    # Two contact points at one place, each with half the force, are one point with
+    # the whole force; the multi-contact path is exercised with the slack droppers.
+    short = {'spans.number': 4, 'evaluation_spans': [1, 3]}
+    one = load_catenary('en50318_reference', short)
+    two = load_catenary('en50318_reference', short)
+    one.reset(70.0, 120.0)
+    two.reset_multi([70.0, 70.0], [60.0, 60.0])
+    x = 70.0
+    for i in range(400):
+        x += 0.08
+        f = 120.0 + 400.0 * math.sin(0.05 * i)     # large enough to slacken droppers
+        one.step(1e-3, x, f)
+        two.step_multi(1e-3, [x, x], [0.5 * f, 0.5 * f])
+    assert two.wires()[0] == pytest.approx(one.wire(), rel=1e-9, abs=1e-12)
+    assert np.allclose(two.u, one.u, rtol=1e-9, atol=1e-14)
+
+
+def test_two_pantographs_couple_through_the_line(panto):
+    cat = load_catenary('en50318_reference', ENDLESS)
+    pair = simulate(None, cat, speed=300 / 3.6, distance=500.0,
+                    pantographs=[panto, load_pantograph('en50318_reference')], spacing=200.0)
+    lead, trail = pair.pantographs
+    assert pair is lead
+    assert lead.position[0] == pytest.approx(trail.position[0] + 200.0)
+    alone = simulate(panto, load_catenary('en50318_reference', ENDLESS), speed=300 / 3.6,
+                     x0=0.0, distance=500.0)
+    sel_t = trail.position >= 240.0
+    sel_a = alone.position >= 240.0
+    # The trailing pantograph rides the leading one's waves: its force differs from a
+    # pantograph alone on the same spans by far more than the window's reflection.
+    d = np.abs(trail.force[sel_t] - alone.force[sel_a][:sel_t.sum()])
+    assert d.max() > 10.0
+
+
+def test_geometry_of_an_endless_line_around_a_position():
+    cat = load_catenary('en50318_reference', ENDLESS)
+    geo = cat.geometry()
+    assert geo.endless and geo.period == 60.0 and geo.supports == [0.0, 60.0]
+    near = geometry_around(geo, 50_000.0, 100.0, 100.0)
+    assert near.supports == [49_920.0, 49_980.0, 50_040.0, 50_100.0]
+    # 3 of the span from 49 860 m (49 903, 49 909.5, 49 915) and 9 in each of 3 spans.
+    assert len(near.droppers) == 30 and near.droppers[0] == pytest.approx(49_903.0)
+    fixed = load_catenary('en50318_reference').geometry()
+    assert not fixed.endless and len(fixed.supports) == 11
+    assert geometry_around(fixed, 300.0, 60.0, 60.0).supports == [240.0, 300.0, 360.0]
+
+
+@pytest.mark.parametrize('name', ['simple', 'en50318_modal_window'])
+def test_other_shipped_lines_repeat(name, panto):
+    cat = load_catenary(name, ENDLESS)
+    assert math.isinf(cat.length)
+    r = simulate(panto, cat, speed=300 / 3.6, distance=900.0)   # past the 600 m configured
+    assert np.all(np.isfinite(r.force)) and r.position[-1] == pytest.approx(900.0)
+    assert 80.0 < r.force[r.position > 300].mean() < 150.0
+    lo, hi = r.evaluation_window
+    assert lo == 60.0 * (1 if name == 'simple' else 4) and hi > 900.0
