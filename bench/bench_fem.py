@@ -4,8 +4,12 @@ Default: the full model (10 spans, monolithic pantograph and contact, Newmark) a
 300 km/h over the whole line, at the converged mesh and step; prints wall time against
 simulated time and peak memory. ``--convergence`` prints the mesh and step study,
 ``--partitioned`` the partitioned (node interface) path against the monolithic one.
+``--window`` compares the moving window (window.py) with the fixed line: the catenary
+step alone, timed step by step as the catenary node calls it (CatenarySide.advance,
+p50/p99/max), the EN 50318 quantities of both, the reflection against a 30-span line,
+and the memory of a long streamed run.
 
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/bench_fem.py [--convergence]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/bench_fem.py [--convergence] [--window]
 """
 
 import argparse
@@ -54,12 +58,126 @@ def quantities(h: float, dt: float, speed: int) -> dict:
     return statistics(cat, hist)
 
 
+def step_costs(cat, speed_kmh: float = 300.0, distance: float = 420.0, offsets=None):
+    """Per-step cost (us) of the catenary half alone, fed the forces of a coupled run."""
+    import numpy as np
+
+    from panto_ros.physics.contact import PenaltyContact
+    from panto_ros.physics.simulation import CatenarySide, PantographSide
+    dt = 1e-3
+    panto = load_pantograph('en50318_reference')
+    panto.set_speed(speed_kmh / 3.6)
+    n_p = 1 if offsets is None else len(offsets)
+    sides = [PantographSide(panto, PenaltyContact(), dt) for _ in range(n_p)]
+    x0 = 0.0 if offsets is None else -min(offsets)
+    line = CatenarySide(cat, speed_kmh / 3.6, dt, x0, offsets)
+    f0 = [s.initial_force(0.0) for s in sides]
+    wires = [line.start(f0[0])] if n_p == 1 else line.start_multi(f0)
+    for s, (z, v) in zip(sides, wires):
+        s.start(z, v)
+    n = int(round(distance / (speed_kmh / 3.6 * dt)))
+    cost = np.empty(n)
+    cpu = np.empty(n)
+    clock, tclock = time.perf_counter_ns, time.thread_time_ns
+    for i in range(n):
+        forces = [s.advance(z, v) for s, (z, v) in zip(sides, wires)]
+        c = tclock()
+        t = clock()
+        wires = [line.advance(forces[0])] if n_p == 1 else line.advance_multi(forces)
+        cost[i] = clock() - t
+        cpu[i] = tclock() - c
+    cost /= 1e3
+    cpu /= 1e3
+    # Wall time includes preemption by the other processes of a shared machine; the
+    # thread CPU time is the step's own cost (what a core reserved for it would see).
+    return {'p50': float(np.percentile(cost, 50)), 'p99': float(np.percentile(cost, 99)),
+            'max': float(cost.max()), 'mean': float(cost.mean()), 'steps': n,
+            'cpu_p50': float(np.percentile(cpu, 50)), 'cpu_p99': float(np.percentile(cpu, 99)),
+            'cpu_max': float(cpu.max())}
+
+
+def window_study() -> None:
+    import numpy as np
+
+    from panto_ros.physics.simulation import simulate, simulate_monolithic
+    print(f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores '
+          '(shared machine: figures are pessimistic)', flush=True)
+    panto = load_pantograph('en50318_reference')
+    # 1. Cost of the catenary step alone, 300 km/h, 0.5 m mesh.
+    cases = [('fixed 10-span line', 'en50318_reference', {}, None),
+             ('moving window on the 10-span line', 'en50318_reference',
+              {'window.moving': True}, None),
+             ('moving window, endless line', 'en50318_reference', {'line.repeat': True}, None),
+             ('moving window, endless line, 2 pantographs 200 m apart', 'en50318_reference',
+              {'line.repeat': True}, [0.0, -200.0])]
+    for label, name, ov, offsets in cases:
+        cat = load_catenary(name, ov)
+        c = step_costs(cat, offsets=offsets)
+        ndof = cat.fe.ndof if hasattr(cat, 'fe') else cat.ndof
+        print(f'step cost, {label}: {ndof} dofs, {c["steps"]} steps; wall p50 {c["p50"]:.0f} '
+              f'us, p99 {c["p99"]:.0f} us, max {c["max"]:.0f} us; thread CPU p50 '
+              f'{c["cpu_p50"]:.0f} us, p99 {c["cpu_p99"]:.0f} us, max {c["cpu_max"]:.0f} us',
+              flush=True)
+    # 2. EN 50318 quantities, moving against fixed (monolithic, as panto validate).
+    for speed in (250, 300):
+        fixed = load_catenary('en50318_reference')
+        ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6,
+                                                    dt=1e-3, x0=0.0, x1=420.0))
+        for label, ov in (('window on the 10-span line', {'window.moving': True}),
+                          ('endless line', {'line.repeat': True})):
+            cat = load_catenary('en50318_reference', ov)
+            # Over the reference window (an endless line evaluates to the run's end).
+            q = statistics(fixed, simulate_monolithic(cat, panto, speed=speed / 3.6,
+                                                      dt=1e-3, x0=0.0, x1=420.0))
+            ok = all(RANGES[speed][k][0] <= q[k] <= RANGES[speed][k][1] for k in RANGES[speed])
+            print(f'EN 50318 {speed} km/h, {label}: Fm {q["fm"]:.3f} N '
+                  f'({100 * (q["fm"] / ref["fm"] - 1):+.4f} % of fixed {ref["fm"]:.3f}), '
+                  f's {q["s"]:.3f} N ({100 * (q["s"] / ref["s"] - 1):+.4f} % of '
+                  f'{ref["s"]:.3f}); largest relative difference of the 8 rows '
+                  f'{max(abs(q[k] - ref[k]) / max(abs(ref[k]), 1e-9) for k in ref):.1e}; '
+                  f'all 8 rows in range: {ok}', flush=True)
+    # 3. Reflection: endless window against a 30-span fixed line from 600 m.
+    long = load_catenary('en50318_reference', {'spans.number': 30})
+    r0 = simulate(panto, long, speed=300 / 3.6, x0=600.0, distance=480.0)
+    sel = r0.position >= 660.0
+    s0 = r0.force[sel].std(ddof=1)
+    for label, ov in (('dashpots + 1 damping-layer span', {}),
+                      ('dashpots only', {'window.absorber_spans': 0})):
+        cat = load_catenary('en50318_reference', dict({'line.repeat': True}, **ov))
+        r1 = simulate(panto, cat, speed=300 / 3.6, x0=600.0, distance=480.0)
+        d = np.abs(r1.force - r0.force)
+        print(f'reflection, {label} ({cat.W} spans): max |dF| {d.max():.3f} N = '
+              f'{100 * d.max() / s0:.2f} % of s ({s0:.2f} N), rms {d[sel].std():.4f} N, '
+              f's {100 * (r1.force[sel].std(ddof=1) / s0 - 1):+.3f} %', flush=True)
+    # 4. Memory of a long streamed run (the CLI streams when it writes no CSV), after
+    # the model is built: the memory the run itself takes must not grow with distance.
+    cat = load_catenary('en50318_reference', {'line.repeat': True})
+    simulate(panto, cat, speed=300 / 3.6, distance=100.0, record=False)
+    for km in (1, 4):
+        tracemalloc.start()
+        t = time.perf_counter()
+        r = simulate(panto, cat, speed=300 / 3.6, distance=km * 1000.0, record=False)
+        wall = time.perf_counter() - t
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(f'streamed FE run {km} km at 300 km/h: {wall:.1f} s wall, peak traced '
+              f'{peak / 2 ** 20:.1f} MiB, max RSS {rss:.0f} MiB, Fm {r.streamed.fm:.2f} s '
+              f'{r.streamed.s:.2f}', flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument('--convergence', action='store_true')
     ap.add_argument('--partitioned', action='store_true')
     ap.add_argument('--quick', action='store_true', help='one repeat only')
+    ap.add_argument('--window', action='store_true',
+                    help='only the moving window against the fixed line')
     args = ap.parse_args()
+    if args.window:
+        with threadpool_limits(1):
+            window_study()
+        return
     with threadpool_limits(1):
         print(f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores')
         for h, dt in ((1.0, 1e-3), (0.5, 1e-3), (1.0, 2e-3)):

@@ -14,11 +14,16 @@ from panto_ros.physics.simulation import simulate
 
 def add_arguments(parser) -> None:
     """Add this command's options."""
-    parser.add_argument('--pantograph', required=True,
-                        help='shipped pantograph name or path to a YAML config')
+    parser.add_argument('--study', default=None, metavar='NAME',
+                        help='a shipped study of several pantographs (config/studies/, e.g. '
+                             'en50318_pair_300) or its YAML path: sets every option below')
+    parser.add_argument('--pantograph', default=None,
+                        help='shipped pantograph name or path to a YAML config (required '
+                             'without --study)')
     parser.add_argument('--catenary', default='simple',
                         help='shipped catenary name or path (default: simple)')
-    parser.add_argument('--speed', type=float, required=True, help='train speed, km/h')
+    parser.add_argument('--speed', type=float, default=None,
+                        help='train speed, km/h (required without --study)')
     parser.add_argument('--distance', type=float, default=None,
                         help='distance to run, m (default: the whole line)')
     parser.add_argument('--dt', type=float, default=1e-3, help='time step, s (default 1e-3)')
@@ -88,8 +93,58 @@ def _write_csv(path: str, result) -> None:
             w.writerow([f'{v:.9g}' for v in row])
 
 
+STUDY_KEYS = {'description', 'source', 'pantograph', 'catenary', 'set', 'speed',
+              'pantographs', 'spacing', 'distance', 'filter', 'window', 'profile', 'dt'}
+
+
+def apply_study(args) -> None:
+    """Fill ``args`` from a study file (pantograph pair studies); raises ConfigError."""
+    from pathlib import Path
+
+    from panto_ros import config
+    name = args.study
+    path = Path(name) if name.endswith(('.yaml', '.yml')) else \
+        config.config_dir() / 'studies' / f'{name}.yaml'
+    if not path.is_file():
+        raise ConfigError(f'study {name!r}: no file {path}')
+    data = config.read_yaml(path) or {}
+    unknown = sorted(set(data) - STUDY_KEYS)
+    if unknown:
+        raise ConfigError(f'{path}: unknown key(s) {unknown}')
+    for key in ('pantograph', 'catenary', 'speed'):
+        if key not in data:
+            raise ConfigError(f'{path}: missing required key {key!r}')
+    args.pantograph, args.catenary = str(data['pantograph']), str(data['catenary'])
+    args.speed = float(data['speed'])
+    args.pantographs = int(data.get('pantographs', 1))
+    args.spacing = float(data.get('spacing', args.spacing))
+    args.distance = float(data['distance']) if 'distance' in data else None
+    args.filter = float(data['filter']) if data.get('filter') else None
+    args.window = [float(v) for v in data['window']] if data.get('window') else None
+    args.profile = str(data.get('profile', args.profile))
+    args.dt = float(data.get('dt', args.dt))
+    overrides = {}
+    for key, value in (data.get('set') or {}).items():
+        head, _, rest = str(key).partition('.')
+        if head != 'catenary' or not rest:
+            raise ConfigError(f'{path}: set: {key!r} must be catenary.<key>')
+        overrides[rest] = value
+    args.catenary_overrides = overrides
+
+
 def run(args) -> int:
     """Run the simulation and print the report."""
+    args.catenary_overrides = None
+    if args.study:
+        try:
+            apply_study(args)
+        except (ConfigError, ValueError, TypeError) as e:
+            print(f'panto simulate: {e}', file=sys.stderr)
+            return 2
+    if args.pantograph is None or args.speed is None:
+        print('panto simulate: --pantograph and --speed are required (or --study)',
+              file=sys.stderr)
+        return 2
     if not args.speed > 0:
         print('panto simulate: --speed must be > 0 km/h', file=sys.stderr)
         return 2
@@ -105,12 +160,13 @@ def run(args) -> int:
         return 2
     models = [load_pantograph(args.pantograph) for _ in range(n_p)]
     panto = models[0]
-    line = load_catenary(args.catenary)
+    line = load_catenary(args.catenary, args.catenary_overrides)
     x0 = (n_p - 1) * args.spacing
     if args.distance is not None and x0 + args.distance > line.length + 1e-9:
         # Past the end of a finite line: the same spans, repeated without end.
         try:
-            line = load_catenary(args.catenary, {'line.repeat': True})
+            line = load_catenary(args.catenary,
+                                 dict(args.catenary_overrides or {}, **{'line.repeat': True}))
         except ConfigError as e:
             print(f'panto simulate: the line {line.name!r} is {line.length:g} m long and '
                   f'cannot be repeated ({e})', file=sys.stderr)

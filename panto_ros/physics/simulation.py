@@ -134,6 +134,7 @@ class CatenarySide:
         """Settle under ``static_force`` at the start position; return the wire state."""
         self.n = 0
         self.catenary.reset(self.x0, static_force)
+        self.catenary.prepare(self.dt)
         return self.catenary.wire()
 
     def advance(self, force: float) -> tuple[float, float]:
@@ -147,6 +148,7 @@ class CatenarySide:
         self._check_forces(static_forces)
         self.n = 0
         self.catenary.reset_multi(self.positions, static_forces)
+        self.catenary.prepare(self.dt)
         return self.catenary.wires()
 
     def advance_multi(self, forces) -> list[tuple[float, float]]:
@@ -239,7 +241,8 @@ class _Stream:
         if not self.filter_hz:
             self.q.add_block(t, x, f)
             return
-        block = (np.asarray(t), np.asarray(x), np.asarray(f))
+        # Copies: the caller reuses its block buffer.
+        block = (np.array(t), np.array(x), np.array(f))
         if self.prev is not None:
             self._emit(self.prev, block[2][:self.pad])
         self.prev = block

@@ -108,6 +108,14 @@ class Catenary(abc.ABC):
         """Track positions (m) the standard evaluates over, or None for the whole run."""
         return None
 
+    def prepare(self, dt: float) -> None:
+        """Do the one-off work of stepping by ``dt`` now, so no tick pays for it.
+
+        Called by ``CatenarySide.start`` before the first tick (factorisations, cached
+        responses); models with nothing to prepare keep this no-op.
+        """
+        return None
+
     # -------------------------------------------------------- several contact points
     # Lines that couple N pantographs override these three; the defaults serve one.
     def reset_multi(self, xs, static_forces) -> None:

@@ -1,50 +1,15 @@
 """Finite-element catenary: tensioned beams, tension-only droppers, moving penalty contact.
 
-The plane model of the EN 50318 reference catenary (EN 50318:2002, annex A, as reported
-in public sources; see config/catenaries/en50318_reference.yaml and docs/en50318.md):
-
-- contact wire and messenger wire: tensioned Euler-Bernoulli beams (:mod:`.beam`), on
-  one shared mesh that has a node at every support and dropper and no element longer
-  than ``mesh.element_length``; the mesh must resolve the band (``mesh.band``, Hz)
-  with at least 6 elements per wavelength of the slowest wire wave sqrt(T / rho) / f;
-- droppers: springs between the two wires that carry tension only (they slacken when
-  the contact wire is pushed up by more than their static elongation); clamp and
-  dropper masses lumped on the wire nodes;
-- steady arms (contact wire) and messenger supports: springs to ground with lumped
-  mass at every inner support; both wires anchored (fixed) at the two line ends;
-- Rayleigh damping C = alpha M + beta K.
-
-Static shape (presag design): the contact wire is held at its design heights at the
-droppers and supports (level, or a parabolic presag), its own weight and the clamps'
-give the dropper tensions as reactions, and the messenger carries those from its
-supports; the dropper lengths follow. The dynamic state is the displacement from that
-equilibrium, so the droppers' static tensions decide when they slacken.
-
-Time integration: Newmark average acceleration (trapezoidal rule, unconditionally
-stable, no numerical damping) in displacement form. The constant matrix
-A = K + 4/dt^2 M + 2/dt C is banded (the two wires' nodes interleaved, half-bandwidth
-5) and factorised once per step size (LAPACK dpbtrf, upper storage). Each step costs
-one sparse product with M (CSR) and one banded solve (dpbtrs) for the linear predictor,
-plus in-place BLAS vector updates; slack droppers and the contact are corrections:
-forces on a few degrees of freedom whose responses A^-1 d are precomputed (droppers) or
-solved on a window around the contact element (they decay about tenfold per 0.5 m
-element, the window cuts them where they are below 1e-30 of their peak) and cached
-while the contact point crosses it, so the nonlinearity is a small dense system per
-step (active-set iteration). The contact force acts through the cubic shape functions
-at the moving point.
-
-Two ways to couple a pantograph:
-- :meth:`FemCatenary.coupled_step` (monolithic): a linear pantograph (``linear_mck``)
-  and the penalty contact are solved inside the same Newmark step. Used by the EN 50318
-  validation.
-- :meth:`FemCatenary.step` (the partitioned ``Catenary`` interface of the HIL loop):
-  the contact force comes from the pantograph node. ``coupling: force`` (default)
-  applies it as given; ``coupling: head`` rebuilds the panhead height the pantograph
-  node used (wire extrapolated from t_n plus force / contact stiffness) and solves the
-  penalty contact implicitly against the line. At the node's 1 ms both agree with the
-  monolithic step to 0.1 %: the line's dynamic flexibility over one tick times the
-  contact stiffness is about 0.02, far from the explicit exchange's limit
-  (docs/en50318.md).
+The plane EN 50318 reference line (EN 50318:2002, annex A, as public sources give it;
+config/catenaries/en50318_reference.yaml): contact and messenger wires as tensioned
+Euler-Bernoulli beams (:mod:`.beam`) on one mesh with a node at every support and
+dropper, tension-only droppers, steady arms and messenger supports as springs with
+lumped mass, Rayleigh damping C = alpha M + beta K, presag statics. Newmark average
+acceleration on the banded matrix factorised once per step size; slack droppers and the
+contact are an active-set correction with precomputed responses. Coupling: ``step``
+(the partitioned HIL interface, ``coupling: force | head``) or ``coupled_step`` (with a
+linear pantograph, monolithic). docs/en50318.md gives the model, the solver and the
+figures; :mod:`.window` runs this line over any length.
 """
 
 from __future__ import annotations
@@ -176,6 +141,8 @@ class _Factor:
         out = self.blocks.get(e)
         if out is not None:
             return out
+        if cat.block_limit and len(self.blocks) >= cat.block_limit:
+            self.blocks.pop(next(iter(self.blocks)))     # the oldest: passed long ago
         n = cat.ndof
         idx = (4 * e, 4 * e + 1, 4 * e + 4, 4 * e + 5)
         lo = max(0, 4 * e - self.reach)
@@ -256,6 +223,9 @@ class FemCatenary(Catenary):
         self._assemble()
         self._static_shape(where)
         self._factors: dict[float, _Factor] = {}
+        # Cached contact responses kept per factor (0: all, as a moving window keeps
+        # those of the spans its contact points keep crossing).
+        self.block_limit = 64
         self._static = None
         self.reset(0.0, 0.0)
 
@@ -595,6 +565,12 @@ class FemCatenary(Catenary):
             return None
         a, b = self.evaluation_spans
         return a * self.span, b * self.span
+
+    def prepare(self, dt: float, elements=()) -> None:
+        """Factorise for ``dt`` and solve the contact responses of ``elements`` now."""
+        fac = self.factor(dt)
+        for e in elements:
+            fac.element_block(self, e)
 
     def factor(self, dt: float) -> _Factor:
         """Return the factorised Newmark matrix for step ``dt`` (built once per size)."""

@@ -92,7 +92,7 @@ class MovingWindowFem(Catenary):
                       absorber_length=self.absorber_spans * self.span,
                       absorber_strength=self.absorber_strength)
             m = FemCatenary(**kw)
-            m.blocks_by_dt = {}
+            m.block_limit = 0
             self._models[key] = m
         return m
 
@@ -154,6 +154,20 @@ class MovingWindowFem(Catenary):
         m.reset_multi(xs - self.k0 * self.span, fs)
         self.shifts = 0
         self.pos = xs.copy()
+
+    def prepare(self, dt: float) -> None:
+        """Build every window the run can need, factorised for ``dt``, now.
+
+        With the contact responses of the spans the contact points cross, so that no
+        tick pays for them.
+        """
+        variants = {(False, True), (True, True)} if self.repeat else {
+            self._ends(k) for k in range(0, max(self.n_line - self.W, 0) + 1)}
+        for ends in sorted(variants):
+            m = self._model(self.W, *ends)
+            per = int(m.support_nodes[1] - m.support_nodes[0])   # elements per span
+            a = self.absorber_spans
+            m.prepare(dt, range(a * per, (self.W - a) * per))
 
     def reset_multi(self, xs, static_forces) -> None:
         """Settle statically under ``static_forces[i]`` (N) at ``xs[i]`` (m)."""

@@ -70,23 +70,25 @@ def test_endless_line_runs_past_its_sections_with_bounded_state(panto):
 
 @pytest.mark.parametrize('speed', [250, 300])
 def test_en50318_rows_from_the_moving_window(panto, speed):
-    # The 16 rows computed with the moving window (over the 10-span reference line,
-    # its anchors kept when the window reaches them) and with the endless line.
+    # The 16 rows computed with the moving window, over the 10-span reference line (its
+    # anchors kept when the window reaches them) and over the endless line, over the
+    # reference window 240-360 m. The issue asks Fm within 0.5 % and s within 3 % of
+    # the fixed line; both agree to rounding (force histories within 1e-9 N), since no
+    # wave the window lets out would have come back before 420 m.
     fixed = load_catenary('en50318_reference')
     ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6, dt=1e-3,
                                                 x0=0.0, x1=420.0))
-    for override, fm_tol, s_tol in (({'window.moving': True}, 1e-4, 1e-4),
-                                    (ENDLESS, 5e-3, 0.03)):
+    for override in ({'window.moving': True}, ENDLESS):
         cat = load_catenary('en50318_reference', override)
         hist = simulate_monolithic(cat, panto, speed=speed / 3.6, dt=1e-3, x0=0.0, x1=420.0)
         assert cat.shifts >= 2
-        stats = statistics(cat, hist)
+        stats = statistics(fixed, hist)     # the reference line's evaluation window
         rows = [judge(Check(f'en50318/{speed}/{q}', RANGES[speed][q], float(stats[q])))
                 for q in RANGES[speed]]
         assert len(rows) == 8
         assert [r.case for r in rows if r.status != 'reproduced'] == []
-        assert stats['fm'] == pytest.approx(ref['fm'], rel=fm_tol)
-        assert stats['s'] == pytest.approx(ref['s'], rel=s_tol)
+        for q in RANGES[speed]:
+            assert stats[q] == pytest.approx(ref[q], rel=1e-6, abs=1e-9), q
 
 
 def test_two_contact_points_superpose_on_the_fe_line():
