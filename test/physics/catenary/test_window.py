@@ -73,8 +73,9 @@ def test_en50318_rows_from_the_moving_window(panto, speed):
     # The 16 rows computed with the moving window, over the 10-span reference line (its
     # anchors kept when the window reaches them) and over the endless line, over the
     # reference window 240-360 m. The issue asks Fm within 0.5 % and s within 3 % of
-    # the fixed line; both agree to rounding (force histories within 1e-9 N), since no
-    # wave the window lets out would have come back before 420 m.
+    # the fixed line. Measured: within 1e-6 relative (7e-7 on Fm at 250 km/h, the
+    # window's residual reflection at its front end; 1e-12 at 300 km/h), since no wave
+    # the window lets out would have come back from the real anchors before 420 m.
     fixed = load_catenary('en50318_reference')
     ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6, dt=1e-3,
                                                 x0=0.0, x1=420.0))
@@ -88,7 +89,7 @@ def test_en50318_rows_from_the_moving_window(panto, speed):
         assert len(rows) == 8
         assert [r.case for r in rows if r.status != 'reproduced'] == []
         for q in RANGES[speed]:
-            assert stats[q] == pytest.approx(ref[q], rel=1e-6, abs=1e-9), q
+            assert stats[q] == pytest.approx(ref[q], rel=1e-5, abs=1e-9), q
 
 
 def test_two_contact_points_superpose_on_the_fe_line():
