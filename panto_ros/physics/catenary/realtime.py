@@ -18,9 +18,15 @@ the span entering ahead starts from its static shape, and the modal coordinates 
 new window are q' = Phi^T M E Phi q (E shifts the nodal field by one span). This
 operator is constant (periodicity) and precomputed.
 
-Errors of the reduction: the window's fixed ends reflect the waves that would run on
-into the line; ``behind`` and the number of spans ahead decide how late the
-reflections come back (docs/en50318.md gives the comparison with the full model).
+Errors of the reduction: on a finite line the window's fixed ends reflect the waves
+that would run on into the line; ``behind`` and the number of spans ahead decide how
+late the reflections come back (docs/en50318.md gives the comparison with the full
+model). On an endless line (``line.repeat``) the window's ends are open, with the
+wires' wave impedances sqrt(T rho) as dashpots on the end nodes (as in :mod:`.window`);
+they couple the modes through a rank-4 damping, solved exactly each tick by the
+Woodbury identity (a 4 x 4 system). Measured against a fixed FE line long enough that
+nothing comes back, the window's remaining error (s -1.7 % after the 20 Hz filter) is
+the reduction's, not the ends': the dashpots change it by less than 0.1 N.
 """
 
 from __future__ import annotations
@@ -73,6 +79,9 @@ class ModalWindowCatenary(Catenary):
         kw['evaluation_spans'] = None
         kw['name'] = name
         kw['where'] = where
+        # On an endless line the window's ends are open: the wires' wave impedances as
+        # dashpots on the end nodes (a rank-4 damping, Woodbury in modal coordinates).
+        kw['open_ends'] = (True, True) if self.repeat else (False, False)
         self._window_eval = line_kwargs.get('evaluation_spans')
         self.fe = FemCatenary(**kw)
         self.span = self.fe.span
@@ -137,6 +146,15 @@ class ModalWindowCatenary(Catenary):
         self.shift_op = MPhi[:n - shift].T @ Phi[shift:]
         self.dofs_per_span = shift
         self.per_span_droppers = fe.dropper_pos.size
+        # End dashpots: U = Phi at the wires' end dofs (4 x modes), C_b their impedances.
+        self.U = None
+        if any(fe.open_ends):
+            last = 4 * (fe.nn - 1)
+            ends = np.array([0, 2, last, last + 2])
+            zc = np.sqrt(fe.cw['tension'] * fe.cw['mass'])
+            zm = np.sqrt(fe.mw['tension'] * fe.mw['mass'])
+            self.U = np.ascontiguousarray(Phi[ends])
+            self.cb = np.array([zc, zm, zc, zm])
 
     def _factor(self, dt: float):
         f = self._factors.get(dt)
@@ -150,9 +168,26 @@ class ModalWindowCatenary(Catenary):
             # q_lin = b1 q + b2 q' + inv q'' (Newmark predictor, modal damping c).
             b1 = (4.0 / dt ** 2 + (2.0 / dt) * c) * inv
             b2 = (4.0 / dt + c) * inv
-            f = (inv, b1, b2, H)
+            wood = None
+            if self.U is not None:
+                # A = D + U^T B U with B = (2/dt) C_b: A^-1 x = D^-1 x - DU S^-1 U D^-1 x,
+                # S = B^-1 + U D^-1 U^T (Woodbury; 4 x 4).
+                U = self.U
+                DU = np.ascontiguousarray((U * inv).T)            # modes x 4
+                S = np.diag(1.0 / ((2.0 / dt) * self.cb)) + U @ DU
+                Sinv = np.linalg.inv(S)
+                DUS = DU @ Sinv                                  # modes x 4
+                H = H - (self.PhiD @ DUS) @ (self.PhiD @ DU).T
+                wood = (DU, DUS)
+            f = (inv, b1, b2, H, wood)
             self._factors[dt] = f
         return f
+
+    def _apply_inverse_correction(self, x: np.ndarray, wood) -> np.ndarray:
+        """Turn D^-1 b (in ``x``) into A^-1 b in place (the end dashpots' share)."""
+        DU, DUS = wood
+        x -= DUS @ (self.U @ x)
+        return x
 
     # ------------------------------------------------------------------ interface
     @property
@@ -233,13 +268,18 @@ class ModalWindowCatenary(Catenary):
             if k_new < self.k0:
                 raise ValueError('the modal window only moves forward along the line')
             self._shift(k_new)
-        inv, b1, b2, H = self._factor(dt)
+        inv, b1, b2, H, wood = self._factor(dt)
         q, qd, qdd = self.q, self.qd, self.qdd
         q_lin = b1 * q
         q_lin += b2 * qd
         q_lin += inv * qdd
         phi, dphi, z0, dz0 = self._row(x_next)
         gc = phi * inv
+        if wood is not None:
+            # Right-hand side share of the dashpots U^T C_b U (2/dt q + q'), then A^-1.
+            q_lin += wood[0] @ (self.cb * (self.U @ ((2.0 / dt) * q + qd)))
+            self._apply_inverse_correction(q_lin, wood)
+            self._apply_inverse_correction(gc, wood)
         ngc = float(phi @ gc)
         X = self._x2
         X[0] = q_lin
@@ -258,7 +298,10 @@ class ModalWindowCatenary(Catenary):
                                  self.contact_stiffness, None, F)
             q_new = q_lin + gc * F
             if S.size:
-                q_new += (r @ self.PhiD[S]) * inv
+                corr = (r @ self.PhiD[S]) * inv
+                if wood is not None:
+                    self._apply_inverse_correction(corr, wood)
+                q_new += corr
         self.slack = S
         dq = q_new - q
         qdd_new = (4.0 / dt ** 2) * dq

@@ -149,3 +149,23 @@ def test_other_shipped_lines_repeat(name, panto):
     assert 80.0 < r.force[r.position > 300].mean() < 150.0
     lo, hi = r.evaluation_window
     assert lo == 60.0 * (1 if name == 'simple' else 4) and hi > 900.0
+
+
+def test_modal_window_end_dashpots_solve_the_full_modal_system():
+    # The open ends' dashpots couple the modes (rank 4); the Woodbury step must solve
+    # the full modal Newmark system: check H = PhiD A^-1 PhiD^T and one contact response.
+    cat = load_catenary('en50318_modal_window', dict(ENDLESS, **{'spans.number': 3,
+                                                                 'evaluation_spans': [1, 2],
+                                                                 'window.spans': 3,
+                                                                 'window.behind': 1}))
+    dt = 1e-3
+    inv, b1, b2, H, wood = cat._factor(dt)
+    assert wood is not None
+    c = 2 * cat.zeta * cat.omega
+    A = np.diag(cat.omega ** 2 + 4 / dt ** 2 + (2 / dt) * c)
+    A += (2 / dt) * cat.U.T @ np.diag(cat.cb) @ cat.U
+    Ainv = np.linalg.inv(A)
+    assert np.allclose(H, cat.PhiD @ Ainv @ cat.PhiD.T, rtol=1e-9, atol=1e-12 * abs(H).max())
+    phi = cat.Phi[4 * 20]
+    got = cat._apply_inverse_correction(phi * inv, wood)
+    assert np.allclose(got, Ainv @ phi, rtol=1e-9, atol=1e-12 * abs(got).max())
