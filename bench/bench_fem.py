@@ -22,8 +22,8 @@ import tracemalloc
 from threadpoolctl import threadpool_limits
 
 from panto_ros.config import load_catenary, load_pantograph
-from panto_ros.physics.catenary.fem import run_coupled
 from panto_ros.physics.simulation import simulate
+from panto_ros.physics.simulation import simulate_monolithic as run_coupled
 from panto_ros.validation.en50318 import RANGES, statistics
 
 

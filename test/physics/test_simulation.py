@@ -152,3 +152,35 @@ def test_cli_runs_past_the_end_of_a_finite_line(capsys):
     doc = json.loads(io.out)
     assert doc['simulated_time_s'] == pytest.approx(3000 / (300 / 3.6), abs=1e-3)
     assert doc['window'][0] == 60.0 and doc['window'][1] > 3000.0
+
+
+def test_cli_study_of_two_pantographs(capsys, tmp_path):
+    import json
+
+    from panto_ros.cli import main
+    study = tmp_path / 'pair.yaml'
+    study.write_text('pantograph: en50318_reference\ncatenary: simple\n'
+                     'set: {catenary.line.repeat: true}\nspeed: 250\npantographs: 2\n'
+                     'spacing: 100\ndistance: 400\nfilter: 20\nwindow: [150, 350]\n')
+    assert main(['simulate', '--study', str(study), '--json']) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [p['index'] for p in doc['pantographs']] == [1, 2]
+    assert doc['window'] == [150.0, 350.0] and doc['filter_hz'] == 20.0
+    assert all(p['samples'] > 2800 for p in doc['pantographs'])
+    study.write_text('pantograph: en50318_reference\ncatenary: simple\nspeed: 250\n'
+                     'spaceing: 100\n')
+    assert main(['simulate', '--study', str(study)]) == 2
+    assert "unknown key(s) ['spaceing']" in capsys.readouterr().err
+
+
+def test_shipped_pair_study_reads():
+    import argparse
+
+    from panto_ros.commands import simulate as cmd
+    parser = argparse.ArgumentParser()
+    cmd.add_arguments(parser)
+    args = parser.parse_args(['--study', 'en50318_pair_300'])
+    cmd.apply_study(args)
+    assert (args.pantographs, args.spacing, args.speed) == (2, 200.0, 300.0)
+    assert args.catenary == 'en50318_reference'
+    assert args.catenary_overrides == {'line.repeat': True}

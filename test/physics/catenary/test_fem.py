@@ -10,7 +10,7 @@ from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.physics.catenary import beam
 from panto_ros.physics.catenary.fem import FemCatenary, run_coupled
 from panto_ros.physics.params import ConfigError
-from panto_ros.physics.simulation import simulate
+from panto_ros.physics.simulation import simulate, simulate_monolithic
 
 SHORT = {'spans.number': 3, 'evaluation_spans': [1, 2]}
 
@@ -110,7 +110,7 @@ def test_bad_input_names_the_value(override, text):
 def test_short_line_monolithic_and_partitioned_agree():
     cat = load_catenary('en50318_reference', SHORT)
     panto = load_pantograph('en50318_reference')
-    hist = run_coupled(cat, panto, speed=300 / 3.6, dt=1e-3, x0=0.0, x1=150.0)
+    hist = simulate_monolithic(cat, panto, speed=300 / 3.6, dt=1e-3, x0=0.0, x1=150.0)
     sel = (hist['position'] >= 60.0) & (hist['position'] < 120.0)
     fm, s = hist['force'][sel].mean(), hist['force'][sel].std(ddof=1)
     assert 100.0 < fm < 130.0 and 15.0 < s < 60.0
@@ -128,7 +128,7 @@ def test_mesh_and_step_convergence_on_a_short_line():
     out = {}
     for h, dt in ((1.0, 1e-3), (0.5, 1e-3), (0.5, 0.5e-3)):
         cat = load_catenary('en50318_reference', dict(SHORT, **{'mesh.element_length': h}))
-        hist = run_coupled(cat, panto, speed=250 / 3.6, dt=dt, x0=0.0, x1=150.0)
+        hist = simulate_monolithic(cat, panto, speed=250 / 3.6, dt=dt, x0=0.0, x1=150.0)
         sel = (hist['position'] >= 60.0) & (hist['position'] < 120.0)
         out[h, dt] = hist['force'][sel].std(ddof=1)
     assert out[1.0, 1e-3] == pytest.approx(out[0.5, 1e-3], rel=0.02)
@@ -196,3 +196,13 @@ def test_step_operators_match_the_full_band_solution(h, dt):
             win = np.zeros(cat.ndof)
             win[lo:hi] = blk[j]
             assert np.abs(win - full).max() <= 1e-14 * max(np.abs(full).max(), 1e-300)
+
+
+def test_run_coupled_name_is_the_monolithic_simulation():
+    # fem.run_coupled stays as the name the EN 50318 validation calls.
+    panto = load_pantograph('en50318_reference')
+    a = run_coupled(load_catenary('en50318_reference', SHORT), panto, speed=80.0, dt=1e-3,
+                    x0=0.0, x1=60.0)
+    b = simulate_monolithic(load_catenary('en50318_reference', SHORT), panto, speed=80.0,
+                            dt=1e-3, x0=0.0, x1=60.0)
+    assert np.array_equal(a['force'], b['force']) and np.array_equal(a['uplift'], b['uplift'])
