@@ -229,6 +229,6 @@ def run(args) -> int:
         else:
             print(title)
             for k, rep in enumerate(reports):
-                print(format_report(rep, f'pantograph {k + 1} '
-                                         f'({k * args.spacing:g} m behind pantograph 1)'))
+                where = 'leading' if k == 0 else f'{k * args.spacing:g} m behind pantograph 1'
+                print(format_report(rep, f'pantograph {k + 1} ({where})'))
     return 0
