@@ -38,6 +38,19 @@ class LineGeometry:
         """Whether the section repeats without end."""
         return self.period is not None
 
+    def as_dict(self) -> dict:
+        """Return the JSON-safe form: supports, droppers, length, nominal height.
+
+        An endless line adds ``period`` and ``endless: true`` (the lists are then one
+        section and ``length`` is the section's).
+        """
+        out = {'supports': [float(x) for x in self.supports],
+               'droppers': [float(x) for x in self.droppers],
+               'length': float(self.length), 'nominal_height': float(self.nominal_height)}
+        if self.period is not None:
+            out.update(period=float(self.period), endless=True)
+        return out
+
 
 def read_line(p) -> bool:
     """Read a config's optional ``line`` section; return whether its spans repeat.

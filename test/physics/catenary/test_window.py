@@ -135,8 +135,12 @@ def test_geometry_of_an_endless_line_around_a_position():
     assert near.supports == [49_920.0, 49_980.0, 50_040.0, 50_100.0]
     # 3 of the span from 49 860 m (49 903, 49 909.5, 49 915) and 9 in each of 3 spans.
     assert len(near.droppers) == 30 and near.droppers[0] == pytest.approx(49_903.0)
+    d = geo.as_dict()
+    assert d['endless'] and d['period'] == 60.0 and d['length'] == 60.0
+    assert len(d['droppers']) == 9
     fixed = load_catenary('en50318_reference').geometry()
     assert not fixed.endless and len(fixed.supports) == 11
+    assert 'period' not in fixed.as_dict() and fixed.as_dict()['length'] == 600.0
     assert geometry_around(fixed, 300.0, 60.0, 60.0).supports == [240.0, 300.0, 360.0]
 
 
