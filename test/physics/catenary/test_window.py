@@ -173,3 +173,21 @@ def test_modal_window_end_dashpots_solve_the_full_modal_system():
     phi = cat.Phi[4 * 20]
     got = cat._apply_inverse_correction(phi * inv, wood)
     assert np.allclose(got, Ainv @ phi, rtol=1e-9, atol=1e-12 * abs(got).max())
+
+
+def test_a_shift_carries_the_state_of_the_spans_kept(panto):
+    cat = load_catenary('en50318_reference', ENDLESS)
+    simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=239.0)   # just before a shift
+    old = cat.model
+    assert cat.k0 == 0 and old.open_ends == (False, True)
+    u, v, a, s = old.u.copy(), old.v.copy(), old.a.copy(), old._s.copy()
+    cat._move(241.0)                                   # rear anchor left behind
+    new = cat.model
+    assert cat.k0 == 1 and new.open_ends == (True, True) and new is not old
+    d = 4 * int(old.support_nodes[1] - old.support_nodes[0])
+    nd = old.dropper_pos.size
+    for before, after in ((u, new.u), (v, new.v), (a, new.a)):
+        assert np.array_equal(after[:-d], before[d:])
+        assert not after[-d:].any()                    # the span entering starts at rest
+    assert np.array_equal(new._s[:-nd], s[nd:])
+    assert new.wire() == old.wire()
