@@ -136,19 +136,24 @@ def window_study() -> None:
                   f'{ref["s"]:.3f}); largest relative difference of the 8 rows '
                   f'{max(abs(q[k] - ref[k]) / max(abs(ref[k]), 1e-9) for k in ref):.1e}; '
                   f'all 8 rows in range: {ok}', flush=True)
-    # 3. Reflection: endless window against a 30-span fixed line from 600 m.
-    long = load_catenary('en50318_reference', {'spans.number': 30})
-    r0 = simulate(panto, long, speed=300 / 3.6, x0=600.0, distance=480.0)
-    sel = r0.position >= 660.0
-    s0 = r0.force[sel].std(ddof=1)
-    for label, ov in (('dashpots + 1 damping-layer span', {}),
-                      ('dashpots only', {'window.absorber_spans': 0})):
-        cat = load_catenary('en50318_reference', dict({'line.repeat': True}, **ov))
-        r1 = simulate(panto, cat, speed=300 / 3.6, x0=600.0, distance=480.0)
-        d = np.abs(r1.force - r0.force)
-        print(f'reflection, {label} ({cat.W} spans): max |dF| {d.max():.3f} N = '
-              f'{100 * d.max() / s0:.2f} % of s ({s0:.2f} N), rms {d[sel].std():.4f} N, '
-              f's {100 * (r1.force[sel].std(ddof=1) / s0 - 1):+.3f} %', flush=True)
+    # 3. Reflection: the endless window against a fixed line long enough that no wave
+    # comes back during the run (50 spans, 1200 m from 1200 m; the anchors' reflections
+    # would arrive only after 14.4 s), pointwise and on the statistics.
+    long = load_catenary('en50318_reference', {'spans.number': 50})
+    for speed in (200, 250, 300):
+        r0 = simulate(panto, long, speed=speed / 3.6, x0=1200.0, distance=1200.0)
+        sel = r0.position >= 1260.0
+        s0, m0 = r0.force[sel].std(ddof=1), r0.force[sel].mean()
+        for label, ov in (('default (4 layer spans)', {}),
+                          ('1 layer span', {'window.absorber_spans': 1}),
+                          ('dashpots only', {'window.absorber_spans': 0})):
+            cat = load_catenary('en50318_reference', dict({'line.repeat': True}, **ov))
+            r1 = simulate(panto, cat, speed=speed / 3.6, x0=1200.0, distance=1200.0)
+            d = np.abs(r1.force - r0.force)
+            print(f'reflection {speed} km/h, {label} ({cat.W} spans): max |dF| {d.max():.2f} N '
+                  f'= {100 * d.max() / s0:.2f} % of s ({s0:.2f} N), rms {d[sel].std():.3f} N, '
+                  f's {100 * (r1.force[sel].std(ddof=1) / s0 - 1):+.3f} %, '
+                  f'Fm {100 * (r1.force[sel].mean() / m0 - 1):+.4f} %', flush=True)
     # 4. Memory of a long streamed run (the CLI streams when it writes no CSV), after
     # the model is built: the memory the run itself takes must not grow with distance.
     cat = load_catenary('en50318_reference', {'line.repeat': True})

@@ -19,10 +19,14 @@ source: >-
   alpha = 0.0125 1/s, beta = 1e-4 s, the coefficients of the 2015 pantograph-catenary
   benchmark catenary (Bruni et al., Vehicle System Dynamics 53(3), 2015), about
   0.3-0.6 % of critical over 10-20 Hz; both wires anchored at the line ends.
-  Statistics over spans 5 and 6 (240-360 m), the two central spans.
+  Statistics over spans 5 and 6 (240-360 m), the two central spans. line.repeat: the
+  spans repeated without end; window (used when the line repeats or window.moving is
+  set): 2 spans behind the rearmost pantograph, 3 ahead of the leading one and 4
+  damping-layer spans at each open end, a choice of this project measured against a
+  fixed line long enough that no wave comes back (docs/en50318.md, section 10).
 parameters:
   line: {repeat: false}
-  window: {moving: false, behind: 2, ahead: 3, absorber_spans: 1}
+  window: {moving: false, behind: 2, ahead: 3, absorber_spans: 4}
   spans: {number: 10, length: 60.0}
   contact_wire: {mass: 1.35, tension: 20000.0, bending_stiffness: 195.0}
   messenger: {mass: 1.07, tension: 16000.0, bending_stiffness: 131.7}

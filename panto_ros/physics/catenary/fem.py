@@ -476,7 +476,7 @@ class FemCatenary(Catenary):
             window = {'moving': w.boolean('moving', False),
                       'behind': w.integer('behind', 2, minimum=1),
                       'ahead': w.integer('ahead', 3, minimum=1),
-                      'absorber_spans': w.integer('absorber_spans', 1, minimum=0)}
+                      'absorber_spans': w.integer('absorber_spans', 4, minimum=0)}
             w.done()
         kw = cls.read_params(p, name)
         if not (repeat or (window and window.pop('moving'))):

@@ -41,7 +41,7 @@ class MovingWindowFem(Catenary):
     """
 
     def __init__(self, line_kwargs: dict, *, behind: int = 2, ahead: int = 3,
-                 absorber_spans: int = 1, absorber_strength: float | None = None,
+                 absorber_spans: int = 4, absorber_strength: float | None = None,
                  repeat: bool = False, name: str = '', where: str = 'fem'):
         if behind < 1 or ahead < 1:
             raise ConfigError(f'{where}: window.behind and window.ahead must be >= 1, got '
@@ -62,11 +62,15 @@ class MovingWindowFem(Catenary):
         self.absorber_spans = int(absorber_spans)
         cw = self.kw['contact_wire']
         c = math.sqrt(cw['tension'] / cw['mass'])
-        # Quadratic ramp to alpha_max over the layer: a wave crossing it and back loses
-        # exp(-alpha_max L / (3 c)) of its amplitude; 1e-3 needs alpha_max = 20.7 c / L.
+        # Quadratic ramp to alpha_max over the layer: a wave crossing it and back keeps
+        # exp(-alpha_max L / (3 c)) of its amplitude. alpha_max = 0.62 c / L keeps 81 %,
+        # the end dashpot takes most of the rest: measured against a long fixed line,
+        # stronger or shorter layers reflect more from their own gradient at low
+        # frequency, where the contact wire on its droppers is a string on an elastic
+        # foundation whose impedance the dashpot cannot match (docs/en50318.md, 10).
         La = self.absorber_spans * self.span
         self.absorber_strength = (float(absorber_strength) if absorber_strength is not None
-                                  else (20.7 * c / La if La > 0 else 0.0))
+                                  else (0.62 * c / La if La > 0 else 0.0))
         self._eval = self.kw.get('evaluation_spans')
         self.contact_stiffness = float(self.kw.get('contact_stiffness', 50_000.0))
         self.coupling = self.kw.get('coupling', 'force')

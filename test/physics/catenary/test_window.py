@@ -19,29 +19,31 @@ def panto():
     return load_pantograph('en50318_reference')
 
 
+@pytest.mark.slow
 def test_reflection_from_the_window_ends_is_negligible(panto):
     # Reference: a fixed line so long that no wave comes back to the pantograph during
-    # the run (from 600 m to 1080 m at 300 km/h, 5.8 s: the wave from the start needs
-    # 5 s to reach the anchor at 0 and never catches the train again, the one ahead
-    # reaches the anchor at 1800 m after 9.9 s).
+    # the run (50 spans, from 1200 m to 2400 m at 300 km/h, 14.4 s: the wave sent back
+    # at the start needs 9.9 s to the anchor at 0 and never catches the train again,
+    # the one sent ahead reaches the anchor at 3000 m after 14.8 s). The window's own
+    # reflection comes back from its rear after about 7.5 s and is inside this run.
     v = 300 / 3.6
-    long = load_catenary('en50318_reference', {'spans.number': 30})
-    ref = simulate(panto, long, speed=v, x0=600.0, distance=480.0)
+    long = load_catenary('en50318_reference', {'spans.number': 50})
+    ref = simulate(panto, long, speed=v, x0=1200.0, distance=1200.0)
     cat = load_catenary('en50318_reference', ENDLESS)
-    win = simulate(panto, cat, speed=v, x0=600.0, distance=480.0)
-    assert cat.W == 8 and cat.shifts == 8           # the window moved span by span
-    sel = ref.position >= 660.0                      # one span of start-up left out
+    win = simulate(panto, cat, speed=v, x0=1200.0, distance=1200.0)
+    assert cat.W == 14 and cat.shifts == 20          # the window moved span by span
+    sel = ref.position >= 1260.0                     # one span of start-up left out
     s_ref = ref.force[sel].std(ddof=1)
     diff = np.abs(win.force - ref.force)
-    # Tolerance: every sample within 1 % of the force's standard deviation, s and Fm
-    # within 0.1 % (measured: 0.3 % of s at worst, 0.005 % on s).
-    assert diff.max() < 0.01 * s_ref
+    # Tolerance: every sample within 3 % of the force's standard deviation, s within
+    # 0.1 %, Fm within 0.01 % (measured: 1.4 % of s at worst, 0.003 % on s).
+    assert diff.max() < 0.03 * s_ref
     assert win.force[sel].std(ddof=1) == pytest.approx(s_ref, rel=1e-3)
-    assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-3)
-    # Without the damping layer (dashpots only) the same check sees the reflection.
+    assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-4)
+    # With dashpots only (no damping layer) the same check sees the reflection.
     bare = load_catenary('en50318_reference', dict(ENDLESS, **{'window.absorber_spans': 0}))
-    worse = simulate(panto, bare, speed=v, x0=600.0, distance=480.0)
-    assert np.abs(worse.force - ref.force).max() > 3 * diff.max()
+    worse = simulate(panto, bare, speed=v, x0=1200.0, distance=1200.0)
+    assert np.abs(worse.force - ref.force).max() > 5 * diff.max()
 
 
 def test_window_over_the_whole_short_line_is_the_fixed_line(panto):
@@ -58,8 +60,8 @@ def test_endless_line_runs_past_its_sections_with_bounded_state(panto):
     cat = load_catenary('en50318_reference', ENDLESS)
     assert math.isinf(cat.length)
     r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=800.0)   # > 600 m configured
-    assert cat.shifts == int(800.0 // 60.0) - 3     # behind 2 + absorber 1 before moving
-    assert cat.fe.ndof == load_catenary('en50318_reference', {'spans.number': 8}).ndof
+    assert cat.shifts == int(800.0 // 60.0) - 6     # behind 2 + absorber 4 before moving
+    assert cat.fe.ndof == load_catenary('en50318_reference', {'spans.number': 14}).ndof
     assert np.all(np.isfinite(r.force))
     # The force keeps its periodic character span after span across the shifts.
     s1 = r.force[(r.position >= 300) & (r.position < 540)].std(ddof=1)
@@ -79,10 +81,11 @@ def test_en50318_rows_from_the_moving_window(panto, speed):
     fixed = load_catenary('en50318_reference')
     ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6, dt=1e-3,
                                                 x0=0.0, x1=420.0))
-    for override in ({'window.moving': True}, ENDLESS):
+    # On the 10-span line a window with one layer span (8 spans) has room to move.
+    for override in ({'window.moving': True, 'window.absorber_spans': 1}, ENDLESS):
         cat = load_catenary('en50318_reference', override)
         hist = simulate_monolithic(cat, panto, speed=speed / 3.6, dt=1e-3, x0=0.0, x1=420.0)
-        assert cat.shifts >= 2
+        assert cat.shifts >= 1
         stats = statistics(fixed, hist)     # the reference line's evaluation window
         rows = [judge(Check(f'en50318/{speed}/{q}', RANGES[speed][q], float(stats[q])))
                 for q in RANGES[speed]]
@@ -177,11 +180,11 @@ def test_modal_window_end_dashpots_solve_the_full_modal_system():
 
 def test_a_shift_carries_the_state_of_the_spans_kept(panto):
     cat = load_catenary('en50318_reference', ENDLESS)
-    simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=239.0)   # just before a shift
+    simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=419.0)   # just before a shift
     old = cat.model
     assert cat.k0 == 0 and old.open_ends == (False, True)
     u, v, a, s = old.u.copy(), old.v.copy(), old.a.copy(), old._s.copy()
-    cat._move(241.0)                                   # rear anchor left behind
+    cat._move(421.0)                                   # rear anchor left behind
     new = cat.model
     assert cat.k0 == 1 and new.open_ends == (True, True) and new is not old
     d = 4 * int(old.support_nodes[1] - old.support_nodes[0])
