@@ -105,8 +105,8 @@ def window_study() -> None:
     panto = load_pantograph('en50318_reference')
     # 1. Cost of the catenary step alone, 300 km/h, 0.5 m mesh.
     cases = [('fixed 10-span line', 'en50318_reference', {}, None),
-             ('moving window on the 10-span line', 'en50318_reference',
-              {'window.moving': True}, None),
+             ('8-span window (1 layer span) on the 10-span line', 'en50318_reference',
+              {'window.moving': True, 'window.absorber_spans': 1}, None),
              ('moving window, endless line', 'en50318_reference', {'line.repeat': True}, None),
              ('moving window, endless line, 2 pantographs 200 m apart', 'en50318_reference',
               {'line.repeat': True}, [0.0, -200.0])]
@@ -123,7 +123,8 @@ def window_study() -> None:
         fixed = load_catenary('en50318_reference')
         ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6,
                                                     dt=1e-3, x0=0.0, x1=420.0))
-        for label, ov in (('window on the 10-span line', {'window.moving': True}),
+        for label, ov in (('8-span window moving over the 10-span line',
+                           {'window.moving': True, 'window.absorber_spans': 1}),
                           ('endless line', {'line.repeat': True})):
             cat = load_catenary('en50318_reference', ov)
             # Over the reference window (an endless line evaluates to the run's end).
