@@ -185,6 +185,10 @@ def run(args) -> int:
     steps = distance / (speed * args.dt)
     record = bool(args.output) or steps <= STREAM_STEPS
     window = tuple(args.window) if args.window else 'default'
+    if n_p > 1 and not line.multi_contact:
+        print(f'panto simulate: the {line.name!r} line takes one pantograph '
+              f'(--pantographs needs the FE line or the simple line)', file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     result = simulate(None if n_p > 1 else panto, line, speed=speed, distance=args.distance,
                       dt=args.dt, substeps=args.substeps,

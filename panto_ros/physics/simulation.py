@@ -325,6 +325,9 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
     n_p = len(models)
     if not spacing >= 0 or (n_p > 1 and not spacing > 0):
         raise ValueError(f'spacing must be > 0 m between pantographs, got {spacing!r}')
+    if n_p > 1 and not catenary.multi_contact:
+        raise ValueError(f'the {catenary.name or type(catenary).__name__!r} line takes one '
+                         f'pantograph, not {n_p}')
     offsets = -spacing * np.arange(n_p)
     if x0 is None:
         x0 = (n_p - 1) * spacing

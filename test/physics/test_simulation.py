@@ -139,6 +139,9 @@ def test_cli_two_pantographs_json(capsys):
     assert main(['simulate', '--pantograph', 'en50318_reference', '--speed', '250',
                  '--pantographs', '2', '--spacing', '0']) == 2
     assert '--spacing must be > 0' in capsys.readouterr().err
+    assert main(['simulate', '--pantograph', 'en50318_reference', '--speed', '250',
+                 '--catenary', 'monorail_rail', '--pantographs', '4', '--spacing', '100']) == 2
+    assert 'do not fit on the 300 m line' in capsys.readouterr().err
 
 
 def test_cli_runs_past_the_end_of_a_finite_line(capsys):

@@ -95,6 +95,8 @@ class Catenary(abc.ABC):
     """A contact-line model advanced in lockstep with the pantograph."""
 
     name: str = ''
+    #: Whether the line takes several contact points (reset_multi/step_multi/wires).
+    multi_contact: bool = False
 
     @property
     @abc.abstractmethod

@@ -177,6 +177,8 @@ def _lower_to_upper(ab: np.ndarray) -> np.ndarray:
 class FemCatenary(Catenary):
     """Contact and messenger wires as tensioned beams with tension-only droppers."""
 
+    multi_contact = True
+
     def __init__(self, *, n_spans: int, span: float, contact_wire: dict, messenger: dict,
                  droppers: dict, steady_arm: dict, messenger_support: dict,
                  system_height: float = 1.2, presag: float = 0.0,

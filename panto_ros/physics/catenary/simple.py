@@ -42,6 +42,8 @@ from panto_ros.physics.params import ConfigError, ParamReader
 class SimpleCatenary(Catenary):
     """Span-periodic point stiffness with string wave damping and presag."""
 
+    multi_contact = True
+
     def __init__(self, *, span: float, n_spans: int, k0: float, variation: float,
                  damping: float, presag: float = 0.0, dropper_spacing: float = 0.0,
                  dropper_offset: float = 0.0, dropper_variation: float = 0.0,

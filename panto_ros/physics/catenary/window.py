@@ -40,6 +40,8 @@ class MovingWindowFem(Catenary):
     ``absorber_spans`` damping-layer spans at each open end.
     """
 
+    multi_contact = True
+
     def __init__(self, line_kwargs: dict, *, behind: int = 2, ahead: int = 3,
                  absorber_spans: int = 4, absorber_strength: float | None = None,
                  repeat: bool = False, name: str = '', where: str = 'fem'):
