@@ -1,0 +1,196 @@
+"""Moving-window FE line: reflection, state carried over shifts, EN 50318, N contacts."""
+
+import math
+
+import numpy as np
+import pytest
+
+from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.physics.catenary.base import geometry_around
+from panto_ros.physics.simulation import simulate, simulate_monolithic
+from panto_ros.validation import Check, judge
+from panto_ros.validation.en50318 import RANGES, statistics
+
+ENDLESS = {'line.repeat': True}
+
+
+@pytest.fixture(scope='module')
+def panto():
+    return load_pantograph('en50318_reference')
+
+
+@pytest.mark.slow
+def test_reflection_from_the_window_ends_is_negligible(panto):
+    # Reference: a fixed line so long that no wave comes back to the pantograph during
+    # the run (50 spans, from 1200 m to 2400 m at 300 km/h, 14.4 s: the wave sent back
+    # at the start needs 9.9 s to the anchor at 0 and never catches the train again,
+    # the one sent ahead reaches the anchor at 3000 m after 14.8 s). The window's own
+    # reflection comes back from its rear after about 7.5 s and is inside this run.
+    v = 300 / 3.6
+    long = load_catenary('en50318_reference', {'spans.number': 50})
+    ref = simulate(panto, long, speed=v, x0=1200.0, distance=1200.0)
+    cat = load_catenary('en50318_reference', ENDLESS)
+    win = simulate(panto, cat, speed=v, x0=1200.0, distance=1200.0)
+    assert cat.W == 14 and cat.shifts == 20          # the window moved span by span
+    sel = ref.position >= 1260.0                     # one span of start-up left out
+    s_ref = ref.force[sel].std(ddof=1)
+    diff = np.abs(win.force - ref.force)
+    # Tolerance: every sample within 3 % of the force's standard deviation, s within
+    # 0.1 %, Fm within 0.01 % (measured: 1.4 % of s at worst, 0.003 % on s).
+    assert diff.max() < 0.03 * s_ref
+    assert win.force[sel].std(ddof=1) == pytest.approx(s_ref, rel=1e-3)
+    assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-4)
+    # With dashpots only (no damping layer) the same check sees the reflection.
+    bare = load_catenary('en50318_reference', dict(ENDLESS, **{'window.absorber_spans': 0}))
+    worse = simulate(panto, bare, speed=v, x0=1200.0, distance=1200.0)
+    assert np.abs(worse.force - ref.force).max() > 5 * diff.max()
+
+
+def test_window_over_the_whole_short_line_is_the_fixed_line(panto):
+    short = {'spans.number': 3, 'evaluation_spans': [1, 2]}
+    fixed = load_catenary('en50318_reference', short)
+    moving = load_catenary('en50318_reference', dict(short, **{'window.moving': True}))
+    assert moving.W == 3
+    a = simulate(panto, fixed, speed=80.0, distance=150.0)
+    b = simulate(panto, moving, speed=80.0, distance=150.0)
+    assert np.array_equal(a.force, b.force)
+
+
+def test_endless_line_runs_past_its_sections_with_bounded_state(panto):
+    cat = load_catenary('en50318_reference', ENDLESS)
+    assert math.isinf(cat.length)
+    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=800.0)   # > 600 m configured
+    assert cat.shifts == int(800.0 // 60.0) - 6     # behind 2 + absorber 4 before moving
+    assert cat.fe.ndof == load_catenary('en50318_reference', {'spans.number': 14}).ndof
+    assert np.all(np.isfinite(r.force))
+    # The force keeps its periodic character span after span across the shifts.
+    s1 = r.force[(r.position >= 300) & (r.position < 540)].std(ddof=1)
+    s2 = r.force[(r.position >= 540) & (r.position < 780)].std(ddof=1)
+    assert s2 == pytest.approx(s1, rel=0.05)
+    assert r.position[-1] == pytest.approx(800.0)
+
+
+@pytest.mark.parametrize('speed', [250, 300])
+def test_en50318_rows_from_the_moving_window(panto, speed):
+    # The 16 rows computed with the moving window, over the 10-span reference line (its
+    # anchors kept when the window reaches them) and over the endless line, over the
+    # reference window 240-360 m. The issue asks Fm within 0.5 % and s within 3 % of
+    # the fixed line. Measured: within 1e-6 relative (7e-7 on Fm at 250 km/h, the
+    # window's residual reflection at its front end; 1e-12 at 300 km/h), since no wave
+    # the window lets out would have come back from the real anchors before 420 m.
+    fixed = load_catenary('en50318_reference')
+    ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6, dt=1e-3,
+                                                x0=0.0, x1=420.0))
+    # On the 10-span line a window with one layer span (8 spans) has room to move.
+    for override in ({'window.moving': True, 'window.absorber_spans': 1}, ENDLESS):
+        cat = load_catenary('en50318_reference', override)
+        hist = simulate_monolithic(cat, panto, speed=speed / 3.6, dt=1e-3, x0=0.0, x1=420.0)
+        assert cat.shifts >= 1
+        stats = statistics(fixed, hist)     # the reference line's evaluation window
+        rows = [judge(Check(f'en50318/{speed}/{q}', RANGES[speed][q], float(stats[q])))
+                for q in RANGES[speed]]
+        assert len(rows) == 8
+        assert [r.case for r in rows if r.status != 'reproduced'] == []
+        for q in RANGES[speed]:
+            assert stats[q] == pytest.approx(ref[q], rel=1e-5, abs=1e-9), q
+
+
+def test_two_contact_points_superpose_on_the_fe_line():
+    # Two contact points at one place, each with half the force, are one point with
+    # the whole force; the multi-contact path is exercised with the slack droppers.
+    short = {'spans.number': 4, 'evaluation_spans': [1, 3]}
+    one = load_catenary('en50318_reference', short)
+    two = load_catenary('en50318_reference', short)
+    one.reset(70.0, 120.0)
+    two.reset_multi([70.0, 70.0], [60.0, 60.0])
+    x = 70.0
+    for i in range(400):
+        x += 0.08
+        f = 120.0 + 400.0 * math.sin(0.05 * i)     # large enough to slacken droppers
+        one.step(1e-3, x, f)
+        two.step_multi(1e-3, [x, x], [0.5 * f, 0.5 * f])
+    assert two.wires()[0] == pytest.approx(one.wire(), rel=1e-9, abs=1e-12)
+    assert np.allclose(two.u, one.u, rtol=1e-9, atol=1e-14)
+
+
+def test_two_pantographs_couple_through_the_line(panto):
+    cat = load_catenary('en50318_reference', ENDLESS)
+    pair = simulate(None, cat, speed=300 / 3.6, distance=500.0,
+                    pantographs=[panto, load_pantograph('en50318_reference')], spacing=200.0)
+    lead, trail = pair.pantographs
+    assert pair is lead
+    assert lead.position[0] == pytest.approx(trail.position[0] + 200.0)
+    alone = simulate(panto, load_catenary('en50318_reference', ENDLESS), speed=300 / 3.6,
+                     x0=0.0, distance=500.0)
+    sel_t = trail.position >= 240.0
+    sel_a = alone.position >= 240.0
+    # The trailing pantograph rides the leading one's waves: its force differs from a
+    # pantograph alone on the same spans by far more than the window's reflection.
+    d = np.abs(trail.force[sel_t] - alone.force[sel_a][:sel_t.sum()])
+    assert d.max() > 10.0
+
+
+def test_geometry_of_an_endless_line_around_a_position():
+    cat = load_catenary('en50318_reference', ENDLESS)
+    geo = cat.geometry()
+    assert geo.endless and geo.period == 60.0 and geo.supports == [0.0, 60.0]
+    near = geometry_around(geo, 50_000.0, 100.0, 100.0)
+    assert near.supports == [49_920.0, 49_980.0, 50_040.0, 50_100.0]
+    # 3 of the span from 49 860 m (49 903, 49 909.5, 49 915) and 9 in each of 3 spans.
+    assert len(near.droppers) == 30 and near.droppers[0] == pytest.approx(49_903.0)
+    d = geo.as_dict()
+    assert d['endless'] and d['period'] == 60.0 and d['length'] == 60.0
+    assert len(d['droppers']) == 9
+    fixed = load_catenary('en50318_reference').geometry()
+    assert not fixed.endless and len(fixed.supports) == 11
+    assert 'period' not in fixed.as_dict() and fixed.as_dict()['length'] == 600.0
+    assert geometry_around(fixed, 300.0, 60.0, 60.0).supports == [240.0, 300.0, 360.0]
+
+
+@pytest.mark.parametrize('name', ['simple', 'en50318_modal_window'])
+def test_other_shipped_lines_repeat(name, panto):
+    cat = load_catenary(name, ENDLESS)
+    assert math.isinf(cat.length)
+    r = simulate(panto, cat, speed=300 / 3.6, distance=900.0)   # past the 600 m configured
+    assert np.all(np.isfinite(r.force)) and r.position[-1] == pytest.approx(900.0)
+    assert 80.0 < r.force[r.position > 300].mean() < 150.0
+    lo, hi = r.evaluation_window
+    assert lo == 60.0 * (1 if name == 'simple' else 4) and hi > 900.0
+
+
+def test_modal_window_end_dashpots_solve_the_full_modal_system():
+    # The open ends' dashpots couple the modes (rank 4); the Woodbury step must solve
+    # the full modal Newmark system: check H = PhiD A^-1 PhiD^T and one contact response.
+    cat = load_catenary('en50318_modal_window', dict(ENDLESS, **{'spans.number': 3,
+                                                                 'evaluation_spans': [1, 2],
+                                                                 'window.spans': 3,
+                                                                 'window.behind': 1}))
+    dt = 1e-3
+    inv, b1, b2, H, wood = cat._factor(dt)
+    assert wood is not None
+    c = 2 * cat.zeta * cat.omega
+    A = np.diag(cat.omega ** 2 + 4 / dt ** 2 + (2 / dt) * c)
+    A += (2 / dt) * cat.U.T @ np.diag(cat.cb) @ cat.U
+    Ainv = np.linalg.inv(A)
+    assert np.allclose(H, cat.PhiD @ Ainv @ cat.PhiD.T, rtol=1e-9, atol=1e-12 * abs(H).max())
+    phi = cat.Phi[4 * 20]
+    got = cat._apply_inverse_correction(phi * inv, wood)
+    assert np.allclose(got, Ainv @ phi, rtol=1e-9, atol=1e-12 * abs(got).max())
+
+
+def test_a_shift_carries_the_state_of_the_spans_kept(panto):
+    cat = load_catenary('en50318_reference', ENDLESS)
+    simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=419.0)   # just before a shift
+    old = cat.model
+    assert cat.k0 == 0 and old.open_ends == (False, True)
+    u, v, a, s = old.u.copy(), old.v.copy(), old.a.copy(), old._s.copy()
+    cat._move(421.0)                                   # rear anchor left behind
+    new = cat.model
+    assert cat.k0 == 1 and new.open_ends == (True, True) and new is not old
+    d = 4 * int(old.support_nodes[1] - old.support_nodes[0])
+    nd = old.dropper_pos.size
+    for before, after in ((u, new.u), (v, new.v), (a, new.a)):
+        assert np.array_equal(after[:-d], before[d:])
+        assert not after[-d:].any()                    # the span entering starts at rest
+    assert np.array_equal(new._s[:-nd], s[nd:])
+    assert new.wire() == old.wire()
