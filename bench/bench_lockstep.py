@@ -135,7 +135,8 @@ def main():
     if args.role == 'ping':
         print(f'{ping(args.executor, args.exchanges):.1f}')
         return 0
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(110, 200)),
+    domain = os.environ.get('ROS_DOMAIN_ID') or str(random.randint(110, 200))
+    env = dict(os.environ, ROS_DOMAIN_ID=domain,
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1',
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
     limits = {kind: pingpong(kind, args.exchanges, env) for kind in ('single', 'events')}

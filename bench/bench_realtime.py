@@ -36,7 +36,8 @@ def main():
     ap.add_argument('--priority', type=int, default=10)
     ap.add_argument('--no-record', action='store_true')
     args = ap.parse_args()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(110, 200)),
+    domain = os.environ.get('ROS_DOMAIN_ID') or str(random.randint(110, 200))
+    env = dict(os.environ, ROS_DOMAIN_ID=domain,
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1',
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
     work = Path(tempfile.mkdtemp(prefix='bench_realtime_'))

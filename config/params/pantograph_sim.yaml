@@ -21,6 +21,8 @@ pantograph_sim:
     start_timeout_s: 0.0            # 0: wait for ever
     max_lag_ticks: 100
     realtime_priority: 0            # SCHED_FIFO priority of the tick thread (0: off)
+    spin_us: 150.0                  # realtime: sleep to this before a deadline, then spin
+    lock_memory: true               # realtime: mlockall when allowed
     diagnostics_period_s: 1.0
     report_path: ''
     frame_id: panhead

@@ -98,6 +98,11 @@ def to_stamp(t_ns: int) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
+def set_stamp(stamp: Time, t_ns: int) -> None:
+    """Write nanoseconds into an existing builtin_interfaces/Time (no new message)."""
+    stamp.sec, stamp.nanosec = divmod(t_ns, 1_000_000_000)
+
+
 def stamp_ns(stamp: Time) -> int:
     """Return the nanoseconds of a builtin_interfaces/Time (a header stamp)."""
     return stamp.sec * 1_000_000_000 + stamp.nanosec

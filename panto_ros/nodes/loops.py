@@ -4,6 +4,22 @@
 and looks for a lost answer in the reader; ``RealtimeLoop`` ticks on absolute deadlines
 of the monotonic clock in its own thread. Both count into the node's ``LoopStats``.
 The protocol (handshake, re-sends, watchdog) is described in docs/hil_protocol.md.
+
+What keeps the realtime tick on time over a long run (the usual recipe of a Linux
+realtime loop, e.g. the rt-tests ``cyclictest`` measurement loop and the Linux
+Foundation's "HOWTO build a basic cyclic application", applied to CPython):
+
+- ``DeadlineClock``: clock_nanosleep(TIMER_ABSTIME) to ``spin_us`` before the deadline,
+  then a busy wait to it. The kernel's wake-up latency (tens of us, more under load)
+  falls inside the spin; the spin itself costs ``spin_us`` of CPU per tick. The sleep
+  releases the GIL, so the executor thread takes its wire states meanwhile.
+- ``RealtimeMemory``: the heap that exists when the loop starts (modules, model,
+  messages) is moved out of the collector's sight (``gc.freeze``) and the automatic
+  collector is switched off, so no collection can start inside a tick; a
+  ``SlackCollector`` runs the young generations in the tick's slack instead. The
+  pages are locked (``mlockall``) when the process may, so none is paged out.
+- The rings of ``LoopStats`` are touched when created, so their pages are counted in
+  the resident set from the start and no page fault happens inside a tick.
 """
 
 from __future__ import annotations
@@ -11,7 +27,9 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 from dataclasses import dataclass, field
+import gc
 import os
+import sys
 import threading
 import time
 
@@ -24,7 +42,9 @@ RING = 1 << 20  # timing samples kept (about 17 min at 1 kHz)
 
 
 def _ring() -> np.ndarray:
-    return np.zeros(RING, dtype=np.int64)
+    ring = np.empty(RING, dtype=np.int64)
+    ring.fill(0)  # touch every page now, not one page fault every 512 ticks
+    return ring
 
 
 @dataclass
@@ -48,6 +68,10 @@ class LoopStats:
     diag_overruns: int = 0
     delays: int = 0  # loop delays measured
     jitter: np.ndarray = field(default_factory=_ring)  # wake-up lateness (ns)
+    work: np.ndarray = field(default_factory=_ring)  # realtime tick: wake-up -> published (ns)
+    gc_runs: int = 0  # collections run in the tick's slack
+    gc_max_ns: int = 0  # longest of them
+    memory_locked: bool = False
     delay: np.ndarray = field(default_factory=_ring)  # force out -> its wire back (ns)
     sent_at: np.ndarray = field(default_factory=_ring)  # monotonic ns a step's force left
     created: float = field(default_factory=time.monotonic)
@@ -81,6 +105,10 @@ class LoopStats:
     def jitter_us(self) -> dict:
         """Percentiles of the realtime wake-up lateness (us)."""
         return percentiles_us(self.jitter[:min(self.ticks, RING)])
+
+    def work_us(self) -> dict:
+        """Percentiles of the realtime tick's work, wake-up to published (us)."""
+        return percentiles_us(self.work[:min(self.ticks, RING)])
 
     def overruns_since_last(self) -> tuple[int, int]:
         """Ticks and overruns since the previous call (for the diagnostics period)."""
@@ -131,6 +159,106 @@ class AbsoluteSleeper:
         remaining = deadline_ns - time.monotonic_ns()
         if remaining > 0:
             time.sleep(remaining / 1e9)
+
+
+class DeadlineClock:
+    """Wait for absolute monotonic deadlines: sleep to ``spin_ns`` before, then spin."""
+
+    def __init__(self, spin_ns: int):
+        self.spin_ns = int(spin_ns)
+        self.sleeper = AbsoluteSleeper()
+
+    def until(self, deadline_ns: int) -> int:
+        """Return time.monotonic_ns() at (or just after) ``deadline_ns``."""
+        mono = time.monotonic_ns
+        wake = deadline_ns - self.spin_ns
+        if mono() < wake:
+            self.sleeper.until(wake)
+        now = mono()
+        while now < deadline_ns:
+            now = mono()
+        return now
+
+
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+
+
+def lock_memory() -> str | None:
+    """Lock the process in memory (mlockall, pages locked as touched); return why not.
+
+    MCL_ONFAULT keeps the thread stacks and the arenas reserved by the middleware from
+    being made resident all at once; the pages a tick uses were touched before it.
+    Returns None when the pages are locked.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+    except OSError as exc:
+        return str(exc)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0:
+        return None
+    err = ctypes.get_errno()
+    if err == 22 and libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:  # EINVAL: no ONFAULT
+        return None
+    return os.strerror(ctypes.get_errno() or err)
+
+
+class SlackCollector:
+    """Run the cyclic garbage collector between ticks, never inside one.
+
+    With ``gc`` disabled the allocation counters still grow; ``collect`` runs the
+    generation CPython's own thresholds would have chosen, but only when the time left
+    before the next deadline is at least ``budget_ns``. A loop with no slack for
+    ``force_after`` young objects collects anyway (bounded memory beats one late tick).
+    """
+
+    def __init__(self, stats: LoopStats, budget_ns: int = 300_000,
+                 force_after: int = 100_000):
+        self.stats = stats
+        self.budget_ns = budget_ns
+        self.force_after = force_after
+        self.threshold = gc.get_threshold()
+
+    def collect(self, slack_ns: int) -> None:
+        """Collect if one is due and ``slack_ns`` allows it."""
+        c0, c1, c2 = gc.get_count()
+        t0, t1, t2 = self.threshold
+        if c0 < (t0 or 700) or (slack_ns < self.budget_ns and c0 < self.force_after):
+            return
+        gen = 2 if c2 >= (t2 or 10) else 1 if c1 >= (t1 or 10) else 0
+        start = time.monotonic_ns()
+        gc.collect(gen)
+        took = time.monotonic_ns() - start
+        self.stats.gc_runs += 1
+        if took > self.stats.gc_max_ns:
+            self.stats.gc_max_ns = took
+
+
+class RealtimeMemory:
+    """Context of the tick thread: frozen heap, no automatic gc, locked pages."""
+
+    def __init__(self, logger, lock: bool):
+        self.logger = logger
+        self.lock = lock
+        self.locked = False
+        self._was_enabled = gc.isenabled()
+
+    def __enter__(self):
+        if self.lock:
+            why = lock_memory()
+            self.locked = why is None
+            if why is not None:
+                self.logger.warning(f'mlockall refused ({why}); pages may be swapped out '
+                                    'or reclaimed during the run')
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        return self
+
+    def __exit__(self, *exc):
+        if self._was_enabled:
+            gc.enable()
+        gc.unfreeze()
+        return False
 
 
 class LockstepLoop:
@@ -237,6 +365,9 @@ class RealtimeLoop:
 
     def start(self, z: float, v: float) -> None:
         """Start the tick thread."""
+        # The executor thread holds the GIL while it runs a callback; a tick waiting for
+        # it is let in after the switch interval (5 ms by default, five ticks).
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.1 / self.node.cfg.rate_hz))
         self._thread = threading.Thread(target=self._run, name='tick', daemon=True)
         self._thread.start()
 
@@ -266,7 +397,9 @@ class RealtimeLoop:
                 'overrun_rate': s.overruns / s.ticks if s.ticks else 0.0,
                 'slips': s.slips, 'stale_ticks': s.stale_ticks,
                 'closed_ticks': s.closed_ticks, 'first_late_tick': s.first_late_tick,
-                'jitter_us': s.jitter_us()}
+                'jitter_us': s.jitter_us(), 'tick_work_us': s.work_us(),
+                'gc_runs': s.gc_runs, 'gc_max_us': s.gc_max_ns / 1e3,
+                'memory_locked': s.memory_locked, 'spin_us': self.node.cfg.spin_us}
 
     def summary(self, tm: dict) -> str:
         """Part of the closing log line."""
@@ -287,33 +420,47 @@ class RealtimeLoop:
     def _run(self) -> None:
         node, stats, cfg = self.node, self.node.stats, self.node.cfg
         self._priority()
-        sleeper = AbsoluteSleeper()
-        period = 1e9 / cfg.rate_hz
-        t0 = time.monotonic_ns()
+        with RealtimeMemory(node.get_logger(), cfg.lock_memory) as mem:
+            stats.memory_locked = mem.locked
+            self._loop(node, stats, cfg)
+
+    def _loop(self, node, stats: LoopStats, cfg) -> None:
+        clock = DeadlineClock(int(cfg.spin_us * 1000))
+        collector = SlackCollector(stats)
+        mono = time.monotonic_ns
+        rate = cfg.rate_hz
+        period_ns = int(round(1e9 / rate))
+        max_lag_ns = cfg.max_lag_ticks * period_ns
+        jitter, work = stats.jitter, stats.work
+        n_steps = node.n_steps
+        t0 = mono()
         k = 0
         while not self._stop.is_set():
             k += 1
-            deadline = t0 + int(round(k * period))
-            sleeper.until(deadline)
-            stats.jitter[stats.ticks % RING] = time.monotonic_ns() - deadline
+            deadline = t0 + step_ns(k, rate)
+            woke = clock.until(deadline)
+            i = stats.ticks % RING
+            jitter[i] = woke - deadline
             f, fa = self._tick(k)
             node.n = k
             node.publish_force(k, f)
             node.publish_state(k, fa)
             stats.ticks += 1
-            end = time.monotonic_ns()
-            if end > deadline + period:
+            end = mono()
+            work[i] = end - woke
+            if end > deadline + period_ns:
                 stats.overruns += 1
-            if (end - deadline) > cfg.max_lag_ticks * period:
-                behind = int((end - deadline) // period)
+            if end - deadline > max_lag_ns:
+                behind = (end - deadline) // period_ns
                 stats.slips += 1
-                t0 += behind * int(round(period))
+                t0 += behind * period_ns
                 node.get_logger().warning(f'{behind} ticks behind schedule: dropped the '
                                           f'backlog (slip {stats.slips})',
                                           throttle_duration_sec=1.0)
-            if node.n_steps is not None and k >= node.n_steps:
+            if n_steps is not None and k >= n_steps:
                 node.complete()
                 return
+            collector.collect(deadline + period_ns - clock.spin_ns - mono())
 
     def _tick(self, k: int) -> tuple[float, float]:
         """Integrate t_k-1 -> t_k; return the contact force and the actuator force."""

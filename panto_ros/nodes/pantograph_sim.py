@@ -12,12 +12,14 @@ re-sends, the watchdog and its safe behaviour are in docs/hil_protocol.md.
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -34,12 +36,12 @@ from panto_ros.nodes.common import (
     every,
     parse_wait_for,
     run_node,
+    set_stamp,
     stamp_ns,
     status,
     step_ns,
     step_of,
     stream_qos,
-    to_stamp,
     write_json,
 )
 from panto_ros.nodes.loops import LOOPS, LoopStats
@@ -99,9 +101,17 @@ class PantographSim(PantoNode):
                                  COMMAND_QOS)
         self._msg_force = WrenchStamped()
         self._msg_force.header.frame_id = self.cfg.frame_id
+        # The messages are built once; each tick writes its numbers into them in place
+        # (the state's arrays through numpy views of the message's own buffers).
+        n = len(self.pantograph.dof_names)
         self._msg_state = JointState()
         self._msg_state.header.frame_id = self.cfg.frame_id
         self._msg_state.name = list(self.pantograph.dof_names)
+        self._msg_state.position = array.array('d', bytes(8 * n))
+        self._msg_state.velocity = array.array('d', bytes(8 * n))
+        self._msg_state.effort = array.array('d', bytes(8 * n))
+        self._state_views = tuple(np.frombuffer(a, dtype=np.float64) for a in (
+            self._msg_state.position, self._msg_state.velocity, self._msg_state.effort))
         self._msg_clock = Clock()
 
     def _apply(self, name: str, value) -> None:
@@ -197,7 +207,7 @@ class PantographSim(PantoNode):
     def publish_force(self, n: int, f: float) -> None:
         """Publish the contact force at step ``n``."""
         msg = self._msg_force
-        msg.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
+        set_stamp(msg.header.stamp, step_ns(n, self.cfg.rate_hz))
         msg.wrench.force.z = float(f)
         self.stats.sent(n)
         self.pub_force.publish(msg)
@@ -206,14 +216,16 @@ class PantographSim(PantoNode):
         """Publish the pantograph state (and /clock in lockstep) at step ``n``."""
         x = self.side.x
         msg = self._msg_state
-        msg.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
+        t_ns = step_ns(n, self.cfg.rate_hz)
+        set_stamp(msg.header.stamp, t_ns)
         p = self.pantograph
-        msg.position = [float(v) for v in p.positions(x)]
-        msg.velocity = [float(v) for v in p.velocities(x)]
-        msg.effort = [float(v) for v in p.efforts(x, self.side.force, fa)]
+        pos, vel, eff = self._state_views
+        pos[:] = p.positions(x)
+        vel[:] = p.velocities(x)
+        eff[:] = p.efforts(x, self.side.force, fa)
         self.pub_state.publish(msg)
         if self.pub_clock is not None:
-            self._msg_clock.clock = msg.header.stamp
+            set_stamp(self._msg_clock.clock, t_ns)
             self.pub_clock.publish(self._msg_clock)
 
     def _begin(self, z: float, v: float) -> None:

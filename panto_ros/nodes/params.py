@@ -212,6 +212,11 @@ PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (1-99; '
           '0: normal scheduling). Needs CAP_SYS_NICE; refused quietly with a warning.',
           range=(0, 99)),
+    Param('spin_us', float, 150.0, 'Realtime: the tick thread sleeps until this long before '
+          'each deadline, then busy-waits to it (us of CPU per tick; 0: sleep only).',
+          range=(0.0, 1000.0)),
+    Param('lock_memory', bool, True, 'Realtime: mlockall the process when allowed '
+          '(CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK); refused with a warning.'),
     _diagnostics_period(),
     Param('report_path', str, '', 'Loop timing report (JSON) written at exit; empty: '
           'none.'),

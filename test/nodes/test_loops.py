@@ -1,0 +1,78 @@
+"""The realtime loop's parts that need no DDS: deadline clock, slack gc, memory context."""
+
+import gc
+import logging
+import time
+
+from panto_ros.nodes.loops import DeadlineClock, LoopStats, RealtimeMemory, SlackCollector
+
+
+def test_deadline_clock_never_returns_early():
+    clock = DeadlineClock(spin_ns=200_000)
+    late = []
+    for _ in range(50):
+        deadline = time.monotonic_ns() + 1_000_000
+        woke = clock.until(deadline)
+        assert woke >= deadline
+        assert time.monotonic_ns() >= deadline
+        late.append(woke - deadline)
+    # The spin ends at the deadline; the median wake-up is within a few us of it even on
+    # a loaded machine (scheduling noise shows in the tail only).
+    assert sorted(late)[len(late) // 2] < 100_000
+
+
+def test_deadline_clock_past_deadline_returns_at_once():
+    clock = DeadlineClock(spin_ns=150_000)
+    start = time.monotonic_ns()
+    clock.until(start - 1_000_000)
+    assert time.monotonic_ns() - start < 1_000_000
+
+
+def test_RealtimeMemory_freezes_and_disables_gc_then_restores():
+    assert gc.isenabled()
+    with RealtimeMemory(logging.getLogger('test'), lock=False):
+        assert not gc.isenabled()
+        assert gc.get_freeze_count() > 1000  # the imported modules at least
+    assert gc.isenabled()
+    assert gc.get_freeze_count() == 0
+
+
+def test_slack_collector_collects_only_with_slack():
+    stats = LoopStats()
+    collector = SlackCollector(stats, budget_ns=300_000)
+    with RealtimeMemory(logging.getLogger('test'), lock=False):
+        junk = [[] for _ in range(2000)]  # tracked containers: the young count grows
+        assert gc.get_count()[0] >= 700
+        collector.collect(slack_ns=100_000)
+        assert stats.gc_runs == 0
+        collector.collect(slack_ns=500_000)
+        assert stats.gc_runs == 1
+        assert gc.get_count()[0] < 700
+        del junk
+
+
+def test_slack_collector_forced_when_the_young_generation_runs_away():
+    stats = LoopStats()
+    collector = SlackCollector(stats, budget_ns=300_000, force_after=5000)
+    with RealtimeMemory(logging.getLogger('test'), lock=False):
+        junk = [[] for _ in range(6000)]
+        collector.collect(slack_ns=0)
+        assert stats.gc_runs == 1
+        del junk
+
+
+def _rss() -> int:
+    with open('/proc/self/statm') as f:
+        return int(f.read().split()[1]) * 4096
+
+
+def test_loop_stats_rings_are_resident():
+    before = _rss()
+    stats = LoopStats()
+    # 4 rings of 8 MB touched at creation: resident from the start...
+    assert _rss() - before > 0.9 * 4 * 8 * 2**20
+    before = _rss()
+    for ring in (stats.jitter, stats.work, stats.delay, stats.sent_at):
+        ring[::512] = 1
+    # ...so writing into them later during a run grows nothing.
+    assert _rss() - before < 2**20
