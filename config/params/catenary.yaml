@@ -10,3 +10,4 @@ catenary:
     realtime_priority: 0    # SCHED_FIFO priority (0: off)
     diagnostics_period_s: 1.0
     frame_id: track
+    report_path: ''              # line report (JSON) at exit; empty: none

@@ -21,6 +21,11 @@ Until the ``wait_for`` conditions hold (e.g. the monitor and the recorder matche
 train/odometry), the t0 sample is held back and answered once they do. The line
 refuses to run past its end: the sample is refused, /diagnostics goes to ERROR.
 
+Each sample's cost (arrival in the callback -> its wire state published) is kept in a
+ring and reported (``step_us`` in /diagnostics, ``report_path``). In realtime mode the
+heap that exists at the start is frozen and the cyclic collector runs only right after
+an answer went out (``loops.SlackCollector``), never between a sample and its answer.
+
 When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
 (``take_pending``): a sample the executor was never woken for is answered there
 (counted as ``polled``) instead of leaving the pantograph waiting.
@@ -29,7 +34,8 @@ When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+import gc
 import json
 import math
 import os
@@ -38,6 +44,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+import numpy as np
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -56,14 +63,16 @@ from panto_ros.nodes.common import (
     every,
     parse_wait_for,
     run_node,
+    set_stamp,
     stamp_ns,
     status,
     step_ns,
     step_of,
     stream_qos,
     take_pending,
-    to_stamp,
+    write_json,
 )
+from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
 from panto_ros.nodes.params import CATENARY, declare, on_set
 from panto_ros.physics.simulation import CatenarySide
 
@@ -122,6 +131,14 @@ class LineStats:
     end_refused: int = 0  # steps past the end of the line refused
     restarts: int = 0  # t0 samples after the start
     polled: int = 0  # samples taken by the idle poll, not by the executor
+    costs: int = 0  # samples timed
+    cost: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+    gc_runs: int = 0  # realtime: collections run right after an answer
+    gc_max_ns: int = 0
+
+    def cost_us(self) -> dict:
+        """Percentiles of a sample's cost, callback entry -> wire published (us)."""
+        return percentiles_us(self.cost[:min(self.costs, RING)])
 
 
 class CatenaryNode(PantoNode):
@@ -147,6 +164,9 @@ class CatenaryNode(PantoNode):
         self.pending = None  # the t0 sample held until the start conditions hold
         self.force = float('nan')
         self.last_sample_wall = None
+        self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
+        self._period_ns = int(round(1e9 / cfg.rate_hz))
+        self._frozen = False
         self._create_io()
         self.add_on_set_parameters_callback(on_set(
             CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
@@ -210,7 +230,28 @@ class CatenaryNode(PantoNode):
                     f'{age * 1e3:.0f} ms in the reader ({self.stats.polled} so far)',
                     throttle_duration_sec=1.0)
 
+    def _freeze_heap(self) -> None:
+        """Realtime, once the line runs: freeze the start-up heap, no automatic gc."""
+        self._frozen = True
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
     def _on_force(self, msg: WrenchStamped) -> None:
+        t_in = time.monotonic_ns()
+        self._answer(msg)
+        st = self.stats
+        done = time.monotonic_ns()
+        st.cost[st.costs % RING] = done - t_in
+        st.costs += 1
+        if self.collector is not None:
+            if not self._frozen:
+                if self.started:
+                    self._freeze_heap()
+                return
+            self.collector.collect(self._period_ns - (done - t_in))
+
+    def _answer(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.last_sample_wall = time.monotonic()
         f = msg.wrench.force.z
@@ -267,14 +308,14 @@ class CatenaryNode(PantoNode):
         z, v = self.line.catenary.wire()
         self._publish_wire(n, z, v, self.force)
         odom = self._odom
-        odom.header.stamp = self._wire.header.stamp
+        set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
         odom.pose.pose.position.x = float(self.line.position)
         odom.twist.twist.linear.x = self.line.speed
         self.pub_odom.publish(odom)
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
         w = self._wire
-        w.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
+        set_stamp(w.header.stamp, step_ns(n, self.cfg.rate_hz))
         w.position[0] = float(z)
         w.velocity[0] = float(v)
         w.effort[0] = float(f)
@@ -297,7 +338,10 @@ class CatenaryNode(PantoNode):
                   'speed_kmh': line.speed * 3.6, 'force_n': self.force,
                   'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
-                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts}
+                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
+                  'gc_runs': st.gc_runs}
+        for q, v in st.cost_us().items():
+            values[f'step_{q}_us'] = v
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(f'{self.get_name()}: line', level, text, values,
@@ -312,9 +356,21 @@ class CatenaryNode(PantoNode):
                     self.get_logger().warning(f'{pub.topic_name}: not every subscriber '
                                               'acknowledged the last samples within 5 s')
         self._publish_diagnostics()
+        st = self.stats
+        c = st.cost_us()
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '
-                               f'x={self.line.position:.2f} m); {self.stats.duplicates} re-sent, '
-                               f'{self.stats.gaps} bridged, {self.stats.polled} polled')
+                               f'x={self.line.position:.2f} m); {st.duplicates} re-sent, '
+                               f'{st.gaps} bridged, {st.polled} polled; step p50 '
+                               f'{c["p50"]:.0f} us p99 {c["p99"]:.0f} us max {c["max"]:.0f} us')
+        if self.cfg.report_path:
+            write_json(self.cfg.report_path, {
+                'catenary': self.line.catenary.name, 'mode': self.cfg.mode,
+                'steps': self.line.n, 'position_m': self.line.position,
+                'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
+                'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
+                'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
+                'step_us': c, 'gc_runs': st.gc_runs, 'gc_max_us': st.gc_max_ns / 1e3,
+                'interrupted': interrupted})
 
 
 def main(args=None) -> int:

@@ -237,6 +237,8 @@ CATENARY = ParamTable('catenary', (
           'scheduling). Needs CAP_SYS_NICE.', range=(0, 99)),
     _diagnostics_period(),
     Param('frame_id', str, 'track', 'Frame of odometry and markers: x along the track.'),
+    Param('report_path', str, '', 'Line report (JSON: per-sample cost, counters) written '
+          'at exit; empty: none.'),
 ))
 
 QUALITY_MONITOR = ParamTable('quality_monitor', (
