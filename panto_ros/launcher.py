@@ -279,6 +279,7 @@ class RunPlan:
     record: bool = True
     start_timeout: float = 120.0
     discovery: str = ''  # how far the nodes' DDS discovery reaches, in words
+    notes: list[str] = field(default_factory=list)  # what the plan chose, in words
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -296,7 +297,10 @@ class RunPlan:
 
 
 def steps_for(cfg: RunConfig, line_length: float) -> tuple[int, float]:
-    """Return the step count and simulated duration; refuse a run past the line's end."""
+    """Return the step count and simulated duration; refuse a run past the line's end.
+
+    An endless line (``line_length`` infinite) takes any duration but needs one.
+    """
     check_value('speed_kmh', cfg.speed_kmh)
     check_value('rate_hz', cfg.rate_hz)
     speed = cfg.speed_kmh / 3.6
@@ -304,19 +308,57 @@ def steps_for(cfg: RunConfig, line_length: float) -> tuple[int, float]:
     if room <= 0:
         raise ConfigError(f'start_position {cfg.start_position:g} m is not on the line '
                           f'({line_length:g} m long)')
-    max_steps = int(math.floor(room / (speed * (1.0 / cfg.rate_hz)) + 1e-9))
-    if cfg.duration is None:
-        steps = max_steps
-    else:
+    if math.isinf(room):
+        if cfg.duration is None:
+            raise ConfigError('the line never ends (its spans repeat): give a duration')
         steps = int(round(cfg.duration * cfg.rate_hz))
-        if steps > max_steps:
-            raise ConfigError(
-                f'duration {cfg.duration:g} s at {cfg.speed_kmh:g} km/h would run '
-                f'{cfg.duration * speed:.1f} m, past the end of the line ({room:.1f} m from '
-                f'{cfg.start_position:g} m); at most {max_steps / cfg.rate_hz:.3f} s')
+    else:
+        max_steps = int(math.floor(room / (speed * (1.0 / cfg.rate_hz)) + 1e-9))
+        if cfg.duration is None:
+            steps = max_steps
+        else:
+            steps = int(round(cfg.duration * cfg.rate_hz))
+            if steps > max_steps:
+                raise ConfigError(
+                    f'duration {cfg.duration:g} s at {cfg.speed_kmh:g} km/h would run '
+                    f'{cfg.duration * speed:.1f} m, past the end of the line ({room:.1f} m '
+                    f'from {cfg.start_position:g} m); at most {max_steps / cfg.rate_hz:.3f} s')
     if steps < 1:
         raise ConfigError(f'duration {cfg.duration!r} s is shorter than one step')
     return steps, steps / cfg.rate_hz
+
+
+def line_overrides(cfg: RunConfig, line_length: float) -> tuple[list[str], float, list[str]]:
+    """Return the catenary's model overrides for this run, the line length and notes.
+
+    - A run longer than a finite line runs the line's spans repeated without end
+      (``line.repeat``), as ``panto simulate --distance`` does.
+    - The FE line (model ``fem``) runs as its moving window in realtime mode
+      (``window.moving``): a bounded window of spans around the train, the cost that
+      fits the 1 kHz tick (issue 10).
+    Overrides the run config already gives the catenary (``params.catenary``) win.
+    """
+    given = cfg.params.get('catenary', {}).get('line_overrides') or []
+    given_keys = {e.partition('=')[0].strip() for e in given if e.strip()}
+    out, notes = [], []
+    speed = cfg.speed_kmh / 3.6
+    if (math.isfinite(line_length) and cfg.duration is not None
+            and cfg.start_position + cfg.duration * speed > line_length + 1e-9
+            and 'line.repeat' not in given_keys):
+        out.append('line.repeat=true')
+        notes.append(f'{cfg.duration * speed:.0f} m is past the end of the {line_length:g} m '
+                     f'line {cfg.catenary!r}: its spans repeated without end (line.repeat)')
+        line_length = math.inf
+    if cfg.mode == 'realtime' and 'window.moving' not in given_keys:
+        try:
+            model = (model_config.load_raw('catenaries', cfg.catenary) or {}).get('model')
+        except ConfigError:
+            model = None
+        if model == 'fem':
+            out.append('window.moving=true')
+            notes.append(f'FE line {cfg.catenary!r} as its moving window (window.moving) '
+                         'in realtime mode')
+    return out, line_length, notes
 
 
 def discovery_env(network: bool, environ: Mapping[str, str] | None = None
@@ -367,6 +409,7 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     model_config.load_pantograph(cfg.pantograph)
     if line_length is None:
         line_length = model_config.load_catenary(cfg.catenary).length
+    overrides, line_length, notes = line_overrides(cfg, line_length)
     steps, duration = steps_for(cfg, line_length)
     bag = Path(cfg.bag) if cfg.bag else Path(time.strftime('panto_run_%Y_%m_%d-%H_%M_%S',
                                                            time.gmtime()))
@@ -414,6 +457,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
+    if overrides:
+        run_params['catenary']['line_overrides'] = overrides
     for node, extra in cfg.params.items():
         run_params[node].update(extra)
     names = [n for n in START_ORDER if record or n != 'recorder']
@@ -443,7 +488,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         nodes.append(NodeSpec(name, NODE_MODULES[name], files, run_params[name], env))
     return RunPlan(nodes=nodes, bag=bag, steps=steps, duration=duration, mode=cfg.mode,
                    line_length=line_length, report_path=report, loop_report_path=loop_report,
-                   record=record, start_timeout=cfg.start_timeout, discovery=discovery)
+                   record=record, start_timeout=cfg.start_timeout, discovery=discovery,
+                   notes=notes)
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each

@@ -1,5 +1,6 @@
 """panto run's plan and process handling, without DDS."""
 
+import math
 import os
 from pathlib import Path
 import signal
@@ -148,14 +149,37 @@ def test_launcher_reports_a_dead_node_and_stops_the_rest(tmp_path, monkeypatch):
     assert '[crashy] bye' in lines
 
 
-def test_panto_run_refuses_a_too_long_run(tmp_path):
-    import subprocess
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, '-m', 'panto_ros.cli', 'run', '--duration', '60',
-                        '--bag', str(tmp_path / 'b')], env=env, capture_output=True,
-                       text=True, timeout=60)
-    assert r.returncode == 2
-    assert 'past the end of the line' in r.stderr
+def test_a_run_past_the_end_of_the_line_repeats_its_spans(tmp_path):
+    import math
+    cfg = RunConfig(duration=600.0, speed_kmh=300.0, bag=str(tmp_path / 'b'))
+    plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
+    assert plan.steps == 600_000
+    assert math.isinf(plan.line_length)
+    assert plan.node('catenary').parameters['line_overrides'] == ['line.repeat=true']
+    assert any('line.repeat' in n for n in plan.notes)
+    # Within the line: as configured.
+    short = plan_run(RunConfig(duration=2.0, bag=str(tmp_path / 'c')), tmp_path / 'q',
+                     line_length=600.0)
+    assert 'line_overrides' not in short.node('catenary').parameters
+    assert short.line_length == 600.0
+
+
+def test_an_endless_line_needs_a_duration(tmp_path):
+    with pytest.raises(ConfigError, match='never ends'):
+        plan_run(RunConfig(bag=str(tmp_path / 'b')), tmp_path / 'p', line_length=math.inf)
+
+
+def test_fe_line_runs_as_its_moving_window_in_realtime(tmp_path):
+    for mode, want in (('realtime', ['window.moving=true']), ('lockstep', None)):
+        cfg = RunConfig(mode=mode, catenary='en50318_reference', duration=2.0,
+                        bag=str(tmp_path / mode))
+        plan = plan_run(cfg, tmp_path / f'p_{mode}', line_length=600.0)
+        assert plan.node('catenary').parameters.get('line_overrides') == want, mode
+    # The run config's own choice wins.
+    cfg = RunConfig(catenary='en50318_reference', duration=2.0, bag=str(tmp_path / 'x'),
+                    params={'catenary': {'line_overrides': ['window.moving=false']}})
+    plan = plan_run(cfg, tmp_path / 'px', line_length=600.0)
+    assert plan.node('catenary').parameters['line_overrides'] == ['window.moving=false']
 
 
 def test_plan_counts_the_recorder_only_on_topics_it_records(tmp_path):

@@ -3,6 +3,7 @@ catenary:
   ros__parameters:
     mode: realtime          # realtime | lockstep, as pantograph_sim (read-only)
     catenary: simple        # model config: shipped name or path (read-only)
+    line_overrides: ['']    # e.g. ['line.repeat=true'] for the spans repeated without end
     speed_kmh: 250.0
     start_position: 0.0     # m along the line at t0
     rate_hz: 1000.0         # equal to pantograph_sim's
@@ -10,4 +11,4 @@ catenary:
     realtime_priority: 0    # SCHED_FIFO priority (0: off)
     diagnostics_period_s: 1.0
     frame_id: track
-    report_path: ''              # line report (JSON) at exit; empty: none
+    report_path: ''         # line report (JSON) at exit; empty: none

@@ -145,7 +145,8 @@ class ForceAnalysis:
         w = self.opt.window
         if w == 'default':
             ev = self.geometry.get('evaluation_window')
-            return (float(ev[0]), float(ev[1])) if ev else None
+            # An endless line's evaluation window is open: its end is null.
+            return (float(ev[0]), math.inf if ev[1] is None else float(ev[1])) if ev else None
         return w
 
     def _zoom_range(self) -> tuple[float, float]:

@@ -130,6 +130,8 @@ def run(args) -> int:
               f'at {cfg.rate_hz:g} Hz); bag {plan.bag if cfg.record else "(not recorded)"}',
               flush=True)
         print(f'panto run: {plan.discovery}', flush=True)
+        for note in plan.notes:
+            print(f'panto run: {note}', flush=True)
 
         def echo(line: str) -> None:
             if not args.quiet or '[ERROR]' in line or '[WARN]' in line or 'Traceback' in line:

@@ -18,8 +18,17 @@ same node in both modes:
   get the answer): the same wire state goes out again; an older stamp is ignored.
 
 Until the ``wait_for`` conditions hold (e.g. the monitor and the recorder matched on
-train/odometry), the t0 sample is held back and answered once they do. The line
-refuses to run past its end: the sample is refused, /diagnostics goes to ERROR.
+train/odometry), the t0 sample is held back and answered once they do. A finite line
+refuses to run past its end: the sample is refused, /diagnostics goes to ERROR. A line
+whose spans repeat (``line_overrides: ['line.repeat=true']``, which ``panto run`` sets
+for a run longer than the configured line) never ends: the train position is a float
+along the track and grows without limit; the models keep a bounded window around it.
+
+``line/geometry`` (latched, once) of a finite line lists every support and dropper; of
+an endless line, the repeating section once (``endless: true``, ``period`` in m, the
+supports and droppers of [0, period]; a track position x lies at x mod period in it),
+``length`` and the open end of ``evaluation_window`` as null. ``line/markers`` shows the
+section tiled over the first kilometre from the start position.
 
 Each sample's cost (arrival in the callback -> its wire state published) is kept in a
 ring and reported (``step_us`` in /diagnostics, ``report_path``). In realtime mode the
@@ -73,33 +82,55 @@ from panto_ros.nodes.common import (
     write_json,
 )
 from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
-from panto_ros.nodes.params import CATENARY, declare, on_set
+from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
+from panto_ros.physics.catenary.base import geometry_around
 from panto_ros.physics.simulation import CatenarySide
 
 #: Poll the contact_force reader when no sample came for this long (s, wall).
 POLL_IDLE_S = 0.04
 
 
+#: Metres of an endless line shown by ``line/markers`` from the start position.
+MARKERS_AHEAD = 1000.0
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
 def geometry_json(line: CatenarySide, rate_hz: float) -> dict:
-    """Return the static line description published on ``line/geometry``."""
+    """Return the static line description published on ``line/geometry``.
+
+    An endless line gives its repeating section once (``endless``, ``period``); infinite
+    values (its length, the open end of its evaluation window) are null, so the JSON
+    stays standard.
+    """
     geo = line.catenary.geometry()
     supports = [float(s) for s in geo.supports]
     spans = [b - a for a, b in zip(supports, supports[1:]) if b > a]
     window = line.catenary.evaluation_window()
     return {
-        'catenary': line.catenary.name, 'length': float(line.catenary.length),
+        'catenary': line.catenary.name, 'length': _finite(line.catenary.length),
+        'endless': geo.period is not None,
+        'period': float(geo.period) if geo.period is not None else None,
         'nominal_height': float(geo.nominal_height),
         'span': float(sorted(spans)[len(spans) // 2]) if spans else None,
         'supports': supports, 'droppers': [float(d) for d in geo.droppers],
-        'evaluation_window': [float(w) for w in window] if window else None,
+        'evaluation_window': [_finite(w) for w in window] if window else None,
         'speed': line.speed, 'start_position': line.x0, 'rate_hz': rate_hz,
     }
 
 
-def markers(geo: dict, frame_id: str) -> MarkerArray:
-    """Supports and droppers as RViz markers (x along the track, z up, metres)."""
+def markers(geo: dict, frame_id: str, line: CatenarySide | None = None) -> MarkerArray:
+    """Supports and droppers as RViz markers (x along the track, z up, metres).
+
+    An endless line shows its section tiled over ``MARKERS_AHEAD`` from the start.
+    """
     out = MarkerArray()
     h = geo['nominal_height']
+    if geo.get('endless') and line is not None:
+        near = geometry_around(line.catenary.geometry(), line.x0, 0.0, MARKERS_AHEAD)
+        geo = dict(geo, supports=near.supports, droppers=near.droppers)
     for i, (ns, xs, size, color) in enumerate((
             ('supports', geo['supports'], 0.3, (0.8, 0.2, 0.2)),
             ('droppers', geo['droppers'], 0.1, (0.2, 0.6, 0.9)))):
@@ -147,7 +178,7 @@ class CatenaryNode(PantoNode):
     def __init__(self):
         super().__init__('catenary')
         self.cfg = cfg = declare(self, CATENARY)
-        catenary = load_catenary(cfg.catenary)
+        catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None)
         if cfg.start_position >= catenary.length:
             raise ValueError(f'start_position {cfg.start_position:g} m is beyond the end of '
                              f'the line ({catenary.length:g} m)')
@@ -173,8 +204,10 @@ class CatenaryNode(PantoNode):
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
         self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                              self._publish_diagnostics)
+        extent = (f'{catenary.geometry().period:g} m section repeated without end'
+                  if catenary.geometry().period is not None else f'{catenary.length:g} m')
         self.get_logger().info(
-            f'{cfg.mode}: line {catenary.name!r} ({catenary.length:g} m) at '
+            f'{cfg.mode}: line {catenary.name!r} ({extent}, {type(catenary).__name__}) at '
             f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')
 
     def _create_io(self) -> None:
@@ -189,7 +222,7 @@ class CatenaryNode(PantoNode):
                                                   self._on_force, qos)
         self.geometry = geometry_json(self.line, self.cfg.rate_hz)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
-        self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id))
+        self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
         self._wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0],
                                 effort=[0.0])
         self._wire.header.frame_id = self.cfg.frame_id

@@ -55,6 +55,37 @@ def parse_wait_for(entries) -> list[tuple[str, int]]:
     return out
 
 
+def parse_overrides(entries) -> dict[str, Any]:
+    """Parse ``key=value`` model overrides (the catenary's ``line_overrides``).
+
+    The key is a dotted config key (``line.repeat``, ``window.moving``); the value is
+    read as YAML (``true``, ``3``, ``0.5``).
+    """
+    import yaml
+    out = {}
+    for entry in entries or []:
+        entry = entry.strip()
+        if not entry:
+            continue
+        key, sep, text = entry.partition('=')
+        if not sep or not key.strip():
+            raise ConfigError(f'line_overrides entry {entry!r}: expected "key=value"')
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f'line_overrides entry {entry!r}: {text!r} is not a value') \
+                from None
+    return out
+
+
+def _overrides_ok(value) -> str | None:
+    try:
+        parse_overrides(value)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 def _wait_for_ok(value) -> str | None:
     try:
         parse_wait_for(value)
@@ -226,6 +257,9 @@ PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
 CATENARY = ParamTable('catenary', (
     _mode(),
     Param('catenary', str, 'simple', 'Catenary model config: shipped name or YAML path.'),
+    Param('line_overrides', list, [''], 'Model config overrides "key=value" (YAML value), '
+          'e.g. "line.repeat=true" (the spans repeated without end) or "window.moving=true" '
+          '(the FE line as a moving window).', validator=_overrides_ok),
     Param('speed_kmh', float, 250.0, 'Train speed (km/h).', range=SPEED_KMH_RANGE),
     Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line).',
           range=(0.0, 1e6)),

@@ -102,7 +102,9 @@ class QualityMonitor(PantoNode):
         self.geometry = geo
         if first:
             window = geo.get('evaluation_window')
-            self.evaluation = (StreamingQuality(tuple(window), self.cfg.offline_threshold)
+            if window:  # an endless line's window is open: its end is null
+                window = tuple(math.inf if w is None else float(w) for w in window)
+            self.evaluation = (StreamingQuality(window, self.cfg.offline_threshold)
                                if window else None)
             length = self.cfg.window_length or geo.get('span') or geo.get('length')
             self.sliding = SlidingQuality(float(length))
@@ -249,7 +251,12 @@ def format_report(rep: dict) -> str:
         if not r:
             continue
         win = r.get('window')
-        where = f'{win[0]:g}-{win[1]:g} m' if win else 'whole run'
+        if not win:
+            where = 'whole run'
+        elif win[1] is None:  # the open window of an endless line
+            where = f'from {win[0]:g} m on'
+        else:
+            where = f'{win[0]:g}-{win[1]:g} m'
         lines.append(
             f'  {part:<10} ({where}, {r["samples"]} samples): Fm {_n(r["fm"])} N, '
             f's {_n(r["s"])} N, min {_n(r["min"])} N, max {_n(r["max"])} N, '
