@@ -16,5 +16,8 @@ realtime_priority: 10           # realtime: SCHED_FIFO of pantograph_sim and cat
                                 # their threads; the tick thread one above)
                                 # (0: normal scheduling; refused with a warning if not allowed)
 record: true                    # start the recorder (bag folder: --bag)
+pantographs: 1                  # on the line; above 1 each pantograph has its own
+                                # pantograph_sim and quality_monitor (pantograph_i/...)
+spacing: 200.0                  # m between consecutive pantographs
 network: false                  # false: DDS discovery on this host only; true: the
                                 # environment decides (README: "Network safety")

@@ -39,6 +39,7 @@ shell convention, so a supervisor can tell its own stop from a user's Ctrl-C).
 from __future__ import annotations
 
 import collections
+import dataclasses
 from dataclasses import dataclass, field
 import enum
 import importlib.util
@@ -115,6 +116,8 @@ FIELDS.update({
     'start_timeout': (float, {'positive': True, 'maximum': _limits(
         'pantograph_sim', 'start_timeout_s')['maximum']}),
     'network': (bool, {}),
+    'pantographs': (int, _limits('catenary', 'pantographs')),
+    'spacing': (float, _limits('catenary', 'spacing')),
 })
 _OPTIONAL = ('duration', 'bag')
 
@@ -140,6 +143,8 @@ class RunConfig:
     overwrite: bool = False
     start_timeout: float = 120.0
     network: bool = False  # False: DDS discovery on this host only
+    pantographs: int = 1  # on the line, each ``spacing`` m behind the one before
+    spacing: float = 200.0
     params: dict = field(default_factory=dict)  # extra ROS parameters per node
 
 
@@ -255,10 +260,15 @@ class NodeSpec:
     params_files: list[Path]
     parameters: dict
     env: dict = field(default_factory=dict)  # added to the launcher's environment
+    ros_args: list[str] = field(default_factory=list)  # e.g. a namespace, remaps
+    node: str = ''  # the node (its parameter table) when ``name`` is an instance's
+
+    def __post_init__(self):
+        self.node = self.node or self.name
 
     def argv(self) -> list[str]:
         """Command line of the process."""
-        out = [sys.executable, '-m', self.module, '--ros-args']
+        out = [sys.executable, '-m', self.module, '--ros-args', *self.ros_args]
         for f in self.params_files:
             out += ['--params-file', str(f)]
         return out
@@ -280,6 +290,10 @@ class RunPlan:
     start_timeout: float = 120.0
     discovery: str = ''  # how far the nodes' DDS discovery reaches, in words
     notes: list[str] = field(default_factory=list)  # what the plan chose, in words
+    pantographs: int = 1
+    spacing: float = 0.0
+    finishers: tuple[str, ...] = (FINISHER,)  # their own exit 0 ends the run
+    stop_order: tuple = STOP_ORDER
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -409,8 +423,12 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     model_config.load_pantograph(cfg.pantograph)
     if line_length is None:
         line_length = model_config.load_catenary(cfg.catenary).length
-    overrides, line_length, notes = line_overrides(cfg, line_length)
-    steps, duration = steps_for(cfg, line_length)
+    n_p = cfg.pantographs
+    # start_position is the rearmost pantograph's; the line is told pantograph 1's.
+    lead = dataclasses.replace(cfg, start_position=cfg.start_position
+                               + (n_p - 1) * cfg.spacing)
+    overrides, line_length, notes = line_overrides(lead, line_length)
+    steps, duration = steps_for(lead, line_length)
     bag = Path(cfg.bag) if cfg.bag else Path(time.strftime('panto_run_%Y_%m_%d-%H_%M_%S',
                                                            time.gmtime()))
     bag = bag.absolute()
@@ -426,26 +444,34 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     loop_report = bag / 'loop_report.json'
     recorded = recorded_topics(cfg.params.get('recorder', {})) if record else (lambda t: False)
 
-    def count(topic: str, others: int) -> str:
-        return f'{topic}>={others + (1 if recorded(topic) else 0)}'
+    def count(topic: str, others: int, ns: str = '') -> str:
+        full = topic if topic.startswith('/') else f'{ns}/{topic}'
+        return f'{topic}>={others + (1 if recorded(full) else 0)}'
 
-    sim_wait = [count('contact_force', 2)]  # catenary and monitor (+ recorder)
-    if recorded('/panhead/state'):
-        sim_wait.append(count('panhead/state', 0))
-    if cfg.mode == 'lockstep' and recorded('/clock'):
-        sim_wait.append(count('/clock', 0))
-    cat_wait = [count('train/odometry', 1), count('wire/excitation', 1)]
+    def sim_wait(ns: str = '', clock: bool = True) -> list[str]:
+        out = [count('contact_force', 2, ns)]  # catenary and monitor (+ recorder)
+        if recorded(f'{ns}/panhead/state'):
+            out.append(count('panhead/state', 0, ns))
+        if clock and cfg.mode == 'lockstep' and recorded('/clock'):
+            out.append(count('/clock', 0))
+        return out
+
+    if n_p == 1:
+        cat_wait = [count('train/odometry', 1), count('wire/excitation', 1)]
+    else:
+        cat_wait = [count(f'pantograph_{i}/{t}', 1) for i in range(1, n_p + 1)
+                    for t in ('train/odometry', 'wire/excitation')]
     run_params = {
         'pantograph_sim': {
             'mode': cfg.mode, 'pantograph': cfg.pantograph, 'rate_hz': cfg.rate_hz,
             'speed_kmh': cfg.speed_kmh, 'substeps': cfg.substeps, 'duration_s': duration,
             'watchdog_s': cfg.watchdog_s,
-            'watchdog_action': cfg.watchdog_action, 'wait_for': sim_wait,
+            'watchdog_action': cfg.watchdog_action, 'wait_for': sim_wait(),
             'start_timeout_s': cfg.start_timeout, 'report_path': str(loop_report),
         },
         'catenary': {
             'mode': cfg.mode, 'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
-            'start_position': cfg.start_position, 'rate_hz': cfg.rate_hz,
+            'start_position': lead.start_position, 'rate_hz': cfg.rate_hz,
             'wait_for': cat_wait,
         },
         'quality_monitor': {
@@ -454,42 +480,83 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         },
         'recorder': {'bag': str(bag), 'overwrite': bool(cfg.overwrite)},
     }
+    if n_p > 1:
+        run_params['catenary'].update(pantographs=n_p, spacing=cfg.spacing)
+    if overrides:
+        run_params['catenary']['line_overrides'] = overrides
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
-    if overrides:
-        run_params['catenary']['line_overrides'] = overrides
     for node, extra in cfg.params.items():
         run_params[node].update(extra)
-    names = [n for n in START_ORDER if record or n != 'recorder']
-    shipped = {n: params_dir / f'{n}.yaml' for n in names}
+    # The processes: (instance name, node, namespace, parameters).
+    instances = []
+    for name in START_ORDER:
+        if name == 'recorder' and not record:
+            continue
+        if n_p == 1 or name not in ('pantograph_sim', 'quality_monitor'):
+            instances.append((name, name, '', run_params[name]))
+            continue
+        for i in range(1, n_p + 1):
+            ns = f'/pantograph_{i}'
+            own = dict(run_params[name])
+            if name == 'pantograph_sim':
+                own.update(wait_for=sim_wait(ns, clock=i == 1),
+                           report_path=str(bag / f'loop_report_{i}.json'),
+                           publish_clock=i == 1)
+            else:
+                own.update(report_path=str(bag / f'quality_report_{i}.json'))
+            instances.append((f'{name}_{i}', name, ns, own))
+    shipped = {n: params_dir / f'{n}.yaml' for n in NODE_MODULES}
     errors = []
-    for name in names:
-        merged = _shipped_parameters(shipped[name], name) if shipped[name].is_file() else {}
-        errors += check_node_parameters(name, {**merged, **run_params[name]})
+    merged_params = {}
+    for inst, node, _ns, values in instances:
+        merged = _shipped_parameters(shipped[node], node) if shipped[node].is_file() else {}
+        merged_params[inst] = {**merged, **values}
+        errors += [f'{inst}: {e}' if inst != node else e
+                   for e in check_node_parameters(node, merged_params[inst])]
     if errors:
         raise ConfigError('node parameters refused before start:\n  ' + '\n  '.join(errors))
     disc_env, discovery = discovery_env(cfg.network)
     workdir.mkdir(parents=True, exist_ok=True)
     nodes = []
-    for name in names:
-        files = [shipped[name]] if shipped[name].is_file() else []
-        generated = workdir / f'{name}.yaml'
+    for inst, node, ns, values in instances:
+        generated = workdir / f'{inst}.yaml'
+        if ns:
+            # A namespaced node matches its parameter file by its full name: the shipped
+            # file's plain key would not reach it, so its values are merged in here.
+            files, key, dump = [], f'{ns}/{node}', merged_params[inst]
+        else:
+            files = [shipped[node]] if shipped[node].is_file() else []
+            key, dump = node, values
         with open(generated, 'w', encoding='utf-8') as f:
-            yaml.safe_dump({name: {'ros__parameters': run_params[name]}}, f,
-                           default_flow_style=False, sort_keys=True)
+            yaml.safe_dump({key: {'ros__parameters': dump}}, f, default_flow_style=False,
+                           sort_keys=True)
         files.append(generated)
         env = dict(disc_env)
-        if cfg.mode == 'realtime' and name in ('pantograph_sim', 'catenary') \
+        if cfg.mode == 'realtime' and node in ('pantograph_sim', 'catenary') \
                 and cfg.realtime_priority > 0:
             # The whole process (DDS receive threads, executor) at SCHED_FIFO; the tick
             # thread one above (pantograph_sim's realtime_priority parameter).
             env['PANTO_RT_PRIORITY'] = str(cfg.realtime_priority)
-        nodes.append(NodeSpec(name, NODE_MODULES[name], files, run_params[name], env))
+        ros_args = []
+        if ns:
+            ros_args = ['-r', f'__ns:={ns}']
+            if node == 'quality_monitor':  # one line for all: its geometry is global
+                ros_args += ['-r', 'line/geometry:=/line/geometry']
+        nodes.append(NodeSpec(inst, NODE_MODULES[node], files, values, env, ros_args, node))
+    sims = tuple(i[0] for i in instances if i[1] == 'pantograph_sim')
+    monitors = tuple(i[0] for i in instances if i[1] == 'quality_monitor')
+    stop_order = (sims, 'catenary', (*monitors, 'recorder'))
+    if n_p > 1:
+        notes.append(f'{n_p} pantographs {cfg.spacing:g} m apart, pantograph 1 leading at '
+                     f'{lead.start_position:g} m: pantograph_i/... topics, one '
+                     'pantograph_sim and quality_monitor each')
     return RunPlan(nodes=nodes, bag=bag, steps=steps, duration=duration, mode=cfg.mode,
                    line_length=line_length, report_path=report, loop_report_path=loop_report,
                    record=record, start_timeout=cfg.start_timeout, discovery=discovery,
-                   notes=notes)
+                   notes=notes, pantographs=n_p, spacing=cfg.spacing if n_p > 1 else 0.0,
+                   finishers=sims, stop_order=stop_order)
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
@@ -659,23 +726,31 @@ class Launcher:
         """Nodes that have exited, with their status."""
         return {n: p.returncode for n, p in self.procs.items() if p.returncode is not None}
 
-    def wait(self, finisher: str, *, timeout: float, interrupted: threading.Event,
+    def wait(self, finisher, *, timeout: float, interrupted: threading.Event,
              poll: float = 0.05) -> tuple[Outcome, str | None, int | None]:
-        """Wait until ``finisher`` exits 0, a node dies, an interrupt, or the timeout.
+        """Wait until the finisher(s) exit 0, a node dies, an interrupt, or the timeout.
 
-        Returns (outcome, node, status): ``node`` and ``status`` are the node that exited
-        and its exit status (FINISHED, DIED), else None.
+        ``finisher`` is a node name or a collection of them (every one must exit 0; a
+        finisher that exits 0 before the others is not a death). Returns (outcome,
+        node, status): ``node`` and ``status`` are the node that exited and its exit
+        status (FINISHED, DIED), else None.
         """
+        finishers = {finisher} if isinstance(finisher, str) or finisher is None \
+            else set(finisher)
         end = time.monotonic() + timeout
         while True:
             # The interrupt first: a SIGTERM to the whole process group (systemd, a
             # container stop) also ends nodes, and that is the interrupt, not a death.
             if interrupted.is_set():
                 return Outcome.INTERRUPTED, None, None
-            for name, code in self.exited().items():
-                if name == finisher and code == 0:
-                    return Outcome.FINISHED, name, 0
+            exited = self.exited()
+            for name, code in exited.items():
+                if name in finishers and code == 0:
+                    continue
                 return Outcome.DIED, name, code
+            done = [n for n in finishers if n is not None and exited.get(n) == 0]
+            if done and len(done) == len(finishers):
+                return Outcome.FINISHED, sorted(done)[0], 0
             if time.monotonic() > end:
                 return Outcome.TIMEOUT, None, None
             interrupted.wait(poll)
@@ -751,6 +826,28 @@ class RunOutcome:
         return self.exit_code == EXIT_OK
 
 
+def combine_reports(plan: RunPlan) -> None:
+    """Write the run's reports of several pantographs: pantograph 1's, with a list of all.
+
+    quality_report.json and loop_report.json hold pantograph 1's (the leading one's)
+    figures at the top, as a one-pantograph run does, and ``pantographs``: one report
+    per pantograph (``index`` from 1, ``offset_m`` along the track from pantograph 1).
+    """
+    from panto_ros.nodes.common import write_json
+    for target, stem in ((plan.report_path, 'quality_report'),
+                         (plan.loop_report_path, 'loop_report')):
+        parts = [_read_json(plan.bag / f'{stem}_{i}.json')
+                 for i in range(1, plan.pantographs + 1)]
+        if parts[0] is None:
+            continue
+        out = dict(parts[0])
+        out['spacing_m'] = plan.spacing
+        out['pantographs'] = [
+            dict(p or {}, index=i, offset_m=-(i - 1) * plan.spacing)
+            for i, p in enumerate(parts, start=1)]
+        write_json(str(target), out)
+
+
 def _read_json(path: Path):
     import json
     try:
@@ -823,13 +920,14 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         launcher.start()
         if on_start is not None:
             on_start(launcher)
-        finisher = FINISHER if any(s.name == FINISHER for s in plan.nodes) else None
-        outcome, node, status = launcher.wait(finisher, timeout=timeout,
+        names = {s.name for s in plan.nodes}
+        finishers = [f for f in plan.finishers if f in names] or None
+        outcome, node, status = launcher.wait(finishers, timeout=timeout,
                                               interrupted=interrupted)
         if outcome is Outcome.FINISHED:
-            codes = launcher.stop(order=STOP_ORDER[1:])
+            codes = launcher.stop(order=plan.stop_order[1:])
         else:
-            codes = launcher.stop()
+            codes = launcher.stop(order=plan.stop_order)
         sig = received[0] if received else None
         if outcome is Outcome.DIED:
             say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
@@ -853,6 +951,8 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         elif plan.record:
             say(f'the recorder left no bag at {plan.bag}')
             code = code or EXIT_FAILED
+        if plan.pantographs > 1:
+            combine_reports(plan)
         return RunOutcome(
             outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
             messages=messages, report=_read_json(plan.report_path),

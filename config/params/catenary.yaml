@@ -5,7 +5,9 @@ catenary:
     catenary: simple        # model config: shipped name or path (read-only)
     line_overrides: ['']    # e.g. ['line.repeat=true'] for the spans repeated without end
     speed_kmh: 250.0
-    start_position: 0.0     # m along the line at t0
+    start_position: 0.0     # m along the line at t0 (pantograph 1)
+    pantographs: 1          # above 1: pantograph_i/... topics, one contact point each
+    spacing: 200.0          # m from each pantograph to the next one behind it
     rate_hz: 1000.0         # equal to pantograph_sim's
     wait_for: ['']          # e.g. ['train/odometry>=2'] to wait for monitor and recorder
     realtime_priority: 0    # SCHED_FIFO priority (0: off)

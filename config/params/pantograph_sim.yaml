@@ -26,3 +26,4 @@ pantograph_sim:
     diagnostics_period_s: 1.0
     report_path: ''
     frame_id: panhead
+    publish_clock: true             # lockstep: /clock (one of several pantographs does)

@@ -46,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--catenary', metavar='NAME', help='catenary config name or path')
     parser.add_argument('--speed', type=float, metavar='KMH', help='train speed (km/h)')
     parser.add_argument('--rate', type=float, metavar='HZ', help='loop rate (Hz)')
+    parser.add_argument('--pantographs', type=int, metavar='N',
+                        help='pantographs on the line (default 1): one pantograph_sim and '
+                        'quality_monitor each, topics under pantograph_i/')
+    parser.add_argument('--spacing', type=float, metavar='M',
+                        help='distance between consecutive pantographs (m, default 200)')
     parser.add_argument('--start-timeout', type=float, metavar='S',
                         help='give up if the loop has not closed after S wall seconds')
     parser.add_argument('--timeout', type=float, metavar='S',
@@ -62,7 +67,7 @@ OPTIONS = {
     'duration': '--duration', 'mode': '--mode', 'bag': '--bag', 'pantograph': '--pantograph',
     'catenary': '--catenary', 'speed_kmh': '--speed', 'rate_hz': '--rate',
     'start_timeout': '--start-timeout', 'record': '--no-record', 'network': '--network',
-    'overwrite': '--overwrite',
+    'overwrite': '--overwrite', 'pantographs': '--pantographs', 'spacing': '--spacing',
 }
 _ARGS = {'speed_kmh': 'speed', 'rate_hz': 'rate'}
 
@@ -106,7 +111,13 @@ def print_results(plan, out=sys.stdout, *, loop: dict | None = None,
         if loop.get('rejected_commands'):
             text += f'; {loop["rejected_commands"]} actuator commands refused'
         print(text, file=out)
-    if rep:
+    if rep and rep.get('pantographs'):
+        for part in rep['pantographs']:
+            print(f'pantograph {part["index"]} ({abs(part["offset_m"]):g} m behind pantograph 1):',
+                  file=out)
+            print(format_report(part), file=out)
+        print(f'report: {plan.report_path}', file=out)
+    elif rep:
         print(format_report(rep), file=out)
         print(f'report: {plan.report_path}', file=out)
     else:

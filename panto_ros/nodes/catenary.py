@@ -35,6 +35,14 @@ ring and reported (``step_us`` in /diagnostics, ``report_path``). In realtime mo
 heap that exists at the start is frozen and the cyclic collector runs only right after
 an answer went out (``loops.SlackCollector``), never between a sample and its answer.
 
+Several pantographs (``pantographs`` > 1, each ``spacing`` m behind the one before,
+pantograph 1 at ``start_position``): pantograph i (from 1) has its own streams under
+``pantograph_i/`` (contact_force in; wire/excitation and train/odometry, its contact
+point's position, out). The line steps under all forces at once (``CatenarySide``
+with offsets): it advances to step n once every pantograph's sample for n (or later)
+is in, and answers each of them. The t0 samples of all are collected before the line
+settles. A re-sent sample of the current step is answered again to its pantograph.
+
 When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
 (``take_pending``): a sample the executor was never woken for is answered there
 (counted as ``polled``) instead of leaving the pantograph waiting.
@@ -182,8 +190,15 @@ class CatenaryNode(PantoNode):
         if cfg.start_position >= catenary.length:
             raise ValueError(f'start_position {cfg.start_position:g} m is beyond the end of '
                              f'the line ({catenary.length:g} m)')
+        self.n_p = cfg.pantographs
+        offsets = [-i * cfg.spacing for i in range(self.n_p)] if self.n_p > 1 else None
+        if offsets and cfg.start_position + offsets[-1] < 0:
+            raise ValueError(f'pantograph {self.n_p} would start at '
+                             f'{cfg.start_position + offsets[-1]:g} m, before the line '
+                             f'starts (start_position {cfg.start_position:g} m, spacing '
+                             f'{cfg.spacing:g} m)')
         self.line = CatenarySide(catenary, cfg.speed_kmh / 3.6, 1.0 / cfg.rate_hz,
-                                 cfg.start_position)
+                                 cfg.start_position, offsets)
         self.conditions = parse_wait_for(cfg.wait_for)
         if cfg.realtime_priority > 0:
             try:  # the executor thread, which serves every contact_force sample
@@ -212,14 +227,19 @@ class CatenaryNode(PantoNode):
 
     def _create_io(self) -> None:
         qos = stream_qos(self.cfg.mode)
-        self.pub_wire = self.create_publisher(JointState, 'wire/excitation', qos)
-        self.pub_odom = self.create_publisher(Odometry, 'train/odometry', qos)
+        if self.n_p == 1:
+            self.pub_wire = self.create_publisher(JointState, 'wire/excitation', qos)
+            self.pub_odom = self.create_publisher(Odometry, 'train/odometry', qos)
         self.pub_geo = self.create_publisher(String, 'line/geometry', LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'line/markers', LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
-        self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
-                                                  self._on_force, qos)
+        if self.n_p == 1:
+            self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
+                                                      self._on_force, qos)
+            self.subs = [self.sub_force]
+        else:
+            self._create_multi_io(qos)
         self.geometry = geometry_json(self.line, self.cfg.rate_hz)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
         self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
@@ -238,9 +258,29 @@ class CatenaryNode(PantoNode):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(value, self._publish_diagnostics)
 
+    def _create_multi_io(self, qos) -> None:
+        """Streams of pantographs 1..N under pantograph_i/ (see the module docstring)."""
+        self.pub_wires, self.pub_odoms, self.subs = [], [], []
+        for i in range(self.n_p):
+            ns = f'pantograph_{i + 1}/'
+            self.pub_wires.append(self.create_publisher(JointState, ns + 'wire/excitation',
+                                                        qos))
+            self.pub_odoms.append(self.create_publisher(Odometry, ns + 'train/odometry', qos))
+            self.subs.append(self.create_subscription(
+                WrenchStamped, ns + 'contact_force',
+                lambda msg, i=i: self._on_force_i(i, msg), qos))
+        self.sub_force = self.subs[0]
+        self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
+        self.forces = [float('nan')] * self.n_p  # the newest force of each pantograph
+        self.latest = [-1] * self.n_p  # the newest step each pantograph sent
+        self.t0_forces = [None] * self.n_p
+        self.pending_multi = [None] * self.n_p  # t0 samples held until the conditions
+
     def _conditions_met(self) -> bool:
-        return conditions_met(self, self.conditions,
-                              (self.pub_wire, self.pub_odom, self.pub_geo))
+        own = (self.pub_wire, self.pub_odom, self.pub_geo)
+        if self.n_p > 1:
+            own = (*self.pub_wires, *self.pub_odoms, self.pub_geo)
+        return conditions_met(self, self.conditions, own)
 
     def idle(self) -> None:
         """Check from run_node's loop when the timer is overdue."""
@@ -252,10 +292,21 @@ class CatenaryNode(PantoNode):
         if self.pending is not None and self._conditions_met():
             msg, self.pending = self.pending, None
             self._on_force(msg)
+        if self.n_p > 1 and any(m is not None for m in self.pending_multi) \
+                and self._conditions_met():
+            held, self.pending_multi = self.pending_multi, [None] * self.n_p
+            for i, msg in enumerate(held):
+                if msg is not None:
+                    self._on_force_i(i, msg)
         if self.started and time.monotonic() - self.last_sample_wall > POLL_IDLE_S:
             # Idle: a sample may sit in the reader without an executor event (see
             # common.take_pending); the pantograph would wait for its answer for ever.
-            got, age = take_pending(self.sub_force, self._on_force)
+            got, age = 0, 0.0
+            for i, sub in enumerate(self.subs):
+                cb = self._on_force if self.n_p == 1 else (
+                    lambda msg, i=i: self._on_force_i(i, msg))
+                g, a = take_pending(sub, cb)
+                got, age = got + g, max(age, a)
             if got:
                 self.stats.polled += got
                 self.get_logger().warning(
@@ -283,6 +334,121 @@ class CatenaryNode(PantoNode):
                     self._freeze_heap()
                 return
             self.collector.collect(self._period_ns - (done - t_in))
+
+    def _on_force_i(self, i: int, msg: WrenchStamped) -> None:
+        t_in = time.monotonic_ns()
+        answered = self._answer_multi(i, msg)
+        st = self.stats
+        if answered:
+            done = time.monotonic_ns()
+            st.cost[st.costs % RING] = done - t_in
+            st.costs += 1
+            if self.collector is not None:
+                if not self._frozen:
+                    if self.started:
+                        self._freeze_heap()
+                    return
+                self.collector.collect(self._period_ns - (done - t_in))
+
+    def _answer_multi(self, i: int, msg: WrenchStamped) -> bool:
+        """Take pantograph i's sample; return whether the line stepped and answered all."""
+        self.activity += 1
+        self.last_sample_wall = time.monotonic()
+        f = msg.wrench.force.z
+        t = stamp_ns(msg.header.stamp)
+        st, line = self.stats, self.line
+        if not math.isfinite(f):
+            st.bad += 1
+            self.get_logger().error(f'pantograph {i + 1}: non-finite contact force {f!r} at '
+                                    f't={t / 1e9:.6f} s: ignored', throttle_duration_sec=1.0)
+            return False
+        n = step_of(t, self.cfg.rate_hz)
+        if n == 0:
+            if self.started:
+                if line.n == 0:
+                    st.duplicates += 1
+                    self._publish_i(i, 0)
+                else:
+                    st.old += 1  # one pantograph restarting alone cannot restart the line
+                    self.get_logger().warning(f'pantograph {i + 1} sent t0 again at line step '
+                                              f'{line.n}: ignored', throttle_duration_sec=1.0)
+                return False
+            if not self._conditions_met():
+                self.pending_multi[i] = msg
+                return False
+            self.t0_forces[i] = f
+            if any(x is None for x in self.t0_forces):
+                return False
+            self.forces = list(self.t0_forces)
+            line.start_multi(self.forces)
+            self.latest = [0] * self.n_p
+            self.started = True
+            self._publish_all(0)
+            return True
+        if not self.started:
+            st.old += 1
+            return False
+        if n <= line.n:
+            if n == line.n:
+                st.duplicates += 1
+                self._publish_i(i, n)
+            else:
+                st.old += 1
+            return False
+        if n < self.latest[i]:
+            st.old += 1
+            return False
+        last = line.x0 + line.speed * n * line.dt
+        if last > line.catenary.length + 1e-9:
+            st.end_refused += 1
+            self.get_logger().error(
+                f'step {n} would take the train to {last:.3f} m, past the end of the line '
+                f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
+            return False
+        self.latest[i] = n
+        self.forces[i] = f
+        target = min(self.latest)
+        if target <= line.n:
+            return False  # waiting for the other pantographs' samples of this step
+        st.gaps += target - line.n - 1
+        while line.n < target:
+            line.advance_multi(self.forces)
+        st.samples += 1
+        self._publish_all(target)
+        return True
+
+    def _publish_all(self, n: int) -> None:
+        """Every pantograph's wire state (they close the loops), then the odometries.
+
+        As with one pantograph, the odometry starts at t1 (the t0 answer is the wire).
+        """
+        wires = self.line.catenary.wires()
+        for i in range(self.n_p):
+            self._publish_wire_i(i, n, *wires[i])
+        if n > 0:
+            for i in range(self.n_p):
+                self._publish_odom_i(i, n)
+
+    def _publish_i(self, i: int, n: int) -> None:
+        """Publish pantograph i's wire state (and odometry after t0) at step n."""
+        self._publish_wire_i(i, n, *self.line.catenary.wires()[i])
+        if n > 0:
+            self._publish_odom_i(i, n)
+
+    def _publish_wire_i(self, i: int, n: int, z: float, v: float) -> None:
+        w = self._wire
+        set_stamp(w.header.stamp, step_ns(n, self.cfg.rate_hz))
+        w.position[0] = float(z)
+        w.velocity[0] = float(v)
+        w.effort[0] = float(self.forces[i])
+        self.pub_wires[i].publish(w)
+
+    def _publish_odom_i(self, i: int, n: int) -> None:
+        odom = self._odom
+        set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
+        odom.pose.pose.position.x = float(self.line.positions[i])
+        odom.twist.twist.linear.x = self.line.speed
+        self.pub_odoms[i].publish(odom)
 
     def _answer(self, msg: WrenchStamped) -> None:
         self.activity += 1
@@ -384,7 +550,9 @@ class CatenaryNode(PantoNode):
     def finish(self, interrupted: bool) -> None:
         """Make sure the last states reached every reliable subscriber."""
         if self.cfg.mode == 'lockstep':
-            for pub in (self.pub_odom, self.pub_wire):
+            pubs = (self.pub_odom, self.pub_wire) if self.n_p == 1 else (
+                *self.pub_odoms, *self.pub_wires)
+            for pub in pubs:
                 if not pub.wait_for_all_acked(Duration(seconds=5.0)):
                     self.get_logger().warning(f'{pub.topic_name}: not every subscriber '
                                               'acknowledged the last samples within 5 s')

@@ -92,7 +92,7 @@ class PantographSim(PantoNode):
         self.pub_force = self.create_publisher(WrenchStamped, 'contact_force', qos)
         self.pub_state = self.create_publisher(JointState, 'panhead/state', qos)
         self.pub_clock = (self.create_publisher(Clock, '/clock', qos)
-                          if self.loop.publishes_clock else None)
+                          if self.loop.publishes_clock and self.cfg.publish_clock else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',

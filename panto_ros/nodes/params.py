@@ -252,6 +252,8 @@ PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
     Param('report_path', str, '', 'Loop timing report (JSON) written at exit; empty: '
           'none.'),
     Param('frame_id', str, 'panhead', 'header.frame_id of the published samples.'),
+    Param('publish_clock', bool, True, 'Lockstep: publish /clock (one pantograph of several '
+          'does).'),
 ), checks=(_watchdog_vs_rate,))
 
 CATENARY = ParamTable('catenary', (
@@ -261,8 +263,14 @@ CATENARY = ParamTable('catenary', (
           'e.g. "line.repeat=true" (the spans repeated without end) or "window.moving=true" '
           '(the FE line as a moving window).', validator=_overrides_ok),
     Param('speed_kmh', float, 250.0, 'Train speed (km/h).', range=SPEED_KMH_RANGE),
-    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line).',
-          range=(0.0, 1e6)),
+    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line); '
+          "with several pantographs, pantograph 1's (the leading one).", range=(0.0, 1e6)),
+    Param('pantographs', int, 1, 'Pantographs on the line. Above 1, pantograph i talks on '
+          'pantograph_i/contact_force, pantograph_i/wire/excitation and '
+          'pantograph_i/train/odometry (its own contact point); the line couples them.',
+          range=(1, 8)),
+    Param('spacing', float, 200.0, 'Distance (m) from each pantograph to the next one '
+          'behind it.', range=(1.0, 1e4)),
     Param('rate_hz', float, 1000.0, "Step rate (Hz); must equal the pantograph's.",
           range=RATE_HZ_RANGE),
     Param('wait_for', list, [''], 'Conditions "topic>=N" (matched subscriptions on a topic '
