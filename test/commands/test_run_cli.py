@@ -42,7 +42,8 @@ def run_domain(monkeypatch):
     (['--duration', '-1'], '--duration must be in (0, 1e+06], got -1'),
     (['--start-timeout', '0'], '--start-timeout must be in (0, 3600], got 0'),
     (['--timeout', 'nan'], '--timeout must be a finite number > 0, got nan'),
-    (['--mode', 'lockstep', '--duration', '60'], 'past the end of the line'),
+    (['--pantographs', '0'], '--pantographs must be in [1, 8], got 0'),
+    (['--pantographs', '2', '--spacing', '0.5'], '--spacing must be in [1, 10000], got 0.5'),
     (['--pantograph', 'no_such_model'], "no pantograph config named 'no_such_model'"),
 ])
 def test_bad_option_exits_2_naming_it_and_writes_nothing(tmp_path, monkeypatch, capsys,
