@@ -104,3 +104,45 @@ def test_two_pantographs_lockstep_equals_batch(domain, tmp_path):
     assert report['whole'] == report['pantographs'][0]['whole']
     loops = out.loop_report['pantographs']
     assert [lp['steps'] for lp in loops] == [n, n]
+
+
+def test_lockstep_past_the_end_of_the_line_equals_batch_on_the_repeated_line(domain,
+                                                                             tmp_path):
+    """A run longer than the configured 600 m: the spans repeat, section boundary crossed."""
+    import json
+
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from panto_ros.bag.reader import BagReader
+    speed_kmh, x0, duration = 300.0, 560.0, 1.0  # 560 m -> 643 m: past 600 m
+    cfg = RunConfig(mode='lockstep', catenary='simple', duration=duration,
+                    speed_kmh=speed_kmh, start_position=x0, bag=str(tmp_path / 'bag'),
+                    start_timeout=90.0)
+    plan = plan_run(cfg, tmp_path / 'params')
+    assert math.isinf(plan.line_length)
+    out = run(plan, echo=None, log=None, handle_signals=False, timeout=300)
+    assert out.ok, (out.outcome, out.messages, {n: t[-6:] for n, t in out.tails.items()})
+    n, dt, speed = plan.steps, 1e-3, speed_kmh / 3.6
+    with BagReader(plan.bag) as reader:
+        from geometry_msgs.msg import WrenchStamped
+        from nav_msgs.msg import Odometry
+        force = [deserialize_message(m[3], WrenchStamped).wrench.force.z
+                 for m in reader.messages('/contact_force')]
+        pos = [deserialize_message(m[3], Odometry).pose.pose.position.x
+               for m in reader.messages('/train/odometry')]
+        geo = [json.loads(deserialize_message(m[3], String).data)
+               for m in reader.messages('/line/geometry')]
+    line = load_catenary('simple', {'line.repeat': True})
+    batch = simulate(load_pantograph('en50318_reference'), line, speed=speed,
+                     distance=n * speed * dt, dt=dt, x0=x0)
+    assert len(force) == n + 1 and len(pos) == n
+    assert pos[-1] > 600.0 + 40.0  # well into the first repeated span
+    assert np.max(np.abs(np.array(force[1:]) - batch.force)) <= 1e-9
+    assert np.max(np.abs(np.array(pos) - batch.position)) <= 1e-9
+    # The geometry of a line that never ends: its repeating section, standard JSON.
+    assert geo[0]['endless'] is True and geo[0]['length'] is None
+    assert geo[0]['period'] == pytest.approx(60.0)
+    assert geo[0]['evaluation_window'][1] is None
+    assert all(0.0 <= s <= 60.0 for s in geo[0]['supports'])
+    assert out.report['whole']['samples'] == n
