@@ -17,7 +17,7 @@ distance), samples every node process's resident set size once a second, and pri
 Not a test: figures on a shared 2-core machine are pessimistic. Honours ROS_DOMAIN_ID.
 
     PYTHONPATH=. python bench/bench_soak.py [--duration 600] [--speed 300]
-        [--catenary en50318_reference] [--priority 10] [--keep]
+        [--catenary en50318_reference] [--priority 10] [--spin-us US] [--keep]
 """
 
 import argparse
@@ -96,6 +96,8 @@ def main():
     ap.add_argument('--catenary', default='en50318_reference')
     ap.add_argument('--pantograph', default='en50318_reference')
     ap.add_argument('--priority', type=int, default=10)
+    ap.add_argument('--spin-us', type=float, default=None,
+                    help="pantograph_sim's spin_us (default: its parameter file's)")
     ap.add_argument('--keep', action='store_true', help='keep the bag and reports')
     args = ap.parse_args()
     domain = os.environ.get('ROS_DOMAIN_ID') or str(random.randint(110, 200))
@@ -106,9 +108,10 @@ def main():
     bag = work / 'bag'
     line_report = work / 'line_report.json'
     cfg = work / 'run.yaml'
-    cfg.write_text(yaml.safe_dump({
-        'realtime_priority': args.priority,
-        'params': {'catenary': {'report_path': str(line_report)}}}))
+    params = {'catenary': {'report_path': str(line_report)}}
+    if args.spin_us is not None:
+        params['pantograph_sim'] = {'spin_us': args.spin_us}
+    cfg.write_text(yaml.safe_dump({'realtime_priority': args.priority, 'params': params}))
     cmd = [sys.executable, '-m', 'panto_ros.cli', 'run', '--config', str(cfg), '--mode',
            'realtime', '--duration', str(args.duration), '--speed', str(args.speed),
            '--catenary', args.catenary, '--pantograph', args.pantograph,

@@ -98,23 +98,48 @@ class LoopStats:
             return 0.0
         return (self.finished_wall or time.monotonic()) - self.started_wall
 
-    def delay_us(self) -> dict:
-        """Percentiles of the loop delay (us)."""
-        return percentiles_us(self.delay[:min(self.delays, RING)])
+    def delay_us(self, last: int | None = None) -> dict:
+        """Percentiles of the loop delay (us), of the ``last`` samples only if given."""
+        return percentiles_us(_recent(self.delay, self.delays, last))
 
-    def jitter_us(self) -> dict:
+    def jitter_us(self, last: int | None = None) -> dict:
         """Percentiles of the realtime wake-up lateness (us)."""
-        return percentiles_us(self.jitter[:min(self.ticks, RING)])
+        return percentiles_us(_recent(self.jitter, self.ticks, last))
 
-    def work_us(self) -> dict:
+    def work_us(self, last: int | None = None) -> dict:
         """Percentiles of the realtime tick's work, wake-up to published (us)."""
-        return percentiles_us(self.work[:min(self.ticks, RING)])
+        return percentiles_us(_recent(self.work, self.ticks, last))
+
+    def late_ticks(self, threshold_ns: int = 1_000_000, most: int = 20) -> list:
+        """Return the last ticks (index from 1, lateness in us) woken over ``threshold_ns`` late.
+
+        Where in a run the tail of the jitter lies (start-up, periodic, scattered).
+        """
+        n = min(self.ticks, RING)
+        late = np.nonzero(self.jitter[:n] > threshold_ns)[0]
+        base = self.ticks - n if self.ticks > RING else 0
+        return [(int(base + i + 1), float(self.jitter[i]) / 1e3) for i in late[-most:]]
 
     def overruns_since_last(self) -> tuple[int, int]:
         """Ticks and overruns since the previous call (for the diagnostics period)."""
         ticks, overruns = self.ticks - self.diag_ticks, self.overruns - self.diag_overruns
         self.diag_ticks, self.diag_overruns = self.ticks, self.overruns
         return ticks, overruns
+
+
+def _recent(ring: np.ndarray, count: int, last: int | None) -> np.ndarray:
+    """Return the samples of a ring written ``count`` times: all kept, or the ``last``.
+
+    The periodic diagnostics ask for the last ones: sorting the whole ring (up to 2^20
+    samples) every second would hold the GIL for milliseconds and delay the tick.
+    """
+    n = min(count, RING)
+    if last is None or last >= n:
+        return ring[:n]
+    end = count % RING
+    if end >= last:
+        return ring[end - last:end]
+    return np.concatenate((ring[RING - (last - end):], ring[:end]))
 
 
 def percentiles_us(samples_ns: np.ndarray) -> dict:
@@ -343,7 +368,7 @@ class LockstepLoop:
         """Diagnostics message while the watchdog is up."""
         return 'catenary not answering'
 
-    def timing(self) -> dict:
+    def timing(self, last: int | None = None) -> dict:
         """Figures only this loop has (none)."""
         return {}
 
@@ -390,16 +415,19 @@ class RealtimeLoop:
         """Diagnostics message while the watchdog is up."""
         return 'wire/excitation stale: ' + self.node.cfg.watchdog_action
 
-    def timing(self) -> dict:
-        """Tick figures of the report."""
+    def timing(self, last: int | None = None) -> dict:
+        """Tick figures of the report (percentiles of the ``last`` ticks if given)."""
         s = self.node.stats
-        return {'ticks': s.ticks, 'overruns': s.overruns,
+        out = {'ticks': s.ticks, 'overruns': s.overruns,
                 'overrun_rate': s.overruns / s.ticks if s.ticks else 0.0,
                 'slips': s.slips, 'stale_ticks': s.stale_ticks,
                 'closed_ticks': s.closed_ticks, 'first_late_tick': s.first_late_tick,
-                'jitter_us': s.jitter_us(), 'tick_work_us': s.work_us(),
+                'jitter_us': s.jitter_us(last), 'tick_work_us': s.work_us(last),
                 'gc_runs': s.gc_runs, 'gc_max_us': s.gc_max_ns / 1e3,
                 'memory_locked': s.memory_locked, 'spin_us': self.node.cfg.spin_us}
+        if last is None:
+            out['late_ticks'] = s.late_ticks()
+        return out
 
     def summary(self, tm: dict) -> str:
         """Part of the closing log line."""

@@ -50,6 +50,8 @@ from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.simulation import PantographSide
 
 SUPERVISE_S = 0.02  # period of the supervision (handshake, re-sends, overdue poll)
+#: Samples behind the percentiles in /diagnostics (the reports at exit use them all).
+DIAG_SAMPLES = 2000
 
 
 class PantographSim(PantoNode):
@@ -250,26 +252,29 @@ class PantographSim(PantoNode):
 
     # --- reporting ----------------------------------------------------------------------
 
-    def timing(self) -> dict:
-        """Loop figures so far (the fields of loop_report.json)."""
+    def timing(self, last: int | None = None) -> dict:
+        """Loop figures so far (the fields of loop_report.json).
+
+        ``last``: percentiles of the last samples only (the periodic diagnostics).
+        """
         s, rate = self.stats, self.cfg.rate_hz
         wall = s.wall_time()
         out = {
             'mode': self.cfg.mode, 'rate_hz': rate, 'steps': self.n,
             'sim_time': self.n * (1.0 / rate), 'wall_time': wall,
             'steps_per_wall_s': self.n / wall if wall > 0 else float('nan'),
-            'loop_delay_us': s.delay_us(),
+            'loop_delay_us': s.delay_us(last),
             'rejected_commands': s.rejected, 'accepted_commands': s.commands,
             'bad_wire': s.bad_wire, 'retransmits': s.retransmits,
             'polled_samples': s.polled, 'polled_max_age_s': s.polled_age,
             'watchdog_trips': s.watchdog_trips, 'state': self.state,
             'pantograph': self.pantograph.name,
         }
-        out.update(self.loop.timing())
+        out.update(self.loop.timing(last))
         return out
 
     def _publish_diagnostics(self) -> None:
-        tm = self.timing()
+        tm = self.timing(last=DIAG_SAMPLES)
         s = self.stats
         # Overruns since the previous report: WARN above 1 % of the period's ticks.
         period_ticks, period_overruns = s.overruns_since_last()

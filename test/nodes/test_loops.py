@@ -76,3 +76,15 @@ def test_loop_stats_rings_are_resident():
         ring[::512] = 1
     # ...so writing into them later during a run grows nothing.
     assert _rss() - before < 2**20
+
+
+def test_recent_samples_of_a_ring_across_the_wrap():
+    import numpy as np
+
+    from panto_ros.nodes.loops import RING, _recent
+    ring = np.arange(RING)
+    assert list(_recent(ring, 10, None)) == list(range(10))
+    assert list(_recent(ring, 10, 3)) == [7, 8, 9]
+    assert list(_recent(ring, 10, 50)) == list(range(10))
+    # RING + 5 writes: the last 8 went to the ring's last 3 slots, then slots 0..4.
+    assert list(_recent(ring, RING + 5, 8)) == [RING - 3, RING - 2, RING - 1, 0, 1, 2, 3, 4]
