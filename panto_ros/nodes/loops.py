@@ -387,9 +387,21 @@ class RealtimeLoop:
         self.node = node
         self._thread = None
         self._stop = threading.Event()
+        self._memory = None
+
+    def prepare(self) -> None:
+        """Before the t0 answer: freeze the heap, stop automatic gc, lock the pages.
+
+        Done while the handshake waits, so that the first tick's clock can start at the
+        t0 wire's arrival (see ``_loop``) and not after this set-up's tens of ms.
+        """
+        if self._memory is None:
+            self._memory = RealtimeMemory(self.node.get_logger(), self.node.cfg.lock_memory)
+            self.node.stats.memory_locked = self._memory.__enter__().locked
 
     def start(self, z: float, v: float) -> None:
         """Start the tick thread."""
+        self.prepare()
         # The executor thread holds the GIL while it runs a callback; a tick waiting for
         # it is let in after the switch interval (5 ms by default, five ticks).
         sys.setswitchinterval(min(sys.getswitchinterval(), 0.1 / self.node.cfg.rate_hz))
@@ -403,10 +415,13 @@ class RealtimeLoop:
         """Nothing: the tick thread runs the watchdog on simulated time."""
 
     def stop(self) -> None:
-        """Stop the tick thread."""
+        """Stop the tick thread; the collector runs again."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self._memory is not None:
+            self._memory.__exit__(None, None, None)
+            self._memory = None
 
     def flush(self) -> None:
         """Nothing: best-effort listeners acknowledge nothing."""
@@ -448,9 +463,7 @@ class RealtimeLoop:
     def _run(self) -> None:
         node, stats, cfg = self.node, self.node.stats, self.node.cfg
         self._priority()
-        with RealtimeMemory(node.get_logger(), cfg.lock_memory) as mem:
-            stats.memory_locked = mem.locked
-            self._loop(node, stats, cfg)
+        self._loop(node, stats, cfg)
 
     def _loop(self, node, stats: LoopStats, cfg) -> None:
         clock = DeadlineClock(int(cfg.spin_us * 1000))
@@ -461,7 +474,9 @@ class RealtimeLoop:
         max_lag_ns = cfg.max_lag_ticks * period_ns
         jitter, work = stats.jitter, stats.work
         n_steps = node.n_steps
-        t0 = mono()
+        # The clock starts when the t0 wire arrived: several pantographs answered at t0
+        # by one catenary then tick in phase, whatever their start-up took.
+        t0 = node.wire[3] if node.wire is not None else mono()
         k = 0
         while not self._stop.is_set():
             k += 1

@@ -195,6 +195,8 @@ class PantographSim(PantoNode):
             if self._conditions_met():
                 f0 = self.side.initial_force(0.0)
                 self.state = 'handshake'
+                if hasattr(self.loop, 'prepare'):
+                    self.loop.prepare()
                 self.publish_force(0, f0)
                 self.get_logger().info(f'peers matched; initial static force {f0:.3f} N')
         elif self.state == 'handshake':

@@ -28,7 +28,7 @@ def test_deadline_clock_past_deadline_returns_at_once():
     assert time.monotonic_ns() - start < 1_000_000
 
 
-def test_RealtimeMemory_freezes_and_disables_gc_then_restores():
+def test_realtime_memory_freezes_and_disables_gc_then_restores():
     assert gc.isenabled()
     with RealtimeMemory(logging.getLogger('test'), lock=False):
         assert not gc.isenabled()
