@@ -167,10 +167,11 @@ def main():
           f'{loop["gc_runs"]} collections in the slack (longest {loop["gc_max_us"]:.0f} us); '
           f'memory locked: {loop["memory_locked"]}; spin {loop["spin_us"]:g} us')
     if line:
-        c = line['step_us']
-        print(f'  catenary step: p50 {c["p50"]:.0f} us, p99 {c["p99"]:.0f} us, max '
-              f'{c["max"]:.0f} us (target p99 < 400 us); {line["gaps"]} steps bridged, '
-              f'{line["gc_runs"]} collections')
+        c, ph = line['step_us'], line['physics_us']
+        print(f'  catenary step (sample in -> answers out): p50 {c["p50"]:.0f} us, p99 '
+              f'{c["p99"]:.0f} us, max {c["max"]:.0f} us (target p99 < 400 us); the line model '
+              f'alone p50 {ph["p50"]:.0f} us, p99 {ph["p99"]:.0f} us; {line["gaps"]} steps '
+              f'bridged, {line["gc_runs"]} collections')
     steps = loop['steps']
     expected = {
         '/contact_force': steps + 1 + loop['retransmits'],

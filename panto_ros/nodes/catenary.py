@@ -175,9 +175,21 @@ class LineStats:
     gc_runs: int = 0  # realtime: collections run right after an answer
     gc_max_ns: int = 0
 
+    physics_n: int = 0  # line advances timed
+    physics: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+
     def cost_us(self) -> dict:
-        """Percentiles of a sample's cost, callback entry -> wire published (us)."""
+        """Percentiles of a sample's cost, callback entry -> answers published (us)."""
         return percentiles_us(self.cost[:min(self.costs, RING)])
+
+    def physics_done(self, ns: int) -> None:
+        """Note the time the line's own step(s) for one sample took."""
+        self.physics[self.physics_n % RING] = ns
+        self.physics_n += 1
+
+    def physics_us(self) -> dict:
+        """Percentiles of the line model's step alone (us), without the DDS work."""
+        return percentiles_us(self.physics[:min(self.physics_n, RING)])
 
 
 class CatenaryNode(PantoNode):
@@ -411,8 +423,10 @@ class CatenaryNode(PantoNode):
         if target <= line.n:
             return False  # waiting for the other pantographs' samples of this step
         st.gaps += target - line.n - 1
+        t_phys = time.monotonic_ns()
         while line.n < target:
             line.advance_multi(self.forces)
+        st.physics_done(time.monotonic_ns() - t_phys)
         st.samples += 1
         self._publish_all(target)
         return True
@@ -497,8 +511,10 @@ class CatenaryNode(PantoNode):
             return
         self.stats.gaps += n - line.n - 1
         self.force = f
+        t_phys = time.monotonic_ns()
         while line.n < n:
             z, v = line.advance(f)
+        self.stats.physics_done(time.monotonic_ns() - t_phys)
         self.stats.samples += 1
         self._publish(n)
 
@@ -570,7 +586,8 @@ class CatenaryNode(PantoNode):
                 'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                 'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
-                'step_us': c, 'gc_runs': st.gc_runs, 'gc_max_us': st.gc_max_ns / 1e3,
+                'step_us': c, 'physics_us': st.physics_us(), 'gc_runs': st.gc_runs,
+                'gc_max_us': st.gc_max_ns / 1e3,
                 'interrupted': interrupted})
 
 
