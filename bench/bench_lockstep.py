@@ -10,7 +10,12 @@
    simulated seconds: steps per wall second from pantograph_sim's loop report (first
    step to last, startup excluded).
 
-Prints both and the ratio (issue 3 target: >= 70 % of the ping-pong limit). Not a test.
+3. The events-executor ping-pong again with two more processes listening to both
+   topics, as the monitor and the recorder listen to the loop's streams: the fan-out
+   the loop pays on every message.
+
+Prints all and the ratios (issue 3 and 10 target: >= 70 % of the single-executor
+ping-pong). Not a test.
 
     PYTHONPATH=. /work/venv/bin/python bench/bench_lockstep.py [--duration 8]
         [--exchanges 5000] [--no-record]
@@ -70,7 +75,29 @@ def pong(kind):
         rclpy.try_shutdown()
 
 
-def ping(kind, n):
+def listener(kind):
+    """Listen to ping and pong until SIGINT (what the monitor and recorder add)."""
+    from geometry_msgs.msg import WrenchStamped
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+    rclpy.init()
+    node = Node('listener')
+    for topic in ('ping', 'pong'):
+        node.create_subscription(WrenchStamped, topic, lambda m: None, _qos())
+    ex = _executor(kind)
+    ex.add_node(node)
+    try:
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def ping(kind, n, listeners=0):
     """Run ``n`` exchanges; return exchanges per second."""
     from geometry_msgs.msg import WrenchStamped
     import rclpy
@@ -90,8 +117,8 @@ def ping(kind, n):
     ex = _executor(kind)
     ex.add_node(node)
     end = time.monotonic() + 30
-    while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) \
-            and time.monotonic() < end:
+    while (pub.get_subscription_count() < 1 + listeners or sub.get_publisher_count() < 1
+           or node.count_subscribers('pong') < 1 + listeners) and time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
     # The reverse direction may match a moment later: prime until an echo comes back.
     while state['got'] == 0 and time.monotonic() < end:
@@ -108,21 +135,25 @@ def ping(kind, n):
     return rate
 
 
-def pingpong(kind, n, env):
-    srv = subprocess.Popen([sys.executable, __file__, '--role', 'pong', '--executor', kind],
-                           env=env)
+def pingpong(kind, n, env, listeners=0):
+    procs = [subprocess.Popen([sys.executable, __file__, '--role', 'listener', '--executor',
+                               kind], env=env) for _ in range(listeners)]
+    procs.append(subprocess.Popen([sys.executable, __file__, '--role', 'pong', '--executor',
+                                   kind], env=env))
     try:
         out = subprocess.run([sys.executable, __file__, '--role', 'ping', '--executor', kind,
-                              '--exchanges', str(n)], env=env, capture_output=True,
-                             text=True, timeout=300)
+                              '--exchanges', str(n), '--listeners', str(listeners)], env=env,
+                             capture_output=True, text=True, timeout=300)
         return float(out.stdout.strip().splitlines()[-1])
     finally:
-        srv.send_signal(2)
-        try:
-            srv.wait(10)
-        except subprocess.TimeoutExpired:
-            srv.kill()
-            srv.wait()
+        for srv in procs:
+            srv.send_signal(2)
+        for srv in procs:
+            try:
+                srv.wait(10)
+            except subprocess.TimeoutExpired:
+                srv.kill()
+                srv.wait()
 
 
 def main():
@@ -130,13 +161,16 @@ def main():
     ap.add_argument('--duration', type=float, default=8.0)
     ap.add_argument('--exchanges', type=int, default=5000)
     ap.add_argument('--no-record', action='store_true')
-    ap.add_argument('--role', choices=('ping', 'pong'))
+    ap.add_argument('--role', choices=('ping', 'pong', 'listener'))
+    ap.add_argument('--listeners', type=int, default=0)
     ap.add_argument('--executor', default='events')
     args = ap.parse_args()
     if args.role == 'pong':
         return pong(args.executor)
+    if args.role == 'listener':
+        return listener(args.executor)
     if args.role == 'ping':
-        print(f'{ping(args.executor, args.exchanges):.1f}')
+        print(f'{ping(args.executor, args.exchanges, args.listeners):.1f}')
         return 0
     # The caller's domain when set (shared machines give each user a block).
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID')
@@ -144,8 +178,14 @@ def main():
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', OPENBLAS_NUM_THREADS='1',
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
     limits = {kind: pingpong(kind, args.exchanges, env) for kind in ('single', 'events')}
+    # The loop's own fan-out: every loop message also reaches the monitor and the
+    # recorder, and each matched reliable reader costs the writer about 45 us per
+    # sample here (bench figure in the README): the same exchange with two listeners.
+    limits['events executor, 2 listeners'] = pingpong('events', args.exchanges, env,
+                                                      listeners=2)
+    limits = {k if ',' in k else f'{k} executor': v for k, v in limits.items()}
     for kind, rate in limits.items():
-        print(f'ping-pong ({kind} executor): {rate:,.0f} exchanges/s')
+        print(f'ping-pong ({kind}): {rate:,.0f} exchanges/s')
     work = Path(tempfile.mkdtemp(prefix='bench_lockstep_'))
     cfg = launcher.RunConfig(mode='lockstep', duration=args.duration, bag=str(work / 'bag'),
                              record=not args.no_record,
@@ -162,7 +202,7 @@ def main():
           f'{rate:,.0f} steps/s ({rate / 1000:.2f}x real time at 1 kHz); loop delay p50 '
           f'{loop["loop_delay_us"]["p50"]:.0f} us p99 {loop["loop_delay_us"]["p99"]:.0f} us')
     for kind, limit in limits.items():
-        print(f'  = {100 * rate / limit:.0f} % of the {kind}-executor ping-pong limit')
+        print(f'  = {100 * rate / limit:.0f} % of the ping-pong ({kind}) limit')
     return 0
 
 
