@@ -18,8 +18,30 @@ same node in both modes:
   get the answer): the same wire state goes out again; an older stamp is ignored.
 
 Until the ``wait_for`` conditions hold (e.g. the monitor and the recorder matched on
-train/odometry), the t0 sample is held back and answered once they do. The line
-refuses to run past its end: the sample is refused, /diagnostics goes to ERROR.
+train/odometry), the t0 sample is held back and answered once they do. A finite line
+refuses to run past its end: the sample is refused, /diagnostics goes to ERROR. A line
+whose spans repeat (``line_overrides: ['line.repeat=true']``, which ``panto run`` sets
+for a run longer than the configured line) never ends: the train position is a float
+along the track and grows without limit; the models keep a bounded window around it.
+
+``line/geometry`` (latched, once) of a finite line lists every support and dropper; of
+an endless line, the repeating section once (``endless: true``, ``period`` in m, the
+supports and droppers of [0, period]; a track position x lies at x mod period in it),
+``length`` and the open end of ``evaluation_window`` as null. ``line/markers`` shows the
+section tiled over the first kilometre from the start position.
+
+Each sample's cost (arrival in the callback -> its wire state published) is kept in a
+ring and reported (``step_us`` in /diagnostics, ``report_path``). In realtime mode the
+heap that exists at the start is frozen and the cyclic collector runs only right after
+an answer went out (``loops.SlackCollector``), never between a sample and its answer.
+
+Several pantographs (``pantographs`` > 1, each ``spacing`` m behind the one before,
+pantograph 1 at ``start_position``): pantograph i (from 1) has its own streams under
+``pantograph_i/`` (contact_force in; wire/excitation and train/odometry, its contact
+point's position, out). The line steps under all forces at once (``CatenarySide``
+with offsets): it advances to step n once every pantograph's sample for n (or later)
+is in, and answers each of them. The t0 samples of all are collected before the line
+settles. A re-sent sample of the current step is answered again to its pantograph.
 
 When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
 (``take_pending``): a sample the executor was never woken for is answered there
@@ -29,7 +51,8 @@ When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+import gc
 import json
 import math
 import os
@@ -38,6 +61,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+import numpy as np
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -56,41 +80,65 @@ from panto_ros.nodes.common import (
     every,
     parse_wait_for,
     run_node,
+    set_stamp,
     stamp_ns,
     status,
     step_ns,
     step_of,
     stream_qos,
     take_pending,
-    to_stamp,
+    write_json,
 )
-from panto_ros.nodes.params import CATENARY, declare, on_set
+from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
+from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
+from panto_ros.physics.catenary.base import geometry_around
 from panto_ros.physics.simulation import CatenarySide
 
 #: Poll the contact_force reader when no sample came for this long (s, wall).
 POLL_IDLE_S = 0.04
 
 
+#: Metres of an endless line shown by ``line/markers`` from the start position.
+MARKERS_AHEAD = 1000.0
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
 def geometry_json(line: CatenarySide, rate_hz: float) -> dict:
-    """Return the static line description published on ``line/geometry``."""
+    """Return the static line description published on ``line/geometry``.
+
+    An endless line gives its repeating section once (``endless``, ``period``); infinite
+    values (its length, the open end of its evaluation window) are null, so the JSON
+    stays standard.
+    """
     geo = line.catenary.geometry()
     supports = [float(s) for s in geo.supports]
     spans = [b - a for a, b in zip(supports, supports[1:]) if b > a]
     window = line.catenary.evaluation_window()
     return {
-        'catenary': line.catenary.name, 'length': float(line.catenary.length),
+        'catenary': line.catenary.name, 'length': _finite(line.catenary.length),
+        'endless': geo.period is not None,
+        'period': float(geo.period) if geo.period is not None else None,
         'nominal_height': float(geo.nominal_height),
         'span': float(sorted(spans)[len(spans) // 2]) if spans else None,
         'supports': supports, 'droppers': [float(d) for d in geo.droppers],
-        'evaluation_window': [float(w) for w in window] if window else None,
+        'evaluation_window': [_finite(w) for w in window] if window else None,
         'speed': line.speed, 'start_position': line.x0, 'rate_hz': rate_hz,
     }
 
 
-def markers(geo: dict, frame_id: str) -> MarkerArray:
-    """Supports and droppers as RViz markers (x along the track, z up, metres)."""
+def markers(geo: dict, frame_id: str, line: CatenarySide | None = None) -> MarkerArray:
+    """Supports and droppers as RViz markers (x along the track, z up, metres).
+
+    An endless line shows its section tiled over ``MARKERS_AHEAD`` from the start.
+    """
     out = MarkerArray()
     h = geo['nominal_height']
+    if geo.get('endless') and line is not None:
+        near = geometry_around(line.catenary.geometry(), line.x0, 0.0, MARKERS_AHEAD)
+        geo = dict(geo, supports=near.supports, droppers=near.droppers)
     for i, (ns, xs, size, color) in enumerate((
             ('supports', geo['supports'], 0.3, (0.8, 0.2, 0.2)),
             ('droppers', geo['droppers'], 0.1, (0.2, 0.6, 0.9)))):
@@ -122,6 +170,26 @@ class LineStats:
     end_refused: int = 0  # steps past the end of the line refused
     restarts: int = 0  # t0 samples after the start
     polled: int = 0  # samples taken by the idle poll, not by the executor
+    costs: int = 0  # samples timed
+    cost: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+    gc_runs: int = 0  # realtime: collections run right after an answer
+    gc_max_ns: int = 0
+
+    physics_n: int = 0  # line advances timed
+    physics: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+
+    def cost_us(self) -> dict:
+        """Percentiles of a sample's cost, callback entry -> answers published (us)."""
+        return percentiles_us(self.cost[:min(self.costs, RING)])
+
+    def physics_done(self, ns: int) -> None:
+        """Note the time the line's own step(s) for one sample took."""
+        self.physics[self.physics_n % RING] = ns
+        self.physics_n += 1
+
+    def physics_us(self) -> dict:
+        """Percentiles of the line model's step alone (us), without the DDS work."""
+        return percentiles_us(self.physics[:min(self.physics_n, RING)])
 
 
 class CatenaryNode(PantoNode):
@@ -130,12 +198,19 @@ class CatenaryNode(PantoNode):
     def __init__(self):
         super().__init__('catenary')
         self.cfg = cfg = declare(self, CATENARY)
-        catenary = load_catenary(cfg.catenary)
+        catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None)
         if cfg.start_position >= catenary.length:
             raise ValueError(f'start_position {cfg.start_position:g} m is beyond the end of '
                              f'the line ({catenary.length:g} m)')
+        self.n_p = cfg.pantographs
+        offsets = [-i * cfg.spacing for i in range(self.n_p)] if self.n_p > 1 else None
+        if offsets and cfg.start_position + offsets[-1] < 0:
+            raise ValueError(f'pantograph {self.n_p} would start at '
+                             f'{cfg.start_position + offsets[-1]:g} m, before the line '
+                             f'starts (start_position {cfg.start_position:g} m, spacing '
+                             f'{cfg.spacing:g} m)')
         self.line = CatenarySide(catenary, cfg.speed_kmh / 3.6, 1.0 / cfg.rate_hz,
-                                 cfg.start_position)
+                                 cfg.start_position, offsets)
         self.conditions = parse_wait_for(cfg.wait_for)
         if cfg.realtime_priority > 0:
             try:  # the executor thread, which serves every contact_force sample
@@ -147,29 +222,39 @@ class CatenaryNode(PantoNode):
         self.pending = None  # the t0 sample held until the start conditions hold
         self.force = float('nan')
         self.last_sample_wall = None
+        self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
+        self._period_ns = int(round(1e9 / cfg.rate_hz))
+        self._frozen = False
         self._create_io()
         self.add_on_set_parameters_callback(on_set(
             CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
         self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                              self._publish_diagnostics)
+        extent = (f'{catenary.geometry().period:g} m section repeated without end'
+                  if catenary.geometry().period is not None else f'{catenary.length:g} m')
         self.get_logger().info(
-            f'{cfg.mode}: line {catenary.name!r} ({catenary.length:g} m) at '
+            f'{cfg.mode}: line {catenary.name!r} ({extent}, {type(catenary).__name__}) at '
             f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')
 
     def _create_io(self) -> None:
         qos = stream_qos(self.cfg.mode)
-        self.pub_wire = self.create_publisher(JointState, 'wire/excitation', qos)
-        self.pub_odom = self.create_publisher(Odometry, 'train/odometry', qos)
+        if self.n_p == 1:
+            self.pub_wire = self.create_publisher(JointState, 'wire/excitation', qos)
+            self.pub_odom = self.create_publisher(Odometry, 'train/odometry', qos)
         self.pub_geo = self.create_publisher(String, 'line/geometry', LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, 'line/markers', LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
-        self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
-                                                  self._on_force, qos)
+        if self.n_p == 1:
+            self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
+                                                      self._on_force, qos)
+            self.subs = [self.sub_force]
+        else:
+            self._create_multi_io(qos)
         self.geometry = geometry_json(self.line, self.cfg.rate_hz)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
-        self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id))
+        self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
         self._wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0],
                                 effort=[0.0])
         self._wire.header.frame_id = self.cfg.frame_id
@@ -185,9 +270,29 @@ class CatenaryNode(PantoNode):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(value, self._publish_diagnostics)
 
+    def _create_multi_io(self, qos) -> None:
+        """Streams of pantographs 1..N under pantograph_i/ (see the module docstring)."""
+        self.pub_wires, self.pub_odoms, self.subs = [], [], []
+        for i in range(self.n_p):
+            ns = f'pantograph_{i + 1}/'
+            self.pub_wires.append(self.create_publisher(JointState, ns + 'wire/excitation',
+                                                        qos))
+            self.pub_odoms.append(self.create_publisher(Odometry, ns + 'train/odometry', qos))
+            self.subs.append(self.create_subscription(
+                WrenchStamped, ns + 'contact_force',
+                lambda msg, i=i: self._on_force_i(i, msg), qos))
+        self.sub_force = self.subs[0]
+        self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
+        self.forces = [float('nan')] * self.n_p  # the newest force of each pantograph
+        self.latest = [-1] * self.n_p  # the newest step each pantograph sent
+        self.t0_forces = [None] * self.n_p
+        self.pending_multi = [None] * self.n_p  # t0 samples held until the conditions
+
     def _conditions_met(self) -> bool:
-        return conditions_met(self, self.conditions,
-                              (self.pub_wire, self.pub_odom, self.pub_geo))
+        own = (self.pub_wire, self.pub_odom, self.pub_geo)
+        if self.n_p > 1:
+            own = (*self.pub_wires, *self.pub_odoms, self.pub_geo)
+        return conditions_met(self, self.conditions, own)
 
     def idle(self) -> None:
         """Check from run_node's loop when the timer is overdue."""
@@ -199,10 +304,21 @@ class CatenaryNode(PantoNode):
         if self.pending is not None and self._conditions_met():
             msg, self.pending = self.pending, None
             self._on_force(msg)
+        if self.n_p > 1 and any(m is not None for m in self.pending_multi) \
+                and self._conditions_met():
+            held, self.pending_multi = self.pending_multi, [None] * self.n_p
+            for i, msg in enumerate(held):
+                if msg is not None:
+                    self._on_force_i(i, msg)
         if self.started and time.monotonic() - self.last_sample_wall > POLL_IDLE_S:
             # Idle: a sample may sit in the reader without an executor event (see
             # common.take_pending); the pantograph would wait for its answer for ever.
-            got, age = take_pending(self.sub_force, self._on_force)
+            got, age = 0, 0.0
+            for i, sub in enumerate(self.subs):
+                cb = self._on_force if self.n_p == 1 else (
+                    lambda msg, i=i: self._on_force_i(i, msg))
+                g, a = take_pending(sub, cb)
+                got, age = got + g, max(age, a)
             if got:
                 self.stats.polled += got
                 self.get_logger().warning(
@@ -210,7 +326,145 @@ class CatenaryNode(PantoNode):
                     f'{age * 1e3:.0f} ms in the reader ({self.stats.polled} so far)',
                     throttle_duration_sec=1.0)
 
+    def _freeze_heap(self) -> None:
+        """Realtime, once the line runs: freeze the start-up heap, no automatic gc."""
+        self._frozen = True
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
     def _on_force(self, msg: WrenchStamped) -> None:
+        t_in = time.monotonic_ns()
+        self._answer(msg)
+        st = self.stats
+        done = time.monotonic_ns()
+        st.cost[st.costs % RING] = done - t_in
+        st.costs += 1
+        if self.collector is not None:
+            if not self._frozen:
+                if self.started:
+                    self._freeze_heap()
+                return
+            self.collector.collect(self._period_ns - (done - t_in))
+
+    def _on_force_i(self, i: int, msg: WrenchStamped) -> None:
+        t_in = time.monotonic_ns()
+        answered = self._answer_multi(i, msg)
+        st = self.stats
+        if answered:
+            done = time.monotonic_ns()
+            st.cost[st.costs % RING] = done - t_in
+            st.costs += 1
+            if self.collector is not None:
+                if not self._frozen:
+                    if self.started:
+                        self._freeze_heap()
+                    return
+                self.collector.collect(self._period_ns - (done - t_in))
+
+    def _answer_multi(self, i: int, msg: WrenchStamped) -> bool:
+        """Take pantograph i's sample; return whether the line stepped and answered all."""
+        self.activity += 1
+        self.last_sample_wall = time.monotonic()
+        f = msg.wrench.force.z
+        t = stamp_ns(msg.header.stamp)
+        st, line = self.stats, self.line
+        if not math.isfinite(f):
+            st.bad += 1
+            self.get_logger().error(f'pantograph {i + 1}: non-finite contact force {f!r} at '
+                                    f't={t / 1e9:.6f} s: ignored', throttle_duration_sec=1.0)
+            return False
+        n = step_of(t, self.cfg.rate_hz)
+        if n == 0:
+            if self.started:
+                if line.n == 0:
+                    st.duplicates += 1
+                    self._publish_i(i, 0)
+                else:
+                    st.old += 1  # one pantograph restarting alone cannot restart the line
+                    self.get_logger().warning(f'pantograph {i + 1} sent t0 again at line step '
+                                              f'{line.n}: ignored', throttle_duration_sec=1.0)
+                return False
+            if not self._conditions_met():
+                self.pending_multi[i] = msg
+                return False
+            self.t0_forces[i] = f
+            if any(x is None for x in self.t0_forces):
+                return False
+            self.forces = list(self.t0_forces)
+            line.start_multi(self.forces)
+            self.latest = [0] * self.n_p
+            self.started = True
+            self._publish_all(0)
+            return True
+        if not self.started:
+            st.old += 1
+            return False
+        if n <= line.n:
+            if n == line.n:
+                st.duplicates += 1
+                self._publish_i(i, n)
+            else:
+                st.old += 1
+            return False
+        if n < self.latest[i]:
+            st.old += 1
+            return False
+        last = line.x0 + line.speed * n * line.dt
+        if last > line.catenary.length + 1e-9:
+            st.end_refused += 1
+            self.get_logger().error(
+                f'step {n} would take the train to {last:.3f} m, past the end of the line '
+                f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
+            return False
+        self.latest[i] = n
+        self.forces[i] = f
+        target = min(self.latest)
+        if target <= line.n:
+            return False  # waiting for the other pantographs' samples of this step
+        st.gaps += target - line.n - 1
+        t_phys = time.monotonic_ns()
+        while line.n < target:
+            line.advance_multi(self.forces)
+        st.physics_done(time.monotonic_ns() - t_phys)
+        st.samples += 1
+        self._publish_all(target)
+        return True
+
+    def _publish_all(self, n: int) -> None:
+        """Every pantograph's wire state (they close the loops), then the odometries.
+
+        As with one pantograph, the odometry starts at t1 (the t0 answer is the wire).
+        """
+        wires = self.line.catenary.wires()
+        for i in range(self.n_p):
+            self._publish_wire_i(i, n, *wires[i])
+        if n > 0:
+            for i in range(self.n_p):
+                self._publish_odom_i(i, n)
+
+    def _publish_i(self, i: int, n: int) -> None:
+        """Publish pantograph i's wire state (and odometry after t0) at step n."""
+        self._publish_wire_i(i, n, *self.line.catenary.wires()[i])
+        if n > 0:
+            self._publish_odom_i(i, n)
+
+    def _publish_wire_i(self, i: int, n: int, z: float, v: float) -> None:
+        w = self._wire
+        set_stamp(w.header.stamp, step_ns(n, self.cfg.rate_hz))
+        w.position[0] = float(z)
+        w.velocity[0] = float(v)
+        w.effort[0] = float(self.forces[i])
+        self.pub_wires[i].publish(w)
+
+    def _publish_odom_i(self, i: int, n: int) -> None:
+        odom = self._odom
+        set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
+        odom.pose.pose.position.x = float(self.line.positions[i])
+        odom.twist.twist.linear.x = self.line.speed
+        self.pub_odoms[i].publish(odom)
+
+    def _answer(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.last_sample_wall = time.monotonic()
         f = msg.wrench.force.z
@@ -257,8 +511,10 @@ class CatenaryNode(PantoNode):
             return
         self.stats.gaps += n - line.n - 1
         self.force = f
+        t_phys = time.monotonic_ns()
         while line.n < n:
             z, v = line.advance(f)
+        self.stats.physics_done(time.monotonic_ns() - t_phys)
         self.stats.samples += 1
         self._publish(n)
 
@@ -267,14 +523,14 @@ class CatenaryNode(PantoNode):
         z, v = self.line.catenary.wire()
         self._publish_wire(n, z, v, self.force)
         odom = self._odom
-        odom.header.stamp = self._wire.header.stamp
+        set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
         odom.pose.pose.position.x = float(self.line.position)
         odom.twist.twist.linear.x = self.line.speed
         self.pub_odom.publish(odom)
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
         w = self._wire
-        w.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
+        set_stamp(w.header.stamp, step_ns(n, self.cfg.rate_hz))
         w.position[0] = float(z)
         w.velocity[0] = float(v)
         w.effort[0] = float(f)
@@ -297,7 +553,10 @@ class CatenaryNode(PantoNode):
                   'speed_kmh': line.speed * 3.6, 'force_n': self.force,
                   'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
-                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts}
+                  'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
+                  'gc_runs': st.gc_runs}
+        for q, v in st.cost_us().items():
+            values[f'step_{q}_us'] = v
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(f'{self.get_name()}: line', level, text, values,
@@ -307,14 +566,29 @@ class CatenaryNode(PantoNode):
     def finish(self, interrupted: bool) -> None:
         """Make sure the last states reached every reliable subscriber."""
         if self.cfg.mode == 'lockstep':
-            for pub in (self.pub_odom, self.pub_wire):
+            pubs = (self.pub_odom, self.pub_wire) if self.n_p == 1 else (
+                *self.pub_odoms, *self.pub_wires)
+            for pub in pubs:
                 if not pub.wait_for_all_acked(Duration(seconds=5.0)):
                     self.get_logger().warning(f'{pub.topic_name}: not every subscriber '
                                               'acknowledged the last samples within 5 s')
         self._publish_diagnostics()
+        st = self.stats
+        c = st.cost_us()
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '
-                               f'x={self.line.position:.2f} m); {self.stats.duplicates} re-sent, '
-                               f'{self.stats.gaps} bridged, {self.stats.polled} polled')
+                               f'x={self.line.position:.2f} m); {st.duplicates} re-sent, '
+                               f'{st.gaps} bridged, {st.polled} polled; step p50 '
+                               f'{c["p50"]:.0f} us p99 {c["p99"]:.0f} us max {c["max"]:.0f} us')
+        if self.cfg.report_path:
+            write_json(self.cfg.report_path, {
+                'catenary': self.line.catenary.name, 'mode': self.cfg.mode,
+                'steps': self.line.n, 'position_m': self.line.position,
+                'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
+                'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
+                'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
+                'step_us': c, 'physics_us': st.physics_us(), 'gc_runs': st.gc_runs,
+                'gc_max_us': st.gc_max_ns / 1e3,
+                'interrupted': interrupted})
 
 
 def main(args=None) -> int:

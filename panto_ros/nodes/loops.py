@@ -4,6 +4,22 @@
 and looks for a lost answer in the reader; ``RealtimeLoop`` ticks on absolute deadlines
 of the monotonic clock in its own thread. Both count into the node's ``LoopStats``.
 The protocol (handshake, re-sends, watchdog) is described in docs/hil_protocol.md.
+
+What keeps the realtime tick on time over a long run (the usual recipe of a Linux
+realtime loop, e.g. the rt-tests ``cyclictest`` measurement loop and the Linux
+Foundation's "HOWTO build a basic cyclic application", applied to CPython):
+
+- ``DeadlineClock``: clock_nanosleep(TIMER_ABSTIME) to ``spin_us`` before the deadline,
+  then a busy wait to it. The kernel's wake-up latency (tens of us, more under load)
+  falls inside the spin; the spin itself costs ``spin_us`` of CPU per tick. The sleep
+  releases the GIL, so the executor thread takes its wire states meanwhile.
+- ``RealtimeMemory``: the heap that exists when the loop starts (modules, model,
+  messages) is moved out of the collector's sight (``gc.freeze``) and the automatic
+  collector is switched off, so no collection can start inside a tick; a
+  ``SlackCollector`` runs the young generations in the tick's slack instead. The
+  pages are locked (``mlockall``) when the process may, so none is paged out.
+- The rings of ``LoopStats`` are touched when created, so their pages are counted in
+  the resident set from the start and no page fault happens inside a tick.
 """
 
 from __future__ import annotations
@@ -11,7 +27,9 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 from dataclasses import dataclass, field
+import gc
 import os
+import sys
 import threading
 import time
 
@@ -24,7 +42,9 @@ RING = 1 << 20  # timing samples kept (about 17 min at 1 kHz)
 
 
 def _ring() -> np.ndarray:
-    return np.zeros(RING, dtype=np.int64)
+    ring = np.empty(RING, dtype=np.int64)
+    ring.fill(0)  # touch every page now, not one page fault every 512 ticks
+    return ring
 
 
 @dataclass
@@ -48,6 +68,10 @@ class LoopStats:
     diag_overruns: int = 0
     delays: int = 0  # loop delays measured
     jitter: np.ndarray = field(default_factory=_ring)  # wake-up lateness (ns)
+    work: np.ndarray = field(default_factory=_ring)  # realtime tick: wake-up -> published (ns)
+    gc_runs: int = 0  # collections run in the tick's slack
+    gc_max_ns: int = 0  # longest of them
+    memory_locked: bool = False
     delay: np.ndarray = field(default_factory=_ring)  # force out -> its wire back (ns)
     sent_at: np.ndarray = field(default_factory=_ring)  # monotonic ns a step's force left
     created: float = field(default_factory=time.monotonic)
@@ -74,19 +98,48 @@ class LoopStats:
             return 0.0
         return (self.finished_wall or time.monotonic()) - self.started_wall
 
-    def delay_us(self) -> dict:
-        """Percentiles of the loop delay (us)."""
-        return percentiles_us(self.delay[:min(self.delays, RING)])
+    def delay_us(self, last: int | None = None) -> dict:
+        """Percentiles of the loop delay (us), of the ``last`` samples only if given."""
+        return percentiles_us(_recent(self.delay, self.delays, last))
 
-    def jitter_us(self) -> dict:
+    def jitter_us(self, last: int | None = None) -> dict:
         """Percentiles of the realtime wake-up lateness (us)."""
-        return percentiles_us(self.jitter[:min(self.ticks, RING)])
+        return percentiles_us(_recent(self.jitter, self.ticks, last))
+
+    def work_us(self, last: int | None = None) -> dict:
+        """Percentiles of the realtime tick's work, wake-up to published (us)."""
+        return percentiles_us(_recent(self.work, self.ticks, last))
+
+    def late_ticks(self, threshold_ns: int = 1_000_000, most: int = 20) -> list:
+        """Return the last ticks (index from 1, lateness in us) woken over ``threshold_ns`` late.
+
+        Where in a run the tail of the jitter lies (start-up, periodic, scattered).
+        """
+        n = min(self.ticks, RING)
+        late = np.nonzero(self.jitter[:n] > threshold_ns)[0]
+        base = self.ticks - n if self.ticks > RING else 0
+        return [(int(base + i + 1), float(self.jitter[i]) / 1e3) for i in late[-most:]]
 
     def overruns_since_last(self) -> tuple[int, int]:
         """Ticks and overruns since the previous call (for the diagnostics period)."""
         ticks, overruns = self.ticks - self.diag_ticks, self.overruns - self.diag_overruns
         self.diag_ticks, self.diag_overruns = self.ticks, self.overruns
         return ticks, overruns
+
+
+def _recent(ring: np.ndarray, count: int, last: int | None) -> np.ndarray:
+    """Return the samples of a ring written ``count`` times: all kept, or the ``last``.
+
+    The periodic diagnostics ask for the last ones: sorting the whole ring (up to 2^20
+    samples) every second would hold the GIL for milliseconds and delay the tick.
+    """
+    n = min(count, RING)
+    if last is None or last >= n:
+        return ring[:n]
+    end = count % RING
+    if end >= last:
+        return ring[end - last:end]
+    return np.concatenate((ring[RING - (last - end):], ring[:end]))
 
 
 def percentiles_us(samples_ns: np.ndarray) -> dict:
@@ -131,6 +184,106 @@ class AbsoluteSleeper:
         remaining = deadline_ns - time.monotonic_ns()
         if remaining > 0:
             time.sleep(remaining / 1e9)
+
+
+class DeadlineClock:
+    """Wait for absolute monotonic deadlines: sleep to ``spin_ns`` before, then spin."""
+
+    def __init__(self, spin_ns: int):
+        self.spin_ns = int(spin_ns)
+        self.sleeper = AbsoluteSleeper()
+
+    def until(self, deadline_ns: int) -> int:
+        """Return time.monotonic_ns() at (or just after) ``deadline_ns``."""
+        mono = time.monotonic_ns
+        wake = deadline_ns - self.spin_ns
+        if mono() < wake:
+            self.sleeper.until(wake)
+        now = mono()
+        while now < deadline_ns:
+            now = mono()
+        return now
+
+
+MCL_CURRENT, MCL_FUTURE, MCL_ONFAULT = 1, 2, 4
+
+
+def lock_memory() -> str | None:
+    """Lock the process in memory (mlockall, pages locked as touched); return why not.
+
+    MCL_ONFAULT keeps the thread stacks and the arenas reserved by the middleware from
+    being made resident all at once; the pages a tick uses were touched before it.
+    Returns None when the pages are locked.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+    except OSError as exc:
+        return str(exc)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) == 0:
+        return None
+    err = ctypes.get_errno()
+    if err == 22 and libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:  # EINVAL: no ONFAULT
+        return None
+    return os.strerror(ctypes.get_errno() or err)
+
+
+class SlackCollector:
+    """Run the cyclic garbage collector between ticks, never inside one.
+
+    With ``gc`` disabled the allocation counters still grow; ``collect`` runs the
+    generation CPython's own thresholds would have chosen, but only when the time left
+    before the next deadline is at least ``budget_ns``. A loop with no slack for
+    ``force_after`` young objects collects anyway (bounded memory beats one late tick).
+    """
+
+    def __init__(self, stats: LoopStats, budget_ns: int = 300_000,
+                 force_after: int = 100_000):
+        self.stats = stats
+        self.budget_ns = budget_ns
+        self.force_after = force_after
+        self.threshold = gc.get_threshold()
+
+    def collect(self, slack_ns: int) -> None:
+        """Collect if one is due and ``slack_ns`` allows it."""
+        c0, c1, c2 = gc.get_count()
+        t0, t1, t2 = self.threshold
+        if c0 < (t0 or 700) or (slack_ns < self.budget_ns and c0 < self.force_after):
+            return
+        gen = 2 if c2 >= (t2 or 10) else 1 if c1 >= (t1 or 10) else 0
+        start = time.monotonic_ns()
+        gc.collect(gen)
+        took = time.monotonic_ns() - start
+        self.stats.gc_runs += 1
+        if took > self.stats.gc_max_ns:
+            self.stats.gc_max_ns = took
+
+
+class RealtimeMemory:
+    """Context of the tick thread: frozen heap, no automatic gc, locked pages."""
+
+    def __init__(self, logger, lock: bool):
+        self.logger = logger
+        self.lock = lock
+        self.locked = False
+        self._was_enabled = gc.isenabled()
+
+    def __enter__(self):
+        if self.lock:
+            why = lock_memory()
+            self.locked = why is None
+            if why is not None:
+                self.logger.warning(f'mlockall refused ({why}); pages may be swapped out '
+                                    'or reclaimed during the run')
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        return self
+
+    def __exit__(self, *exc):
+        if self._was_enabled:
+            gc.enable()
+        gc.unfreeze()
+        return False
 
 
 class LockstepLoop:
@@ -215,7 +368,7 @@ class LockstepLoop:
         """Diagnostics message while the watchdog is up."""
         return 'catenary not answering'
 
-    def timing(self) -> dict:
+    def timing(self, last: int | None = None) -> dict:
         """Figures only this loop has (none)."""
         return {}
 
@@ -234,9 +387,24 @@ class RealtimeLoop:
         self.node = node
         self._thread = None
         self._stop = threading.Event()
+        self._memory = None
+
+    def prepare(self) -> None:
+        """Before the t0 answer: freeze the heap, stop automatic gc, lock the pages.
+
+        Done while the handshake waits, so that the first tick's clock can start at the
+        t0 wire's arrival (see ``_loop``) and not after this set-up's tens of ms.
+        """
+        if self._memory is None:
+            self._memory = RealtimeMemory(self.node.get_logger(), self.node.cfg.lock_memory)
+            self.node.stats.memory_locked = self._memory.__enter__().locked
 
     def start(self, z: float, v: float) -> None:
         """Start the tick thread."""
+        self.prepare()
+        # The executor thread holds the GIL while it runs a callback; a tick waiting for
+        # it is let in after the switch interval (5 ms by default, five ticks).
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.1 / self.node.cfg.rate_hz))
         self._thread = threading.Thread(target=self._run, name='tick', daemon=True)
         self._thread.start()
 
@@ -247,10 +415,13 @@ class RealtimeLoop:
         """Nothing: the tick thread runs the watchdog on simulated time."""
 
     def stop(self) -> None:
-        """Stop the tick thread."""
+        """Stop the tick thread; the collector runs again."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self._memory is not None:
+            self._memory.__exit__(None, None, None)
+            self._memory = None
 
     def flush(self) -> None:
         """Nothing: best-effort listeners acknowledge nothing."""
@@ -259,14 +430,19 @@ class RealtimeLoop:
         """Diagnostics message while the watchdog is up."""
         return 'wire/excitation stale: ' + self.node.cfg.watchdog_action
 
-    def timing(self) -> dict:
-        """Tick figures of the report."""
+    def timing(self, last: int | None = None) -> dict:
+        """Tick figures of the report (percentiles of the ``last`` ticks if given)."""
         s = self.node.stats
-        return {'ticks': s.ticks, 'overruns': s.overruns,
+        out = {'ticks': s.ticks, 'overruns': s.overruns,
                 'overrun_rate': s.overruns / s.ticks if s.ticks else 0.0,
                 'slips': s.slips, 'stale_ticks': s.stale_ticks,
                 'closed_ticks': s.closed_ticks, 'first_late_tick': s.first_late_tick,
-                'jitter_us': s.jitter_us()}
+                'jitter_us': s.jitter_us(last), 'tick_work_us': s.work_us(last),
+                'gc_runs': s.gc_runs, 'gc_max_us': s.gc_max_ns / 1e3,
+                'memory_locked': s.memory_locked, 'spin_us': self.node.cfg.spin_us}
+        if last is None:
+            out['late_ticks'] = s.late_ticks()
+        return out
 
     def summary(self, tm: dict) -> str:
         """Part of the closing log line."""
@@ -287,33 +463,47 @@ class RealtimeLoop:
     def _run(self) -> None:
         node, stats, cfg = self.node, self.node.stats, self.node.cfg
         self._priority()
-        sleeper = AbsoluteSleeper()
-        period = 1e9 / cfg.rate_hz
-        t0 = time.monotonic_ns()
+        self._loop(node, stats, cfg)
+
+    def _loop(self, node, stats: LoopStats, cfg) -> None:
+        clock = DeadlineClock(int(cfg.spin_us * 1000))
+        collector = SlackCollector(stats)
+        mono = time.monotonic_ns
+        rate = cfg.rate_hz
+        period_ns = int(round(1e9 / rate))
+        max_lag_ns = cfg.max_lag_ticks * period_ns
+        jitter, work = stats.jitter, stats.work
+        n_steps = node.n_steps
+        # The clock starts when the t0 wire arrived: several pantographs answered at t0
+        # by one catenary then tick in phase, whatever their start-up took.
+        t0 = node.wire[3] if node.wire is not None else mono()
         k = 0
         while not self._stop.is_set():
             k += 1
-            deadline = t0 + int(round(k * period))
-            sleeper.until(deadline)
-            stats.jitter[stats.ticks % RING] = time.monotonic_ns() - deadline
+            deadline = t0 + step_ns(k, rate)
+            woke = clock.until(deadline)
+            i = stats.ticks % RING
+            jitter[i] = woke - deadline
             f, fa = self._tick(k)
             node.n = k
             node.publish_force(k, f)
             node.publish_state(k, fa)
             stats.ticks += 1
-            end = time.monotonic_ns()
-            if end > deadline + period:
+            end = mono()
+            work[i] = end - woke
+            if end > deadline + period_ns:
                 stats.overruns += 1
-            if (end - deadline) > cfg.max_lag_ticks * period:
-                behind = int((end - deadline) // period)
+            if end - deadline > max_lag_ns:
+                behind = (end - deadline) // period_ns
                 stats.slips += 1
-                t0 += behind * int(round(period))
+                t0 += behind * period_ns
                 node.get_logger().warning(f'{behind} ticks behind schedule: dropped the '
                                           f'backlog (slip {stats.slips})',
                                           throttle_duration_sec=1.0)
-            if node.n_steps is not None and k >= node.n_steps:
+            if n_steps is not None and k >= n_steps:
                 node.complete()
                 return
+            collector.collect(deadline + period_ns - clock.spin_ns - mono())
 
     def _tick(self, k: int) -> tuple[float, float]:
         """Integrate t_k-1 -> t_k; return the contact force and the actuator force."""

@@ -55,6 +55,37 @@ def parse_wait_for(entries) -> list[tuple[str, int]]:
     return out
 
 
+def parse_overrides(entries) -> dict[str, Any]:
+    """Parse ``key=value`` model overrides (the catenary's ``line_overrides``).
+
+    The key is a dotted config key (``line.repeat``, ``window.moving``); the value is
+    read as YAML (``true``, ``3``, ``0.5``).
+    """
+    import yaml
+    out = {}
+    for entry in entries or []:
+        entry = entry.strip()
+        if not entry:
+            continue
+        key, sep, text = entry.partition('=')
+        if not sep or not key.strip():
+            raise ConfigError(f'line_overrides entry {entry!r}: expected "key=value"')
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f'line_overrides entry {entry!r}: {text!r} is not a value') \
+                from None
+    return out
+
+
+def _overrides_ok(value) -> str | None:
+    try:
+        parse_overrides(value)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 def _wait_for_ok(value) -> str | None:
     try:
         parse_wait_for(value)
@@ -212,18 +243,34 @@ PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (1-99; '
           '0: normal scheduling). Needs CAP_SYS_NICE; refused quietly with a warning.',
           range=(0, 99)),
+    Param('spin_us', float, 150.0, 'Realtime: the tick thread sleeps until this long before '
+          'each deadline, then busy-waits to it (us of CPU per tick; 0: sleep only).',
+          range=(0.0, 1000.0)),
+    Param('lock_memory', bool, True, 'Realtime: mlockall the process when allowed '
+          '(CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK); refused with a warning.'),
     _diagnostics_period(),
     Param('report_path', str, '', 'Loop timing report (JSON) written at exit; empty: '
           'none.'),
     Param('frame_id', str, 'panhead', 'header.frame_id of the published samples.'),
+    Param('publish_clock', bool, True, 'Lockstep: publish /clock (one pantograph of several '
+          'does).'),
 ), checks=(_watchdog_vs_rate,))
 
 CATENARY = ParamTable('catenary', (
     _mode(),
     Param('catenary', str, 'simple', 'Catenary model config: shipped name or YAML path.'),
+    Param('line_overrides', list, [''], 'Model config overrides "key=value" (YAML value), '
+          'e.g. "line.repeat=true" (the spans repeated without end) or "window.moving=true" '
+          '(the FE line as a moving window).', validator=_overrides_ok),
     Param('speed_kmh', float, 250.0, 'Train speed (km/h).', range=SPEED_KMH_RANGE),
-    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line).',
-          range=(0.0, 1e6)),
+    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line); '
+          "with several pantographs, pantograph 1's (the leading one).", range=(0.0, 1e6)),
+    Param('pantographs', int, 1, 'Pantographs on the line. Above 1, pantograph i talks on '
+          'pantograph_i/contact_force, pantograph_i/wire/excitation and '
+          'pantograph_i/train/odometry (its own contact point); the line couples them.',
+          range=(1, 8)),
+    Param('spacing', float, 200.0, 'Distance (m) from each pantograph to the next one '
+          'behind it.', range=(1.0, 1e4)),
     Param('rate_hz', float, 1000.0, "Step rate (Hz); must equal the pantograph's.",
           range=RATE_HZ_RANGE),
     Param('wait_for', list, [''], 'Conditions "topic>=N" (matched subscriptions on a topic '
@@ -232,6 +279,8 @@ CATENARY = ParamTable('catenary', (
           'scheduling). Needs CAP_SYS_NICE.', range=(0, 99)),
     _diagnostics_period(),
     Param('frame_id', str, 'track', 'Frame of odometry and markers: x along the track.'),
+    Param('report_path', str, '', 'Line report (JSON: per-sample cost, counters) written '
+          'at exit; empty: none.'),
 ))
 
 QUALITY_MONITOR = ParamTable('quality_monitor', (
