@@ -1,0 +1,65 @@
+# The virtual rig of issue 9 (virtual_rig node, panto rig fidelity) and a template for a
+# real rig's file: replace the actuator values by `panto rig identify` results, the
+# segment mass and load-cell values by the rig's data sheets, the limits by the rig's
+# safety assessment. Units: SI (m, s, N, kg, Hz).
+description: Virtual HIL rig - wire-segment actuator, 2 kg segment, load cell, envelope.
+source: >-
+  Actuator delay 5 ms, natural frequency 40 Hz, damping 0.7, segment mass 2 kg and
+  load-cell noise 0.5 N rms: the fidelity case of issue 9. Every other value is a
+  stated assumption of this project, chosen before any fidelity result was seen
+  unless said otherwise. Stroke: the EN 50318 validations report an uplift of
+  52-60 mm at 250-300 km/h (see config/catenaries/en50318_reference.yaml), so the
+  segment needs about +/-0.1 m; the actuator's end stops at -0.2 / +0.25 m and the
+  envelope at -0.15 / +0.2 m leave room for the park position 0.15 m above the
+  nominal wire height. Velocity limit 1 m/s (actuator) and 0.8 m/s (envelope): the
+  wire's vertical speed stays below about 0.3 m/s at 250 km/h (uplift over half a
+  span). Acceleration limit 300 m/s^2: above the wire's own (modes to 50 Hz,
+  millimetres: a few tens of m/s^2) and below what a 40 Hz actuator does on a
+  centimetre step. Load-cell offset 12 N (any value: the tare removes it; non-zero so
+  the tare is exercised) and a first-order amplifier low-pass at 500 Hz. Force limit
+  350 N for 50 ms: EN 50367 caps the maximum contact force at 350 N for AC lines up
+  to 320 km/h; 50 ms lets a single spike through. Loss of contact: below 1 N (twice
+  the noise rms, so noise alone never reads as contact) for more than 100 ms. Stale
+  samples: 20 ms (20 samples at 1 kHz). Compensation: line-model prediction with the
+  force extrapolated by half its last increment (force_trend 0.5: chosen from a trial
+  of 0, 0.5 and 1 at 5 ms; 0 leaves s 49 % high, 1 makes the loop unstable: see
+  the README's fidelity table), roll-off of the inverse at 200 Hz (five times the
+  actuator's natural frequency). Ramps: park 0.15 m (above the panhead stop at
+  0.10 m, so parked means out of contact), approach and park at 0.05 m/s (well inside
+  the velocity limit), a trip holds 0.2 s before it parks, the tare averages 500
+  samples (0.5 s) and the loop closes after 0.5 s at contact.
+actuator:
+  delay: 0.005              # s
+  natural_frequency: 40.0   # Hz
+  damping: 0.7
+  stroke: [-0.2, 0.25]      # m, end stops of the segment height
+  velocity_limit: 1.0       # m/s
+segment:
+  mass: 2.0                 # kg between the load cell and the contact
+load_cell:
+  offset: 12.0              # N
+  noise_rms: 0.5            # N
+  cutoff: 500.0             # Hz, first-order
+compensation:
+  predictor: line           # none | taylor | line
+  rolloff: 200.0            # Hz
+  horizon_extra: 0.0        # s
+  force_trend: 0.5
+ramps:
+  park: 0.15                # m
+  approach_velocity: 0.05   # m/s
+  hold_time: 0.2            # s
+  park_velocity: 0.05       # m/s
+  tare_samples: 500
+  settle_time: 0.5          # s
+virtual:
+  pantograph_stop: 0.10     # m, the virtual rig's upper stop of the panhead
+limits:
+  stroke: [-0.15, 0.2]      # m
+  velocity: 0.8             # m/s
+  acceleration: 300.0       # m/s^2
+  force_max: 350.0          # N
+  force_time: 0.05          # s
+  contact_min: 1.0          # N
+  contact_loss_time: 0.1    # s
+  stale: 0.02               # s

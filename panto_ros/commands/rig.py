@@ -1,0 +1,357 @@
+"""``panto rig``: the rig in the loop, without a rig.
+
+- ``panto rig fidelity [--delay-ms D] [--natural-hz F] [--sweep] [--json]``: the issue-9
+  fidelity case (en50318_reference on en50318_modal_window at 250 km/h, actuator
+  damping 0.7, 2 kg segment, 0.5 N rms load-cell noise) through the virtual rig with
+  and without compensation, against the pure simulation; ``--sweep`` adds the
+  compensated loop at delays 0-10 ms and the largest delay at which s stays within 5 %.
+- ``panto rig identify BAG``: delay, natural frequency and damping of the actuator from
+  a recorded chirp or step (actuator command against actuator state).
+- ``panto rig excite BAG``: run the virtual rig's actuator through a chirp or steps and
+  write the command and state topics as a rosbag2 bag (what ``identify`` reads).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from panto_ros.physics.params import ConfigError
+
+COMMAND_TOPIC = 'rig/actuator/command'
+STATE_TOPIC = 'rig/actuator/state'
+JOINT = 'wire_segment'
+KEYS = ('fm', 's', 'max', 'min')
+
+
+def add_arguments(parser) -> None:
+    """Add the ``rig`` subcommands."""
+    sub = parser.add_subparsers(dest='rig_command', metavar='ACTION')
+    sub.required = True
+    f = sub.add_parser('fidelity', help='virtual-rig loop against the pure simulation')
+    f.add_argument('--delay-ms', type=float, default=5.0, help='actuator delay (default 5)')
+    f.add_argument('--natural-hz', type=float, default=40.0,
+                   help='actuator natural frequency (default 40)')
+    f.add_argument('--rig', default='virtual', help='rig config: name or path (default '
+                   'virtual)')
+    f.add_argument('--predictor', default=None, choices=['taylor', 'line'],
+                   help="compensated run's predictor (default: the rig config's)")
+    f.add_argument('--sweep', action='store_true',
+                   help='also run the compensated loop at delays 0, 1, ... 10 ms')
+    f.add_argument('--seed', type=int, default=0, help='load-cell noise seed')
+    f.add_argument('--json', action='store_true', help='print one JSON object')
+    f.set_defaults(_rig=run_fidelity)
+    i = sub.add_parser('identify', help='actuator delay and dynamics from a bag')
+    i.add_argument('bag', help='rosbag2 folder or .mcap with the command and the state')
+    i.add_argument('--command-topic', default=COMMAND_TOPIC,
+                   help=f'std_msgs/Float64MultiArray topic (default {COMMAND_TOPIC})')
+    i.add_argument('--state-topic', default=STATE_TOPIC,
+                   help=f'sensor_msgs/JointState topic (default {STATE_TOPIC})')
+    i.add_argument('--joint', default=None,
+                   help='joint name in the state (default: the only one)')
+    i.add_argument('--max-delay-ms', type=float, default=50.0)
+    i.add_argument('--json', action='store_true', help='print one JSON object')
+    i.set_defaults(_rig=run_identify)
+    e = sub.add_parser('excite', help="record the virtual rig's actuator in a bag")
+    e.add_argument('bag', help='bag folder to write')
+    e.add_argument('--rig', default='virtual', help='rig config (default virtual)')
+    e.add_argument('--signal', choices=['chirp', 'steps'], default='chirp')
+    e.add_argument('--amplitude-mm', type=float, default=3.0)
+    e.add_argument('--duration', type=float, default=4.0, help='chirp length, s')
+    e.add_argument('--delay-ms', type=float, default=None, help="override the rig's delay")
+    e.add_argument('--natural-hz', type=float, default=None)
+    e.add_argument('--damping', type=float, default=None)
+    e.add_argument('--overwrite', action='store_true')
+    e.set_defaults(_rig=run_excite)
+
+
+def run(args) -> int:
+    """Dispatch to the chosen action."""
+    return args._rig(args)
+
+
+# --- fidelity ------------------------------------------------------------------------
+
+def _sweep_one(job):
+    from panto_ros.physics.rig import loop
+    rig, delay, natural_hz, predictor, seed = job
+    return loop.fidelity_run(rig, delay, natural_hz, predictor, seed=seed)
+
+
+def _pool_map(jobs):
+    """Run fidelity jobs on up to two processes (the machines here have two cores)."""
+    import concurrent.futures as cf
+    import os
+    workers = max(1, min(2, os.cpu_count() or 1, len(jobs)))
+    if workers == 1:
+        return [_sweep_one(j) for j in jobs]
+    with cf.ProcessPoolExecutor(max_workers=workers) as ex:
+        return list(ex.map(_sweep_one, jobs))
+
+
+def fidelity(rig_name: str = 'virtual', delay_ms: float = 5.0, natural_hz: float = 40.0,
+             predictor: str | None = None, sweep: bool = False, seed: int = 0) -> dict:
+    """Run the fidelity study; return a JSON-ready dict (see the module doc)."""
+    from panto_ros.physics.rig import loop
+    from panto_ros.physics.rig.config import load_rig
+    if not 0.0 <= delay_ms <= 100.0:
+        raise ConfigError(f'--delay-ms must be in [0, 100], got {delay_ms:g}')
+    if not natural_hz > 0:
+        raise ConfigError(f'--natural-hz must be > 0, got {natural_hz:g}')
+    rig = load_rig(rig_name)
+    kind = predictor or rig.predictor
+    if kind == 'none':
+        kind = 'line'
+    ref = loop.fidelity_reference()
+    jobs = [(rig, delay_ms / 1e3, natural_hz, kind, seed),
+            (rig, delay_ms / 1e3, natural_hz, 'none', seed)]
+    delays = [float(d) for d in range(0, 11)] if sweep else []
+    jobs += [(rig, d / 1e3, natural_hz, kind, seed) for d in delays]
+    results = _pool_map(jobs)
+    comp, unc = results[0], results[1]
+    out = {
+        'case': {**loop.FIDELITY_CASE, 'delay_ms': delay_ms, 'natural_hz': natural_hz,
+                 'rig': rig.name, 'predictor': kind, 'filter_hz': loop.FILTER_HZ,
+                 'seed': seed},
+        'reference': ref,
+        'compensated': {k: comp[k] for k in KEYS},
+        'uncompensated': {k: unc[k] for k in KEYS},
+        'errors_pct': {'compensated': loop.errors_pct(comp, ref),
+                       'uncompensated': loop.errors_pct(unc, ref)},
+        'envelope': {'compensated': comp['would_trip'], 'uncompensated': unc['would_trip']},
+    }
+    if sweep:
+        rows = []
+        for d, r in zip(delays, results[2:]):
+            err = loop.errors_pct(r, ref)
+            rows.append({'delay_ms': d, **{k: r[k] for k in KEYS},
+                         **{f'{k}_error_pct': err[k] for k in KEYS}})
+        best = None
+        for row in rows:
+            if abs(row['s_error_pct']) <= 5.0:
+                best = row['delay_ms']
+            else:
+                break
+        passing = [row['delay_ms'] for row in rows if abs(row['s_error_pct']) <= 5.0]
+        out['sweep'] = {'natural_hz': natural_hz, 'rows': rows,
+                        'largest_delay_ms_s_within_5pct': best,
+                        'delays_ms_s_within_5pct': passing}
+    return out
+
+
+def _clean(value):
+    """NaN and infinities -> None, so the JSON is standard."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def _fmt_row(name: str, v: dict, err: dict | None) -> str:
+    text = f'  {name:<14}' + ''.join(f'{v[k]:9.2f}' for k in KEYS)
+    if err is not None:
+        text += '   ' + ''.join(f'{err[k]:+8.1f}%' for k in KEYS)
+    return text
+
+
+def run_fidelity(args) -> int:
+    """``panto rig fidelity``."""
+    out = fidelity(args.rig, args.delay_ms, args.natural_hz, args.predictor, args.sweep,
+                   args.seed)
+    if args.json:
+        print(json.dumps(_clean(out), indent=2, sort_keys=True))
+        return 0
+    c = out['case']
+    print(f'rig fidelity: {c["pantograph"]} on {c["catenary"]} at {c["speed_kmh"]:g} km/h; '
+          f'actuator delay {c["delay_ms"]:g} ms, {c["natural_hz"]:g} Hz, damping '
+          f'{c["damping"]:g}; segment {c["segment_mass"]:g} kg; load-cell noise '
+          f'{c["noise_rms"]:g} N rms; predictor {c["predictor"]}; force filtered at '
+          f'{c["filter_hz"]:g} Hz over the evaluation window')
+    print(f'  {"run":<14}' + ''.join(f'{k:>9}' for k in ('Fm N', 's N', 'max N', 'min N'))
+          + '   ' + ''.join(f'{k:>9}' for k in ('Fm', 's', 'max', 'min')))
+    print(_fmt_row('reference', out['reference'], None))
+    for name in ('compensated', 'uncompensated'):
+        print(_fmt_row(name, out[name], out['errors_pct'][name]))
+        trip = out['envelope'][name]
+        if trip:
+            print(f'    (the envelope would have tripped at t={trip["t"]:.3f} s: '
+                  f'{trip["reason"]})')
+    if 'sweep' in out:
+        sw = out['sweep']
+        print(f'  compensated, delay sweep at {sw["natural_hz"]:g} Hz:')
+        for row in sw['rows']:
+            print(f'    {row["delay_ms"]:4.0f} ms  s {row["s"]:7.2f} N '
+                  f'({row["s_error_pct"]:+.1f} %)  Fm {row["fm_error_pct"]:+.1f} %  '
+                  f'max {row["max_error_pct"]:+.1f} %')
+        best = sw['largest_delay_ms_s_within_5pct']
+        print('  largest delay with s within 5 %: '
+              + (f'{best:g} ms' if best is not None else 'none (fails at 0 ms)'))
+    return 0
+
+
+# --- identify ------------------------------------------------------------------------
+
+def read_record(bag: str, command_topic: str = COMMAND_TOPIC,
+                state_topic: str = STATE_TOPIC, joint: str | None = None):
+    """Command and position resampled on the state's samples: (u, y, dt)."""
+    from panto_ros.bag import BagReader
+    from panto_ros.bag.decode import read_joint_state
+    from panto_ros.bag.errors import BagError
+    try:
+        reader = BagReader(bag)
+    except (BagError, OSError) as exc:
+        raise ConfigError(f'{bag}: cannot open the bag: {exc}') from None
+    with reader:
+        topics = reader.topics()
+        for topic, typ in ((command_topic, 'std_msgs/msg/Float64MultiArray'),
+                           (state_topic, 'sensor_msgs/msg/JointState')):
+            if topic not in topics:
+                raise ConfigError(f'{bag}: no topic {topic!r}; it has '
+                                  f'{", ".join(sorted(topics)) or "none"}')
+            if topics[topic][0] != typ:
+                raise ConfigError(f'{bag}: {topic} is {topics[topic][0]}, not {typ}')
+        state = read_joint_state(reader, state_topic)
+        names = list(state.get('name') or [])
+        if joint is None:
+            if len(names) != 1:
+                raise ConfigError(f'{bag}: {state_topic} has joints {names}; name one with '
+                                  '--joint')
+            col = 0
+        elif joint in names:
+            col = names.index(joint)
+        else:
+            raise ConfigError(f'{bag}: no joint {joint!r} in {state_topic} (has {names})')
+        cmd_t, cmd_u = [], []
+        for _, log, msg in reader.decoded_messages(command_topic):
+            if len(msg.data) < 1:
+                continue
+            cmd_t.append(log)
+            cmd_u.append(float(msg.data[0]))
+    t = np.asarray(state['log_time'], dtype=np.int64)
+    y = np.asarray(state['position'], dtype=float).reshape(len(t), -1)[:, col]
+    if len(t) < 50 or len(cmd_t) < 2:
+        raise ConfigError(f'{bag}: {len(t)} state and {len(cmd_t)} command samples: too few '
+                          'to identify')
+    dt = float(np.median(np.diff(t))) / 1e9
+    if not dt > 0:
+        raise ConfigError(f'{bag}: the state samples have no time step')
+    ct = np.asarray(cmd_t, dtype=np.int64)
+    cu = np.asarray(cmd_u, dtype=float)
+    # The command acting over [t_k, t_k+1) is the newest one issued before t_k+1.
+    t_next = np.append(t[1:], t[-1] + int(round(dt * 1e9)))
+    idx = np.searchsorted(ct, t_next, side='left') - 1
+    keep = idx >= 0
+    if not keep.any():
+        raise ConfigError(f'{bag}: no command precedes the state samples')
+    first = int(np.argmax(keep))
+    return cu[idx[first:]], y[first:], dt
+
+
+def run_identify(args) -> int:
+    """``panto rig identify BAG``."""
+    from panto_ros.physics.rig.identify import identify
+    u, y, dt = read_record(args.bag, args.command_topic, args.state_topic, args.joint)
+    try:
+        fit = identify(u, y, dt, max_delay=args.max_delay_ms / 1e3)
+    except ValueError as exc:
+        raise ConfigError(f'{args.bag}: {exc}') from None
+    d = fit.as_dict()
+    if args.json:
+        print(json.dumps(d, indent=2, sort_keys=True))
+        return 0
+    print(f'actuator identified from {args.bag} ({fit.samples} samples at '
+          f'{1.0 / dt:.0f} Hz):')
+    print(f'  delay              {d["delay_ms"]:8.3f} ms')
+    print(f'  natural frequency  {fit.natural_hz:8.3f} Hz')
+    print(f'  damping            {fit.damping:8.4f}')
+    print(f'  fit                {d["fit_percent"]:8.3f} % (rms error '
+          f'{fit.rms_error * 1e6:.1f} um of {fit.rms_signal * 1e3:.3f} mm rms motion)')
+    print('rig config (actuator section):')
+    print(f'  delay: {fit.delay:.5f}\n  natural_frequency: {fit.natural_hz:.3f}\n'
+          f'  damping: {fit.damping:.4f}')
+    return 0
+
+
+# --- excite --------------------------------------------------------------------------
+
+def float64_multi_array(values) -> bytes:
+    """CDR payload of std_msgs/Float64MultiArray with an empty layout."""
+    vals = [float(v) for v in values]
+    body = (0).to_bytes(4, 'little') + (0).to_bytes(4, 'little') \
+        + len(vals).to_bytes(4, 'little') + b'\x00' * 4 \
+        + np.asarray(vals, dtype='<f8').tobytes()
+    return b'\x00\x01\x00\x00' + body
+
+
+def excite_bag(folder, rig, *, signal: str = 'chirp', amplitude: float = 0.003,
+               duration: float = 4.0, dt: float = 1e-3, substeps: int = 4,
+               overwrite: bool = False) -> dict:
+    """Drive the virtual rig's actuator with a chirp or steps; write the bag.
+
+    The command for period k is logged at t_k and the state at t_k is what the
+    actuator reached before that command (log time = stamp = simulated time).
+    """
+    from panto_ros.analysis.cdr import joint_state
+    from panto_ros.bag import BagWriter
+    from panto_ros.physics.rig import identify as ident
+    from panto_ros.physics.rig.actuator import Actuator
+    base = 0.0
+    if signal == 'chirp':
+        u = ident.chirp(dt, duration, amplitude=amplitude, base=base)
+    else:
+        u = ident.steps(dt, amplitude=amplitude, base=base)
+    act = Actuator(rig.actuator, dt / substeps)
+    act.reset(base)
+    n = u.size
+    z = np.empty(n)
+    v = np.empty(n)
+    for k in range(n):
+        z[k], v[k] = act.z, act.v
+        act.command(k * dt, float(u[k]))
+        for _ in range(substeps):
+            act.substep()
+    stamps = np.round(np.arange(n) * dt * 1e9).astype(np.int64)
+    rows = joint_state(stamps, [JOINT], z, v, frame_id='rig_base')
+    with BagWriter(folder, overwrite=overwrite) as w:
+        w.add_topic(STATE_TOPIC, 'sensor_msgs/msg/JointState')
+        w.add_topic(COMMAND_TOPIC, 'std_msgs/msg/Float64MultiArray')
+        for k in range(n):
+            t = int(stamps[k])
+            w.write(STATE_TOPIC, rows[k].tobytes(), t)
+            w.write(COMMAND_TOPIC, float64_multi_array([u[k]]), t)
+    return {'samples': n, 'saturated_substeps': act.saturated}
+
+
+def run_excite(args) -> int:
+    """``panto rig excite BAG``."""
+    from panto_ros.bag.errors import BagError
+    from panto_ros.physics.rig.config import load_rig
+    rig = load_rig(args.rig)
+    changes = {}
+    if args.delay_ms is not None:
+        changes['delay'] = args.delay_ms / 1e3
+    if args.natural_hz is not None:
+        changes['natural_hz'] = args.natural_hz
+    if args.damping is not None:
+        changes['damping'] = args.damping
+    if changes:
+        rig = rig.with_actuator(**changes)
+    if not 0 < args.amplitude_mm < 1000 * (rig.actuator.stroke[1] - rig.actuator.stroke[0]):
+        raise ConfigError(f'--amplitude-mm {args.amplitude_mm:g} does not fit the stroke')
+    try:
+        info = excite_bag(args.bag, rig, signal=args.signal,
+                          amplitude=args.amplitude_mm / 1e3, duration=args.duration,
+                          overwrite=args.overwrite)
+    except (BagError, FileExistsError) as exc:
+        raise ConfigError(str(exc)) from None
+    a = rig.actuator
+    print(f'wrote {args.bag}: {info["samples"]} samples of a {args.signal} through the '
+          f'virtual actuator (delay {a.delay * 1e3:g} ms, {a.natural_hz:g} Hz, damping '
+          f'{a.damping:g}); saturated sub-steps: {info["saturated_substeps"]}')
+    print(f'identify it with: panto rig identify {args.bag}')
+    return 0

@@ -1,0 +1,156 @@
+"""The rig bridge's logic, shared by the ``rig_bridge`` node and the batch loop.
+
+:class:`BridgeCore` holds the force estimate, the compensator, the envelope and the
+phase of the bridge; the node only moves messages in and out of it, so the node and
+:mod:`.loop` make exactly the same calls in the same order (a lockstep run of the
+nodes equals the batch run).
+
+Phases and what the actuator is commanded in each (one command per hardware sample,
+except ``running``, where one command answers each wire state):
+
+- ``unconfigured``: nothing (no command is sent);
+- ``taring``: hold at park; the load-cell readings are averaged into the tare;
+- ``inactive``: hold at park (configured, not active);
+- ``approach``: rate-limited move from park to contact (``approach_velocity``);
+- ``settle``: hold at contact for ``settle_time``; then ``ready``: the node starts the
+  line with the contact force at t0 and the loop closes (``running``);
+- ``running``: the compensated wire trajectory (:class:`.compensation.Compensator`);
+- ``ramp_out``: from the present position back to park; then ``inactive``;
+- ``tripped``: hold ``hold_time``, then to park at ``park_velocity``; stays tripped.
+"""
+
+from __future__ import annotations
+
+from panto_ros.physics.rig.compensation import Compensator, ForceEstimator, LinePredictor
+from panto_ros.physics.rig.config import RigConfig
+from panto_ros.physics.rig.envelope import Envelope, Move, Trip
+
+PHASES = ('unconfigured', 'taring', 'inactive', 'approach', 'settle', 'ready', 'running',
+          'ramp_out', 'tripped')
+
+
+class BridgeCore:
+    """Force estimate, compensation, envelope and ramps of one rig."""
+
+    def __init__(self, rig: RigConfig, dt: float, *, predictor: str | None = None,
+                 catenary=None, speed: float = 0.0, x0: float = 0.0,
+                 contact_target: float = 0.0):
+        self.rig = rig
+        self.dt = float(dt)
+        self.estimator = ForceEstimator(rig, dt)
+        kind = predictor or rig.predictor
+        line = None
+        if kind == 'line':
+            if catenary is None:
+                raise ValueError("predictor 'line' needs the catenary model")
+            line = LinePredictor(catenary, speed, dt, x0, rig.force_trend)
+        self.line = line
+        self.compensator = Compensator(rig, dt, kind, line)
+        self.envelope = Envelope(rig.limits)
+        self.contact_target = float(contact_target)
+        self.phase = 'unconfigured'
+        self.trip: Trip | None = None
+        self.command = rig.park
+        self.force = 0.0
+        self.move: Move | None = None
+        self._readings: list[float] = []
+        self._settle = 0
+        self.last = None  # newest (t, reading, z, v, a)
+
+    # --- transitions (the lifecycle node calls these) -----------------------------------
+    def configure(self) -> None:
+        """Start taring at park."""
+        self.phase = 'taring'
+        self._readings = []
+        self.trip = None
+        self.command = self.rig.park
+        self.envelope.reset()
+
+    def activate(self, z_now: float) -> None:
+        """Ramp in: from the present segment height to the contact target."""
+        self.move = Move(z_now, self.contact_target, self.rig.approach_velocity, self.dt)
+        self.phase = 'approach'
+        self.envelope.reset()
+
+    def close_loop(self) -> None:
+        """Close the loop (the line started under the t0 force): follow the wire from now on."""
+        self.compensator.reset()
+        self.phase = 'running'
+
+    def deactivate(self, z_now: float) -> None:
+        """Ramp out to park."""
+        self.move = Move(z_now, self.rig.park, self.rig.approach_velocity, self.dt)
+        self.phase = 'ramp_out'
+
+    def trip_now(self, trip: Trip, z_now: float) -> None:
+        """Latch a trip: hold, then park within the velocity limit."""
+        if self.phase == 'tripped':
+            return
+        self.trip = trip
+        self.phase = 'tripped'
+        self.move = Move(z_now, self.rig.park, self.rig.park_velocity, self.dt,
+                         hold=self.rig.hold_time)
+
+    # --- per sample ---------------------------------------------------------------------
+    def on_sample(self, t: float, reading: float, z: float, v: float,
+                  a: float | None = None, ages: dict | None = None) -> float:
+        """Feed one hardware sample; return the contact-force estimate (N).
+
+        Checks the envelope (a violation trips) and advances the taring and settling.
+        """
+        self.last = (t, reading, z, v, a)
+        if self.phase == 'taring':
+            self._readings.append(reading)
+            if len(self._readings) >= self.rig.tare_samples:
+                self.estimator.set_tare(self._readings)
+                self.phase = 'inactive'
+            self.estimator.acceleration(v, a)
+            self.force = 0.0
+            return self.force
+        f = self.estimator.force(reading, v, a)
+        self.force = f
+        if self.phase in ('unconfigured',):
+            return f
+        extra = {'load-cell reading': reading}
+        trip = self.envelope.check(t, z=z, v=v, a=a if a is not None else
+                                   self.estimator.a_filtered, force=f, ages=ages,
+                                   contact_checks=self.phase == 'running', extra=extra)
+        if trip is not None and self.phase != 'tripped':
+            self.trip_now(trip, self.command)
+        if self.phase == 'settle':
+            self._settle += 1
+            if self._settle * self.dt >= self.rig.settle_time:
+                self.phase = 'ready'
+        return f
+
+    def next_command(self) -> float | None:
+        """Return the command for this sample outside ``running`` (None: send nothing)."""
+        if self.phase in ('approach', 'ramp_out', 'tripped') and self.move is not None:
+            self.command = self.move.next()
+            if self.move.done:
+                if self.phase == 'approach':
+                    self.phase = 'settle'
+                    self._settle = 0
+                elif self.phase == 'ramp_out':
+                    self.phase = 'inactive'
+        elif self.phase == 'unconfigured':
+            return None
+        return self.command
+
+    @property
+    def parked(self) -> bool:
+        """Whether the segment is commanded at park and the move there is over."""
+        return self.command == self.rig.park and (self.move is None or self.move.done)
+
+    def sent(self, step: int, force: float) -> None:
+        """Note that the node published ``force`` for line step ``step`` (0: the t0 handshake)."""
+        if self.line is not None:
+            if step == 0:
+                self.line.start(force)
+            else:
+                self.line.sent(force)
+
+    def on_wire(self, z: float, v: float) -> float:
+        """Return the command for a wire state while running."""
+        self.command = self.compensator.command(z, v)
+        return self.command

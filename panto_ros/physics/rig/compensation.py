@@ -1,0 +1,197 @@
+"""Actuator compensation and the contact-force estimate of the rig bridge.
+
+Force (inertia correction): the load cell sits under the wire segment of mass m, so it
+reads ``F_lc = F_c - m (a + g) + offset``. Tared at rest out of contact (``m g`` and the
+offset in the tare), the contact force is ``F_c = (F_lc - tare) + m a``, where the
+inertia term must carry the same first-order low-pass as the reading it corrects
+(:meth:`ForceEstimator.acceleration`): unaligned, a 0.5 ms lag on a 30 N inertia term
+at 20 Hz already leaves a 2 N error, and an acceleration differenced from sampled
+velocities aliases badly (measured here: +13 % on s with an ideal actuator).
+
+Command (delay and dynamics compensation): the actuator reproduces its command
+delayed by ``delay`` (plus half a sample for the zero-order hold) and filtered by
+``w_n^2 / (s^2 + 2 zeta w_n s + w_n^2)``. The bridge therefore commands
+
+    u = r(t + H) + (2 zeta / w_n) r'(t + H) + r''(t + H) / w_n^2
+
+the approximate inverse of that response applied to a prediction of the wire
+trajectory r over the horizon ``H = delay + dt / 2 + horizon_extra``; the second
+derivative passes a first-order roll-off at ``rolloff_hz`` (the exact inverse would
+amplify noise without bound). The predictors:
+
+- ``none``: r = the wire as the catenary gives it, no inverse (uncompensated);
+- ``taylor``: r(t + H) = z + v H + a H^2 / 2, with a the rolled-off difference of the
+  wire velocity (the "simple" scheme of issue 9);
+- ``line``: a model-based prediction of the line over the horizon. The bridge runs a
+  shadow copy of the catenary model, driven by exactly the forces it sends, so it
+  holds the line's full state; each sample it copies that state, advances the copy
+  over the horizon under the latest force extrapolated by ``force_trend`` times its
+  last increment per step (0 holds it), and reads the wire there.
+  The difference between the shadow's wire and the catenary's (zero in a lockstep
+  loop) is added as a correction.
+"""
+
+from __future__ import annotations
+
+import math
+
+from panto_ros.physics.rig.config import RigConfig
+
+
+class ForceEstimator:
+    """Tare, inertia correction and filter alignment of the load-cell reading."""
+
+    def __init__(self, rig: RigConfig, dt: float):
+        self.mass = rig.segment_mass
+        self.dt = float(dt)
+        self.wc = 2.0 * math.pi * rig.load_cell.cutoff_hz
+        self.E = math.exp(-self.wc * self.dt)
+        self.alpha = 1.0 - self.E
+        self.tare = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the velocity history and the filter state (before a new run)."""
+        self._v_prev = None
+        self._v_lp = 0.0
+        self.a_filtered = 0.0
+
+    def set_tare(self, readings) -> float:
+        """Tare from load-cell readings taken at rest out of contact; return it."""
+        values = [float(r) for r in readings]
+        if not values:
+            raise ValueError('no load-cell readings to tare with')
+        self.tare = sum(values) / len(values)
+        return self.tare
+
+    def acceleration(self, v: float, a_measured: float | None = None) -> float:
+        """Return the segment acceleration as the load cell's low-pass sees it (m/s^2).
+
+        Measured: the measured acceleration through the cell's low-pass (discretised at
+        the sample). Estimated: the low-pass of a is the derivative of the low-pass of
+        v, ``w_c (v - LP(v))``, with LP(v) discretised exactly for v linear between
+        samples. The velocity is smooth where the acceleration is not (the actuator's
+        acceleration jumps with each held command), so this has no aliasing: a
+        difference of sampled velocities would alias the within-sample acceleration
+        into a force error in phase with the segment velocity, which acts as damping
+        in the loop.
+        """
+        v = float(v)
+        if a_measured is not None:
+            self.a_filtered += self.alpha * (float(a_measured) - self.a_filtered)
+            return self.a_filtered
+        if self._v_prev is None:
+            self._v_lp = v
+        else:
+            r = (v - self._v_prev) / self.dt
+            self._v_lp = v - r / self.wc * (1.0 - self.E) + (self._v_lp - self._v_prev) * self.E
+        self._v_prev = v
+        self.a_filtered = self.wc * (v - self._v_lp)
+        return self.a_filtered
+
+    def force(self, reading: float, v: float, a_measured: float | None = None) -> float:
+        """Contact force (N) from one load-cell reading and the segment state."""
+        a = self.acceleration(v, a_measured)
+        return (reading - self.tare) + self.mass * a
+
+
+class Compensator:
+    """Wire trajectory -> actuator command (prediction over the horizon + inverse)."""
+
+    def __init__(self, rig: RigConfig, dt: float, predictor: str | None = None,
+                 line_predictor=None):
+        self.rig = rig
+        self.dt = float(dt)
+        act = rig.actuator
+        self.omega = act.omega
+        self.zeta = act.damping
+        self.kind = predictor or rig.predictor
+        if self.kind == 'line' and line_predictor is None:
+            raise ValueError('the line predictor needs a shadow line (LinePredictor)')
+        self.line = line_predictor
+        self.horizon = act.delay + 0.5 * self.dt + rig.horizon_extra
+        self.beta = 1.0 - math.exp(-2.0 * math.pi * rig.rolloff_hz * self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history (before a new run)."""
+        self._v_prev = None
+        self.a_wire = 0.0
+        self._ap = 0.0
+
+    def command(self, z: float, v: float) -> float:
+        """Actuator command (m) for the wire state at the current sample."""
+        if self.kind == 'none':
+            return float(z)
+        H = self.horizon
+        if self._v_prev is not None:
+            self.a_wire += self.beta * ((v - self._v_prev) / self.dt - self.a_wire)
+        self._v_prev = v
+        if self.kind == 'taylor':
+            a = self.a_wire
+            zp, vp, ap = z + v * H + 0.5 * a * H * H, v + a * H, a
+        else:
+            zp, vp, ap = self.line.predict(H, z, v)
+        self._ap += self.beta * (ap - self._ap)
+        w = self.omega
+        return zp + (2.0 * self.zeta / w) * vp + self._ap / (w * w)
+
+
+class LinePredictor:
+    """Shadow copy of the catenary, advanced by the forces the bridge sends.
+
+    The catenary model must keep its state in attributes it reassigns (never mutates
+    in place) at each step, so a shallow copy of ``vars()`` is a snapshot: true of the
+    ``simple`` and ``modal_window`` models (tested against a full run).
+    """
+
+    def __init__(self, catenary, speed: float, dt: float, x0: float = 0.0,
+                 force_trend: float = 0.0):
+        from panto_ros.physics.simulation import CatenarySide
+        self.side = CatenarySide(catenary, speed, dt, x0)
+        self.dt = float(dt)
+        self.trend = float(force_trend)
+        self.force = 0.0
+        self.slope = 0.0
+        self.started = False
+
+    def start(self, static_force: float) -> tuple[float, float]:
+        """Settle under the t0 force the bridge sent; return the shadow's wire."""
+        self.force = float(static_force)
+        self.started = True
+        return self.side.start(static_force)
+
+    def sent(self, force: float) -> tuple[float, float]:
+        """Advance the shadow line by one step under ``force``, the force the bridge sent."""
+        self.slope = float(force) - self.force
+        self.force = float(force)
+        return self.side.advance(force)
+
+    def predict(self, horizon: float, z: float, v: float) -> tuple[float, float, float]:
+        """Wire height, velocity and acceleration ``horizon`` s ahead, corrected to (z, v)."""
+        side = self.side
+        cat = side.catenary
+        z0, v0 = cat.wire()
+        saved = dict(vars(cat))
+        n_saved = side.n
+        steps = max(1, int(math.ceil(horizon / self.dt - 1e-9)))
+        zs, vs = [z0], [v0]
+        # One step past the horizon for the acceleration there.
+        for k in range(steps + 1):
+            if side.position >= cat.length - self.dt * side.speed - 1e-9:
+                break
+            zk, vk = side.advance(max(self.force + self.trend * (k + 1) * self.slope, 0.0))
+            zs.append(zk)
+            vs.append(vk)
+        vars(cat).clear()
+        vars(cat).update(saved)
+        side.n = n_saved
+        k = min(int(horizon / self.dt), len(zs) - 2) if len(zs) > 1 else 0
+        if len(zs) < 2:
+            return z, v, 0.0
+        frac = min(max(horizon / self.dt - k, 0.0), 1.0)
+        zp = zs[k] + frac * (zs[k + 1] - zs[k])
+        vp = vs[k] + frac * (vs[k + 1] - vs[k])
+        j = min(k + 1, len(vs) - 1)
+        ap = (vs[j] - vs[j - 1]) / self.dt if j >= 1 else 0.0
+        return zp + (z - z0), vp + (v - v0), ap

@@ -1,0 +1,189 @@
+"""The rig configuration: actuator, segment, load cell, compensation, envelope, ramps.
+
+One YAML file per rig under ``config/rigs/`` (``source:`` cites or states every
+value), read through :class:`panto_ros.physics.params.ParamReader`, so an unknown key,
+a missing value or a non-physical one is an error naming the key and the file. The
+envelope is checked for consistency here (the park position inside the stroke, the
+ramp speeds inside the velocity limit), so a rig config that would let a ramp trip
+the envelope is refused before anything moves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+import math
+
+from panto_ros.physics.params import ConfigError, ParamReader
+
+PREDICTORS = ('none', 'taylor', 'line')
+
+
+@dataclass(frozen=True)
+class ActuatorModel:
+    """Position actuator: pure delay, then a second-order closed-loop response."""
+
+    delay: float             # s, pure transport delay of the command
+    natural_hz: float        # Hz, natural frequency of the closed position loop
+    damping: float           # 1, damping ratio of that loop
+    stroke: tuple[float, float]  # m, mechanical end stops (segment height)
+    velocity_limit: float    # m/s, saturation of the actuator speed
+
+    @property
+    def omega(self) -> float:
+        """Natural frequency (rad/s)."""
+        return 2.0 * math.pi * self.natural_hz
+
+
+@dataclass(frozen=True)
+class LoadCellModel:
+    """Strain-gauge load cell: offset, first-order low-pass, white noise at the sample."""
+
+    offset: float            # N, zero error of the unloaded cell
+    noise_rms: float         # N, rms of the white noise on each sample
+    cutoff_hz: float         # Hz, corner of the first-order amplifier low-pass
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The safety envelope; read-only at run time (the node never changes it)."""
+
+    stroke: tuple[float, float]  # m, allowed segment heights (inside the end stops)
+    velocity: float          # m/s, largest |segment velocity|
+    acceleration: float      # m/s^2, largest |segment acceleration|
+    force_max: float         # N, contact force above this ...
+    force_time: float        # s, ... for longer than this trips
+    contact_min: float       # N, contact force below this counts as loss of contact ...
+    contact_loss_time: float  # s, ... for longer than this trips
+    stale_s: float           # s, a hardware sample older than this trips
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """Everything about one rig (see config/rigs/*.yaml for the meaning and sources)."""
+
+    name: str
+    actuator: ActuatorModel
+    segment_mass: float      # kg, mass between the load cell and the contact
+    load_cell: LoadCellModel
+    predictor: str           # none | taylor | line
+    rolloff_hz: float        # Hz, roll-off of the inverse actuator dynamics
+    horizon_extra: float     # s, added to the prediction horizon (force-path lags)
+    force_trend: float       # 1, line predictor: share of the last force increment extrapolated
+    park: float              # m, segment height when parked (clear of the pantograph)
+    approach_velocity: float  # m/s, park -> contact and back
+    hold_time: float         # s, a trip holds the command this long before parking
+    park_velocity: float     # m/s, speed of the move to park after a trip
+    tare_samples: int        # load-cell samples averaged for the tare
+    settle_time: float       # s, at contact before the loop closes
+    pantograph_stop: float   # m, virtual rig: upper stop of the panhead
+    limits: Limits
+
+    def with_actuator(self, **changes) -> 'RigConfig':
+        """Return a copy with some actuator values changed (fidelity studies)."""
+        return replace(self, actuator=replace(self.actuator, **changes))
+
+    def with_values(self, **changes) -> 'RigConfig':
+        """Return a copy with some top-level values changed."""
+        return replace(self, **changes)
+
+    def limits_dict(self) -> dict:
+        """Return the envelope as a flat mapping (diagnostics, reports)."""
+        out = {}
+        for f in fields(self.limits):
+            v = getattr(self.limits, f.name)
+            if isinstance(v, tuple):
+                out[f'{f.name}_min'], out[f'{f.name}_max'] = v
+            else:
+                out[f.name] = v
+        return out
+
+
+def _pair(p: ParamReader, key: str) -> tuple[float, float]:
+    v = p.vector(key, length=2)
+    if not v[0] < v[1]:
+        raise ConfigError(f'{p.where}: {key!r} must be [lower, upper] with lower < upper, '
+                          f'got {v.tolist()}')
+    return float(v[0]), float(v[1])
+
+
+def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
+    """Build a :class:`RigConfig` from a parsed rig file (``source`` required)."""
+    top = ParamReader(data, where)
+    top.string('source')
+    top.string('description', '')
+    a = top.section('actuator')
+    actuator = ActuatorModel(
+        delay=a.number('delay', nonneg=True, maximum=0.1),
+        natural_hz=a.number('natural_frequency', positive=True),
+        damping=a.number('damping', positive=True, maximum=5.0),
+        stroke=_pair(a, 'stroke'),
+        velocity_limit=a.number('velocity_limit', positive=True))
+    a.done()
+    s = top.section('segment')
+    mass = s.number('mass', nonneg=True)
+    s.done()
+    c = top.section('load_cell')
+    cell = LoadCellModel(offset=c.number('offset'), noise_rms=c.number('noise_rms', nonneg=True),
+                         cutoff_hz=c.number('cutoff', positive=True))
+    c.done()
+    k = top.section('compensation')
+    predictor = k.string('predictor', choices=PREDICTORS)
+    rolloff = k.number('rolloff', positive=True)
+    extra = k.number('horizon_extra', 0.0, nonneg=True, maximum=0.05)
+    trend = k.number('force_trend', 0.0, nonneg=True, maximum=1.0)
+    k.done()
+    r = top.section('ramps')
+    park = r.number('park')
+    approach = r.number('approach_velocity', positive=True)
+    hold = r.number('hold_time', nonneg=True)
+    park_v = r.number('park_velocity', positive=True)
+    tare_n = r.integer('tare_samples', minimum=1)
+    settle = r.number('settle_time', nonneg=True)
+    r.done()
+    v = top.section('virtual')
+    stop = v.number('pantograph_stop')
+    v.done()
+    e = top.section('limits')
+    limits = Limits(
+        stroke=_pair(e, 'stroke'), velocity=e.number('velocity', positive=True),
+        acceleration=e.number('acceleration', positive=True),
+        force_max=e.number('force_max', positive=True),
+        force_time=e.number('force_time', nonneg=True),
+        contact_min=e.number('contact_min', nonneg=True),
+        contact_loss_time=e.number('contact_loss_time', nonneg=True),
+        stale_s=e.number('stale', positive=True))
+    e.done()
+    top.done()
+    lo, hi = limits.stroke
+    if lo < actuator.stroke[0] or hi > actuator.stroke[1]:
+        raise ConfigError(f'{where}: limits.stroke {list(limits.stroke)} must lie inside the '
+                          f'actuator stroke {list(actuator.stroke)}')
+    if not lo <= park <= hi:
+        raise ConfigError(f'{where}: ramps.park = {park:g} m is outside limits.stroke '
+                          f'{list(limits.stroke)}')
+    for key, val in (('approach_velocity', approach), ('park_velocity', park_v)):
+        if val >= limits.velocity:
+            raise ConfigError(f'{where}: ramps.{key} = {val:g} m/s must be below '
+                              f'limits.velocity = {limits.velocity:g} m/s')
+    if limits.velocity > actuator.velocity_limit:
+        raise ConfigError(f'{where}: limits.velocity = {limits.velocity:g} m/s exceeds the '
+                          f'actuator velocity_limit = {actuator.velocity_limit:g} m/s')
+    if park <= stop:
+        raise ConfigError(f'{where}: ramps.park = {park:g} m must be above '
+                          f'virtual.pantograph_stop = {stop:g} m (parked means clear of the '
+                          'pantograph)')
+    return RigConfig(name=name, actuator=actuator, segment_mass=mass, load_cell=cell,
+                     predictor=predictor, rolloff_hz=rolloff, horizon_extra=extra,
+                     force_trend=trend, park=park,
+                     approach_velocity=approach, hold_time=hold, park_velocity=park_v,
+                     tare_samples=tare_n, settle_time=settle,
+                     pantograph_stop=stop, limits=limits)
+
+
+def load_rig(name_or_path) -> RigConfig:
+    """Read a rig config: a shipped name under config/rigs/ or a YAML path."""
+    from pathlib import Path
+
+    from panto_ros.config import read_yaml, resolve
+    path = resolve('rigs', name_or_path)
+    return rig_from_mapping(read_yaml(path), str(path), Path(path).stem)

@@ -1,0 +1,185 @@
+"""Batch simulation of the whole virtual-rig loop: catenary, bridge, virtual rig.
+
+The same objects and the same call order as the nodes in lockstep (catenary node,
+``rig_bridge``, ``virtual_rig``), with no DDS in between:
+
+1. parked, the bridge tares the load cell (``tare_samples`` readings);
+2. in contact: the rig is settled on the segment at the line's static wire height,
+   the bridge takes the contact force at t0 from the load cell and the line starts
+   under it (the handshake of simulation.py);
+3. each tick: the wire state at t_n -> bridge command -> the rig advances one period
+   -> load-cell reading and actuator state at t_n+1 -> bridge force estimate -> the
+   line advances to t_n+1 under it.
+
+:func:`reference` is the pure simulation (``simulate()``) of the same case, and
+:func:`fidelity` compares the two: Fm, s, max and min of the force the catenary gets
+(the bridge's estimate, as recorded on ``contact_force``) over the evaluation window,
+filtered at 20 Hz as EN 50318 evaluates it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from panto_ros.physics import quality
+from panto_ros.physics.contact import PenaltyContact
+from panto_ros.physics.rig.bridge import BridgeCore
+from panto_ros.physics.rig.config import RigConfig
+from panto_ros.physics.rig.envelope import Envelope
+from panto_ros.physics.rig.plant import VirtualRig
+from panto_ros.physics.simulation import CatenarySide, PantographSide, simulate
+
+#: Hz, EN 50318 evaluates the contact force low-passed at 20 Hz (as validation/en50318.py)
+FILTER_HZ = 20.0
+
+
+@dataclass
+class RigRun:
+    """Time histories of a rig-loop run, one sample per tick from t_1 on."""
+
+    time: np.ndarray
+    position: np.ndarray
+    force: np.ndarray          # N, the bridge's estimate (what the catenary gets)
+    true_force: np.ndarray     # N, panhead-segment force in the virtual rig
+    wire_z: np.ndarray         # m, the catenary's wire at the contact point
+    segment_z: np.ndarray      # m, the actuator position
+    command: np.ndarray        # m, the bridge's actuator command
+    dt: float
+    evaluation_window: tuple[float, float] | None
+    tare: float = 0.0
+    would_trip: dict | None = None  # first envelope violation (the run is not stopped)
+    saturated: int = 0          # actuator sub-steps on a velocity or stroke limit
+    extra: dict = field(default_factory=dict)
+
+    def quality(self, which: str = 'force',
+                filter_hz: float | None = FILTER_HZ) -> quality.QualityReport:
+        """Quality report of ``force`` (or ``true_force``) over the evaluation window."""
+        return quality.compute(getattr(self, which), self.position, time=self.time,
+                               filter_hz=filter_hz, fs=1.0 / self.dt,
+                               window=self.evaluation_window)
+
+
+def summary(report: quality.QualityReport) -> dict:
+    """Fm, s, max and min (N) of a quality report."""
+    return {'fm': float(report.fm), 's': float(report.s), 'max': float(report.max),
+            'min': float(report.min)}
+
+
+def reference(pantograph, catenary, *, speed: float, dt: float = 1e-3,
+              distance: float | None = None, filter_hz: float | None = FILTER_HZ) -> dict:
+    """Fm, s, max, min of the pure simulation (the reference of the fidelity study)."""
+    res = simulate(pantograph, catenary, speed=speed, dt=dt, distance=distance)
+    return summary(res.quality(filter_hz=filter_hz))
+
+
+def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 1e-3,
+             predictor: str | None = None, substeps: int = 4, seed: int = 0,
+             distance: float | None = None, x0: float = 0.0,
+             contact: PenaltyContact | None = None, line_copy=None,
+             measured_acceleration: bool = False) -> RigRun:
+    """Run the rig loop from static contact at ``x0`` over ``distance`` m.
+
+    ``line_copy`` is a second instance of the catenary model for the bridge's shadow
+    line (``predictor='line'``); the catenary itself is the line the train runs on.
+    The envelope is watched but does not stop the run: its first violation is
+    reported as ``would_trip``.
+    """
+    contact = contact or PenaltyContact()
+    kind = predictor or rig.predictor
+    if kind == 'line' and line_copy is None:
+        raise ValueError("predictor 'line' needs line_copy, a second catenary instance")
+    if distance is None:
+        distance = catenary.length - x0
+    pantograph.set_speed(speed)
+    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    core = BridgeCore(rig, dt, predictor=kind, catenary=line_copy, speed=speed, x0=x0)
+    # 1. Tare, parked.
+    core.configure()
+    s = virtual.reset(rig.park)
+    while core.phase == 'taring':
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        s = virtual.step(core.next_command())
+    # 2. In static contact on the line's wire at t0 (the reference's start).
+    line = CatenarySide(catenary, speed, dt, x0)
+    f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
+    zw, vw = line.start(f0)
+    s = virtual.reset(zw)
+    core.estimator.reset()
+    core.phase = 'ready'
+    f = core.on_sample(s.t, s.load_cell, s.z, s.v)
+    core.sent(0, f)
+    zw, vw = line.start(f)
+    core.close_loop()
+    watch = Envelope(rig.limits)
+    n_steps = int(round(distance / (speed * dt)))
+    out = np.empty((n_steps, 7))
+    would = None
+    for i in range(n_steps):
+        u = core.on_wire(zw, vw)
+        s = virtual.step(u)
+        f = core.on_sample(s.t, s.load_cell, s.z, s.v, s.a if measured_acceleration else None)
+        if core.phase == 'tripped':  # watched only: keep the loop closed
+            core.phase = 'running'
+        if would is None:
+            trip = watch.check(s.t, z=s.z, v=s.v, a=s.a, force=f)
+            if trip is not None:
+                would = trip.as_dict()
+        core.sent(i + 1, f)
+        zw, vw = line.advance(f)
+        out[i] = (line.time, line.position, f, s.contact_force, zw, s.z, u)
+    return RigRun(time=out[:, 0], position=out[:, 1], force=out[:, 2], true_force=out[:, 3],
+                  wire_z=out[:, 4], segment_z=out[:, 5], command=out[:, 6], dt=dt,
+                  evaluation_window=catenary.evaluation_window(), tare=core.estimator.tare,
+                  would_trip=would, saturated=virtual.actuator.saturated)
+
+
+#: The fidelity case of issue 9.
+FIDELITY_CASE = {'pantograph': 'en50318_reference', 'catenary': 'en50318_modal_window',
+                 'speed_kmh': 250.0, 'damping': 0.7, 'segment_mass': 2.0, 'noise_rms': 0.5}
+
+
+def errors_pct(run: dict, ref: dict) -> dict:
+    """Relative errors (%) of Fm, s, max, min against the reference."""
+    return {k: 100.0 * (run[k] - ref[k]) / ref[k] for k in ('fm', 's', 'max', 'min')}
+
+
+def fidelity_case_rig(rig: RigConfig, delay: float, natural_hz: float,
+                      case: dict | None = None) -> RigConfig:
+    """Return the rig config with the fidelity case's actuator, segment and noise."""
+    from dataclasses import replace
+    case = {**FIDELITY_CASE, **(case or {})}
+    out = rig.with_actuator(delay=float(delay), natural_hz=float(natural_hz),
+                            damping=float(case['damping']))
+    return out.with_values(segment_mass=float(case['segment_mass']),
+                           load_cell=replace(out.load_cell, noise_rms=float(case['noise_rms'])))
+
+
+def fidelity_run(rig: RigConfig, delay: float, natural_hz: float, predictor: str, *,
+                 case: dict | None = None, seed: int = 0, dt: float = 1e-3) -> dict:
+    """One rig-loop run of the fidelity case: Fm, s, max, min and what limited it."""
+    from panto_ros.config import load_catenary, load_pantograph
+    case = {**FIDELITY_CASE, **(case or {})}
+    r = fidelity_case_rig(rig, delay, natural_hz, case)
+    cat = load_catenary(case['catenary'])
+    copy = load_catenary(case['catenary']) if predictor == 'line' else None
+    window = cat.evaluation_window()
+    distance = window[1] + 20.0 if window else None
+    run = run_loop(load_pantograph(case['pantograph']), cat, r, speed=case['speed_kmh'] / 3.6,
+                   predictor=predictor, seed=seed, dt=dt, line_copy=copy, distance=distance)
+    out = summary(run.quality())
+    out['would_trip'] = run.would_trip
+    out['saturated_substeps'] = run.saturated
+    return out
+
+
+def fidelity_reference(case: dict | None = None, dt: float = 1e-3) -> dict:
+    """Run the pure simulation of the fidelity case (same distance as the rig runs)."""
+    from panto_ros.config import load_catenary, load_pantograph
+    case = {**FIDELITY_CASE, **(case or {})}
+    cat = load_catenary(case['catenary'])
+    window = cat.evaluation_window()
+    distance = window[1] + 20.0 if window else None
+    return reference(load_pantograph(case['pantograph']), cat,
+                     speed=case['speed_kmh'] / 3.6, dt=dt, distance=distance)
