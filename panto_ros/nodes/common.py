@@ -84,6 +84,8 @@ from panto_ros.physics.params import ConfigError
 
 MODES = ('realtime', 'lockstep')
 WIRE_JOINT = 'contact_wire'
+#: Joint name of the rig's wire-segment actuator (rig hardware side, see rig_bridge).
+RIG_JOINT = 'wire_segment'
 
 #: Reliable keep-last queue for the streams in lockstep. The loop itself has one sample
 #: in flight, but listeners outside it (monitor, recorder, tools) may fall behind the

@@ -13,7 +13,8 @@ except ``running``, where one command answers each wire state):
 - ``inactive``: hold at park (configured, not active);
 - ``approach``: rate-limited move from park to contact (``approach_velocity``);
 - ``settle``: hold at contact for ``settle_time``; then ``ready``: the node starts the
-  line with the contact force at t0 and the loop closes (``running``);
+  line under ``t0_force``, the mean contact force over the settle time (the panhead
+  may still ring from the approach), and the loop closes (``running``);
 - ``running``: the compensated wire trajectory (:class:`.compensation.Compensator`);
 - ``ramp_out``: from the present position back to park; then ``inactive``;
 - ``tripped``: hold ``hold_time``, then to park at ``park_velocity``; stays tripped.
@@ -24,6 +25,9 @@ from __future__ import annotations
 from panto_ros.physics.rig.compensation import Compensator, ForceEstimator, LinePredictor
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Envelope, Move, Trip
+
+#: m, a t0 wire this far from the segment is reached by a move before the loop closes
+REPOSITION_TOLERANCE = 2e-4
 
 PHASES = ('unconfigured', 'taring', 'inactive', 'approach', 'settle', 'ready', 'running',
           'ramp_out', 'tripped')
@@ -55,6 +59,9 @@ class BridgeCore:
         self.move: Move | None = None
         self._readings: list[float] = []
         self._settle = 0
+        self._settle_sum = 0.0
+        self._repositioned = False
+        self.t0_force = 0.0  # mean contact force over the settle time: the line's t0 force
         self.last = None  # newest (t, reading, z, v, a)
 
     # --- transitions (the lifecycle node calls these) -----------------------------------
@@ -68,9 +75,28 @@ class BridgeCore:
 
     def activate(self, z_now: float) -> None:
         """Ramp in: from the present segment height to the contact target."""
+        self._repositioned = False
         self.move = Move(z_now, self.contact_target, self.rig.approach_velocity, self.dt)
         self.phase = 'approach'
         self.envelope.reset()
+
+    def on_t0_wire(self, z: float, v: float) -> bool:
+        """Take the line's wire at t0; return whether the loop closes now.
+
+        The line settles under the t0 force, so its wire at t0 is not where the segment
+        waits (the nominal height): the first time, the segment moves there at the
+        approach velocity and settles again, and the line is started once more under
+        the new force (whose wire moves by a fraction of a millimetre at most).
+        """
+        if self._repositioned or abs(z - self.command) <= REPOSITION_TOLERANCE:
+            self._repositioned = False
+            self.close_loop()
+            return True
+        self._repositioned = True
+        self.contact_target = float(z)
+        self.move = Move(self.command, float(z), self.rig.approach_velocity, self.dt)
+        self.phase = 'approach'
+        return False
 
     def close_loop(self) -> None:
         """Close the loop (the line started under the t0 force): follow the wire from now on."""
@@ -104,10 +130,10 @@ class BridgeCore:
             if len(self._readings) >= self.rig.tare_samples:
                 self.estimator.set_tare(self._readings)
                 self.phase = 'inactive'
-            self.estimator.acceleration(v, a)
+            self.estimator.acceleration(t, z, v, a)
             self.force = 0.0
             return self.force
-        f = self.estimator.force(reading, v, a)
+        f = self.estimator.force(reading, t, z, v, a)
         self.force = f
         if self.phase in ('unconfigured',):
             return f
@@ -119,22 +145,32 @@ class BridgeCore:
             self.trip_now(trip, self.command)
         if self.phase == 'settle':
             self._settle += 1
+            self._settle_sum += f
             if self._settle * self.dt >= self.rig.settle_time:
+                self.t0_force = self._settle_sum / self._settle
                 self.phase = 'ready'
         return f
+
+    def _commanded(self, u: float) -> float:
+        self.command = u
+        self.estimator.commanded(self.last[0] if self.last else 0.0, u)
+        return u
 
     def next_command(self) -> float | None:
         """Return the command for this sample outside ``running`` (None: send nothing)."""
         if self.phase in ('approach', 'ramp_out', 'tripped') and self.move is not None:
-            self.command = self.move.next()
+            self._commanded(self.move.next())
             if self.move.done:
                 if self.phase == 'approach':
                     self.phase = 'settle'
                     self._settle = 0
+                    self._settle_sum = 0.0
                 elif self.phase == 'ramp_out':
                     self.phase = 'inactive'
         elif self.phase == 'unconfigured':
             return None
+        else:
+            self._commanded(self.command)
         return self.command
 
     @property
@@ -152,5 +188,4 @@ class BridgeCore:
 
     def on_wire(self, z: float, v: float) -> float:
         """Return the command for a wire state while running."""
-        self.command = self.compensator.command(z, v)
-        return self.command
+        return self._commanded(self.compensator.command(z, v))

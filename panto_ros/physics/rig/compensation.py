@@ -5,8 +5,10 @@ reads ``F_lc = F_c - m (a + g) + offset``. Tared at rest out of contact (``m g``
 offset in the tare), the contact force is ``F_c = (F_lc - tare) + m a``, where the
 inertia term must carry the same first-order low-pass as the reading it corrects
 (:meth:`ForceEstimator.acceleration`): unaligned, a 0.5 ms lag on a 30 N inertia term
-at 20 Hz already leaves a 2 N error, and an acceleration differenced from sampled
-velocities aliases badly (measured here: +13 % on s with an ideal actuator).
+at 20 Hz already leaves a 2 N error, and an acceleration taken from sampled velocities
+aliases the actuator's within-sample acceleration (measured here: +13 % on s with an
+ideal actuator), so the acceleration comes from the actuator model run from the
+measured state under the commands sent.
 
 Command (delay and dynamics compensation): the actuator reproduces its command
 delayed by ``delay`` (plus half a sample for the zero-order hold) and filtered by
@@ -41,20 +43,23 @@ from panto_ros.physics.rig.config import RigConfig
 class ForceEstimator:
     """Tare, inertia correction and filter alignment of the load-cell reading."""
 
-    def __init__(self, rig: RigConfig, dt: float):
+    def __init__(self, rig: RigConfig, dt: float, substeps: int = 4):
+        from panto_ros.physics.rig.actuator import Actuator
         self.mass = rig.segment_mass
         self.dt = float(dt)
-        self.wc = 2.0 * math.pi * rig.load_cell.cutoff_hz
-        self.E = math.exp(-self.wc * self.dt)
-        self.alpha = 1.0 - self.E
+        self.substeps = int(substeps)
+        h = self.dt / self.substeps
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * self.dt)
+        self.alpha_h = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * h)
+        self.model = Actuator(rig.actuator, h)
         self.tare = 0.0
         self.reset()
 
     def reset(self) -> None:
-        """Forget the velocity history and the filter state (before a new run)."""
-        self._v_prev = None
-        self._v_lp = 0.0
+        """Forget the state and the filter (before a new run)."""
+        self._prev = None  # (t, z, v) of the previous sample
         self.a_filtered = 0.0
+        self._pending: list[tuple[float, float]] = []
 
     def set_tare(self, readings) -> float:
         """Tare from load-cell readings taken at rest out of contact; return it."""
@@ -64,34 +69,51 @@ class ForceEstimator:
         self.tare = sum(values) / len(values)
         return self.tare
 
-    def acceleration(self, v: float, a_measured: float | None = None) -> float:
+    def commanded(self, t: float, u: float) -> None:
+        """Record the actuator command ``u`` sent after the sample at ``t``."""
+        if self._prev is None:
+            self._pending.append((float(t), float(u)))
+        else:
+            self.model.command(t, u)
+
+    def acceleration(self, t: float, z: float, v: float,
+                     a_measured: float | None = None) -> float:
         """Return the segment acceleration as the load cell's low-pass sees it (m/s^2).
 
-        Measured: the measured acceleration through the cell's low-pass (discretised at
-        the sample). Estimated: the low-pass of a is the derivative of the low-pass of
-        v, ``w_c (v - LP(v))``, with LP(v) discretised exactly for v linear between
-        samples. The velocity is smooth where the acceleration is not (the actuator's
-        acceleration jumps with each held command), so this has no aliasing: a
-        difference of sampled velocities would alias the within-sample acceleration
-        into a force error in phase with the segment velocity, which acts as damping
-        in the loop.
+        Measured: the measured acceleration through the cell's low-pass. Estimated:
+        the actuator model (:class:`.actuator.Actuator`, the identified delay and
+        dynamics) is started from the previous sample's measured state and driven
+        over the period by the commands the bridge sent; its acceleration passes the
+        cell's low-pass at the sub-step. A held command makes the actuator's
+        acceleration jump at every sample, so the acceleration within a period is
+        not what the sampled states show: an estimate from sampled velocities alone
+        (a difference, or a low-pass of a linear velocity) reads that saw-tooth at
+        the sample instant as a force in phase with the segment velocity, a spurious
+        damper in the loop (measured here: +13 % on s with an ideal actuator).
         """
-        v = float(v)
         if a_measured is not None:
             self.a_filtered += self.alpha * (float(a_measured) - self.a_filtered)
+            self._prev = (float(t), float(z), float(v))
             return self.a_filtered
-        if self._v_prev is None:
-            self._v_lp = v
+        m = self.model
+        if self._prev is None:
+            m.reset(float(z), float(t))
+            for tc, u in self._pending:
+                m.command(tc, u)
+            self._pending = []
         else:
-            r = (v - self._v_prev) / self.dt
-            self._v_lp = v - r / self.wc * (1.0 - self.E) + (self._v_lp - self._v_prev) * self.E
-        self._v_prev = v
-        self.a_filtered = self.wc * (v - self._v_lp)
+            t0, z0, v0 = self._prev
+            m.t, m.z, m.v = t0, z0, v0
+            for _ in range(self.substeps):
+                m.substep()
+                self.a_filtered += self.alpha_h * (m.a - self.a_filtered)
+        self._prev = (float(t), float(z), float(v))
         return self.a_filtered
 
-    def force(self, reading: float, v: float, a_measured: float | None = None) -> float:
+    def force(self, reading: float, t: float, z: float, v: float,
+              a_measured: float | None = None) -> float:
         """Contact force (N) from one load-cell reading and the segment state."""
-        a = self.acceleration(v, a_measured)
+        a = self.acceleration(t, z, v, a_measured)
         return (reading - self.tare) + self.mass * a
 
 

@@ -183,3 +183,56 @@ def fidelity_reference(case: dict | None = None, dt: float = 1e-3) -> dict:
     distance = window[1] + 20.0 if window else None
     return reference(load_pantograph(case['pantograph']), cat,
                      speed=case['speed_kmh'] / 3.6, dt=dt, distance=distance)
+
+
+def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
+            dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
+            idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
+            line_copy=None) -> dict:
+    """Run the whole procedure as the nodes run it in lockstep, without DDS.
+
+    configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
+    settle, t0 handshake, reposition onto the line's static wire, handshake again)
+    -> ``steps`` closed-loop steps. The calls and their order are those of
+    ``rig_bridge`` with ``virtual_rig`` and ``catenary`` in lockstep; the returned
+    ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the last t0.
+    """
+    contact = contact or PenaltyContact()
+    pantograph.set_speed(speed)
+    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0)
+    line = CatenarySide(catenary, speed, dt, x0)
+    core.configure()
+    virtual.reset(rig.park)
+    s = virtual.step(core.next_command())
+    inactive = 0
+    handshakes = 0
+    while True:
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        if core.phase == 'tripped':
+            raise RuntimeError(f'tripped before the loop closed: {core.trip.reason}')
+        if core.phase == 'inactive':
+            inactive += 1
+            if inactive == idle:
+                core.activate(s.z)
+        if core.phase == 'ready':
+            handshakes += 1
+            core.sent(0, core.t0_force)
+            zw, vw = line.start(core.t0_force)
+            if core.on_t0_wire(zw, vw):
+                break
+        s = virtual.step(core.next_command())
+    forces = np.empty(steps)
+    wire = np.empty(steps)
+    u = core.on_wire(zw, vw)
+    for n in range(1, steps + 1):
+        s = virtual.step(u)
+        f = core.on_sample(s.t, s.load_cell, s.z, s.v)
+        forces[n - 1] = f
+        core.sent(n, f)
+        zw, vw = line.advance(f)
+        wire[n - 1] = zw
+        u = core.on_wire(zw, vw)
+    return {'force': forces, 'wire_z': wire, 't0_force': core.t0_force,
+            'tare': core.estimator.tare, 'handshakes': handshakes, 'phase': core.phase,
+            'trip': core.trip.as_dict() if core.trip else None}

@@ -1,0 +1,640 @@
+"""rig_bridge: a physical rig in place of pantograph_sim (a lifecycle node).
+
+Catenary side: exactly the contract of pantograph_sim (``contact_force`` out,
+``wire/excitation`` in; see panto_ros.nodes.common), so catenary, monitor and recorder
+do not change. Hardware side: ros2_control's conventions (``rig/load_cell``
+WrenchStamped as force_torque_sensor_broadcaster publishes it, ``rig/actuator/state``
+JointState with one joint as joint_state_broadcaster publishes it,
+``rig/actuator/command`` Float64MultiArray as forward_command_controller takes it), so
+a ros2_control rig connects by remapping. Signs, units and frames: RIG_CONTRACT below.
+
+The physics is :class:`panto_ros.physics.rig.bridge.BridgeCore` (force = load cell
+corrected for the segment's inertia, tared at configure; command = the wire trajectory
+compensated for the actuator's delay and dynamics; the safety envelope; the ramps), the
+object the batch rig loop uses, so a lockstep run equals ``physics.rig.loop``.
+
+Lifecycle (standard services ``rig_bridge/change_state`` etc., ``ros2 lifecycle``):
+
+- configure: load the rig config (its limits must equal the read-only ``limits.*``
+  parameters the node started with), command park, tare the load cell over
+  ``tare_samples`` readings (the pantograph is not in contact at park);
+- activate (refused until the tare is done, and after a trip): ramp in. The segment
+  moves from park to contact at the approach velocity, settles, the bridge sends the
+  contact force at t0, the catenary starts under it, and the loop closes;
+- deactivate: ramp out to park; shutdown: park, then the node exits;
+- a transition asked in the wrong order is refused, with the reason in the log and on
+  ``rig/status``.
+
+Envelope (limits from the rig config, read-only at run time): stroke, velocity,
+acceleration, force over a limit for too long, loss of contact for too long, stale
+hardware samples, NaN/inf in any input. A trip (or ``rig/estop``, std_srvs/Trigger)
+holds the command, then ramps to park within the velocity limit; /diagnostics goes to
+ERROR with the reason; ``rig/status`` (latched JSON, recorded in the bag) and the
+report carry the trip and its cause; with ``exit_on_trip`` the node exits with
+EXIT_TRIPPED once parked (``panto run`` then exits with its own documented code).
+
+Modes: ``realtime``: each load-cell sample gives one contact_force sample (stamped
+with the loop's step, as pantograph_sim's ticks are), each wire state one command.
+``lockstep``: the bridge waits for the load-cell and state samples of the same stamp
+before it answers, and paces its moves at ``rate_hz``; with ``virtual_rig`` in lockstep
+the loop is deterministic.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from panto_ros.nodes.common import (
+    COMMAND_QOS,
+    DIAGNOSTICS_QOS,
+    ERROR,
+    LATCHED_QOS,
+    MODES,
+    OK,
+    RIG_JOINT,
+    WARN,
+    WIRE_JOINT,
+    describe,
+    run_node,
+    stamp_ns,
+    status,
+    step_ns,
+    stream_qos,
+    to_stamp,
+    write_json,
+)
+from panto_ros.physics.params import ConfigError
+from panto_ros.physics.rig.bridge import BridgeCore
+from panto_ros.physics.rig.config import PREDICTORS, RigConfig, load_rig
+from panto_ros.physics.rig.envelope import Trip
+
+#: Exit code of rig_bridge after a trip (once parked).
+EXIT_TRIPPED = 3
+SUPERVISE_S = 0.005
+
+HINTS = {
+    'activate': 'configure first (it loads the rig config and tares the load cell)',
+    'deactivate': 'only an active bridge can be deactivated',
+    'cleanup': 'deactivate first (the bridge parks the segment on deactivate)',
+    'configure': 'clean up first (a configured bridge is configured again after cleanup)',
+}
+
+
+def limit_parameters(rig: RigConfig) -> dict:
+    """Return the envelope as ``limits.<name>`` parameter values."""
+    return {f'limits.{k}': float(v) for k, v in rig.limits_dict().items()}
+
+
+class RigBridge(LifecycleNode):
+    """Catenary <-> rig hardware, with compensation, inertia correction and an envelope."""
+
+    def __init__(self):
+        super().__init__('rig_bridge')
+        self.done = False
+        self.exit_code = 0
+        self.activity = 0
+        dp = self.declare_parameter
+        dp('mode', 'realtime', describe('Loop mode.', choices=MODES, read_only=True))
+        dp('rig', 'virtual', describe('Rig config: shipped name (config/rigs) or YAML path.',
+                                      read_only=True))
+        dp('rate_hz', 1000.0, describe("Line rate (Hz); equal to the catenary's.", lo=10.0,
+                                       hi=20000.0, read_only=True))
+        dp('predictor', '', describe("Compensation predictor; empty: the rig config's.",
+                                     choices=('', *PREDICTORS), read_only=True))
+        dp('catenary', '', describe("Catenary config for the 'line' predictor's shadow line "
+                                    "(the catenary node's).", read_only=True))
+        dp('speed_kmh', 0.0, describe("Train speed (km/h), the catenary node's; for the "
+                                      "'line' predictor.", lo=0.0, hi=700.0, read_only=True))
+        dp('start_position', 0.0, describe("Start position (m), the catenary node's.",
+                                           lo=0.0, hi=1e7, read_only=True))
+        dp('duration_s', 0.0, describe('Closed-loop simulated seconds, then ramp out and '
+                                       'park; 0 runs until deactivated.', lo=0.0, hi=1e6,
+                                       read_only=True))
+        dp('autostart', False, describe('Configure and activate by itself (panto run); '
+                                        'false: a lifecycle manager drives it.',
+                                        read_only=True))
+        dp('exit_on_trip', False, describe(f'Exit with code {EXIT_TRIPPED} once parked after '
+                                           'a trip.', read_only=True))
+        dp('exit_when_parked', False, describe('Exit once parked at the end of the run '
+                                               '(duration_s).', read_only=True))
+        dp('lockstep_timeout_s', 5.0, describe('Lockstep: a hardware answer overdue by this '
+                                               'wall time is stale.', lo=0.01, hi=600.0,
+                                               read_only=True))
+        dp('joint', RIG_JOINT, describe('Joint of the segment actuator in the state.',
+                                        read_only=True))
+        dp('diagnostics_period_s', 1.0, describe('Diagnostics period (s, wall).', lo=0.05,
+                                                 hi=60.0, read_only=True))
+        dp('report_path', '', describe('Report (JSON) written at exit; empty: none.',
+                                       read_only=True))
+        dp('frame_id', 'panhead', describe('header.frame_id of contact_force.',
+                                           read_only=True))
+        g = self.get_parameter
+        self.mode = g('mode').value
+        if self.mode not in MODES:
+            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        self.rate = float(g('rate_hz').value)
+        self.dt = 1.0 / self.rate
+        self.rig_name = g('rig').value
+        # The limits are fixed when the node starts: read-only parameters from the config.
+        self.rig_config = load_rig(self.rig_name)
+        for name, value in limit_parameters(self.rig_config).items():
+            dp(name, value, describe(f'Envelope ({name[7:]}), from the rig config; read-only.',
+                                     read_only=True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.joint = g('joint').value
+        n = float(g('duration_s').value)
+        self.n_steps = int(round(n * self.rate)) if n > 0 else None
+
+        qos = stream_qos(self.mode)
+        self.pub_force = self.create_publisher(WrenchStamped, 'contact_force', qos)
+        self.pub_cmd = self.create_publisher(Float64MultiArray, 'rig/actuator/command',
+                                             COMMAND_QOS)
+        self.pub_status = self.create_publisher(String, 'rig/status', LATCHED_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                              DIAGNOSTICS_QOS)
+        self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
+                                                 self._on_wire, qos)
+        self.sub_cell = self.create_subscription(WrenchStamped, 'rig/load_cell',
+                                                 self._on_cell, qos)
+        self.sub_state = self.create_subscription(JointState, 'rig/actuator/state',
+                                                  self._on_state, qos)
+        self.srv_estop = self.create_service(Trigger, 'rig/estop', self._on_estop)
+        self._orig_change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._guarded_change_state
+
+        self._msg_force = WrenchStamped()
+        self._msg_force.header.frame_id = g('frame_id').value
+        self._msg_cmd = Float64MultiArray()
+        self.core: BridgeCore | None = None
+        self.cell = None     # (stamp ns, force, arrival monotonic)
+        self.state = None    # (stamp ns, z, v, arrival monotonic)
+        self._processed = -1
+        self._answered = True
+        self._handshake = False
+        self._handshake_at = 0.0
+        self.loop_n = None   # line step of the last contact_force sent
+        self.run_complete = False
+        self.bad_samples = 0
+        self.samples = 0
+        self.refusals: list[str] = []
+        self.trips: list[dict] = []
+        self._exit_after_park = False
+        self._last_phase = None
+        self._last_cmd_at = time.monotonic()
+        self._created = time.monotonic()
+        self.create_timer(self.dt, self._tick)
+        self.create_timer(SUPERVISE_S, self._supervise)
+        self.create_timer(float(g('diagnostics_period_s').value), self._publish_diagnostics)
+        self._publish_status('node started: unconfigured')
+        self.get_logger().info(
+            f'{self.mode} at {self.rate:g} Hz, rig {self.rig_config.name!r}; envelope '
+            f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
+        if g('autostart').value:
+            self._autostart = 'configure'
+        else:
+            self._autostart = None
+
+    # --- PantoNode protocol (run_node) --------------------------------------------------
+
+    def idle(self) -> None:
+        """Nothing beyond the timers."""
+
+    # --- parameters ---------------------------------------------------------------------
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name.startswith('limits.'):
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'{p.name} comes from the rig config and is read-only at run '
+                           'time; edit the rig config and restart the node')
+        return SetParametersResult(successful=True)
+
+    # --- lifecycle ----------------------------------------------------------------------
+
+    def _refuse(self, text: str) -> None:
+        self.refusals.append(text)
+        self.get_logger().error(text)
+        self._publish_status(text)
+
+    def _guarded_change_state(self, req, resp):
+        self.activity += 1
+        sm = self._state_machine
+        available = sm.available_transitions
+        labels = {t[1] for t in available}
+        ids = {t[0] for t in available}
+        label = req.transition.label
+        if (label and label not in labels) or (not label and req.transition.id not in ids):
+            asked = label or f'id {req.transition.id}'
+            names = sorted(labels)
+            hint = HINTS.get(label, '')
+            self._refuse(f'transition {asked!r} refused: rig_bridge is '
+                         f'{sm.current_state[1]}; possible now: {", ".join(names)}'
+                         + (f'; {hint}' if hint else ''))
+            resp.success = False
+            return resp
+        return self._orig_change_state(req, resp)
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Load the rig config, command park, start the tare."""
+        try:
+            rig = load_rig(self.rig_name)
+        except ConfigError as exc:
+            self._refuse(f'configure refused: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        if limit_parameters(rig) != limit_parameters(self.rig_config):
+            self._refuse("configure refused: the rig config's limits changed since the node "
+                         'started (they are read-only at run time); restart the node')
+            return TransitionCallbackReturn.FAILURE
+        g = self.get_parameter
+        kind = g('predictor').value or rig.predictor
+        catenary = None
+        if kind == 'line':
+            if not g('catenary').value:
+                self._refuse("configure refused: predictor 'line' needs the catenary "
+                             'parameter (the catenary config the catenary node runs)')
+                return TransitionCallbackReturn.FAILURE
+            from panto_ros.config import load_catenary
+            try:
+                catenary = load_catenary(g('catenary').value)
+            except ConfigError as exc:
+                self._refuse(f'configure refused: {exc}')
+                return TransitionCallbackReturn.FAILURE
+        self.rig_config = rig
+        self.core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
+                               speed=float(g('speed_kmh').value) / 3.6,
+                               x0=float(g('start_position').value))
+        self.core.configure()
+        self.loop_n = None
+        self._handshake = False
+        self.run_complete = False
+        self._answered = True
+        self.get_logger().info(f'configured: rig {rig.name!r}, predictor {kind}; taring the '
+                               f'load cell over {rig.tare_samples} samples at park '
+                               f'({rig.park * 1e3:.0f} mm)')
+        self._phase_changed()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        """Ramp in (refused before the tare is done and after a trip)."""
+        core = self.core
+        if core.phase == 'taring':
+            self._refuse(f'activate refused: the tare is not done '
+                         f'({len(core._readings)}/{self.rig_config.tare_samples} samples); '
+                         'is the load cell publishing?')
+            return TransitionCallbackReturn.FAILURE
+        if core.phase == 'tripped':
+            self._refuse(f'activate refused: tripped ({core.trip.reason}); deactivate, clean '
+                         'up and configure again')
+            return TransitionCallbackReturn.FAILURE
+        if self.state is None:
+            self._refuse('activate refused: no actuator state received')
+            return TransitionCallbackReturn.FAILURE
+        core.activate(self.state[1])
+        self.get_logger().info(
+            f'activating: segment {self.state[1] * 1e3:.1f} mm -> contact at '
+            f'{core.contact_target * 1e3:.1f} mm at {self.rig_config.approach_velocity:g} m/s')
+        self._phase_changed()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        """Ramp out to park (a tripped bridge is parking already)."""
+        self._stop_loop()
+        if self.core.phase != 'tripped':
+            self.core.deactivate(self.core.command)
+        self._phase_changed()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Forget the configuration (the actuator keeps its last, park, command)."""
+        self.core = None
+        self._phase_changed()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        """Park, then exit."""
+        self._stop_loop()
+        if self.core is not None and self.core.phase not in ('tripped', 'inactive',
+                                                             'taring', 'unconfigured'):
+            self.core.deactivate(self.core.command)
+        self._exit_after_park = True
+        if self.core is None:
+            self.done = True
+        self._phase_changed()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        """Park on any error in a transition."""
+        if self.core is not None:
+            self.core.trip_now(Trip('error', 'error in a lifecycle transition', self._t()),
+                               self.core.command)
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_loop(self) -> None:
+        self._handshake = False
+        self.loop_n = None
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def _t(self) -> float:
+        return self.cell[0] / 1e9 if self.cell else 0.0
+
+    def _on_cell(self, msg: WrenchStamped) -> None:
+        self.activity += 1
+        self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
+        if self.mode == 'realtime' or (self.state is not None and self.state[0] ==
+                                       self.cell[0]):
+            self._process()
+
+    def _on_state(self, msg: JointState) -> None:
+        self.activity += 1
+        try:
+            i = list(msg.name).index(self.joint) if msg.name else 0
+            z, v = msg.position[i], msg.velocity[i]
+        except (ValueError, IndexError):
+            self.bad_samples += 1
+            self.get_logger().warning(f'rig/actuator/state without a {self.joint!r} position '
+                                      'and velocity: ignored', throttle_duration_sec=1.0)
+            return
+        self.state = (stamp_ns(msg.header.stamp), float(z), float(v), time.monotonic())
+        if self.mode == 'lockstep' and self.cell is not None and self.cell[0] == self.state[0]:
+            self._process()
+
+    def _process(self) -> None:
+        core = self.core
+        if core is None or self.state is None or self.cell is None:
+            return
+        key = self.cell[0]
+        if self.mode == 'lockstep':
+            if key == self._processed:
+                return
+            self._processed = key
+        self.samples += 1
+        self._answered = True
+        now = time.monotonic()
+        ages = None
+        if self.mode == 'realtime':
+            ages = {'load cell': now - self.cell[2], 'actuator state': now - self.state[3]}
+        was_tripped = core.phase == 'tripped'
+        f = core.on_sample(key / 1e9, self.cell[1], self.state[1], self.state[2], ages=ages)
+        if core.phase == 'tripped' and not was_tripped:
+            self._on_trip()
+            return
+        if core.phase == 'ready' and not self._handshake:
+            self._handshake = True
+            self._handshake_at = now
+            f0 = core.t0_force
+            self._publish_force(0, f0)
+            core.sent(0, f0)
+            self.get_logger().info(f'at contact: t0 force {f0:.2f} N (mean over the settle '
+                                   'time); starting the line')
+        elif core.phase == 'running' and self.loop_n is not None:
+            self.loop_n += 1
+            self._publish_force(self.loop_n, f)
+            core.sent(self.loop_n, f)
+            if self.n_steps is not None and self.loop_n >= self.n_steps:
+                self.run_complete = True
+                if self.get_parameter('exit_when_parked').value:
+                    self._exit_after_park = True
+                self._stop_loop()
+                core.deactivate(core.command)
+                self.get_logger().info(f'{self.n_steps} steps done: ramping out to park')
+        self._phase_changed()
+
+    def _on_wire(self, msg: JointState) -> None:
+        self.activity += 1
+        core = self.core
+        if core is None:
+            return
+        try:
+            i = list(msg.name).index(WIRE_JOINT) if msg.name else 0
+            z, v = msg.position[i], msg.velocity[i]
+        except (ValueError, IndexError):
+            self.bad_samples += 1
+            return
+        t = stamp_ns(msg.header.stamp)
+        if not (math.isfinite(z) and math.isfinite(v)):
+            if core.phase != 'tripped':
+                core.trip_now(Trip('nan_input', f'non-finite wire state ({z!r}, {v!r})',
+                                   t / 1e9), core.command)
+                self._on_trip()
+            return
+        if self._handshake and t == 0 and core.phase == 'ready':
+            self._handshake = False
+            if core.on_t0_wire(z, v):
+                self.loop_n = 0
+                self.get_logger().info(f'loop closed: wire at t0 {z * 1e3:.3f} mm')
+                self._send(core.on_wire(z, v))
+            else:
+                self.get_logger().info(f'the line settled with the wire at {z * 1e3:.3f} mm: '
+                                       'moving the segment there first')
+            self._phase_changed()
+        elif core.phase == 'running' and self.loop_n is not None and \
+                t == step_ns(self.loop_n, self.rate):
+            self._send(core.on_wire(z, v))
+
+    def _on_estop(self, request, response):
+        self.activity += 1
+        core = self.core
+        if core is None:
+            response.success = False
+            response.message = 'rig_bridge is unconfigured: it commands nothing'
+            return response
+        if core.phase != 'tripped':
+            core.trip_now(Trip('estop', 'e-stop requested on rig/estop', self._t()),
+                          core.command)
+            self._on_trip()
+        response.success = True
+        response.message = f'tripped: {core.trip.reason}; holding, then parking'
+        return response
+
+    # --- outputs ------------------------------------------------------------------------
+
+    def _send(self, u: float) -> None:
+        self._msg_cmd.data = [float(u)]
+        self._answered = False
+        self._last_cmd_at = time.monotonic()
+        self.pub_cmd.publish(self._msg_cmd)
+
+    def _publish_force(self, n: int, f: float) -> None:
+        msg = self._msg_force
+        msg.header.stamp = to_stamp(step_ns(n, self.rate))
+        msg.wrench.force.z = float(f)
+        self.pub_force.publish(msg)
+
+    def _on_trip(self) -> None:
+        core = self.core
+        self._stop_loop()
+        trip = core.trip
+        info = trip.as_dict()
+        info['wall_time'] = time.time()
+        self.trips.append(info)
+        rig = self.rig_config
+        self.get_logger().error(
+            f'TRIP {trip.code}: {trip.reason} (t={trip.t:.3f} s); holding '
+            f'{rig.hold_time:g} s, then parking at {rig.park * 1e3:.0f} mm at '
+            f'{rig.park_velocity:g} m/s')
+        self._phase_changed(force=True)
+        self._publish_diagnostics()
+
+    def _lifecycle_label(self) -> str:
+        try:
+            return self._state_machine.current_state[1]
+        except Exception:  # noqa: BLE001 - the state machine is gone at destruction
+            return 'unknown'
+
+    def _status_dict(self, message: str = '') -> dict:
+        core = self.core
+        return {'lifecycle': self._lifecycle_label(),
+                'phase': core.phase if core else 'unconfigured',
+                'trip': core.trip.as_dict() if core and core.trip else None,
+                'tare_n': core.estimator.tare if core and core.phase != 'taring' else None,
+                'command_m': core.command if core else None,
+                'loop_step': self.loop_n, 'message': message, 'wall_time': time.time()}
+
+    def _publish_status(self, message: str = '') -> None:
+        from panto_ros.nodes.common import clean_json
+        self.pub_status.publish(String(data=json.dumps(clean_json(self._status_dict(message)),
+                                                       sort_keys=True)))
+
+    def _phase_changed(self, force: bool = False) -> None:
+        phase = (self.core.phase if self.core else 'unconfigured', self._lifecycle_label())
+        if force or phase != self._last_phase:
+            self._last_phase = phase
+            self._publish_status(f'phase {phase[0]}')
+
+    # --- timers -------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        """Command the ramps and holds, one command per sample period."""
+        core = self.core
+        if core is None or core.phase in ('running', 'unconfigured') or self._handshake:
+            return
+        if self.mode == 'lockstep' and not self._answered and self.samples > 0:
+            return
+        u = core.next_command()
+        if u is not None:
+            self._send(u)
+        self._phase_changed()
+
+    def _supervise(self) -> None:
+        """Stale samples, autostart, the end of a run."""
+        core = self.core
+        now = time.monotonic()
+        if self._autostart:
+            self._drive_autostart()
+        if core is None:
+            return
+        if core.phase not in ('tripped', 'unconfigured'):
+            limit = self.rig_config.limits.stale_s
+            stale = None
+            if self.mode == 'realtime' and self.cell is not None and self.state is not None:
+                for name, arrived in (('load cell', self.cell[2]),
+                                      ('actuator state', self.state[3])):
+                    if now - arrived > limit:
+                        stale = (name, now - arrived, limit)
+                        break
+            elif self.mode == 'lockstep' and not self._answered and not self._handshake:
+                timeout = float(self.get_parameter('lockstep_timeout_s').value)
+                if now - self._last_cmd_at > timeout:
+                    stale = ('hardware answer', now - self._last_cmd_at, timeout)
+            if stale is not None:
+                name, age, lim = stale
+                core.trip_now(Trip('stale', f'{name} sample is {age * 1e3:.1f} ms old (limit '
+                                   f'{lim * 1e3:.1f} ms)', self._t(), age, lim), core.command)
+                self._on_trip()
+        parked = core.move is None or core.move.done
+        if core.phase == 'tripped' and parked and self.get_parameter('exit_on_trip').value:
+            self.exit_code = EXIT_TRIPPED
+            self.done = True
+        elif self._exit_after_park and parked and core.phase in ('inactive', 'tripped'):
+            self.exit_code = EXIT_TRIPPED if core.phase == 'tripped' else 0
+            self.done = True
+
+    def _drive_autostart(self) -> None:
+        label = self._lifecycle_label()
+        hardware = (self.cell is not None and self.state is not None) if self.mode == 'realtime' \
+            else self.pub_cmd.get_subscription_count() >= 1
+        if self._autostart == 'configure' and label == 'unconfigured' and hardware:
+            self.trigger_configure()
+            self._autostart = 'activate'
+        elif self._autostart == 'activate' and self.core is not None and \
+                self.core.phase == 'inactive' and self.pub_force.get_subscription_count() >= 1:
+            self.trigger_activate()
+            self._autostart = None
+        elif self._autostart == 'configure' and time.monotonic() - self._created > 10.0:
+            self.get_logger().warning('autostart: no rig hardware yet (realtime: no load-cell '
+                                      'and actuator-state samples; lockstep: nobody subscribes '
+                                      'rig/actuator/command)', throttle_duration_sec=5.0)
+
+    def _publish_diagnostics(self) -> None:
+        core = self.core
+        if core is None:
+            level, text = WARN, 'unconfigured'
+        elif core.phase == 'tripped':
+            level, text = ERROR, f'TRIPPED ({core.trip.code}): {core.trip.reason}'
+        elif core.phase in ('running',):
+            level, text = OK, f'running, line step {self.loop_n}'
+        else:
+            level, text = OK, core.phase
+        values = dict(self.rig_config.limits_dict())
+        values.update({'phase': core.phase if core else 'unconfigured',
+                       'lifecycle': self._lifecycle_label(), 'samples': self.samples,
+                       'bad_samples': self.bad_samples, 'trips': len(self.trips)})
+        if core is not None:
+            values['tare_n'] = core.estimator.tare
+            values['command_m'] = core.command
+            values['force_n'] = core.force
+            if core.trip is not None:
+                values['trip_code'] = core.trip.code
+                values['trip_reason'] = core.trip.reason
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [status(f'{self.get_name()}: envelope', level, text, values,
+                             hardware_id=self.rig_config.name)]
+        self.pub_diag.publish(msg)
+
+    def report(self) -> dict:
+        """Return what the run did: phase, trips, tare, counts, limits."""
+        core = self.core
+        return {'rig': self.rig_config.name, 'mode': self.mode,
+                'phase': core.phase if core else 'unconfigured',
+                'lifecycle': self._lifecycle_label(),
+                'tripped': bool(self.trips), 'trips': self.trips,
+                'tare_n': core.estimator.tare if core else None,
+                'loop_steps': self.loop_n, 'run_complete': self.run_complete,
+                'samples': self.samples, 'bad_samples': self.bad_samples,
+                'refused_transitions': self.refusals,
+                'limits': self.rig_config.limits_dict(), 'exit_code': self.exit_code}
+
+    def finish(self, interrupted: bool) -> None:
+        """Publish the last status and diagnostics; write the report."""
+        self._publish_status('exiting')
+        self._publish_diagnostics()
+        rep = self.report()
+        rep['interrupted'] = interrupted
+        if self.trips:
+            self.get_logger().error(f'run ended TRIPPED: {self.trips[0]["reason"]}')
+        path = self.get_parameter('report_path').value
+        if path:
+            write_json(path, rep)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run panto_ros rig_bridge``."""
+    return run_node(RigBridge, args)
+
+
+if __name__ == '__main__':
+    import sys
+    sys.exit(main())
