@@ -390,7 +390,13 @@ class RigBridge(LifecycleNode):
         if core.phase == 'tripped' and not was_tripped:
             self._on_trip()
             return
-        if core.phase == 'ready' and not self._handshake:
+        if core.phase == 'ready' and core.repositioned:
+            core.close_loop()
+            self.loop_n = 0
+            z, v = core.t0_wire
+            self.get_logger().info(f'loop closed: segment on the t0 wire at {z * 1e3:.3f} mm')
+            self._send(core.on_wire(z, v))
+        elif core.phase == 'ready' and not self._handshake:
             self._handshake = True
             self._handshake_at = now
             f0 = core.t0_force

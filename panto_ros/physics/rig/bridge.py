@@ -14,7 +14,9 @@ except ``running``, where one command answers each wire state):
 - ``approach``: rate-limited move from park to contact (``approach_velocity``);
 - ``settle``: hold at contact for ``settle_time``; then ``ready``: the node starts the
   line under ``t0_force``, the mean contact force over the settle time (the panhead
-  may still ring from the approach), and the loop closes (``running``);
+  may still ring from the approach), and :meth:`on_t0_wire` either closes the loop
+  (``running``) or moves the segment onto the line's t0 wire first (``approach``
+  again, ``repositioned``; when that settles, ``ready`` closes the loop at once);
 - ``running``: the compensated wire trajectory (:class:`.compensation.Compensator`);
 - ``ramp_out``: from the present position back to park; then ``inactive``;
 - ``tripped``: hold ``hold_time``, then to park at ``park_velocity``; stays tripped.
@@ -60,7 +62,8 @@ class BridgeCore:
         self._readings: list[float] = []
         self._settle = 0
         self._settle_sum = 0.0
-        self._repositioned = False
+        self.repositioned = False  # the segment moved onto the line's t0 wire
+        self.t0_wire = None
         self.t0_force = 0.0  # mean contact force over the settle time: the line's t0 force
         self.last = None  # newest (t, reading, z, v, a)
 
@@ -75,7 +78,8 @@ class BridgeCore:
 
     def activate(self, z_now: float) -> None:
         """Ramp in: from the present segment height to the contact target."""
-        self._repositioned = False
+        self.repositioned = False
+        self.t0_wire = None
         self.move = Move(z_now, self.contact_target, self.rig.approach_velocity, self.dt)
         self.phase = 'approach'
         self.envelope.reset()
@@ -84,15 +88,20 @@ class BridgeCore:
         """Take the line's wire at t0; return whether the loop closes now.
 
         The line settles under the t0 force, so its wire at t0 is not where the segment
-        waits (the nominal height): the first time, the segment moves there at the
-        approach velocity and settles again, and the line is started once more under
-        the new force (whose wire moves by a fraction of a millimetre at most).
+        waits (the nominal height). If it is further than REPOSITION_TOLERANCE, the
+        segment first moves there at the approach velocity and settles again
+        (``repositioned``); the loop then closes against that same t0 wire, without a
+        second handshake (the catenary answers a repeated t0 with the same state).
+        The line was started under the force at the nominal height and the panhead now
+        presses with the force at the line's height: the same small mismatch as the
+        handshake of simulation.py, where the pantograph settles on the wire its t0
+        force produced.
         """
-        if self._repositioned or abs(z - self.command) <= REPOSITION_TOLERANCE:
-            self._repositioned = False
+        self.t0_wire = (float(z), float(v))
+        if abs(z - self.command) <= REPOSITION_TOLERANCE:
             self.close_loop()
             return True
-        self._repositioned = True
+        self.repositioned = True
         self.contact_target = float(z)
         self.move = Move(self.command, float(z), self.rig.approach_velocity, self.dt)
         self.phase = 'approach'

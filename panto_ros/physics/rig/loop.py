@@ -192,8 +192,8 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
-    settle, t0 handshake, reposition onto the line's static wire, handshake again)
-    -> ``steps`` closed-loop steps. The calls and their order are those of
+    settle, t0 handshake, reposition onto the line's t0 wire and settle) -> ``steps``
+    closed-loop steps. The calls and their order are those of
     ``rig_bridge`` with ``virtual_rig`` and ``catenary`` in lockstep; the returned
     ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the last t0.
     """
@@ -215,6 +215,10 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             inactive += 1
             if inactive == idle:
                 core.activate(s.z)
+        if core.phase == 'ready' and core.repositioned:
+            core.close_loop()
+            zw, vw = core.t0_wire
+            break
         if core.phase == 'ready':
             handshakes += 1
             core.sent(0, core.t0_force)

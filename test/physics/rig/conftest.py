@@ -1,0 +1,11 @@
+"""Rig configs for the rig physics tests."""
+
+import pytest
+
+from panto_ros.physics.rig.config import load_rig
+
+
+@pytest.fixture
+def rig():
+    """Load the shipped virtual rig."""
+    return load_rig('virtual')

@@ -1,0 +1,104 @@
+"""Force estimate, compensation and the batch rig loop."""
+
+import numpy as np
+import pytest
+
+from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.physics.params import ConfigError
+from panto_ros.physics.rig import loop
+from panto_ros.physics.rig.bridge import BridgeCore
+from panto_ros.physics.rig.compensation import LinePredictor
+from panto_ros.physics.rig.config import rig_from_mapping
+from panto_ros.physics.rig.envelope import Move
+from panto_ros.physics.rig.plant import VirtualRig
+
+V = 250 / 3.6
+
+
+def test_inertia_corrected_force_while_the_segment_moves(rig):
+    # Out of contact, the segment ramps at a steady speed: the contact force is zero,
+    # while the load cell reads the weight, the offset and the saw-tooth inertia of a
+    # held command (a few tens of N at 2 kg).
+    rig = rig.with_values(load_cell=rig.load_cell.__class__(12.0, 0.0, 500.0))
+    vr = VirtualRig(load_pantograph('en50318_reference'), rig, 1e-3)
+    core = BridgeCore(rig, 1e-3, predictor='taylor')
+    core.configure()
+    s = vr.reset(rig.park)
+    while core.phase == 'taring':
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        s = vr.step(core.next_command())
+    assert core.estimator.tare == pytest.approx(12.0 - 2.0 * 9.80665, abs=1e-6)
+    m = Move(rig.park, rig.limits.stroke[1] - 0.01, 0.04, 1e-3)
+    raw, est = [], []
+    while not m.done:
+        u = m.next()
+        core.estimator.commanded(s.t, u)
+        s = vr.step(u)
+        raw.append(s.load_cell - core.estimator.tare)
+        est.append(core.estimator.force(s.load_cell, s.t, s.z, s.v))
+    assert max(abs(r) for r in raw) > 2.0  # what an uncorrected cell reads
+    assert max(abs(f) for f in est) < 0.05
+
+
+def test_prediction_leaves_the_shadow_line_as_it_was():
+    a = LinePredictor(load_catenary('en50318_modal_window'), V, 1e-3)
+    b = LinePredictor(load_catenary('en50318_modal_window'), V, 1e-3)
+    a.start(120.0)
+    b.start(120.0)
+    for k in range(60):
+        f = 120.0 + 10 * np.sin(k / 20)
+        za = a.sent(f)
+        zb = b.sent(f)
+        a.predict(0.005, *za)
+        assert za == zb
+    assert a.side.catenary.wire() == b.side.catenary.wire()
+
+
+@pytest.mark.slow
+def test_compensation_restores_the_loop_on_the_simple_line(rig):
+    pan, cat = 'en50318_reference', 'simple'
+    distance = 120.0
+    ref = loop.reference(load_pantograph(pan), load_catenary(cat), speed=V,
+                         distance=distance)
+    r = loop.fidelity_case_rig(rig, 0.005, 40.0)
+    out = {}
+    for pred in ('none', 'line'):
+        run = loop.run_loop(load_pantograph(pan), load_catenary(cat), r, speed=V,
+                            predictor=pred, distance=distance, line_copy=load_catenary(cat))
+        out[pred] = loop.errors_pct(loop.summary(run.quality()), ref)
+    assert abs(out['line']['s']) < 5.0 and abs(out['line']['fm']) < 0.5, out
+    assert abs(out['none']['s']) > 20.0, out
+
+
+def test_session_goes_through_the_whole_procedure(rig):
+    fast = rig.with_values(tare_samples=20, predictor='taylor',
+                           load_cell=rig.load_cell.__class__(12.0, 0.0, 500.0))
+    r = loop.session(load_pantograph('en50318_reference'), load_catenary('simple'), fast,
+                     speed=V, steps=500)
+    assert r['phase'] == 'running' and r['trip'] is None
+    assert r['tare'] == pytest.approx(12.0 - 2.0 * 9.80665, abs=1e-6)
+    # The static force of the reference pantograph (120 N uplift, 50 N/m frame spring).
+    assert r['t0_force'] == pytest.approx(120.0, abs=3.0)
+    assert 80.0 < r['force'].mean() < 160.0
+
+
+def test_rig_config_errors_name_the_key(rig, tmp_path):
+    import yaml
+
+    from panto_ros.config import read_yaml, resolve
+    data = read_yaml(resolve('rigs', 'virtual'))
+    data['ramps']['park'] = 0.5
+    with pytest.raises(ConfigError, match='ramps.park'):
+        rig_from_mapping(data, 'x.yaml')
+    data = read_yaml(resolve('rigs', 'virtual'))
+    data['ramps']['park_velocity'] = 2.0
+    with pytest.raises(ConfigError, match='park_velocity'):
+        rig_from_mapping(data, 'x.yaml')
+    data = read_yaml(resolve('rigs', 'virtual'))
+    data['limits']['bogus'] = 1
+    with pytest.raises(ConfigError, match='bogus'):
+        rig_from_mapping(data, 'x.yaml')
+    (tmp_path / 'r.yaml').write_text(yaml.safe_dump({'source': 'x'}))
+    with pytest.raises(ConfigError, match='actuator'):
+        from panto_ros.physics.rig.config import load_rig
+        load_rig(str(tmp_path / 'r.yaml'))
