@@ -72,7 +72,8 @@ def test_compensation_restores_the_loop_on_the_simple_line(rig):
 
 def test_session_goes_through_the_whole_procedure(rig):
     fast = rig.with_values(tare_samples=20, predictor='taylor',
-                           load_cell=rig.load_cell.__class__(12.0, 0.0, 500.0))
+                           load_cell=rig.load_cell.__class__(12.0, 0.0, 500.0)
+                           ).with_actuator(delay=0.001, natural_hz=60.0)
     r = loop.session(load_pantograph('en50318_reference'), load_catenary('simple'), fast,
                      speed=V, steps=500)
     assert r['phase'] == 'running' and r['trip'] is None
