@@ -27,7 +27,8 @@ source: >-
   actuator's natural frequency). Ramps: park 0.15 m (above the panhead stop at
   0.10 m, so parked means out of contact), approach and park at 0.05 m/s (well inside
   the velocity limit), a trip holds 0.2 s before it parks, the tare averages 500
-  samples (0.5 s) and the loop closes after 0.5 s at contact.
+  samples (0.5 s) and the loop closes once the contact force has stayed within a
+  5 N band (4 % of the static force) for 0.5 s at contact.
 actuator:
   delay: 0.005              # s
   natural_frequency: 40.0   # Hz
@@ -52,6 +53,7 @@ ramps:
   park_velocity: 0.05       # m/s
   tare_samples: 500
   settle_time: 0.5          # s
+  settle_band: 5.0          # N, peak to peak
 virtual:
   pantograph_stop: 0.10     # m, the virtual rig's upper stop of the panhead
 limits:

@@ -69,6 +69,7 @@ from panto_ros.nodes.common import (
     stamp_ns,
     status,
     step_ns,
+    step_of,
     stream_qos,
     to_stamp,
     write_json,
@@ -152,6 +153,9 @@ class RigBridge(LifecycleNode):
                                      read_only=True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.joint = g('joint').value
+        # Build the physics once now, so configure (which rebuilds it) does not spend its
+        # first import of scipy holding the executor.
+        BridgeCore(self.rig_config, self.dt, predictor='taylor')
         n = float(g('duration_s').value)
         self.n_steps = int(round(n * self.rate)) if n > 0 else None
 
@@ -183,6 +187,7 @@ class RigBridge(LifecycleNode):
         self._handshake = False
         self._handshake_at = 0.0
         self.loop_n = None   # line step of the last contact_force sent
+        self._wire_step = 0  # line step of the last wire state used
         self.run_complete = False
         self.bad_samples = 0
         self.samples = 0
@@ -192,6 +197,7 @@ class RigBridge(LifecycleNode):
         self._last_phase = None
         self._last_cmd_at = time.monotonic()
         self._created = time.monotonic()
+        self._transition_at = self._created
         self.create_timer(self.dt, self._tick)
         self.create_timer(SUPERVISE_S, self._supervise)
         self.create_timer(float(g('diagnostics_period_s').value), self._publish_diagnostics)
@@ -243,7 +249,10 @@ class RigBridge(LifecycleNode):
                          + (f'; {hint}' if hint else ''))
             resp.success = False
             return resp
-        return self._orig_change_state(req, resp)
+        try:
+            return self._orig_change_state(req, resp)
+        finally:
+            self._transition_at = time.monotonic()
 
     def on_configure(self, state) -> TransitionCallbackReturn:
         """Load the rig config, command park, start the tare."""
@@ -273,7 +282,8 @@ class RigBridge(LifecycleNode):
         self.rig_config = rig
         self.core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
                                speed=float(g('speed_kmh').value) / 3.6,
-                               x0=float(g('start_position').value))
+                               x0=float(g('start_position').value),
+                               command_lag=1 if self.mode == 'realtime' else 0)
         self.core.configure()
         self.loop_n = None
         self._handshake = False
@@ -393,9 +403,10 @@ class RigBridge(LifecycleNode):
         if core.phase == 'ready' and core.repositioned:
             core.close_loop()
             self.loop_n = 0
+            self._wire_step = 0
             z, v = core.t0_wire
             self.get_logger().info(f'loop closed: segment on the t0 wire at {z * 1e3:.3f} mm')
-            self._send(core.on_wire(z, v))
+            self._send(core.on_wire(z, v, 0, 0))
         elif core.phase == 'ready' and not self._handshake:
             self._handshake = True
             self._handshake_at = now
@@ -404,6 +415,12 @@ class RigBridge(LifecycleNode):
             core.sent(0, f0)
             self.get_logger().info(f'at contact: t0 force {f0:.2f} N (mean over the settle '
                                    'time); starting the line')
+        elif self.mode == 'realtime' and core.phase not in ('running', 'unconfigured'):
+            # One command per hardware sample, so a move advances with the rig's own
+            # ticks (a free-running timer would jitter it and shake the panhead).
+            u = core.next_command()
+            if u is not None:
+                self._send(u)
         elif core.phase == 'running' and self.loop_n is not None:
             self.loop_n += 1
             self._publish_force(self.loop_n, f)
@@ -439,15 +456,23 @@ class RigBridge(LifecycleNode):
             self._handshake = False
             if core.on_t0_wire(z, v):
                 self.loop_n = 0
+                self._wire_step = 0
                 self.get_logger().info(f'loop closed: wire at t0 {z * 1e3:.3f} mm')
-                self._send(core.on_wire(z, v))
+                self._send(core.on_wire(z, v, 0, 0))
             else:
                 self.get_logger().info(f'the line settled with the wire at {z * 1e3:.3f} mm: '
                                        'moving the segment there first')
             self._phase_changed()
-        elif core.phase == 'running' and self.loop_n is not None and \
-                t == step_ns(self.loop_n, self.rate):
-            self._send(core.on_wire(z, v))
+        elif core.phase == 'running' and self.loop_n is not None:
+            m = step_of(t, self.rate)
+            # Lockstep: the answer to the newest force. Realtime: the newest answer,
+            # which may lag the newest force by a sample or two.
+            if self.mode == 'lockstep':
+                if t == step_ns(self.loop_n, self.rate):
+                    self._send(core.on_wire(z, v, m, m))
+            elif self._wire_step < m <= self.loop_n:
+                self._wire_step = m
+                self._send(core.on_wire(z, v, m, self.loop_n))
 
     def _on_estop(self, request, response):
         self.activity += 1
@@ -526,6 +551,8 @@ class RigBridge(LifecycleNode):
         core = self.core
         if core is None or core.phase in ('running', 'unconfigured') or self._handshake:
             return
+        if self.mode == 'realtime' and self.samples > 0:
+            return  # realtime: each sample commands the next (see _process)
         if self.mode == 'lockstep' and not self._answered and self.samples > 0:
             return
         u = core.next_command()
@@ -545,9 +572,12 @@ class RigBridge(LifecycleNode):
             limit = self.rig_config.limits.stale_s
             stale = None
             if self.mode == 'realtime' and self.cell is not None and self.state is not None:
+                # A transition callback that held the executor (configure loads the
+                # config) delays every sample behind it: age them from its end.
+                since = self._transition_at
                 for name, arrived in (('load cell', self.cell[2]),
                                       ('actuator state', self.state[3])):
-                    if now - arrived > limit:
+                    if now - max(arrived, since) > limit:
                         stale = (name, now - arrived, limit)
                         break
             elif self.mode == 'lockstep' and not self._answered and not self._handshake:
@@ -573,10 +603,12 @@ class RigBridge(LifecycleNode):
             else self.pub_cmd.get_subscription_count() >= 1
         if self._autostart == 'configure' and label == 'unconfigured' and hardware:
             self.trigger_configure()
+            self._transition_at = time.monotonic()
             self._autostart = 'activate'
         elif self._autostart == 'activate' and self.core is not None and \
                 self.core.phase == 'inactive' and self.pub_force.get_subscription_count() >= 1:
             self.trigger_activate()
+            self._transition_at = time.monotonic()
             self._autostart = None
         elif self._autostart == 'configure' and time.monotonic() - self._created > 10.0:
             self.get_logger().warning('autostart: no rig hardware yet (realtime: no load-cell '

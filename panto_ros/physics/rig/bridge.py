@@ -12,9 +12,10 @@ except ``running``, where one command answers each wire state):
 - ``taring``: hold at park; the load-cell readings are averaged into the tare;
 - ``inactive``: hold at park (configured, not active);
 - ``approach``: rate-limited move from park to contact (``approach_velocity``);
-- ``settle``: hold at contact for ``settle_time``; then ``ready``: the node starts the
-  line under ``t0_force``, the mean contact force over the settle time (the panhead
-  may still ring from the approach), and :meth:`on_t0_wire` either closes the loop
+- ``settle``: hold at contact until the contact force has stayed inside
+  ``settle_band`` for ``settle_time`` (at most ten settle times); then ``ready``: the
+  node starts the line under ``t0_force``, the mean force over that time, and
+  :meth:`on_t0_wire` either closes the loop
   (``running``) or moves the segment onto the line's t0 wire first (``approach``
   again, ``repositioned``; when that settles, ``ready`` closes the loop at once);
 - ``running``: the compensated wire trajectory (:class:`.compensation.Compensator`);
@@ -23,6 +24,8 @@ except ``running``, where one command answers each wire state):
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 from panto_ros.physics.rig.compensation import Compensator, ForceEstimator, LinePredictor
 from panto_ros.physics.rig.config import RigConfig
@@ -40,7 +43,7 @@ class BridgeCore:
 
     def __init__(self, rig: RigConfig, dt: float, *, predictor: str | None = None,
                  catenary=None, speed: float = 0.0, x0: float = 0.0,
-                 contact_target: float = 0.0):
+                 contact_target: float = 0.0, command_lag: int = 0):
         self.rig = rig
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
@@ -52,6 +55,11 @@ class BridgeCore:
             line = LinePredictor(catenary, speed, dt, x0, rig.force_trend)
         self.line = line
         self.compensator = Compensator(rig, dt, kind, line)
+        # Samples between the sample a command answers and the period it acts in: 0 in
+        # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
+        # has begun (the loop through the catenary takes about a millisecond).
+        self.command_lag = int(command_lag)
+        self.compensator.horizon += self.command_lag * self.dt
         self.envelope = Envelope(rig.limits)
         self.contact_target = float(contact_target)
         self.phase = 'unconfigured'
@@ -61,11 +69,12 @@ class BridgeCore:
         self.move: Move | None = None
         self._readings: list[float] = []
         self._settle = 0
-        self._settle_sum = 0.0
+        self._settle_window: deque = deque()
         self.repositioned = False  # the segment moved onto the line's t0 wire
         self.t0_wire = None
         self.t0_force = 0.0  # mean contact force over the settle time: the line's t0 force
         self.last = None  # newest (t, reading, z, v, a)
+        self._prev_state = None
 
     # --- transitions (the lifecycle node calls these) -----------------------------------
     def configure(self) -> None:
@@ -135,6 +144,7 @@ class BridgeCore:
         """
         self.last = (t, reading, z, v, a)
         if self.phase == 'taring':
+            self._prev_state = (t, z, v)
             self._readings.append(reading)
             if len(self._readings) >= self.rig.tare_samples:
                 self.estimator.set_tare(self._readings)
@@ -147,22 +157,39 @@ class BridgeCore:
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}
-        trip = self.envelope.check(t, z=z, v=v, a=a if a is not None else
-                                   self.estimator.a_filtered, force=f, ages=ages,
-                                   contact_checks=self.phase == 'running', extra=extra)
+        a_env, dz_dt = (0.0 if a is None else a), None
+        prev = self._prev_state
+        if prev is not None and t > prev[0]:
+            step = t - prev[0]
+            dz_dt = (z - prev[1]) / step
+            if a is None:
+                a_env = (v - prev[2]) / step
+        self._prev_state = (t, z, v)
+        trip = self.envelope.check(t, z=z, v=v, a=a_env, force=f, ages=ages,
+                                   contact_checks=self.phase == 'running', extra=extra,
+                                   dz_dt=dz_dt)
         if trip is not None and self.phase != 'tripped':
             self.trip_now(trip, self.command)
         if self.phase == 'settle':
             self._settle += 1
-            self._settle_sum += f
-            if self._settle * self.dt >= self.rig.settle_time:
-                self.t0_force = self._settle_sum / self._settle
+            win = self._settle_window
+            win.append(f)
+            n = max(1, int(round(self.rig.settle_time / self.dt)))
+            if len(win) > n:
+                win.popleft()
+            # Settled: the settle time has passed and the force over its last stretch
+            # stays inside the band (the panhead rings after the move for a second or
+            # more: its damping is light); give up waiting after ten settle times.
+            if self._settle >= n and (max(win) - min(win) <= self.rig.settle_band
+                                      or self._settle >= 10 * n):
+                self.t0_force = sum(win) / len(win)
                 self.phase = 'ready'
         return f
 
     def _commanded(self, u: float) -> float:
         self.command = u
-        self.estimator.commanded(self.last[0] if self.last else 0.0, u)
+        t = self.last[0] if self.last else 0.0
+        self.estimator.commanded(t + self.command_lag * self.dt, u)
         return u
 
     def next_command(self) -> float | None:
@@ -173,7 +200,7 @@ class BridgeCore:
                 if self.phase == 'approach':
                     self.phase = 'settle'
                     self._settle = 0
-                    self._settle_sum = 0.0
+                    self._settle_window.clear()
                 elif self.phase == 'ramp_out':
                     self.phase = 'inactive'
         elif self.phase == 'unconfigured':
@@ -195,6 +222,12 @@ class BridgeCore:
             else:
                 self.line.sent(force)
 
-    def on_wire(self, z: float, v: float) -> float:
-        """Return the command for a wire state while running."""
-        return self._commanded(self.compensator.command(z, v))
+    def on_wire(self, z: float, v: float, step: int | None = None,
+                now: int | None = None) -> float:
+        """Return the command for the wire state of line step ``step`` while running.
+
+        ``now`` is the line step of the newest force sent (default: ``step``).
+        """
+        age = 0.0 if step is None or now is None else (now - step) * self.dt
+        t = None if step is None else step * self.dt
+        return self._commanded(self.compensator.command(z, v, t, age, step))

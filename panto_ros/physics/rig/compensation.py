@@ -104,9 +104,18 @@ class ForceEstimator:
         else:
             t0, z0, v0 = self._prev
             m.t, m.z, m.v = t0, z0, v0
+            acc = []
             for _ in range(self.substeps):
                 m.substep()
-                self.a_filtered += self.alpha_h * (m.a - self.a_filtered)
+                acc.append(m.a)
+            # The measured velocity change fixes the mean acceleration over the period;
+            # the model gives its shape. With the model exact (lockstep virtual rig) the
+            # correction is zero; with the command's arrival off by some latency
+            # (realtime) it removes most of the error.
+            span = float(t) - t0
+            corr = ((float(v) - v0) - (m.v - v0)) / span if span > 0 else 0.0
+            for a in acc:
+                self.a_filtered += self.alpha_h * (a + corr - self.a_filtered)
         self._prev = (float(t), float(z), float(v))
         return self.a_filtered
 
@@ -138,22 +147,33 @@ class Compensator:
     def reset(self) -> None:
         """Forget the history (before a new run)."""
         self._v_prev = None
+        self._t_prev = None
         self.a_wire = 0.0
         self._ap = 0.0
 
-    def command(self, z: float, v: float) -> float:
-        """Actuator command (m) for the wire state at the current sample."""
+    def command(self, z: float, v: float, t: float | None = None, age: float = 0.0,
+                step: int | None = None) -> float:
+        """Actuator command (m) for the wire state (z, v) at time ``t`` (line step ``step``).
+
+        ``age`` (s) is how much older the wire state is than the newest force sent (zero
+        in lockstep; in realtime the catenary's answer may lag a sample or two): the
+        prediction reaches that much further.
+        """
         if self.kind == 'none':
             return float(z)
         H = self.horizon
         if self._v_prev is not None:
-            self.a_wire += self.beta * ((v - self._v_prev) / self.dt - self.a_wire)
+            step_t = self.dt if t is None or self._t_prev is None else t - self._t_prev
+            if step_t > 0:
+                self.a_wire += self.beta * ((v - self._v_prev) / step_t - self.a_wire)
         self._v_prev = v
+        self._t_prev = t
         if self.kind == 'taylor':
             a = self.a_wire
+            H += age
             zp, vp, ap = z + v * H + 0.5 * a * H * H, v + a * H, a
         else:
-            zp, vp, ap = self.line.predict(H, z, v)
+            zp, vp, ap = self.line.predict(H, z, v, step)
         self._ap += self.beta * (ap - self._ap)
         w = self.omega
         return zp + (2.0 * self.zeta / w) * vp + self._ap / (w * w)
@@ -176,24 +196,35 @@ class LinePredictor:
         self.force = 0.0
         self.slope = 0.0
         self.started = False
+        self.history: dict[int, tuple[float, float]] = {}
 
     def start(self, static_force: float) -> tuple[float, float]:
         """Settle under the t0 force the bridge sent; return the shadow's wire."""
         self.force = float(static_force)
+        self.slope = 0.0
         self.started = True
-        return self.side.start(static_force)
+        self.history = {0: self.side.start(static_force)}
+        return self.history[0]
 
     def sent(self, force: float) -> tuple[float, float]:
         """Advance the shadow line by one step under ``force``, the force the bridge sent."""
         self.slope = float(force) - self.force
         self.force = float(force)
-        return self.side.advance(force)
+        out = self.side.advance(force)
+        self.history[self.side.n] = out
+        self.history.pop(self.side.n - 64, None)
+        return out
 
-    def predict(self, horizon: float, z: float, v: float) -> tuple[float, float, float]:
-        """Wire height, velocity and acceleration ``horizon`` s ahead, corrected to (z, v)."""
+    def predict(self, horizon: float, z: float, v: float,
+                step: int | None = None) -> tuple[float, float, float]:
+        """Return the wire height, velocity, acceleration ``horizon`` s past the shadow's now.
+
+        (z, v) is the catenary's wire at line step ``step`` (default: the shadow's
+        present step); the shadow's own wire at that step gives the correction.
+        """
         side = self.side
         cat = side.catenary
-        z0, v0 = cat.wire()
+        z0, v0 = self.history.get(side.n if step is None else step, cat.wire())
         saved = dict(vars(cat))
         n_saved = side.n
         steps = max(1, int(math.ceil(horizon / self.dt - 1e-9)))

@@ -74,7 +74,8 @@ class RigConfig:
     hold_time: float         # s, a trip holds the command this long before parking
     park_velocity: float     # m/s, speed of the move to park after a trip
     tare_samples: int        # load-cell samples averaged for the tare
-    settle_time: float       # s, at contact before the loop closes
+    settle_time: float       # s, at contact before the loop closes ...
+    settle_band: float       # N, ... with the force this steady (peak to peak)
     pantograph_stop: float   # m, virtual rig: upper stop of the panhead
     limits: Limits
 
@@ -139,6 +140,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     park_v = r.number('park_velocity', positive=True)
     tare_n = r.integer('tare_samples', minimum=1)
     settle = r.number('settle_time', nonneg=True)
+    band = r.number('settle_band', positive=True)
     r.done()
     v = top.section('virtual')
     stop = v.number('pantograph_stop')
@@ -176,7 +178,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
                      predictor=predictor, rolloff_hz=rolloff, horizon_extra=extra,
                      force_trend=trend, park=park,
                      approach_velocity=approach, hold_time=hold, park_velocity=park_v,
-                     tare_samples=tare_n, settle_time=settle,
+                     tare_samples=tare_n, settle_time=settle, settle_band=band,
                      pantograph_stop=stop, limits=limits)
 
 

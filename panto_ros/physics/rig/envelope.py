@@ -7,7 +7,9 @@ no parameter call can widen them. Every hardware sample goes through
 
 - a non-finite value in any input (``nan_input``);
 - the segment outside the stroke (``stroke``), faster than the velocity limit
-  (``velocity``) or accelerating beyond the acceleration limit (``acceleration``);
+  (``velocity``: the reported velocity, or the position change between two samples)
+  or accelerating beyond the acceleration limit (``acceleration``: measured, or the
+  change of the reported velocity between two samples);
 - the contact force above ``force_max`` for longer than ``force_time`` (``force``);
 - the contact force below ``contact_min`` for longer than ``contact_loss_time``
   (``contact_loss``; only checked while the loop is closed);
@@ -63,7 +65,7 @@ class Envelope:
 
     def check(self, t: float, *, z: float, v: float, a: float, force: float,
               ages: dict | None = None, contact_checks: bool = True,
-              extra: dict | None = None) -> Trip | None:
+              extra: dict | None = None, dz_dt: float | None = None) -> Trip | None:
         """Return the first violated limit for this sample, or None."""
         lim = self._limits
         inputs = {'segment position': z, 'segment velocity': v, 'segment acceleration': a,
@@ -82,6 +84,9 @@ class Envelope:
         if abs(v) > lim.velocity:
             return Trip('velocity', f'segment velocity {v:.3f} m/s beyond +/-{lim.velocity:g} '
                         'm/s', t, v, lim.velocity)
+        if dz_dt is not None and abs(dz_dt) > lim.velocity:
+            return Trip('velocity', f'segment moved at {dz_dt:.3f} m/s between two samples, '
+                        f'beyond +/-{lim.velocity:g} m/s', t, dz_dt, lim.velocity)
         if abs(a) > lim.acceleration:
             return Trip('acceleration', f'segment acceleration {a:.1f} m/s^2 beyond '
                         f'+/-{lim.acceleration:g} m/s^2', t, a, lim.acceleration)

@@ -117,7 +117,7 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     out = np.empty((n_steps, 7))
     would = None
     for i in range(n_steps):
-        u = core.on_wire(zw, vw)
+        u = core.on_wire(zw, vw, i, i)
         s = virtual.step(u)
         f = core.on_sample(s.t, s.load_cell, s.z, s.v, s.a if measured_acceleration else None)
         if core.phase == 'tripped':  # watched only: keep the loop closed
@@ -188,23 +188,29 @@ def fidelity_reference(case: dict | None = None, dt: float = 1e-3) -> dict:
 def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
             idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
-            line_copy=None) -> dict:
+            line_copy=None, command_lag: int = 0) -> dict:
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
     settle, t0 handshake, reposition onto the line's t0 wire and settle) -> ``steps``
     closed-loop steps. The calls and their order are those of
     ``rig_bridge`` with ``virtual_rig`` and ``catenary`` in lockstep; the returned
-    ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the last t0.
+    ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the one at t0.
     """
     contact = contact or PenaltyContact()
     pantograph.set_speed(speed)
     virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
-    core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0)
+    core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0,
+                      command_lag=command_lag)
     line = CatenarySide(catenary, speed, dt, x0)
+    queue = [rig.park] * command_lag
+
+    def late(u):  # ``command_lag`` samples between a command and the period it acts in
+        queue.append(u)
+        return queue.pop(0)
     core.configure()
     virtual.reset(rig.park)
-    s = virtual.step(core.next_command())
+    s = virtual.step(late(core.next_command()))
     inactive = 0
     handshakes = 0
     while True:
@@ -221,22 +227,23 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             break
         if core.phase == 'ready':
             handshakes += 1
-            core.sent(0, core.t0_force)
+            t0_sent = core.t0_force
+            core.sent(0, t0_sent)
             zw, vw = line.start(core.t0_force)
             if core.on_t0_wire(zw, vw):
                 break
-        s = virtual.step(core.next_command())
+        s = virtual.step(late(core.next_command()))
     forces = np.empty(steps)
     wire = np.empty(steps)
-    u = core.on_wire(zw, vw)
+    u = core.on_wire(zw, vw, 0, 0)
     for n in range(1, steps + 1):
-        s = virtual.step(u)
+        s = virtual.step(late(u))
         f = core.on_sample(s.t, s.load_cell, s.z, s.v)
         forces[n - 1] = f
         core.sent(n, f)
         zw, vw = line.advance(f)
         wire[n - 1] = zw
-        u = core.on_wire(zw, vw)
-    return {'force': forces, 'wire_z': wire, 't0_force': core.t0_force,
+        u = core.on_wire(zw, vw, n, n)
+    return {'force': forces, 'wire_z': wire, 't0_force': t0_sent,
             'tare': core.estimator.tare, 'handshakes': handshakes, 'phase': core.phase,
             'trip': core.trip.as_dict() if core.trip else None}
