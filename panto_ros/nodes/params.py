@@ -263,8 +263,69 @@ RECORDER = ParamTable('recorder', (
           'this often (s).', range=(0.01, 3600.0)),
 ))
 
+RIG_PREDICTORS = ('', 'none', 'taylor', 'line')
+
+#: rig_bridge. The envelope is not in this table: it comes from the rig config and is
+#: declared as read-only ``limits.<name>`` parameters (``limit_rows``) when the node
+#: starts, so nothing can set it, not even a parameter file.
+RIG_BRIDGE = ParamTable('rig_bridge', (
+    _mode(),
+    Param('rig', str, 'virtual', 'Rig config: shipped name (config/rigs) or YAML path.'),
+    Param('rate_hz', float, 1000.0, "Line rate (Hz); equal to the catenary's.",
+          range=RATE_HZ_RANGE),
+    Param('predictor', str, '', "Compensation predictor; empty: the rig config's.",
+          choices=RIG_PREDICTORS),
+    Param('catenary', str, '', "Catenary config of the 'line' predictor's shadow line (the "
+          "catenary node's)."),
+    Param('speed_kmh', float, 0.0, "Train speed (km/h), the catenary node's (for the 'line' "
+          'predictor).', range=SPEED_KMH_RANGE),
+    Param('start_position', float, 0.0, "Start position (m), the catenary node's.",
+          range=(0.0, 1e6)),
+    Param('duration_s', float, 0.0, 'Closed-loop simulated seconds, then ramp out and '
+          'park; 0 runs until deactivated.', range=(0.0, 1e6)),
+    Param('autostart', bool, False, 'Configure and activate by itself (panto run); false: '
+          'a lifecycle manager drives it.'),
+    Param('exit_on_trip', bool, False, 'Exit with code 3 once parked after a trip.'),
+    Param('exit_when_parked', bool, False, 'Exit once parked at the end of the run '
+          '(duration_s).'),
+    Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
+          'wall time is stale (safety: read-only).', range=(0.01, 600.0)),
+    Param('joint', str, 'wire_segment', 'Joint of the segment actuator in the state.'),
+    _diagnostics_period(),
+    Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),
+    Param('frame_id', str, 'panhead', 'header.frame_id of contact_force.'),
+))
+
+VIRTUAL_RIG = ParamTable('virtual_rig', (
+    _mode(),
+    Param('rig', str, 'virtual', 'Rig config: shipped name (config/rigs) or YAML path.'),
+    Param('pantograph', str, 'en50318_reference', 'Pantograph model config on the rig.'),
+    Param('speed_kmh', float, 0.0, 'Train speed (km/h) for speed-dependent pantograph '
+          "loads (0: the model's default).", range=SPEED_KMH_RANGE),
+    Param('rate_hz', float, 1000.0, 'Sample rate of the rig (Hz).', range=RATE_HZ_RANGE),
+    Param('substeps', int, 4, 'Sub-steps per sample (actuator, pantograph, load cell).',
+          range=(1, 64)),
+    Param('seed', int, 0, 'Seed of the load-cell noise.', range=(0, 2 ** 31 - 1)),
+    Param('contact_stiffness', float, DEFAULT_STIFFNESS, 'Penalty contact stiffness (N/m) '
+          'of the panhead on the segment and on its stop.', range=(1.0, 1e8)),
+    Param('gravity', bool, True, 'Weight of the segment on the load cell.'),
+    Param('joint', str, 'wire_segment', 'Joint name of the segment actuator.'),
+    Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (0: normal '
+          'scheduling).', range=(0, 99)),
+    _diagnostics_period(),
+    Param('frame_id', str, 'rig_load_cell', 'header.frame_id of the load cell.'),
+))
+
+
+def limit_rows(limits: Mapping[str, float]) -> tuple[Param, ...]:
+    """Read-only ``limits.<name>`` rows holding a rig config's envelope."""
+    return tuple(Param(f'limits.{k}', float, float(v), f'Envelope ({k}), from the rig '
+                       'config; read-only at run time.') for k, v in limits.items())
+
+
 #: Every node's table by node name.
-TABLES = {t.node: t for t in (PANTOGRAPH_SIM, CATENARY, QUALITY_MONITOR, RECORDER)}
+TABLES = {t.node: t for t in (PANTOGRAPH_SIM, CATENARY, QUALITY_MONITOR, RECORDER,
+                              RIG_BRIDGE, VIRTUAL_RIG)}
 
 
 def _table(table: ParamTable | str) -> ParamTable:

@@ -59,12 +59,9 @@ from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     ERROR,
     LATCHED_QOS,
-    MODES,
     OK,
-    RIG_JOINT,
     WARN,
     WIRE_JOINT,
-    describe,
     run_node,
     stamp_ns,
     status,
@@ -74,9 +71,10 @@ from panto_ros.nodes.common import (
     to_stamp,
     write_json,
 )
+from panto_ros.nodes.params import RIG_BRIDGE, declare, descriptor, limit_rows
 from panto_ros.physics.params import ConfigError
 from panto_ros.physics.rig.bridge import BridgeCore
-from panto_ros.physics.rig.config import PREDICTORS, RigConfig, load_rig
+from panto_ros.physics.rig.config import RigConfig, load_rig
 from panto_ros.physics.rig.envelope import Trip
 
 #: Exit code of rig_bridge after a trip (once parked).
@@ -99,65 +97,31 @@ def limit_parameters(rig: RigConfig) -> dict:
 class RigBridge(LifecycleNode):
     """Catenary <-> rig hardware, with compensation, inertia correction and an envelope."""
 
+    #: As PantoNode (run_node): user errors at start besides ConfigError and friends,
+    #: and the executor it needs (any).
+    start_errors: tuple = ()
+    needs_wait_set = False
+
     def __init__(self):
         super().__init__('rig_bridge')
         self.done = False
         self.exit_code = 0
         self.activity = 0
-        dp = self.declare_parameter
-        dp('mode', 'realtime', describe('Loop mode.', choices=MODES, read_only=True))
-        dp('rig', 'virtual', describe('Rig config: shipped name (config/rigs) or YAML path.',
-                                      read_only=True))
-        dp('rate_hz', 1000.0, describe("Line rate (Hz); equal to the catenary's.", lo=10.0,
-                                       hi=20000.0, read_only=True))
-        dp('predictor', '', describe("Compensation predictor; empty: the rig config's.",
-                                     choices=('', *PREDICTORS), read_only=True))
-        dp('catenary', '', describe("Catenary config for the 'line' predictor's shadow line "
-                                    "(the catenary node's).", read_only=True))
-        dp('speed_kmh', 0.0, describe("Train speed (km/h), the catenary node's; for the "
-                                      "'line' predictor.", lo=0.0, hi=700.0, read_only=True))
-        dp('start_position', 0.0, describe("Start position (m), the catenary node's.",
-                                           lo=0.0, hi=1e7, read_only=True))
-        dp('duration_s', 0.0, describe('Closed-loop simulated seconds, then ramp out and '
-                                       'park; 0 runs until deactivated.', lo=0.0, hi=1e6,
-                                       read_only=True))
-        dp('autostart', False, describe('Configure and activate by itself (panto run); '
-                                        'false: a lifecycle manager drives it.',
-                                        read_only=True))
-        dp('exit_on_trip', False, describe(f'Exit with code {EXIT_TRIPPED} once parked after '
-                                           'a trip.', read_only=True))
-        dp('exit_when_parked', False, describe('Exit once parked at the end of the run '
-                                               '(duration_s).', read_only=True))
-        dp('lockstep_timeout_s', 5.0, describe('Lockstep: a hardware answer overdue by this '
-                                               'wall time is stale.', lo=0.01, hi=600.0,
-                                               read_only=True))
-        dp('joint', RIG_JOINT, describe('Joint of the segment actuator in the state.',
-                                        read_only=True))
-        dp('diagnostics_period_s', 1.0, describe('Diagnostics period (s, wall).', lo=0.05,
-                                                 hi=60.0, read_only=True))
-        dp('report_path', '', describe('Report (JSON) written at exit; empty: none.',
-                                       read_only=True))
-        dp('frame_id', 'panhead', describe('header.frame_id of contact_force.',
-                                           read_only=True))
-        g = self.get_parameter
-        self.mode = g('mode').value
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
-        self.rate = float(g('rate_hz').value)
+        self.cfg = cfg = declare(self, RIG_BRIDGE)
+        self.mode = cfg.mode
+        self.rate = cfg.rate_hz
         self.dt = 1.0 / self.rate
-        self.rig_name = g('rig').value
+        self.rig_name = cfg.rig
         # The limits are fixed when the node starts: read-only parameters from the config.
         self.rig_config = load_rig(self.rig_name)
-        for name, value in limit_parameters(self.rig_config).items():
-            dp(name, value, describe(f'Envelope ({name[7:]}), from the rig config; read-only.',
-                                     read_only=True))
+        for row in limit_rows(self.rig_config.limits_dict()):
+            self.declare_parameter(row.name, row.default, descriptor(row))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.joint = g('joint').value
+        self.joint = cfg.joint
         # Build the physics once now, so configure (which rebuilds it) does not spend its
         # first import of scipy holding the executor.
         BridgeCore(self.rig_config, self.dt, predictor='taylor')
-        n = float(g('duration_s').value)
-        self.n_steps = int(round(n * self.rate)) if n > 0 else None
+        self.n_steps = int(round(cfg.duration_s * self.rate)) if cfg.duration_s > 0 else None
 
         qos = stream_qos(self.mode)
         self.pub_force = self.create_publisher(WrenchStamped, 'contact_force', qos)
@@ -177,7 +141,7 @@ class RigBridge(LifecycleNode):
         self._service_change_state.callback = self._guarded_change_state
 
         self._msg_force = WrenchStamped()
-        self._msg_force.header.frame_id = g('frame_id').value
+        self._msg_force.header.frame_id = cfg.frame_id
         self._msg_cmd = Float64MultiArray()
         self.core: BridgeCore | None = None
         self.cell = None     # (stamp ns, force, arrival monotonic)
@@ -200,15 +164,12 @@ class RigBridge(LifecycleNode):
         self._transition_at = self._created
         self.create_timer(self.dt, self._tick)
         self.create_timer(SUPERVISE_S, self._supervise)
-        self.create_timer(float(g('diagnostics_period_s').value), self._publish_diagnostics)
+        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
         self._publish_status('node started: unconfigured')
         self.get_logger().info(
             f'{self.mode} at {self.rate:g} Hz, rig {self.rig_config.name!r}; envelope '
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
-        if g('autostart').value:
-            self._autostart = 'configure'
-        else:
-            self._autostart = None
+        self._autostart = 'configure' if cfg.autostart else None
 
     # --- PantoNode protocol (run_node) --------------------------------------------------
 
@@ -265,24 +226,23 @@ class RigBridge(LifecycleNode):
             self._refuse("configure refused: the rig config's limits changed since the node "
                          'started (they are read-only at run time); restart the node')
             return TransitionCallbackReturn.FAILURE
-        g = self.get_parameter
-        kind = g('predictor').value or rig.predictor
+        cfg = self.cfg
+        kind = cfg.predictor or rig.predictor
         catenary = None
         if kind == 'line':
-            if not g('catenary').value:
+            if not cfg.catenary:
                 self._refuse("configure refused: predictor 'line' needs the catenary "
                              'parameter (the catenary config the catenary node runs)')
                 return TransitionCallbackReturn.FAILURE
             from panto_ros.config import load_catenary
             try:
-                catenary = load_catenary(g('catenary').value)
+                catenary = load_catenary(cfg.catenary)
             except ConfigError as exc:
                 self._refuse(f'configure refused: {exc}')
                 return TransitionCallbackReturn.FAILURE
         self.rig_config = rig
         self.core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
-                               speed=float(g('speed_kmh').value) / 3.6,
-                               x0=float(g('start_position').value),
+                               speed=cfg.speed_kmh / 3.6, x0=cfg.start_position,
                                command_lag=1 if self.mode == 'realtime' else 0)
         self.core.configure()
         self.loop_n = None
@@ -427,7 +387,7 @@ class RigBridge(LifecycleNode):
             core.sent(self.loop_n, f)
             if self.n_steps is not None and self.loop_n >= self.n_steps:
                 self.run_complete = True
-                if self.get_parameter('exit_when_parked').value:
+                if self.cfg.exit_when_parked:
                     self._exit_after_park = True
                 self._stop_loop()
                 core.deactivate(core.command)
@@ -581,7 +541,7 @@ class RigBridge(LifecycleNode):
                         stale = (name, now - arrived, limit)
                         break
             elif self.mode == 'lockstep' and not self._answered and not self._handshake:
-                timeout = float(self.get_parameter('lockstep_timeout_s').value)
+                timeout = self.cfg.lockstep_timeout_s
                 if now - self._last_cmd_at > timeout:
                     stale = ('hardware answer', now - self._last_cmd_at, timeout)
             if stale is not None:
@@ -590,7 +550,7 @@ class RigBridge(LifecycleNode):
                                    f'{lim * 1e3:.1f} ms)', self._t(), age, lim), core.command)
                 self._on_trip()
         parked = core.move is None or core.move.done
-        if core.phase == 'tripped' and parked and self.get_parameter('exit_on_trip').value:
+        if core.phase == 'tripped' and parked and self.cfg.exit_on_trip:
             self.exit_code = EXIT_TRIPPED
             self.done = True
         elif self._exit_after_park and parked and core.phase in ('inactive', 'tripped'):
@@ -663,7 +623,7 @@ class RigBridge(LifecycleNode):
         rep['interrupted'] = interrupted
         if self.trips:
             self.get_logger().error(f'run ended TRIPPED: {self.trips[0]["reason"]}')
-        path = self.get_parameter('report_path').value
+        path = self.cfg.report_path
         if path:
             write_json(path, rep)
 

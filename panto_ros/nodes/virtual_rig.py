@@ -36,19 +36,17 @@ from panto_ros.config import load_pantograph
 from panto_ros.nodes.common import (
     COMMAND_QOS,
     DIAGNOSTICS_QOS,
-    MODES,
     OK,
-    RIG_JOINT,
     WARN,
     PantoNode,
-    describe,
     run_node,
     status,
     stream_qos,
     to_stamp,
 )
-from panto_ros.nodes.pantograph_sim import AbsoluteSleeper
-from panto_ros.physics.contact import DEFAULT_STIFFNESS, PenaltyContact
+from panto_ros.nodes.loops import AbsoluteSleeper
+from panto_ros.nodes.params import VIRTUAL_RIG, declare
+from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.config import load_rig
 from panto_ros.physics.rig.plant import VirtualRig
 
@@ -58,49 +56,18 @@ class VirtualRigNode(PantoNode):
 
     def __init__(self):
         super().__init__('virtual_rig')
-        dp = self.declare_parameter
-        dp('mode', 'realtime', describe('Loop mode.', choices=MODES, read_only=True))
-        dp('rig', 'virtual', describe('Rig config: shipped name (config/rigs) or YAML path.',
-                                      read_only=True))
-        dp('pantograph', 'en50318_reference',
-           describe('Pantograph model config on the rig.', read_only=True))
-        dp('speed_kmh', 0.0, describe('Train speed for speed-dependent pantograph loads '
-                                      "(0: the model's default).", lo=0.0, hi=700.0,
-                                      read_only=True))
-        dp('rate_hz', 1000.0, describe('Sample rate of the rig (Hz).', lo=10.0, hi=20000.0,
-                                       read_only=True))
-        dp('substeps', 4, describe('Sub-steps per sample (actuator, pantograph, load cell).',
-                                   lo=1, hi=64, integer=True, read_only=True))
-        dp('seed', 0, describe('Seed of the load-cell noise.', lo=0, hi=2 ** 31 - 1,
-                               integer=True, read_only=True))
-        dp('contact_stiffness', DEFAULT_STIFFNESS,
-           describe('Penalty contact stiffness (N/m), panhead on segment and on its stop.',
-                    lo=1.0, hi=1e8, read_only=True))
-        dp('gravity', True, describe('Weight of the segment on the load cell.',
-                                     read_only=True))
-        dp('joint', RIG_JOINT, describe('Joint name of the segment actuator.', read_only=True))
-        dp('realtime_priority', 0, describe('SCHED_FIFO priority of the tick thread (0: '
-                                            'normal scheduling).', lo=0, hi=99, integer=True,
-                                            read_only=True))
-        dp('diagnostics_period_s', 1.0, describe('Diagnostics period (s, wall).', lo=0.05,
-                                                 hi=60.0, read_only=True))
-        dp('frame_id', 'rig_load_cell', describe('header.frame_id of the load cell.',
-                                                 read_only=True))
-        g = self.get_parameter
-        self.mode = g('mode').value
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
-        self.rate = float(g('rate_hz').value)
+        self.cfg = cfg = declare(self, VIRTUAL_RIG)
+        self.mode = cfg.mode
+        self.rate = cfg.rate_hz
         self.dt = 1.0 / self.rate
-        self.priority = int(g('realtime_priority').value)
-        self.rig_config = load_rig(g('rig').value)
-        pantograph = load_pantograph(g('pantograph').value)
-        if g('speed_kmh').value > 0:
-            pantograph.set_speed(float(g('speed_kmh').value) / 3.6)
-        self.rig = VirtualRig(pantograph, self.rig_config, self.dt,
-                              substeps=int(g('substeps').value), seed=int(g('seed').value),
-                              contact=PenaltyContact(float(g('contact_stiffness').value)),
-                              gravity=bool(g('gravity').value))
+        self.priority = cfg.realtime_priority
+        self.rig_config = load_rig(cfg.rig)
+        pantograph = load_pantograph(cfg.pantograph)
+        if cfg.speed_kmh > 0:
+            pantograph.set_speed(cfg.speed_kmh / 3.6)
+        self.rig = VirtualRig(pantograph, self.rig_config, self.dt, substeps=cfg.substeps,
+                              seed=cfg.seed, contact=PenaltyContact(cfg.contact_stiffness),
+                              gravity=cfg.gravity)
         self.rig.reset(self.rig_config.park)
         qos = stream_qos(self.mode)
         self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
@@ -111,9 +78,9 @@ class VirtualRigNode(PantoNode):
                                                 self._on_command, COMMAND_QOS)
         self._state = JointState()
         self._state.header.frame_id = 'rig_base'
-        self._state.name = [g('joint').value]
+        self._state.name = [cfg.joint]
         self._cell = WrenchStamped()
-        self._cell.header.frame_id = g('frame_id').value
+        self._cell.header.frame_id = cfg.frame_id
         self.command = self.rig_config.park
         self.commands = 0
         self.refused = 0
@@ -124,7 +91,7 @@ class VirtualRigNode(PantoNode):
         if self.mode == 'realtime':
             self._thread = threading.Thread(target=self._tick_loop, name='rig', daemon=True)
             self._thread.start()
-        self.create_timer(float(g('diagnostics_period_s').value), self._publish_diagnostics)
+        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
         a = self.rig_config.actuator
         self.get_logger().info(
             f'{self.mode} at {self.rate:g} Hz: rig {self.rig_config.name!r} (actuator delay '
