@@ -31,8 +31,14 @@ A node that exits on its own before that is a failure: the others are stopped th
 same way (so the bag is still closed cleanly). A node that does not stop within
 ``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes: 0 finished,
 1 a node died or failed or the run timed out, 2 configuration error (raised as
-ConfigError before the run), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the
-shell convention, so a supervisor can tell its own stop from a user's Ctrl-C).
+ConfigError before the run), 3 the rig's envelope tripped (runs with ``rig``: the rig
+parked, the trip and its cause are in the bag's rig/status and in rig_report.json),
+130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the shell convention, so a
+supervisor can tell its own stop from a user's Ctrl-C).
+
+With ``rig`` (``panto run --rig virtual``), virtual_rig and rig_bridge take
+pantograph_sim's place: the bridge configures and activates itself (tare, ramp in),
+runs ``duration`` of closed loop, ramps out, parks and exits; a trip parks and exits 3.
 ``start(plan)`` runs the same in a background thread and returns a RunHandle.
 """
 
@@ -63,12 +69,19 @@ NODE_MODULES = {
     'quality_monitor': 'panto_ros.nodes.quality_monitor',
     'catenary': 'panto_ros.nodes.catenary',
     'pantograph_sim': 'panto_ros.nodes.pantograph_sim',
+    'virtual_rig': 'panto_ros.nodes.virtual_rig',
+    'rig_bridge': 'panto_ros.nodes.rig_bridge',
 }
 #: Start order (listeners first) and stop order after the simulation is done.
 START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'pantograph_sim')
 STOP_ORDER = ('pantograph_sim', 'catenary', ('quality_monitor', 'recorder'))
 #: The node whose own exit (0, after ``duration``) ends a run.
 FINISHER = 'pantograph_sim'
+#: With a rig (``rig``: ``panto run --rig virtual``): the virtual rig and the rig bridge
+#: take pantograph_sim's place, and the bridge's exit ends the run.
+RIG_START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'rig_bridge')
+RIG_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'catenary', ('quality_monitor', 'recorder'))
+RIG_FINISHER = 'rig_bridge'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
 MODES = node_params.MODES
 #: Train speed (km/h): the range every node that takes a speed accepts.
@@ -79,6 +92,8 @@ RATE_HZ_RANGE = node_params.RATE_HZ_RANGE
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
+#: The rig's safety envelope tripped (or its e-stop was pressed); the rig parked.
+EXIT_TRIPPED = 3
 EXIT_SIGINT = 128 + signal.SIGINT    # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
 
@@ -115,8 +130,9 @@ FIELDS.update({
     'start_timeout': (float, {'positive': True, 'maximum': _limits(
         'pantograph_sim', 'start_timeout_s')['maximum']}),
     'network': (bool, {}),
+    'rig': (str, {}),
 })
-_OPTIONAL = ('duration', 'bag')
+_OPTIONAL = ('duration', 'bag', 'rig')
 
 
 @dataclass
@@ -140,6 +156,7 @@ class RunConfig:
     overwrite: bool = False
     start_timeout: float = 120.0
     network: bool = False  # False: DDS discovery on this host only
+    rig: str | None = None  # rig config (config/rigs): the virtual rig in the loop
     params: dict = field(default_factory=dict)  # extra ROS parameters per node
 
 
@@ -279,6 +296,9 @@ class RunPlan:
     record: bool = True
     start_timeout: float = 120.0
     discovery: str = ''  # how far the nodes' DDS discovery reaches, in words
+    finisher: str = FINISHER  # the node whose exit 0 ends the run
+    stop_order: tuple = STOP_ORDER
+    rig_report_path: Path | None = None  # rig_bridge's report (runs with a rig)
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -414,9 +434,34 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
+    start_order, rig_report = START_ORDER, None
+    if cfg.rig:
+        from panto_ros.physics.rig.config import load_rig
+        load_rig(cfg.rig)
+        rig_report = bag / 'rig_report.json'
+        start_order = RIG_START_ORDER
+        sim = run_params.pop('pantograph_sim')
+        run_params['virtual_rig'] = {
+            'mode': cfg.mode, 'rig': cfg.rig, 'pantograph': cfg.pantograph,
+            'speed_kmh': cfg.speed_kmh, 'rate_hz': cfg.rate_hz, 'substeps': cfg.substeps,
+        }
+        del sim
+        bridge_wait = [count('contact_force', 2)]  # catenary and monitor (+ recorder)
+        if recorded('/rig/status'):
+            bridge_wait.append(count('rig/status', 0))
+        run_params['rig_bridge'] = {
+            'mode': cfg.mode, 'rig': cfg.rig, 'rate_hz': cfg.rate_hz,
+            'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
+            'start_position': cfg.start_position, 'duration_s': duration,
+            'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
+            'wait_for': bridge_wait, 'report_path': str(rig_report),
+        }
     for node, extra in cfg.params.items():
+        if node not in run_params:
+            raise ConfigError(f'params: node {node!r} is not part of this run '
+                              f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
-    names = [n for n in START_ORDER if record or n != 'recorder']
+    names = [n for n in start_order if record or n != 'recorder']
     shipped = {n: params_dir / f'{n}.yaml' for n in names}
     errors = []
     for name in names:
@@ -443,7 +488,10 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         nodes.append(NodeSpec(name, NODE_MODULES[name], files, run_params[name], env))
     return RunPlan(nodes=nodes, bag=bag, steps=steps, duration=duration, mode=cfg.mode,
                    line_length=line_length, report_path=report, loop_report_path=loop_report,
-                   record=record, start_timeout=cfg.start_timeout, discovery=discovery)
+                   record=record, start_timeout=cfg.start_timeout, discovery=discovery,
+                   finisher=RIG_FINISHER if cfg.rig else FINISHER,
+                   stop_order=RIG_STOP_ORDER if cfg.rig else STOP_ORDER,
+                   rig_report_path=rig_report)
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
@@ -541,6 +589,9 @@ class Outcome(str, enum.Enum):
     INTERRUPTED = 'interrupted'
     #: The run did not end within its wall-clock limit.
     TIMEOUT = 'timeout'
+    #: A run with a rig: the envelope tripped or the e-stop was pressed, and the rig
+    #: parked (rig_bridge exited EXIT_TRIPPED); ``panto run`` exits 3.
+    TRIPPED = 'tripped'
 
 
 class NodeProcess:
@@ -696,6 +747,8 @@ class RunOutcome:
     loop_report: dict | None = None
     #: The bag folder, when the recorder closed one (metadata.yaml is there).
     bag: Path | None = None
+    #: rig_bridge's report (runs with a rig): phase, trips with their cause, tare.
+    rig_report: dict | None = None
     #: The last output lines of every node.
     tails: dict[str, list[str]] = field(default_factory=dict)
 
@@ -777,15 +830,24 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         launcher.start()
         if on_start is not None:
             on_start(launcher)
-        finisher = FINISHER if any(s.name == FINISHER for s in plan.nodes) else None
+        finisher = plan.finisher if any(s.name == plan.finisher for s in plan.nodes) \
+            else None
         outcome, node, status = launcher.wait(finisher, timeout=timeout,
                                               interrupted=interrupted)
-        if outcome is Outcome.FINISHED:
-            codes = launcher.stop(order=STOP_ORDER[1:])
+        if outcome is Outcome.DIED and node == RIG_FINISHER and status == EXIT_TRIPPED:
+            outcome = Outcome.TRIPPED
+        if outcome in (Outcome.FINISHED, Outcome.TRIPPED):
+            codes = launcher.stop(order=plan.stop_order[1:])
         else:
-            codes = launcher.stop()
+            codes = launcher.stop(order=plan.stop_order)
         sig = received[0] if received else None
-        if outcome is Outcome.DIED:
+        rig_report = _read_json(plan.rig_report_path) if plan.rig_report_path else None
+        if outcome is Outcome.TRIPPED:
+            trip = (rig_report or {}).get('trips') or [{}]
+            say(f'the rig tripped ({trip[0].get("code", "?")}: '
+                f'{trip[0].get("reason", "see the rig report")}); the rig parked')
+            code = EXIT_TRIPPED
+        elif outcome is Outcome.DIED:
             say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
             code = EXIT_FAILED
         elif outcome is Outcome.TIMEOUT:
@@ -798,7 +860,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         else:
             code = EXIT_OK
         for n, c in codes.items():
-            if c != 0 and n != node:
+            if c not in (0, None) and n != node:
                 say(f'node {n!r} failed on stop ({describe_exit(c)})')
                 code = code or EXIT_FAILED
         bag = None
@@ -810,7 +872,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         return RunOutcome(
             outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
             messages=messages, report=_read_json(plan.report_path),
-            loop_report=_read_json(plan.loop_report_path), bag=bag,
+            loop_report=_read_json(plan.loop_report_path), bag=bag, rig_report=rig_report,
             tails={n: list(p.tail) for n, p in launcher.procs.items()})
     finally:
         for sig, handler in previous.items():

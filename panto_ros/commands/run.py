@@ -1,15 +1,18 @@
 """``panto run``: the whole HIL loop as ROS 2 processes, recorded to a bag.
 
-Starts recorder, quality_monitor, catenary and pantograph_sim as separate processes
+Starts recorder, quality_monitor, catenary and pantograph_sim (with ``--rig``:
+virtual_rig and rig_bridge in its place) as separate processes
 (``panto_ros.launcher.run``), runs for ``--duration`` simulated seconds (default: the
 rest of the line), stops them in order, prints the quality report and the loop timing.
 
 Exit codes: 0 the run finished; 1 a node died or failed (named), the run timed out, or
 the recorder left no bag; 2 a configuration error (a bad option, a broken model file,
 a value outside a node's parameter range, an existing bag), found before any node
-starts, with nothing written; 130 interrupted by SIGINT (Ctrl-C); 143 stopped by
-SIGTERM (128 + 15, the shell convention). Interrupted or not, the nodes are stopped in
-order and the bag is closed.
+starts, with nothing written; 3 (``--rig``) the rig's safety envelope tripped or its
+e-stop was pressed: the rig parked, the trip and its cause are printed, recorded on
+``rig/status`` in the bag and written to ``rig_report.json`` beside it; 130
+interrupted by SIGINT (Ctrl-C); 143 stopped by SIGTERM (128 + 15, the shell
+convention). Interrupted or not, the nodes are stopped in order and the bag is closed.
 
 DDS: the nodes discover peers on this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=
 LOCALHOST) unless ``--network`` is given; the run says which. Choose the domain with
@@ -44,6 +47,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='do not start the recorder (reports still go to --bag)')
     parser.add_argument('--pantograph', metavar='NAME', help='pantograph config name or path')
     parser.add_argument('--catenary', metavar='NAME', help='catenary config name or path')
+    parser.add_argument('--rig', metavar='NAME',
+                        help='run the virtual rig (rig config: config/rigs name or path, e.g. '
+                             'virtual) and rig_bridge in place of pantograph_sim; exit 3 '
+                             'if its envelope trips')
     parser.add_argument('--speed', type=float, metavar='KMH', help='train speed (km/h)')
     parser.add_argument('--rate', type=float, metavar='HZ', help='loop rate (Hz)')
     parser.add_argument('--start-timeout', type=float, metavar='S',
@@ -62,7 +69,7 @@ OPTIONS = {
     'duration': '--duration', 'mode': '--mode', 'bag': '--bag', 'pantograph': '--pantograph',
     'catenary': '--catenary', 'speed_kmh': '--speed', 'rate_hz': '--rate',
     'start_timeout': '--start-timeout', 'record': '--no-record', 'network': '--network',
-    'overwrite': '--overwrite',
+    'overwrite': '--overwrite', 'rig': '--rig',
 }
 _ARGS = {'speed_kmh': 'speed', 'rate_hz': 'rate'}
 
@@ -114,6 +121,21 @@ def print_results(plan, out=sys.stdout, *, loop: dict | None = None,
     return rep
 
 
+def print_rig(plan, rep: dict | None, out=sys.stdout) -> None:
+    """Print rig_bridge's report: tare, closed-loop steps, the trip and its cause."""
+    if not rep:
+        print(f'panto run: no rig report at {plan.rig_report_path}', file=out)
+        return
+    tare = rep.get('tare_n')
+    print(f'rig: {rep.get("rig")}, tare {tare:.2f} N, ' if tare is not None else
+          f'rig: {rep.get("rig")}, ', end='', file=out)
+    print(f'{rep.get("loop_steps") or 0} closed-loop steps, phase {rep.get("phase")}', file=out)
+    for trip in rep.get('trips') or []:
+        print(f'rig TRIPPED ({trip.get("code")}) at t={trip.get("t", 0):.3f} s: '
+              f'{trip.get("reason")}', file=out)
+    print(f'rig report: {plan.rig_report_path}', file=out)
+
+
 def _us(v) -> str:
     return 'n/a' if v is None else f'{v:.0f} us'
 
@@ -141,6 +163,8 @@ def run(args) -> int:
             if tail:
                 print('\n'.join(f'  [{result.node}] {t}' for t in tail), file=sys.stderr)
         print_results(plan, loop=result.loop_report, report=result.report)
+        if plan.rig_report_path is not None:
+            print_rig(plan, result.rig_report)
         if result.bag is not None:
             print(f'bag: {result.bag}')
         return result.exit_code

@@ -288,6 +288,10 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
     Param('exit_on_trip', bool, False, 'Exit with code 3 once parked after a trip.'),
     Param('exit_when_parked', bool, False, 'Exit once parked at the end of the run '
           '(duration_s).'),
+    Param('wait_for', list, ['contact_force>=1'],
+          'Autostart: activate once these hold ("topic>=N": matched subscriptions on a '
+          'topic this node publishes, or subscriptions in the graph for other topics).',
+          validator=_wait_for_ok),
     Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
           'wall time is stale (safety: read-only).', range=(0.01, 600.0)),
     Param('joint', str, 'wire_segment', 'Joint of the segment actuator in the state.'),

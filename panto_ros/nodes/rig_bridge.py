@@ -62,6 +62,7 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     WIRE_JOINT,
+    conditions_met,
     run_node,
     stamp_ns,
     status,
@@ -71,7 +72,13 @@ from panto_ros.nodes.common import (
     to_stamp,
     write_json,
 )
-from panto_ros.nodes.params import RIG_BRIDGE, declare, descriptor, limit_rows
+from panto_ros.nodes.params import (
+    RIG_BRIDGE,
+    declare,
+    descriptor,
+    limit_rows,
+    parse_wait_for,
+)
 from panto_ros.physics.params import ConfigError
 from panto_ros.physics.rig.bridge import BridgeCore
 from panto_ros.physics.rig.config import RigConfig, load_rig
@@ -151,6 +158,7 @@ class RigBridge(LifecycleNode):
         self._handshake = False
         self._handshake_at = 0.0
         self.loop_n = None   # line step of the last contact_force sent
+        self.closed_steps = 0  # closed-loop steps of the last run
         self._wire_step = 0  # line step of the last wire state used
         self.run_complete = False
         self.bad_samples = 0
@@ -170,6 +178,7 @@ class RigBridge(LifecycleNode):
             f'{self.mode} at {self.rate:g} Hz, rig {self.rig_config.name!r}; envelope '
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
         self._autostart = 'configure' if cfg.autostart else None
+        self.conditions = parse_wait_for(cfg.wait_for)
 
     # --- PantoNode protocol (run_node) --------------------------------------------------
 
@@ -383,6 +392,7 @@ class RigBridge(LifecycleNode):
                 self._send(u)
         elif core.phase == 'running' and self.loop_n is not None:
             self.loop_n += 1
+            self.closed_steps = self.loop_n
             self._publish_force(self.loop_n, f)
             core.sent(self.loop_n, f)
             if self.n_steps is not None and self.loop_n >= self.n_steps:
@@ -566,7 +576,8 @@ class RigBridge(LifecycleNode):
             self._transition_at = time.monotonic()
             self._autostart = 'activate'
         elif self._autostart == 'activate' and self.core is not None and \
-                self.core.phase == 'inactive' and self.pub_force.get_subscription_count() >= 1:
+                self.core.phase == 'inactive' and \
+                conditions_met(self, self.conditions, [self.pub_force, self.pub_status]):
             self.trigger_activate()
             self._transition_at = time.monotonic()
             self._autostart = None
@@ -610,7 +621,7 @@ class RigBridge(LifecycleNode):
                 'lifecycle': self._lifecycle_label(),
                 'tripped': bool(self.trips), 'trips': self.trips,
                 'tare_n': core.estimator.tare if core else None,
-                'loop_steps': self.loop_n, 'run_complete': self.run_complete,
+                'loop_steps': self.closed_steps, 'run_complete': self.run_complete,
                 'samples': self.samples, 'bad_samples': self.bad_samples,
                 'refused_transitions': self.refusals,
                 'limits': self.rig_config.limits_dict(), 'exit_code': self.exit_code}

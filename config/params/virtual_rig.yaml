@@ -1,0 +1,17 @@
+# ROS parameters of virtual_rig (ros2 run panto_ros virtual_rig --ros-args
+# --params-file config/params/virtual_rig.yaml).
+virtual_rig:
+  ros__parameters:
+    mode: realtime              # realtime (own 1 kHz clock) | lockstep (one step per command)
+    rig: virtual                # config/rigs/<name>.yaml or a path
+    pantograph: en50318_reference
+    speed_kmh: 0.0              # for speed-dependent pantograph loads (0: model default)
+    rate_hz: 1000.0
+    substeps: 4                 # actuator, pantograph and load cell sub-steps per sample
+    seed: 0                     # load-cell noise
+    contact_stiffness: 50000.0  # N/m, panhead on segment and on its stop
+    gravity: true               # the segment's weight on the load cell
+    joint: wire_segment
+    realtime_priority: 0
+    diagnostics_period_s: 1.0
+    frame_id: rig_load_cell
