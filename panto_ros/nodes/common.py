@@ -7,6 +7,27 @@ realtime and reliable keep-last 10000 in lockstep, so both ends read their ``mod
 commands are reliable; the line geometry is latched. ``run_node`` is the one main of
 every node (signals, executor, clean shutdown); ``take_pending`` the safety net for a
 lost executor wake-up.
+
+Rig hardware side (rig_bridge <-> a ros2_control rig or virtual_rig), relative names,
+remapped onto the rig's controllers:
+
+- ``rig/load_cell``, geometry_msgs/WrenchStamped, as force_torque_sensor_broadcaster
+  publishes it: ``force.z`` (N) is the force the wire segment puts on the load cell,
+  positive up (the panhead pushing the segment up reads positive), in the load cell's
+  frame (z up); it includes the segment's weight and inertia and the cell's offset
+  (rig_bridge tares and corrects them). Other components are ignored.
+- ``rig/actuator/state``, sensor_msgs/JointState, as joint_state_broadcaster publishes
+  it: the joint ``RIG_JOINT`` (rig_bridge's ``joint`` parameter; found by name among
+  any others): position (m) is the segment height as a displacement from the nominal
+  contact-wire height, z up (the coordinate of ``wire/excitation``), velocity (m/s).
+- ``rig/actuator/command``, std_msgs/Float64MultiArray, as forward_command_controller
+  takes it: ``data[0]`` (m) is the segment height command, same coordinate.
+- ``rig/status``, std_msgs/String (JSON, latched): rig_bridge's lifecycle state,
+  phase, trip (code, reason, time, value, limit) and refusals; ``rig/estop``,
+  std_srvs/Trigger, trips the bridge from outside.
+
+Stamps on the hardware side are the rig's own time; the bridge uses the arrival time
+for staleness and stamps ``contact_force`` with the line's simulated time.
 """
 
 from __future__ import annotations

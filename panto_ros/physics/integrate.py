@@ -73,8 +73,9 @@ class LinearStepper(PantographStepper):
     exponential of the augmented state [y, y', load, z_wire, v_wire] (one matrix for
     "in contact", one for "free"). A tick over which the contact state changes falls
     back to the Runge-Kutta sub-steps of :class:`PantographStepper`, which resolve the
-    switch at the sub-step. The result is exact to rounding where contact holds, and
-    costs one small matrix-vector product a tick.
+    switch at the sub-step; so does a tick that starts or ends outside the model's
+    linear range (``in_linear_range``: a stroke end). The result is exact to rounding
+    where contact holds, and costs one small matrix-vector product a tick.
     """
 
     def __init__(self, pantograph: Pantograph, contact: PenaltyContact, dt: float,
@@ -120,6 +121,9 @@ class LinearStepper(PantographStepper):
         self._phi_contact = expm(Ac * self.dt)[:2 * n]
         self._aug = np.zeros(m)
         self._aug[2 * n] = 1.0
+        # A model linear only between limits (modelled stroke ends) is stepped by
+        # Runge-Kutta on its full rhs wherever a tick starts or ends beyond them.
+        self._linear = pantograph.in_linear_range
 
     def step(self, t, x, z_wire, v_wire, actuator=0.0):
         """Return the state at ``t + dt`` (exact while the contact state holds)."""
@@ -132,7 +136,7 @@ class LinearStepper(PantographStepper):
         phi = self._phi_contact if f0 > 0.0 else self._phi_free
         x1 = phi @ aug
         f1 = self.contact_force(x1, z_wire + v_wire * self.dt, v_wire)
-        if (f1 > 0.0) == (f0 > 0.0):
+        if (f1 > 0.0) == (f0 > 0.0) and self._linear(x1) and self._linear(x):
             return x1
         return super().step(t, x, z_wire, v_wire, actuator)
 

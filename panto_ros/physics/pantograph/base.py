@@ -69,6 +69,15 @@ class Pantograph(abc.ABC):
         """
         return None
 
+    def in_linear_range(self, x: np.ndarray) -> bool:
+        """Whether :meth:`linear_mck` describes the model at state ``x``.
+
+        True everywhere for a linear model. A model that is linear only between limits
+        (a lumped chain with modelled stroke ends) says False beyond them, and the
+        exact stepper then takes the Runge-Kutta sub-steps of :meth:`rhs` instead.
+        """
+        return True
+
     def linearise(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Return M, C, K of the model linearised at its working point, or None.
 

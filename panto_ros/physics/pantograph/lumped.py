@@ -3,7 +3,9 @@
 Mass 0 is the lowest body (frame); mass N-1 is the panhead, which carries the contact
 point. Element i joins mass i to mass i-1 (element 0 joins the frame to the roof).
 This is the form of eq. (1) of 004_bfcaabf2d6163f0d.txt (two masses) and of the
-EN 50318 reference pantograph, generalised to N masses:
+EN 50318 reference pantograph, generalised to N masses (optionally with stroke ends:
+stiff, damped unilateral stops on the frame, so a sustained force cannot drive the
+model metres away; the chain stays linear between them):
 
     M y'' + C y' + K y = e_a (F_static + F_actuator) - e_h F_c  [- M g]
 
@@ -30,7 +32,8 @@ class LumpedPantograph(Pantograph):
 
     def __init__(self, masses, stiffness, damping, static_force: float, *,
                  actuated_body: int = 0, gravity: bool = False, name: str = '',
-                 body_names: tuple[str, ...] | None = None):
+                 body_names: tuple[str, ...] | None = None,
+                 stroke_end: tuple[float, float, float, float] | None = None):
         self.masses = np.asarray(masses, dtype=float)
         self.stiffness = np.asarray(stiffness, dtype=float)
         self.damping = np.asarray(damping, dtype=float)
@@ -57,6 +60,16 @@ class LumpedPantograph(Pantograph):
         self._ea[self.actuated_body] = 1.0
         self._eh = np.zeros(n)
         self._eh[-1] = 1.0
+        # Stroke ends of the lowest body (the frame): (lower, upper, stiffness, damping).
+        self.stroke_end = None
+        if stroke_end is not None:
+            lo, hi, k, c = (float(v) for v in stroke_end)
+            if not lo < 0.0 < hi:
+                raise ValueError(f'stroke_end: lower {lo:g} < 0 < upper {hi:g} (m from the '
+                                 'working height) is required')
+            if not (k > 0 and c >= 0):
+                raise ValueError('stroke_end: stiffness must be > 0 and damping >= 0')
+            self.stroke_end = (lo, hi, k, c)
 
     @classmethod
     def from_params(cls, p: ParamReader, name: str = '') -> 'LumpedPantograph':
@@ -70,6 +83,15 @@ class LumpedPantograph(Pantograph):
         static = p.number('static_force')
         act = p.integer('actuated_body', 0, minimum=0, maximum=n - 1)
         gravity = p.boolean('gravity', False)
+        stroke = None
+        if p.has('stroke_end'):
+            s = p.section('stroke_end')
+            stroke = (s.number('lower'), s.number('upper'), s.number('stiffness', positive=True),
+                      s.number('damping', nonneg=True))
+            s.done()
+            if not stroke[0] < 0.0 < stroke[1]:
+                raise ConfigError(f"{p.where}: 'stroke_end' needs lower < 0 < upper (m from the "
+                                  f'working height), got {stroke[0]:g} and {stroke[1]:g}')
         names = None
         if p.has('body_names'):
             raw = p.data['body_names']
@@ -78,7 +100,7 @@ class LumpedPantograph(Pantograph):
                 raise ConfigError(f"{p.where}: 'body_names' must list {n} names")
             names = tuple(raw)
         return cls(masses, stiffness, damping, static, actuated_body=act, gravity=gravity,
-                   name=name, body_names=names)
+                   name=name, body_names=names, stroke_end=stroke)
 
     def _assemble(self):
         n = self.n
@@ -103,12 +125,31 @@ class LumpedPantograph(Pantograph):
         """Return the mass, damping and stiffness matrices (the model is linear)."""
         return self._M.copy(), self._C.copy(), self._K.copy()
 
+    def _stop_force(self, x) -> float:
+        """Force (N, up) of the stroke ends on the frame: zero between them."""
+        lo, hi, k, c = self.stroke_end
+        y0, v0 = x[0], x[self.n]
+        if y0 > hi:
+            return -k * (y0 - hi) - c * v0
+        if y0 < lo:
+            return -k * (y0 - lo) - c * v0
+        return 0.0
+
+    def in_linear_range(self, x) -> bool:
+        """Whether the frame is between its stroke ends (the chain is linear there)."""
+        if self.stroke_end is None:
+            return True
+        lo, hi = self.stroke_end[:2]
+        return lo <= x[0] <= hi
+
     def rhs(self, t, x, fc, fa):
         """Return dx/dt of the chain."""
         n = self.n
         y = x[:n]
         v = x[n:]
         f = self._load + self._ea * fa - self._eh * fc - self._K @ y - self._C @ v
+        if self.stroke_end is not None:
+            f[0] += self._stop_force(x)
         out = np.empty(2 * n)
         out[:n] = v
         out[n:] = f * self._minv
@@ -121,7 +162,10 @@ class LumpedPantograph(Pantograph):
     def efforts(self, x, fc, fa):
         """Net force on each body (N)."""
         n = self.n
-        return self._load + self._ea * fa - self._eh * fc - self._K @ x[:n] - self._C @ x[n:]
+        out = self._load + self._ea * fa - self._eh * fc - self._K @ x[:n] - self._C @ x[n:]
+        if self.stroke_end is not None:
+            out[0] += self._stop_force(x)
+        return out
 
     def static_state(self, wire_height, contact_stiffness):
         """Solve K y = load - e_h k_c (y_h - z_w) with the head pressed on the wire."""
