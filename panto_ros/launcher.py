@@ -437,9 +437,10 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     start_order, rig_report = START_ORDER, None
     if cfg.rig:
         from panto_ros.physics.rig.config import load_rig
-        load_rig(cfg.rig)
         rig_report = bag / 'rig_report.json'
         start_order = RIG_START_ORDER
+        rig_config = load_rig(cfg.rig)
+        run_params['catenary']['speed_ramp_m'] = rig_config.speed_ramp
         sim = run_params.pop('pantograph_sim')
         run_params['virtual_rig'] = {
             'mode': cfg.mode, 'rig': cfg.rig, 'pantograph': cfg.pantograph,

@@ -6,6 +6,7 @@ catenary:
     speed_kmh: 250.0
     start_position: 0.0     # m along the line at t0
     rate_hz: 1000.0         # equal to pantograph_sim's
+    speed_ramp_m: 0.0       # m to reach speed_kmh from rest (a rig's ramp-in); 0: at speed
     wait_for: ['']          # e.g. ['train/odometry>=2'] to wait for monitor and recorder
     realtime_priority: 0    # SCHED_FIFO priority (0: off)
     diagnostics_period_s: 1.0

@@ -28,7 +28,9 @@ source: >-
   0.10 m, so parked means out of contact), approach and park at 0.05 m/s (well inside
   the velocity limit), a trip holds 0.2 s before it parks, the tare averages 500
   samples (0.5 s) and the loop closes once the contact force has stayed within a
-  5 N band (4 % of the static force) for 0.5 s at contact.
+  5 N band (4 % of the static force) for 0.5 s at contact; then the train speed
+  ramps from 0 to the run speed over 50 m (under a span, so the evaluated spans of
+  the shipped lines are run at full speed).
 actuator:
   delay: 0.005              # s
   natural_frequency: 40.0   # Hz
@@ -54,6 +56,7 @@ ramps:
   tare_samples: 500
   settle_time: 0.5          # s
   settle_band: 5.0          # N, peak to peak
+  speed_ramp: 50.0          # m, the train speed ramps from 0 to the run speed
 virtual:
   pantograph_stop: 0.10     # m, the virtual rig's upper stop of the panhead
 limits:

@@ -296,8 +296,8 @@ def excite_bag(folder, rig, *, signal: str = 'chirp', amplitude: float = 0.003,
     The command for period k is logged at t_k and the state at t_k is what the
     actuator reached before that command (log time = stamp = simulated time).
     """
-    from panto_ros.analysis.cdr import joint_state
     from panto_ros.bag import BagWriter
+    from panto_ros.bag.cdr import joint_state
     from panto_ros.physics.rig import identify as ident
     from panto_ros.physics.rig.actuator import Actuator
     base = 0.0

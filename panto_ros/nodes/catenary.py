@@ -135,7 +135,7 @@ class CatenaryNode(PantoNode):
             raise ValueError(f'start_position {cfg.start_position:g} m is beyond the end of '
                              f'the line ({catenary.length:g} m)')
         self.line = CatenarySide(catenary, cfg.speed_kmh / 3.6, 1.0 / cfg.rate_hz,
-                                 cfg.start_position)
+                                 cfg.start_position, cfg.speed_ramp_m)
         self.conditions = parse_wait_for(cfg.wait_for)
         if cfg.realtime_priority > 0:
             try:  # the executor thread, which serves every contact_force sample
@@ -248,7 +248,7 @@ class CatenaryNode(PantoNode):
         if n < line.n:
             self.stats.old += 1
             return
-        last = line.x0 + line.speed * n * line.dt
+        last = line.position_at(n)
         if last > line.catenary.length + 1e-9:
             self.stats.end_refused += 1
             self.get_logger().error(
@@ -269,7 +269,7 @@ class CatenaryNode(PantoNode):
         odom = self._odom
         odom.header.stamp = self._wire.header.stamp
         odom.pose.pose.position.x = float(self.line.position)
-        odom.twist.twist.linear.x = self.line.speed
+        odom.twist.twist.linear.x = self.line.speed_now
         self.pub_odom.publish(odom)
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:

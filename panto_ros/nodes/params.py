@@ -226,6 +226,9 @@ CATENARY = ParamTable('catenary', (
           range=(0.0, 1e6)),
     Param('rate_hz', float, 1000.0, "Step rate (Hz); must equal the pantograph's.",
           range=RATE_HZ_RANGE),
+    Param('speed_ramp_m', float, 0.0, 'The train accelerates uniformly from rest to '
+          'speed_kmh over this distance (m; a rig ramp-in); 0: at speed from t0.',
+          range=(0.0, 1e5)),
     Param('wait_for', list, [''], 'Conditions "topic>=N" (matched subscriptions on a topic '
           'this node publishes) before the first answer.', validator=_wait_for_ok),
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the node (1-99; 0: normal '
@@ -295,7 +298,8 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
     Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
           'wall time is stale (safety: read-only).', range=(0.01, 600.0)),
     Param('joint', str, 'wire_segment', 'Joint of the segment actuator in the state.'),
-    _diagnostics_period(),
+    Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
+          range=DIAGNOSTICS_PERIOD_RANGE),
     Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),
     Param('frame_id', str, 'panhead', 'header.frame_id of contact_force.'),
 ))
@@ -316,7 +320,8 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
     Param('joint', str, 'wire_segment', 'Joint name of the segment actuator.'),
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (0: normal '
           'scheduling).', range=(0, 99)),
-    _diagnostics_period(),
+    Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
+          range=DIAGNOSTICS_PERIOD_RANGE),
     Param('frame_id', str, 'rig_load_cell', 'header.frame_id of the load cell.'),
 ))
 

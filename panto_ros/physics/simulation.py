@@ -69,19 +69,43 @@ class PantographSide:
 class CatenarySide:
     """The line half of the coupled step (the ``catenary`` node's physics)."""
 
-    def __init__(self, catenary: Catenary, speed: float, dt: float, x0: float = 0.0):
+    def __init__(self, catenary: Catenary, speed: float, dt: float, x0: float = 0.0,
+                 ramp: float = 0.0):
         if not speed >= 0:
             raise ValueError(f'train speed must be >= 0, got {speed!r}')
+        if not ramp >= 0:
+            raise ValueError(f'speed ramp distance must be >= 0, got {ramp!r}')
+        # The train accelerates uniformly from rest to ``speed`` over ``ramp`` metres (a
+        # rig's ramp-in), then runs at ``speed``; 0: at speed from t0 (the default).
+        self.ramp = float(ramp)
         self.catenary = catenary
         self.speed = float(speed)
         self.dt = float(dt)
         self.x0 = float(x0)
         self.n = 0
 
+    def position_at(self, n: int) -> float:
+        """Train (contact point) position at step ``n`` (m)."""
+        t = n * self.dt
+        if self.ramp > 0 and self.speed > 0:
+            t_ramp = 2.0 * self.ramp / self.speed
+            if t < t_ramp:
+                return self.x0 + 0.5 * self.speed / t_ramp * t * t
+            return self.x0 + self.ramp + self.speed * (t - t_ramp)
+        return self.x0 + self.speed * t
+
     @property
     def position(self) -> float:
         """Train (contact point) position along the track (m)."""
-        return self.x0 + self.speed * self.n * self.dt
+        return self.position_at(self.n)
+
+    @property
+    def speed_now(self) -> float:
+        """Train speed now (m/s): ``speed`` once past the ramp."""
+        if self.ramp > 0 and self.speed > 0:
+            t_ramp = 2.0 * self.ramp / self.speed
+            return self.speed * min(1.0, self.n * self.dt / t_ramp)
+        return self.speed
 
     @property
     def time(self) -> float:

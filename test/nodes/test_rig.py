@@ -132,7 +132,7 @@ def test_virtual_rig_loop_runs(domain, probe, procs, tmp_path):
     report = tmp_path / 'bridge.json'
     forces = Recorder(probe, WrenchStamped, 'contact_force', qos_profile_sensor_data)
     _, vr_out = procs('virtual_rig', f'rig:={rig}')
-    procs('catenary', 'catenary:=simple', 'speed_kmh:=250.0')
+    procs('catenary', 'catenary:=simple', 'speed_kmh:=250.0', 'speed_ramp_m:=50.0')
     bridge, out = procs('rig_bridge', f'rig:={rig}', 'autostart:=true', 'duration_s:=3.0',
                         'exit_when_parked:=true', 'exit_on_trip:=true',
                         f'report_path:={report}')
@@ -157,7 +157,9 @@ def test_lockstep_virtual_rig_equals_batch(domain, probe, procs, tmp_path):
     steps = 400
     forces = Recorder(probe, WrenchStamped, 'contact_force', LOCKSTEP_QOS)
     procs('virtual_rig', f'rig:={rig}', 'mode:=lockstep')
-    procs('catenary', 'catenary:=simple', 'speed_kmh:=250.0', 'mode:=lockstep')
+    # The train speed ramps up over the rig's speed_ramp (50 m), as panto run sets it.
+    procs('catenary', 'catenary:=simple', 'speed_kmh:=250.0', 'mode:=lockstep',
+          f'speed_ramp_m:={load_rig(rig).speed_ramp}')
     bridge, out = procs('rig_bridge', f'rig:={rig}', 'mode:=lockstep', 'autostart:=true',
                         f'duration_s:={steps / 1000}', 'exit_when_parked:=true')
     bridge.wait(timeout=120)

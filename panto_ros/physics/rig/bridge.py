@@ -43,7 +43,8 @@ class BridgeCore:
 
     def __init__(self, rig: RigConfig, dt: float, *, predictor: str | None = None,
                  catenary=None, speed: float = 0.0, x0: float = 0.0,
-                 contact_target: float = 0.0, command_lag: int = 0):
+                 contact_target: float = 0.0, command_lag: int = 0,
+                 speed_ramp: float | None = None):
         self.rig = rig
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
@@ -52,7 +53,9 @@ class BridgeCore:
         if kind == 'line':
             if catenary is None:
                 raise ValueError("predictor 'line' needs the catenary model")
-            line = LinePredictor(catenary, speed, dt, x0, rig.force_trend)
+            # The shadow line moves the train as the catenary node does (speed_ramp_m).
+            ramp = rig.speed_ramp if speed_ramp is None else speed_ramp
+            line = LinePredictor(catenary, speed, dt, x0, rig.force_trend, ramp)
         self.line = line
         self.compensator = Compensator(rig, dt, kind, line)
         # Samples between the sample a command answers and the period it acts in: 0 in

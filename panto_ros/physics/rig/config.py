@@ -76,6 +76,7 @@ class RigConfig:
     tare_samples: int        # load-cell samples averaged for the tare
     settle_time: float       # s, at contact before the loop closes ...
     settle_band: float       # N, ... with the force this steady (peak to peak)
+    speed_ramp: float        # m, the train speed ramps from 0 to the run speed over this
     pantograph_stop: float   # m, virtual rig: upper stop of the panhead
     limits: Limits
 
@@ -141,6 +142,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     tare_n = r.integer('tare_samples', minimum=1)
     settle = r.number('settle_time', nonneg=True)
     band = r.number('settle_band', positive=True)
+    speed_ramp = r.number('speed_ramp', 0.0, nonneg=True)
     r.done()
     v = top.section('virtual')
     stop = v.number('pantograph_stop')
@@ -179,6 +181,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
                      force_trend=trend, park=park,
                      approach_velocity=approach, hold_time=hold, park_velocity=park_v,
                      tare_samples=tare_n, settle_time=settle, settle_band=band,
+                     speed_ramp=speed_ramp,
                      pantograph_stop=stop, limits=limits)
 
 

@@ -103,3 +103,15 @@ def test_rig_config_errors_name_the_key(rig, tmp_path):
     with pytest.raises(ConfigError, match='actuator'):
         from panto_ros.physics.rig.config import load_rig
         load_rig(str(tmp_path / 'r.yaml'))
+
+
+def test_the_train_speed_ramps_over_the_configured_distance():
+    from panto_ros.physics.simulation import CatenarySide
+    line = CatenarySide(load_catenary('simple'), V, 1e-3, 0.0, ramp=50.0)
+    t_ramp = 2 * 50.0 / V
+    n = int(round(t_ramp / 1e-3))
+    assert line.position_at(n) == pytest.approx(50.0, abs=1e-9)
+    assert line.position_at(n // 2) == pytest.approx(12.5, abs=1e-9)  # s = a t^2 / 2
+    assert line.position_at(n + 1000) == pytest.approx(50.0 + V * 1.0, abs=1e-9)
+    line.n = n // 2
+    assert line.speed_now == pytest.approx(V / 2, rel=1e-3)
