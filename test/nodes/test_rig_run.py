@@ -61,3 +61,19 @@ def test_trip_exits_3_and_is_in_the_bag_and_the_report(domain, tmp_path):
         statuses = [json.loads(dec(data).data) for _, _, _, data in r.messages('/rig/status')]
     trips = [s['trip'] for s in statuses if s['trip']]
     assert trips and trips[0]['code'] == 'force' and 'above 125' in trips[0]['reason']
+
+
+def test_rig_plan(tmp_path):
+    from panto_ros.launcher import RIG_FINISHER, RunConfig, plan_run
+    from panto_ros.nodes import params
+    plan = plan_run(RunConfig(rig='virtual', duration=2.0, bag=str(tmp_path / 'bag')),
+                    tmp_path / 'params')
+    names = [s.name for s in plan.nodes]
+    assert names == ['recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'rig_bridge']
+    assert plan.finisher == RIG_FINISHER and plan.stop_order[0] == 'rig_bridge'
+    bridge = plan.node('rig_bridge').parameters
+    assert bridge['autostart'] and bridge['exit_on_trip'] and bridge['duration_s'] == 2.0
+    assert 'contact_force>=3' in bridge['wait_for'] and 'rig/status>=1' in bridge['wait_for']
+    assert plan.node('catenary').parameters['speed_ramp_m'] == 50.0
+    for spec in plan.nodes:
+        assert params.validate(spec.name, spec.parameters) == [], spec.name
