@@ -31,12 +31,13 @@ A node that exits on its own before that is a failure: the others are stopped th
 same way (so the bag is still closed cleanly). A node that does not stop within
 ``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes: 0 finished,
 1 a node died or failed or the run timed out, 2 configuration error (raised as
-ConfigError before the run), 4 finished but the verdict is degraded (the watchdog
-tripped, samples were lost or bridged, overruns above 1 %, a foreign peer; see
-panto_ros.analysis.verdict) unless ``allow_degraded``, 5 the recorder could not write
-the bag (unwritable folder, full disk or file-size limit; the partial bag stays
-readable), 6 the domain already carries a panto_ros run (nothing started), 130 SIGINT
-(Ctrl-C), 143 SIGTERM (128 + the signal, the shell convention, so a supervisor can
+ConfigError before the run), 3 the rig's envelope tripped (runs with ``rig``: the rig
+parked, the trip and its cause are in the bag's rig/status and in rig_report.json),
+4 finished but the verdict is degraded (the watchdog tripped, samples were lost or
+bridged, overruns above 1 %, a foreign peer; see panto_ros.analysis.verdict) unless
+``allow_degraded``, 5 the recorder could not write the bag (unwritable folder, full
+disk or file-size limit; the partial bag stays readable), 6 the domain already
+carries a panto_ros run (nothing started), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the shell convention, so a supervisor can
 tell its own stop from a user's Ctrl-C).
 
 One run per domain (``claim_domain``): an exclusive ``flock`` per ROS domain on this
@@ -45,6 +46,11 @@ host, held for the run, refuses a second run however close together they start; 
 the plan's ``run_id`` (written into the line geometry, both reports and the bag's
 metadata) and watches the graph for foreign publishers on its inputs
 (panto_ros.nodes.common.GraphWatch).
+
+With ``rig`` (``panto run --rig virtual``), virtual_rig and rig_bridge take
+pantograph_sim's place: the bridge configures and activates itself (tare, ramp in),
+runs ``duration`` of closed loop, ramps out, parks and exits; a trip parks and exits 3.
+
 ``start(plan)`` runs the same in a background thread and returns a RunHandle.
 """
 
@@ -76,12 +82,19 @@ NODE_MODULES = {
     'quality_monitor': 'panto_ros.nodes.quality_monitor',
     'catenary': 'panto_ros.nodes.catenary',
     'pantograph_sim': 'panto_ros.nodes.pantograph_sim',
+    'virtual_rig': 'panto_ros.nodes.virtual_rig',
+    'rig_bridge': 'panto_ros.nodes.rig_bridge',
 }
 #: Start order (listeners first) and stop order after the simulation is done.
 START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'pantograph_sim')
 STOP_ORDER = ('pantograph_sim', 'catenary', ('quality_monitor', 'recorder'))
 #: The node whose own exit (0, after ``duration``) ends a run.
 FINISHER = 'pantograph_sim'
+#: With a rig (``rig``: ``panto run --rig virtual``): the virtual rig and the rig bridge
+#: take pantograph_sim's place, and the bridge's exit ends the run.
+RIG_START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'rig_bridge')
+RIG_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'catenary', ('quality_monitor', 'recorder'))
+RIG_FINISHER = 'rig_bridge'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
 MODES = node_params.MODES
 #: Train speed (km/h): the range every node that takes a speed accepts.
@@ -92,6 +105,8 @@ RATE_HZ_RANGE = node_params.RATE_HZ_RANGE
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
+#: The rig's safety envelope tripped (or its e-stop was pressed); the rig parked.
+EXIT_TRIPPED = 3
 #: The run finished but its verdict is degraded (quality_report.json ``reasons``), and
 #: ``allow_degraded`` was not given.
 EXIT_DEGRADED = 4
@@ -137,8 +152,9 @@ FIELDS.update({
     'network': (bool, {}),
     'pantographs': (int, _limits('catenary', 'pantographs')),
     'spacing': (float, _limits('catenary', 'spacing')),
+    'rig': (str, {}),
 })
-_OPTIONAL = ('duration', 'bag')
+_OPTIONAL = ('duration', 'bag', 'rig')
 
 
 @dataclass
@@ -164,6 +180,7 @@ class RunConfig:
     network: bool = False  # False: DDS discovery on this host only
     pantographs: int = 1  # on the line, each ``spacing`` m behind the one before
     spacing: float = 200.0
+    rig: str | None = None  # rig config (config/rigs): the virtual rig in the loop
     params: dict = field(default_factory=dict)  # extra ROS parameters per node
 
 
@@ -315,6 +332,7 @@ class RunPlan:
     stop_order: tuple = STOP_ORDER
     run_id: str = ''  # given to every node (parameter run_id), in every report
     network: bool = False  # discovery beyond this host (the domain probe looks there)
+    rig_report_path: Path | None = None  # rig_bridge's report (runs with a rig)
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -445,6 +463,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     if line_length is None:
         line_length = model_config.load_catenary(cfg.catenary).length
     n_p = cfg.pantographs
+    if cfg.rig and n_p > 1:
+        raise ConfigError(f'--rig puts one pantograph in the loop, not --pantographs {n_p}')
     # start_position is the rearmost pantograph's; the line is told pantograph 1's.
     lead = dataclasses.replace(cfg, start_position=cfg.start_position
                                + (n_p - 1) * cfg.spacing)
@@ -511,11 +531,37 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
+    start_order, rig_report = START_ORDER, None
+    if cfg.rig:
+        from panto_ros.physics.rig.config import load_rig
+        rig_report = bag / 'rig_report.json'
+        start_order = RIG_START_ORDER
+        rig_config = load_rig(cfg.rig)
+        run_params['catenary']['speed_ramp_m'] = rig_config.speed_ramp
+        sim = run_params.pop('pantograph_sim')
+        run_params['virtual_rig'] = {
+            'mode': cfg.mode, 'rig': cfg.rig, 'pantograph': cfg.pantograph,
+            'speed_kmh': cfg.speed_kmh, 'rate_hz': cfg.rate_hz, 'substeps': cfg.substeps,
+        }
+        del sim
+        bridge_wait = [count('contact_force', 2)]  # catenary and monitor (+ recorder)
+        if recorded('/rig/status'):
+            bridge_wait.append(count('rig/status', 0))
+        run_params['rig_bridge'] = {
+            'mode': cfg.mode, 'rig': cfg.rig, 'rate_hz': cfg.rate_hz,
+            'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
+            'start_position': cfg.start_position, 'duration_s': duration,
+            'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
+            'wait_for': bridge_wait, 'report_path': str(rig_report),
+        }
     for node, extra in cfg.params.items():
+        if node not in run_params:
+            raise ConfigError(f'params: node {node!r} is not part of this run '
+                              f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
     # The processes: (instance name, node, namespace, parameters).
     instances = []
-    for name in START_ORDER:
+    for name in start_order:
         if name == 'recorder' and not record:
             continue
         if n_p == 1 or name not in ('pantograph_sim', 'quality_monitor'):
@@ -580,8 +626,9 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
                    line_length=line_length, report_path=report, loop_report_path=loop_report,
                    record=record, start_timeout=cfg.start_timeout, discovery=discovery,
                    notes=notes, pantographs=n_p, spacing=cfg.spacing if n_p > 1 else 0.0,
-                   finishers=sims, stop_order=stop_order,
-                   run_id=run_id, network=bool(cfg.network))
+                   finishers=(RIG_FINISHER,) if cfg.rig else sims,
+                   stop_order=RIG_STOP_ORDER if cfg.rig else stop_order,
+                   run_id=run_id, network=bool(cfg.network), rig_report_path=rig_report)
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
@@ -679,6 +726,9 @@ class Outcome(str, enum.Enum):
     INTERRUPTED = 'interrupted'
     #: The run did not end within its wall-clock limit.
     TIMEOUT = 'timeout'
+    #: A run with a rig: the envelope tripped or the e-stop was pressed, and the rig
+    #: parked (rig_bridge exited EXIT_TRIPPED); ``panto run`` exits 3.
+    TRIPPED = 'tripped'
 
 
 class NodeProcess:
@@ -842,6 +892,8 @@ class RunOutcome:
     loop_report: dict | None = None
     #: The bag folder, when the recorder closed one (metadata.yaml is there).
     bag: Path | None = None
+    #: rig_bridge's report (runs with a rig): phase, trips with their cause, tare.
+    rig_report: dict | None = None
     #: The last output lines of every node.
     tails: dict[str, list[str]] = field(default_factory=dict)
 
@@ -1118,12 +1170,20 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         finishers = [f for f in plan.finishers if f in names] or None
         outcome, node, status = launcher.wait(finishers, timeout=timeout,
                                               interrupted=interrupted)
-        if outcome is Outcome.FINISHED:
+        if outcome is Outcome.DIED and node == RIG_FINISHER and status == EXIT_TRIPPED:
+            outcome = Outcome.TRIPPED
+        if outcome in (Outcome.FINISHED, Outcome.TRIPPED):
             codes = launcher.stop(order=plan.stop_order[1:])
         else:
             codes = launcher.stop(order=plan.stop_order)
         sig = received[0] if received else None
-        if outcome is Outcome.DIED and node == 'recorder' and status == EXIT_WRITE_FAILED:
+        rig_report = _read_json(plan.rig_report_path) if plan.rig_report_path else None
+        if outcome is Outcome.TRIPPED:
+            trip = (rig_report or {}).get('trips') or [{}]
+            say(f'the rig tripped ({trip[0].get("code", "?")}: '
+                f'{trip[0].get("reason", "see the rig report")}); the rig parked')
+            code = EXIT_TRIPPED
+        elif outcome is Outcome.DIED and node == 'recorder' and status == EXIT_WRITE_FAILED:
             say(f'the recorder could not write the bag {plan.bag} (see its error); stopped '
                 'the others')
             code = EXIT_WRITE_FAILED
@@ -1143,7 +1203,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
             if n == 'recorder' and c == EXIT_WRITE_FAILED and n != node:
                 say(f'the recorder could not write all of the bag {plan.bag} (see its error)')
                 code = code or EXIT_WRITE_FAILED
-            elif c != 0 and n != node:
+            elif c not in (0, None) and n != node:
                 say(f'node {n!r} failed on stop ({describe_exit(c)})')
                 code = code or EXIT_FAILED
         bag = None
@@ -1166,6 +1226,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         return RunOutcome(
             outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
             messages=messages, report=report, loop_report=loop, bag=bag,
+            rig_report=rig_report,
             tails={n: list(p.tail) for n, p in launcher.procs.items()})
     finally:
         lock.release()

@@ -213,7 +213,7 @@ class CatenaryNode(PantoNode):
                              f'starts (start_position {cfg.start_position:g} m, spacing '
                              f'{cfg.spacing:g} m)')
         self.line = CatenarySide(catenary, cfg.speed_kmh / 3.6, 1.0 / cfg.rate_hz,
-                                 cfg.start_position, offsets)
+                                 cfg.start_position, offsets, cfg.speed_ramp_m)
         self.conditions = parse_wait_for(cfg.wait_for)
         if cfg.realtime_priority > 0:
             try:  # the executor thread, which serves every contact_force sample
@@ -517,7 +517,7 @@ class CatenaryNode(PantoNode):
         if n < line.n:
             self.stats.old += 1
             return
-        last = line.x0 + line.speed * n * line.dt
+        last = line.position_at(n)
         if last > line.catenary.length + 1e-9:
             self.stats.end_refused += 1
             self.get_logger().error(
@@ -540,7 +540,7 @@ class CatenaryNode(PantoNode):
         odom = self._odom
         set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
         odom.pose.pose.position.x = float(self.line.position)
-        odom.twist.twist.linear.x = self.line.speed
+        odom.twist.twist.linear.x = self.line.speed_now
         self.pub_odom.publish(odom)
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
