@@ -37,8 +37,9 @@ parked, the trip and its cause are in the bag's rig/status and in rig_report.jso
 bridged, overruns above 1 %, a foreign peer; see panto_ros.analysis.verdict) unless
 ``allow_degraded``, 5 the recorder could not write the bag (unwritable folder, full
 disk or file-size limit; the partial bag stays readable), 6 the domain already
-carries a panto_ros run (nothing started), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the shell convention, so a supervisor can
-tell its own stop from a user's Ctrl-C).
+carries a panto_ros run (nothing started), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 +
+the signal, the shell convention, so a supervisor can tell its own stop from a user's
+Ctrl-C).
 
 One run per domain (``claim_domain``): an exclusive ``flock`` per ROS domain on this
 host, held for the run, refuses a second run however close together they start; with
