@@ -1,18 +1,22 @@
 """``panto run``: the whole HIL loop as ROS 2 processes, recorded to a bag.
 
-Starts recorder, quality_monitor, catenary and pantograph_sim as separate processes
+Starts recorder, quality_monitor, catenary and pantograph_sim (with ``--rig``:
+virtual_rig and rig_bridge in its place) as separate processes
 (``panto_ros.launcher.run``), runs for ``--duration`` simulated seconds (default: the
 rest of the line), stops them in order, prints the quality report and the loop timing.
 
 Exit codes: 0 the run finished; 1 a node died or failed (named), the run timed out, or
 the recorder left no bag; 2 a configuration error (a bad option, a broken model file,
 a value outside a node's parameter range, an existing bag), found before any node
-starts, with nothing written; 4 the run finished but its verdict is degraded (the
-watchdog tripped, samples were lost or bridged, more than 1 % of the ticks overran, a
-foreign peer on the domain: the reasons are in the report) unless ``--allow-degraded``;
-5 the recorder could not write the bag (the partial bag stays readable); 6 the ROS
-domain already carries a panto_ros run (nothing started; choose another ROS_DOMAIN_ID);
-130 interrupted by SIGINT (Ctrl-C); 143 stopped by SIGTERM (128 + 15, the shell
+starts, with nothing written; 3 (``--rig``) the rig's safety envelope tripped or its
+e-stop was pressed: the rig parked, the trip and its cause are printed, recorded on
+``rig/status`` in the bag and written to ``rig_report.json`` beside it; 4 the run
+finished but its verdict is degraded (the watchdog tripped, samples were lost or
+bridged, more than 1 % of the ticks overran, a foreign peer on the domain: the reasons
+are in the report) unless ``--allow-degraded``; 5 the recorder could not write the bag
+(the partial bag stays readable); 6 the ROS domain already carries a panto_ros run
+(nothing started; choose another ROS_DOMAIN_ID); 130 interrupted by SIGINT (Ctrl-C);
+143 stopped by SIGTERM (128 + 15, the shell
 convention). Interrupted or not, the nodes are stopped in order and the bag is closed.
 
 DDS: the nodes discover peers on this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=
@@ -48,8 +52,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='do not start the recorder (reports still go to --bag)')
     parser.add_argument('--pantograph', metavar='NAME', help='pantograph config name or path')
     parser.add_argument('--catenary', metavar='NAME', help='catenary config name or path')
+    parser.add_argument('--rig', metavar='NAME',
+                        help='run the virtual rig (rig config: config/rigs name or path, e.g. '
+                             'virtual) and rig_bridge in place of pantograph_sim; exit 3 '
+                             'if its envelope trips')
     parser.add_argument('--speed', type=float, metavar='KMH', help='train speed (km/h)')
     parser.add_argument('--rate', type=float, metavar='HZ', help='loop rate (Hz)')
+    parser.add_argument('--pantographs', type=int, metavar='N',
+                        help='pantographs on the line (default 1): one pantograph_sim and '
+                        'quality_monitor each, topics under pantograph_i/')
+    parser.add_argument('--spacing', type=float, metavar='M',
+                        help='distance between consecutive pantographs (m, default 200)')
     parser.add_argument('--start-timeout', type=float, metavar='S',
                         help='give up if the loop has not closed after S wall seconds')
     parser.add_argument('--timeout', type=float, metavar='S',
@@ -70,7 +83,8 @@ OPTIONS = {
     'duration': '--duration', 'mode': '--mode', 'bag': '--bag', 'pantograph': '--pantograph',
     'catenary': '--catenary', 'speed_kmh': '--speed', 'rate_hz': '--rate',
     'start_timeout': '--start-timeout', 'record': '--no-record', 'network': '--network',
-    'overwrite': '--overwrite',
+    'overwrite': '--overwrite', 'pantographs': '--pantographs', 'spacing': '--spacing',
+    'rig': '--rig',
 }
 _ARGS = {'speed_kmh': 'speed', 'rate_hz': 'rate'}
 
@@ -114,12 +128,33 @@ def print_results(plan, out=sys.stdout, *, loop: dict | None = None,
         if loop.get('rejected_commands'):
             text += f'; {loop["rejected_commands"]} actuator commands refused'
         print(text, file=out)
-    if rep:
+    if rep and rep.get('pantographs'):
+        for part in rep['pantographs']:
+            print(f'pantograph {part["index"]} ({abs(part["offset_m"]):g} m behind pantograph 1):',
+                  file=out)
+            print(format_report(part), file=out)
+        print(f'report: {plan.report_path}', file=out)
+    elif rep:
         print(format_report(rep), file=out)
         print(f'report: {plan.report_path}', file=out)
     else:
         print(f'panto run: no quality report at {plan.report_path}', file=out)
     return rep
+
+
+def print_rig(plan, rep: dict | None, out=sys.stdout) -> None:
+    """Print rig_bridge's report: tare, closed-loop steps, the trip and its cause."""
+    if not rep:
+        print(f'panto run: no rig report at {plan.rig_report_path}', file=out)
+        return
+    tare = rep.get('tare_n')
+    print(f'rig: {rep.get("rig")}, tare {tare:.2f} N, ' if tare is not None else
+          f'rig: {rep.get("rig")}, ', end='', file=out)
+    print(f'{rep.get("loop_steps") or 0} closed-loop steps, phase {rep.get("phase")}', file=out)
+    for trip in rep.get('trips') or []:
+        print(f'rig TRIPPED ({trip.get("code")}) at t={trip.get("t", 0):.3f} s: '
+              f'{trip.get("reason")}', file=out)
+    print(f'rig report: {plan.rig_report_path}', file=out)
 
 
 def _us(v) -> str:
@@ -138,6 +173,8 @@ def run(args) -> int:
               f'at {cfg.rate_hz:g} Hz); bag {plan.bag if cfg.record else "(not recorded)"}',
               flush=True)
         print(f'panto run: {plan.discovery}', flush=True)
+        for note in plan.notes:
+            print(f'panto run: {note}', flush=True)
 
         def echo(line: str) -> None:
             if not args.quiet or '[ERROR]' in line or '[WARN]' in line or 'Traceback' in line:
@@ -154,6 +191,8 @@ def run(args) -> int:
             if tail:
                 print('\n'.join(f'  [{result.node}] {t}' for t in tail), file=sys.stderr)
         print_results(plan, loop=result.loop_report, report=result.report)
+        if plan.rig_report_path is not None:
+            print_rig(plan, result.rig_report)
         if result.bag is not None:
             print(f'bag: {result.bag}')
         return result.exit_code

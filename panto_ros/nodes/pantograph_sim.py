@@ -12,12 +12,14 @@ re-sends, the watchdog and its safe behaviour are in docs/hil_protocol.md.
 
 from __future__ import annotations
 
+import array
 import dataclasses
 import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+import numpy as np
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -36,12 +38,12 @@ from panto_ros.nodes.common import (
     every,
     parse_wait_for,
     run_node,
+    set_stamp,
     stamp_ns,
     status,
     step_ns,
     step_of,
     stream_qos,
-    to_stamp,
     write_report,
 )
 from panto_ros.nodes.loops import LOOPS, LoopStats
@@ -50,6 +52,8 @@ from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.simulation import PantographSide
 
 SUPERVISE_S = 0.02  # period of the supervision (handshake, re-sends, overdue poll)
+#: Samples behind the percentiles in /diagnostics (the reports at exit use them all).
+DIAG_SAMPLES = 2000
 
 
 class PantographSim(PantoNode):
@@ -95,7 +99,7 @@ class PantographSim(PantoNode):
         self.pub_force = self.create_publisher(WrenchStamped, 'contact_force', qos)
         self.pub_state = self.create_publisher(JointState, 'panhead/state', qos)
         self.pub_clock = (self.create_publisher(Clock, '/clock', qos)
-                          if self.loop.publishes_clock else None)
+                          if self.loop.publishes_clock and self.cfg.publish_clock else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
@@ -104,9 +108,17 @@ class PantographSim(PantoNode):
                                  COMMAND_QOS)
         self._msg_force = WrenchStamped()
         self._msg_force.header.frame_id = self.cfg.frame_id
+        # The messages are built once; each tick writes its numbers into them in place
+        # (the state's arrays through numpy views of the message's own buffers).
+        n = len(self.pantograph.dof_names)
         self._msg_state = JointState()
         self._msg_state.header.frame_id = self.cfg.frame_id
         self._msg_state.name = list(self.pantograph.dof_names)
+        self._msg_state.position = array.array('d', bytes(8 * n))
+        self._msg_state.velocity = array.array('d', bytes(8 * n))
+        self._msg_state.effort = array.array('d', bytes(8 * n))
+        self._state_views = tuple(np.frombuffer(a, dtype=np.float64) for a in (
+            self._msg_state.position, self._msg_state.velocity, self._msg_state.effort))
         self._msg_clock = Clock()
 
     def _apply(self, name: str, value) -> None:
@@ -188,6 +200,8 @@ class PantographSim(PantoNode):
             if self._conditions_met():
                 f0 = self.side.initial_force(0.0)
                 self.state = 'handshake'
+                if hasattr(self.loop, 'prepare'):
+                    self.loop.prepare()
                 self.publish_force(0, f0)
                 self.get_logger().info(f'peers matched; initial static force {f0:.3f} N')
         elif self.state == 'handshake':
@@ -202,7 +216,7 @@ class PantographSim(PantoNode):
     def publish_force(self, n: int, f: float) -> None:
         """Publish the contact force at step ``n``."""
         msg = self._msg_force
-        msg.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
+        set_stamp(msg.header.stamp, step_ns(n, self.cfg.rate_hz))
         msg.wrench.force.z = float(f)
         self.stats.sent(n)
         self.pub_force.publish(msg)
@@ -211,14 +225,16 @@ class PantographSim(PantoNode):
         """Publish the pantograph state (and /clock in lockstep) at step ``n``."""
         x = self.side.x
         msg = self._msg_state
-        msg.header.stamp = to_stamp(step_ns(n, self.cfg.rate_hz))
+        t_ns = step_ns(n, self.cfg.rate_hz)
+        set_stamp(msg.header.stamp, t_ns)
         p = self.pantograph
-        msg.position = [float(v) for v in p.positions(x)]
-        msg.velocity = [float(v) for v in p.velocities(x)]
-        msg.effort = [float(v) for v in p.efforts(x, self.side.force, fa)]
+        pos, vel, eff = self._state_views
+        pos[:] = p.positions(x)
+        vel[:] = p.velocities(x)
+        eff[:] = p.efforts(x, self.side.force, fa)
         self.pub_state.publish(msg)
         if self.pub_clock is not None:
-            self._msg_clock.clock = msg.header.stamp
+            set_stamp(self._msg_clock.clock, t_ns)
             self.pub_clock.publish(self._msg_clock)
 
     def _begin(self, z: float, v: float) -> None:
@@ -245,15 +261,18 @@ class PantographSim(PantoNode):
 
     # --- reporting ----------------------------------------------------------------------
 
-    def timing(self) -> dict:
-        """Loop figures so far (the fields of loop_report.json)."""
+    def timing(self, last: int | None = None) -> dict:
+        """Loop figures so far (the fields of loop_report.json).
+
+        ``last``: percentiles of the last samples only (the periodic diagnostics).
+        """
         s, rate = self.stats, self.cfg.rate_hz
         wall = s.wall_time()
         out = {
             'mode': self.cfg.mode, 'rate_hz': rate, 'steps': self.n,
             'sim_time': self.n * (1.0 / rate), 'wall_time': wall,
             'steps_per_wall_s': self.n / wall if wall > 0 else float('nan'),
-            'loop_delay_us': s.delay_us(),
+            'loop_delay_us': s.delay_us(last),
             'rejected_commands': s.rejected, 'accepted_commands': s.commands,
             'bad_wire': s.bad_wire, 'retransmits': s.retransmits,
             'polled_samples': s.polled, 'polled_max_age_s': s.polled_age,
@@ -262,11 +281,11 @@ class PantographSim(PantoNode):
             'scheduling': s.scheduling, 'final': self.final,
         }
         out.update(self.graph.values())
-        out.update(self.loop.timing())
+        out.update(self.loop.timing(last))
         return out
 
     def _publish_diagnostics(self) -> None:
-        tm = self.timing()
+        tm = self.timing(last=DIAG_SAMPLES)
         s = self.stats
         # Overruns since the previous report: WARN above 1 % of the period's ticks.
         period_ticks, period_overruns = s.overruns_since_last()

@@ -55,6 +55,37 @@ def parse_wait_for(entries) -> list[tuple[str, int]]:
     return out
 
 
+def parse_overrides(entries) -> dict[str, Any]:
+    """Parse ``key=value`` model overrides (the catenary's ``line_overrides``).
+
+    The key is a dotted config key (``line.repeat``, ``window.moving``); the value is
+    read as YAML (``true``, ``3``, ``0.5``).
+    """
+    import yaml
+    out = {}
+    for entry in entries or []:
+        entry = entry.strip()
+        if not entry:
+            continue
+        key, sep, text = entry.partition('=')
+        if not sep or not key.strip():
+            raise ConfigError(f'line_overrides entry {entry!r}: expected "key=value"')
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f'line_overrides entry {entry!r}: {text!r} is not a value') \
+                from None
+    return out
+
+
+def _overrides_ok(value) -> str | None:
+    try:
+        parse_overrides(value)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 def _wait_for_ok(value) -> str | None:
     try:
         parse_wait_for(value)
@@ -217,27 +248,48 @@ PANTOGRAPH_SIM = ParamTable('pantograph_sim', (
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (1-99; '
           '0: normal scheduling). Needs CAP_SYS_NICE; refused quietly with a warning.',
           range=(0, 99)),
+    Param('spin_us', float, 150.0, 'Realtime: the tick thread sleeps until this long before '
+          'each deadline, then busy-waits to it (us of CPU per tick; 0: sleep only).',
+          range=(0.0, 1000.0)),
+    Param('lock_memory', bool, True, 'Realtime: mlockall the process when allowed '
+          '(CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK); refused with a warning.'),
     _diagnostics_period(),
     Param('report_path', str, '', 'Loop timing report (JSON) written at exit; empty: '
           'none.'),
     Param('frame_id', str, 'panhead', 'header.frame_id of the published samples.'),
+    Param('publish_clock', bool, True, 'Lockstep: publish /clock (one pantograph of several '
+          'does).'),
     _run_id(),
 ), checks=(_watchdog_vs_rate,))
 
 CATENARY = ParamTable('catenary', (
     _mode(),
     Param('catenary', str, 'simple', 'Catenary model config: shipped name or YAML path.'),
+    Param('line_overrides', list, [''], 'Model config overrides "key=value" (YAML value), '
+          'e.g. "line.repeat=true" (the spans repeated without end) or "window.moving=true" '
+          '(the FE line as a moving window).', validator=_overrides_ok),
     Param('speed_kmh', float, 250.0, 'Train speed (km/h).', range=SPEED_KMH_RANGE),
-    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line).',
-          range=(0.0, 1e6)),
+    Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line); '
+          "with several pantographs, pantograph 1's (the leading one).", range=(0.0, 1e6)),
+    Param('pantographs', int, 1, 'Pantographs on the line. Above 1, pantograph i talks on '
+          'pantograph_i/contact_force, pantograph_i/wire/excitation and '
+          'pantograph_i/train/odometry (its own contact point); the line couples them.',
+          range=(1, 8)),
+    Param('spacing', float, 200.0, 'Distance (m) from each pantograph to the next one '
+          'behind it.', range=(1.0, 1e4)),
     Param('rate_hz', float, 1000.0, "Step rate (Hz); must equal the pantograph's.",
           range=RATE_HZ_RANGE),
+    Param('speed_ramp_m', float, 0.0, 'The train accelerates uniformly from rest to '
+          'speed_kmh over this distance (m; a rig ramp-in); 0: at speed from t0.',
+          range=(0.0, 1e5)),
     Param('wait_for', list, [''], 'Conditions "topic>=N" (matched subscriptions on a topic '
           'this node publishes) before the first answer.', validator=_wait_for_ok),
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the node (1-99; 0: normal '
           'scheduling). Needs CAP_SYS_NICE.', range=(0, 99)),
     _diagnostics_period(),
     Param('frame_id', str, 'track', 'Frame of odometry and markers: x along the track.'),
+    Param('report_path', str, '', 'Line report (JSON: per-sample cost, counters) written '
+          'at exit; empty: none.'),
     _run_id(),
 ))
 
@@ -275,8 +327,75 @@ RECORDER = ParamTable('recorder', (
     _run_id(),
 ))
 
+RIG_PREDICTORS = ('', 'none', 'taylor', 'line')
+
+#: rig_bridge. The envelope is not in this table: it comes from the rig config and is
+#: declared as read-only ``limits.<name>`` parameters (``limit_rows``) when the node
+#: starts, so nothing can set it, not even a parameter file.
+RIG_BRIDGE = ParamTable('rig_bridge', (
+    _mode(),
+    Param('rig', str, 'virtual', 'Rig config: shipped name (config/rigs) or YAML path.'),
+    Param('rate_hz', float, 1000.0, "Line rate (Hz); equal to the catenary's.",
+          range=RATE_HZ_RANGE),
+    Param('predictor', str, '', "Compensation predictor; empty: the rig config's.",
+          choices=RIG_PREDICTORS),
+    Param('catenary', str, '', "Catenary config of the 'line' predictor's shadow line (the "
+          "catenary node's)."),
+    Param('speed_kmh', float, 0.0, "Train speed (km/h), the catenary node's (for the 'line' "
+          'predictor).', range=SPEED_KMH_RANGE),
+    Param('start_position', float, 0.0, "Start position (m), the catenary node's.",
+          range=(0.0, 1e6)),
+    Param('duration_s', float, 0.0, 'Closed-loop simulated seconds, then ramp out and '
+          'park; 0 runs until deactivated.', range=(0.0, 1e6)),
+    Param('autostart', bool, False, 'Configure and activate by itself (panto run); false: '
+          'a lifecycle manager drives it.'),
+    Param('exit_on_trip', bool, False, 'Exit with code 3 once parked after a trip.'),
+    Param('exit_when_parked', bool, False, 'Exit once parked at the end of the run '
+          '(duration_s).'),
+    Param('wait_for', list, ['contact_force>=1'],
+          'Autostart: activate once these hold ("topic>=N": matched subscriptions on a '
+          'topic this node publishes, or subscriptions in the graph for other topics).',
+          validator=_wait_for_ok),
+    Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
+          'wall time is stale (safety: read-only).', range=(0.01, 600.0)),
+    Param('joint', str, 'wire_segment', 'Joint of the segment actuator in the state.'),
+    Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
+          range=DIAGNOSTICS_PERIOD_RANGE),
+    Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),
+    Param('frame_id', str, 'panhead', 'header.frame_id of contact_force.'),
+))
+
+VIRTUAL_RIG = ParamTable('virtual_rig', (
+    _mode(),
+    Param('rig', str, 'virtual', 'Rig config: shipped name (config/rigs) or YAML path.'),
+    Param('pantograph', str, 'en50318_reference', 'Pantograph model config on the rig.'),
+    Param('speed_kmh', float, 0.0, 'Train speed (km/h) for speed-dependent pantograph '
+          "loads (0: the model's default).", range=SPEED_KMH_RANGE),
+    Param('rate_hz', float, 1000.0, 'Sample rate of the rig (Hz).', range=RATE_HZ_RANGE),
+    Param('substeps', int, 4, 'Sub-steps per sample (actuator, pantograph, load cell).',
+          range=(1, 64)),
+    Param('seed', int, 0, 'Seed of the load-cell noise.', range=(0, 2 ** 31 - 1)),
+    Param('contact_stiffness', float, DEFAULT_STIFFNESS, 'Penalty contact stiffness (N/m) '
+          'of the panhead on the segment and on its stop.', range=(1.0, 1e8)),
+    Param('gravity', bool, True, 'Weight of the segment on the load cell.'),
+    Param('joint', str, 'wire_segment', 'Joint name of the segment actuator.'),
+    Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (0: normal '
+          'scheduling).', range=(0, 99)),
+    Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
+          range=DIAGNOSTICS_PERIOD_RANGE),
+    Param('frame_id', str, 'rig_load_cell', 'header.frame_id of the load cell.'),
+))
+
+
+def limit_rows(limits: Mapping[str, float]) -> tuple[Param, ...]:
+    """Read-only ``limits.<name>`` rows holding a rig config's envelope."""
+    return tuple(Param(f'limits.{k}', float, float(v), f'Envelope ({k}), from the rig '
+                       'config; read-only at run time.') for k, v in limits.items())
+
+
 #: Every node's table by node name.
-TABLES = {t.node: t for t in (PANTOGRAPH_SIM, CATENARY, QUALITY_MONITOR, RECORDER)}
+TABLES = {t.node: t for t in (PANTOGRAPH_SIM, CATENARY, QUALITY_MONITOR, RECORDER,
+                              RIG_BRIDGE, VIRTUAL_RIG)}
 
 
 def _table(table: ParamTable | str) -> ParamTable:

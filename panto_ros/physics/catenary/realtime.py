@@ -18,16 +18,24 @@ the span entering ahead starts from its static shape, and the modal coordinates 
 new window are q' = Phi^T M E Phi q (E shifts the nodal field by one span). This
 operator is constant (periodicity) and precomputed.
 
-Errors of the reduction: the window's fixed ends reflect the waves that would run on
-into the line; ``behind`` and the number of spans ahead decide how late the
-reflections come back (docs/en50318.md gives the comparison with the full model).
+Errors of the reduction: on a finite line the window's fixed ends reflect the waves
+that would run on into the line; ``behind`` and the number of spans ahead decide how
+late the reflections come back (docs/en50318.md gives the comparison with the full
+model). On an endless line (``line.repeat``) the window's ends are open, with the
+wires' wave impedances sqrt(T rho) as dashpots on the end nodes (as in :mod:`.window`);
+they couple the modes through a rank-4 damping, solved exactly each tick by the
+Woodbury identity (a 4 x 4 system). Measured against a fixed FE line long enough that
+nothing comes back, the window's remaining error (s -1.7 % after the 20 Hz filter) is
+the reduction's, not the ends': the dashpots change it by less than 0.1 N.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from panto_ros.physics.catenary.base import Catenary, LineGeometry
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
 from panto_ros.physics.catenary.fem import FemCatenary, active_set, one_blas_thread
 from panto_ros.physics.params import ConfigError, ParamReader
 
@@ -47,8 +55,10 @@ class ModalWindowCatenary(Catenary):
     """Modal reduction of a W-span window of the FE line, moved span by span."""
 
     def __init__(self, line_kwargs: dict, *, spans: int = 5, behind: int = 2,
-                 modes_up_to: float = 50.0, name: str = '', where: str = 'modal_window'):
+                 modes_up_to: float = 50.0, repeat: bool = False, name: str = '',
+                 where: str = 'modal_window'):
         self.name = name
+        self.repeat = bool(repeat)
         n_line = int(line_kwargs['n_spans'])
         if spans < 3:
             raise ConfigError(f'{where}: window.spans = {spans} is too small (>= 3)')
@@ -60,7 +70,7 @@ class ModalWindowCatenary(Catenary):
             raise ConfigError(f'{where}: window.modes_up_to = {modes_up_to:g} Hz is below the '
                               f'{MIN_BAND:g} Hz the real-time line must keep')
         self.n_line = n_line
-        self.W = min(spans, n_line)
+        self.W = spans if self.repeat else min(spans, n_line)
         self.behind = behind
         self.modes_up_to = float(modes_up_to)
         kw = dict(line_kwargs)
@@ -69,6 +79,9 @@ class ModalWindowCatenary(Catenary):
         kw['evaluation_spans'] = None
         kw['name'] = name
         kw['where'] = where
+        # On an endless line the window's ends are open: the wires' wave impedances as
+        # dashpots on the end nodes (a rank-4 damping, Woodbury in modal coordinates).
+        kw['open_ends'] = (True, True) if self.repeat else (False, False)
         self._window_eval = line_kwargs.get('evaluation_spans')
         self.fe = FemCatenary(**kw)
         self.span = self.fe.span
@@ -85,9 +98,10 @@ class ModalWindowCatenary(Catenary):
         behind = w.integer('behind', 2)
         up_to = w.number('modes_up_to', 50.0, positive=True)
         w.done()
+        repeat = read_line(p)
         kw = FemCatenary.read_params(p, name)
-        return cls(kw, spans=spans, behind=behind, modes_up_to=up_to, name=name,
-                   where=p.where)
+        return cls(kw, spans=spans, behind=behind, modes_up_to=up_to, repeat=repeat,
+                   name=name, where=p.where)
 
     # ------------------------------------------------------------------ modes
     def _modes(self) -> None:
@@ -132,6 +146,15 @@ class ModalWindowCatenary(Catenary):
         self.shift_op = MPhi[:n - shift].T @ Phi[shift:]
         self.dofs_per_span = shift
         self.per_span_droppers = fe.dropper_pos.size
+        # End dashpots: U = Phi at the wires' end dofs (4 x modes), C_b their impedances.
+        self.U = None
+        if any(fe.open_ends):
+            last = 4 * (fe.nn - 1)
+            ends = np.array([0, 2, last, last + 2])
+            zc = np.sqrt(fe.cw['tension'] * fe.cw['mass'])
+            zm = np.sqrt(fe.mw['tension'] * fe.mw['mass'])
+            self.U = np.ascontiguousarray(Phi[ends])
+            self.cb = np.array([zc, zm, zc, zm])
 
     def _factor(self, dt: float):
         f = self._factors.get(dt)
@@ -145,33 +168,56 @@ class ModalWindowCatenary(Catenary):
             # q_lin = b1 q + b2 q' + inv q'' (Newmark predictor, modal damping c).
             b1 = (4.0 / dt ** 2 + (2.0 / dt) * c) * inv
             b2 = (4.0 / dt + c) * inv
-            f = (inv, b1, b2, H)
+            wood = None
+            if self.U is not None:
+                # A = D + U^T B U with B = (2/dt) C_b: A^-1 x = D^-1 x - DU S^-1 U D^-1 x,
+                # S = B^-1 + U D^-1 U^T (Woodbury; 4 x 4).
+                U = self.U
+                DU = np.ascontiguousarray((U * inv).T)            # modes x 4
+                S = np.diag(1.0 / ((2.0 / dt) * self.cb)) + U @ DU
+                Sinv = np.linalg.inv(S)
+                DUS = DU @ Sinv                                  # modes x 4
+                H = H - (self.PhiD @ DUS) @ (self.PhiD @ DU).T
+                wood = (DU, DUS)
+            f = (inv, b1, b2, H, wood)
             self._factors[dt] = f
         return f
+
+    def _apply_inverse_correction(self, x: np.ndarray, wood) -> np.ndarray:
+        """Turn D^-1 b (in ``x``) into A^-1 b in place (the end dashpots' share)."""
+        DU, DUS = wood
+        x -= DUS @ (self.U @ x)
+        return x
 
     # ------------------------------------------------------------------ interface
     @property
     def length(self) -> float:
-        """Length of the line (m)."""
-        return self.span * self.n_line
+        """Length of the line (m); infinite when the spans repeat."""
+        return math.inf if self.repeat else self.span * self.n_line
 
     def geometry(self) -> LineGeometry:
-        """Supports and droppers of the whole line."""
-        supports = [i * self.span for i in range(self.n_line + 1)]
-        droppers = [i * self.span + p for i in range(self.n_line)
+        """Supports and droppers of the whole line, or one section of an endless one."""
+        n = 1 if self.repeat else self.n_line
+        supports = [i * self.span for i in range(n + 1)]
+        droppers = [i * self.span + p for i in range(n)
                     for p in self.fe.dropper_pos.tolist()]
-        return LineGeometry(supports=supports, droppers=droppers, length=self.length,
-                            nominal_height=self.fe.nominal_height)
+        return LineGeometry(supports=supports, droppers=droppers, length=n * self.span,
+                            nominal_height=self.fe.nominal_height,
+                            period=self.span if self.repeat else None)
 
     def evaluation_window(self):
         """Track positions [first, last) of the evaluated spans."""
         if self._window_eval is None:
             return None
         a, b = self._window_eval
+        if self.repeat:  # endless: from the first evaluated span on
+            return a * self.span, math.inf
         return a * self.span, b * self.span
 
     def _window_start(self, x: float) -> int:
         k = int(x // self.span)
+        if self.repeat:
+            return max(k - self.behind, 0)
         return min(max(k - self.behind, 0), self.n_line - self.W)
 
     def _row(self, x: float):
@@ -222,13 +268,18 @@ class ModalWindowCatenary(Catenary):
             if k_new < self.k0:
                 raise ValueError('the modal window only moves forward along the line')
             self._shift(k_new)
-        inv, b1, b2, H = self._factor(dt)
+        inv, b1, b2, H, wood = self._factor(dt)
         q, qd, qdd = self.q, self.qd, self.qdd
         q_lin = b1 * q
         q_lin += b2 * qd
         q_lin += inv * qdd
         phi, dphi, z0, dz0 = self._row(x_next)
         gc = phi * inv
+        if wood is not None:
+            # Right-hand side share of the dashpots U^T C_b U (2/dt q + q'), then A^-1.
+            q_lin += wood[0] @ (self.cb * (self.U @ ((2.0 / dt) * q + qd)))
+            self._apply_inverse_correction(q_lin, wood)
+            self._apply_inverse_correction(gc, wood)
         ngc = float(phi @ gc)
         X = self._x2
         X[0] = q_lin
@@ -247,7 +298,10 @@ class ModalWindowCatenary(Catenary):
                                  self.contact_stiffness, None, F)
             q_new = q_lin + gc * F
             if S.size:
-                q_new += (r @ self.PhiD[S]) * inv
+                corr = (r @ self.PhiD[S]) * inv
+                if wood is not None:
+                    self._apply_inverse_correction(corr, wood)
+                q_new += corr
         self.slack = S
         dq = q_new - q
         qdd_new = (4.0 / dt ** 2) * dq
