@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from panto_ros.config import load_catenary, load_pantograph
-from panto_ros.launcher import Launcher, RunConfig, plan_run
+from panto_ros.launcher import Outcome, RunConfig, plan_run, run
 from panto_ros.nodes.common import DIAGNOSTICS_QOS, LOCKSTEP_QOS, WIRE_JOINT
 from panto_ros.physics import quality
 from panto_ros.physics.simulation import simulate
@@ -61,25 +61,21 @@ def run_lockstep(probe, tmp_path, pantograph='en50318_reference', duration=3.0,
                                                   '/clock>=1']},
                   'catenary': {'wait_for': ['train/odometry>=2', 'wire/excitation>=2']}}
     plan = plan_run(cfg, tmp_path / 'params')
-    launcher = Launcher(plan.nodes, echo=None)
-    from threading import Event
-    meddler = None
+    meddlers = []
+
+    def on_start(launcher):  # disturbs the running loop from a thread
+        if meddle is not None:
+            meddlers.append(threading.Thread(target=meddle, args=(launcher, rec),
+                                             daemon=True))
+            meddlers[0].start()
     try:
-        launcher.start()
-        if meddle is not None:  # disturbs the running loop from a thread
-            meddler = threading.Thread(target=meddle, args=(launcher, rec), daemon=True)
-            meddler.start()
-        outcome, node, code = launcher.wait('pantograph_sim', timeout=180,
-                                            interrupted=Event())
-        assert outcome == 'finished', (outcome, node, code, _tails(launcher))
-        codes = launcher.stop(order=('catenary', 'quality_monitor'))
-        assert all(c == 0 for c in codes.values()), (codes, _tails(launcher))
+        out = run(plan, timeout=180, echo=None, log=None, handle_signals=False,
+                  on_start=on_start)
     finally:
-        for p in launcher.procs.values():
-            p.signal(signal.SIGCONT)
-            p.signal(9)
-        if meddler is not None:
-            meddler.join(10)
+        for m in meddlers:
+            m.join(10)
+    assert out.outcome is Outcome.FINISHED, (out.outcome, out.node, out.codes, out.tails)
+    assert all(c == 0 for c in out.codes.values()), (out.codes, out.tails)
     n = plan.steps
     # The probe (in this process) may lag the loop on a loaded machine: wait for every
     # stream it checks, state and clock included.
@@ -89,10 +85,6 @@ def run_lockstep(probe, tmp_path, pantograph='en50318_reference', duration=3.0,
                lambda: f'every sample at the probe ({n} steps; got '
                f'{ {k: len(v) for k, v in rec.items()} })')
     return plan, rec, json.loads(plan.report_path.read_text())
-
-
-def _tails(launcher):
-    return {n: list(p.tail)[-8:] for n, p in launcher.procs.items()}
 
 
 def _check(plan, rec, report, pantograph, speed):

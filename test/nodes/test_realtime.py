@@ -5,11 +5,10 @@ import math
 import os
 from pathlib import Path
 import signal
-from threading import Event
 
 import pytest
 
-from panto_ros.launcher import Launcher, RunConfig, plan_run
+from panto_ros.launcher import Launcher, Outcome, RunConfig, plan_run, run
 from panto_ros.nodes.common import COMMAND_QOS, DIAGNOSTICS_QOS
 
 from .conftest import Output, panto, wait_until
@@ -37,6 +36,8 @@ class Diagnostics:
 
 
 def start_loop(tmp_path, **kw):
+    # The bare Launcher, not launcher.run: these tests kill or freeze one node and watch
+    # the others carry on, where run() would end the whole run at the first death.
     cfg = RunConfig(mode='realtime', duration=kw.pop('duration', 8.0), record=False,
                     bag=str(tmp_path / 'bag'), start_timeout=60.0, **kw)
     plan = plan_run(cfg, tmp_path / 'params')
@@ -271,14 +272,8 @@ def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
                     bag=str(tmp_path / 'bag'), start_timeout=60.0)
     cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3']}}
     plan = plan_run(cfg, tmp_path / 'params')
-    launcher = Launcher(plan.nodes, echo=None)
-    try:
-        launcher.start()
-        outcome, node, code = launcher.wait('pantograph_sim', timeout=120,
-                                            interrupted=Event())
-        assert outcome == 'finished', (outcome, node, code)
-    finally:
-        stop(launcher)
+    out = run(plan, timeout=120, echo=None, log=None, handle_signals=False)
+    assert out.outcome is Outcome.FINISHED, (out.outcome, out.node, out.codes, out.tails)
     loop = json.loads(plan.loop_report_path.read_text())
     assert loop['ticks'] == ticks
     last = (loop['first_late_tick'] or ticks + 1) - 1  # forces t_1..t_last: lockstep values
