@@ -129,8 +129,11 @@ def main():
                 name = node_of(pid)
                 if name and name not in pids:
                     pids[name] = pid
-            if closed_at is None and 'loop closed' in (work / 'run.log').read_text():
+            text = (work / 'run.log').read_text()
+            if closed_at is None and 'loop closed' in text:
                 closed_at = time.monotonic()
+            # pantograph_sim's closing line: the run is over, the processes wind down.
+            ended = ' s simulated) in ' in text
             for name, pid in pids.items():
                 mb = rss_mb(pid)
                 if mb is None:
@@ -139,7 +142,7 @@ def main():
                 # middleware's buffers and the first pages of the bag are in by then).
                 if closed_at is not None and time.monotonic() - closed_at > 3.0:
                     first.setdefault(name, mb)
-                    if 'pantograph_sim' in pids and rss_mb(pids['pantograph_sim']):
+                    if not ended:
                         last[name] = mb
                 peak[name] = max(peak.get(name, 0.0), mb)
             time.sleep(1.0)
