@@ -31,8 +31,27 @@ A node that exits on its own before that is a failure: the others are stopped th
 same way (so the bag is still closed cleanly). A node that does not stop within
 ``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes: 0 finished,
 1 a node died or failed or the run timed out, 2 configuration error (raised as
-ConfigError before the run), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the
-shell convention, so a supervisor can tell its own stop from a user's Ctrl-C).
+ConfigError before the run), 3 the rig's envelope tripped (runs with ``rig``: the rig
+parked, the trip and its cause are in the bag's rig/status and in rig_report.json),
+4 finished but the verdict is degraded (the watchdog tripped, samples were lost or
+bridged, overruns above 1 %, a foreign peer; see panto_ros.analysis.verdict) unless
+``allow_degraded``, 5 the recorder could not write the bag (unwritable folder, full
+disk or file-size limit; the partial bag stays readable), 6 the domain already
+carries a panto_ros run (nothing started), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 +
+the signal, the shell convention, so a supervisor can tell its own stop from a user's
+Ctrl-C).
+
+One run per domain (``claim_domain``): an exclusive ``flock`` per ROS domain on this
+host, held for the run, refuses a second run however close together they start; with
+``network`` a DDS probe also looks for panto_ros nodes of other hosts. Every node gets
+the plan's ``run_id`` (written into the line geometry, both reports and the bag's
+metadata) and watches the graph for foreign publishers on its inputs
+(panto_ros.nodes.common.GraphWatch).
+
+With ``rig`` (``panto run --rig virtual``), virtual_rig and rig_bridge take
+pantograph_sim's place: the bridge configures and activates itself (tare, ramp in),
+runs ``duration`` of closed loop, ramps out, parks and exits; a trip parks and exits 3.
+
 ``start(plan)`` runs the same in a background thread and returns a RunHandle.
 """
 
@@ -64,12 +83,19 @@ NODE_MODULES = {
     'quality_monitor': 'panto_ros.nodes.quality_monitor',
     'catenary': 'panto_ros.nodes.catenary',
     'pantograph_sim': 'panto_ros.nodes.pantograph_sim',
+    'virtual_rig': 'panto_ros.nodes.virtual_rig',
+    'rig_bridge': 'panto_ros.nodes.rig_bridge',
 }
 #: Start order (listeners first) and stop order after the simulation is done.
 START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'pantograph_sim')
 STOP_ORDER = ('pantograph_sim', 'catenary', ('quality_monitor', 'recorder'))
 #: The node whose own exit (0, after ``duration``) ends a run.
 FINISHER = 'pantograph_sim'
+#: With a rig (``rig``: ``panto run --rig virtual``): the virtual rig and the rig bridge
+#: take pantograph_sim's place, and the bridge's exit ends the run.
+RIG_START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'rig_bridge')
+RIG_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'catenary', ('quality_monitor', 'recorder'))
+RIG_FINISHER = 'rig_bridge'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
 MODES = node_params.MODES
 #: Train speed (km/h): the range every node that takes a speed accepts.
@@ -80,6 +106,15 @@ RATE_HZ_RANGE = node_params.RATE_HZ_RANGE
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_CONFIG = 2
+#: The rig's safety envelope tripped (or its e-stop was pressed); the rig parked.
+EXIT_TRIPPED = 3
+#: The run finished but its verdict is degraded (quality_report.json ``reasons``), and
+#: ``allow_degraded`` was not given.
+EXIT_DEGRADED = 4
+#: The recorder could not write the bag (unwritable folder, full disk, file-size limit).
+EXIT_WRITE_FAILED = 5
+#: The ROS domain already carries a panto_ros run (lock held, or nodes found); nothing ran.
+EXIT_DOMAIN_BUSY = 6
 EXIT_SIGINT = 128 + signal.SIGINT    # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
 
@@ -118,8 +153,9 @@ FIELDS.update({
     'network': (bool, {}),
     'pantographs': (int, _limits('catenary', 'pantographs')),
     'spacing': (float, _limits('catenary', 'spacing')),
+    'rig': (str, {}),
 })
-_OPTIONAL = ('duration', 'bag')
+_OPTIONAL = ('duration', 'bag', 'rig')
 
 
 @dataclass
@@ -145,6 +181,7 @@ class RunConfig:
     network: bool = False  # False: DDS discovery on this host only
     pantographs: int = 1  # on the line, each ``spacing`` m behind the one before
     spacing: float = 200.0
+    rig: str | None = None  # rig config (config/rigs): the virtual rig in the loop
     params: dict = field(default_factory=dict)  # extra ROS parameters per node
 
 
@@ -294,6 +331,9 @@ class RunPlan:
     spacing: float = 0.0
     finishers: tuple[str, ...] = (FINISHER,)  # their own exit 0 ends the run
     stop_order: tuple = STOP_ORDER
+    run_id: str = ''  # given to every node (parameter run_id), in every report
+    network: bool = False  # discovery beyond this host (the domain probe looks there)
+    rig_report_path: Path | None = None  # rig_bridge's report (runs with a rig)
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -424,6 +464,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     if line_length is None:
         line_length = model_config.load_catenary(cfg.catenary).length
     n_p = cfg.pantographs
+    if cfg.rig and n_p > 1:
+        raise ConfigError(f'--rig puts one pantograph in the loop, not --pantographs {n_p}')
     # start_position is the rearmost pantograph's; the line is told pantograph 1's.
     lead = dataclasses.replace(cfg, start_position=cfg.start_position
                                + (n_p - 1) * cfg.spacing)
@@ -484,14 +526,43 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         run_params['catenary'].update(pantographs=n_p, spacing=cfg.spacing)
     if overrides:
         run_params['catenary']['line_overrides'] = overrides
+    run_id = new_run_id()
+    for values in run_params.values():
+        values['run_id'] = run_id
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
+    start_order, rig_report = START_ORDER, None
+    if cfg.rig:
+        from panto_ros.physics.rig.config import load_rig
+        rig_report = bag / 'rig_report.json'
+        start_order = RIG_START_ORDER
+        rig_config = load_rig(cfg.rig)
+        run_params['catenary']['speed_ramp_m'] = rig_config.speed_ramp
+        sim = run_params.pop('pantograph_sim')
+        run_params['virtual_rig'] = {
+            'mode': cfg.mode, 'rig': cfg.rig, 'pantograph': cfg.pantograph,
+            'speed_kmh': cfg.speed_kmh, 'rate_hz': cfg.rate_hz, 'substeps': cfg.substeps,
+        }
+        del sim
+        bridge_wait = [count('contact_force', 2)]  # catenary and monitor (+ recorder)
+        if recorded('/rig/status'):
+            bridge_wait.append(count('rig/status', 0))
+        run_params['rig_bridge'] = {
+            'mode': cfg.mode, 'rig': cfg.rig, 'rate_hz': cfg.rate_hz,
+            'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
+            'start_position': cfg.start_position, 'duration_s': duration,
+            'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
+            'wait_for': bridge_wait, 'report_path': str(rig_report),
+        }
     for node, extra in cfg.params.items():
+        if node not in run_params:
+            raise ConfigError(f'params: node {node!r} is not part of this run '
+                              f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
     # The processes: (instance name, node, namespace, parameters).
     instances = []
-    for name in START_ORDER:
+    for name in start_order:
         if name == 'recorder' and not record:
             continue
         if n_p == 1 or name not in ('pantograph_sim', 'quality_monitor'):
@@ -556,7 +627,9 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
                    line_length=line_length, report_path=report, loop_report_path=loop_report,
                    record=record, start_timeout=cfg.start_timeout, discovery=discovery,
                    notes=notes, pantographs=n_p, spacing=cfg.spacing if n_p > 1 else 0.0,
-                   finishers=sims, stop_order=stop_order)
+                   finishers=(RIG_FINISHER,) if cfg.rig else sims,
+                   stop_order=RIG_STOP_ORDER if cfg.rig else stop_order,
+                   run_id=run_id, network=bool(cfg.network), rig_report_path=rig_report)
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
@@ -654,6 +727,9 @@ class Outcome(str, enum.Enum):
     INTERRUPTED = 'interrupted'
     #: The run did not end within its wall-clock limit.
     TIMEOUT = 'timeout'
+    #: A run with a rig: the envelope tripped or the e-stop was pressed, and the rig
+    #: parked (rig_bridge exited EXIT_TRIPPED); ``panto run`` exits 3.
+    TRIPPED = 'tripped'
 
 
 class NodeProcess:
@@ -817,6 +893,8 @@ class RunOutcome:
     loop_report: dict | None = None
     #: The bag folder, when the recorder closed one (metadata.yaml is there).
     bag: Path | None = None
+    #: rig_bridge's report (runs with a rig): phase, trips with their cause, tare.
+    rig_report: dict | None = None
     #: The last output lines of every node.
     tails: dict[str, list[str]] = field(default_factory=dict)
 
@@ -861,13 +939,179 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def new_run_id() -> str:
+    """Return a fresh run id: UTC time and 8 random hex digits."""
+    import uuid
+    return time.strftime('%Y%m%dT%H%M%SZ', time.gmtime()) + '-' + uuid.uuid4().hex[:8]
+
+
+class DomainBusy(Exception):
+    """The ROS domain already carries a panto_ros run; nothing was started."""
+
+    exit_code = EXIT_DOMAIN_BUSY
+
+
+def domain_id(environ: Mapping[str, str] | None = None) -> int:
+    """Return the ROS_DOMAIN_ID the nodes will use (0 when unset)."""
+    text = (os.environ if environ is None else environ).get('ROS_DOMAIN_ID') or '0'
+    try:
+        return int(text)
+    except ValueError:
+        raise ConfigError(f'ROS_DOMAIN_ID={text!r} is not an integer') from None
+
+
+def _busy_message(domain: int, what: str) -> str:
+    return (f'ROS domain {domain} already carries a panto_ros run ({what}); two runs on '
+            f'one domain mix their samples. Choose another domain, e.g. '
+            f'ROS_DOMAIN_ID={(domain + 1) % 233} panto run ..., or stop the other run')
+
+
+class DomainLock:
+    """An exclusive lock per ROS domain on this host, held for the whole run.
+
+    ``fcntl.flock`` on ``<tmp>/panto_ros-domain-<id>.lock``: two ``panto run`` on one
+    domain on this host cannot both hold it, however close together they start (a DDS
+    probe alone races: discovery takes about 0.6 s). The kernel drops the lock when
+    the process ends, so a killed run leaves no stale lock. The file holds the pid and
+    run id of the holder, for the message.
+    """
+
+    def __init__(self, domain: int, run_id: str = ''):
+        import fcntl
+        import tempfile
+        self.domain = domain
+        self.path = Path(tempfile.gettempdir()) / f'panto_ros-domain-{domain}.lock'
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        except PermissionError:  # another user's lock file: flock works read-only too
+            fd = os.open(self.path, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = ''
+            try:
+                holder = os.pread(fd, 200, 0).decode(errors='replace').strip()
+            except OSError:
+                pass
+            os.close(fd)
+            raise DomainBusy(_busy_message(domain, f'lock {self.path} held'
+                                           + (f' by {holder}' if holder else ''))) from None
+        self.fd = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f'pid {os.getpid()} run {run_id}\n'.encode(), 0)
+        except OSError:
+            pass
+
+    def release(self) -> None:
+        """Drop the lock (idempotent)."""
+        if self.fd is not None:
+            os.close(self.fd)  # closing the descriptor releases the flock
+            self.fd = None
+
+
+#: Seconds the --network probe listens for panto_ros nodes of other hosts.
+PROBE_S = 2.0
+
+
+def probe_domain(domain: int, seconds: float = PROBE_S) -> list[str]:
+    """Return the panto_ros nodes (``/ns/name``) DDS discovery finds on ``domain``.
+
+    For ``--network`` runs, whose peers may be on other hosts the lock cannot see.
+    Listens for ``seconds`` (discovery takes about 0.6 s on a quiet network).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from panto_ros.nodes.common import PANTO_NODES
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = None
+    try:
+        node = Node('panto_run_probe', context=ctx, start_parameter_services=False,
+                    enable_rosout=False)
+        end = time.monotonic() + seconds
+        found: list[str] = []
+        while time.monotonic() < end and not found:
+            found = [f'{ns.rstrip("/")}/{name}' for name, ns in
+                     node.get_node_names_and_namespaces() if name in PANTO_NODES]
+            time.sleep(0.1)
+        return found
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def claim_domain(plan: RunPlan, environ: Mapping[str, str] | None = None) -> DomainLock:
+    """Take the domain for ``plan``'s run, or raise DomainBusy naming it.
+
+    The per-domain lock always; with ``plan.network`` also a DDS probe for panto_ros
+    nodes of other hosts (the lock's holder has released it if the probe fails).
+    """
+    domain = domain_id(environ)
+    lock = DomainLock(domain, plan.run_id)
+    if plan.network:
+        found = probe_domain(domain)
+        if found:
+            lock.release()
+            raise DomainBusy(_busy_message(domain, 'nodes found: ' + ', '.join(found)))
+    return lock
+
+
+def _recorder_reasons(plan: RunPlan, loop: dict | None) -> list[str]:
+    """Compare the contact_force samples in the bag with what pantograph_sim sent.
+
+    Every step is one sample, plus t0 and each re-send (``retransmits``): a bag with
+    fewer lost some on the way (a best-effort recorder under load).
+    """
+    if not plan.record or not loop or not loop.get('final'):
+        return []
+    meta = model_config.read_yaml(plan.bag / 'metadata.yaml') if \
+        (plan.bag / 'metadata.yaml').is_file() else None
+    info = (meta or {}).get('rosbag2_bagfile_information') or {}
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info.get('topics_with_message_count') or []}
+    if '/contact_force' not in counts:
+        return []
+    sent = int(loop.get('steps') or 0) + 1 + int(loop.get('retransmits') or 0)
+    have = int(counts['/contact_force'])
+    if have < sent:
+        return [f'recorder: {sent - have} of {sent} contact_force samples lost']
+    return []
+
+
+def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[dict | None,
+                                                                               bool]:
+    """Add the recorder's losses to the quality report; return it and whether degraded."""
+    if report is None:
+        return None, False
+    extra = _recorder_reasons(plan, loop)
+    if extra:
+        from panto_ros.analysis import verdict
+        reasons = list(report.get('reasons') or []) + extra
+        judged = (report.get('analysis') or report.get('evaluation') or {})
+        report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
+                                    reasons))
+        try:
+            from panto_ros.nodes.common import write_json
+            write_json(str(plan.report_path), report)
+        except OSError as exc:
+            say(f"could not add the recorder's losses to {plan.report_path}: {exc}")
+    return report, bool(report.get('degraded'))
+
+
 def run(plan: RunPlan, *, timeout: float | None = None,
         echo: Callable[[str], None] | None = print,
         log: Callable[[str], None] | None = _stderr,
         stop: threading.Event | None = None, handle_signals: bool = True,
         on_start: Callable[[Launcher], None] | None = None, stop_timeout: float = 15.0,
-        env: dict | None = None) -> RunOutcome:
+        env: dict | None = None, allow_degraded: bool = False) -> RunOutcome:
     """Start the plan's nodes, wait for the end of the run, stop them in order.
+
+    First the domain is claimed (``claim_domain``): DomainBusy is raised, and nothing
+    started, when another panto_ros run holds it.
 
     Parameters
     ----------
@@ -891,6 +1135,8 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         Seconds a node gets after SIGINT before SIGTERM, then SIGKILL.
     env
         Base environment of the nodes (default: this process's).
+    allow_degraded
+        A finished run whose verdict is degraded exits 0, not ``EXIT_DEGRADED``.
 
     Returns
     -------
@@ -898,6 +1144,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         How the run ended, the exit code, the reports and the bag.
     """
     timeout = plan.default_timeout() if timeout is None else timeout
+    lock = claim_domain(plan, env)
     interrupted = stop if stop is not None else threading.Event()
     received: list[int] = []
     launcher = Launcher(plan.nodes, env=env, echo=echo, stop_timeout=stop_timeout)
@@ -924,12 +1171,24 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         finishers = [f for f in plan.finishers if f in names] or None
         outcome, node, status = launcher.wait(finishers, timeout=timeout,
                                               interrupted=interrupted)
-        if outcome is Outcome.FINISHED:
+        if outcome is Outcome.DIED and node == RIG_FINISHER and status == EXIT_TRIPPED:
+            outcome = Outcome.TRIPPED
+        if outcome in (Outcome.FINISHED, Outcome.TRIPPED):
             codes = launcher.stop(order=plan.stop_order[1:])
         else:
             codes = launcher.stop(order=plan.stop_order)
         sig = received[0] if received else None
-        if outcome is Outcome.DIED:
+        rig_report = _read_json(plan.rig_report_path) if plan.rig_report_path else None
+        if outcome is Outcome.TRIPPED:
+            trip = (rig_report or {}).get('trips') or [{}]
+            say(f'the rig tripped ({trip[0].get("code", "?")}: '
+                f'{trip[0].get("reason", "see the rig report")}); the rig parked')
+            code = EXIT_TRIPPED
+        elif outcome is Outcome.DIED and node == 'recorder' and status == EXIT_WRITE_FAILED:
+            say(f'the recorder could not write the bag {plan.bag} (see its error); stopped '
+                'the others')
+            code = EXIT_WRITE_FAILED
+        elif outcome is Outcome.DIED:
             say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
             code = EXIT_FAILED
         elif outcome is Outcome.TIMEOUT:
@@ -942,7 +1201,10 @@ def run(plan: RunPlan, *, timeout: float | None = None,
         else:
             code = EXIT_OK
         for n, c in codes.items():
-            if c != 0 and n != node:
+            if n == 'recorder' and c == EXIT_WRITE_FAILED and n != node:
+                say(f'the recorder could not write all of the bag {plan.bag} (see its error)')
+                code = code or EXIT_WRITE_FAILED
+            elif c not in (0, None) and n != node:
                 say(f'node {n!r} failed on stop ({describe_exit(c)})')
                 code = code or EXIT_FAILED
         bag = None
@@ -953,12 +1215,22 @@ def run(plan: RunPlan, *, timeout: float | None = None,
             code = code or EXIT_FAILED
         if plan.pantographs > 1:
             combine_reports(plan)
+        loop = _read_json(plan.loop_report_path)
+        report, degraded = _judge(plan, _read_json(plan.report_path), loop, say)
+        if degraded and code == EXIT_OK:
+            if allow_degraded:
+                say('the verdict is degraded (allowed by --allow-degraded)')
+            else:
+                say(f'the verdict is degraded, exit {EXIT_DEGRADED} (--allow-degraded to '
+                    'accept it): ' + '; '.join(report.get('reasons') or []))
+                code = EXIT_DEGRADED
         return RunOutcome(
             outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
-            messages=messages, report=_read_json(plan.report_path),
-            loop_report=_read_json(plan.loop_report_path), bag=bag,
+            messages=messages, report=report, loop_report=loop, bag=bag,
+            rig_report=rig_report,
             tails={n: list(p.tail) for n, p in launcher.procs.items()})
     finally:
+        lock.release()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         for p in launcher.procs.values():

@@ -75,6 +75,7 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     WIRE_JOINT,
+    GraphWatch,
     PantoNode,
     conditions_met,
     every,
@@ -106,7 +107,7 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def geometry_json(line: CatenarySide, rate_hz: float) -> dict:
+def geometry_json(line: CatenarySide, rate_hz: float, run_id: str = '') -> dict:
     """Return the static line description published on ``line/geometry``.
 
     An endless line gives its repeating section once (``endless``, ``period``); infinite
@@ -126,6 +127,7 @@ def geometry_json(line: CatenarySide, rate_hz: float) -> dict:
         'supports': supports, 'droppers': [float(d) for d in geo.droppers],
         'evaluation_window': [_finite(w) for w in window] if window else None,
         'speed': line.speed, 'start_position': line.x0, 'rate_hz': rate_hz,
+        'run_id': run_id,
     }
 
 
@@ -190,6 +192,7 @@ class LineStats:
     def physics_us(self) -> dict:
         """Percentiles of the line model's step alone (us), without the DDS work."""
         return percentiles_us(self.physics[:min(self.physics_n, RING)])
+    foreign: int = 0  # t0 samples refused while a foreign contact_force publisher is on
 
 
 class CatenaryNode(PantoNode):
@@ -210,7 +213,7 @@ class CatenaryNode(PantoNode):
                              f'starts (start_position {cfg.start_position:g} m, spacing '
                              f'{cfg.spacing:g} m)')
         self.line = CatenarySide(catenary, cfg.speed_kmh / 3.6, 1.0 / cfg.rate_hz,
-                                 cfg.start_position, offsets)
+                                 cfg.start_position, offsets, cfg.speed_ramp_m)
         self.conditions = parse_wait_for(cfg.wait_for)
         if cfg.realtime_priority > 0:
             try:  # the executor thread, which serves every contact_force sample
@@ -225,7 +228,9 @@ class CatenaryNode(PantoNode):
         self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
         self._period_ns = int(round(1e9 / cfg.rate_hz))
         self._frozen = False
+        self.final = False
         self._create_io()
+        self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped'})
         self.add_on_set_parameters_callback(on_set(
             CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
@@ -252,7 +257,7 @@ class CatenaryNode(PantoNode):
             self.subs = [self.sub_force]
         else:
             self._create_multi_io(qos)
-        self.geometry = geometry_json(self.line, self.cfg.rate_hz)
+        self.geometry = geometry_json(self.line, self.cfg.rate_hz, self.cfg.run_id)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
         self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
         self._wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0],
@@ -485,10 +490,20 @@ class CatenaryNode(PantoNode):
                 self._publish_wire(0, *line.catenary.wire(), self.force)
                 return
             if self.started:
+                self.graph.check()  # a t0 after the start: whose is it?
+            if self.started and self.graph.has_foreign('contact_force'):
+                # Another run's t0, most likely: restarting would mix the two runs.
+                self.stats.foreign += 1
+                self.get_logger().error('contact_force at t0 again while a foreign publisher '
+                                        'is on the topic: refused', throttle_duration_sec=1.0)
+                return
+            if self.started:
                 self.stats.restarts += 1
                 self.get_logger().warning('contact_force at t0 again: line restarted')
             self.force = f
             z, v = line.start(f)
+            if not self.started:
+                self.graph.pin('contact_force')  # the pantograph of this run sent t0
             self.started = True
             self._publish_wire(0, z, v, f)
             return
@@ -502,7 +517,7 @@ class CatenaryNode(PantoNode):
         if n < line.n:
             self.stats.old += 1
             return
-        last = line.x0 + line.speed * n * line.dt
+        last = line.position_at(n)
         if last > line.catenary.length + 1e-9:
             self.stats.end_refused += 1
             self.get_logger().error(
@@ -525,7 +540,7 @@ class CatenaryNode(PantoNode):
         odom = self._odom
         set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
         odom.pose.pose.position.x = float(self.line.position)
-        odom.twist.twist.linear.x = self.line.speed
+        odom.twist.twist.linear.x = self.line.speed_now
         self.pub_odom.publish(odom)
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
@@ -538,7 +553,11 @@ class CatenaryNode(PantoNode):
 
     def _publish_diagnostics(self) -> None:
         line = self.line
-        if self.stats.end_refused:
+        self.graph.check()
+        found = self.graph.level()
+        if found == ERROR:
+            level, text = ERROR, self.graph.values()['foreign']
+        elif self.stats.end_refused:
             level, text = ERROR, 'end of the line reached'
         elif self.stats.bad:
             level, text = ERROR, f'{self.stats.bad} non-finite forces refused'
@@ -546,6 +565,8 @@ class CatenaryNode(PantoNode):
             level, text = WARN, 'waiting for the first contact_force'
         elif self.stats.gaps:
             level, text = WARN, f'{self.stats.gaps} steps bridged over lost samples'
+        elif found is not None:
+            level, text = found, self.graph.values()['wrong_type']
         else:
             level, text = OK, f'x={line.position:.2f} m, t={line.time:.3f} s'
         st = self.stats
@@ -554,7 +575,9 @@ class CatenaryNode(PantoNode):
                   'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
                   'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
-                  'gc_runs': st.gc_runs}
+                  'gc_runs': st.gc_runs,
+                  'refused_foreign': st.foreign, 'run_id': self.cfg.run_id,
+                  'final': self.final, **self.graph.values()}
         for q, v in st.cost_us().items():
             values[f'step_{q}_us'] = v
         msg = DiagnosticArray()
@@ -572,7 +595,10 @@ class CatenaryNode(PantoNode):
                 if not pub.wait_for_all_acked(Duration(seconds=5.0)):
                     self.get_logger().warning(f'{pub.topic_name}: not every subscriber '
                                               'acknowledged the last samples within 5 s')
+        self.final = True
         self._publish_diagnostics()
+        # The monitor judges the run on these final values: make sure they arrive.
+        self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
         st = self.stats
         c = st.cost_us()
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '

@@ -97,9 +97,14 @@ class CatenarySide:
     """
 
     def __init__(self, catenary: Catenary, speed: float, dt: float, x0: float = 0.0,
-                 offsets=None):
+                 offsets=None, ramp: float = 0.0):
         if not speed >= 0:
             raise ValueError(f'train speed must be >= 0, got {speed!r}')
+        if not ramp >= 0:
+            raise ValueError(f'speed ramp distance must be >= 0, got {ramp!r}')
+        # The train accelerates uniformly from rest to ``speed`` over ``ramp`` metres (a
+        # rig's ramp-in), then runs at ``speed``; 0: at speed from t0 (the default).
+        self.ramp = float(ramp)
         self.catenary = catenary
         self.speed = float(speed)
         self.dt = float(dt)
@@ -115,10 +120,28 @@ class CatenarySide:
         """Number of contact points (pantographs) on the line."""
         return self.offsets.size
 
+    def position_at(self, n: int) -> float:
+        """Train (contact point) position at step ``n`` (m)."""
+        t = n * self.dt
+        if self.ramp > 0 and self.speed > 0:
+            t_ramp = 2.0 * self.ramp / self.speed
+            if t < t_ramp:
+                return self.x0 + 0.5 * self.speed / t_ramp * t * t
+            return self.x0 + self.ramp + self.speed * (t - t_ramp)
+        return self.x0 + self.speed * t
+
     @property
     def position(self) -> float:
         """Train (pantograph 1's contact point) position along the track (m)."""
-        return self.x0 + self.speed * self.n * self.dt
+        return self.position_at(self.n)
+
+    @property
+    def speed_now(self) -> float:
+        """Train speed now (m/s): ``speed`` once past the ramp."""
+        if self.ramp > 0 and self.speed > 0:
+            t_ramp = 2.0 * self.ramp / self.speed
+            return self.speed * min(1.0, self.n * self.dt / t_ramp)
+        return self.speed
 
     @property
     def positions(self) -> np.ndarray:
@@ -325,6 +348,9 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
     n_p = len(models)
     if not spacing >= 0 or (n_p > 1 and not spacing > 0):
         raise ValueError(f'spacing must be > 0 m between pantographs, got {spacing!r}')
+    if n_p > 1 and not catenary.multi_contact:
+        raise ValueError(f'the {catenary.name or type(catenary).__name__!r} line takes one '
+                         f'pantograph, not {n_p}')
     offsets = -spacing * np.arange(n_p)
     if x0 is None:
         x0 = (n_p - 1) * spacing

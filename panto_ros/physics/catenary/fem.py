@@ -177,6 +177,8 @@ def _lower_to_upper(ab: np.ndarray) -> np.ndarray:
 class FemCatenary(Catenary):
     """Contact and messenger wires as tensioned beams with tension-only droppers."""
 
+    multi_contact = True
+
     def __init__(self, *, n_spans: int, span: float, contact_wire: dict, messenger: dict,
                  droppers: dict, steady_arm: dict, messenger_support: dict,
                  system_height: float = 1.2, presag: float = 0.0,
@@ -476,7 +478,7 @@ class FemCatenary(Catenary):
             window = {'moving': w.boolean('moving', False),
                       'behind': w.integer('behind', 2, minimum=1),
                       'ahead': w.integer('ahead', 3, minimum=1),
-                      'absorber_spans': w.integer('absorber_spans', 1, minimum=0)}
+                      'absorber_spans': w.integer('absorber_spans', 4, minimum=0)}
             w.done()
         kw = cls.read_params(p, name)
         if not (repeat or (window and window.pop('moving'))):

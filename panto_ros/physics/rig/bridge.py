@@ -1,0 +1,236 @@
+"""The rig bridge's logic, shared by the ``rig_bridge`` node and the batch loop.
+
+:class:`BridgeCore` holds the force estimate, the compensator, the envelope and the
+phase of the bridge; the node only moves messages in and out of it, so the node and
+:mod:`.loop` make exactly the same calls in the same order (a lockstep run of the
+nodes equals the batch run).
+
+Phases and what the actuator is commanded in each (one command per hardware sample,
+except ``running``, where one command answers each wire state):
+
+- ``unconfigured``: nothing (no command is sent);
+- ``taring``: hold at park; the load-cell readings are averaged into the tare;
+- ``inactive``: hold at park (configured, not active);
+- ``approach``: rate-limited move from park to contact (``approach_velocity``);
+- ``settle``: hold at contact until the contact force has stayed inside
+  ``settle_band`` for ``settle_time`` (at most ten settle times); then ``ready``: the
+  node starts the line under ``t0_force``, the mean force over that time, and
+  :meth:`on_t0_wire` either closes the loop
+  (``running``) or moves the segment onto the line's t0 wire first (``approach``
+  again, ``repositioned``; when that settles, ``ready`` closes the loop at once);
+- ``running``: the compensated wire trajectory (:class:`.compensation.Compensator`);
+- ``ramp_out``: from the present position back to park; then ``inactive``;
+- ``tripped``: hold ``hold_time``, then to park at ``park_velocity``; stays tripped.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+from panto_ros.physics.rig.compensation import Compensator, ForceEstimator, LinePredictor
+from panto_ros.physics.rig.config import RigConfig
+from panto_ros.physics.rig.envelope import Envelope, Move, Trip
+
+#: m, a t0 wire this far from the segment is reached by a move before the loop closes
+REPOSITION_TOLERANCE = 2e-4
+
+PHASES = ('unconfigured', 'taring', 'inactive', 'approach', 'settle', 'ready', 'running',
+          'ramp_out', 'tripped')
+
+
+class BridgeCore:
+    """Force estimate, compensation, envelope and ramps of one rig."""
+
+    def __init__(self, rig: RigConfig, dt: float, *, predictor: str | None = None,
+                 catenary=None, speed: float = 0.0, x0: float = 0.0,
+                 contact_target: float = 0.0, command_lag: int = 0,
+                 speed_ramp: float | None = None):
+        self.rig = rig
+        self.dt = float(dt)
+        self.estimator = ForceEstimator(rig, dt)
+        kind = predictor or rig.predictor
+        line = None
+        if kind == 'line':
+            if catenary is None:
+                raise ValueError("predictor 'line' needs the catenary model")
+            # The shadow line moves the train as the catenary node does (speed_ramp_m).
+            ramp = rig.speed_ramp if speed_ramp is None else speed_ramp
+            line = LinePredictor(catenary, speed, dt, x0, rig.force_trend, ramp)
+        self.line = line
+        self.compensator = Compensator(rig, dt, kind, line)
+        # Samples between the sample a command answers and the period it acts in: 0 in
+        # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
+        # has begun (the loop through the catenary takes about a millisecond).
+        self.command_lag = int(command_lag)
+        self.compensator.horizon += self.command_lag * self.dt
+        self.envelope = Envelope(rig.limits)
+        self.contact_target = float(contact_target)
+        self.phase = 'unconfigured'
+        self.trip: Trip | None = None
+        self.command = rig.park
+        self.force = 0.0
+        self.move: Move | None = None
+        self._readings: list[float] = []
+        self._settle = 0
+        self._settle_window: deque = deque()
+        self.repositioned = False  # the segment moved onto the line's t0 wire
+        self.t0_wire = None
+        self.t0_force = 0.0  # mean contact force over the settle time: the line's t0 force
+        self.last = None  # newest (t, reading, z, v, a)
+        self._prev_state = None
+
+    # --- transitions (the lifecycle node calls these) -----------------------------------
+    def configure(self) -> None:
+        """Start taring at park."""
+        self.phase = 'taring'
+        self._readings = []
+        self.trip = None
+        self.command = self.rig.park
+        self.envelope.reset()
+
+    def activate(self, z_now: float) -> None:
+        """Ramp in: from the present segment height to the contact target."""
+        self.repositioned = False
+        self.t0_wire = None
+        self.move = Move(z_now, self.contact_target, self.rig.approach_velocity, self.dt)
+        self.phase = 'approach'
+        self.envelope.reset()
+
+    def on_t0_wire(self, z: float, v: float) -> bool:
+        """Take the line's wire at t0; return whether the loop closes now.
+
+        The line settles under the t0 force, so its wire at t0 is not where the segment
+        waits (the nominal height). If it is further than REPOSITION_TOLERANCE, the
+        segment first moves there at the approach velocity and settles again
+        (``repositioned``); the loop then closes against that same t0 wire, without a
+        second handshake (the catenary answers a repeated t0 with the same state).
+        The line was started under the force at the nominal height and the panhead now
+        presses with the force at the line's height: the same small mismatch as the
+        handshake of simulation.py, where the pantograph settles on the wire its t0
+        force produced.
+        """
+        self.t0_wire = (float(z), float(v))
+        if abs(z - self.command) <= REPOSITION_TOLERANCE:
+            self.close_loop()
+            return True
+        self.repositioned = True
+        self.contact_target = float(z)
+        self.move = Move(self.command, float(z), self.rig.approach_velocity, self.dt)
+        self.phase = 'approach'
+        return False
+
+    def close_loop(self) -> None:
+        """Close the loop (the line started under the t0 force): follow the wire from now on."""
+        self.compensator.reset()
+        self.phase = 'running'
+
+    def deactivate(self, z_now: float) -> None:
+        """Ramp out to park."""
+        self.move = Move(z_now, self.rig.park, self.rig.approach_velocity, self.dt)
+        self.phase = 'ramp_out'
+
+    def trip_now(self, trip: Trip, z_now: float) -> None:
+        """Latch a trip: hold, then park within the velocity limit."""
+        if self.phase == 'tripped':
+            return
+        self.trip = trip
+        self.phase = 'tripped'
+        self.move = Move(z_now, self.rig.park, self.rig.park_velocity, self.dt,
+                         hold=self.rig.hold_time)
+
+    # --- per sample ---------------------------------------------------------------------
+    def on_sample(self, t: float, reading: float, z: float, v: float,
+                  a: float | None = None, ages: dict | None = None) -> float:
+        """Feed one hardware sample; return the contact-force estimate (N).
+
+        Checks the envelope (a violation trips) and advances the taring and settling.
+        """
+        self.last = (t, reading, z, v, a)
+        if self.phase == 'taring':
+            self._prev_state = (t, z, v)
+            self._readings.append(reading)
+            if len(self._readings) >= self.rig.tare_samples:
+                self.estimator.set_tare(self._readings)
+                self.phase = 'inactive'
+            self.estimator.acceleration(t, z, v, a)
+            self.force = 0.0
+            return self.force
+        f = self.estimator.force(reading, t, z, v, a)
+        self.force = f
+        if self.phase in ('unconfigured',):
+            return f
+        extra = {'load-cell reading': reading}
+        a_env, dz_dt = (0.0 if a is None else a), None
+        prev = self._prev_state
+        if prev is not None and t > prev[0]:
+            step = t - prev[0]
+            dz_dt = (z - prev[1]) / step
+            if a is None:
+                a_env = (v - prev[2]) / step
+        self._prev_state = (t, z, v)
+        trip = self.envelope.check(t, z=z, v=v, a=a_env, force=f, ages=ages,
+                                   contact_checks=self.phase == 'running', extra=extra,
+                                   dz_dt=dz_dt)
+        if trip is not None and self.phase != 'tripped':
+            self.trip_now(trip, self.command)
+        if self.phase == 'settle':
+            self._settle += 1
+            win = self._settle_window
+            win.append(f)
+            n = max(1, int(round(self.rig.settle_time / self.dt)))
+            if len(win) > n:
+                win.popleft()
+            # Settled: the settle time has passed and the force over its last stretch
+            # stays inside the band (the panhead rings after the move for a second or
+            # more: its damping is light); give up waiting after ten settle times.
+            if self._settle >= n and (max(win) - min(win) <= self.rig.settle_band
+                                      or self._settle >= 10 * n):
+                self.t0_force = sum(win) / len(win)
+                self.phase = 'ready'
+        return f
+
+    def _commanded(self, u: float) -> float:
+        self.command = u
+        t = self.last[0] if self.last else 0.0
+        self.estimator.commanded(t + self.command_lag * self.dt, u)
+        return u
+
+    def next_command(self) -> float | None:
+        """Return the command for this sample outside ``running`` (None: send nothing)."""
+        if self.phase in ('approach', 'ramp_out', 'tripped') and self.move is not None:
+            self._commanded(self.move.next())
+            if self.move.done:
+                if self.phase == 'approach':
+                    self.phase = 'settle'
+                    self._settle = 0
+                    self._settle_window.clear()
+                elif self.phase == 'ramp_out':
+                    self.phase = 'inactive'
+        elif self.phase == 'unconfigured':
+            return None
+        else:
+            self._commanded(self.command)
+        return self.command
+
+    @property
+    def parked(self) -> bool:
+        """Whether the segment is commanded at park and the move there is over."""
+        return self.command == self.rig.park and (self.move is None or self.move.done)
+
+    def sent(self, step: int, force: float) -> None:
+        """Note that the node published ``force`` for line step ``step`` (0: the t0 handshake)."""
+        if self.line is not None:
+            if step == 0:
+                self.line.start(force)
+            else:
+                self.line.sent(force)
+
+    def on_wire(self, z: float, v: float, step: int | None = None,
+                now: int | None = None) -> float:
+        """Return the command for the wire state of line step ``step`` while running.
+
+        ``now`` is the line step of the newest force sent (default: ``step``).
+        """
+        age = 0.0 if step is None or now is None else (now - step) * self.dt
+        t = None if step is None else step * self.dt
+        return self._commanded(self.compensator.command(z, v, t, age, step))

@@ -1,0 +1,250 @@
+"""Actuator compensation and the contact-force estimate of the rig bridge.
+
+Force (inertia correction): the load cell sits under the wire segment of mass m, so it
+reads ``F_lc = F_c - m (a + g) + offset``. Tared at rest out of contact (``m g`` and the
+offset in the tare), the contact force is ``F_c = (F_lc - tare) + m a``, where the
+inertia term must carry the same first-order low-pass as the reading it corrects
+(:meth:`ForceEstimator.acceleration`): unaligned, a 0.5 ms lag on a 30 N inertia term
+at 20 Hz already leaves a 2 N error, and an acceleration taken from sampled velocities
+aliases the actuator's within-sample acceleration (measured here: +13 % on s with an
+ideal actuator), so the acceleration comes from the actuator model run from the
+measured state under the commands sent.
+
+Command (delay and dynamics compensation): the actuator reproduces its command
+delayed by ``delay`` (plus half a sample for the zero-order hold) and filtered by
+``w_n^2 / (s^2 + 2 zeta w_n s + w_n^2)``. The bridge therefore commands
+
+    u = r(t + H) + (2 zeta / w_n) r'(t + H) + r''(t + H) / w_n^2
+
+the approximate inverse of that response applied to a prediction of the wire
+trajectory r over the horizon ``H = delay + dt / 2 + horizon_extra``; the second
+derivative passes a first-order roll-off at ``rolloff_hz`` (the exact inverse would
+amplify noise without bound). The predictors:
+
+- ``none``: r = the wire as the catenary gives it, no inverse (uncompensated);
+- ``taylor``: r(t + H) = z + v H + a H^2 / 2, with a the rolled-off difference of the
+  wire velocity (the "simple" scheme of issue 9);
+- ``line``: a model-based prediction of the line over the horizon. The bridge runs a
+  shadow copy of the catenary model, driven by exactly the forces it sends, so it
+  holds the line's full state; each sample it copies that state, advances the copy
+  over the horizon under the latest force extrapolated by ``force_trend`` times its
+  last increment per step (0 holds it), and reads the wire there.
+  The difference between the shadow's wire and the catenary's (zero in a lockstep
+  loop) is added as a correction.
+"""
+
+from __future__ import annotations
+
+import math
+
+from panto_ros.physics.rig.config import RigConfig
+
+
+class ForceEstimator:
+    """Tare, inertia correction and filter alignment of the load-cell reading."""
+
+    def __init__(self, rig: RigConfig, dt: float, substeps: int = 4):
+        from panto_ros.physics.rig.actuator import Actuator
+        self.mass = rig.segment_mass
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        h = self.dt / self.substeps
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * self.dt)
+        self.alpha_h = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * h)
+        self.model = Actuator(rig.actuator, h)
+        self.tare = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state and the filter (before a new run)."""
+        self._prev = None  # (t, z, v) of the previous sample
+        self.a_filtered = 0.0
+        self._pending: list[tuple[float, float]] = []
+
+    def set_tare(self, readings) -> float:
+        """Tare from load-cell readings taken at rest out of contact; return it."""
+        values = [float(r) for r in readings]
+        if not values:
+            raise ValueError('no load-cell readings to tare with')
+        self.tare = sum(values) / len(values)
+        return self.tare
+
+    def commanded(self, t: float, u: float) -> None:
+        """Record the actuator command ``u`` sent after the sample at ``t``."""
+        if self._prev is None:
+            self._pending.append((float(t), float(u)))
+        else:
+            self.model.command(t, u)
+
+    def acceleration(self, t: float, z: float, v: float,
+                     a_measured: float | None = None) -> float:
+        """Return the segment acceleration as the load cell's low-pass sees it (m/s^2).
+
+        Measured: the measured acceleration through the cell's low-pass. Estimated:
+        the actuator model (:class:`.actuator.Actuator`, the identified delay and
+        dynamics) is started from the previous sample's measured state and driven
+        over the period by the commands the bridge sent; its acceleration passes the
+        cell's low-pass at the sub-step. A held command makes the actuator's
+        acceleration jump at every sample, so the acceleration within a period is
+        not what the sampled states show: an estimate from sampled velocities alone
+        (a difference, or a low-pass of a linear velocity) reads that saw-tooth at
+        the sample instant as a force in phase with the segment velocity, a spurious
+        damper in the loop (measured here: +13 % on s with an ideal actuator).
+        """
+        if a_measured is not None:
+            self.a_filtered += self.alpha * (float(a_measured) - self.a_filtered)
+            self._prev = (float(t), float(z), float(v))
+            return self.a_filtered
+        m = self.model
+        if self._prev is None:
+            m.reset(float(z), float(t))
+            for tc, u in self._pending:
+                m.command(tc, u)
+            self._pending = []
+        else:
+            t0, z0, v0 = self._prev
+            m.t, m.z, m.v = t0, z0, v0
+            acc = []
+            for _ in range(self.substeps):
+                m.substep()
+                acc.append(m.a)
+            # The measured velocity change fixes the mean acceleration over the period;
+            # the model gives its shape. With the model exact (lockstep virtual rig) the
+            # correction is zero; with the command's arrival off by some latency
+            # (realtime) it removes most of the error.
+            span = float(t) - t0
+            corr = ((float(v) - v0) - (m.v - v0)) / span if span > 0 else 0.0
+            for a in acc:
+                self.a_filtered += self.alpha_h * (a + corr - self.a_filtered)
+        self._prev = (float(t), float(z), float(v))
+        return self.a_filtered
+
+    def force(self, reading: float, t: float, z: float, v: float,
+              a_measured: float | None = None) -> float:
+        """Contact force (N) from one load-cell reading and the segment state."""
+        a = self.acceleration(t, z, v, a_measured)
+        return (reading - self.tare) + self.mass * a
+
+
+class Compensator:
+    """Wire trajectory -> actuator command (prediction over the horizon + inverse)."""
+
+    def __init__(self, rig: RigConfig, dt: float, predictor: str | None = None,
+                 line_predictor=None):
+        self.rig = rig
+        self.dt = float(dt)
+        act = rig.actuator
+        self.omega = act.omega
+        self.zeta = act.damping
+        self.kind = predictor or rig.predictor
+        if self.kind == 'line' and line_predictor is None:
+            raise ValueError('the line predictor needs a shadow line (LinePredictor)')
+        self.line = line_predictor
+        self.horizon = act.delay + 0.5 * self.dt + rig.horizon_extra
+        self.beta = 1.0 - math.exp(-2.0 * math.pi * rig.rolloff_hz * self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the history (before a new run)."""
+        self._v_prev = None
+        self._t_prev = None
+        self.a_wire = 0.0
+        self._ap = 0.0
+
+    def command(self, z: float, v: float, t: float | None = None, age: float = 0.0,
+                step: int | None = None) -> float:
+        """Actuator command (m) for the wire state (z, v) at time ``t`` (line step ``step``).
+
+        ``age`` (s) is how much older the wire state is than the newest force sent (zero
+        in lockstep; in realtime the catenary's answer may lag a sample or two): the
+        prediction reaches that much further.
+        """
+        if self.kind == 'none':
+            return float(z)
+        H = self.horizon
+        if self._v_prev is not None:
+            step_t = self.dt if t is None or self._t_prev is None else t - self._t_prev
+            if step_t > 0:
+                self.a_wire += self.beta * ((v - self._v_prev) / step_t - self.a_wire)
+        self._v_prev = v
+        self._t_prev = t
+        if self.kind == 'taylor':
+            a = self.a_wire
+            H += age
+            zp, vp, ap = z + v * H + 0.5 * a * H * H, v + a * H, a
+        else:
+            zp, vp, ap = self.line.predict(H, z, v, step)
+        self._ap += self.beta * (ap - self._ap)
+        w = self.omega
+        return zp + (2.0 * self.zeta / w) * vp + self._ap / (w * w)
+
+
+class LinePredictor:
+    """Shadow copy of the catenary, advanced by the forces the bridge sends.
+
+    The catenary model must keep its state in attributes it reassigns (never mutates
+    in place) at each step, so a shallow copy of ``vars()`` is a snapshot: true of the
+    ``simple`` and ``modal_window`` models (tested against a full run).
+    """
+
+    def __init__(self, catenary, speed: float, dt: float, x0: float = 0.0,
+                 force_trend: float = 0.0, ramp: float = 0.0):
+        from panto_ros.physics.simulation import CatenarySide
+        self.side = CatenarySide(catenary, speed, dt, x0, ramp)
+        self.dt = float(dt)
+        self.trend = float(force_trend)
+        self.force = 0.0
+        self.slope = 0.0
+        self.started = False
+        self.history: dict[int, tuple[float, float]] = {}
+
+    def start(self, static_force: float) -> tuple[float, float]:
+        """Settle under the t0 force the bridge sent; return the shadow's wire."""
+        self.force = float(static_force)
+        self.slope = 0.0
+        self.started = True
+        self.history = {0: self.side.start(static_force)}
+        return self.history[0]
+
+    def sent(self, force: float) -> tuple[float, float]:
+        """Advance the shadow line by one step under ``force``, the force the bridge sent."""
+        self.slope = float(force) - self.force
+        self.force = float(force)
+        out = self.side.advance(force)
+        self.history[self.side.n] = out
+        self.history.pop(self.side.n - 64, None)
+        return out
+
+    def predict(self, horizon: float, z: float, v: float,
+                step: int | None = None) -> tuple[float, float, float]:
+        """Return the wire height, velocity, acceleration ``horizon`` s past the shadow's now.
+
+        (z, v) is the catenary's wire at line step ``step`` (default: the shadow's
+        present step); the shadow's own wire at that step gives the correction.
+        """
+        side = self.side
+        cat = side.catenary
+        z0, v0 = self.history.get(side.n if step is None else step, cat.wire())
+        saved = dict(vars(cat))
+        n_saved = side.n
+        steps = max(1, int(math.ceil(horizon / self.dt - 1e-9)))
+        zs, vs = [z0], [v0]
+        # One step past the horizon for the acceleration there.
+        for k in range(steps + 1):
+            if side.position >= cat.length - self.dt * side.speed - 1e-9:
+                break
+            zk, vk = side.advance(max(self.force + self.trend * (k + 1) * self.slope, 0.0))
+            zs.append(zk)
+            vs.append(vk)
+        vars(cat).clear()
+        vars(cat).update(saved)
+        side.n = n_saved
+        k = min(int(horizon / self.dt), len(zs) - 2) if len(zs) > 1 else 0
+        if len(zs) < 2:
+            return z, v, 0.0
+        frac = min(max(horizon / self.dt - k, 0.0), 1.0)
+        zp = zs[k] + frac * (zs[k + 1] - zs[k])
+        vp = vs[k] + frac * (vs[k + 1] - vs[k])
+        j = min(k + 1, len(vs) - 1)
+        ap = (vs[j] - vs[j - 1]) / self.dt if j >= 1 else 0.0
+        return zp + (z - z0), vp + (v - v0), ap
