@@ -395,6 +395,15 @@ class QualityMonitor(PantoNode):
             self.get_logger().info(f'report written to {self.cfg.report_path}')
 
 
+def _where(win, whole: str) -> str:
+    """Return a report window in words (an endless line's window is open: end null)."""
+    if not win:
+        return whole
+    if win[1] is None:
+        return f'from {win[0]:g} m on'
+    return f'{win[0]:g}-{win[1]:g} m'
+
+
 def format_report(rep: dict) -> str:
     """Human-readable form of a monitor report."""
     lines = [f'current-collection quality ({rep.get("catenary") or "line"}, '
@@ -404,12 +413,7 @@ def format_report(rep: dict) -> str:
         if not r:
             continue
         win = r.get('window')
-        if not win:
-            where = 'whole run'
-        elif win[1] is None:  # the open window of an endless line
-            where = f'from {win[0]:g} m on'
-        else:
-            where = f'{win[0]:g}-{win[1]:g} m'
+        where = _where(win, 'whole run')
         lines.append(
             f'  {part:<10} ({where}, {r["samples"]} samples): Fm {_n(r["fm"])} N, '
             f's {_n(r["s"])} N, min {_n(r["min"])} N, max {_n(r["max"])} N, '
@@ -423,7 +427,7 @@ def format_report(rep: dict) -> str:
     ana = rep.get('analysis')
     if ana:
         win = ana.get('window')
-        where = f'{win[0]:g}-{win[1]:g} m' if win else 'whole record'
+        where = _where(win, 'whole record')
         lines.append(
             f'  analysis   ({where}, {ana["samples"]} samples, filter: {ana["filter"]}; as '
             f'panto analyze): Fm {_n(ana["fm"])} N, s {_n(ana["s"])} N, min '

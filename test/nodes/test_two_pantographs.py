@@ -146,3 +146,10 @@ def test_lockstep_past_the_end_of_the_line_equals_batch_on_the_repeated_line(dom
     assert geo[0]['evaluation_window'][1] is None
     assert all(0.0 <= s <= 60.0 for s in geo[0]['supports'])
     assert out.report['whole']['samples'] == n
+    # panto run prints the report of an open window.
+    import io
+
+    from panto_ros.commands.run import print_results
+    text = io.StringIO()
+    print_results(plan, out=text, loop=out.loop_report, report=out.report)
+    assert 'evaluation (from 60 m on' in text.getvalue()
