@@ -150,13 +150,16 @@ def main():
         proc.send_signal(2)
         proc.wait()
     log.close()
-    if proc.returncode != 0:
+    # 4: the run completed but its verdict is degraded (overruns, lost samples, ...):
+    # the figures below are what this benchmark is for.
+    if proc.returncode not in (0, 4):
         print((work / 'run.log').read_text()[-4000:])
         print(f'panto run exited {proc.returncode}')
         return 1
     loop = json.loads((bag / 'loop_report.json').read_text())
     line = json.loads(line_report.read_text()) if line_report.is_file() else {}
     counts = topic_counts(bag)
+    report = json.loads((bag / 'quality_report.json').read_text())
     j, w = loop['jitter_us'], loop['tick_work_us']
     print(f'soak: {args.duration:g} s realtime at {args.speed:g} km/h on {args.catenary} '
           f'({args.speed / 3.6 * args.duration / 1000:.1f} km), all nodes, SCHED_FIFO '
@@ -187,7 +190,8 @@ def main():
         have = counts.get(topic, 0)
         lost_total += max(0, want - have)
         print(f'  {topic}: {have} in the bag, {want} sent, lost {max(0, want - have)}')
-    print(f'  lost samples in all: {lost_total} (target 0)')
+    print(f'  lost samples in all: {lost_total} (target 0); verdict of the run: '
+          f'{report.get("verdict", "n/a")} (panto run exit {proc.returncode})')
     for name in NODES:
         if name in first:
             grow = last[name] - first[name]
