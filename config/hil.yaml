@@ -13,7 +13,8 @@ limit_profile: en50367          # en50367 | monorail (the monitor's limit checks
 watchdog_s: 0.05                # realtime: wire state older than this is stale
 watchdog_action: zero_command   # hold | zero_command
 realtime_priority: 10           # realtime: SCHED_FIFO of pantograph_sim and catenary (all
-                                # their threads; the tick thread one above)
+                                # their threads; the tick thread one above; monitor and
+                                # recorder at half of it)
                                 # (0: normal scheduling; refused with a warning if not allowed)
 record: true                    # start the recorder (bag folder: --bag)
 pantographs: 1                  # on the line; above 1 each pantograph has its own

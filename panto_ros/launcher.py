@@ -382,6 +382,11 @@ def steps_for(cfg: RunConfig, line_length: float) -> tuple[int, float]:
     return steps, steps / cfg.rate_hz
 
 
+def listener_priority(loop_priority: int) -> int:
+    """SCHED_FIFO priority of the monitor and the recorder in realtime mode."""
+    return max(1, loop_priority // 2)
+
+
 def line_overrides(cfg: RunConfig, line_length: float) -> tuple[list[str], float, list[str]]:
     """Return the catenary's model overrides for this run, the line length and notes.
 
@@ -610,6 +615,12 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             # The whole process (DDS receive threads, executor) at SCHED_FIFO; the tick
             # thread one above (pantograph_sim's realtime_priority parameter).
             env['PANTO_RT_PRIORITY'] = str(cfg.realtime_priority)
+        elif cfg.mode == 'realtime' and cfg.realtime_priority > 1:
+            # The listeners (monitor, recorder) below the loop but above every normal
+            # process: their best-effort readers drop what they cannot take in time,
+            # and on a loaded machine they lost up to 8 % of the samples at normal
+            # scheduling, none at SCHED_FIFO (bench_soak.py, load average 14-20).
+            env['PANTO_RT_PRIORITY'] = str(listener_priority(cfg.realtime_priority))
         ros_args = []
         if ns:
             ros_args = ['-r', f'__ns:={ns}']

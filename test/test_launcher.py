@@ -411,3 +411,13 @@ def test_run_outcome_timeout(tmp_path, monkeypatch):
     assert out.outcome is Outcome.TIMEOUT and out.exit_code == 1
     assert out.messages[0] == 'the run did not finish within 0.5 s wall time; stopped the nodes'
     assert out.outcome == 'timeout'  # an Outcome is also its string (older callers)
+
+
+def test_realtime_listeners_run_below_the_loop_above_normal_processes(tmp_path):
+    for mode, want in (('realtime', '5'), ('lockstep', None)):
+        cfg = RunConfig(mode=mode, duration=1.0, bag=str(tmp_path / mode),
+                        realtime_priority=10)
+        plan = plan_run(cfg, tmp_path / f'p_{mode}', line_length=600.0)
+        env = {s.name: s.env.get('PANTO_RT_PRIORITY') for s in plan.nodes}
+        assert env['quality_monitor'] == want and env['recorder'] == want, mode
+        assert env['catenary'] == ('10' if mode == 'realtime' else None)
