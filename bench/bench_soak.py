@@ -129,8 +129,11 @@ def main():
                 name = node_of(pid)
                 if name and name not in pids:
                     pids[name] = pid
-            if closed_at is None and 'loop closed' in (work / 'run.log').read_text():
+            text = (work / 'run.log').read_text()
+            if closed_at is None and 'loop closed' in text:
                 closed_at = time.monotonic()
+            # pantograph_sim's closing line: the run is over, the processes wind down.
+            ended = ' s simulated) in ' in text
             for name, pid in pids.items():
                 mb = rss_mb(pid)
                 if mb is None:
@@ -139,7 +142,7 @@ def main():
                 # middleware's buffers and the first pages of the bag are in by then).
                 if closed_at is not None and time.monotonic() - closed_at > 3.0:
                     first.setdefault(name, mb)
-                    if 'pantograph_sim' in pids and rss_mb(pids['pantograph_sim']):
+                    if not ended:
                         last[name] = mb
                 peak[name] = max(peak.get(name, 0.0), mb)
             time.sleep(1.0)
@@ -147,13 +150,16 @@ def main():
         proc.send_signal(2)
         proc.wait()
     log.close()
-    if proc.returncode != 0:
+    # 4: the run completed but its verdict is degraded (overruns, lost samples, ...):
+    # the figures below are what this benchmark is for.
+    if proc.returncode not in (0, 4):
         print((work / 'run.log').read_text()[-4000:])
         print(f'panto run exited {proc.returncode}')
         return 1
     loop = json.loads((bag / 'loop_report.json').read_text())
     line = json.loads(line_report.read_text()) if line_report.is_file() else {}
     counts = topic_counts(bag)
+    report = json.loads((bag / 'quality_report.json').read_text())
     j, w = loop['jitter_us'], loop['tick_work_us']
     print(f'soak: {args.duration:g} s realtime at {args.speed:g} km/h on {args.catenary} '
           f'({args.speed / 3.6 * args.duration / 1000:.1f} km), all nodes, SCHED_FIFO '
@@ -184,7 +190,8 @@ def main():
         have = counts.get(topic, 0)
         lost_total += max(0, want - have)
         print(f'  {topic}: {have} in the bag, {want} sent, lost {max(0, want - have)}')
-    print(f'  lost samples in all: {lost_total} (target 0)')
+    print(f'  lost samples in all: {lost_total} (target 0); verdict of the run: '
+          f'{report.get("verdict", "n/a")} (panto run exit {proc.returncode})')
     for name in NODES:
         if name in first:
             grow = last[name] - first[name]
