@@ -48,14 +48,20 @@ def _nodes(context, *args, **kwargs):
     atexit.register(shutil.rmtree, workdir, True)  # the generated parameter files
     plan = launcher.plan_from_launch_arguments(values, workdir)
     env = {k: v for k, v in NODE_ENV_DEFAULTS.items() if k not in os.environ}
+    # sim:=false leaves out what stands in for the pantograph: pantograph_sim, or with
+    # rig:=... the virtual rig (the real one answers rig_bridge on the same topics).
+    stand_ins = ('pantograph_sim', 'virtual_rig')
     nodes = {}
     for spec in plan.nodes:
-        if spec.name == launcher.FINISHER and not sim:
+        if spec.node in stand_ins and not sim:
             continue
+        namespace, remaps = _ros_args(spec.ros_args)
         nodes[spec.name] = Node(
-            package='panto_ros', executable=spec.name, name=spec.name, output='screen',
+            package='panto_ros', executable=spec.node, name=spec.node,
+            namespace=namespace, remappings=remaps, output='screen',
             parameters=[str(f) for f in spec.params_files],
             additional_env={**env, **spec.env})
+    finishers = {n for n in plan.finishers if n in nodes}
     print(f'[panto_ros.launch] {plan.mode}, {plan.steps} steps; {plan.discovery}; bag '
           f'{plan.bag if plan.record else "(not recorded)"}', flush=True)
     stopping, exited, shutdown = set(), set(), []
@@ -67,18 +73,21 @@ def _nodes(context, *args, **kwargs):
                 for n in names if n in nodes and n not in exited]
 
     # panto run's stop order: each group gets SIGINT once the one before has exited.
-    groups = [(g,) if isinstance(g, str) else tuple(g) for g in launcher.STOP_ORDER]
+    groups = [(g,) if isinstance(g, str) else tuple(g) for g in plan.stop_order]
+    groups = [g for g in groups if any(n in nodes for n in g)]  # sim:=false drops some
 
     def on_exit(name):
         def handler(event, context):
             exited.add(name)
-            if name == 'quality_monitor':
+            monitors = [n for n in nodes if n.startswith('quality_monitor')]
+            if name in monitors and all(n in exited for n in monitors):
                 from panto_ros.commands.run import print_results
+                if plan.pantographs > 1:
+                    launcher.combine_reports(plan)
                 print_results(plan)
             if shutdown:  # launch is stopping every node itself: no second SIGINT
                 return None
-            if name not in stopping and not (name == launcher.FINISHER
-                                             and event.returncode == 0):
+            if name not in stopping and not (name in finishers and event.returncode == 0):
                 return [EmitEvent(event=Shutdown(reason=f'{name} exited on its own '
                                                  f'(exit code {event.returncode})'))]
             actions = []
@@ -97,6 +106,20 @@ def _nodes(context, *args, **kwargs):
                 for name, action in nodes.items()]
     handlers.append(RegisterEventHandler(OnShutdown(on_shutdown=on_shutdown)))
     return list(nodes.values()) + handlers
+
+
+def _ros_args(args: list[str]) -> tuple[str, list[tuple[str, str]]]:
+    """Split the plan's ``--ros-args`` remaps into launch_ros's namespace and remappings."""
+    namespace, remaps = '', []
+    for flag, rule in zip(args[::2], args[1::2]):
+        if flag not in ('-r', '--remap'):
+            raise launcher.ConfigError(f'launch file: unexpected ros argument {flag} {rule}')
+        src, dst = rule.split(':=', 1)
+        if src == '__ns':
+            namespace = dst
+        else:
+            remaps.append((src, dst))
+    return namespace, remaps
 
 
 def generate_launch_description():

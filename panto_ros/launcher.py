@@ -657,6 +657,9 @@ LAUNCH_ARGUMENTS = {
     'record': 'true: start the recorder',
     'overwrite': 'true: replace an existing bag folder',
     'network': 'true: DDS discovery beyond this host (default: this host only)',
+    'pantographs': 'pantographs on the line (namespaced pantograph_i/)',
+    'spacing': 'metres between consecutive pantographs',
+    'rig': 'rig config (config/rigs): virtual_rig and rig_bridge replace pantograph_sim',
 }
 
 

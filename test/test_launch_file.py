@@ -147,12 +147,32 @@ def test_launch_file_runs_the_plan_of_panto_run(launch_domain, tmp_path):
     assert 'current-collection quality' in text  # printed at the end, as panto run does
 
 
+def test_launch_file_runs_two_pantographs(launch_domain, tmp_path):
+    # The plan's namespaces, executables, finishers and stop order reach launch_ros.
+    bag = tmp_path / 'bag'
+    run = Launch(tmp_path / 'log', 'mode:=lockstep', 'duration:=0.5', 'pantographs:=2',
+                 'spacing:=100', f'bag:={bag}')
+    try:
+        code = run.finish(timeout=240)
+    finally:
+        text = run.text()
+    assert code == 0, text
+    assert 'Traceback' not in text, text
+    counts = _bag_counts(bag)
+    for i in (1, 2):
+        assert counts[f'/pantograph_{i}/contact_force'] == 501, (i, counts)
+        assert counts[f'/pantograph_{i}/wire/excitation'] == 501, (i, counts)
+    report = yaml.safe_load((bag / 'quality_report.json').read_text())
+    assert [p['whole']['samples'] for p in report['pantographs']] == [500, 500], report
+
+
 def test_launch_file_without_the_simulated_pantograph(launch_domain, tmp_path):
     bag = tmp_path / 'bag'
     run = Launch(tmp_path / 'log', 'sim:=false', 'mode:=lockstep', f'bag:={bag}')
     try:
         run.wait_for('[catenary]: lockstep: line', 120)
         run.wait_for('recording all topics into', 60)
+        run.wait_for('[quality_monitor]: monitoring contact_force', 60)
         assert not any('pantograph_sim' in ln and 'process started' in ln
                        for ln in run.lines), run.text()
         os.killpg(run.proc.pid, signal.SIGINT)  # Ctrl-C in the terminal

@@ -115,6 +115,8 @@ class QualityMonitor(PantoNode):
         self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                  DIAGNOSTICS_QOS)
+        self.get_logger().info(f'monitoring contact_force and train/odometry ({cfg.mode}), '
+                               f'limits {cfg.limit_profile}')
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
