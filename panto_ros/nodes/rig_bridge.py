@@ -365,7 +365,8 @@ class RigBridge(LifecycleNode):
         if self.mode == 'realtime':
             ages = {'load cell': now - self.cell[2], 'actuator state': now - self.state[3]}
         was_tripped = core.phase == 'tripped'
-        f = core.on_sample(key / 1e9, self.cell[1], self.state[1], self.state[2], ages=ages)
+        f = core.on_sample(key / 1e9, self.cell[1], self.state[1], self.state[2], ages=ages,
+                           t_state=self.state[0] / 1e9)
         if core.phase == 'tripped' and not was_tripped:
             self._on_trip()
             return

@@ -122,9 +122,11 @@ def assert_parked(commands, rig: dict, trip_index: int, dt: float):
 # --- the loop ------------------------------------------------------------------------
 
 #: The realtime loop through three Python processes on the shared test machine misses
-#: the rig's next tick by milliseconds, in bursts: a light, fast rig closes it there.
+#: the rig's next tick by milliseconds, in bursts, and a process can stall for most of a
+#: second (678 ms seen at a load of 7 on 2 cores): a light, fast rig and a 2 s stale
+#: limit close it there.
 REALTIME = {**QUICK, 'actuator.delay': 0.0005, 'actuator.natural_frequency': 100.0,
-            'segment.mass': 0.2, 'compensation.predictor': 'none', 'limits.stale': 0.5}
+            'segment.mass': 0.2, 'compensation.predictor': 'none', 'limits.stale': 2.0}
 
 
 def test_virtual_rig_loop_runs(domain, probe, procs, tmp_path):

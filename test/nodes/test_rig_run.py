@@ -70,7 +70,7 @@ def test_rig_plan(tmp_path):
                     tmp_path / 'params')
     names = [s.name for s in plan.nodes]
     assert names == ['recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'rig_bridge']
-    assert plan.finisher == RIG_FINISHER and plan.stop_order[0] == 'rig_bridge'
+    assert plan.finishers == (RIG_FINISHER,) and plan.stop_order[0] == 'rig_bridge'
     bridge = plan.node('rig_bridge').parameters
     assert bridge['autostart'] and bridge['exit_on_trip'] and bridge['duration_s'] == 2.0
     assert 'contact_force>=3' in bridge['wait_for'] and 'rig/status>=1' in bridge['wait_for']

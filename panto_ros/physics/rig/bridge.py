@@ -140,14 +140,18 @@ class BridgeCore:
 
     # --- per sample ---------------------------------------------------------------------
     def on_sample(self, t: float, reading: float, z: float, v: float,
-                  a: float | None = None, ages: dict | None = None) -> float:
+                  a: float | None = None, ages: dict | None = None,
+                  t_state: float | None = None) -> float:
         """Feed one hardware sample; return the contact-force estimate (N).
 
         Checks the envelope (a violation trips) and advances the taring and settling.
+        ``t_state`` is the actuator state's own stamp when it is not the reading's (a
+        realtime bridge pairs the newest of each): the rates between two states use it.
         """
+        ts = t if t_state is None else t_state
         self.last = (t, reading, z, v, a)
         if self.phase == 'taring':
-            self._prev_state = (t, z, v)
+            self._prev_state = (ts, z, v)
             self._readings.append(reading)
             if len(self._readings) >= self.rig.tare_samples:
                 self.estimator.set_tare(self._readings)
@@ -162,12 +166,13 @@ class BridgeCore:
         extra = {'load-cell reading': reading}
         a_env, dz_dt = (0.0 if a is None else a), None
         prev = self._prev_state
-        if prev is not None and t > prev[0]:
-            step = t - prev[0]
+        if prev is not None and ts > prev[0]:
+            step = ts - prev[0]
             dz_dt = (z - prev[1]) / step
             if a is None:
                 a_env = (v - prev[2]) / step
-        self._prev_state = (t, z, v)
+        if prev is None or ts > prev[0]:
+            self._prev_state = (ts, z, v)
         trip = self.envelope.check(t, z=z, v=v, a=a_env, force=f, ages=ages,
                                    contact_checks=self.phase == 'running', extra=extra,
                                    dz_dt=dz_dt)

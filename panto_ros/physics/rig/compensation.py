@@ -190,7 +190,7 @@ class LinePredictor:
     def __init__(self, catenary, speed: float, dt: float, x0: float = 0.0,
                  force_trend: float = 0.0, ramp: float = 0.0):
         from panto_ros.physics.simulation import CatenarySide
-        self.side = CatenarySide(catenary, speed, dt, x0, ramp)
+        self.side = CatenarySide(catenary, speed, dt, x0, ramp=ramp)
         self.dt = float(dt)
         self.trend = float(force_trend)
         self.force = 0.0

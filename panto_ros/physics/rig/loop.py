@@ -203,7 +203,7 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
     core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0,
                       command_lag=command_lag)
-    line = CatenarySide(catenary, speed, dt, x0, rig.speed_ramp)
+    line = CatenarySide(catenary, speed, dt, x0, ramp=rig.speed_ramp)
     queue = [rig.park] * command_lag
 
     def late(u):  # ``command_lag`` samples between a command and the period it acts in
