@@ -123,10 +123,13 @@ def assert_parked(commands, rig: dict, trip_index: int, dt: float):
 
 #: The realtime loop through three Python processes on the shared test machine misses
 #: the rig's next tick by milliseconds, in bursts, and a process can stall for most of a
-#: second (678 ms seen at a load of 7 on 2 cores): a light, fast rig and a 2 s stale
-#: limit close it there.
+#: second (678 ms seen at a load of 7 on 2 cores; the loop then catches up in a jolt): a
+#: light, fast rig and an envelope wide enough for those jolts close it there (the
+#: limits themselves are tested on a fake rig below).
 REALTIME = {**QUICK, 'actuator.delay': 0.0005, 'actuator.natural_frequency': 100.0,
-            'segment.mass': 0.2, 'compensation.predictor': 'none', 'limits.stale': 2.0}
+            'segment.mass': 0.2, 'compensation.predictor': 'none', 'limits.stale': 2.0,
+            'limits.acceleration': 5000.0, 'limits.velocity': 0.95,
+            'limits.contact_loss_time': 1.0}
 
 
 def test_virtual_rig_loop_runs(domain, probe, procs, tmp_path):
