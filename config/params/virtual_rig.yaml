@@ -13,5 +13,6 @@ virtual_rig:
     gravity: true               # the segment's weight on the load cell
     joint: wire_segment
     realtime_priority: 0
+    max_lag_ticks: 5            # realtime: a longer backlog is dropped (the rig's time pauses)
     diagnostics_period_s: 1.0
     frame_id: rig_load_cell

@@ -381,6 +381,8 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
     Param('joint', str, 'wire_segment', 'Joint name of the segment actuator.'),
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (0: normal '
           'scheduling).', range=(0, 99)),
+    Param('max_lag_ticks', int, 5, 'Realtime: a backlog of more ticks is dropped (the '
+          "rig's time pauses).", range=(1, 100000)),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('frame_id', str, 'rig_load_cell', 'header.frame_id of the load cell.'),

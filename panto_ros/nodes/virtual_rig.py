@@ -14,9 +14,10 @@ hardware side"):
   both stamped with the rig's sample time (s since it started) and in that order.
 
 Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines with the
-newest command (what hardware does); ``lockstep`` advances one period per command
-received and answers it, so a lockstep loop is deterministic and equals the batch
-rig loop. The rig starts parked: segment at the rig config's park height, the
+newest command (what hardware does; a backlog of more than ``max_lag_ticks`` is dropped,
+so the rig's time pauses while its process is not scheduled); ``lockstep`` advances
+one period per command received and answers it, so a lockstep loop is deterministic
+and equals the batch rig loop. The rig starts parked: segment at the rig config's park height, the
 pantograph raised against its stop below it.
 """
 
@@ -85,6 +86,7 @@ class VirtualRigNode(PantoNode):
         self.commands = 0
         self.refused = 0
         self.steps = 0
+        self.slips = 0  # realtime: backlogs dropped (the rig's time paused)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = None
@@ -146,13 +148,19 @@ class VirtualRigNode(PantoNode):
             sleeper.until(deadline)
             self._step()
             late = time.monotonic_ns() - deadline
-            if late > 100 * period:  # far behind (suspended): drop the backlog
-                t0 += (late // int(period)) * int(period)
+            if late > self.cfg.max_lag_ticks * period:
+                # Behind by more than a few samples (the process was not scheduled):
+                # drop the backlog, so the rig's own time pauses with it instead of
+                # racing through samples on commands that are no longer answered
+                # (a simulated rig may pause; the bridge's stale limit still watches).
+                t0 += int(late // period) * int(period)
+                self.slips += 1
 
     def _publish_diagnostics(self) -> None:
         s = self.rig.sample()
         level = WARN if self.refused else OK
         values = {'steps': self.steps, 'commands': self.commands, 'refused': self.refused,
+                  'slips': self.slips,
                   'segment_z_m': s.z, 'contact_force_n': s.contact_force,
                   'saturated_substeps': self.rig.actuator.saturated}
         msg = DiagnosticArray()
