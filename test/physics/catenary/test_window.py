@@ -126,7 +126,10 @@ def test_two_pantographs_couple_through_the_line(panto):
     sel_a = alone.position >= 240.0
     # The trailing pantograph rides the leading one's waves: its force differs from a
     # pantograph alone on the same spans by far more than the window's reflection.
-    d = np.abs(trail.force[sel_t] - alone.force[sel_a][:sel_t.sum()])
+    # (the two selections may differ by the one sample at 240 m: positions are sums of
+    # floats, so compare the samples both have)
+    m = min(sel_t.sum(), sel_a.sum())
+    d = np.abs(trail.force[sel_t][:m] - alone.force[sel_a][:m])
     assert d.max() > 10.0
 
 
