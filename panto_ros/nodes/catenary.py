@@ -341,6 +341,15 @@ class CatenaryNode(PantoNode):
     def _on_force(self, msg: WrenchStamped) -> None:
         t_in = time.monotonic_ns()
         self._answer(msg)
+        self._answered(t_in)
+
+    def _on_force_i(self, i: int, msg: WrenchStamped) -> None:
+        t_in = time.monotonic_ns()
+        if self._answer_multi(i, msg):
+            self._answered(t_in)
+
+    def _answered(self, t_in: int) -> None:
+        # Time the answer, then use what is left of the tick for a garbage collection.
         st = self.stats
         done = time.monotonic_ns()
         st.cost[st.costs % RING] = done - t_in
@@ -351,21 +360,6 @@ class CatenaryNode(PantoNode):
                     self._freeze_heap()
                 return
             self.collector.collect(self._period_ns - (done - t_in))
-
-    def _on_force_i(self, i: int, msg: WrenchStamped) -> None:
-        t_in = time.monotonic_ns()
-        answered = self._answer_multi(i, msg)
-        st = self.stats
-        if answered:
-            done = time.monotonic_ns()
-            st.cost[st.costs % RING] = done - t_in
-            st.costs += 1
-            if self.collector is not None:
-                if not self._frozen:
-                    if self.started:
-                        self._freeze_heap()
-                    return
-                self.collector.collect(self._period_ns - (done - t_in))
 
     def _answer_multi(self, i: int, msg: WrenchStamped) -> bool:
         """Take pantograph i's sample; return whether the line stepped and answered all."""
