@@ -278,8 +278,9 @@ def test_each_limit_trips_and_parks(fake_bridge, inject, code):
     assert trip['reason']
     fake.inject = {}
     park = rig['ramps']['park']
-    wait_until(lambda: fake.commands and fake.commands[-1].data[0] == pytest.approx(park),
-               20, 'park')
+    # The park ramp ends on park exactly: wait for that, not for nearly there.
+    wait_until(lambda: fake.commands
+               and fake.commands[-1].data[0] == pytest.approx(park, abs=1e-9), 20, 'park')
     assert_parked(fake.commands, rig, n_before, 1 / 500)
     assert f'TRIP {code}' in out.text()
 
@@ -297,7 +298,7 @@ def test_trip_during_a_move_holds_then_parks(fake_bridge):
     wait_trip(status, out, 'estop')
     held = next(s['command_m'] for s in statuses(status) if s['trip'])
     park = rig['ramps']['park']
-    wait_until(lambda: fake.commands[-1].data[0] == pytest.approx(park), 20, 'park')
+    wait_until(lambda: fake.commands[-1].data[0] == pytest.approx(park, abs=1e-9), 20, 'park')
     after = [c.data[0] for c in fake.commands[n:]]
     first = after.index(held)
     hold_samples = int(rig['ramps']['hold_time'] * 500)
