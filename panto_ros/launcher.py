@@ -97,6 +97,9 @@ RIG_START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'ri
 RIG_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'catenary', ('quality_monitor', 'recorder'))
 RIG_FINISHER = 'rig_bridge'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
+#: The processes in the loop's critical path, at SCHED_FIFO in realtime (a virtual rig's
+#: load cell arrived 35 ms late at normal scheduling, even on an idle machine).
+LOOP_NODES = ('pantograph_sim', 'catenary', 'virtual_rig', 'rig_bridge')
 MODES = node_params.MODES
 #: Train speed (km/h): the range every node that takes a speed accepts.
 SPEED_KMH_MAX = node_params.SPEED_KMH_RANGE[1]
@@ -610,8 +613,7 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
                            sort_keys=True)
         files.append(generated)
         env = dict(disc_env)
-        if cfg.mode == 'realtime' and node in ('pantograph_sim', 'catenary') \
-                and cfg.realtime_priority > 0:
+        if cfg.mode == 'realtime' and node in LOOP_NODES and cfg.realtime_priority > 0:
             # The whole process (DDS receive threads, executor) at SCHED_FIFO; the tick
             # thread one above (pantograph_sim's realtime_priority parameter).
             env['PANTO_RT_PRIORITY'] = str(cfg.realtime_priority)
