@@ -511,6 +511,10 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     else:
         cat_wait = [count(f'pantograph_{i}/{t}', 1) for i in range(1, n_p + 1)
                     for t in ('train/odometry', 'wire/excitation')]
+    # Every monitor (and the recorder) matched to the latched line geometry before t0: a
+    # monitor that discovered it late under load finished a realtime run without it
+    # (no evaluation window in its final analysis).
+    cat_wait.append(count('/line/geometry', n_p))
     run_params = {
         'pantograph_sim': {
             'mode': cfg.mode, 'pantograph': cfg.pantograph, 'rate_hz': cfg.rate_hz,

@@ -76,7 +76,8 @@ def test_plan_parameter_files(tmp_path):
     assert gen['mode'] == 'lockstep' and gen['duration_s'] == 2.0
     assert gen['wait_for'] == ['contact_force>=2']
     cat = yaml.safe_load(plan.nodes[1].params_files[1].read_text())['catenary']
-    assert cat['ros__parameters']['wait_for'] == ['train/odometry>=1', 'wire/excitation>=1']
+    assert cat['ros__parameters']['wait_for'] == ['train/odometry>=1', 'wire/excitation>=1',
+                                                  '/line/geometry>=1']
     assert gen['report_path'] == str(tmp_path / 'b' / 'loop_report.json')
     mon = yaml.safe_load(plan.nodes[0].params_files[1].read_text())
     assert mon['quality_monitor']['ros__parameters']['window_length'] == 30.0
@@ -97,7 +98,7 @@ def test_plan_with_recorder_waits_for_it(tmp_path):
     sim = plan.nodes[-1].parameters
     assert sim['wait_for'] == ['contact_force>=3', 'panhead/state>=1', '/clock>=1']
     cat = plan.nodes[-2].parameters
-    assert cat['wait_for'] == ['train/odometry>=2', 'wire/excitation>=2']
+    assert cat['wait_for'] == ['train/odometry>=2', 'wire/excitation>=2', '/line/geometry>=2']
     assert plan.nodes[0].parameters == {'bag': str(tmp_path / 'b'), 'overwrite': False,
                                         'run_id': plan.run_id}
     # One run id for every node of the run, a new one for the next run.
@@ -195,7 +196,7 @@ def test_plan_counts_the_recorder_only_on_topics_it_records(tmp_path):
     cfg.params = {'recorder': {'topics': ['contact_force']}}
     plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
     assert plan.nodes[-2].parameters['wait_for'] == ['train/odometry>=1',
-                                                     'wire/excitation>=1']
+                                                     'wire/excitation>=1', '/line/geometry>=1']
 
 
 def test_run_fields_keep_the_nodes_ranges():

@@ -59,7 +59,8 @@ def run_lockstep(probe, tmp_path, pantograph='en50318_reference', duration=3.0,
     # The probe listens too: count it in the start conditions.
     cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3', 'panhead/state>=1',
                                                   '/clock>=1']},
-                  'catenary': {'wait_for': ['train/odometry>=2', 'wire/excitation>=2']}}
+                  'catenary': {'wait_for': ['train/odometry>=2', 'wire/excitation>=2',
+                                            '/line/geometry>=1']}}
     plan = plan_run(cfg, tmp_path / 'params')
     meddlers = []
 
