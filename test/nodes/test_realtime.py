@@ -89,8 +89,10 @@ def test_panto_run_realtime(domain, tmp_path):
     # Most ticks found the previous tick's answer in time (the loop closed).
     assert loop['closed_ticks'] > 0.5 * loop['ticks'], loop
     report = json.loads((bag / 'quality_report.json').read_text())
-    # Best effort may drop a few samples in realtime; most must arrive.
-    assert report['whole']['samples'] > 2700
+    # Best effort may drop samples in realtime (a start on a busy machine lost 10 %):
+    # most arrive, or the report is degraded and counts the loss.
+    lost = [r for r in report['reasons'] if 'samples lost' in r]
+    assert report['whole']['samples'] > 2700 or (report['degraded'] and lost), report
     assert 100 < report['whole']['fm'] < 135
 
 
