@@ -151,3 +151,14 @@ def judge(checks: list[dict] | None, samples: int, reasons: list[str]) -> dict[s
         verdict = PASSED if checks_passed else FAILED
     return {'verdict': verdict, 'passed': verdict == PASSED, 'degraded': bool(reasons),
             'reasons': list(reasons), 'checks_passed': checks_passed}
+
+
+def report_lines(info: dict) -> list[str]:
+    """Return the verdict, its reasons and notes as the printed reports show them."""
+    lines = [f'  verdict: {info["verdict"].upper()}'
+             + (' (the limit checks alone would '
+                f'{"pass" if info.get("checks_passed") else "fail"})'
+                if info.get('verdict') == 'degraded' else '')]
+    lines += [f'    degraded: {r}' for r in info.get('reasons', [])]
+    lines += [f'    note: {note}' for note in info.get('notes', [])]
+    return lines

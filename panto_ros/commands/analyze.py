@@ -23,6 +23,7 @@ import sys
 
 from tqdm import tqdm
 
+from panto_ros.analysis import verdict
 from panto_ros.analysis.analyze import Options, Topics, analyze_bag
 from panto_ros.analysis.plots import require_matplotlib
 from panto_ros.analysis.sweep import parse_window
@@ -131,14 +132,7 @@ def format_report(result) -> str:
     if runs is not None and runs['more_than_one_run']:
         lines.append('  runs: MORE THAN ONE RUN in this bag: ' + '; '.join(runs['reasons']))
     if info.get('verdict'):
-        lines.append(f'  verdict: {info["verdict"].upper()}'
-                     + (' (the limit checks alone would '
-                        f'{"pass" if info.get("checks_passed") else "fail"})'
-                        if info.get('verdict') == 'degraded' else ''))
-        for r in info.get('reasons', []):
-            lines.append(f'    degraded: {r}')
-        for note in info.get('notes', []):
-            lines.append(f'    note: {note}')
+        lines += verdict.report_lines(info)
     for note in info.get('warnings', []):
         lines.append(f'  warning: {note}')
     return '\n'.join(lines)

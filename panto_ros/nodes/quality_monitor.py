@@ -441,14 +441,7 @@ def format_report(rep: dict) -> str:
         lines.append(f'  [{"pass" if c["passed"] else "FAIL"}] {c["description"]}: '
                      f'{_n(c["value"])}')
     if 'verdict' in rep:
-        lines.append(f'  verdict: {rep["verdict"].upper()}'
-                     + (' (the limit checks alone would '
-                        f'{"pass" if rep.get("checks_passed") else "fail"})'
-                        if rep.get('verdict') == 'degraded' else ''))
-        for r in rep.get('reasons', []):
-            lines.append(f'    degraded: {r}')
-        for note in rep.get('notes', []):
-            lines.append(f'    note: {note}')
+        lines += verdict.report_lines(rep)
     return '\n'.join(lines)
 
 
