@@ -563,6 +563,7 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         run_params['rig_bridge'] = {
             'mode': cfg.mode, 'rig': cfg.rig, 'rate_hz': cfg.rate_hz,
             'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
+            'pantograph': cfg.pantograph,
             'start_position': cfg.start_position, 'duration_s': duration,
             'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
             'wait_for': bridge_wait, 'report_path': str(rig_report),
@@ -572,6 +573,10 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             raise ConfigError(f'params: node {node!r} is not part of this run '
                               f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
+    if cfg.rig and 'line_overrides' not in cfg.params.get('rig_bridge', {}):
+        # The bridge's shadow line is the catenary node's line.
+        run_params['rig_bridge']['line_overrides'] = list(
+            run_params['catenary'].get('line_overrides') or [''])
     # The processes: (instance name, node, namespace, parameters).
     instances = []
     for name in start_order:

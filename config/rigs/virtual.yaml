@@ -44,7 +44,7 @@ load_cell:
   noise_rms: 0.5            # N
   cutoff: 500.0             # Hz, first-order
 compensation:
-  predictor: line           # none | taylor | line
+  predictor: model          # none | taylor | line | model
   rolloff: 200.0            # Hz
   horizon_extra: 0.0        # s
   force_trend: 0.5

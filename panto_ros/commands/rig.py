@@ -36,7 +36,7 @@ def add_arguments(parser) -> None:
                    help='actuator natural frequency (default 40)')
     f.add_argument('--rig', default='virtual', help='rig config: name or path (default '
                    'virtual)')
-    f.add_argument('--predictor', default=None, choices=['taylor', 'line'],
+    f.add_argument('--predictor', default=None, choices=['taylor', 'line', 'model'],
                    help="compensated run's predictor (default: the rig config's)")
     f.add_argument('--sweep', action='store_true',
                    help='also run the compensated loop at delays 0, 1, ... 10 ms')

@@ -228,6 +228,19 @@ def lock_memory() -> str | None:
     return os.strerror(ctypes.get_errno() or err)
 
 
+def freeze_heap() -> int:
+    """Collect once, then move every live object out of the collector's sight.
+
+    For event-driven loop nodes (rig_bridge, virtual_rig) that keep the automatic
+    collector: a full collection then walks only what was allocated since, not the
+    modules and models (measured in rig_bridge: 26-40 ms gen-2 pauses after configure,
+    enough to trip a 20 ms stale limit). Returns the number of objects frozen.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 class SlackCollector:
     """Run the cyclic garbage collector between ticks, never inside one.
 

@@ -319,15 +319,17 @@ RECORDER = ParamTable('recorder', (
     Param('overwrite', bool, False, 'Replace an existing bag folder instead of refusing.'),
     Param('discovery_period_s', float, 0.5, 'How often to look for new topics (s).',
           range=(0.001, 3600.0), read_only=False),
-    Param('queue_depth', int, 10000, 'Keep-last depth of each subscription (samples).',
-          range=(1, 10_000_000)),
+    Param('queue_depth', int, 10000, 'Keep-last depth of each subscription (samples); '
+          'it must hold what arrives in a poll period.', range=(1, 10_000_000)),
+    Param('poll_period_s', float, 0.005, 'How often the queued samples of every topic are '
+          'taken and written (s).', range=(0.0002, 1.0), read_only=False),
     Param('compression', str, 'zstd', 'MCAP chunk compression.', choices=COMPRESSIONS),
     Param('flush_period_s', float, 1.0, 'Close the open chunk and refresh metadata.yaml '
           'this often (s).', range=(0.01, 3600.0)),
     _run_id(),
 ))
 
-RIG_PREDICTORS = ('', 'none', 'taylor', 'line')
+RIG_PREDICTORS = ('', 'none', 'taylor', 'line', 'model')
 
 #: rig_bridge. The envelope is not in this table: it comes from the rig config and is
 #: declared as read-only ``limits.<name>`` parameters (``limit_rows``) when the node
@@ -339,10 +341,16 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
           range=RATE_HZ_RANGE),
     Param('predictor', str, '', "Compensation predictor; empty: the rig config's.",
           choices=RIG_PREDICTORS),
-    Param('catenary', str, '', "Catenary config of the 'line' predictor's shadow line (the "
-          "catenary node's)."),
+    Param('catenary', str, '', "Catenary config of the 'line' and 'model' predictors' "
+          "shadow line (the catenary node's)."),
+    Param('line_overrides', list, [''], "The catenary node's line_overrides (the shadow line "
+          'must be the same line).', validator=_overrides_ok),
+    Param('pantograph', str, '', "Pantograph model of the 'model' predictor: the config of "
+          'the pantograph on the rig (or its identified model), name or YAML path.'),
+    Param('contact_stiffness', float, DEFAULT_STIFFNESS, "Contact stiffness of the 'model' "
+          "predictor's pantograph model (N/m).", range=(1.0, 1e8)),
     Param('speed_kmh', float, 0.0, "Train speed (km/h), the catenary node's (for the 'line' "
-          'predictor).', range=SPEED_KMH_RANGE),
+          "and 'model' predictors).", range=SPEED_KMH_RANGE),
     Param('start_position', float, 0.0, "Start position (m), the catenary node's.",
           range=(0.0, 1e6)),
     Param('duration_s', float, 0.0, 'Closed-loop simulated seconds, then ramp out and '
@@ -353,8 +361,9 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
     Param('exit_when_parked', bool, False, 'Exit once parked at the end of the run '
           '(duration_s).'),
     Param('wait_for', list, ['contact_force>=1'],
-          'Autostart: activate once these hold ("topic>=N": matched subscriptions on a '
-          'topic this node publishes, or subscriptions in the graph for other topics).',
+          'Autostart: configure and activate once these hold ("topic>=N": matched '
+          'subscriptions on a topic this node publishes, or subscriptions in the graph for '
+          'other topics).',
           validator=_wait_for_ok),
     Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
           'wall time is stale (safety: read-only).', range=(0.01, 600.0)),

@@ -15,9 +15,14 @@ It behaves like ``ros2 bag record`` for what this project needs (rosbag2 jazzy,
 - on SIGINT or SIGTERM closes the bag cleanly (never in the middle of a write), logs the
   messages recorded per topic, and keeps them in metadata.yaml.
 
-Throughput: each subscription callback also drains every further sample already queued in
-that subscription (``take_message`` on its handle), so one executor wake-up handles a burst;
-see ``bench/bench_recorder.py`` for the measured rate.
+Throughput: the subscriptions are polled, not waited on. They sit in a callback group
+that never lets the executor wait on them (:class:`PolledGroup`), and a timer takes every
+queued sample of every topic each ``poll_period_s`` (``take_message`` on the handles),
+writing the batch in receive-time order. The middleware keeps up to ``queue_depth`` samples
+per topic between polls and stamps each on arrival, so nothing is lost or re-timed; the
+executor wakes at the poll rate instead of once per sample. A 1 kHz loop sends six topics
+to the recorder, and a wake-up per sample cost it about 60 % of a core here
+(``bench/bench_recorder.py`` measures both).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import fnmatch
 import sys
 import time
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -34,8 +40,28 @@ from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
 from panto_ros.nodes.common import PantoNode, run_node
 from panto_ros.nodes.params import RECORDER, declare, on_set
 
-#: Samples taken per callback at most, so one busy topic cannot starve the others.
-DRAIN_LIMIT = 500
+#: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
+DRAIN_LIMIT = 5000
+
+
+class PolledGroup(CallbackGroup):
+    """A callback group the executor never waits on: the recorder polls its members.
+
+    rclpy's executors wait only on entities whose group ``can_execute`` them; these
+    never are, so their samples stay in the middleware's queue until
+    :meth:`Recorder.poll` takes them.
+    """
+
+    def can_execute(self, entity) -> bool:
+        """Never: the entity is polled."""
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        """Never: the entity is polled."""
+        return False
+
+    def ending_execution(self, entity) -> None:
+        """Nothing began."""
 
 
 class Recorder(PantoNode):
@@ -63,6 +89,7 @@ class Recorder(PantoNode):
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._subs = {}
         self._ignored: set[str] = set()
+        self._polled = PolledGroup()
         self.discover()
         # Housekeeping runs on the steady clock: with use_sim_time a stopped or slow
         # simulation clock must not stop discovery or flushing.
@@ -71,6 +98,7 @@ class Recorder(PantoNode):
                                                   clock=self._steady)
         self._flush_timer = self.create_timer(cfg.flush_period_s, self._flush,
                                               clock=self._steady)
+        self._poll_timer = self.create_timer(cfg.poll_period_s, self.poll, clock=self._steady)
         self.add_on_set_parameters_callback(on_set(
             RECORDER, lambda: dataclasses.asdict(self.cfg), self._apply))
         what = ', '.join(self.only) if self.only else 'all topics'
@@ -88,6 +116,9 @@ class Recorder(PantoNode):
             self.destroy_timer(self._discovery_timer)
             self._discovery_timer = self.create_timer(value, self.discover,
                                                       clock=self._steady)
+        elif name == 'poll_period_s':
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = self.create_timer(value, self.poll, clock=self._steady)
 
     # -------------------------------------------------------------- discovery
     def _wanted(self, topic: str) -> bool:
@@ -136,33 +167,51 @@ class Recorder(PantoNode):
             durability=(DurabilityPolicy.TRANSIENT_LOCAL
                         if request['durability'] == 'transient_local'
                         else DurabilityPolicy.VOLATILE))
-        holder = []
-
-        def callback(data, info, _topic=topic, _holder=holder):
-            self._record(_topic, data, info)
-            if _holder:
-                self._drain(_topic, _holder[0])
-
-        sub = self.create_subscription(cls, topic, callback, profile, raw=True)
-        holder.append(sub)
+        sub = self.create_subscription(cls, topic, _never_called, profile, raw=True,
+                                       callback_group=self._polled)
         self._subs[topic] = sub
         self.get_logger().info(
             f'recording {topic} [{msg_type}] ({request["reliability"]}, '
             f'{request["durability"]}, {len(infos)} publisher(s))')
 
     # -------------------------------------------------------------- recording
-    def _record(self, topic: str, data: bytes, info) -> None:
-        if self._sim_time:
-            recv = self.get_clock().now().nanoseconds
-        else:
-            recv = info.get('received_timestamp') or time.time_ns()
-        sent = info.get('source_timestamp') or recv
-        if self.writer.failed:
-            return
+    def poll(self) -> int:
+        """Take every queued sample of every topic and write them; return how many."""
+        if self._closed or self.writer.failed:
+            return 0
+        batch = []
+        for topic, sub in list(self._subs.items()):
+            self._take(topic, sub, batch)
+        if not batch:
+            return 0
+        self.activity += 1
+        batch.sort(key=lambda item: item[0])
+        write = self.writer.write
         try:
-            self.writer.write(topic, data, recv, sent)
+            for recv, topic, data, sent in batch:
+                write(topic, data, recv, sent)
         except BagWriteError as exc:
             self._write_failed(exc)
+        return len(batch)
+
+    def _take(self, topic: str, sub, batch: list) -> None:
+        sim = self._sim_time
+        try:
+            with sub.handle:
+                take = sub.handle.take_message
+                cls = sub.msg_type
+                for _ in range(DRAIN_LIMIT):
+                    got = take(cls, True)
+                    if got is None:
+                        return
+                    data, info = got
+                    if sim:
+                        recv = self.get_clock().now().nanoseconds
+                    else:
+                        recv = info.get('received_timestamp') or time.time_ns()
+                    batch.append((recv, topic, data, info.get('source_timestamp') or recv))
+        except Exception:  # noqa: BLE001 (handle gone at shutdown: the executor stops)
+            return
 
     def _write_failed(self, exc: BagWriteError) -> None:
         """Say once that the bag cannot be written, and end the recording (exit 5).
@@ -177,22 +226,6 @@ class Recorder(PantoNode):
         self.get_logger().error(f'cannot write the bag: {exc}; recording stopped. What was '
                                 'written stays readable (panto analyze reads it, with the '
                                 'loss stated)')
-
-    def _drain(self, topic: str, sub) -> None:
-        """Take the samples already queued on ``sub`` without a wait-set round trip."""
-        try:
-            with sub.handle:
-                take = sub.handle.take_message
-                cls = sub.msg_type
-                for _ in range(DRAIN_LIMIT):
-                    got = take(cls, True)
-                    if got is None:
-                        return
-                    self._record(topic, got[0], got[1])
-                    if self.writer.failed:
-                        return
-        except Exception:  # noqa: BLE001 (handle gone at shutdown: the executor stops)
-            return
 
     def _flush(self) -> None:
         if not self._closed and not self.writer.failed:
@@ -227,13 +260,18 @@ class Recorder(PantoNode):
         return counts
 
     def finish(self, interrupted: bool) -> None:
-        """Close the bag."""
+        """Take what is still queued, then close the bag."""
+        self.poll()
         self.close()
 
     def destroy_node(self) -> None:
         """Close the bag (if finish did not run) before the node goes."""
         self.close()
         super().destroy_node()
+
+
+def _never_called(msg) -> None:  # the subscriptions are polled (PolledGroup)
+    raise AssertionError('a polled subscription was executed')
 
 
 def main(args=None) -> int:

@@ -72,13 +72,16 @@ from panto_ros.nodes.common import (
     to_stamp,
     write_json,
 )
+from panto_ros.nodes.loops import freeze_heap
 from panto_ros.nodes.params import (
     RIG_BRIDGE,
     declare,
     descriptor,
     limit_rows,
+    parse_overrides,
     parse_wait_for,
 )
+from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.params import ConfigError
 from panto_ros.physics.rig.bridge import BridgeCore
 from panto_ros.physics.rig.config import RigConfig, load_rig
@@ -86,6 +89,8 @@ from panto_ros.physics.rig.envelope import Trip
 
 #: Exit code of rig_bridge after a trip (once parked).
 EXIT_TRIPPED = 3
+#: Exit code of an autostarting rig_bridge whose configure was refused (the reason is logged).
+EXIT_CONFIG = 2
 SUPERVISE_S = 0.005
 
 HINTS = {
@@ -170,6 +175,9 @@ class RigBridge(LifecycleNode):
         self._last_cmd_at = time.monotonic()
         self._created = time.monotonic()
         self._transition_at = self._created
+        self._supervised_at = self._created
+        self.max_ages: dict[str, float] = {}  # realtime: oldest sample seen per stream (s)
+        self.max_gaps: dict[str, float] = {}  # longest supervisor period per phase (s)
         self.create_timer(self.dt, self._tick)
         self.create_timer(SUPERVISE_S, self._supervise)
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
@@ -237,32 +245,47 @@ class RigBridge(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         cfg = self.cfg
         kind = cfg.predictor or rig.predictor
-        catenary = None
-        if kind == 'line':
-            if not cfg.catenary:
-                self._refuse("configure refused: predictor 'line' needs the catenary "
-                             'parameter (the catenary config the catenary node runs)')
-                return TransitionCallbackReturn.FAILURE
-            from panto_ros.config import load_catenary
-            try:
-                catenary = load_catenary(cfg.catenary)
-            except ConfigError as exc:
-                self._refuse(f'configure refused: {exc}')
-                return TransitionCallbackReturn.FAILURE
+        try:
+            catenary, pantograph = self._models(kind)
+        except ConfigError as exc:
+            self._refuse(f'configure refused: {exc}')
+            return TransitionCallbackReturn.FAILURE
         self.rig_config = rig
         self.core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
                                speed=cfg.speed_kmh / 3.6, x0=cfg.start_position,
-                               command_lag=1 if self.mode == 'realtime' else 0)
+                               command_lag=1 if self.mode == 'realtime' else 0,
+                               pantograph=pantograph,
+                               contact=PenaltyContact(cfg.contact_stiffness))
         self.core.configure()
         self.loop_n = None
         self._handshake = False
         self.run_complete = False
         self._answered = True
+        freeze_heap()
         self.get_logger().info(f'configured: rig {rig.name!r}, predictor {kind}; taring the '
                                f'load cell over {rig.tare_samples} samples at park '
                                f'({rig.park * 1e3:.0f} mm)')
         self._phase_changed()
         return TransitionCallbackReturn.SUCCESS
+
+    def _models(self, kind: str):
+        """Load the shadow line and the pantograph model the predictor ``kind`` needs."""
+        cfg = self.cfg
+        catenary = pantograph = None
+        if kind in ('line', 'model'):
+            if not cfg.catenary:
+                raise ConfigError(f'predictor {kind!r} needs the catenary parameter (the '
+                                  'catenary config the catenary node runs)')
+            from panto_ros.config import load_catenary
+            catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None)
+        if kind == 'model':
+            if not cfg.pantograph:
+                raise ConfigError("predictor 'model' needs the pantograph parameter (the "
+                                  'config or identified model of the pantograph on the rig)')
+            from panto_ros.config import load_pantograph
+            pantograph = load_pantograph(cfg.pantograph)
+            pantograph.set_speed(cfg.speed_kmh / 3.6)
+        return catenary, pantograph
 
     def on_activate(self, state) -> TransitionCallbackReturn:
         """Ramp in (refused before the tare is done and after a trip)."""
@@ -535,6 +558,13 @@ class RigBridge(LifecycleNode):
         """Stale samples, autostart, the end of a run."""
         core = self.core
         now = time.monotonic()
+        # How long this node ran nothing (a stalled PC, not stale hardware): the
+        # supervisor is due every SUPERVISE_S.
+        gap = now - self._supervised_at
+        self._supervised_at = now
+        phase = core.phase if core is not None else 'unconfigured'
+        if gap > self.max_gaps.get(phase, 0.0):
+            self.max_gaps[phase] = gap
         if self._autostart:
             self._drive_autostart()
         if core is None:
@@ -548,7 +578,10 @@ class RigBridge(LifecycleNode):
                 since = self._transition_at
                 for name, arrived in (('load cell', self.cell[2]),
                                       ('actuator state', self.state[3])):
-                    if now - max(arrived, since) > limit:
+                    age = now - max(arrived, since)
+                    if age > self.max_ages.get(name, 0.0):
+                        self.max_ages[name] = age
+                    if age > limit:
                         stale = (name, now - arrived, limit)
                         break
             elif self.mode == 'lockstep' and not self._answered and not self._handshake:
@@ -557,8 +590,13 @@ class RigBridge(LifecycleNode):
                     stale = ('hardware answer', now - self._last_cmd_at, timeout)
             if stale is not None:
                 name, age, lim = stale
+                why = ''
+                if gap > lim:
+                    why = (f'; rig_bridge itself ran nothing for {gap * 1e3:.1f} ms (this '
+                           'computer stalled the bridge, the hardware may be fine)')
                 core.trip_now(Trip('stale', f'{name} sample is {age * 1e3:.1f} ms old (limit '
-                                   f'{lim * 1e3:.1f} ms)', self._t(), age, lim), core.command)
+                                   f'{lim * 1e3:.1f} ms){why}', self._t(), age, lim),
+                              core.command)
                 self._on_trip()
         parked = core.move is None or core.move.done
         if core.phase == 'tripped' and parked and self.cfg.exit_on_trip:
@@ -572,20 +610,29 @@ class RigBridge(LifecycleNode):
         label = self._lifecycle_label()
         hardware = (self.cell is not None and self.state is not None) if self.mode == 'realtime' \
             else self.pub_cmd.get_subscription_count() >= 1
-        if self._autostart == 'configure' and label == 'unconfigured' and hardware:
+        ready = hardware and conditions_met(self, self.conditions,
+                                            [self.pub_force, self.pub_status])
+        if self._autostart == 'configure' and label == 'unconfigured' and ready:
+            # Configure (and tare) once the whole loop is up: the other processes'
+            # start-up (imports, model builds) would otherwise compete with the tare.
             self.trigger_configure()
             self._transition_at = time.monotonic()
             self._autostart = 'activate'
+            if self._lifecycle_label() == 'unconfigured':
+                # Autostart has nobody to fix the config: end with the reason (logged).
+                self.exit_code = EXIT_CONFIG
+                self.done = True
         elif self._autostart == 'activate' and self.core is not None and \
-                self.core.phase == 'inactive' and \
-                conditions_met(self, self.conditions, [self.pub_force, self.pub_status]):
+                self.core.phase == 'inactive' and ready:
             self.trigger_activate()
             self._transition_at = time.monotonic()
             self._autostart = None
         elif self._autostart == 'configure' and time.monotonic() - self._created > 10.0:
             self.get_logger().warning('autostart: no rig hardware yet (realtime: no load-cell '
                                       'and actuator-state samples; lockstep: nobody subscribes '
-                                      'rig/actuator/command)', throttle_duration_sec=5.0)
+                                      'rig/actuator/command) or the wait_for conditions '
+                                      f'{self.cfg.wait_for} do not hold',
+                                      throttle_duration_sec=5.0)
 
     def _publish_diagnostics(self) -> None:
         core = self.core
@@ -625,6 +672,8 @@ class RigBridge(LifecycleNode):
                 'loop_steps': self.closed_steps, 'run_complete': self.run_complete,
                 'samples': self.samples, 'bad_samples': self.bad_samples,
                 'refused_transitions': self.refusals,
+                'max_sample_age_ms': {k: v * 1e3 for k, v in self.max_ages.items()},
+                'max_supervise_gap_ms': {k: v * 1e3 for k, v in self.max_gaps.items()},
                 'limits': self.rig_config.limits_dict(), 'exit_code': self.exit_code}
 
     def finish(self, interrupted: bool) -> None:

@@ -45,7 +45,7 @@ from panto_ros.nodes.common import (
     stream_qos,
     to_stamp,
 )
-from panto_ros.nodes.loops import AbsoluteSleeper
+from panto_ros.nodes.loops import AbsoluteSleeper, freeze_heap
 from panto_ros.nodes.params import VIRTUAL_RIG, declare
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.config import load_rig
@@ -90,6 +90,7 @@ class VirtualRigNode(PantoNode):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = None
+        freeze_heap()
         if self.mode == 'realtime':
             self._thread = threading.Thread(target=self._tick_loop, name='rig', daemon=True)
             self._thread.start()

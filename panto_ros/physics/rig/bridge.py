@@ -27,7 +27,12 @@ from __future__ import annotations
 
 from collections import deque
 
-from panto_ros.physics.rig.compensation import Compensator, ForceEstimator, LinePredictor
+from panto_ros.physics.rig.compensation import (
+    Compensator,
+    ForceEstimator,
+    LinePredictor,
+    PantographPredictor,
+)
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Envelope, Move, Trip
 
@@ -44,20 +49,28 @@ class BridgeCore:
     def __init__(self, rig: RigConfig, dt: float, *, predictor: str | None = None,
                  catenary=None, speed: float = 0.0, x0: float = 0.0,
                  contact_target: float = 0.0, command_lag: int = 0,
-                 speed_ramp: float | None = None):
+                 speed_ramp: float | None = None, pantograph=None, contact=None):
         self.rig = rig
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
         kind = predictor or rig.predictor
         line = None
-        if kind == 'line':
+        if kind in ('line', 'model'):
             if catenary is None:
-                raise ValueError("predictor 'line' needs the catenary model")
+                raise ValueError(f'predictor {kind!r} needs the catenary model')
             # The shadow line moves the train as the catenary node does (speed_ramp_m).
             ramp = rig.speed_ramp if speed_ramp is None else speed_ramp
             line = LinePredictor(catenary, speed, dt, x0, rig.force_trend, ramp)
         self.line = line
-        self.compensator = Compensator(rig, dt, kind, line)
+        panto = None
+        if kind == 'model':
+            if pantograph is None:
+                raise ValueError("predictor 'model' needs the pantograph model")
+            from panto_ros.physics.contact import PenaltyContact
+            panto = PantographPredictor(pantograph, contact or PenaltyContact(), dt,
+                                        self.estimator.model)
+        self.pantograph = panto
+        self.compensator = Compensator(rig, dt, kind, line, panto)
         # Samples between the sample a command answers and the period it acts in: 0 in
         # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
         # has begun (the loop through the catenary takes about a millisecond).
@@ -122,6 +135,13 @@ class BridgeCore:
     def close_loop(self) -> None:
         """Close the loop (the line started under the t0 force): follow the wire from now on."""
         self.compensator.reset()
+        if self.pantograph is not None:
+            # The pantograph model settles on the segment as the newest sample has it,
+            # so the first command already predicts from the present force.
+            self.pantograph.reset()
+            if self.last is not None:
+                _, _, z, v, _ = self.last
+                self.pantograph.observe(z, v, self.force)
         self.phase = 'running'
 
     def deactivate(self, z_now: float) -> None:
@@ -161,6 +181,9 @@ class BridgeCore:
             return self.force
         f = self.estimator.force(reading, t, z, v, a)
         self.force = f
+        self.compensator.segment = (ts, z, v)
+        if self.pantograph is not None and self.phase == 'running':
+            self.pantograph.observe(z, v, f)
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}

@@ -31,6 +31,19 @@ amplify noise without bound). The predictors:
   last increment per step (0 holds it), and reads the wire there.
   The difference between the shadow's wire and the catenary's (zero in a lockstep
   loop) is added as a correction.
+- ``model``: the line prediction of ``line``, driven over the horizon by forces that a
+  model of the pantograph side predicts instead of an extrapolation: a Smith
+  predictor (O. J. M. Smith, "Closer control of loops with dead time", Chem. Eng.
+  Prog. 53(5), 1957) with the pantograph as the plant. Over the horizon the segment
+  moves only under commands already sent, so its trajectory is the actuator model's,
+  started from the measured state; a pantograph model (:class:`PantographPredictor`,
+  the pantograph config the bridge is given) runs against the measured segment each
+  sample and, copied, against that predicted trajectory over the horizon. Its forces,
+  plus the present difference between the measured force and the model's (the
+  model's error, held over the horizon), drive the shadow line. With ``line`` the
+  loop is stable only where a tuned ``force_trend`` happens to fit (the modal window at
+  250 km/h); ``model`` needs no tuning but a pantograph model (identified, or the
+  config of the pantograph on the rig).
 """
 
 from __future__ import annotations
@@ -130,16 +143,21 @@ class Compensator:
     """Wire trajectory -> actuator command (prediction over the horizon + inverse)."""
 
     def __init__(self, rig: RigConfig, dt: float, predictor: str | None = None,
-                 line_predictor=None):
+                 line_predictor=None, pantograph_predictor=None):
         self.rig = rig
         self.dt = float(dt)
         act = rig.actuator
         self.omega = act.omega
         self.zeta = act.damping
         self.kind = predictor or rig.predictor
-        if self.kind == 'line' and line_predictor is None:
-            raise ValueError('the line predictor needs a shadow line (LinePredictor)')
+        if self.kind in ('line', 'model') and line_predictor is None:
+            raise ValueError(f'the {self.kind} predictor needs a shadow line (LinePredictor)')
+        if self.kind == 'model' and pantograph_predictor is None:
+            raise ValueError('the model predictor needs a pantograph model '
+                             '(PantographPredictor)')
         self.line = line_predictor
+        self.pantograph = pantograph_predictor
+        self.segment = (0.0, 0.0, 0.0)  # (t, z, v) of the newest hardware sample
         self.horizon = act.delay + 0.5 * self.dt + rig.horizon_extra
         self.beta = 1.0 - math.exp(-2.0 * math.pi * rig.rolloff_hz * self.dt)
         self.reset()
@@ -172,6 +190,10 @@ class Compensator:
             a = self.a_wire
             H += age
             zp, vp, ap = z + v * H + 0.5 * a * H * H, v + a * H, a
+        elif self.kind == 'model':
+            steps = max(1, int(math.ceil(H / self.dt - 1e-9))) + 1
+            forces = self.pantograph.forces(*self.segment, steps)
+            zp, vp, ap = self.line.predict(H, z, v, step, forces)
         else:
             zp, vp, ap = self.line.predict(H, z, v, step)
         self._ap += self.beta * (ap - self._ap)
@@ -216,11 +238,13 @@ class LinePredictor:
         return out
 
     def predict(self, horizon: float, z: float, v: float,
-                step: int | None = None) -> tuple[float, float, float]:
+                step: int | None = None, forces=None) -> tuple[float, float, float]:
         """Return the wire height, velocity, acceleration ``horizon`` s past the shadow's now.
 
         (z, v) is the catenary's wire at line step ``step`` (default: the shadow's
         present step); the shadow's own wire at that step gives the correction.
+        ``forces`` (one per step over the horizon and one more) replaces the
+        extrapolated force (the ``model`` predictor).
         """
         side = self.side
         cat = side.catenary
@@ -233,7 +257,9 @@ class LinePredictor:
         for k in range(steps + 1):
             if side.position >= cat.length - self.dt * side.speed - 1e-9:
                 break
-            zk, vk = side.advance(max(self.force + self.trend * (k + 1) * self.slope, 0.0))
+            fk = forces[min(k, len(forces) - 1)] if forces is not None else \
+                self.force + self.trend * (k + 1) * self.slope
+            zk, vk = side.advance(max(fk, 0.0))
             zs.append(zk)
             vs.append(vk)
         vars(cat).clear()
@@ -248,3 +274,65 @@ class LinePredictor:
         j = min(k + 1, len(vs) - 1)
         ap = (vs[j] - vs[j - 1]) / self.dt if j >= 1 else 0.0
         return zp + (z - z0), vp + (v - v0), ap
+
+
+class PantographPredictor:
+    """The pantograph side of the Smith predictor: a model of the pantograph on the rig.
+
+    Each sample it advances one period against the measured segment (an open-loop
+    observer of the panhead: the model is passive and damped, so its state follows
+    the real one as far as the model is right) and notes its error, the measured
+    contact force minus its own. :meth:`forces` then predicts the contact force over
+    the horizon: the actuator model, started from the measured segment state, moves
+    under the commands already sent, and a copy of the pantograph model follows that
+    segment; the error is added, held.
+    """
+
+    def __init__(self, pantograph, contact, dt: float, actuator, substeps: int = 4):
+        from panto_ros.physics.simulation import PantographSide
+        self.side = PantographSide(pantograph, contact, dt, substeps)
+        self.dt = float(dt)
+        self.actuator = actuator  # the estimator's actuator model (its command history)
+        self.prev = None  # measured segment (z, v) at the previous sample
+        self.error = 0.0
+
+    def reset(self) -> None:
+        """Forget the observer (it settles again at the next sample)."""
+        self.prev = None
+        self.error = 0.0
+
+    def observe(self, z: float, v: float, force: float) -> None:
+        """Take one sample: measured segment (z, v) and contact-force estimate (N)."""
+        side = self.side
+        if self.prev is None:
+            side.start(z, v)
+        else:
+            side.advance(*self.prev)
+        self.prev = (float(z), float(v))
+        # Unfiltered: a low-pass on the error (tried at 5 and 20 Hz) did not make an
+        # underestimated head mass stable and cost accuracy with the exact model.
+        self.error = float(force) - side.stepper.contact_force(side.x, z, v)
+
+    def forces(self, t: float, z: float, v: float, steps: int) -> list[float]:
+        """Predicted contact forces at the ends of the next ``steps`` periods (N)."""
+        side = self.side
+        if side.x is None:
+            raise RuntimeError('PantographPredictor.forces before the first observe()')
+        act = self.actuator
+        saved = (act.t, act.z, act.v, act.a, act.u_applied, list(act._times),
+                 list(act._values), act.saturated)
+        x, t_side, f_side = side.x, side.t, side.force
+        act.t, act.z, act.v = float(t), float(z), float(v)
+        sub = max(1, int(round(self.dt / act.h)))
+        out = []
+        zs, vs = float(z), float(v)
+        for _ in range(steps):
+            for _ in range(sub):
+                act.substep()
+            side.advance(zs, vs)
+            zs, vs = act.z, act.v
+            out.append(side.stepper.contact_force(side.x, zs, vs) + self.error)
+        side.x, side.t, side.force = x, t_side, f_side
+        (act.t, act.z, act.v, act.a, act.u_applied, act._times, act._values,
+         act.saturated) = saved
+        return out

@@ -15,7 +15,7 @@ import math
 
 from panto_ros.physics.params import ConfigError, ParamReader
 
-PREDICTORS = ('none', 'taylor', 'line')
+PREDICTORS = ('none', 'taylor', 'line', 'model')
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class RigConfig:
     actuator: ActuatorModel
     segment_mass: float      # kg, mass between the load cell and the contact
     load_cell: LoadCellModel
-    predictor: str           # none | taylor | line
+    predictor: str           # none | taylor | line | model
     rolloff_hz: float        # Hz, roll-off of the inverse actuator dynamics
     horizon_extra: float     # s, added to the prediction horizon (force-path lags)
     force_trend: float       # 1, line predictor: share of the last force increment extrapolated

@@ -78,11 +78,13 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
              predictor: str | None = None, substeps: int = 4, seed: int = 0,
              distance: float | None = None, x0: float = 0.0,
              contact: PenaltyContact | None = None, line_copy=None,
-             measured_acceleration: bool = False) -> RigRun:
+             measured_acceleration: bool = False, pantograph_model=None) -> RigRun:
     """Run the rig loop from static contact at ``x0`` over ``distance`` m.
 
     ``line_copy`` is a second instance of the catenary model for the bridge's shadow
     line (``predictor='line'``); the catenary itself is the line the train runs on.
+    ``pantograph_model`` is the bridge's model of the pantograph (``predictor='model'``;
+    default: a copy of ``pantograph``, the ideal identified model).
     The envelope is watched but does not stop the run: its first violation is
     reported as ``would_trip``.
     """
@@ -95,7 +97,8 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     pantograph.set_speed(speed)
     virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
     core = BridgeCore(rig, dt, predictor=kind, catenary=line_copy, speed=speed, x0=x0,
-                      speed_ramp=0.0)
+                      speed_ramp=0.0, contact=contact,
+                      pantograph=_model_of(pantograph, pantograph_model, speed, kind))
     # 1. Tare, parked.
     core.configure()
     s = virtual.reset(rig.park)
@@ -136,6 +139,17 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
                   would_trip=would, saturated=virtual.actuator.saturated)
 
 
+def _model_of(pantograph, model, speed: float, kind: str):
+    """Return the bridge's pantograph model: ``model``, or a copy of the rig's pantograph."""
+    if kind != 'model':
+        return None
+    if model is None:
+        import copy
+        model = copy.deepcopy(pantograph)
+    model.set_speed(speed)
+    return model
+
+
 #: The fidelity case of issue 9.
 FIDELITY_CASE = {'pantograph': 'en50318_reference', 'catenary': 'en50318_modal_window',
                  'speed_kmh': 250.0, 'damping': 0.7, 'segment_mass': 2.0, 'noise_rms': 0.5}
@@ -164,7 +178,7 @@ def fidelity_run(rig: RigConfig, delay: float, natural_hz: float, predictor: str
     case = {**FIDELITY_CASE, **(case or {})}
     r = fidelity_case_rig(rig, delay, natural_hz, case)
     cat = load_catenary(case['catenary'])
-    copy = load_catenary(case['catenary']) if predictor == 'line' else None
+    copy = load_catenary(case['catenary']) if predictor in ('line', 'model') else None
     window = cat.evaluation_window()
     distance = window[1] + 20.0 if window else None
     run = run_loop(load_pantograph(case['pantograph']), cat, r, speed=case['speed_kmh'] / 3.6,
@@ -189,7 +203,7 @@ def fidelity_reference(case: dict | None = None, dt: float = 1e-3) -> dict:
 def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
             idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
-            line_copy=None, command_lag: int = 0) -> dict:
+            line_copy=None, command_lag: int = 0, pantograph_model=None) -> dict:
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
@@ -202,7 +216,9 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     pantograph.set_speed(speed)
     virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
     core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0,
-                      command_lag=command_lag)
+                      command_lag=command_lag, contact=contact,
+                      pantograph=_model_of(pantograph, pantograph_model, speed,
+                                           predictor or rig.predictor))
     line = CatenarySide(catenary, speed, dt, x0, ramp=rig.speed_ramp)
     queue = [rig.park] * command_lag
 

@@ -54,20 +54,48 @@ def test_prediction_leaves_the_shadow_line_as_it_was():
     assert a.side.catenary.wire() == b.side.catenary.wire()
 
 
-@pytest.mark.slow
 def test_compensation_restores_the_loop_on_the_simple_line(rig):
+    # The whole simple line at 250 km/h, 5 ms delay, 40 Hz. The raw (unfiltered) force
+    # and the envelope matter as much as the 20 Hz statistics: the 'line' predictor
+    # meets those (s -0.2 %) while the segment chatters above 20 Hz and would trip the
+    # velocity limit at 0.14 s; the 'model' predictor keeps the rig inside the envelope.
     pan, cat = 'en50318_reference', 'simple'
-    distance = 120.0
-    ref = loop.reference(load_pantograph(pan), load_catenary(cat), speed=V,
-                         distance=distance)
+    ref = loop.reference(load_pantograph(pan), load_catenary(cat), speed=V)
     r = loop.fidelity_case_rig(rig, 0.005, 40.0)
-    out = {}
-    for pred in ('none', 'line'):
+    out, runs = {}, {}
+    for pred in ('none', 'model'):
         run = loop.run_loop(load_pantograph(pan), load_catenary(cat), r, speed=V,
-                            predictor=pred, distance=distance, line_copy=load_catenary(cat))
+                            predictor=pred, line_copy=load_catenary(cat))
+        runs[pred] = run
         out[pred] = loop.errors_pct(loop.summary(run.quality()), ref)
-    assert abs(out['line']['s']) < 5.0 and abs(out['line']['fm']) < 0.5, out
+    model = runs['model']
+    assert model.would_trip is None, model.would_trip
+    assert abs(out['model']['s']) < 2.0 and abs(out['model']['fm']) < 0.5, out
+    assert abs(out['model']['max']) < 5.0, out
+    raw_ref = loop.simulate(load_pantograph(pan), load_catenary(cat), speed=V).force
+    assert np.std(model.force) == pytest.approx(np.std(raw_ref), rel=0.05)
     assert abs(out['none']['s']) > 20.0, out
+
+
+@pytest.mark.parametrize('kmh', [5.0, 60.0])
+def test_model_predictor_is_stable_at_low_speed(rig, kmh):
+    # A rig ramps the train speed up from rest: the loop must hold at every speed
+    # (the 'line' predictor would trip the velocity limit here within 0.2 s).
+    v = kmh / 3.6
+    run = loop.run_loop(load_pantograph('en50318_reference'), load_catenary('simple'), rig,
+                        speed=v, predictor='model', distance=1.5 * v, x0=100.0,
+                        line_copy=load_catenary('simple'))
+    assert run.would_trip is None, run.would_trip
+    assert np.std(run.force) < 6.0
+
+
+def test_model_predictor_starts_from_the_present_force(rig):
+    # The first commands after the loop closes: no jump (a pantograph model that had
+    # not seen a sample predicted zero force and commanded the segment 4 mm off).
+    r = loop.session(load_pantograph('en50318_reference'), load_catenary('simple'), rig,
+                     speed=V, steps=30, line_copy=load_catenary('simple'), command_lag=1)
+    assert r['trip'] is None
+    assert np.max(np.abs(r['force'][:12] - r['t0_force'])) < 6.0, r['force'][:12]
 
 
 def test_session_goes_through_the_whole_procedure(rig):
