@@ -7,15 +7,19 @@ rig_bridge:
     mode: realtime              # realtime | lockstep (read-only)
     rig: virtual                # config/rigs/<name>.yaml or a path (read-only)
     rate_hz: 1000.0             # equal to the catenary's
-    predictor: ''               # '' (the rig config's) | none | taylor | line
-    catenary: ''                # the catenary node's config (needed by the line predictor)
-    speed_kmh: 0.0              # the catenary node's speed (line predictor)
+    predictor: ''               # '' (the rig config's) | none | taylor | line | model
+    catenary: ''                # the catenary node's config (line and model predictors)
+    line_overrides: ['']        # the catenary node's line_overrides (the same line)
+    pantograph: ''              # model predictor: the pantograph on the rig (config or
+                                # identified model)
+    contact_stiffness: 50000.0  # model predictor: contact stiffness of that model (N/m)
+    speed_kmh: 0.0              # the catenary node's speed (line and model predictors)
     start_position: 0.0         # the catenary node's start position (m)
     duration_s: 0.0             # closed-loop seconds, then ramp out; 0: until deactivated
     autostart: false            # true: configure and activate by itself (panto run)
     exit_on_trip: false         # true: exit 3 once parked after a trip
     exit_when_parked: false     # true: exit 0 once parked after duration_s
-    wait_for: ['contact_force>=1']  # autostart activates once these hold
+    wait_for: ['contact_force>=1']  # autostart configures and activates once these hold
     lockstep_timeout_s: 5.0     # lockstep: the rig's answer overdue by this is stale
     joint: wire_segment         # the actuator's joint in rig/actuator/state
     diagnostics_period_s: 1.0

@@ -20,10 +20,13 @@ source: >-
   350 N for 50 ms: EN 50367 caps the maximum contact force at 350 N for AC lines up
   to 320 km/h; 50 ms lets a single spike through. Loss of contact: below 1 N (twice
   the noise rms, so noise alone never reads as contact) for more than 100 ms. Stale
-  samples: 20 ms (20 samples at 1 kHz). Compensation: line-model prediction with the
-  force extrapolated by half its last increment (force_trend 0.5: chosen from a trial
-  of 0, 0.5 and 1 at 5 ms; 0 leaves s 49 % high, 1 makes the loop unstable: see
-  the README's fidelity table), roll-off of the inverse at 200 Hz (five times the
+  samples: 20 ms (20 samples at 1 kHz). Compensation: the 'model' predictor (a Smith
+  predictor: the pantograph model that panto run gives the bridge, the pantograph the
+  virtual rig simulates, predicts the force over the delay; no tuned value). The
+  'line' predictor's force_trend 0.5 stays for comparison (chosen from a trial of 0,
+  0.5 and 1 at 5 ms on the modal window; 0 leaves s 49 % high, 1 makes the loop
+  unstable; it also lets the segment chatter above 20 Hz and trip the velocity limit:
+  see the README's fidelity table), roll-off of the inverse at 200 Hz (five times the
   actuator's natural frequency). Ramps: park 0.15 m (above the panhead stop at
   0.10 m, so parked means out of contact), approach and park at 0.05 m/s (well inside
   the velocity limit), a trip holds 0.2 s before it parks, the tare averages 500
