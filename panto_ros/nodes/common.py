@@ -22,6 +22,11 @@ remapped onto the rig's controllers:
   contact-wire height, z up (the coordinate of ``wire/excitation``), velocity (m/s).
 - ``rig/actuator/command``, std_msgs/Float64MultiArray, as forward_command_controller
   takes it: ``data[0]`` (m) is the segment height command, same coordinate.
+- ``rig/segment/imu`` (only with ``segment: {accelerometer: true}`` in the rig config),
+  sensor_msgs/Imu, as imu_sensor_broadcaster publishes it: ``linear_acceleration.z``
+  (m/s^2) is an accelerometer on the segment, z up, reading specific force (REP 145:
+  +9.81 at rest; rig_bridge subtracts g); other fields are ignored. Published before
+  the load-cell sample of the same stamp.
 - ``rig/status``, std_msgs/String (JSON, latched): rig_bridge's lifecycle state,
   phase, trip (code, reason, time, value, limit) and refusals; ``rig/estop``,
   std_srvs/Trigger, trips the bridge from outside.

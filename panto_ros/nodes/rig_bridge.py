@@ -50,7 +50,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
@@ -86,6 +86,7 @@ from panto_ros.physics.params import ConfigError
 from panto_ros.physics.rig.bridge import BridgeCore
 from panto_ros.physics.rig.config import RigConfig, load_rig
 from panto_ros.physics.rig.envelope import Trip
+from panto_ros.physics.rig.plant import G
 
 #: Exit code of rig_bridge after a trip (once parked).
 EXIT_TRIPPED = 3
@@ -148,6 +149,10 @@ class RigBridge(LifecycleNode):
                                                  self._on_cell, qos)
         self.sub_state = self.create_subscription(JointState, 'rig/actuator/state',
                                                   self._on_state, qos)
+        self.accelerometer = self.rig_config.accelerometer
+        self.sub_imu = None
+        if self.accelerometer:
+            self.sub_imu = self.create_subscription(Imu, 'rig/segment/imu', self._on_imu, qos)
         self.srv_estop = self.create_service(Trigger, 'rig/estop', self._on_estop)
         self._orig_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._guarded_change_state
@@ -158,6 +163,7 @@ class RigBridge(LifecycleNode):
         self.core: BridgeCore | None = None
         self.cell = None     # (stamp ns, force, arrival monotonic)
         self.state = None    # (stamp ns, z, v, arrival monotonic)
+        self.accel = None    # (stamp ns, a m/s^2 without g, arrival monotonic)
         self._processed = -1
         self._answered = True
         self._handshake = False
@@ -238,6 +244,11 @@ class RigBridge(LifecycleNode):
             rig = load_rig(self.rig_name)
         except ConfigError as exc:
             self._refuse(f'configure refused: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        if rig.accelerometer != self.accelerometer:
+            self._refuse("configure refused: the rig config's segment.accelerometer changed "
+                         'since the node started (it decides the subscriptions); restart '
+                         'the node')
             return TransitionCallbackReturn.FAILURE
         if limit_parameters(rig) != limit_parameters(self.rig_config):
             self._refuse("configure refused: the rig config's limits changed since the node "
@@ -354,8 +365,22 @@ class RigBridge(LifecycleNode):
     def _on_cell(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
-        if self.mode == 'realtime' or (self.state is not None and self.state[0] ==
-                                       self.cell[0]):
+        if self.mode == 'realtime' or self._lockstep_complete():
+            self._process()
+
+    def _lockstep_complete(self) -> bool:
+        """Lockstep: whether every hardware stream has its sample of the cell's stamp."""
+        key = self.cell[0] if self.cell is not None else None
+        return (key is not None and self.state is not None and self.state[0] == key
+                and (not self.accelerometer or (self.accel is not None
+                                                and self.accel[0] == key)))
+
+    def _on_imu(self, msg: Imu) -> None:
+        self.activity += 1
+        # The accelerometer reads specific force (REP 145): +g at rest.
+        self.accel = (stamp_ns(msg.header.stamp), msg.linear_acceleration.z - G,
+                      time.monotonic())
+        if self.mode == 'lockstep' and self._lockstep_complete():
             self._process()
 
     def _on_state(self, msg: JointState) -> None:
@@ -369,7 +394,7 @@ class RigBridge(LifecycleNode):
                                       'and velocity: ignored', throttle_duration_sec=1.0)
             return
         self.state = (stamp_ns(msg.header.stamp), float(z), float(v), time.monotonic())
-        if self.mode == 'lockstep' and self.cell is not None and self.cell[0] == self.state[0]:
+        if self.mode == 'lockstep' and self._lockstep_complete():
             self._process()
 
     def _process(self) -> None:
@@ -387,9 +412,14 @@ class RigBridge(LifecycleNode):
         ages = None
         if self.mode == 'realtime':
             ages = {'load cell': now - self.cell[2], 'actuator state': now - self.state[3]}
+        a = None
+        if self.accelerometer and self.accel is not None:
+            a = self.accel[1]
+            if ages is not None:
+                ages['accelerometer'] = now - self.accel[2]
         was_tripped = core.phase == 'tripped'
-        f = core.on_sample(key / 1e9, self.cell[1], self.state[1], self.state[2], ages=ages,
-                           t_state=self.state[0] / 1e9)
+        f = core.on_sample(key / 1e9, self.cell[1], self.state[1], self.state[2], a=a,
+                           ages=ages, t_state=self.state[0] / 1e9)
         if core.phase == 'tripped' and not was_tripped:
             self._on_trip()
             return
@@ -576,8 +606,12 @@ class RigBridge(LifecycleNode):
                 # A transition callback that held the executor (configure loads the
                 # config) delays every sample behind it: age them from its end.
                 since = self._transition_at
-                for name, arrived in (('load cell', self.cell[2]),
-                                      ('actuator state', self.state[3])):
+                streams = [('load cell', self.cell[2]), ('actuator state', self.state[3])]
+                if self.accelerometer:
+                    # Never arrived counts from the start of the supervision.
+                    streams.append(('accelerometer', self.accel[2] if self.accel is not None
+                                    else self._created))
+                for name, arrived in streams:
                     age = now - max(arrived, since)
                     if age > self.max_ages.get(name, 0.0):
                         self.max_ages[name] = age
@@ -608,7 +642,8 @@ class RigBridge(LifecycleNode):
 
     def _drive_autostart(self) -> None:
         label = self._lifecycle_label()
-        hardware = (self.cell is not None and self.state is not None) if self.mode == 'realtime' \
+        hardware = (self.cell is not None and self.state is not None and (
+            not self.accelerometer or self.accel is not None)) if self.mode == 'realtime' \
             else self.pub_cmd.get_subscription_count() >= 1
         ready = hardware and conditions_met(self, self.conditions,
                                             [self.pub_force, self.pub_status])

@@ -11,7 +11,9 @@ hardware side"):
 - publishes ``rig/actuator/state`` (sensor_msgs/JointState, one joint, position m and
   velocity m/s, as joint_state_broadcaster does) and ``rig/load_cell``
   (geometry_msgs/WrenchStamped, force.z in N, as force_torque_sensor_broadcaster does),
-  both stamped with the rig's sample time (s since it started) and in that order.
+  both stamped with the rig's sample time (s since it started) and in that order;
+  with an accelerometer in the rig config also ``rig/segment/imu`` (sensor_msgs/Imu,
+  linear_acceleration.z: the segment's specific force, m/s^2), before the load cell.
 
 Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines with the
 newest command (what hardware does; a backlog of more than ``max_lag_ticks`` is dropped,
@@ -30,7 +32,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from panto_ros.config import load_pantograph
@@ -49,7 +51,7 @@ from panto_ros.nodes.loops import AbsoluteSleeper, freeze_heap
 from panto_ros.nodes.params import VIRTUAL_RIG, declare
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.config import load_rig
-from panto_ros.physics.rig.plant import VirtualRig
+from panto_ros.physics.rig.plant import G, VirtualRig
 
 
 class VirtualRigNode(PantoNode):
@@ -73,6 +75,15 @@ class VirtualRigNode(PantoNode):
         qos = stream_qos(self.mode)
         self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
         self.pub_cell = self.create_publisher(WrenchStamped, 'rig/load_cell', qos)
+        self.pub_imu = None
+        if self.rig_config.accelerometer:
+            self.pub_imu = self.create_publisher(Imu, 'rig/segment/imu', qos)
+            self._imu = Imu()
+            self._imu.header.frame_id = cfg.joint
+            # Only the vertical acceleration is measured (REP 145: -1 marks a field
+            # not provided).
+            self._imu.orientation_covariance[0] = -1.0
+            self._imu.angular_velocity_covariance[0] = -1.0
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.sub_cmd = self.create_subscription(Float64MultiArray, 'rig/actuator/command',
@@ -128,6 +139,11 @@ class VirtualRigNode(PantoNode):
         st.position = [s.z]
         st.velocity = [s.v]
         self.pub_state.publish(st)
+        if self.pub_imu is not None:
+            imu = self._imu
+            imu.header.stamp = stamp
+            imu.linear_acceleration.z = float(s.a + G)  # specific force: an accelerometer
+            self.pub_imu.publish(imu)
         c = self._cell
         c.header.stamp = stamp
         c.wrench.force.z = float(s.load_cell)

@@ -154,11 +154,20 @@ def test_virtual_rig_loop_runs(domain, probe, procs, tmp_path):
     assert 'loop closed' in out.text()
 
 
-def test_lockstep_virtual_rig_equals_batch(domain, probe, procs, tmp_path):
+@pytest.mark.parametrize('variant', ['taylor', 'model+accelerometer'])
+def test_lockstep_virtual_rig_equals_batch(domain, probe, procs, tmp_path, variant):
     from panto_ros.config import load_catenary, load_pantograph
     from panto_ros.physics.rig import loop
     from panto_ros.physics.rig.config import load_rig
-    rig = rig_file(tmp_path, **{**QUICK, 'load_cell.noise_rms': 0.0})
+    changes = {**QUICK, 'load_cell.noise_rms': 0.0}
+    bridge_args, batch_args = [], {}
+    if variant != 'taylor':
+        # The Smith predictor in the node (its models from parameters) and the segment
+        # acceleration measured by an accelerometer on rig/segment/imu.
+        changes.update({'compensation.predictor': 'model', 'segment.accelerometer': True})
+        bridge_args = ['catenary:=simple', 'speed_kmh:=250.0', 'pantograph:=en50318_reference']
+        batch_args = {'line_copy': load_catenary('simple'), 'measured_acceleration': True}
+    rig = rig_file(tmp_path, **changes)
     steps = 400
     forces = Recorder(probe, WrenchStamped, 'contact_force', LOCKSTEP_QOS)
     procs('virtual_rig', f'rig:={rig}', 'mode:=lockstep')
@@ -166,7 +175,7 @@ def test_lockstep_virtual_rig_equals_batch(domain, probe, procs, tmp_path):
     procs('catenary', 'catenary:=simple', 'speed_kmh:=250.0', 'mode:=lockstep',
           f'speed_ramp_m:={load_rig(rig).speed_ramp}')
     bridge, out = procs('rig_bridge', f'rig:={rig}', 'mode:=lockstep', 'autostart:=true',
-                        f'duration_s:={steps / 1000}', 'exit_when_parked:=true')
+                        f'duration_s:={steps / 1000}', 'exit_when_parked:=true', *bridge_args)
     bridge.wait(timeout=120)
     assert bridge.returncode == 0, out.text()
     got = {}
@@ -174,9 +183,15 @@ def test_lockstep_virtual_rig_equals_batch(domain, probe, procs, tmp_path):
         got[m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec] = m.wrench.force.z
     node_forces = np.array([got[round(n * 1e6)] for n in range(1, steps + 1)])
     batch = loop.session(load_pantograph('en50318_reference'), load_catenary('simple'),
-                         load_rig(rig), speed=V, steps=steps)
+                         load_rig(rig), speed=V, steps=steps, **batch_args)
     assert np.max(np.abs(node_forces - batch['force'])) < 1e-9 * 120.0
     assert got[0] == pytest.approx(batch['t0_force'], abs=1e-9)
+    if variant != 'taylor':
+        # The measured acceleration changes the estimate: the two variants differ.
+        estimated = loop.session(load_pantograph('en50318_reference'),
+                                 load_catenary('simple'), load_rig(rig), speed=V,
+                                 steps=steps, line_copy=load_catenary('simple'))
+        assert np.max(np.abs(estimated['force'] - batch['force'])) > 1e-3
 
 
 # --- envelope over a fake rig (the probe plays the hardware) --------------------------

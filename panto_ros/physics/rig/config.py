@@ -79,6 +79,9 @@ class RigConfig:
     speed_ramp: float        # m, the train speed ramps from 0 to the run speed over this
     pantograph_stop: float   # m, virtual rig: upper stop of the panhead
     limits: Limits
+    # An accelerometer on the segment (rig/segment/imu): the inertia correction uses
+    # its reading instead of the actuator model's estimate.
+    accelerometer: bool = False
 
     def with_actuator(self, **changes) -> 'RigConfig':
         """Return a copy with some actuator values changed (fidelity studies)."""
@@ -123,6 +126,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     a.done()
     s = top.section('segment')
     mass = s.number('mass', nonneg=True)
+    accelerometer = s.boolean('accelerometer', False)
     s.done()
     c = top.section('load_cell')
     cell = LoadCellModel(offset=c.number('offset'), noise_rms=c.number('noise_rms', nonneg=True),
@@ -182,7 +186,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
                      approach_velocity=approach, hold_time=hold, park_velocity=park_v,
                      tare_samples=tare_n, settle_time=settle, settle_band=band,
                      speed_ramp=speed_ramp,
-                     pantograph_stop=stop, limits=limits)
+                     pantograph_stop=stop, limits=limits, accelerometer=accelerometer)
 
 
 def load_rig(name_or_path) -> RigConfig:

@@ -203,7 +203,8 @@ def fidelity_reference(case: dict | None = None, dt: float = 1e-3) -> dict:
 def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
             idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
-            line_copy=None, command_lag: int = 0, pantograph_model=None) -> dict:
+            line_copy=None, command_lag: int = 0, pantograph_model=None,
+            measured_acceleration: bool = False) -> dict:
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
@@ -211,6 +212,8 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     closed-loop steps. The calls and their order are those of
     ``rig_bridge`` with ``virtual_rig`` and ``catenary`` in lockstep; the returned
     ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the one at t0.
+    ``measured_acceleration``: the bridge takes the segment acceleration from an
+    accelerometer (the rig config's ``segment.accelerometer``) instead of estimating it.
     """
     contact = contact or PenaltyContact()
     pantograph.set_speed(speed)
@@ -230,8 +233,10 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     s = virtual.step(late(core.next_command()))
     inactive = 0
     handshakes = 0
+    def acc(sample):
+        return sample.a if measured_acceleration else None
     while True:
-        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        core.on_sample(s.t, s.load_cell, s.z, s.v, acc(s))
         if core.phase == 'tripped':
             raise RuntimeError(f'tripped before the loop closed: {core.trip.reason}')
         if core.phase == 'inactive':
@@ -255,7 +260,7 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     u = core.on_wire(zw, vw, 0, 0)
     for n in range(1, steps + 1):
         s = virtual.step(late(u))
-        f = core.on_sample(s.t, s.load_cell, s.z, s.v)
+        f = core.on_sample(s.t, s.load_cell, s.z, s.v, acc(s))
         forces[n - 1] = f
         core.sent(n, f)
         zw, vw = line.advance(f)
