@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -468,6 +469,57 @@ def _process_priority() -> None:
               'scheduling', file=sys.stderr, flush=True)
 
 
+class _MemoryTrace:
+    """PANTO_TRACEMALLOC=<seconds>: where a node's heap grows (a debugging aid).
+
+    tracemalloc starts with the node; a first snapshot is taken ``seconds`` after the
+    start (the steady state) and at exit the 15 allocation sites that grew most since
+    then go to stderr, with the RSS growth. Off unless the variable is set (tracing
+    costs CPU on every allocation).
+    """
+
+    def __init__(self, name: str, after_s: float):
+        import tracemalloc
+        self.tracemalloc = tracemalloc
+        self.name = name
+        self.after = time.monotonic() + after_s
+        self.base = None
+        self.rss0 = 0
+        tracemalloc.start(8)
+
+    @classmethod
+    def from_environment(cls, name: str) -> '_MemoryTrace | None':
+        text = os.environ.get('PANTO_TRACEMALLOC')
+        if not text:
+            return None
+        return cls(name, float(text))
+
+    @staticmethod
+    def _rss() -> int:
+        with open('/proc/self/statm') as f:
+            return int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE')
+
+    def poll(self) -> None:
+        if self.base is None and time.monotonic() >= self.after:
+            self.base = self.tracemalloc.take_snapshot()
+            self.rss0 = self._rss()
+
+    def report(self) -> None:
+        if self.base is None:
+            print(f'[tracemalloc] {self.name}: ended before the first snapshot',
+                  file=sys.stderr, flush=True)
+            return
+        now = self.tracemalloc.take_snapshot()
+        lines = [f'[tracemalloc] {self.name}: RSS {(self._rss() - self.rss0) / 1e6:+.1f} MB, '
+                 f'traced {self.tracemalloc.get_traced_memory()[0] / 1e6:.1f} MB; '
+                 'growth by site:']
+        for stat in now.compare_to(self.base, 'traceback')[:15]:
+            frames = ' <- '.join(f'{fr.filename.rsplit("/", 2)[-1]}:{fr.lineno}'
+                                 for fr in stat.traceback[:4])
+            lines.append(f'  {stat.size_diff / 1e3:+9.1f} kB {stat.count_diff:+7d} {frames}')
+        print('\n'.join(lines), file=sys.stderr, flush=True)
+
+
 def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool = False) -> int:
     """Run a node until it is done or signalled; always destroy it and shut down.
 
@@ -504,9 +556,14 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
         node.stop_event = stop
         executor = make_executor(node)
         executor.add_node(node)
+        trace = _MemoryTrace.from_environment(node.get_name())
         while rclpy.ok() and not stop.is_set() and not node.done:
             executor.spin_once(timeout_sec=0.1)
             node.idle()
+            if trace is not None:
+                trace.poll()
+        if trace is not None:
+            trace.report()
         if drain_on_stop and rclpy.ok():
             drain(executor, node)
         if rclpy.ok():
