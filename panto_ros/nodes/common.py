@@ -475,7 +475,9 @@ class _MemoryTrace:
     tracemalloc starts with the node; a first snapshot is taken ``seconds`` after the
     start (the steady state) and at exit the 15 allocation sites that grew most since
     then go to stderr, with the RSS growth. Off unless the variable is set (tracing
-    costs CPU on every allocation).
+    costs CPU on every allocation: a traced monitor slowed a lockstep run eightfold).
+    RSS growth much larger than the traced growth is native memory (the middleware's
+    sample pools, the allocator), not Python objects.
     """
 
     def __init__(self, name: str, after_s: float):
@@ -514,8 +516,9 @@ class _MemoryTrace:
                  f'traced {self.tracemalloc.get_traced_memory()[0] / 1e6:.1f} MB; '
                  'growth by site:']
         for stat in now.compare_to(self.base, 'traceback')[:15]:
+            # Newest frame first (a tracemalloc traceback runs oldest to newest).
             frames = ' <- '.join(f'{fr.filename.rsplit("/", 2)[-1]}:{fr.lineno}'
-                                 for fr in stat.traceback[:4])
+                                 for fr in reversed(stat.traceback[-4:]))
             lines.append(f'  {stat.size_diff / 1e3:+9.1f} kB {stat.count_diff:+7d} {frames}')
         print('\n'.join(lines), file=sys.stderr, flush=True)
 
