@@ -335,4 +335,8 @@ class PantographPredictor:
         side.x, side.t, side.force = x, t_side, f_side
         (act.t, act.z, act.v, act.a, act.u_applied, act._times, act._values,
          act.saturated) = saved
+        # Commands older than the delay before now never act again: drop them (with a
+        # measured acceleration nothing else steps this model, so its history would
+        # grow without end).
+        act._delayed(float(t) + 0.5 * act.h - act.model.delay)
         return out

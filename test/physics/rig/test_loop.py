@@ -77,6 +77,21 @@ def test_compensation_restores_the_loop_on_the_simple_line(rig):
     assert abs(out['none']['s']) > 20.0, out
 
 
+def test_measured_acceleration_corrects_the_load_cell(rig):
+    # An accelerometer on the segment (rig config segment.accelerometer): the loop stays
+    # faithful, if less than with the actuator model's estimate, since 1 kHz samples of
+    # the acceleration miss the within-period saw-tooth the cell's low-pass sees
+    # (measured here: s +3.0 % against +0.09 %).
+    pan, cat = 'en50318_reference', 'simple'
+    ref = loop.reference(load_pantograph(pan), load_catenary(cat), speed=V)
+    run = loop.run_loop(load_pantograph(pan), load_catenary(cat), rig, speed=V,
+                        predictor='model', line_copy=load_catenary(cat),
+                        measured_acceleration=True)
+    err = loop.errors_pct(loop.summary(run.quality()), ref)
+    assert run.would_trip is None
+    assert abs(err['fm']) < 0.5 and abs(err['s']) < 5.0, err
+
+
 @pytest.mark.parametrize('kmh', [5.0, 60.0])
 def test_model_predictor_is_stable_at_low_speed(rig, kmh):
     # A rig ramps the train speed up from rest: the loop must hold at every speed
