@@ -8,8 +8,8 @@ source: >-
   element joining a mass to the one below it.
   Stroke ends (a stated assumption of this project, no source gives them): stiff
   damped stops on the frame 1.0 m below and 1.0 m above the working height
-  (pantographs work over a range of about 2 m), 1 MN/m and 4 kN s/m (a third to
-  a half of critical on the frame), so a sustained command cannot drive the model
+  (pantographs work over a range of about 2 m), 1 MN/m and 4 kN s/m (0.83 of
+  critical on the 5.8 kg lower frame), so a sustained command cannot drive the model
   metres away; nothing in the validated runs comes near them.
 parameters:
   masses: [5.8, 6.0, 7.12]

@@ -22,6 +22,14 @@ source: >-
   Damping: neither paper gives any; 5 % of critical assumed for each of 004's two
   springs with its own mass: head 2*0.05*sqrt(ks*ms) = 56.4 N s/m, frame
   2*0.05*sqrt(ka*ma) = 4.31 N s/m (referred to the frame-top height). g = 9.81 m/s^2.
+  Stroke ends (a stated assumption of this project, no source gives them): stiff damped
+  one-sided stops on the lower-arm angle at 0.05 rad (the frame housed, frame top
+  0.065 m above the pivot, head 0.68 m below the working position) and 1.30 rad (below
+  the toggle at pi/2, where h' = 0; frame top 1.248 m, head 0.50 m above the working
+  position), 1e6 N m/rad and 5000 N m s/rad (0.34 of critical on the arm's inertia at
+  the lower stop, 0.61 at the upper), so a sustained command (or the drive with no wire
+  to push on) cannot turn the arm through the roof or over the toggle; the validated
+  runs keep alpha within 0.30-0.90 rad.
 parameters:
   frame_equivalent_mass: 37.12   # kg, 004 ma
   head_mass: 19.87               # kg, 004 ms (M6 of 003)
@@ -35,3 +43,4 @@ parameters:
   drive_torques: [1200.0, 250.0]  # N m, 003 Fig. 8 end points
   gravity: 9.81
   form: lagrange                 # or kane: same trajectories to 1e-6
+  stroke_end: {lower: 0.05, upper: 1.30, stiffness: 1000000.0, damping: 5000.0}  # rad, assumed

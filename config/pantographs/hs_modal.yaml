@@ -40,6 +40,14 @@ source: >-
   stabilizer, lower arm and link arm; the head and its bracket move vertically (none).
   Lateral forces do no work in mode 1. Loads: see panto_ros/physics/pantograph/aero.py (tables as in-tunnel values, open
   air 1/1.736 of them, half-cosine rise over 25.8 m of travel).
+  Stroke ends (a stated assumption of this project, the paper gives no stroke): stiff
+  damped one-sided stops on the head displacement (phi_h . q, the frame turning in
+  mode 1) 1.0 m below and 1.0 m above the working position (pantographs work over a
+  range of about 2 m, as for the lumped configs), 1 MN/m and 4 kN s/m (a third of
+  critical on the 37.68 kg modal mass), so a sustained command cannot drive the model
+  metres away (the airbag's 3300 N/m alone holds the default 1000 N command limit at
+  0.3 m; the stops act above about 3 kN); the validated runs stay centimetres from
+  the working position.
 parameters:
   frequencies_hz: [2.29, 5.10, 8.79, 10.48, 13.41, 17.22, 23.13, 25.51, 29.31, 34.84]
   damping_ratios: [0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05]
@@ -59,6 +67,7 @@ parameters:
     lower_arm: [-0.1784, 0, 0, 0, 0, 0, 0, 0, 0, 0]
   embedded_contact_stiffness: 4500.0   # N/m, taken out of the modes (NOTES.md)
   static_force: 70.0                   # N, Sec. 3.2
+  stroke_end: {lower: -1.0, upper: 1.0, stiffness: 1000000.0, damping: 4000.0}  # assumed
   aero:
     tables: data/hs_modal              # relative to the config folder
     speed_kmh: 400.0

@@ -11,9 +11,16 @@ source: >-
   frame, as in the two-mass models of 004 and EN 50318); static force 59 N, the paper's
   optimum mean contact force (section 2.4). The head spring's free length (delta l0) is
   folded into the reference configuration.
+  Stroke ends (a stated assumption of this project, the paper gives no stroke): stiff
+  damped stops on the frame 1.0 m below and 1.0 m above the working height (the range
+  the project assumes for every lumped pantograph), 1 MN/m and 3 kN s/m (about half of
+  critical on the 10 kg frame), so a sustained command cannot drive the model metres
+  away (the 100 N/m frame would put 1000 N at 10 m); the validated runs stay
+  centimetres from the working height.
 parameters:
   masses: [10.0, 3.0]
   stiffness: [100.0, 10000.0]
   damping: [50.0, 100.0]
   static_force: 59.0
   body_names: [frame, head]
+  stroke_end: {lower: -1.0, upper: 1.0, stiffness: 1000000.0, damping: 3000.0}

@@ -9,6 +9,11 @@ torque taken linear, L from the static balance) are in ``ec160_lagrange.yaml`` a
 docs/models.md. ``form='kane'`` evaluates the same dynamics by Kane's method (eq. 10),
 a check of the Lagrange coefficients. Heights are displacements from the working
 position; ``fc`` acts down on the head, ``fa`` up on the frame top.
+
+Optionally the lower arm has stroke ends (config ``stroke_end``, an assumption of this
+project, not in 003): stiff damped one-sided stops on ``alpha``, a rest where the frame
+is housed and a stop below the toggle at ``alpha = pi/2`` (where h' = 0), so a
+sustained command cannot turn the arm through the roof or over the toggle.
 """
 
 from __future__ import annotations
@@ -68,7 +73,8 @@ class LagrangePantograph(Pantograph):
     def __init__(self, *, frame_mass_eq: float, head_mass: float, frame_stiffness: float,
                  head_stiffness: float, frame_damping: float, head_damping: float,
                  static_force: float, upper_arm_fraction: float, drive: DriveTorque,
-                 gravity: float = G, form: str = 'lagrange', name: str = ''):
+                 gravity: float = G, form: str = 'lagrange', name: str = '',
+                 stroke_end: tuple[float, float, float, float] | None = None):
         if form not in ('lagrange', 'kane'):
             raise ValueError(f'form must be lagrange or kane, got {form!r}')
         self.name = name
@@ -84,6 +90,17 @@ class LagrangePantograph(Pantograph):
         self.g = float(gravity)
         self.form = form
         self._derive()
+        # Stroke ends of the lower arm: (lower, upper) angle (rad), stiffness (N m/rad),
+        # damping (N m s/rad).
+        self.stroke_end = None
+        if stroke_end is not None:
+            lo, hi, k, c = (float(v) for v in stroke_end)
+            if not lo < self.alpha0 < hi:
+                raise ConfigError(f'stroke_end: lower {lo:g} < working angle '
+                                  f'{self.alpha0:.4f} < upper {hi:g} (rad) is required')
+            if not (k > 0 and c >= 0):
+                raise ConfigError('stroke_end: stiffness must be > 0 and damping >= 0')
+            self.stroke_end = (lo, hi, k, c)
 
     # ----------------------------------------------------------------- derived geometry
     def _derive(self) -> None:
@@ -132,7 +149,13 @@ class LagrangePantograph(Pantograph):
             drive = DriveTorque(angles, torques)
         except ValueError as exc:
             raise ConfigError(f'{p.where}: {exc}') from None
-        return cls(
+        stroke = None
+        if p.has('stroke_end'):
+            s = p.section('stroke_end')
+            stroke = (s.number('lower'), s.number('upper'), s.number('stiffness', positive=True),
+                      s.number('damping', nonneg=True))
+            s.done()
+        kwargs = dict(
             frame_mass_eq=p.number('frame_equivalent_mass', positive=True),
             head_mass=p.number('head_mass', positive=True),
             frame_stiffness=p.number('frame_stiffness', nonneg=True),
@@ -145,7 +168,12 @@ class LagrangePantograph(Pantograph):
             gravity=p.number('gravity', G, positive=True),
             form=p.string('form', 'lagrange', choices=('lagrange', 'kane')),
             name=name,
+            stroke_end=stroke,
         )
+        try:
+            return cls(**kwargs)
+        except ConfigError as exc:
+            raise ConfigError(f'{p.where}: {exc}') from None
 
     # ------------------------------------------------------------- closed-form (eq. 4)
     def coefficients(self, alpha: float) -> tuple[float, float, float, float, float]:
@@ -194,10 +222,23 @@ class LagrangePantograph(Pantograph):
             'actuator': fa * hp,
         }
 
+    def stop_moment(self, alpha: float, alpha_dot: float) -> float:
+        """Moment (N m) of the stroke ends on alpha: zero between them, never pulling."""
+        if self.stroke_end is None:
+            return 0.0
+        lo, hi, k, c = self.stroke_end
+        if alpha < lo:
+            m = -k * (alpha - lo) - c * alpha_dot
+            return m if m > 0.0 else 0.0
+        if alpha > hi:
+            m = -k * (alpha - hi) - c * alpha_dot
+            return m if m < 0.0 else 0.0
+        return 0.0
+
     def _rhs_lagrange(self, t, alpha, y, da_, dy, fc, fa):
         ja, ky, ha, hy, damp = self.coefficients(alpha)
         qa, qy = self.generalised_forces(t, alpha, y, fc, fa)
-        r1 = qa - ha * da_ * da_ - damp * da_
+        r1 = qa - ha * da_ * da_ - damp * da_ + self.stop_moment(alpha, da_)
         r2 = qy - hy * da_ * da_ - self.cs * dy - self.ks * y
         det = ja * self.M6 - ky * ky
         return (self.M6 * r1 - ky * r2) / det, (ja * r2 - ky * r1) / det
@@ -250,6 +291,7 @@ class LagrangePantograph(Pantograph):
         f1 += (-f_susp - fc) * vp
         f2 += -f_susp - fc
         f1 += self.drive(alpha) * 1.0  # drive torque on the lower arm, partial ang. vel. 1
+        f1 += self.stop_moment(alpha, da_)  # stroke ends on the lower arm, the same way
         r1 = f1 - b1
         r2 = f2 - b2
         det = m11 * m22 - m12 * m12
@@ -332,11 +374,11 @@ class LagrangePantograph(Pantograph):
         return np.array((self.alpha0, self.y0, 0.0, 0.0))
 
     def efforts(self, x: np.ndarray, fc: float, fa: float) -> np.ndarray:
-        """Net generalised force on alpha (N m) and y (N), velocity terms included."""
+        """Net generalised force on alpha (N m) and y (N), velocity and stop terms included."""
         alpha, y, da_, dy = float(x[0]), float(x[1]), float(x[2]), float(x[3])
         _, _, ha, hy, damp = self.coefficients(alpha)
         qa, qy = self.generalised_forces(0.0, alpha, y, fc, fa)
-        return np.array((qa - ha * da_ * da_ - damp * da_,
+        return np.array((qa - ha * da_ * da_ - damp * da_ + self.stop_moment(alpha, da_),
                          qy - hy * da_ * da_ - self.cs * dy - self.ks * y))
 
     def linear_mck(self) -> None:

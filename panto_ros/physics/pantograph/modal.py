@@ -24,6 +24,12 @@ taken out of the modal stiffness (``K = diag(m w^2) - k_c phi_h phi_h^T``); the 
 or a spring contact puts it back. Coordinates are modal displacements about the static
 working position (preload F0 against the wire at nominal height): the head is at
 ``z = phi_h . q``. ``fc`` acts down on the head, ``fa`` up on it.
+
+Optionally the head has stroke ends (config ``stroke_end``, an assumption of this
+project, not in 001): stiff damped one-sided stops on the physical head displacement
+``z`` that the modes represent (mode 1 is the frame turning on its pivot), applied
+through ``phi_h`` like the contact force. The model is linear between them; beyond them
+:meth:`in_linear_range` says False, so the exact stepper takes Runge-Kutta sub-steps.
 """
 
 from __future__ import annotations
@@ -46,7 +52,8 @@ class ModalPantograph(Pantograph):
                  drag_shapes: dict[str, np.ndarray] | None = None,
                  static_force: float, uplift: UpliftTable | None = None,
                  speed_kmh: float = 0.0, direction: str = 'knuckle-upstream',
-                 tunnel: TunnelEntry | None = None, name: str = ''):
+                 tunnel: TunnelEntry | None = None, name: str = '',
+                 stroke_end: tuple[float, float, float, float] | None = None):
         self.name = name
         self.f = np.asarray(frequencies_hz, dtype=float)
         n = self.f.size
@@ -88,6 +95,17 @@ class ModalPantograph(Pantograph):
         self._phi_scaled = np.concatenate([np.zeros(n), self.phi * self._minv])
         # The head sees few modes (one in hs_modal): sum those terms, skip the rest.
         self._head_terms = [(int(i), float(self.phi[i])) for i in np.flatnonzero(self.phi)]
+        # Stroke ends of the head displacement: (lower, upper) (m from the working
+        # position), stiffness (N/m), damping (N s/m).
+        self.stroke_end = None
+        if stroke_end is not None:
+            lo, hi, k, c = (float(v) for v in stroke_end)
+            if not lo < 0.0 < hi:
+                raise ConfigError(f'stroke_end: lower {lo:g} < 0 < upper {hi:g} (m from the '
+                                  'working position) is required')
+            if not (k > 0 and c >= 0):
+                raise ConfigError('stroke_end: stiffness must be > 0 and damping >= 0')
+            self.stroke_end = (lo, hi, k, c)
         self.uplift_table = uplift
         self.tunnel = tunnel
         self.speed_kmh = float(speed_kmh)
@@ -190,6 +208,12 @@ class ModalPantograph(Pantograph):
             rise_length_m=aero.number('rise_length_m', positive=True),
             tunnel_factor=aero.number('tunnel_factor', minimum=1.0))
         aero.done()
+        stroke = None
+        if p.has('stroke_end'):
+            s = p.section('stroke_end')
+            stroke = (s.number('lower'), s.number('upper'), s.number('stiffness', positive=True),
+                      s.number('damping', nonneg=True))
+            s.done()
         # a relative path is as given; panto_ros.config makes a config file's tables
         # relative to the config folder before it calls here
         try:
@@ -204,7 +228,8 @@ class ModalPantograph(Pantograph):
             return cls(frequencies_hz=f, damping_ratios=zeta, modal_masses=masses,
                        head_shape=head, component_shapes=shapes, drag_shapes=drag,
                        embedded_contact_stiffness=kc, static_force=f0, uplift=table,
-                       speed_kmh=speed, direction=direction, tunnel=tunnel, name=name)
+                       speed_kmh=speed, direction=direction, tunnel=tunnel, name=name,
+                       stroke_end=stroke)
         except ConfigError as exc:
             raise ConfigError(f'{p.where}: {exc}') from None
 
@@ -220,7 +245,32 @@ class ModalPantograph(Pantograph):
         out = self._A @ x
         out += self._gen_scaled * self.aero_factor(t)
         out += self._phi_scaled * (self.F0 - fc + fa)
+        if self.stroke_end is not None:
+            stop = self.stop_force(x)
+            if stop:
+                out += self._phi_scaled * stop
         return out
+
+    def stop_force(self, x: np.ndarray) -> float:
+        """Force (N, up) of the stroke ends on the head: zero between them, never pulling."""
+        if self.stroke_end is None:
+            return 0.0
+        lo, hi, k, c = self.stroke_end
+        z, v = self.head(x)
+        if z < lo:
+            f = -k * (z - lo) - c * v
+            return f if f > 0.0 else 0.0
+        if z > hi:
+            f = -k * (z - hi) - c * v
+            return f if f < 0.0 else 0.0
+        return 0.0
+
+    def in_linear_range(self, x: np.ndarray) -> bool:
+        """Whether the head is between its stroke ends (the modes are linear there)."""
+        if self.stroke_end is None:
+            return True
+        lo, hi = self.stroke_end[:2]
+        return lo <= self.head(x)[0] <= hi
 
     def head(self, x: np.ndarray) -> tuple[float, float]:
         """Return the strip midpoint's height and velocity (eq. 18)."""
@@ -240,12 +290,12 @@ class ModalPantograph(Pantograph):
         return np.concatenate([q, np.zeros(n)])
 
     def efforts(self, x: np.ndarray, fc: float, fa: float) -> np.ndarray:
-        """Generalised force on each mode (N), elastic and damping terms included.
+        """Generalised force on each mode (N): elastic, damping and stroke-end terms included.
 
         The aerodynamic load is left out: it depends on time, which this call lacks.
         """
         n = self.f.size
-        return (self.phi * (self.F0 - fc + fa) - self.C.diagonal() * x[n:]
+        return (self.phi * (self.F0 - fc + fa + self.stop_force(x)) - self.C.diagonal() * x[n:]
                 - self.K @ x[:n])
 
     def time_invariant(self) -> bool:
