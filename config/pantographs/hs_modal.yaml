@@ -46,8 +46,8 @@ source: >-
   range of about 2 m, as for the lumped configs), 1 MN/m and 4 kN s/m (a third of
   critical on the 37.68 kg modal mass), so a sustained command cannot drive the model
   metres away (the airbag's 3300 N/m alone holds the default 1000 N command limit at
-  0.3 m; the stops act above about 3 kN); the validated runs stay centimetres from
-  the working position.
+  0.36 m; the stops act above about 3 kN); the validated runs keep the head within
+  0.11 m of the working position.
 parameters:
   frequencies_hz: [2.29, 5.10, 8.79, 10.48, 13.41, 17.22, 23.13, 25.51, 29.31, 34.84]
   damping_ratios: [0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05]

@@ -15,8 +15,8 @@ source: >-
   damped stops on the frame 1.0 m below and 1.0 m above the working height (the range
   the project assumes for every lumped pantograph), 1 MN/m and 3 kN s/m (about half of
   critical on the 10 kg frame), so a sustained command cannot drive the model metres
-  away (the 100 N/m frame would put 1000 N at 10 m); the validated runs stay
-  centimetres from the working height.
+  away (the 100 N/m frame would put 1000 N at 10 m); the validated runs keep the
+  frame within 0.02 m of the working height.
 parameters:
   masses: [10.0, 3.0]
   stiffness: [100.0, 10000.0]

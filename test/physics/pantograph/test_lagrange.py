@@ -101,8 +101,11 @@ def _energy(p, x, fc):
 
 @pytest.mark.parametrize('form', ['lagrange', 'kane'])
 def test_energy_conserved_without_damping(form):
+    # The equations alone: this swing (to 2.7 rad, over the toggle) would hit the stroke
+    # ends, whose damping dissipates by design, so they are moved out of its way.
     p = load_pantograph('ec160_lagrange',
-                        {'frame_damping': 0.0, 'head_damping': 0.0, 'form': form})
+                        {'frame_damping': 0.0, 'head_damping': 0.0, 'form': form,
+                         'stroke_end.lower': -10.0, 'stroke_end.upper': 10.0})
     x = np.array([0.5, p.y0 + 0.004, 0.8, -0.2])
     fc = 80.0
     e0 = _energy(p, x, fc)
