@@ -106,6 +106,7 @@ class ModalPantograph(Pantograph):
             if not (k > 0 and c >= 0):
                 raise ConfigError('stroke_end: stiffness must be > 0 and damping >= 0')
             self.stroke_end = (lo, hi, k, c)
+            self._stroke_lo, self._stroke_hi = lo, hi
         self.uplift_table = uplift
         self.tunnel = tunnel
         self.speed_kmh = float(speed_kmh)
@@ -246,9 +247,13 @@ class ModalPantograph(Pantograph):
         out += self._gen_scaled * self.aero_factor(t)
         out += self._phi_scaled * (self.F0 - fc + fa)
         if self.stroke_end is not None:
-            stop = self.stop_force(x)
-            if stop:
-                out += self._phi_scaled * stop
+            # the head height alone first: between the stops (always, in a normal run)
+            # nothing more is computed
+            z = 0.0
+            for i, c in self._head_terms:
+                z += c * x.item(i)
+            if not self._stroke_lo <= z <= self._stroke_hi:
+                out += self._phi_scaled * self.stop_force(x)
         return out
 
     def stop_force(self, x: np.ndarray) -> float:
