@@ -54,11 +54,17 @@ def _dense(band: np.ndarray, n: int) -> np.ndarray:
 class ModalWindowCatenary(Catenary):
     """Modal reduction of a W-span window of the FE line, moved span by span."""
 
+    #: Several pantographs: the window starts ``behind`` spans behind the rearmost
+    #: contact and reaches a span past the leading one; ``reset_multi`` grows a window
+    #: that is too short (its modes computed again).
+    multi_contact = True
+
     def __init__(self, line_kwargs: dict, *, spans: int = 5, behind: int = 2,
                  modes_up_to: float = 50.0, repeat: bool = False, name: str = '',
                  where: str = 'modal_window'):
         self.name = name
         self.repeat = bool(repeat)
+        self._args = (dict(line_kwargs), behind, modes_up_to, where)
         n_line = int(line_kwargs['n_spans'])
         if spans < 3:
             raise ConfigError(f'{where}: window.spans = {spans} is too small (>= 3)')
@@ -233,6 +239,7 @@ class ModalWindowCatenary(Catenary):
         """Put the line in static equilibrium under ``static_force`` at ``x0``, at rest."""
         self.k0 = self._window_start(x0)
         self.pos = float(x0)
+        self._multi = None
         n = self.n_modes
         self.q = np.zeros(n)
         if static_force:
@@ -317,6 +324,134 @@ class ModalWindowCatenary(Catenary):
         self.last_force = F
         self._wz = z0 + float(phi @ q_new)
         self._wv = float(phi @ self.qd) + speed * (dz0 + float(dphi @ q_new))
+
+
+    # ------------------------------------------------------------------ several contacts
+    def _spans_needed(self, xs) -> int:
+        """Spans from ``behind`` the rearmost contact to one past the leading one.
+
+        The contacts' span indices differ by up to floor(spread / span) + 1 as they
+        move, so the window is sized for the most.
+        """
+        spread = max(xs) - min(xs)
+        return int(spread // self.span) + 1 + self.behind + 2
+
+    def _check_reach(self, xs) -> None:
+        k_lead = int(max(xs) // self.span)
+        last = self.k0 + self.W - 1
+        if not self.repeat and last == self.n_line - 1:
+            last += 1  # the line's own end is the window's: no span needed beyond it
+        if k_lead >= last:
+            raise ValueError(
+                f'the modal window ({self.W} spans of {self.span:g} m, {self.behind} behind '
+                f'the rearmost contact) does not reach a span past the leading contact '
+                f'{max(xs) - min(xs):g} m ahead: it needs window.spans >= '
+                f'{self._spans_needed(xs)}')
+
+    def reset_multi(self, xs, static_forces) -> None:
+        """Put the line in static equilibrium under ``static_forces[i]`` (N) at ``xs[i]`` (m)."""
+        xs = [float(x) for x in xs]
+        if len(xs) == 1:
+            self.reset(xs[0], float(static_forces[0]))
+            self._multi = None
+            return
+        need = self._spans_needed(xs)
+        if need > self.W and (self.repeat or need <= self.n_line):
+            # Grow the window to hold every contact point (the modes are computed again:
+            # seconds, once, before the run).
+            kw, behind, up_to, where = self._args
+            self.__init__(kw, spans=need, behind=behind, modes_up_to=up_to,
+                          repeat=self.repeat, name=self.name, where=where)
+        self.reset(min(xs), 0.0)
+        self._check_reach(xs)
+        fe = self.fe
+        b = np.zeros(fe.ndof)
+        for x, f in zip(xs, static_forces):
+            _, sl, N6, _ = fe._element(x - self.k0 * self.span)
+            b[sl] += N6 * float(f)
+        if np.any(b):
+            u = fe._static_solve(b)
+            self.q = (self.Phi.T @ (blas_sbmv(fe.Kb, u))) / self.omega ** 2
+        # Reassigned whole at every step, never changed in place (a shallow copy of the
+        # model's attributes is a snapshot: the rig bridge's shadow line relies on it).
+        self._multi = {'pos': xs, 'forces': [float(f) for f in static_forces],
+                       'wires': [self._wire_at(x, 0.0, self.q, self.qd) for x in xs]}
+
+    def _wire_at(self, x: float, speed: float, q, qd) -> tuple[float, float]:
+        phi, dphi, z0, dz0 = self._row(x)
+        return (z0 + float(phi @ q), float(phi @ qd) + speed * (dz0 + float(dphi @ q)))
+
+    def wires(self) -> list[tuple[float, float]]:
+        """Wire height and rate at every contact point, in the order of ``reset_multi``."""
+        return [self.wire()] if self._multi is None else list(self._multi['wires'])
+
+    def step_multi(self, dt: float, xs, forces) -> None:
+        """Advance by ``dt`` while contact point i moves to ``xs[i]`` under ``forces[i]``.
+
+        The same implicit step as :meth:`step` with the contact forces prescribed at
+        every point: their modal loads add, and the slack droppers' active set sees
+        their summed stretch.
+        """
+        multi = self._multi
+        if multi is None:
+            if len(xs) != 1:
+                raise ValueError('step_multi() needs reset_multi() with as many contact '
+                                 'points')
+            self.step(dt, float(xs[0]), float(forces[0]))
+            return
+        xs = [float(x) for x in xs]
+        if len(xs) != len(multi['pos']):
+            raise ValueError('step_multi() needs reset_multi() with as many contact points')
+        k_new = self._window_start(min(xs))
+        if k_new != self.k0:
+            if k_new < self.k0:
+                raise ValueError('the modal window only moves forward along the line')
+            self._shift(k_new)
+        self._check_reach(xs)
+        inv, b1, b2, H, wood = self._factor(dt)
+        q, qd, qdd = self.q, self.qd, self.qdd
+        q_lin = b1 * q
+        q_lin += b2 * qd
+        q_lin += inv * qdd
+        if wood is not None:
+            q_lin += wood[0] @ (self.cb * (self.U @ ((2.0 / dt) * q + qd)))
+            self._apply_inverse_correction(q_lin, wood)
+        g = np.zeros_like(q)
+        Fs = [float(f) for f in forces]
+        for x, f in zip(xs, Fs):
+            phi = self._row(x)[0]
+            g += phi * (inv * f)
+        if wood is not None:
+            self._apply_inverse_correction(g, wood)
+        s_lin = q_lin @ self.PhiDT
+        dg = g @ self.PhiDT                     # dropper stretch of all the loads
+        ke = self.fe.k_dropper
+        t0 = self.fe.T0
+        q_new = q_lin + g
+        if self.slack.size == 0 and (t0 - ke * (s_lin + dg)).min() >= 0.0:
+            S = self.slack
+        else:
+            S, r, _ = active_set(self.slack, t0, ke, s_lin, dg, H, 0.0, 0.0,
+                                 self.contact_stiffness, None, 1.0)
+            if S.size:
+                corr = (r @ self.PhiD[S]) * inv
+                if wood is not None:
+                    self._apply_inverse_correction(corr, wood)
+                q_new += corr
+        self.slack = S
+        dq = q_new - q
+        qdd_new = (4.0 / dt ** 2) * dq
+        qdd_new -= (4.0 / dt) * qd
+        qdd_new -= qdd
+        qd_new = (2.0 / dt) * dq
+        qd_new -= qd
+        self.qd, self.qdd, self.q = qd_new, qdd_new, q_new
+        wires = [self._wire_at(x, (x - x_old) / dt, q_new, qd_new)
+                 for x, x_old in zip(xs, multi['pos'])]
+        self._multi = {'pos': xs, 'forces': Fs, 'wires': wires}
+        self.pos = xs[0]
+        self.last_force = Fs[0]
+        self._wz, self._wv = wires[0]
 
 
 def blas_sbmv(band: np.ndarray, x: np.ndarray) -> np.ndarray:

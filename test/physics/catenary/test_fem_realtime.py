@@ -75,3 +75,29 @@ def test_reference_case_within_5_percent_of_the_full_model():
         ref = statistics(*full(speed))
         assert rep.fm == pytest.approx(ref['fm'], rel=0.05)
         assert rep.s == pytest.approx(ref['s'], rel=0.05)
+
+
+def test_two_pantographs_on_the_modal_window_match_the_fe_pair():
+    # The study en50318_pair_300 (two reference pantographs 200 m apart at 300 km/h,
+    # evaluated over 420-1380 m, 20 Hz) on the endless modal window against the figures
+    # of the FE moving window computed by this project (panto simulate --study
+    # en50318_pair_300: leading Fm 115.45 N, s 33.26 N; trailing 115.30 N, 55.09 N).
+    # The 6-span window grows to hold both contact points (8 spans).
+    cat = load_catenary('en50318_modal_window', {'line.repeat': True})
+    pans = [load_pantograph('en50318_reference') for _ in range(2)]
+    res = simulate(None, cat, speed=300 / 3.6, pantographs=pans, spacing=200.0,
+                   distance=1500.0)
+    assert cat.W == 8
+    reps = [r.quality(filter_hz=20.0, window=(420.0, 1380.0)) for r in res.pantographs]
+    for rep, (fm, s) in zip(reps, ((115.45, 33.26), (115.30, 55.09))):
+        assert rep.fm == pytest.approx(fm, rel=0.005)
+        assert rep.s == pytest.approx(s, rel=0.03)
+    # The trailing pantograph rides the leading one's waves: much worse than it.
+    assert reps[1].s > 1.5 * reps[0].s
+
+
+def test_a_window_that_cannot_grow_names_the_spans_it_needs():
+    # A finite 10-span line cannot hold the 11-span window pantographs 400 m apart need.
+    cat = load_catenary('en50318_modal_window')
+    with pytest.raises(ValueError, match='window.spans >= 11'):
+        cat.reset_multi([480.0, 80.0], [120.0, 120.0])
