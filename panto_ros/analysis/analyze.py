@@ -638,5 +638,6 @@ def geometry_from_catenary(catenary) -> dict:
     window = catenary.evaluation_window()
     return {'catenary': getattr(catenary, 'name', ''), 'length': float(catenary.length),
             'supports': supports, 'droppers': [float(d) for d in geo.droppers],
+            'sections': [dict(s) for s in geo.sections],
             'span': float(sorted(spans)[len(spans) // 2]) if spans else None,
             'evaluation_window': [float(w) for w in window] if window else None}

@@ -14,8 +14,11 @@ under the contact force computed at t_n+1 held over the step.
 from __future__ import annotations
 
 import abc
+import bisect
 from dataclasses import dataclass, field
 import math
+
+from panto_ros.physics.params import ConfigError, ParamReader
 
 
 @dataclass
@@ -25,6 +28,11 @@ class LineGeometry:
     A finite line lists all of them over ``length``. An endless line (``period`` set)
     lists one section, [0, period], which repeats along the track without end; use
     :func:`geometry_around` for the supports and droppers near a position.
+
+    A line of several sections (``line.sections``) also lists them in ``sections``,
+    in track order, each a mapping with ``name``, ``start`` and ``end`` (m, from the
+    line's start; of an endless line, in its first period) plus what the model adds
+    (e.g. ``span``, ``n_spans``); a line of one section leaves it empty.
     """
 
     supports: list[float] = field(default_factory=list)
@@ -32,6 +40,7 @@ class LineGeometry:
     length: float = 0.0
     nominal_height: float = 5.3
     period: float | None = None
+    sections: list[dict] = field(default_factory=list)
 
     @property
     def endless(self) -> bool:
@@ -42,28 +51,102 @@ class LineGeometry:
         """Return the JSON-safe form: supports, droppers, length, nominal height.
 
         An endless line adds ``period`` and ``endless: true`` (the lists are then one
-        section and ``length`` is the section's).
+        section and ``length`` is the section's); a line of sections adds ``sections``.
         """
         out = {'supports': [float(x) for x in self.supports],
                'droppers': [float(x) for x in self.droppers],
                'length': float(self.length), 'nominal_height': float(self.nominal_height)}
         if self.period is not None:
             out.update(period=float(self.period), endless=True)
+        if self.sections:
+            out['sections'] = [dict(s) for s in self.sections]
         return out
 
 
-def read_line(p) -> bool:
+#: Parameters that describe the whole line, not one of its sections.
+LINE_WIDE = ('line', 'evaluation_spans', 'nominal_height', 'irregularity')
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """Return ``base`` with ``over`` laid on it: mappings merge, other values replace."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(base[k], v) if isinstance(v, dict) and isinstance(
+            base.get(k), dict) else v
+    return out
+
+
+def read_sections(p: ParamReader) -> tuple[bool, list[tuple[str, ParamReader]] | None]:
+    """Read ``line``: whether it repeats, and the parameters of each of its sections.
+
+    ``line: {sections: [{...}, {...}]}`` makes the line a sequence of sections that
+    follow each other along the track (and repeat as a whole with ``repeat: true``).
+    Each section is the config's own parameters with the section's keys laid over them
+    (nested mappings merge key by key); ``name`` names it. The keys of ``LINE_WIDE``
+    belong to the whole line and may not be set per section. Returns the sections as
+    (name, reader) in track order, or None for a line of one section; the model reads
+    each reader as it reads its own parameters, so a bad key names the section.
+    """
+    if not p.has('line'):
+        return False, None
+    sec = p.section('line')
+    repeat = sec.boolean('repeat', False)
+    out = None
+    if sec.has('sections'):
+        items = sec.sections('sections')
+        if not items:
+            raise ConfigError(f'{sec.where}: sections must list at least one section')
+        base = {k: v for k, v in p.data.items() if k not in LINE_WIDE}
+        out = []
+        for i, item in enumerate(items):
+            name = item.string('name', f'section {i + 1}')
+            over = {k: v for k, v in item.data.items() if k != 'name'}
+            wide = sorted(set(over) & set(LINE_WIDE))
+            if wide:
+                raise ConfigError(f'{item.where}: {wide} belong to the whole line, not to '
+                                  'one section; set them beside line:')
+            out.append((name, ParamReader(_merge(base, over), item.where)))
+    sec.done()
+    return repeat, out
+
+
+def read_line(p: ParamReader, refuse: str = 'this model runs a line of one section') -> bool:
     """Read a config's optional ``line`` section; return whether its spans repeat.
 
     ``line: {repeat: true}`` makes the configured spans one section of an endless line
     (``Catenary.length`` is then infinite); the default is the finite line as configured.
+    For models that cannot run a line of several sections: ``line.sections`` is a
+    ConfigError giving ``refuse`` as the reason.
     """
-    if not p.has('line'):
-        return False
-    sec = p.section('line')
-    repeat = sec.boolean('repeat', False)
-    sec.done()
+    repeat, sections = read_sections(p)
+    if sections is not None:
+        raise ConfigError(f'{p.where}: line: sections: {refuse}')
     return repeat
+
+
+class SectionTable:
+    """Where a track position lies on a line of sections of the given lengths (m).
+
+    The sections follow each other from 0; with ``repeat`` the sequence repeats without
+    end (period: the sum of the lengths), otherwise a position past the end lies in the
+    last section.
+    """
+
+    def __init__(self, lengths, repeat: bool):
+        self.lengths = [float(v) for v in lengths]
+        if not self.lengths or min(self.lengths) <= 0:
+            raise ValueError(f'section lengths must be > 0, got {self.lengths}')
+        self.starts = [0.0]
+        for v in self.lengths[:-1]:
+            self.starts.append(self.starts[-1] + v)
+        self.period = self.starts[-1] + self.lengths[-1]
+        self.repeat = bool(repeat)
+
+    def locate(self, x: float) -> tuple[int, float]:
+        """Return the section index at track position ``x`` and ``x`` from its start."""
+        xm = x % self.period if self.repeat else x
+        i = min(max(bisect.bisect_right(self.starts, xm) - 1, 0), len(self.starts) - 1)
+        return i, xm - self.starts[i]
 
 
 def geometry_around(geo: LineGeometry, x: float, before: float,
@@ -72,7 +155,7 @@ def geometry_around(geo: LineGeometry, x: float, before: float,
 
     Works for finite lines (a cut of the listed geometry) and for endless ones (the
     section tiled over the range); the result is a finite geometry from the range's
-    start, with absolute positions.
+    start, with absolute positions. Sections that overlap the range are kept whole.
     """
     lo, hi = x - before, x + after
     if not hi >= lo:
@@ -80,6 +163,7 @@ def geometry_around(geo: LineGeometry, x: float, before: float,
     if geo.period is None:
         sup = [s for s in geo.supports if lo <= s <= hi]
         drp = [d for d in geo.droppers if lo <= d <= hi]
+        secs = [dict(s) for s in geo.sections if s['end'] >= lo and s['start'] <= hi]
     else:
         p = float(geo.period)
         k0, k1 = math.floor(lo / p), math.ceil(hi / p)
@@ -87,8 +171,11 @@ def geometry_around(geo: LineGeometry, x: float, before: float,
         sup = [k * p + s for k in range(k0, k1 + 1) for s in one_s if lo <= k * p + s <= hi]
         drp = [k * p + d for k in range(k0, k1 + 1) for d in geo.droppers
                if lo <= k * p + d <= hi]
+        secs = [dict(s, start=k * p + s['start'], end=k * p + s['end'])
+                for k in range(k0, k1 + 1) for s in geo.sections
+                if k * p + s['end'] >= lo and k * p + s['start'] <= hi]
     return LineGeometry(supports=sup, droppers=drp, length=hi - lo,
-                        nominal_height=geo.nominal_height)
+                        nominal_height=geo.nominal_height, sections=secs)
 
 
 class Catenary(abc.ABC):

@@ -471,7 +471,8 @@ class FemCatenary(Catenary):
         With ``line: {repeat: true}`` (the spans repeated without end) or
         ``window: {moving: true}`` the line is a :class:`.window.MovingWindowFem`.
         """
-        repeat = read_line(p)
+        repeat = read_line(p, 'the FE line runs one section of identical spans (not '
+                           'built for several)')
         window = None
         if p.has('window'):
             w = p.section('window')

@@ -98,7 +98,9 @@ class ModalWindowCatenary(Catenary):
         behind = w.integer('behind', 2)
         up_to = w.number('modes_up_to', 50.0, positive=True)
         w.done()
-        repeat = read_line(p)
+        repeat = read_line(p, 'the modal window has one set of modes, computed once for a '
+                           'window of identical spans; a line of sections would need '
+                           'new modes at every section boundary (not built)')
         kw = FemCatenary.read_params(p, name)
         return cls(kw, spans=spans, behind=behind, modes_up_to=up_to, repeat=repeat,
                    name=name, where=p.where)

@@ -24,6 +24,16 @@ contact point is a spring k(x) in parallel with a dashpot c:
   W. Zhai, Vehicle-Track Coupled Dynamics, 2020, ch. 3), each component carrying
   sqrt(2 S dW). It is the broadband excitation that parameter studies need.
 
+- Sections (``line.sections``): the line is a sequence of sections, each with its own
+  span, number of spans, k0, a, damping, presag and dropper term, following each other
+  along the track (and repeating as a whole with ``line.repeat``). Within a section
+  the formulas above hold with s from its own supports; a section boundary is a
+  support of both. The point model has no overlap span, so at a boundary k(x) steps
+  from the ending section's support stiffness to the next one's (continuous when
+  they have the same k0 (1 + a)), and the damping steps likewise; the height stays
+  continuous (presag is zero at every support) and the wire state u carries over.
+  The irregularity is a property of the whole line (a function of the track position).
+
 The first-order wire equation is integrated exactly over a step with the force held,
 so the line is unconditionally stable at any tick. The default config derives k0 and
 a from the tensioned-string estimate of a stitched catenary; see its ``source:``.
@@ -35,7 +45,7 @@ import math
 
 import numpy as np
 
-from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, SectionTable, read_sections
 from panto_ros.physics.params import ConfigError, ParamReader
 
 
@@ -48,7 +58,8 @@ class SimpleCatenary(Catenary):
                  damping: float, presag: float = 0.0, dropper_spacing: float = 0.0,
                  dropper_offset: float = 0.0, dropper_variation: float = 0.0,
                  nominal_height: float = 5.3, evaluation_spans: tuple[int, int] | None = None,
-                 irregularity: dict | None = None, repeat: bool = False, name: str = ''):
+                 irregularity: dict | None = None, repeat: bool = False, name: str = '',
+                 sections: list[tuple[str, 'SimpleCatenary']] | None = None):
         if not span > 0:
             raise ValueError(f'span must be > 0, got {span!r}')
         if n_spans < 1:
@@ -80,10 +91,22 @@ class SimpleCatenary(Catenary):
         self._u = 0.0
         self._v = 0.0
         self._points = None
+        # A line of sections: (name, line of one section) in track order; the keywords
+        # above are then the config's base values, the sections' are what runs.
+        self.sections = list(sections) if sections else None
+        self._table = None
+        if self.sections:
+            self._table = SectionTable([c.span * c.n_spans for _, c in self.sections],
+                                       self.repeat)
+            n = sum(c.n_spans for _, c in self.sections)
+            if evaluation_spans is not None and not self.repeat and evaluation_spans[1] > n:
+                raise ValueError(f'evaluation_spans {list(evaluation_spans)} past the '
+                                 f"line's {n} spans")
 
     @classmethod
     def from_params(cls, p: ParamReader, name: str = '') -> 'SimpleCatenary':
-        """Build from a config's ``parameters`` mapping."""
+        """Build from a config's ``parameters`` mapping (``line.sections``: see the module)."""
+        repeat, secs = read_sections(p)
         span = p.number('span', positive=True)
         n_spans = p.integer('n_spans', minimum=1)
         k0 = p.number('k0', positive=True)
@@ -121,39 +144,85 @@ class SimpleCatenary(Catenary):
         if p.has('evaluation_spans'):
             ev = p.vector('evaluation_spans', length=2, minimum=0)
             window = (int(ev[0]), int(ev[1]))
-        return cls(span=span, n_spans=n_spans, k0=k0, variation=variation, damping=damping,
-                   presag=presag, dropper_spacing=spacing, dropper_offset=offset,
-                   dropper_variation=dvar, nominal_height=height, evaluation_spans=window,
-                   irregularity=irr, repeat=read_line(p), name=name)
+        sections = None
+        if secs is not None:
+            sections = []
+            for sec_name, sp in secs:
+                sections.append((sec_name, cls.from_params(sp, f'{name}: {sec_name}')))
+                sp.done()
+        try:
+            return cls(span=span, n_spans=n_spans, k0=k0, variation=variation,
+                       damping=damping, presag=presag, dropper_spacing=spacing,
+                       dropper_offset=offset, dropper_variation=dvar, nominal_height=height,
+                       evaluation_spans=window, irregularity=irr, repeat=repeat, name=name,
+                       sections=sections)
+        except ValueError as e:
+            raise ConfigError(f'{p.where}: {e}') from None
 
     @property
     def length(self) -> float:
         """Total length of the line (m); infinite when the spans repeat (``line.repeat``)."""
-        return math.inf if self.repeat else self.span * self.n_spans
+        if self.repeat:
+            return math.inf
+        return self._table.period if self._table else self.span * self.n_spans
 
-    def _local(self, x: float) -> float:
-        return x % self.span
+    def _at(self, x: float) -> tuple['SimpleCatenary', float]:
+        """Return the line of one section at ``x`` and ``x`` from its span's support."""
+        if self._table is None:
+            return self, x % self.span
+        i, xs = self._table.locate(x)
+        c = self.sections[i][1]
+        return c, xs % c.span
 
-    def stiffness(self, x: float) -> float:
-        """Point stiffness k(x) (N/m) at track position ``x``."""
-        s = self._local(x)
+    def _span_stiffness(self, s: float) -> float:
+        """Return this section's k at ``s`` from a support (N/m)."""
         k = 1.0 + self.variation * math.cos(2 * math.pi * s / self.span)
         if self.dropper_spacing > 0 and self.dropper_variation:
             k += self.dropper_variation * math.cos(
                 2 * math.pi * (s - self.dropper_offset) / self.dropper_spacing)
         return self.k0 * k
 
+    def stiffness(self, x: float) -> float:
+        """Point stiffness k(x) (N/m) at track position ``x``."""
+        c, s = self._at(x)
+        return c._span_stiffness(s)
+
+    def damping_at(self, x: float) -> float:
+        """Dashpot c (N s/m) of the section at track position ``x``."""
+        return self._at(x)[0].damping
+
+    def section_at(self, x: float) -> str:
+        """Name of the section at track position ``x`` ('' for a line of one section)."""
+        return '' if self._table is None else self.sections[self._table.locate(x)[0]][0]
+
     def unloaded_height(self, x: float) -> float:
         """Design height z0(x) of the unloaded wire (presag), m."""
-        s = self._local(x)
-        z = -4.0 * self.presag * s * (self.span - s) / self.span ** 2
+        c, s = self._at(x)
+        z = -4.0 * c.presag * s * (c.span - s) / c.span ** 2
         if self._irr is not None:
             k, phase, amp = self._irr
             z += float(amp @ np.cos(k * x + phase))
         return z
 
     def geometry(self) -> LineGeometry:
-        """Supports at every span boundary; droppers where the dropper term places them."""
+        """Supports at every span boundary; droppers where the dropper term places them.
+
+        A line of sections lists every section once (its supports, droppers and
+        ``sections``); an endless one has the sequence as its period.
+        """
+        if self._table is not None:
+            sup, drp, secs = [0.0], [], []
+            for (name, c), x0, ln in zip(self.sections, self._table.starts,
+                                         self._table.lengths):
+                g = c.geometry()
+                sup += [x0 + s for s in g.supports[1:]]
+                drp += [x0 + d for d in g.droppers]
+                secs.append({'name': name, 'start': x0, 'end': x0 + ln, 'span': c.span,
+                             'n_spans': c.n_spans})
+            P = self._table.period
+            return LineGeometry(supports=sup, droppers=drp, length=P,
+                                nominal_height=self.nominal_height,
+                                period=P if self.repeat else None, sections=secs)
         n = 1 if self.repeat else self.n_spans
         supports = [i * self.span for i in range(n + 1)]
         droppers = []
@@ -181,15 +250,17 @@ class SimpleCatenary(Catenary):
     def step(self, dt: float, x_next: float, force: float) -> None:
         """Exact solution of c u' + k u = F over dt with k taken at the step's midpoint."""
         x_mid = 0.5 * (self._x + x_next)
-        k = self.stiffness(x_mid)
+        c, s = self._at(x_mid)
+        k = c._span_stiffness(s)
+        damping = c.damping
         u_inf = force / k
-        decay = math.exp(-k * dt / self.damping)
+        decay = math.exp(-k * dt / damping)
         u_new = u_inf + (self._u - u_inf) * decay
         z_old = self.unloaded_height(self._x) + self._u
         z_new = self.unloaded_height(x_next) + u_new
         # Report the velocity of the wire height at the contact point, including the
         # slope of the presag the point travels over, so extrapolation is consistent.
-        self._v = (force - k * u_new) / self.damping + (
+        self._v = (force - k * u_new) / damping + (
             (z_new - u_new) - (z_old - self._u)) / dt
         self._u = u_new
         self._x = float(x_next)
@@ -225,6 +296,13 @@ class SimpleCatenary(Catenary):
         if self.evaluation_spans is None:
             return None
         a, b = self.evaluation_spans
+        if self._table is not None:
+            sup = self.geometry().supports
+            n = len(sup) - 1
+
+            def at(i):
+                return (i // n) * self._table.period + sup[i % n]
+            return (at(a), math.inf) if self.repeat else (sup[a], sup[b])
         if self.repeat:  # endless: from the first evaluated span on
             return a * self.span, math.inf
         return a * self.span, b * self.span
