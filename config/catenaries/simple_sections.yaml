@@ -21,7 +21,8 @@ source: >-
   real tension sections (typically over a kilometre) so that short runs cross
   boundaries. At a boundary the point stiffness steps from one section's support
   value k0 (1 + a) to the other's, 4028 N/m (A) and 4611 N/m (B), +14.5 % (the point
-  model has no overlap span; simple.py). Statistics leave out the first span.
+  model has no overlap span, so the contact force steps by about 6 N in one tick
+  there at 250 km/h; simple.py). Statistics leave out the first span.
 parameters:
   line:
     repeat: true

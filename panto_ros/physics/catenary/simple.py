@@ -31,7 +31,9 @@ contact point is a spring k(x) in parallel with a dashpot c:
   support of both. The point model has no overlap span, so at a boundary k(x) steps
   from the ending section's support stiffness to the next one's (continuous when
   they have the same k0 (1 + a)), and the damping steps likewise; the height stays
-  continuous (presag is zero at every support) and the wire state u carries over.
+  continuous (presag is zero at every support) and the wire state u carries over, but
+  its rate (F - k u) / c steps with k, so the contact force steps in one tick (+6 N
+  at 250 km/h for the +14.5 % of config/catenaries/simple_sections.yaml).
   The irregularity is a property of the whole line (a function of the track position).
 
 The first-order wire equation is integrated exactly over a step with the force held,

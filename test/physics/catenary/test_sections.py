@@ -1,0 +1,200 @@
+"""Lines of several sections (``line.sections``): runs across section boundaries."""
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from panto_ros import config
+from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.physics.catenary.base import geometry_around
+from panto_ros.physics.catenary.simple import fit_span_stiffness
+from panto_ros.physics.params import ConfigError
+from panto_ros.physics.simulation import simulate
+
+#: The FE reference line with spans of ``L``, its droppers at the same span fractions.
+REF_DROPPERS = [5.0, 10.5, 17.0, 23.5, 30.0, 36.5, 43.0, 49.5, 55.0]
+
+
+def sections(**b_changes) -> dict:
+    """Override of simple_sections.yaml's sections, section B changed as given."""
+    secs = config.load_raw('catenaries', 'simple_sections')['parameters']['line']['sections']
+    secs = [dict(s) for s in secs]
+    secs[1].update(b_changes)
+    return {'line.sections': secs}
+
+
+@pytest.fixture(scope='module')
+def panto():
+    return load_pantograph('en50318_reference')
+
+
+def test_shipped_sections_are_the_fe_lines_static_stiffness():
+    # The source of simple_sections.yaml: each section's k0 and a are the first
+    # harmonic of the FE reference line's static stiffness with that section's spans.
+    line = load_catenary('simple_sections')
+    for name, c in line.sections:
+        L = c.span
+        fem = load_catenary('en50318_reference', {
+            'spans.length': L, 'droppers.positions': [p * L / 60.0 for p in REF_DROPPERS]})
+        xs = np.arange(4 * L, 5 * L + 0.01, 2.0)
+        k0, a = fit_span_stiffness(xs, [fem.static_stiffness(x, 120.0) for x in xs], L,
+                                   support=4 * L)
+        assert c.k0 == pytest.approx(k0, rel=0.01), name
+        assert c.variation == pytest.approx(a, rel=0.01), name
+        assert c.damping == pytest.approx(2 * math.sqrt(20_000 * 1.35)), name
+
+
+def test_stiffness_follows_the_section_and_steps_at_its_boundary():
+    c = load_catenary('simple_sections')
+    (na, a), (nb, b) = c.sections
+    assert (a.span, a.n_spans, b.span, b.n_spans) == (60.0, 10, 50.0, 12)
+    assert math.isinf(c.length)
+    ka, kb = a.k0 * (1 + a.variation), b.k0 * (1 + b.variation)
+    for period in (0, 1, 1000):          # the sequence repeats: 1200 m
+        x0 = period * 1200.0
+        assert c.section_at(x0 + 599.0) == na and c.section_at(x0 + 601.0) == nb
+        # Just before the boundary: section A's support; at and after it, B's.
+        assert c.stiffness(x0 + 600.0 - 1e-9) == pytest.approx(ka, rel=1e-9)
+        assert c.stiffness(x0 + 600.0) == pytest.approx(kb, rel=1e-12)
+        assert c.stiffness(x0 + 625.0) == pytest.approx(b.k0 * (1 - b.variation))
+        assert c.stiffness(x0 + 30.0) == pytest.approx(a.k0 * (1 - a.variation))
+        assert c.stiffness(x0 + 1200.0 - 1e-9) == pytest.approx(kb, rel=1e-9)
+        assert c.stiffness(x0 + 1200.0) == pytest.approx(ka, rel=1e-12)
+    assert kb / ka - 1 == pytest.approx(0.1447, abs=1e-3)   # the jump as configured
+    # Equal support stiffness on both sides makes k continuous at the boundary.
+    same = load_catenary('simple_sections', sections(
+        k0=a.k0 * (1 + a.variation) / (1 + b.variation)))
+    assert same.stiffness(600.0 - 1e-9) == pytest.approx(same.stiffness(600.0), rel=1e-9)
+
+
+def test_presag_per_section_keeps_the_height_continuous():
+    c = load_catenary('simple_sections', sections(presag=0.05))
+    assert c.unloaded_height(30.0) == 0.0                         # A: level
+    assert c.unloaded_height(625.0) == pytest.approx(-0.05)       # B: mid-span sag
+    for x in (600.0, 650.0, 1200.0, 1800.0):
+        assert c.unloaded_height(x - 1e-9) == pytest.approx(c.unloaded_height(x), abs=1e-9)
+
+
+def test_geometry_lists_every_section_and_tiles_far_along():
+    c = load_catenary('simple_sections')
+    g = c.geometry()
+    assert g.endless and g.period == 1200.0 and g.length == 1200.0
+    assert [(s['start'], s['end'], s['span'], s['n_spans']) for s in g.sections] == [
+        (0.0, 600.0, 60.0, 10), (600.0, 1200.0, 50.0, 12)]
+    sup = np.array(g.supports)
+    assert sup.size == 23 and np.allclose(np.diff(sup), [60.0] * 10 + [50.0] * 12)
+    d = g.as_dict()
+    assert d['sections'][1]['name'] == 'B 50 m spans' and d['endless']
+    # 50 km on: the supports there are the tiled sequence's.
+    near = geometry_around(g, 50_000.0, 100.0, 100.0)   # 50 000 = 41 x 1200 + 800
+    assert near.supports == [49_900.0, 49_950.0, 50_000.0, 50_050.0, 50_100.0]
+    assert [s['start'] for s in near.sections] == [49_800.0]
+    near = geometry_around(g, 49_800.0, 100.0, 100.0)
+    assert [(s['start'], s['end']) for s in near.sections] == [
+        (48_600.0, 49_200.0), (49_200.0, 49_800.0), (49_800.0, 50_400.0)][1:]
+    assert near.supports == [49_740.0, 49_800.0, 49_850.0, 49_900.0]
+    # Evaluated from span 1 on, over the sequence's supports.
+    assert c.evaluation_window() == (60.0, math.inf)
+    fin = load_catenary('simple_sections', {'line.repeat': False})
+    assert fin.length == 1200.0 and fin.evaluation_window() == (60.0, 1150.0)
+    assert fin.geometry().period is None and fin.geometry().supports[-1] == 1200.0
+
+
+def test_run_across_section_boundaries_matches_each_section_alone(panto):
+    # Three periods (3600 m, six boundaries) at 250 km/h. Away from the boundaries the
+    # point line forgets where it came from within a few spans, so over the inner
+    # spans of each section the force must be that on a line of that section alone.
+    v = 250 / 3.6
+    cat = load_catenary('simple_sections')
+    run = simulate(panto, cat, speed=v, x0=0.0, distance=3600.0)
+    only_a = load_catenary('simple', {'line.repeat': True})
+    only_b = load_catenary('simple_sections', {'line.sections': [
+        {'span': 50.0, 'n_spans': 12, 'k0': 3407.8, 'variation': 0.353}]})
+    ra = simulate(panto, only_a, speed=v, x0=0.0, distance=3600.0)
+    rb = simulate(panto, only_b, speed=v, x0=0.0, distance=3600.0)
+    assert run.position[-1] == pytest.approx(3600.0)
+    assert np.all(np.isfinite(run.force))
+    n_checked = 0
+    for x0 in (1200.0, 2400.0):
+        # Section A [x0, x0 + 600): against the 60 m line at the same positions
+        # (1200 m is 20 of its spans); section B [x0 + 600, x0 + 1200): the 50 m line
+        # 600 m behind (a whole number of its spans).
+        for ref, lo, shift in ((ra, x0 + 180.0, 0.0), (rb, x0 + 750.0, 600.0)):
+            sel = (run.position >= lo) & (run.position < lo + 300.0)
+            xr = run.position[sel] - shift
+            fr = np.interp(xr, ref.position, ref.force)
+            s = run.force[sel].std(ddof=1)
+            assert np.abs(run.force[sel] - fr).max() < 0.01 * s
+            n_checked += 1
+    assert n_checked == 4
+    # And the sections do differ: the 50 m spans give another force.
+    fa = run.force[(run.position >= 1380.0) & (run.position < 1680.0)]
+    fb = run.force[(run.position >= 1950.0) & (run.position < 2250.0)]
+    assert abs(fa.std(ddof=1) - fb.std(ddof=1)) > 0.5
+    # A step of k at a boundary steps the massless wire's rate (by dk u / c), so the
+    # force steps in one tick, up where the line stiffens (A -> B), down where it
+    # softens (measured at 250 km/h: +5.95 N and -5.70 N, 27 x the 99th percentile
+    # of the tick-to-tick change); where both supports have the same k, no step.
+    steps = boundary_steps(run)
+    p99 = np.percentile(np.abs(np.diff(run.force)), 99)
+    assert all(d > 10 * p99 for d in steps[0::2]) and all(d < -10 * p99 for d in steps[1::2])
+    same = load_catenary('simple_sections', sections(k0=2912.5 * 1.383 / 1.353))
+    smooth = simulate(panto, same, speed=v, x0=0.0, distance=3600.0)
+    assert max(abs(d) for d in boundary_steps(smooth)) < 2 * p99
+
+
+def boundary_steps(run) -> list[float]:
+    """Largest tick-to-tick force change (N, signed) at each section boundary."""
+    df = np.diff(run.force)
+    out = []
+    for xb in np.arange(600.0, run.position[-1] - 1.0, 600.0):
+        i = int(np.searchsorted(run.position, xb))
+        near = df[i - 3:i + 3]
+        out.append(float(near[np.argmax(np.abs(near))]))
+    return out
+
+
+def test_long_run_keeps_the_line_state_bounded():
+    # 100 km in 1 m steps (83 periods): the line allocates nothing that grows.
+    c = load_catenary('simple_sections')
+    c.reset_multi([200.0, 0.0], [120.0, 120.0])
+    tracemalloc.start()
+    x = 0.0
+    for _ in range(5_000):                    # warm-up: caches, float pools
+        x += 1.0
+        c.step_multi(1e-3, [x + 200.0, x], [120.0, 120.0])
+    base, _ = tracemalloc.get_traced_memory()
+    for _ in range(100_000):
+        x += 1.0
+        c.step_multi(1e-3, [x + 200.0, x], [120.0, 120.0])
+    now, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert now - base < 10_000                # bytes
+    assert all(np.isfinite(c.wires()).ravel())
+
+
+@pytest.mark.parametrize('sections, match', [
+    ([], 'at least one section'),
+    ([{}, {'nominal_height': 5.0}], r"sections\[1\].*'nominal_height'.*whole line"),
+    ([{}, {'spann': 50.0}], r"sections\[1\].*unknown key.*'spann'"),
+    ([{'k0': -3.0}], r"sections\[0\].*'k0' must be > 0"),
+    ([{}, {'droppers': {'spacing': 'x'}}], r"sections\[1\]: droppers.*'spacing'"),
+])
+def test_bad_sections_name_the_section(sections, match):
+    with pytest.raises(ConfigError, match=match):
+        load_catenary('simple', {'line': {'repeat': True, 'sections': sections}})
+
+
+def test_evaluation_spans_past_a_finite_line_of_sections():
+    with pytest.raises(ConfigError, match='evaluation_spans'):
+        load_catenary('simple_sections', {'line.repeat': False, 'evaluation_spans': [1, 30]})
+
+
+@pytest.mark.parametrize('name, reason', [
+    ('en50318_modal_window', 'new modes at every section boundary'),
+])
+def test_models_without_sections_refuse_them(name, reason):
+    with pytest.raises(ConfigError, match=f'line: sections: .*{reason}'):
+        load_catenary(name, {'line': {'repeat': True, 'sections': [{}, {}]}})
