@@ -1,5 +1,6 @@
 """Lines of several sections (``line.sections``): runs across section boundaries."""
 
+import json
 import math
 import tracemalloc
 
@@ -198,3 +199,22 @@ def test_evaluation_spans_past_a_finite_line_of_sections():
 def test_models_without_sections_refuse_them(name, reason):
     with pytest.raises(ConfigError, match=f'line: sections: .*{reason}'):
         load_catenary(name, {'line': {'repeat': True, 'sections': [{}, {}]}})
+
+
+def test_analyze_reads_a_bag_over_several_sections(panto, tmp_path, capsys):
+    # ``panto analyze`` on a recorded run across three boundaries: the geometry the
+    # bag carries lists the sections, and the report is the batch run's.
+    from panto_ros import cli
+    from panto_ros.analysis.analyze import geometry_from_catenary
+    from panto_ros.bag.cdr import write_simulation_bag
+    line = load_catenary('simple_sections')
+    res = simulate(panto, line, speed=250 / 3.6, x0=0.0, distance=1900.0)
+    geo = geometry_from_catenary(line)
+    assert [s['span'] for s in geo['sections']] == [60.0, 50.0]
+    write_simulation_bag(tmp_path / 'run', res, geometry=geo)
+    assert cli.main(['analyze', str(tmp_path / 'run'), '--json', '--no-progress']) == 0
+    q = json.loads(capsys.readouterr().out)['quality']
+    want = res.quality(20.0)
+    assert q['window'][0] == 60.0
+    for key in ('fm', 's', 'max', 'min', 'distance'):
+        assert q[key] == pytest.approx(getattr(want, key), rel=1e-9), key
