@@ -575,8 +575,7 @@ def simulate_monolithic(cat, pantograph: Pantograph, *, speed: float, dt: float,
     out = np.empty((n, 5))
     windowed = hasattr(cat, 'support_uplift_at')
     if windowed:  # the supports the run passes, read while the window holds them
-        span = cat.span
-        sx = span * np.arange(math.floor(x0 / span), math.ceil(x1 / span) + 2)
+        sx = cat.supports_from(x0, x1)
     else:
         sx = cat.support_x.copy()
         sup = 4 * cat.support_nodes

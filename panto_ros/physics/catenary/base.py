@@ -64,7 +64,7 @@ class LineGeometry:
 
 
 #: Parameters that describe the whole line, not one of its sections.
-LINE_WIDE = ('line', 'evaluation_spans', 'nominal_height', 'irregularity')
+LINE_WIDE = ('line', 'evaluation_spans', 'nominal_height', 'irregularity', 'window')
 
 
 def _merge(base: dict, over: dict) -> dict:

@@ -22,7 +22,7 @@ from scipy.linalg import blas, lapack
 import scipy.sparse
 
 from panto_ros.physics.catenary import beam
-from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_sections
 from panto_ros.physics.params import ConfigError, ParamReader
 
 G = 9.81  # m/s^2
@@ -118,7 +118,7 @@ class _Factor:
         """
         n = cat.ndof
         s = cat.n_spans // 2
-        nodes = np.flatnonzero((cat.x >= s * cat.span) & (cat.x <= (s + 1) * cat.span))
+        nodes = np.flatnonzero((cat.x >= cat.support_x[s]) & (cat.x <= cat.support_x[s + 1]))
         ks = np.concatenate([4 * nodes, 4 * nodes + 1])
         E = np.zeros((n, ks.size))
         E[ks, np.arange(ks.size)] = 1.0
@@ -165,6 +165,52 @@ class _Factor:
         return res
 
 
+#: What the sections of an FE line may change: their spans and dropper layout. A change
+#: of wire, tension or support is a new tension section, which on a real line starts
+#: at an overlap span where two contact wires run side by side, each anchored; this
+#: plane model has one contact wire, so it cannot join two such sections.
+SECTION_KEYS = ('n_spans', 'span', 'droppers.positions', 'where', 'name')
+
+
+def _check_sections(base: dict, sections: list[tuple[str, dict]]) -> None:
+    """Raise if a section changes anything but its spans and dropper positions."""
+    def flat(kw, prefix=''):
+        out = {}
+        for k, v in kw.items():
+            if isinstance(v, dict):
+                out.update(flat(v, f'{prefix}{k}.'))
+            else:
+                out[prefix + k] = v
+        return out
+
+    ref = flat(base)
+    for _name, kw in sections:
+        for key, value in flat(kw).items():
+            if key in SECTION_KEYS or key == 'evaluation_spans':
+                continue
+            same = (np.array_equal(value, ref[key]) if isinstance(value, np.ndarray)
+                    else value == ref[key])
+            if not same:
+                raise ConfigError(
+                    f"{kw['where']}: {key!r} differs from the line's ({value!r} against "
+                    f"{ref[key]!r}): the FE line's sections may differ only in their spans "
+                    'and dropper positions; a change of wire, tension or support is a '
+                    'tension section boundary, an overlap span of two contact wires that '
+                    'this single-wire model does not represent')
+
+
+def section_layout(sections: list[tuple[str, dict]]) -> tuple[list, list[dict]]:
+    """Return the spans, (length, dropper positions) each, and the sections' extents."""
+    layout, info, x0 = [], [], 0.0
+    for name, kw in sections:
+        n, L = kw['n_spans'], kw['span']
+        pos = np.asarray(kw['droppers']['positions'], dtype=float)
+        layout += [(L, pos)] * n
+        info.append({'name': name, 'start': x0, 'end': x0 + n * L, 'span': L, 'n_spans': n})
+        x0 += n * L
+    return layout, info
+
+
 def _lower_to_upper(ab: np.ndarray) -> np.ndarray:
     """Return the upper band storage of a symmetric band given in lower storage."""
     kd, n = ab.shape[0] - 1, ab.shape[1]
@@ -186,14 +232,28 @@ class FemCatenary(Catenary):
                  band: float = 20.0, evaluation_spans: tuple[int, int] | None = None,
                  contact_stiffness: float = 50_000.0, coupling: str = 'force',
                  nominal_height: float = 5.3, gravity: float = G, name: str = '',
-                 open_ends: tuple[bool, bool] = (False, False), absorber_length: float = 0.0,
-                 absorber_strength: float = 0.0, where: str = 'fem'):
+                 open_ends: tuple[bool, bool] = (False, False), absorber_length=0.0,
+                 absorber_strength=0.0, where: str = 'fem',
+                 layout: list[tuple[float, list[float]]] | None = None,
+                 sections: list[dict] | None = None):
         self.name = name
         self.n_spans = int(n_spans)
         self.span = float(span)
         self.cw = dict(contact_wire)
         self.mw = dict(messenger)
         self.dropper_pos = np.asarray(droppers['positions'], dtype=float)
+        # Spans of differing length and dropper layout (a line of sections, or a window
+        # of one): (length, dropper positions from its support) per span, in order.
+        # ``span``, ``n_spans`` and ``droppers.positions`` then describe the first.
+        if layout is None:
+            layout = [(self.span, self.dropper_pos)] * self.n_spans
+        self.span_lengths = np.array([float(L) for L, _ in layout])
+        self.span_droppers = [np.asarray(pos, dtype=float) for _, pos in layout]
+        self.n_spans = len(layout)
+        self.span = float(self.span_lengths[0])
+        self.dropper_pos = self.span_droppers[0]
+        #: The sections for ``geometry()`` (name, start, end, span, n_spans), or [].
+        self.sections = list(sections or [])
         self.k_dropper = float(droppers['stiffness'])
         self.dropper_mass = float(droppers.get('mass', 0.0))
         self.clamp_c = float(droppers.get('clamp_mass_contact', 0.0))
@@ -218,8 +278,9 @@ class FemCatenary(Catenary):
         # Open ends (a window cut out of a longer line, see window.py): no anchor, the
         # support's springs, the wires' wave impedances as dashpots and a damping layer.
         self.open_ends = (bool(open_ends[0]), bool(open_ends[1]))
-        self.absorber_length = float(absorber_length)
-        self.absorber_strength = float(absorber_strength)
+        # Per end (rear, front); one value serves both.
+        self.absorber_length = tuple(float(v) for v in np.broadcast_to(absorber_length, 2))
+        self.absorber_strength = tuple(float(v) for v in np.broadcast_to(absorber_strength, 2))
         self._check(where)
         self._mesh()
         self._assemble()
@@ -238,13 +299,18 @@ class FemCatenary(Catenary):
                 if not (key in w and w[key] > 0):
                     raise ConfigError(f'{where}: {label}.{key} must be > 0, '
                                       f'got {w.get(key)!r}')
-        pos = self.dropper_pos
-        for i, x in enumerate(pos):
-            if not 0.0 < x < self.span:
-                raise ConfigError(f'{where}: droppers.positions[{i}] = {x:g} m is outside '
-                                  f'its span (0, {self.span:g}) m')
-        if np.any(np.diff(pos) <= 0):
-            raise ConfigError(f'{where}: droppers.positions must increase, got {pos.tolist()}')
+        checked = set()
+        for L, pos in zip(self.span_lengths.tolist(), self.span_droppers):
+            if (L, tuple(pos.tolist())) in checked:
+                continue
+            checked.add((L, tuple(pos.tolist())))
+            for i, x in enumerate(pos):
+                if not 0.0 < x < L:
+                    raise ConfigError(f'{where}: droppers.positions[{i}] = {x:g} m is '
+                                      f'outside its span (0, {L:g}) m')
+            if np.any(np.diff(pos) <= 0):
+                raise ConfigError(f'{where}: droppers.positions must increase, '
+                                  f'got {pos.tolist()}')
         if not self.k_dropper > 0:
             raise ConfigError(f'{where}: droppers.stiffness must be > 0, '
                               f'got {self.k_dropper!r}')
@@ -256,16 +322,15 @@ class FemCatenary(Catenary):
                 f'{where}: mesh.element_length = {self.element_length:g} m is too coarse for '
                 f'the {self.band:g} Hz band: the slowest wave ({c_min:.1f} m/s) needs '
                 f'<= {h_max:.3f} m ({ELEMENTS_PER_WAVELENGTH} elements per wavelength)')
-        if abs(self.presag) * self.span >= 0.5 * self.system_height:
+        if abs(self.presag) * self.span_lengths.max() >= 0.5 * self.system_height:
             raise ConfigError(f'{where}: presag = {self.presag:g} of the span is not '
                               f'compatible with the system height {self.system_height:g} m')
 
     def _mesh(self) -> None:
-        L = self.span
         nodes = [0.0]
-        breaks = [0.0, *self.dropper_pos.tolist(), L]
-        for s in range(self.n_spans):
-            x0 = s * L
+        starts = np.concatenate([[0.0], np.cumsum(self.span_lengths)])
+        for x0, L, pos in zip(starts.tolist(), self.span_lengths.tolist(), self.span_droppers):
+            breaks = [0.0, *pos.tolist(), L]
             for a, b in zip(breaks[:-1], breaks[1:]):
                 n = max(1, math.ceil((b - a) / self.element_length - 1e-9))
                 for k in range(1, n + 1):
@@ -282,9 +347,9 @@ class FemCatenary(Catenary):
                 raise AssertionError(f'no node at {xq}')
             return i
 
-        self.support_x = np.array([s * L for s in range(self.n_spans + 1)])
+        self.support_x = starts
         self.support_nodes = np.array([node_at(x) for x in self.support_x])
-        dx = [s * L + p for s in range(self.n_spans) for p in self.dropper_pos]
+        dx = [x0 + p for x0, pos in zip(starts.tolist(), self.span_droppers) for p in pos]
         self.dropper_x = np.asarray(dx)
         self.dropper_nodes = np.array([node_at(x) for x in dx])
         self.n_droppers = self.dropper_x.size
@@ -380,9 +445,9 @@ class FemCatenary(Catenary):
                 continue
             d = self.x if end == 0 else L - self.x
             c = np.zeros(self.ndof)
-            if self.absorber_length > 0:
-                ramp = np.clip(1.0 - d / self.absorber_length, 0.0, None) ** 2
-                alpha = self.absorber_strength * ramp * lumped
+            if self.absorber_length[end] > 0:
+                ramp = np.clip(1.0 - d / self.absorber_length[end], 0.0, None) ** 2
+                alpha = self.absorber_strength[end] * ramp * lumped
                 c[0::4] += alpha * self.cw['mass']
                 c[2::4] += alpha * self.mw['mass']
             node = 0 if end == 0 else n - 1
@@ -394,8 +459,11 @@ class FemCatenary(Catenary):
 
     def design_height(self, x: np.ndarray) -> np.ndarray:
         """Contact-wire design height at ``x`` (m): level, or a parabolic presag."""
-        s = np.mod(x, self.span)
-        return -4.0 * self.presag * self.span * s * (self.span - s) / self.span ** 2
+        x = np.asarray(x, dtype=float)
+        i = np.clip(np.searchsorted(self.support_x, x, side='right') - 1, 0, self.n_spans - 1)
+        L = self.span_lengths[i]
+        s = x - self.support_x[i]
+        return -4.0 * self.presag * L * s * (L - s) / L ** 2
 
     def _wire_static(self, wire: dict, off: int, held: np.ndarray, heights: np.ndarray,
                      point_loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -470,9 +538,18 @@ class FemCatenary(Catenary):
 
         With ``line: {repeat: true}`` (the spans repeated without end) or
         ``window: {moving: true}`` the line is a :class:`.window.MovingWindowFem`.
+        With ``line: {sections: [...]}`` the line is a sequence of sections that differ
+        in their spans (``spans``: number and length; ``droppers.positions``); the
+        wires, their tensions and everything else are the line's (see ``SECTION_KEYS``).
         """
-        repeat = read_line(p, 'the FE line runs one section of identical spans (not '
-                           'built for several)')
+        repeat, secs = read_sections(p)
+        section_kw = None
+        if secs is not None:
+            section_kw = []
+            for sec_name, sp in secs:
+                kw = cls.read_params(sp, name)
+                sp.done()
+                section_kw.append((sec_name, kw))
         window = None
         if p.has('window'):
             w = p.section('window')
@@ -481,17 +558,28 @@ class FemCatenary(Catenary):
                       'ahead': w.integer('ahead', 3, minimum=1),
                       'absorber_spans': w.integer('absorber_spans', 4, minimum=0)}
             w.done()
-        kw = cls.read_params(p, name)
-        if not (repeat or (window and window.pop('moving'))):
-            return cls(**kw)
+        total = None if section_kw is None else sum(k['n_spans'] for _, k in section_kw)
+        kw = cls.read_params(p, name, total)
+        if section_kw is not None:
+            _check_sections(kw, section_kw)
+        moving = repeat or bool(window and window.pop('moving'))
+        if not moving:
+            if section_kw is None:
+                return cls(**kw)
+            layout, info = section_layout(section_kw)
+            return cls(**kw, layout=layout, sections=info)
         from panto_ros.physics.catenary.window import MovingWindowFem
         window = window or {}
         window.pop('moving', None)
-        return MovingWindowFem(kw, repeat=repeat, name=name, where=kw['where'], **window)
+        return MovingWindowFem(kw, repeat=repeat, name=name, where=kw['where'],
+                               sections=section_kw, **window)
 
     @staticmethod
-    def read_params(p: ParamReader, name: str = '') -> dict:
-        """Read and check the line's parameters; returns the constructor's keywords."""
+    def read_params(p: ParamReader, name: str = '', total_spans: int | None = None) -> dict:
+        """Read and check the line's parameters; returns the constructor's keywords.
+
+        ``total_spans`` bounds ``evaluation_spans`` (default: ``spans.number``).
+        """
         sp = p.section('spans')
         n_spans = sp.integer('number', minimum=2)
         span = sp.number('length', positive=True)
@@ -534,7 +622,8 @@ class FemCatenary(Catenary):
         me.done()
         window = None
         if p.has('evaluation_spans'):
-            ev = p.vector('evaluation_spans', length=2, minimum=0, maximum=n_spans)
+            ev = p.vector('evaluation_spans', length=2, minimum=0,
+                          maximum=n_spans if total_spans is None else total_spans)
             if not ev[0] < ev[1]:
                 raise ConfigError(f"{p.where}: 'evaluation_spans' must be [first, last) "
                                   f'with first < last, got {ev.tolist()}')
@@ -554,20 +643,21 @@ class FemCatenary(Catenary):
     @property
     def length(self) -> float:
         """Length of the line (m)."""
-        return self.span * self.n_spans
+        return float(self.support_x[-1])
 
     def geometry(self) -> LineGeometry:
-        """Supports and droppers along the line."""
+        """Supports and droppers along the line (and its sections, if it has several)."""
         return LineGeometry(supports=self.support_x.tolist(),
                             droppers=self.dropper_x.tolist(), length=self.length,
-                            nominal_height=self.nominal_height)
+                            nominal_height=self.nominal_height,
+                            sections=[dict(s) for s in self.sections])
 
     def evaluation_window(self):
         """Track positions [first, last) of the evaluated spans."""
         if self.evaluation_spans is None:
             return None
         a, b = self.evaluation_spans
-        return a * self.span, b * self.span
+        return float(self.support_x[a]), float(self.support_x[b])
 
     def prepare(self, dt: float, elements=()) -> None:
         """Factorise for ``dt`` and solve the contact responses of ``elements`` now."""

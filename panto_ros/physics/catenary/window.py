@@ -18,17 +18,37 @@ set); the span entering ahead starts at rest in its static shape, which the damp
 layer ahead makes consistent (the layer leaves it almost at rest already).
 test/physics/catenary/test_window.py measures the reflection against a fixed line long
 enough that nothing comes back; docs/en50318.md gives the figures.
+
+A line of sections (``line.sections``, the spans of each section differing in length
+and dropper layout, at the same wires and tensions: see ``fem.SECTION_KEYS``) is a
+sequence of spans, repeated as a whole when the line repeats. The window then holds
+the spans of the sequence it lies over, and a shift takes the next spans of the
+sequence ahead: each window start has its own mesh (one per distinct run of spans,
+built once, so at most one per span of the sequence), and the shift is still a
+relabelling, as the spans kept are the same spans with the same mesh and static shape
+(a span's static shape depends on its own supports and droppers only). The damping
+layer of each end covers that end's ``absorber_spans`` spans, whatever their length.
+The windows' meshes are kept (about 1.4 MB each for the EN 50318 window), their
+factors and contact responses (about 16 MB) only for the ``FACTORS_KEPT`` windows used
+last: a line with more distinct windows factorises again when the window moves into
+one whose factor was dropped (about 0.1 s), so it suits batch and lockstep runs; a
+realtime tick at such a shift overruns.
 """
 
 from __future__ import annotations
 
+import bisect
+from collections import OrderedDict
 import math
 
 import numpy as np
 
 from panto_ros.physics.catenary.base import Catenary, LineGeometry
-from panto_ros.physics.catenary.fem import FemCatenary
+from panto_ros.physics.catenary.fem import FemCatenary, section_layout
 from panto_ros.physics.params import ConfigError
+
+#: Windows whose factors and contact responses stay in memory (the most recently used).
+FACTORS_KEPT = 4
 
 
 class MovingWindowFem(Catenary):
@@ -37,14 +57,16 @@ class MovingWindowFem(Catenary):
     ``line_kwargs`` are FemCatenary's keywords (one span section, ``n_spans`` spans);
     ``repeat`` makes the line endless. The window holds ``behind`` spans behind the
     rearmost contact point's span, ``ahead`` spans ahead of the leading one's, and
-    ``absorber_spans`` damping-layer spans at each open end.
+    ``absorber_spans`` damping-layer spans at each open end. ``sections``, (name,
+    FemCatenary keywords) in track order, makes the line that sequence of sections.
     """
 
     multi_contact = True
 
     def __init__(self, line_kwargs: dict, *, behind: int = 2, ahead: int = 3,
                  absorber_spans: int = 4, absorber_strength: float | None = None,
-                 repeat: bool = False, name: str = '', where: str = 'fem'):
+                 repeat: bool = False, name: str = '', where: str = 'fem',
+                 sections: list[tuple[str, dict]] | None = None):
         if behind < 1 or ahead < 1:
             raise ConfigError(f'{where}: window.behind and window.ahead must be >= 1, got '
                               f'{behind} and {ahead}')
@@ -56,9 +78,26 @@ class MovingWindowFem(Catenary):
         self.kw = dict(line_kwargs)
         self.kw['name'] = name
         self.kw['where'] = where
-        self.n_line = int(self.kw['n_spans'])
         self.repeat = bool(repeat)
         self.span = float(self.kw['span'])
+        # The line's spans, (length, dropper positions): the sequence that repeats, or
+        # the whole finite line; a line of one section repeats one span.
+        self.sections = None
+        if sections:
+            unit, self.sections = section_layout(sections)
+        else:
+            pos = np.asarray(self.kw['droppers']['positions'], dtype=float)
+            unit = [(self.span, pos)] * (1 if self.repeat else int(self.kw['n_spans']))
+        kinds: dict[tuple, int] = {}
+        self.unit = unit
+        self.unit_kind = [kinds.setdefault((float(L), tuple(p.tolist())), len(kinds))
+                          for L, p in unit]
+        self.unit_starts = np.concatenate([[0.0], np.cumsum([L for L, _ in unit])])
+        self.unit_list = self.unit_starts.tolist()
+        self.n_unit = len(unit)
+        self.unit_length = float(self.unit_starts[-1])
+        self.n_line = self.n_unit if not self.repeat else int(self.kw['n_spans'])
+        self.min_span = float(min(L for L, _ in unit))
         self.behind = int(behind)
         self.ahead = int(ahead)
         self.absorber_spans = int(absorber_spans)
@@ -70,8 +109,10 @@ class MovingWindowFem(Catenary):
         # stronger or shorter layers reflect more from their own gradient at low
         # frequency, where the contact wire on its droppers is a string on an elastic
         # foundation whose impedance the dashpot cannot match (docs/en50318.md, 10).
+        self._c = c
+        self._strength = None if absorber_strength is None else float(absorber_strength)
         La = self.absorber_spans * self.span
-        self.absorber_strength = (float(absorber_strength) if absorber_strength is not None
+        self.absorber_strength = (self._strength if self._strength is not None
                                   else (0.62 * c / La if La > 0 else 0.0))
         self._eval = self.kw.get('evaluation_spans')
         self.contact_stiffness = float(self.kw.get('contact_stiffness', 50_000.0))
@@ -79,31 +120,74 @@ class MovingWindowFem(Catenary):
         self.element_length = float(self.kw.get('element_length', 0.5))
         self.nominal_height = float(self.kw.get('nominal_height', 5.3))
         self._models: dict[tuple, FemCatenary] = {}
+        self._hot: OrderedDict[tuple, FemCatenary] = OrderedDict()
+        if self.sections:
+            self._eval_x = None
+            if self._eval is not None:
+                self._eval_x = (self.span_start(self._eval[0]), self.span_start(self._eval[1]))
         self.offsets = np.zeros(1)
         self.reset(0.0, 0.0)
+
+    # ------------------------------------------------------------------ spans
+    def span_index(self, x: float) -> int:
+        """Return the index of the span at track position ``x`` (from 0 at the start)."""
+        if self.repeat:
+            q = math.floor(x / self.unit_length)
+            r = x - q * self.unit_length
+        else:
+            q, r = 0, x
+        i = min(max(bisect.bisect_right(self.unit_list, r) - 1, 0), self.n_unit - 1)
+        return q * self.n_unit + i
+
+    def span_start(self, j: int) -> float:
+        """Return the track position (m) of span ``j``'s first support."""
+        q, i = divmod(int(j), self.n_unit) if self.repeat else (0, int(j))
+        return q * self.unit_length + float(self.unit_starts[i])
+
+    def _spec(self, j: int) -> int:
+        return j % self.n_unit if self.repeat else j
 
     # ------------------------------------------------------------------ window
     def window_spans(self, spread: float = 0.0) -> int:
         """Return the window's spans for contact points ``spread`` metres apart."""
         w = (2 * self.absorber_spans + self.behind + self.ahead + 1
-             + int(math.ceil(spread / self.span - 1e-9)))
+             + int(math.ceil(spread / self.min_span - 1e-9)))
         return w if self.repeat else min(w, self.n_line)
 
-    def _model(self, W: int, rear_open: bool, front_open: bool) -> FemCatenary:
-        key = (W, rear_open, front_open)
+    def _model_at(self, k0: int) -> FemCatenary:
+        """Return the window's FE model when its first span is span ``k0`` of the line."""
+        return self._model(self.W, *self._ends(k0), k0=k0)
+
+    def _key(self, W: int, rear_open: bool, front_open: bool, k0: int = 0) -> tuple:
+        return (W, rear_open, front_open,
+                tuple(self.unit_kind[self._spec(j)] for j in range(k0, k0 + W)))
+
+    def _model(self, W: int, rear_open: bool, front_open: bool, k0: int = 0) -> FemCatenary:
+        specs = [self._spec(j) for j in range(k0, k0 + W)]
+        key = self._key(W, rear_open, front_open, k0)
         m = self._models.get(key)
         if m is None:
             kw = dict(self.kw)
+            lengths = [self.unit[i][0] for i in specs]
+            a = self.absorber_spans
+            La = (sum(lengths[:a]), sum(lengths[W - a:])) if a else (0.0, 0.0)
+            strength = tuple(self._strength if self._strength is not None else
+                             (0.62 * self._c / v if v > 0 else 0.0) for v in La)
             kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
-                      absorber_length=self.absorber_spans * self.span,
-                      absorber_strength=self.absorber_strength)
+                      absorber_length=La, absorber_strength=strength,
+                      layout=[self.unit[i] for i in specs])
             m = FemCatenary(**kw)
             m.block_limit = 0
             self._models[key] = m
+        self._hot[key] = m
+        self._hot.move_to_end(key)
+        while len(self._hot) > FACTORS_KEPT:
+            _, old = self._hot.popitem(last=False)
+            old._factors.clear()
         return m
 
     def _start_span(self, x_rear: float) -> int:
-        k = int(math.floor(x_rear / self.span)) - self.behind - self.absorber_spans
+        k = self.span_index(x_rear) - self.behind - self.absorber_spans
         if self.repeat:
             return max(k, 0)
         return min(max(k, 0), self.n_line - self.W)
@@ -122,15 +206,22 @@ class MovingWindowFem(Catenary):
     @property
     def length(self) -> float:
         """Length of the line (m); infinite for a repeated section."""
-        return math.inf if self.repeat else self.span * self.n_line
+        return math.inf if self.repeat else self.unit_length
 
     @property
     def period(self) -> float:
-        """Length of the repeated section (one span, m)."""
-        return self.span
+        """Length of the repeated part (one span, or the sequence of sections, m)."""
+        return self.unit_length if self.sections else self.span
 
     def geometry(self) -> LineGeometry:
         """Supports and droppers: the whole line, or one section of an endless one."""
+        if self.sections:
+            drp = [x0 + p for x0, (_, pos) in zip(self.unit_list, self.unit)
+                   for p in pos.tolist()]
+            return LineGeometry(supports=list(self.unit_list), droppers=drp,
+                                length=self.unit_length, nominal_height=self.nominal_height,
+                                period=self.unit_length if self.repeat else None,
+                                sections=[dict(s) for s in self.sections])
         n = 1 if self.repeat else self.n_line
         supports = [i * self.span for i in range(n + 1)]
         droppers = [i * self.span + p for i in range(n)
@@ -144,6 +235,8 @@ class MovingWindowFem(Catenary):
         if self._eval is None:
             return None
         a, b = self._eval
+        if self.sections:
+            return (self._eval_x[0], math.inf) if self.repeat else self._eval_x
         if self.repeat:  # endless: from the first evaluated span on
             return a * self.span, math.inf
         return a * self.span, b * self.span
@@ -155,25 +248,34 @@ class MovingWindowFem(Catenary):
         self._check_positions(xs)
         self.W = self.window_spans(float(xs.max() - xs.min()))
         self.k0 = self._start_span(float(xs.min()))
-        self.model = self._model(self.W, *self._ends(self.k0))
+        self.offset = self.span_start(self.k0)
+        self.model = self._model_at(self.k0)
         m = self.model
-        m.reset_multi(xs - self.k0 * self.span, fs)
+        m.reset_multi(xs - self.offset, fs)
         self.shifts = 0
         self.pos = xs.copy()
 
     def prepare(self, dt: float) -> None:
-        """Build every window the run can need, factorised for ``dt``, now.
+        """Build the windows the run needs next, factorised for ``dt``, now.
 
         With the contact responses of the spans the contact points cross, so that no
-        tick pays for them.
+        tick pays for them: every window of a line of one section (two at most), the
+        next ``FACTORS_KEPT`` distinct ones of a line of sections.
         """
-        variants = {(False, True), (True, True)} if self.repeat else {
-            self._ends(k) for k in range(0, max(self.n_line - self.W, 0) + 1)}
-        for ends in sorted(variants):
-            m = self._model(self.W, *ends)
-            per = int(m.support_nodes[1] - m.support_nodes[0])   # elements per span
+        last = self.k0 + self.n_unit if self.repeat else max(self.n_line - self.W, 0)
+        done = set()
+        for k in range(self.k0, last + 1):
+            key = self._key(self.W, *self._ends(k), k0=k)
+            if key in done:
+                continue
+            if len(done) == FACTORS_KEPT:
+                break
+            done.add(key)
+            m = self._model_at(k)
             a = self.absorber_spans
-            m.prepare(dt, range(a * per, (self.W - a) * per))
+            sn = m.support_nodes
+            m.prepare(dt, range(int(sn[min(a, self.W)]), int(sn[max(self.W - a, 0)])))
+        self._model_at(self.k0)   # the window in use is the most recent
 
     def reset_multi(self, xs, static_forces) -> None:
         """Settle statically under ``static_forces[i]`` (N) at ``xs[i]`` (m)."""
@@ -191,34 +293,40 @@ class MovingWindowFem(Catenary):
         if k_new < self.k0:
             raise ValueError('the window only moves forward along the line')
         m = self.model
-        new = self._model(self.W, *self._ends(k_new))
+        new = self._model_at(k_new)
         shift = k_new - self.k0
-        nd = m.ndof
-        d = shift * self._dofs_per_span(m)
-        dd = shift * m.dropper_pos.size
+        offset = self.span_start(k_new)
+        # The spans dropped behind: their dofs (4 per node, up to the kept first
+        # support) and droppers; what follows is the kept spans', in the same order.
+        if shift < self.W:
+            d = 4 * int(m.support_nodes[shift])
+            dd = int(np.searchsorted(m.dropper_x, m.support_x[shift]))
+        else:
+            d, dd = m.ndof, m.n_droppers
         u, v, a = m.u, m.v, m.a
         s, sd, slack = m._s, m._sd, m.slack
         new.adopt(m)
+        nd = new.ndof
+        keep = min(m.ndof - d, nd)
         for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
             out = np.zeros(nd)
-            if d < nd:
-                out[:nd - d] = src[d:]
+            out[:keep] = src[d:d + keep]
             out[new.fixed] = 0.0
             setattr(new, name, out)
-        new._s = np.concatenate([s[dd:], np.zeros(min(dd, s.size))])[:s.size]
-        new._sd = np.concatenate([sd[dd:], np.zeros(min(dd, sd.size))])[:sd.size]
         # The dropper stretch of the entering span is that of its static shape (zero).
+        kd = min(m.n_droppers - dd, new.n_droppers)
+        for src, name in ((s, '_s'), (sd, '_sd')):
+            out = np.zeros(new.n_droppers)
+            out[:kd] = src[dd:dd + kd]
+            setattr(new, name, out)
         new._s_next = None
         new.slack = slack[slack >= dd] - dd
-        new.pos = m.pos - shift * self.span
-        new.positions = m.positions - shift * self.span
+        new.pos = m.pos - (offset - self.offset)
+        new.positions = m.positions - (offset - self.offset)
         self.model = new
         self.k0 = k_new
+        self.offset = offset
         self.shifts += shift
-
-    @staticmethod
-    def _dofs_per_span(m: FemCatenary) -> int:
-        return 4 * int(m.support_nodes[1] - m.support_nodes[0])
 
     def wire(self) -> tuple[float, float]:
         """Wire height (m) and rate along the path (m/s) at the (first) contact point."""
@@ -237,7 +345,7 @@ class MovingWindowFem(Catenary):
         xs = np.asarray(xs, dtype=float)
         self._check_positions(xs)
         self._move(float(xs.min()))
-        off = self.k0 * self.span
+        off = self.offset
         if xs.size == 1:
             self.model.step(dt, float(xs[0]) - off, float(forces[0]))
         else:
@@ -247,7 +355,7 @@ class MovingWindowFem(Catenary):
     def coupled_step(self, dt: float, x_next: float, panto) -> float:
         """Monolithic step with a linear pantograph (see FemCatenary.coupled_step)."""
         self._move(float(x_next))
-        return self.model.coupled_step(dt, float(x_next) - self.k0 * self.span, panto)
+        return self.model.coupled_step(dt, float(x_next) - self.offset, panto)
 
     def support_uplift_at(self, xs: np.ndarray) -> np.ndarray:
         """Contact-wire displacement from the static shape at supports ``xs`` (m, absolute).
@@ -255,11 +363,24 @@ class MovingWindowFem(Catenary):
         Supports outside the window (far from every contact point) read 0.
         """
         m = self.model
-        k = np.rint(np.asarray(xs) / self.span).astype(int) - self.k0
+        xs = np.atleast_1d(np.asarray(xs, dtype=float))
+        if self.sections:
+            j = np.array([self.span_index(x + 0.5 * self.min_span) for x in xs.tolist()])
+            k = j - self.k0
+        else:
+            k = np.rint(xs / self.span).astype(int) - self.k0
         out = np.zeros(k.size)
         ok = (k >= 0) & (k < m.support_nodes.size)
         out[ok] = m.u[4 * m.support_nodes[k[ok]]]
         return out
+
+    def supports_from(self, x0: float, x1: float) -> np.ndarray:
+        """Return the supports (m) from the one at or before ``x0`` to two past ``x1``."""
+        if not self.sections:
+            L = self.span
+            return L * np.arange(math.floor(x0 / L), math.ceil(x1 / L) + 2)
+        j0, j1 = self.span_index(x0), self.span_index(x1)
+        return np.array([self.span_start(j) for j in range(j0, j1 + 3)])
 
     @property
     def last_force(self) -> float:
