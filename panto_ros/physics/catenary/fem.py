@@ -558,7 +558,9 @@ class FemCatenary(Catenary):
                       'ahead': w.integer('ahead', 3, minimum=1),
                       'absorber_spans': w.integer('absorber_spans', 4, minimum=0)}
             w.done()
-        total = None if section_kw is None else sum(k['n_spans'] for _, k in section_kw)
+        total = None
+        if section_kw is not None:  # an endless line evaluates past its sequence's spans
+            total = math.inf if repeat else sum(k['n_spans'] for _, k in section_kw)
         kw = cls.read_params(p, name, total)
         if section_kw is not None:
             _check_sections(kw, section_kw)

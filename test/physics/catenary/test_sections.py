@@ -218,3 +218,89 @@ def test_analyze_reads_a_bag_over_several_sections(panto, tmp_path, capsys):
     assert q['window'][0] == 60.0
     for key in ('fm', 's', 'max', 'min', 'distance'):
         assert q[key] == pytest.approx(getattr(want, key), rel=1e-9), key
+
+
+# ---------------------------------------------------------------- the FE line
+FE_A = {'name': 'A', 'spans': {'number': 5}}
+FE_B = {'name': 'B', 'spans': {'number': 6, 'length': 50.0},
+        'droppers': {'positions': [p * 50.0 / 60.0 for p in REF_DROPPERS]}}
+FE_LINE = {'line': {'repeat': False, 'sections': [FE_A, FE_B, FE_A]},
+           'evaluation_spans': [1, 15]}
+
+
+def test_fe_line_of_sections_has_each_sections_spans():
+    fe = load_catenary('en50318_reference', FE_LINE)
+    g = fe.geometry()
+    assert fe.length == 900.0 and fe.n_spans == 16
+    assert np.allclose(np.diff(g.supports), [60.0] * 5 + [50.0] * 6 + [60.0] * 5)
+    assert [(s['name'], s['start'], s['end']) for s in g.sections] == [
+        ('A', 0.0, 300.0), ('B', 300.0, 600.0), ('A', 600.0, 900.0)]
+    d = np.asarray(g.droppers)
+    assert d.size == 16 * 9
+    assert d[45] == pytest.approx(300.0 + 5.0 * 50.0 / 60.0)    # B's first dropper
+    assert fe.evaluation_window() == (60.0, 840.0)
+    # The contact wire at its design height (level) at every support and dropper, and
+    # the droppers in tension, in every section's static shape.
+    held = np.concatenate([fe.support_nodes, fe.dropper_nodes])
+    assert np.abs(fe.z0[4 * held]).max() < 1e-9 and np.all(fe.T0 > 0)
+    assert np.allclose(fe.x[fe.dropper_nodes], d)
+
+
+def test_fe_window_over_sections_is_the_fixed_line_of_sections(panto):
+    # The window (one damping-layer span, 8 spans) moves along the finite line of
+    # sections A B A, taking the next section's spans at each shift, and the force is
+    # that of the FE line of the same sections built whole. Measured: identical while
+    # the window holds the anchor (6e-12 of s), then within 0.23 % of s over B and
+    # 1.05 % of s past the second boundary (Fm 0.02 %, s 0.01 %); a line of 60 m spans
+    # only differs by 118-490 % of s, so the sections are what the window runs.
+    v = 300 / 3.6
+    fixed = load_catenary('en50318_reference', FE_LINE)
+    moving = load_catenary('en50318_reference', dict(
+        FE_LINE, **{'window.moving': True, 'window.absorber_spans': 1}))
+    ref = simulate(panto, fixed, speed=v, x0=0.0, distance=700.0)
+    win = simulate(panto, moving, speed=v, x0=0.0, distance=700.0)
+    assert moving.W == 8 and moving.shifts == 8 and len(moving._models) == 9
+    # Memory: the meshes of the windows seen are kept, factors only for the last few.
+    assert sum(1 for m in moving._models.values() if m._factors) <= 4
+    for lo, hi, tol in ((60.0, 300.0, 1e-9), (300.0, 600.0, 0.005), (600.0, 700.0, 0.02)):
+        sel = (ref.position >= lo) & (ref.position < hi)
+        s = ref.force[sel].std(ddof=1)
+        assert np.abs(win.force[sel] - ref.force[sel]).max() < tol * s, (lo, hi)
+        assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-3)
+        assert win.force[sel].std(ddof=1) == pytest.approx(s, rel=1e-3)
+    uniform = load_catenary('en50318_reference', {
+        'spans.number': 16, 'window.moving': True, 'window.absorber_spans': 1})
+    other = simulate(panto, uniform, speed=v, x0=0.0, distance=700.0)
+    sel = (ref.position >= 300.0) & (ref.position < 600.0)
+    assert np.abs(other.force[sel] - ref.force[sel]).max() > ref.force[sel].std(ddof=1)
+
+
+def test_fe_endless_line_of_sections_keeps_a_bounded_set_of_windows(panto):
+    # Sections of 2 spans each (period 220 m, 4 spans): the 14-span window sees every
+    # start of the sequence within the first period, then only those again.
+    line = {'line': {'repeat': True, 'sections': [
+        {'name': 'A', 'spans': {'number': 2}},
+        dict(FE_B, spans={'number': 2, 'length': 50.0})]}}
+    cat = load_catenary('en50318_reference', line)
+    assert math.isinf(cat.length) and cat.period == 220.0
+    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=900.0)
+    assert cat.shifts == cat.span_index(900.0) - 6 and cat.shifts >= 10
+    assert len(cat._models) <= 5                       # k0 = 0, then 4 starts mod 4
+    assert sum(1 for m in cat._models.values() if m._factors) <= 4
+    assert np.all(np.isfinite(r.force))
+    assert r.position[-1] == pytest.approx(900.0)
+    # Period after period the force repeats its character.
+    s1 = r.force[(r.position >= 440) & (r.position < 660)].std(ddof=1)
+    s2 = r.force[(r.position >= 660) & (r.position < 880)].std(ddof=1)
+    assert s2 == pytest.approx(s1, rel=0.05)
+    g = cat.geometry()
+    assert g.period == 220.0 and g.supports == [0.0, 60.0, 120.0, 170.0, 220.0]
+
+
+def test_fe_sections_may_not_change_the_wires():
+    bad = dict(FE_B, contact_wire={'tension': 27_000.0})
+    with pytest.raises(ConfigError, match=r"sections\[1\]: 'contact_wire.tension' differs.*"
+                                          r'overlap span'):
+        load_catenary('en50318_reference', {'line': {'sections': [FE_A, bad]}})
+    with pytest.raises(ConfigError, match='evaluation_spans'):
+        load_catenary('en50318_reference', dict(FE_LINE, evaluation_spans=[1, 17]))
