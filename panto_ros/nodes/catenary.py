@@ -28,7 +28,8 @@ along the track and grows without limit; the models keep a bounded window around
 an endless line, the repeating section once (``endless: true``, ``period`` in m, the
 supports and droppers of [0, period]; a track position x lies at x mod period in it),
 ``length`` and the open end of ``evaluation_window`` as null. ``line/markers`` shows the
-section tiled over the first kilometre from the start position.
+section tiled over the first kilometre from the start position. A line of several
+sections (``line.sections``) also lists them in ``sections`` (name, start, end, span).
 
 Each sample's cost (arrival in the callback -> its wire state published) is kept in a
 ring and reported (``step_us`` in /diagnostics, ``report_path``). In realtime mode the
@@ -237,8 +238,11 @@ class CatenaryNode(PantoNode):
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
         self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                              self._publish_diagnostics)
-        extent = (f'{catenary.geometry().period:g} m section repeated without end'
-                  if catenary.geometry().period is not None else f'{catenary.length:g} m')
+        geo = catenary.geometry()
+        extent = (f'{geo.period:g} m section repeated without end'
+                  if geo.period is not None else f'{catenary.length:g} m')
+        if geo.sections:
+            extent = f'{len(geo.sections)} sections, ' + extent
         self.get_logger().info(
             f'{cfg.mode}: line {catenary.name!r} ({extent}, {type(catenary).__name__}) at '
             f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')
