@@ -9,7 +9,9 @@ acceleration on the banded matrix factorised once per step size; slack droppers 
 contact are an active-set correction with precomputed responses. Coupling: ``step``
 (the partitioned HIL interface, ``coupling: force | head``) or ``coupled_step`` (with a
 linear pantograph, monolithic). docs/en50318.md gives the model, the solver and the
-figures; :mod:`.window` runs this line over any length.
+figures; :mod:`.window` runs this line over any length. The spans may differ in length
+and dropper layout (``layout``: a line of sections, ``line.sections``, or a window of
+one); the wires and their tensions are the same throughout (``SECTION_KEYS``).
 """
 
 from __future__ import annotations
