@@ -246,6 +246,11 @@ class CatenaryNode(PantoNode):
         self.get_logger().info(
             f'{cfg.mode}: line {catenary.name!r} ({extent}, {type(catenary).__name__}) at '
             f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')
+        if cfg.mode == 'realtime' and getattr(catenary, 'refactors_at_shifts', False):
+            self.get_logger().warning(
+                'this line of sections has more distinct FE windows than are kept '
+                'factorised: the ticks where the window moves into one of them pay its '
+                'factorisation (about 0.1 s) and overrun (physics/catenary/window.py)')
 
     def _create_io(self) -> None:
         qos = stream_qos(self.cfg.mode)

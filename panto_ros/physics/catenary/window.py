@@ -186,6 +186,17 @@ class MovingWindowFem(Catenary):
             old._factors.clear()
         return m
 
+    @property
+    def refactors_at_shifts(self) -> bool:
+        """Whether the line has more distinct windows than ``FACTORS_KEPT``.
+
+        Then a run along it factorises a window again at some shifts (batch and
+        lockstep runs only take longer; a realtime tick there overruns).
+        """
+        starts = range(0, self.n_unit + 1) if self.repeat else range(
+            0, max(self.n_line - self.W, 0) + 1)
+        return len({self._key(self.W, *self._ends(k), k0=k) for k in starts}) > FACTORS_KEPT
+
     def _start_span(self, x_rear: float) -> int:
         k = self.span_index(x_rear) - self.behind - self.absorber_spans
         if self.repeat:

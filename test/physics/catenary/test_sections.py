@@ -260,8 +260,11 @@ def test_fe_window_over_sections_is_the_fixed_line_of_sections(panto):
     ref = simulate(panto, fixed, speed=v, x0=0.0, distance=700.0)
     win = simulate(panto, moving, speed=v, x0=0.0, distance=700.0)
     assert moving.W == 8 and moving.shifts == 8 and len(moving._models) == 9
-    # Memory: the meshes of the windows seen are kept, factors only for the last few.
+    # Memory: the meshes of the windows seen are kept, factors only for the last few,
+    # which the line's 9 windows exceed (the realtime node warns of it).
     assert sum(1 for m in moving._models.values() if m._factors) <= 4
+    assert moving.refactors_at_shifts
+    assert not load_catenary('en50318_reference', {'line.repeat': True}).refactors_at_shifts
     for lo, hi, tol in ((60.0, 300.0, 1e-9), (300.0, 600.0, 0.005), (600.0, 700.0, 0.02)):
         sel = (ref.position >= lo) & (ref.position < hi)
         s = ref.force[sel].std(ddof=1)
