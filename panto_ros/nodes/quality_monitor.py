@@ -307,8 +307,10 @@ class QualityMonitor(PantoNode):
 
         ``final`` adds the analyze-equivalent ``analysis`` and the verdict on it.
         """
-        if self.geometry is None and self.queue:
-            # No line geometry ever came: report the whole run without windows.
+        if final and self.geometry is None and self.queue:
+            # No line geometry ever came: report the whole run without windows. Only at
+            # the end: a periodic report taken before a late geometry arrived (a frozen
+            # catenary, a slow discovery) must not decide that it never will.
             self.geometry = {}
             self.sliding = SlidingQuality(self.cfg.window_length or 1.0)
             for sample in self.queue:
