@@ -312,6 +312,17 @@ class ModalWindowCatenary(Catenary):
                     self._apply_inverse_correction(corr, wood)
                 q_new += corr
         self.slack = S
+        self._accept(q_new, dt)
+        speed = (x_next - self.pos) / dt
+        self.pos = float(x_next)
+        self.last_force = F
+        self._wz = z0 + float(phi @ q_new)
+        self._wv = float(phi @ self.qd) + speed * (dz0 + float(dphi @ q_new))
+
+
+    def _accept(self, q_new: np.ndarray, dt: float) -> None:
+        """Take the step's displacement: Newmark (average acceleration) rates from it."""
+        q, qd, qdd = self.q, self.qd, self.qdd
         dq = q_new - q
         qdd_new = (4.0 / dt ** 2) * dq
         qdd_new -= (4.0 / dt) * qd
@@ -321,12 +332,6 @@ class ModalWindowCatenary(Catenary):
         self.qd = qd_new
         self.qdd = qdd_new
         self.q = q_new
-        speed = (x_next - self.pos) / dt
-        self.pos = float(x_next)
-        self.last_force = F
-        self._wz = z0 + float(phi @ q_new)
-        self._wv = float(phi @ self.qd) + speed * (dz0 + float(dphi @ q_new))
-
 
     # ------------------------------------------------------------------ several contacts
     def _spans_needed(self, xs) -> int:
@@ -441,14 +446,8 @@ class ModalWindowCatenary(Catenary):
                     self._apply_inverse_correction(corr, wood)
                 q_new += corr
         self.slack = S
-        dq = q_new - q
-        qdd_new = (4.0 / dt ** 2) * dq
-        qdd_new -= (4.0 / dt) * qd
-        qdd_new -= qdd
-        qd_new = (2.0 / dt) * dq
-        qd_new -= qd
-        self.qd, self.qdd, self.q = qd_new, qdd_new, q_new
-        wires = [self._wire_at(x, (x - x_old) / dt, q_new, qd_new)
+        self._accept(q_new, dt)
+        wires = [self._wire_at(x, (x - x_old) / dt, q_new, self.qd)
                  for x, x_old in zip(xs, multi['pos'])]
         self._multi = {'pos': xs, 'forces': Fs, 'wires': wires}
         self.pos = xs[0]

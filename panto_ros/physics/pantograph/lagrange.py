@@ -24,6 +24,11 @@ import numpy as np
 from scipy.optimize import brentq
 
 from panto_ros.physics.pantograph.base import Pantograph
+from panto_ros.physics.pantograph.stroke import (
+    checked_stroke_end,
+    one_sided_stop,
+    read_stroke_end,
+)
 from panto_ros.physics.params import ConfigError, ParamReader
 
 G = 9.81  # m/s^2
@@ -92,15 +97,8 @@ class LagrangePantograph(Pantograph):
         self._derive()
         # Stroke ends of the lower arm: (lower, upper) angle (rad), stiffness (N m/rad),
         # damping (N m s/rad).
-        self.stroke_end = None
-        if stroke_end is not None:
-            lo, hi, k, c = (float(v) for v in stroke_end)
-            if not lo < self.alpha0 < hi:
-                raise ConfigError(f'stroke_end: lower {lo:g} < working angle '
-                                  f'{self.alpha0:.4f} < upper {hi:g} (rad) is required')
-            if not (k > 0 and c >= 0):
-                raise ConfigError('stroke_end: stiffness must be > 0 and damping >= 0')
-            self.stroke_end = (lo, hi, k, c)
+        self.stroke_end = checked_stroke_end(stroke_end, self.alpha0,
+                                             f'working angle {self.alpha0:.4f}', '(rad)')
 
     # ----------------------------------------------------------------- derived geometry
     def _derive(self) -> None:
@@ -149,12 +147,7 @@ class LagrangePantograph(Pantograph):
             drive = DriveTorque(angles, torques)
         except ValueError as exc:
             raise ConfigError(f'{p.where}: {exc}') from None
-        stroke = None
-        if p.has('stroke_end'):
-            s = p.section('stroke_end')
-            stroke = (s.number('lower'), s.number('upper'), s.number('stiffness', positive=True),
-                      s.number('damping', nonneg=True))
-            s.done()
+        stroke = read_stroke_end(p)
         kwargs = dict(
             frame_mass_eq=p.number('frame_equivalent_mass', positive=True),
             head_mass=p.number('head_mass', positive=True),
@@ -226,14 +219,7 @@ class LagrangePantograph(Pantograph):
         """Moment (N m) of the stroke ends on alpha: zero between them, never pulling."""
         if self.stroke_end is None:
             return 0.0
-        lo, hi, k, c = self.stroke_end
-        if alpha < lo:
-            m = -k * (alpha - lo) - c * alpha_dot
-            return m if m > 0.0 else 0.0
-        if alpha > hi:
-            m = -k * (alpha - hi) - c * alpha_dot
-            return m if m < 0.0 else 0.0
-        return 0.0
+        return one_sided_stop(alpha, alpha_dot, self.stroke_end)
 
     def _rhs_lagrange(self, t, alpha, y, da_, dy, fc, fa):
         ja, ky, ha, hy, damp = self.coefficients(alpha)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from panto_ros.physics.pantograph.base import Pantograph
+from panto_ros.physics.pantograph.stroke import checked_stroke_end, read_stroke_end
 from panto_ros.physics.params import ConfigError, ParamReader
 
 G = 9.80665  # m/s^2, standard gravity
@@ -61,15 +62,8 @@ class LumpedPantograph(Pantograph):
         self._eh = np.zeros(n)
         self._eh[-1] = 1.0
         # Stroke ends of the lowest body (the frame): (lower, upper, stiffness, damping).
-        self.stroke_end = None
-        if stroke_end is not None:
-            lo, hi, k, c = (float(v) for v in stroke_end)
-            if not lo < 0.0 < hi:
-                raise ValueError(f'stroke_end: lower {lo:g} < 0 < upper {hi:g} (m from the '
-                                 'working height) is required')
-            if not (k > 0 and c >= 0):
-                raise ValueError('stroke_end: stiffness must be > 0 and damping >= 0')
-            self.stroke_end = (lo, hi, k, c)
+        self.stroke_end = checked_stroke_end(stroke_end, 0.0, '0', '(m from the working height)',
+                                             ValueError)
 
     @classmethod
     def from_params(cls, p: ParamReader, name: str = '') -> 'LumpedPantograph':
@@ -83,15 +77,10 @@ class LumpedPantograph(Pantograph):
         static = p.number('static_force')
         act = p.integer('actuated_body', 0, minimum=0, maximum=n - 1)
         gravity = p.boolean('gravity', False)
-        stroke = None
-        if p.has('stroke_end'):
-            s = p.section('stroke_end')
-            stroke = (s.number('lower'), s.number('upper'), s.number('stiffness', positive=True),
-                      s.number('damping', nonneg=True))
-            s.done()
-            if not stroke[0] < 0.0 < stroke[1]:
-                raise ConfigError(f"{p.where}: 'stroke_end' needs lower < 0 < upper (m from the "
-                                  f'working height), got {stroke[0]:g} and {stroke[1]:g}')
+        stroke = read_stroke_end(p)
+        if stroke is not None and not stroke[0] < 0.0 < stroke[1]:
+            raise ConfigError(f"{p.where}: 'stroke_end' needs lower < 0 < upper (m from the "
+                              f'working height), got {stroke[0]:g} and {stroke[1]:g}')
         names = None
         if p.has('body_names'):
             raw = p.data['body_names']

@@ -38,6 +38,11 @@ import numpy as np
 
 from panto_ros.physics.pantograph.aero import DIRECTIONS, TunnelEntry, UpliftTable
 from panto_ros.physics.pantograph.base import Pantograph
+from panto_ros.physics.pantograph.stroke import (
+    checked_stroke_end,
+    one_sided_stop,
+    read_stroke_end,
+)
 from panto_ros.physics.params import ConfigError, ParamReader
 
 
@@ -97,16 +102,10 @@ class ModalPantograph(Pantograph):
         self._head_terms = [(int(i), float(self.phi[i])) for i in np.flatnonzero(self.phi)]
         # Stroke ends of the head displacement: (lower, upper) (m from the working
         # position), stiffness (N/m), damping (N s/m).
-        self.stroke_end = None
-        if stroke_end is not None:
-            lo, hi, k, c = (float(v) for v in stroke_end)
-            if not lo < 0.0 < hi:
-                raise ConfigError(f'stroke_end: lower {lo:g} < 0 < upper {hi:g} (m from the '
-                                  'working position) is required')
-            if not (k > 0 and c >= 0):
-                raise ConfigError('stroke_end: stiffness must be > 0 and damping >= 0')
-            self.stroke_end = (lo, hi, k, c)
-            self._stroke_lo, self._stroke_hi = lo, hi
+        self.stroke_end = checked_stroke_end(stroke_end, 0.0, '0',
+                                             '(m from the working position)')
+        if self.stroke_end is not None:
+            self._stroke_lo, self._stroke_hi = self.stroke_end[:2]
         self.uplift_table = uplift
         self.tunnel = tunnel
         self.speed_kmh = float(speed_kmh)
@@ -209,12 +208,7 @@ class ModalPantograph(Pantograph):
             rise_length_m=aero.number('rise_length_m', positive=True),
             tunnel_factor=aero.number('tunnel_factor', minimum=1.0))
         aero.done()
-        stroke = None
-        if p.has('stroke_end'):
-            s = p.section('stroke_end')
-            stroke = (s.number('lower'), s.number('upper'), s.number('stiffness', positive=True),
-                      s.number('damping', nonneg=True))
-            s.done()
+        stroke = read_stroke_end(p)
         # a relative path is as given; panto_ros.config makes a config file's tables
         # relative to the config folder before it calls here
         try:
@@ -260,15 +254,8 @@ class ModalPantograph(Pantograph):
         """Force (N, up) of the stroke ends on the head: zero between them, never pulling."""
         if self.stroke_end is None:
             return 0.0
-        lo, hi, k, c = self.stroke_end
         z, v = self.head(x)
-        if z < lo:
-            f = -k * (z - lo) - c * v
-            return f if f > 0.0 else 0.0
-        if z > hi:
-            f = -k * (z - hi) - c * v
-            return f if f < 0.0 else 0.0
-        return 0.0
+        return one_sided_stop(z, v, self.stroke_end)
 
     def in_linear_range(self, x: np.ndarray) -> bool:
         """Whether the head is between its stroke ends (the modes are linear there)."""
