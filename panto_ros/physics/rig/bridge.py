@@ -90,6 +90,7 @@ class BridgeCore:
         self.t0_wire = None
         self.t0_force = 0.0  # mean contact force over the settle time: the line's t0 force
         self.last = None  # newest (t, reading, z, v, a)
+        self.segment = None  # newest measured segment (t of its state, z, v), out of taring
         self._prev_state = None
 
     # --- transitions (the lifecycle node calls these) -----------------------------------
@@ -139,9 +140,8 @@ class BridgeCore:
             # The pantograph model settles on the segment as the newest sample has it,
             # so the first command already predicts from the present force.
             self.pantograph.reset()
-            if self.last is not None:
-                _, _, z, v, _ = self.last
-                self.pantograph.observe(z, v, self.force)
+            if self.segment is not None:
+                self.pantograph.observe(*self.segment, self.force)
         self.phase = 'running'
 
     def deactivate(self, z_now: float) -> None:
@@ -181,9 +181,9 @@ class BridgeCore:
             return self.force
         f = self.estimator.force(reading, t, z, v, a)
         self.force = f
-        self.compensator.segment = (ts, z, v)
+        self.segment = (ts, z, v)
         if self.pantograph is not None and self.phase == 'running':
-            self.pantograph.observe(z, v, f)
+            self.pantograph.observe(ts, z, v, f)
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}

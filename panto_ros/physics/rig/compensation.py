@@ -157,7 +157,6 @@ class Compensator:
                              '(PantographPredictor)')
         self.line = line_predictor
         self.pantograph = pantograph_predictor
-        self.segment = (0.0, 0.0, 0.0)  # (t, z, v) of the newest hardware sample
         self.horizon = act.delay + 0.5 * self.dt + rig.horizon_extra
         self.beta = 1.0 - math.exp(-2.0 * math.pi * rig.rolloff_hz * self.dt)
         self.reset()
@@ -192,7 +191,7 @@ class Compensator:
             zp, vp, ap = z + v * H + 0.5 * a * H * H, v + a * H, a
         elif self.kind == 'model':
             steps = max(1, int(math.ceil(H / self.dt - 1e-9))) + 1
-            forces = self.pantograph.forces(*self.segment, steps)
+            forces = self.pantograph.forces(steps)
             zp, vp, ap = self.line.predict(H, z, v, step, forces)
         else:
             zp, vp, ap = self.line.predict(H, z, v, step)
@@ -293,31 +292,32 @@ class PantographPredictor:
         self.side = PantographSide(pantograph, contact, dt, substeps)
         self.dt = float(dt)
         self.actuator = actuator  # the estimator's actuator model (its command history)
-        self.prev = None  # measured segment (z, v) at the previous sample
+        self.now = None  # measured segment (t, z, v) at the newest sample
         self.error = 0.0
 
     def reset(self) -> None:
         """Forget the observer (it settles again at the next sample)."""
-        self.prev = None
+        self.now = None
         self.error = 0.0
 
-    def observe(self, z: float, v: float, force: float) -> None:
-        """Take one sample: measured segment (z, v) and contact-force estimate (N)."""
+    def observe(self, t: float, z: float, v: float, force: float) -> None:
+        """Take one sample: measured segment (z, v) at ``t`` and contact force (N)."""
         side = self.side
-        if self.prev is None:
+        if self.now is None:
             side.start(z, v)
         else:
-            side.advance(*self.prev)
-        self.prev = (float(z), float(v))
+            side.advance(*self.now[1:])
+        self.now = (float(t), float(z), float(v))
         # Unfiltered: a low-pass on the error (tried at 5 and 20 Hz) did not make an
         # underestimated head mass stable and cost accuracy with the exact model.
         self.error = float(force) - side.stepper.contact_force(side.x, z, v)
 
-    def forces(self, t: float, z: float, v: float, steps: int) -> list[float]:
+    def forces(self, steps: int) -> list[float]:
         """Predicted contact forces at the ends of the next ``steps`` periods (N)."""
         side = self.side
-        if side.x is None:
+        if self.now is None:
             raise RuntimeError('PantographPredictor.forces before the first observe()')
+        t, z, v = self.now
         act = self.actuator
         saved = (act.t, act.z, act.v, act.a, act.u_applied, list(act._times),
                  list(act._values), act.saturated)
