@@ -11,7 +11,8 @@ It behaves like ``ros2 bag record`` for what this project needs (rosbag2 jazzy,
   with a deep queue (``queue_depth``), and stores the publishers' offered profiles;
 - writes the middleware's receive time as log time and the sender's source timestamp as
   publish time (as rosbag2 jazzy does), falling back to the wall clock; with
-  ``use_sim_time`` the log time is the node's (simulation) clock, as in rosbag2;
+  ``use_sim_time`` the log time is the node's (simulation) clock when the sample is
+  taken, as in rosbag2 (here within ``poll_period_s`` of its arrival);
 - on SIGINT or SIGTERM closes the bag cleanly (never in the middle of a write), logs the
   messages recorded per topic, and keeps them in metadata.yaml.
 
@@ -180,8 +181,11 @@ class Recorder(PantoNode):
         if self._closed or self.writer.failed:
             return 0
         batch = []
+        # With use_sim_time a sample's log time is the node's clock when it is taken (as
+        # rosbag2 stamps it in its callback): one reading serves the whole poll.
+        sim_now = self.get_clock().now().nanoseconds if self._sim_time else None
         for topic, sub in list(self._subs.items()):
-            self._take(topic, sub, batch)
+            self._take(topic, sub, batch, sim_now)
         if not batch:
             return 0
         self.activity += 1
@@ -194,8 +198,7 @@ class Recorder(PantoNode):
             self._write_failed(exc)
         return len(batch)
 
-    def _take(self, topic: str, sub, batch: list) -> None:
-        sim = self._sim_time
+    def _take(self, topic: str, sub, batch: list, sim_now: int | None) -> None:
         try:
             with sub.handle:
                 take = sub.handle.take_message
@@ -205,10 +208,8 @@ class Recorder(PantoNode):
                     if got is None:
                         return
                     data, info = got
-                    if sim:
-                        recv = self.get_clock().now().nanoseconds
-                    else:
-                        recv = info.get('received_timestamp') or time.time_ns()
+                    recv = sim_now if sim_now is not None else (
+                        info.get('received_timestamp') or time.time_ns())
                     batch.append((recv, topic, data, info.get('source_timestamp') or recv))
         except Exception:  # noqa: BLE001 (handle gone at shutdown: the executor stops)
             return
