@@ -948,6 +948,12 @@ def combine_reports(plan: RunPlan) -> None:
         out['pantographs'] = [
             dict(p or {}, index=i, offset_m=-(i - 1) * plan.spacing)
             for i, p in enumerate(parts, start=1)]
+        if stem == 'quality_report':
+            # The figures at the top are pantograph 1's; the verdict is the run's.
+            from panto_ros.analysis import verdict
+            run_verdict = verdict.combine(parts)
+            notes = list(out.get('notes') or []) + run_verdict.pop('run_notes')
+            out.update(run_verdict, notes=notes)
         write_json(str(target), out)
 
 
@@ -1086,25 +1092,36 @@ def claim_domain(plan: RunPlan, environ: Mapping[str, str] | None = None) -> Dom
 
 
 def _recorder_reasons(plan: RunPlan, loop: dict | None) -> list[str]:
-    """Compare the contact_force samples in the bag with what pantograph_sim sent.
+    """Compare the contact_force samples in the bag with what each pantograph_sim sent.
 
     Every step is one sample, plus t0 and each re-send (``retransmits``): a bag with
-    fewer lost some on the way (a best-effort recorder under load).
+    fewer lost some on the way (a best-effort recorder under load). With several
+    pantographs each has its topic (``/pantograph_i/contact_force``) and its loop
+    figures (the loop report's ``pantographs`` list).
     """
-    if not plan.record or not loop or not loop.get('final'):
+    if not plan.record or not loop:
         return []
     meta = model_config.read_yaml(plan.bag / 'metadata.yaml') if \
         (plan.bag / 'metadata.yaml').is_file() else None
     info = (meta or {}).get('rosbag2_bagfile_information') or {}
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in info.get('topics_with_message_count') or []}
-    if '/contact_force' not in counts:
-        return []
-    sent = int(loop.get('steps') or 0) + 1 + int(loop.get('retransmits') or 0)
-    have = int(counts['/contact_force'])
-    if have < sent:
-        return [f'recorder: {sent - have} of {sent} contact_force samples lost']
-    return []
+    if plan.pantographs > 1:
+        loops = [(f'/pantograph_{i}/contact_force', lp or {}) for i, lp in
+                 enumerate(loop.get('pantographs') or [], start=1)]
+    else:
+        loops = [('/contact_force', loop)]
+    out = []
+    for topic, lp in loops:
+        if not lp.get('final'):
+            continue
+        sent = int(lp.get('steps') or 0) + 1 + int(lp.get('retransmits') or 0)
+        if topic not in counts:
+            continue  # not recorded (a recorder told to leave it out)
+        have = int(counts[topic])
+        if have < sent:
+            out.append(f'recorder: {sent - have} of {sent} {topic[1:]} samples lost')
+    return out
 
 
 def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[dict | None,
@@ -1116,9 +1133,14 @@ def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[
     if extra:
         from panto_ros.analysis import verdict
         reasons = list(report.get('reasons') or []) + extra
-        judged = (report.get('analysis') or report.get('evaluation') or {})
-        report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
-                                    reasons))
+        if plan.pantographs > 1:
+            # The run's verdict combines the pantographs'; lost samples make it doubtful.
+            report.update(reasons=reasons, verdict=verdict.DEGRADED, passed=False,
+                          degraded=True)
+        else:
+            judged = (report.get('analysis') or report.get('evaluation') or {})
+            report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
+                                        reasons))
         try:
             from panto_ros.nodes.common import write_json
             write_json(str(plan.report_path), report)

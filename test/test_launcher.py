@@ -422,3 +422,43 @@ def test_realtime_listeners_run_below_the_loop_above_normal_processes(tmp_path):
         env = {s.name: s.env.get('PANTO_RT_PRIORITY') for s in plan.nodes}
         assert env['quality_monitor'] == want and env['recorder'] == want, mode
         assert env['catenary'] == ('10' if mode == 'realtime' else None)
+
+
+def test_the_reports_of_two_pantographs_judge_the_run_on_both(tmp_path):
+    """The trailing pantograph decides too, and its recorded losses are counted.
+
+    The figures at the top stay pantograph 1's (as a one-pantograph run's); the verdict
+    is the run's. pantograph 2 passes its own checks here but lost 5 samples in the bag.
+    """
+    import json
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    checks = [{'passed': True, 'description': 'x', 'value': 1.0}]
+    for i, (v, ok) in enumerate((('passed', True), ('failed', False)), start=1):
+        (bag / f'quality_report_{i}.json').write_text(json.dumps(
+            {'verdict': v, 'passed': v == 'passed', 'degraded': False, 'reasons': [],
+             'checks_passed': ok, 'whole': {'fm': 100.0 + i},
+             'evaluation': {'checks': checks, 'samples': 10}}))
+        (bag / f'loop_report_{i}.json').write_text(json.dumps(
+            {'steps': 100, 'retransmits': 0, 'final': True}))
+    topics = [{'topic_metadata': {'name': '/pantograph_1/contact_force'},
+               'message_count': 101},
+              {'topic_metadata': {'name': '/pantograph_2/contact_force'},
+               'message_count': 96}]
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(
+        {'rosbag2_bagfile_information': {'topics_with_message_count': topics}}))
+    plan = RunPlan(nodes=[], bag=bag, steps=100, duration=0.1, mode='lockstep',
+                   line_length=600.0, report_path=bag / 'quality_report.json',
+                   loop_report_path=bag / 'loop_report.json', pantographs=2,
+                   spacing=200.0)
+    launcher.combine_reports(plan)
+    rep = json.loads(plan.report_path.read_text())
+    assert rep['whole'] == {'fm': 101.0}  # pantograph 1's figures
+    assert rep['verdict'] == 'failed' and rep['passed'] is False  # pantograph 2 failed
+    assert [p['verdict'] for p in rep['pantographs']] == ['passed', 'failed']
+    said = []
+    loop = json.loads(plan.loop_report_path.read_text())
+    report, degraded = launcher._judge(plan, rep, loop, said.append)
+    assert degraded and report['verdict'] == 'degraded' and report['passed'] is False
+    assert report['reasons'] == ['recorder: 5 of 101 pantograph_2/contact_force samples lost']
+    assert json.loads(plan.report_path.read_text())['verdict'] == 'degraded'

@@ -162,3 +162,33 @@ def report_lines(info: dict) -> list[str]:
     lines += [f'    degraded: {r}' for r in info.get('reasons', [])]
     lines += [f'    note: {note}' for note in info.get('notes', [])]
     return lines
+
+
+#: Order in which one pantograph's verdict decides a run of several: a degraded one
+#: makes the whole run's samples doubtful, a failed one fails it, one without data
+#: leaves it unjudged.
+_WORST_FIRST = (DEGRADED, FAILED, NO_DATA, PASSED)
+
+
+def combine(parts: list[Mapping[str, Any] | None]) -> dict[str, Any]:
+    """Return the verdict fields of a run of several pantographs from theirs.
+
+    ``parts`` are the pantographs' reports in order (index 1 first; None for one that
+    wrote none, which counts as no data). The run passes only when every pantograph
+    passes: the trailing pantograph is the one that fails where the leading one passes
+    (EN 50367 judges each collector), so the leading one's verdict alone would report
+    a pass for a run that failed. Reasons name their pantograph.
+    """
+    verdicts, reasons, notes, checks_ok = [], [], [], True
+    for i, p in enumerate(parts, start=1):
+        v = (p or {}).get('verdict') or NO_DATA
+        verdicts.append(v)
+        reasons += [f'pantograph {i}: {r}' for r in (p or {}).get('reasons') or []]
+        checks_ok = checks_ok and bool((p or {}).get('checks_passed'))
+        if p is None:
+            notes.append(f'pantograph {i}: no quality report')
+    run = next(v for v in _WORST_FIRST if v in verdicts) if verdicts else NO_DATA
+    notes.append('verdict of the run over its ' + str(len(parts)) + ' pantographs: ' +
+                 ', '.join(f'pantograph {i} {v}' for i, v in enumerate(verdicts, start=1)))
+    return {'verdict': run, 'passed': run == PASSED, 'degraded': run == DEGRADED,
+            'reasons': reasons, 'checks_passed': checks_ok, 'run_notes': notes}

@@ -130,9 +130,14 @@ def print_results(plan, out=sys.stdout, *, loop: dict | None = None,
         print(text, file=out)
     if rep and rep.get('pantographs'):
         for part in rep['pantographs']:
-            print(f'pantograph {part["index"]} ({abs(part["offset_m"]):g} m behind pantograph 1):',
-                  file=out)
+            where = 'leading' if part['index'] == 1 else \
+                f'{abs(part["offset_m"]):g} m behind pantograph 1'
+            print(f'pantograph {part["index"]} ({where}):', file=out)
             print(format_report(part), file=out)
+        if 'verdict' in rep:
+            print(f'run verdict: {rep["verdict"].upper()} (every pantograph judged)', file=out)
+            for r in rep.get('reasons') or []:
+                print(f'  degraded: {r}', file=out)
         print(f'report: {plan.report_path}', file=out)
     elif rep:
         print(format_report(rep), file=out)

@@ -53,3 +53,29 @@ def test_failed_and_no_data():
     assert verdict.judge([{'passed': True}, {'passed': False}], 10, [])['verdict'] == 'failed'
     nodata = verdict.judge([], 0, ['bag: 5 of 5 contact_force samples lost'])
     assert nodata['verdict'] == 'no data' and nodata['passed'] is False
+
+
+def _part(v, reasons=(), checks=True):
+    return {'verdict': v, 'reasons': list(reasons), 'checks_passed': checks}
+
+
+def test_a_run_of_several_pantographs_passes_only_when_every_one_passes():
+    both = verdict.combine([_part('passed'), _part('passed')])
+    assert both['verdict'] == 'passed' and both['passed'] is True
+    assert both['run_notes'][-1].endswith('pantograph 1 passed, pantograph 2 passed')
+    # The trailing pantograph fails where the leading one passes: the run fails.
+    trailing = verdict.combine([_part('passed'), _part('failed', checks=False)])
+    assert trailing['verdict'] == 'failed' and trailing['passed'] is False
+    assert trailing['checks_passed'] is False and trailing['degraded'] is False
+    # A trailing pantograph that never reached the evaluation window: not judged.
+    short = verdict.combine([_part('passed'), _part('no data', checks=False)])
+    assert short['verdict'] == 'no data' and short['passed'] is False
+    # One degraded pantograph makes the run degraded, its reasons named.
+    bad = verdict.combine([_part('failed', checks=False),
+                           _part('degraded', ['watchdog tripped 1 time(s)'])])
+    assert bad['verdict'] == 'degraded' and bad['degraded'] is True
+    assert bad['reasons'] == ['pantograph 2: watchdog tripped 1 time(s)']
+    # A pantograph whose monitor wrote no report is no data, and said so.
+    lost = verdict.combine([_part('passed'), None])
+    assert lost['verdict'] == 'no data'
+    assert 'pantograph 2: no quality report' in lost['run_notes']

@@ -102,6 +102,10 @@ def test_two_pantographs_lockstep_equals_batch(domain, tmp_path):
             assert math.isclose(q['whole'][key], getattr(whole, key), rel_tol=1e-9,
                                 abs_tol=1e-9), (k, key)
     assert report['whole'] == report['pantographs'][0]['whole']
+    # 1 s from 0 m: the trailing pantograph never reaches the evaluated spans, so the
+    # run is not judged, whatever the leading one's verdict.
+    assert report['pantographs'][1]['verdict'] == 'no data'
+    assert report['verdict'] == 'no data' and report['passed'] is False
     loops = out.loop_report['pantographs']
     assert [lp['steps'] for lp in loops] == [n, n]
 
