@@ -81,4 +81,46 @@ def _case(speed: int) -> Case:
                 tags=['en50318', 'fem'])
 
 
-CASES = [_case(250), _case(300)]
+#: The line a long realtime run steps: the reference line's spans repeated without end,
+#: as the moving FE window with absorbing ends (catenary.window) that ``panto run`` uses.
+WINDOW_OVERRIDES = {'line.repeat': True}
+
+
+def simulate_window(speed_kmh: float, *, dt: float = DT):
+    """Run the reference case on the moving window; return (reference line, histories).
+
+    The window runs the same coupled Newmark step over the same 0.5 m mesh as the fixed
+    line, on the endless line of the reference spans (its rear anchored at the first
+    support until it moves, its front open). It is judged over the reference line's
+    evaluated spans, 240-360 m, from the same start.
+    """
+    from panto_ros.config import load_catenary, load_pantograph
+    from panto_ros.physics.catenary.fem import one_blas_thread
+    from panto_ros.physics.simulation import simulate_monolithic
+    fixed = load_catenary('en50318_reference')
+    cat = load_catenary('en50318_reference', WINDOW_OVERRIDES)
+    lo, hi = fixed.evaluation_window()
+    with one_blas_thread():
+        hist = simulate_monolithic(cat, load_pantograph('en50318_reference'),
+                                   speed=speed_kmh / 3.6, dt=dt, x0=0.0, x1=hi + fixed.span)
+    if not cat.shifts:
+        raise RuntimeError('the window never moved: the case would be the fixed line again')
+    return fixed, hist, cat
+
+
+def _window_case(speed: int) -> Case:
+    def run() -> list[Check]:
+        fixed, hist, cat = simulate_window(speed)
+        stats = statistics(fixed, hist)
+        lo, hi = fixed.evaluation_window()
+        note = (f'moving FE window ({cat.fe.n_spans} spans, {cat.shifts} moves), endless '
+                f'line, dt {DT * 1e3:g} ms; {FILTER_HZ:g} Hz; {lo:g}-{hi:g} m')
+        return [Check(f'en50318_window/{speed}/{q}', RANGES[speed][q], float(stats[q]),
+                      note=f'{UNITS[q]}; {note}') for q in RANGES[speed]]
+    return Case(f'en50318_window/{speed}', run,
+                description=f'EN 50318 reference case at {speed} km/h computed from the moving '
+                            'FE window on the endless line (the realtime catenary)',
+                tags=['en50318', 'fem', 'window'])
+
+
+CASES = [_case(250), _case(300), _window_case(250), _window_case(300)]
