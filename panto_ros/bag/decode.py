@@ -100,8 +100,8 @@ def _stamp(buf: np.ndarray, body: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- per-type blocks
-def _wrench_block(buf: np.ndarray, offsets: np.ndarray) -> dict[str, np.ndarray]:
-    body, end = _payload_positions(buf, offsets)
+def _wrench_block(buf: np.ndarray, body: np.ndarray,
+                  end: np.ndarray) -> dict[str, np.ndarray]:
     p = _string_end(buf, body + 8, body)  # header.frame_id
     p = _align(p, body, 8)
     if np.any(p + 48 > end):
@@ -110,8 +110,8 @@ def _wrench_block(buf: np.ndarray, offsets: np.ndarray) -> dict[str, np.ndarray]
     return {'stamp': _stamp(buf, body), 'force': w[:, :3], 'torque': w[:, 3:]}
 
 
-def _odometry_block(buf: np.ndarray, offsets: np.ndarray) -> dict[str, np.ndarray]:
-    body, end = _payload_positions(buf, offsets)
+def _odometry_block(buf: np.ndarray, body: np.ndarray,
+                    end: np.ndarray) -> dict[str, np.ndarray]:
     p = _string_end(buf, body + 8, body)  # header.frame_id
     p = _string_end(buf, p, body)  # child_frame_id
     p = _align(p, body, 8)
@@ -123,8 +123,8 @@ def _odometry_block(buf: np.ndarray, offsets: np.ndarray) -> dict[str, np.ndarra
             'linear': twist[:, :3], 'angular': twist[:, 3:]}
 
 
-def _joint_state_block(buf: np.ndarray, offsets: np.ndarray) -> dict[str, Any]:
-    body, end = _payload_positions(buf, offsets)
+def _joint_state_block(buf: np.ndarray, body: np.ndarray,
+                       end: np.ndarray) -> dict[str, Any]:
     p = _string_end(buf, body + 8, body)  # header.frame_id
     p = _align(p, body, 4)
     n_names = _u32(buf, p)
@@ -211,13 +211,43 @@ def decode_block(msg_type: str, raw: bytes, offsets: np.ndarray, topic: str = ''
         raise BagError(f'no fast decoder for {topic} ({msg_type}); fast types: '
                        f'{", ".join(_FAST)}; use BagReader.decoded_messages instead')
     buf = np.frombuffer(raw, dtype=np.uint8)
-    block = fn(buf, offsets)
+    body, end = _payload_positions(buf, offsets)
+    return _finish(fn(buf, body, end), raw, buf, body, topic)
+
+
+def _finish(block: dict, raw: bytes, buf: np.ndarray, body: np.ndarray, topic: str) -> dict:
     if '_names' in block:
         block['name'] = _check_names(raw, buf, *block.pop('_names'), topic)
     else:
-        body = int(offsets[0]) + MSG_DATA_OFFSET + 4 if len(offsets) else 0
-        block['frame_id'] = _read_str(raw, body + 8) if len(offsets) else ''
+        block['frame_id'] = _read_str(raw, int(body[0]) + 8) if len(body) else ''
     return block
+
+
+def decode_payloads(msg_type: str, payloads: list[bytes], topic: str = '') -> dict[str, Any]:
+    """Decode CDR payloads as a node takes them (``raw=True``) with the fast decoders.
+
+    The same arrays as :func:`decode_block` for a list of whole payloads (4-byte
+    encapsulation header first), e.g. the samples a polled subscription took. Raises
+    :class:`NotPlainCDR` if one is not plain little-endian CDR (a peer of another DDS
+    vendor may send XCDR2), BagError if one is shorter than its type's layout.
+    """
+    fn = _FAST.get(msg_type)
+    if fn is None:
+        raise BagError(f'no fast decoder for {topic} ({msg_type}); fast types: '
+                       f'{", ".join(_FAST)}')
+    raw = b''.join(payloads)
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    sizes = np.fromiter((len(b) for b in payloads), dtype=np.int64, count=len(payloads))
+    start = np.zeros(len(payloads), dtype=np.int64)
+    np.cumsum(sizes[:-1], out=start[1:])
+    if np.any(sizes < 12):
+        raise BagError(f'{topic or msg_type}: a payload of {int(sizes.min())} bytes is '
+                       'shorter than its layout')
+    enc = buf[start[:, None] + np.arange(2)].view('<u2').reshape(-1)
+    if np.any(enc != _CDR_LE):
+        raise NotPlainCDR()
+    body = start + 4
+    return _finish(fn(buf, body, start + sizes), raw, buf, body, topic)
 
 
 def iter_topic_blocks(reader: BagReader, topic: str):

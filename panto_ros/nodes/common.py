@@ -49,6 +49,7 @@ from typing import Callable
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -437,6 +438,51 @@ def take_pending(sub, callback) -> tuple[int, float]:
         if received:
             oldest = max(oldest, (time.time_ns() - received) / 1e9)
         callback(info[0])
+
+
+class PolledGroup(CallbackGroup):
+    """A callback group the executor never waits on: the node polls its members.
+
+    rclpy's wait-set executors wait only on entities whose group ``can_execute`` them;
+    these never are, so their samples stay in the middleware's queue until the node
+    takes them (``take_all``), e.g. from a timer: the executor then wakes at the poll
+    rate instead of once per sample (the node needs ``needs_wait_set``).
+    """
+
+    def can_execute(self, entity) -> bool:
+        """Never: the entity is polled."""
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        """Never: the entity is polled."""
+        return False
+
+    def ending_execution(self, entity) -> None:
+        """Nothing began."""
+
+
+def polled_only(msg) -> None:
+    """Fail: a polled subscription's callback (PolledGroup) is never executed."""
+    raise AssertionError('a polled subscription was executed')
+
+
+def take_all(sub, callback, limit: int) -> int:
+    """Take up to ``limit`` samples waiting in ``sub``'s reader into ``callback``.
+
+    Oldest first; returns how many were taken. ``limit`` bounds one poll, so one busy
+    topic cannot starve the others.
+    """
+    n = 0
+    handle, cls, raw = sub.handle, sub.msg_type, sub.raw
+    with handle:
+        take = handle.take_message
+        while n < limit:
+            got = take(cls, raw)
+            if got is None:
+                break
+            n += 1
+            callback(got[0])
+    return n
 
 
 def drain(executor, node: PantoNode, quiet_s: float = 0.05, limit_s: float = 2.0) -> None:

@@ -308,6 +308,10 @@ QUALITY_MONITOR = ParamTable('quality_monitor', (
     Param('filter_hz', float, 20.0, "Low-pass cut-off (Hz) of the final report's "
           'statistics, as panto analyze applies it (its --filter); 0: unfiltered.',
           range=(0.0, 1000.0)),
+    Param('poll_period_s', float, 0.005, 'How often the queued contact_force and '
+          'train/odometry samples are taken (s); the subscriptions are polled, not waited '
+          'on. The queues hold 1 s (realtime) or 10 s (lockstep) of samples.',
+          range=(0.0002, 0.5)),
     _run_id(),
 ))
 

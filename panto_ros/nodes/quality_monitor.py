@@ -15,6 +15,9 @@ The t0 sample, the static force before the train moves, has no odometry (the lin
 publishes odometry from t_1) and so is not a sample of the run, as in ``simulate()``.
 Statistics are unfiltered (a streaming monitor has no zero-phase filter).
 
+The two 1 kHz streams are polled, not waited on (as the recorder's): every
+``poll_period_s`` (5 ms) the monitor takes each topic's queued samples in order.
+
 Every ``diagnostics_period_s`` (1 s) a DiagnosticArray goes to /diagnostics; its level
 comes from ``limit_checks`` of the evaluated (else whole-run) report: OK when every
 check passes, WARN when one fails, STALE before the first sample. At shutdown the
@@ -42,10 +45,14 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from panto_ros.analysis import verdict
 from panto_ros.analysis.verdict import PEERS
+from panto_ros.bag.decode import NotPlainCDR, decode_payloads
+from panto_ros.bag.errors import BagError
 from panto_ros.nodes.common import (
     DIAGNOSTICS_QOS,
     ERROR,
@@ -55,21 +62,28 @@ from panto_ros.nodes.common import (
     WARN,
     GraphWatch,
     PantoNode,
+    PolledGroup,
     listener_qos,
+    polled_only,
     run_node,
     stamp_ns,
     status,
+    take_all,
     write_report,
 )
 from panto_ros.nodes.params import QUALITY_MONITOR, declare, on_set
 from panto_ros.physics.quality import SlidingQuality, StreamingQuality, limit_checks
 
+TYPE_NAMES = {WrenchStamped: 'geometry_msgs/msg/WrenchStamped', Odometry: 'nav_msgs/msg/Odometry'}
+POLL_LIMIT = 5000  # samples taken per topic and poll at most
 PENDING_LIMIT = 100_000  # unpaired samples kept (100 s at 1 kHz) while geometry is missing
 FEED_BLOCK = 1000  # samples handed to the analysis at a time
 
 
 class QualityMonitor(PantoNode):
     """Streaming quality indices and limit checks from contact_force and odometry."""
+
+    needs_wait_set = True  # polled subscriptions (PolledGroup): the wait-set executor
 
     def __init__(self):
         super().__init__('quality_monitor')
@@ -91,6 +105,7 @@ class QualityMonitor(PantoNode):
         self.speed = float('nan')
         self.unpaired = 0
         self.nonfinite = 0
+        self.undecodable = 0  # raw samples neither decoder could read
         self.first_stamp = None
         # The analyze-equivalent pass (see the module docstring) and its inputs.
         self.last_force = -1
@@ -110,13 +125,80 @@ class QualityMonitor(PantoNode):
                                             self._publish_diagnostics)
         # Subscriptions last: once they match, the loop may start (its start conditions
         # count them), so nothing slow may come after them.
-        self.create_subscription(WrenchStamped, 'contact_force', self._on_force, qos)
-        self.create_subscription(Odometry, 'train/odometry', self._on_odometry, qos)
+        # The two 1 kHz streams are polled (as the recorder's): a wake-up per sample cost
+        # the monitor about a third of a core in the 1 kHz loop, on the loop's cores.
+        # They are taken raw and decoded a batch at a time (panto_ros.bag.decode): a
+        # Python message object per sample was most of the rest of its cost.
+        polled = PolledGroup()
+        self._polled = [
+            (self.create_subscription(WrenchStamped, 'contact_force', polled_only, qos,
+                                      callback_group=polled, raw=True), self._forces),
+            (self.create_subscription(Odometry, 'train/odometry', polled_only, qos,
+                                      callback_group=polled, raw=True), self._odometries)]
+        self._poll_timer = self.create_timer(
+            cfg.poll_period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                  DIAGNOSTICS_QOS)
         self.get_logger().info(f'monitoring contact_force and train/odometry ({cfg.mode}), '
                                f'limits {cfg.limit_profile}')
+
+    def poll(self) -> int:
+        """Take every queued force and odometry sample (each topic in order).
+
+        Pairing needs each topic in order only (``_paired``), so the forces of a poll
+        may all come before its odometries.
+        """
+        n = 0
+        for sub, handle in self._polled:
+            payloads = []
+            n += take_all(sub, payloads.append, POLL_LIMIT)
+            if payloads:
+                handle(sub, payloads)
+        return n
+
+    def _decoded(self, sub, payloads: list) -> dict | None:
+        """Decode a batch of raw samples, or None to go one message at a time."""
+        try:
+            return decode_payloads(TYPE_NAMES[sub.msg_type], payloads, sub.topic_name)
+        except NotPlainCDR:
+            return None  # another encapsulation (XCDR2): rclpy decodes it
+        except BagError as exc:
+            self.get_logger().error(f'{sub.topic_name}: {exc}; decoding each sample',
+                                    throttle_duration_sec=5.0)
+            return None
+
+    def _one_by_one(self, sub, payloads: list):
+        """Yield the samples rclpy can decode; count and name the ones it cannot."""
+        for data in payloads:
+            try:
+                yield deserialize_message(data, sub.msg_type)
+            except Exception as exc:  # noqa: BLE001 (rclpy raises several types)
+                self.undecodable += 1
+                self.get_logger().error(f'{sub.topic_name}: a sample of {len(data)} bytes '
+                                        f'does not decode ({exc}): ignored '
+                                        f'({self.undecodable} so far)',
+                                        throttle_duration_sec=5.0)
+
+    def _forces(self, sub, payloads: list) -> None:
+        block = self._decoded(sub, payloads)
+        if block is None:
+            for m in self._one_by_one(sub, payloads):
+                self._force(stamp_ns(m.header.stamp), m.wrench.force.z)
+            return
+        for t, f in zip(block['stamp'].tolist(), block['force'][:, 2].tolist()):
+            self._force(t, f)
+
+    def _odometries(self, sub, payloads: list) -> None:
+        block = self._decoded(sub, payloads)
+        if block is None:
+            for m in self._one_by_one(sub, payloads):
+                self._odometry(stamp_ns(m.header.stamp), m.pose.pose.position.x,
+                               m.twist.twist.linear.x)
+            return
+        for t, x, v in zip(block['stamp'].tolist(), block['position'][:, 0].tolist(),
+                           block['linear'][:, 0].tolist()):
+            self._odometry(t, x, v)
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
@@ -157,9 +239,8 @@ class QualityMonitor(PantoNode):
             if key is not None:
                 self.peers[key] = {kv.key: kv.value for kv in st.values}
 
-    def _on_force(self, msg: WrenchStamped) -> None:
+    def _force(self, t: int, f: float) -> None:
         self.activity += 1
-        t = stamp_ns(msg.header.stamp)
         if t <= self.last_force:
             self.repeats += 1
             return
@@ -168,7 +249,6 @@ class QualityMonitor(PantoNode):
             # graph shows none yet, GraphWatch.check tries again).
             self._pinned_force = True
             self.graph.pin('contact_force')
-        f = msg.wrench.force.z
         if not math.isfinite(f):
             self.nonfinite += 1
             return
@@ -186,9 +266,8 @@ class QualityMonitor(PantoNode):
         else:
             self._paired(t, f, *odo)
 
-    def _on_odometry(self, msg: Odometry) -> None:
+    def _odometry(self, t: int, x: float, v: float) -> None:
         self.activity += 1
-        t = stamp_ns(msg.header.stamp)
         if t <= self.last_odometry:
             self.repeats += 1
             return
@@ -197,8 +276,6 @@ class QualityMonitor(PantoNode):
         if not self._pinned_odometry:
             self._pinned_odometry = True
             self.graph.pin('train/odometry')
-        x = msg.pose.pose.position.x
-        v = msg.twist.twist.linear.x
         for col, val in zip(self._feed_o, (t / 1e9, x, v)):
             col.append(val)
         if t <= self.last_stamp:
@@ -295,6 +372,9 @@ class QualityMonitor(PantoNode):
             reasons.append(f'quality_monitor: {own}')
         if self.nonfinite:
             reasons.append(f'{self.nonfinite} non-finite contact forces received')
+        if self.undecodable:
+            reasons.append(f'{self.undecodable} contact_force/train/odometry samples did not '
+                           'decode')
         if not self.geometry:
             notes.append('no line/geometry received: no evaluation window, the whole '
                          'record is judged')
@@ -321,6 +401,7 @@ class QualityMonitor(PantoNode):
         out = {'limit_profile': self.cfg.limit_profile, 'speed_kmh': speed_kmh,
                'catenary': (self.geometry or {}).get('catenary'),
                'unpaired_samples': self.unpaired, 'nonfinite_samples': self.nonfinite,
+               'undecodable_samples': self.undecodable,
                'first_stamp_s': self.first_stamp / 1e9 if self.first_stamp else None,
                'last_stamp_s': self.last_stamp / 1e9 if self.last_stamp >= 0 else None}
         whole.checks = limit_checks(whole, speed_kmh, self.cfg.limit_profile)
@@ -389,7 +470,9 @@ class QualityMonitor(PantoNode):
         self.pub_diag.publish(msg)
 
     def finish(self, interrupted: bool) -> None:
-        """Print the report and write it as JSON."""
+        """Take what is still queued, print the report and write it as JSON."""
+        while self.poll():
+            pass
         self._publish_diagnostics()
         rep = self.report(final=True)
         if self.cfg.print_report:

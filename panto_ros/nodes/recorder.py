@@ -33,36 +33,15 @@ import fnmatch
 import sys
 import time
 
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
-from panto_ros.nodes.common import PantoNode, run_node
+from panto_ros.nodes.common import PantoNode, PolledGroup, polled_only, run_node
 from panto_ros.nodes.params import RECORDER, declare, on_set
 
 #: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
 DRAIN_LIMIT = 5000
-
-
-class PolledGroup(CallbackGroup):
-    """A callback group the executor never waits on: the recorder polls its members.
-
-    rclpy's executors wait only on entities whose group ``can_execute`` them; these
-    never are, so their samples stay in the middleware's queue until
-    :meth:`Recorder.poll` takes them.
-    """
-
-    def can_execute(self, entity) -> bool:
-        """Never: the entity is polled."""
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        """Never: the entity is polled."""
-        return False
-
-    def ending_execution(self, entity) -> None:
-        """Nothing began."""
 
 
 class Recorder(PantoNode):
@@ -168,7 +147,7 @@ class Recorder(PantoNode):
             durability=(DurabilityPolicy.TRANSIENT_LOCAL
                         if request['durability'] == 'transient_local'
                         else DurabilityPolicy.VOLATILE))
-        sub = self.create_subscription(cls, topic, _never_called, profile, raw=True,
+        sub = self.create_subscription(cls, topic, polled_only, profile, raw=True,
                                        callback_group=self._polled)
         self._subs[topic] = sub
         self.get_logger().info(
@@ -269,10 +248,6 @@ class Recorder(PantoNode):
         """Close the bag (if finish did not run) before the node goes."""
         self.close()
         super().destroy_node()
-
-
-def _never_called(msg) -> None:  # the subscriptions are polled (PolledGroup)
-    raise AssertionError('a polled subscription was executed')
 
 
 def main(args=None) -> int:

@@ -291,3 +291,45 @@ def test_generic_fallback_gives_the_same_arrays(bag, monkeypatch):
                         'linear', 'angular', 'velocity'):
                 if key in want:
                     np.testing.assert_array_equal(slow[key], want[key], err_msg=key)
+
+
+def test_payloads_a_node_takes_decode_as_rclpy_decodes_them():
+    """decode_payloads (the quality monitor's polled batches) against rclpy, field by field.
+
+    Frame ids of every length from 0 to 8 bytes move the doubles through every
+    alignment case; an XCDR2 payload is refused so the node falls back to rclpy.
+    """
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from panto_ros.bag.decode import NotPlainCDR, decode_payloads
+    ws, od = [], []
+    for k in range(9):
+        m = WrenchStamped()
+        m.header.frame_id = 'p' * k
+        m.header.stamp.sec, m.header.stamp.nanosec = 1000 + k, 999_999_000 + k
+        m.wrench.force.x, m.wrench.force.z, m.wrench.torque.y = -1.5 * k, 100.25 + k, 0.5 * k
+        ws.append(serialize_message(m))
+        o = Odometry()
+        o.header.frame_id, o.child_frame_id = 't' * k, 'c' * (8 - k)
+        o.header.stamp.sec = k
+        o.pose.pose.position.x, o.pose.pose.orientation.w = 1e5 + 0.125 * k, 1.0
+        o.twist.twist.linear.x = 83.3 + k
+        od.append(serialize_message(o))
+    a = decode_payloads('geometry_msgs/msg/WrenchStamped', ws)
+    b = decode_payloads('nav_msgs/msg/Odometry', od)
+    for k in range(9):
+        m = deserialize_message(ws[k], WrenchStamped)
+        assert a['stamp'][k] == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        assert a['force'][k].tolist() == [m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]
+        assert a['torque'][k].tolist() == [m.wrench.torque.x, m.wrench.torque.y,
+                                           m.wrench.torque.z]
+        o = deserialize_message(od[k], Odometry)
+        assert b['stamp'][k] == o.header.stamp.sec * 10**9
+        assert b['position'][k, 0] == o.pose.pose.position.x
+        assert b['orientation'][k, 3] == 1.0
+        assert b['linear'][k, 0] == o.twist.twist.linear.x
+    xcdr2 = b'\x00\x07' + ws[0][2:]
+    with pytest.raises(NotPlainCDR):
+        decode_payloads('geometry_msgs/msg/WrenchStamped', [ws[1], xcdr2])
