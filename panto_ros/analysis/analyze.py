@@ -524,8 +524,7 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
     ana = ForceAnalysis(options, geometry)
     clock = bd.Clock()
     runs = RunCheck()
-    for topic, cols in bd.iter_topics(reader, want):
-        t = clock.seconds(topic, cols)
+    def take(topic, t, cols):
         if topic == topics.force:
             runs.add(cols['stamp'], cols.get('frame_id', ''))
             ana.add_force(t, cols['value'])
@@ -535,6 +534,12 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
             ana.add_odometry(t, cols['x'], cols['v'])
         else:
             ana.add_head(t, cols['value'])
+
+    for topic, cols in bd.iter_topics(reader, want):
+        for t, block in clock.feed(topic, cols):
+            take(topic, t, block)
+    for topic, t, block in clock.flush():
+        take(topic, t, block)
     result = ana.finish()
     geo_count, run_ids = bd.geometry_run_ids(reader, topics.geometry)
     run_check = runs.report(geo_count, run_ids, topics.force,
@@ -566,14 +571,26 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
 DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'
 
 
-def peer_diagnostics(reader) -> dict[str, dict[str, str]]:
+def force_namespace(force_topic: str) -> str:
+    """Return the namespace of a pantograph_sim's ``<ns>/contact_force`` ('' otherwise).
+
+    A run of N pantographs records ``/pantograph_i/contact_force``; the loop figures
+    that judge it are those of ``pantograph_i/pantograph_sim``.
+    """
+    path = force_topic.strip('/')
+    head, _, leaf = path.rpartition('/')
+    return head if leaf == 'contact_force' else ''
+
+
+def peer_diagnostics(reader, namespace: str = '') -> dict[str, dict[str, str]]:
     """Return the last values of the loop's peers' statuses in the bag's /diagnostics.
 
-    Keys as in the quality monitor: 'loop' (``pantograph_sim: loop``) and 'line'
-    (``catenary: line``). One pass over the /diagnostics messages only (1 Hz).
+    Keys as in the quality monitor (``verdict.peer_key``): 'loop' (the status of the
+    pantograph_sim in ``namespace``) and 'line' (``catenary: line``). One pass over the
+    /diagnostics messages only (1 Hz).
     """
     from panto_ros.analysis import bagdata as bd
-    from panto_ros.analysis.verdict import PEERS
+    from panto_ros.analysis.verdict import peer_key
     topic = bd.resolve_topic(reader, '/diagnostics')
     if topic is None or reader.topics()[topic][0] != DIAGNOSTICS:
         return {}
@@ -585,7 +602,7 @@ def peer_diagnostics(reader) -> dict[str, dict[str, str]]:
         except Exception:  # noqa: BLE001 (one undecodable message: skip it)
             continue
         for st in msg.status:
-            key = PEERS.get(st.name)
+            key = peer_key(st.name, namespace)
             if key is not None:
                 out[key] = {kv.key: kv.value for kv in st.values}
     return out
@@ -600,7 +617,8 @@ def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> di
     the bag metadata's custom data).
     """
     from panto_ros.analysis import verdict
-    peers = peer_diagnostics(reader)
+    force_topic = (result.info.get('topics') or {}).get('force') or ''
+    peers = peer_diagnostics(reader, force_namespace(force_topic))
     loop, line = peers.get('loop'), peers.get('line')
     reasons, notes = verdict.loop_reasons(loop)
     more, more_notes = verdict.line_reasons(line)

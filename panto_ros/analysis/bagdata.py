@@ -240,15 +240,46 @@ def _iter_generic(reader: BagReader, topics: dict[str, str]):
 
 
 class Clock:
-    """Chooses per topic between header stamps and log times, on the first block."""
+    """Chooses per topic between header stamps and log times.
+
+    Header stamps, unless every stamp is zero (a publisher that does not stamp). A
+    loop's t0 samples are stamped 0 and re-sent during the handshake, and with several
+    pantographs they can fill a topic's first chunk alone, so blocks whose stamps are all
+    zero are held (up to ``UNDECIDED_LIMIT`` samples) until a nonzero stamp decides.
+    """
+
+    #: Samples of zero stamps after which a topic is taken as unstamped (10 s at 1 kHz).
+    UNDECIDED_LIMIT = 10_000
 
     def __init__(self):
         self.use_log: dict[str, bool] = {}
+        self._held: dict[str, list[dict[str, np.ndarray]]] = {}
 
-    def seconds(self, topic: str, cols: dict[str, np.ndarray]) -> np.ndarray:
-        """Return the block's times in seconds."""
-        if topic not in self.use_log:
-            self.use_log[topic] = bool(cols['stamp'].size and not np.any(cols['stamp']))
+    def feed(self, topic: str, cols: dict[str, np.ndarray]) -> list[tuple[np.ndarray, dict]]:
+        """Return the (seconds, block) pairs of ``topic`` that can be used now, in order."""
+        if topic in self.use_log:
+            return [(self._seconds(topic, cols), cols)]
+        held = self._held.setdefault(topic, [])
+        held.append(cols)
+        if np.any(cols['stamp']):
+            self.use_log[topic] = False
+        elif sum(c['stamp'].size for c in held) >= self.UNDECIDED_LIMIT:
+            self.use_log[topic] = True
+        else:
+            return []
+        del self._held[topic]
+        return [(self._seconds(topic, c), c) for c in held]
+
+    def flush(self) -> list[tuple[str, np.ndarray, dict]]:
+        """Return the blocks still held at the end: their topics never had a stamp."""
+        out = []
+        for topic, held in self._held.items():
+            self.use_log[topic] = any(c['stamp'].size for c in held)
+            out += [(topic, self._seconds(topic, c), c) for c in held]
+        self._held = {}
+        return out
+
+    def _seconds(self, topic: str, cols: dict[str, np.ndarray]) -> np.ndarray:
         ns = cols['log_time'] if self.use_log[topic] else cols['stamp']
         return ns.astype(np.float64) * 1e-9
 

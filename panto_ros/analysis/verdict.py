@@ -35,9 +35,21 @@ from typing import Any, Mapping
 #: raises pantograph_sim's WARN diagnostic; the realtime target is 0.1 % (README).
 OVERRUN_LIMIT = 0.01
 
-#: /diagnostics status names of the loop's peers -> the key their last values are kept
-#: under (by the quality monitor live, by panto analyze from the bag).
-PEERS = {'pantograph_sim: loop': 'loop', 'catenary: line': 'line'}
+def peer_key(name: str, namespace: str = '') -> str | None:
+    """Return the key a loop peer's /diagnostics status is kept under, or None.
+
+    'loop' for the ``pantograph_sim: loop`` status of the pantograph in ``namespace``
+    (``pantograph_2/pantograph_sim: loop`` for ``/pantograph_2``: the N pantographs of a
+    run share /diagnostics, and each monitor judges its own), 'line' for the one
+    catenary's ``catenary: line``. The quality monitor keeps them live, panto analyze
+    from the bag.
+    """
+    ns = namespace.strip('/')
+    if name == (f'{ns}/' if ns else '') + 'pantograph_sim: loop':
+        return 'loop'
+    if name == 'catenary: line':
+        return 'line'
+    return None
 
 #: Verdict values.
 PASSED, FAILED, DEGRADED, NO_DATA = 'passed', 'failed', 'degraded', 'no data'

@@ -73,6 +73,9 @@ def add_arguments(parser) -> None:
                              f'region (failed CRC, lost messages); without it the loss is '
                              f'a warning in the report')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    parser.add_argument('--pantograph', type=int, metavar='N',
+                        help='pantograph N of a run of several (its pantograph_N/ topics); '
+                             'default: every pantograph the bag holds, one report each')
 
 
 def _fmt(v, unit='', digits=2):
@@ -155,44 +158,103 @@ def run(args) -> int:
                    profile=args.profile, speed_kmh=args.speed,
                    start_position=args.start_position,
                    offline_threshold=args.offline_threshold, plots=bool(args.plot))
-    topics = Topics(force=args.force_topic, odometry=args.odometry_topic,
-                    head=args.panhead_topic, geometry=args.geometry_topic)
-    # disable=None: drawn only on a terminal, so logs and pipes stay clean
-    bar = tqdm(desc='analyze', unit='msg', unit_scale=True, file=sys.stderr,
-               disable=True if args.no_progress else None)
-
-    def set_total(n):
-        bar.total = n
-        bar.refresh()
-
     try:
-        with bar:
-            result = analyze_bag(args.bag, opts, topics, catenary=catenary,
-                                 progress=bar.update, total=set_total)
+        which = _pantographs(args)
     except BagError as exc:
         print(f'panto analyze: error: {exc}', file=sys.stderr)
         return 2
-    except ValueError as exc:
-        print(f'panto analyze: error: {args.bag}: {exc}', file=sys.stderr)
-        return 2
-    for note in result.info.get('warnings', []):
-        print(f'panto analyze: warning: {note}', file=sys.stderr)
-    if args.plot:
-        from panto_ros.analysis import plots
-        written = plots.write_all(result.plot_data, args.plot)
-        result.info['plots'] = written
-        print('wrote ' + ', '.join(written), file=sys.stderr)
+    results = []
+    for index, prefix in which:
+        topics = Topics(force=_under(prefix, args.force_topic, 'contact_force'),
+                        odometry=_under(prefix, args.odometry_topic, 'train/odometry'),
+                        head=_under(prefix, args.panhead_topic, 'panhead/state'),
+                        geometry=args.geometry_topic)
+        # disable=None: drawn only on a terminal, so logs and pipes stay clean
+        bar = tqdm(desc='analyze' if index is None else f'analyze pantograph {index}',
+                   unit='msg', unit_scale=True, file=sys.stderr,
+                   disable=True if args.no_progress else None)
+
+        def set_total(n, bar=bar):
+            bar.total = n
+            bar.refresh()
+
+        try:
+            with bar:
+                result = analyze_bag(args.bag, opts, topics, catenary=catenary,
+                                     progress=bar.update, total=set_total)
+        except BagError as exc:
+            print(f'panto analyze: error: {exc}', file=sys.stderr)
+            return 2
+        except ValueError as exc:
+            print(f'panto analyze: error: {args.bag}: {exc}', file=sys.stderr)
+            return 2
+        for note in result.info.get('warnings', []):
+            print(f'panto analyze: warning: {note}', file=sys.stderr)
+        if args.plot:
+            from panto_ros.analysis import plots
+            out_dir = args.plot if len(which) == 1 else f'{args.plot}/pantograph_{index}'
+            written = plots.write_all(result.plot_data, out_dir)
+            result.info['plots'] = written
+            print('wrote ' + ', '.join(written), file=sys.stderr)
+        results.append((index, result))
     if args.json:
-        print(json.dumps(_finite(result.as_dict()), indent=2, default=_json_default))
+        if len(results) == 1:
+            print(json.dumps(_finite(results[0][1].as_dict()), indent=2,
+                             default=_json_default))
+        else:
+            parts = [dict(r.as_dict(), index=i) for i, r in results]
+            out = {'pantographs': parts, **verdict.combine([r.info for _, r in results])}
+            out['notes'] = out.pop('run_notes')
+            print(json.dumps(_finite(out), indent=2, default=_json_default))
+    elif len(results) == 1:
+        print(format_report(results[0][1]))
     else:
-        print(format_report(result))
-    if args.strict and not result.info['integrity']['intact']:
+        for i, r in results:
+            print(f'pantograph {i}:')
+            print(format_report(r))
+        run = verdict.combine([r.info for _, r in results])
+        print(f'run verdict: {run["verdict"].upper()} ({run["run_notes"][-1]})')
+    code = 0
+    if args.strict and not all(r.info['integrity']['intact'] for _, r in results):
         print(f'panto analyze: --strict: {args.bag} is damaged (see the warnings); exit '
               f'{EXIT_DAMAGED}', file=sys.stderr)
         return EXIT_DAMAGED
-    if args.fail_on_limits and not all(c['passed'] for c in result.checks):
-        return 1
-    return 0
+    if args.fail_on_limits and not all(c['passed'] for _, r in results for c in r.checks):
+        code = 1
+    return code
+
+
+def _under(prefix: str, given: str, default: str) -> str:
+    """Return a topic of pantograph ``prefix``: a default name under it, a given one as is."""
+    return f'{prefix}/{default}' if prefix and given == default else given
+
+
+def _pantographs(args) -> list[tuple[int | None, str]]:
+    """Return (index, topic prefix) of each pantograph to analyse.
+
+    One pantograph (index None, no prefix) unless the bag holds a run of several
+    (``/pantograph_i/contact_force``, no ``contact_force`` of its own) or ``--pantograph``
+    names one; given ``--force-topic`` and friends are taken as they are.
+    """
+    import re
+
+    from panto_ros.bag import BagError
+    from panto_ros.bag.reader import BagReader
+    if args.pantograph is not None:
+        if args.pantograph < 1:
+            raise BagError(f'--pantograph {args.pantograph}: pantographs count from 1')
+        return [(args.pantograph, f'pantograph_{args.pantograph}')]
+    if args.force_topic != 'contact_force':
+        return [(None, '')]
+    with BagReader(args.bag) as reader:
+        names = set(reader.topics())
+    if {'contact_force', '/contact_force'} & names:
+        return [(None, '')]
+    found = sorted(int(m.group(1)) for n in names
+                   if (m := re.fullmatch(r'/?pantograph_(\d+)/contact_force', n)))
+    if not found:
+        return [(None, '')]  # analyze_bag names the missing topic
+    return [(i, f'pantograph_{i}') for i in found]
 
 
 def _finite(obj):

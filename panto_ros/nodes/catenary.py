@@ -85,6 +85,7 @@ from panto_ros.nodes.common import (
     set_stamp,
     stamp_ns,
     status,
+    status_name,
     step_ns,
     step_of,
     stream_qos,
@@ -594,7 +595,7 @@ class CatenaryNode(PantoNode):
             values[f'step_{q}_us'] = v
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status(f'{self.get_name()}: line', level, text, values,
+        msg.status = [status(status_name(self, 'line'), level, text, values,
                              hardware_id=line.catenary.name)]
         self.pub_diag.publish(msg)
 

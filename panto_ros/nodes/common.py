@@ -171,6 +171,16 @@ def status(name: str, level: bytes, message: str, values: dict,
     return s
 
 
+def status_name(node, what: str) -> str:
+    """Return the name of ``node``'s status ``what``: its path, then what it is about.
+
+    ``pantograph_sim: loop`` in the root namespace, ``pantograph_1/pantograph_sim: loop``
+    in ``/pantograph_1``: the N pantographs of a run share /diagnostics, so each status
+    says whose it is (the diagnostic_aggregator's path convention).
+    """
+    return f'{node.get_fully_qualified_name().lstrip("/")}: {what}'
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return repr(v)

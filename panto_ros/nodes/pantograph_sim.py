@@ -41,6 +41,7 @@ from panto_ros.nodes.common import (
     set_stamp,
     stamp_ns,
     status,
+    status_name,
     step_ns,
     step_of,
     stream_qos,
@@ -314,7 +315,7 @@ class PantographSim(PantoNode):
             values['wire_stamp_s'] = self.wire[0] / 1e9
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status(f'{self.get_name()}: loop', level, text, values,
+        msg.status = [status(status_name(self, 'loop'), level, text, values,
                              hardware_id=self.pantograph.name)]
         self.pub_diag.publish(msg)
 

@@ -50,7 +50,6 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from panto_ros.analysis import verdict
-from panto_ros.analysis.verdict import PEERS
 from panto_ros.bag.decode import NotPlainCDR, decode_payloads
 from panto_ros.bag.errors import BagError
 from panto_ros.nodes.common import (
@@ -68,6 +67,7 @@ from panto_ros.nodes.common import (
     run_node,
     stamp_ns,
     status,
+    status_name,
     take_all,
     write_report,
 )
@@ -235,7 +235,7 @@ class QualityMonitor(PantoNode):
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         self.activity += 1
         for st in msg.status:
-            key = PEERS.get(st.name)
+            key = verdict.peer_key(st.name, self.get_namespace())
             if key is not None:
                 self.peers[key] = {kv.key: kv.value for kv in st.values}
 
@@ -465,7 +465,7 @@ class QualityMonitor(PantoNode):
                        **self.graph.values()})
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status(f'{self.get_name()}: current collection', level, text, values,
+        msg.status = [status(status_name(self, 'current collection'), level, text, values,
                              hardware_id=str(rep['catenary'] or ''))]
         self.pub_diag.publish(msg)
 

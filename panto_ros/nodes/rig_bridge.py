@@ -66,6 +66,7 @@ from panto_ros.nodes.common import (
     run_node,
     stamp_ns,
     status,
+    status_name,
     step_ns,
     step_of,
     stream_qos,
@@ -692,7 +693,7 @@ class RigBridge(LifecycleNode):
                 values['trip_reason'] = core.trip.reason
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status(f'{self.get_name()}: envelope', level, text, values,
+        msg.status = [status(status_name(self, 'envelope'), level, text, values,
                              hardware_id=self.rig_config.name)]
         self.pub_diag.publish(msg)
 

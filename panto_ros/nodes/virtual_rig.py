@@ -44,6 +44,7 @@ from panto_ros.nodes.common import (
     PantoNode,
     run_node,
     status,
+    status_name,
     stream_qos,
     to_stamp,
 )
@@ -182,7 +183,7 @@ class VirtualRigNode(PantoNode):
                   'saturated_substeps': self.rig.actuator.saturated}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [status(f'{self.get_name()}: rig', level,
+        msg.status = [status(status_name(self, 'rig'), level,
                              f'{self.steps} samples, segment at {s.z * 1e3:.1f} mm, contact '
                              f'force {s.contact_force:.1f} N', values,
                              hardware_id=self.rig_config.name)]

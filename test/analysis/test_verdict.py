@@ -79,3 +79,19 @@ def test_a_run_of_several_pantographs_passes_only_when_every_one_passes():
     lost = verdict.combine([_part('passed'), None])
     assert lost['verdict'] == 'no data'
     assert 'pantograph 2: no quality report' in lost['run_notes']
+
+
+def test_each_pantograph_is_judged_on_its_own_loop_figures():
+    # N pantographs share /diagnostics: a monitor in /pantograph_2 keeps only its own
+    # pantograph_sim's loop status (the names carry the node's path), and the one line's.
+    assert verdict.peer_key('pantograph_sim: loop') == 'loop'
+    assert verdict.peer_key('pantograph_sim: loop', '/') == 'loop'
+    assert verdict.peer_key('pantograph_2/pantograph_sim: loop', '/pantograph_2') == 'loop'
+    assert verdict.peer_key('pantograph_1/pantograph_sim: loop', '/pantograph_2') is None
+    assert verdict.peer_key('pantograph_2/pantograph_sim: loop') is None
+    assert verdict.peer_key('catenary: line', '/pantograph_2') == 'line'
+    assert verdict.peer_key('quality_monitor: current collection') is None
+    from panto_ros.analysis.analyze import force_namespace
+    assert force_namespace('/pantograph_2/contact_force') == 'pantograph_2'
+    assert force_namespace('contact_force') == ''
+    assert force_namespace('/rig/load_cell') == ''

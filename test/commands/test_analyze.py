@@ -373,3 +373,67 @@ def test_one_run_with_resends_is_not_two_runs(sim, tmp_path, capsys):
     assert runs['more_than_one_run'] is False and runs['reasons'] == []
     assert runs['force_publishers'] == 1
     assert 'more than one run' not in err
+
+
+def test_a_bag_of_two_pantographs_is_analysed_per_pantograph(tmp_path, capsys):
+    """``panto analyze`` of a two-pantograph run: one report each, the run's verdict.
+
+    The bag is written as a run records it: each pantograph's t0 sample (stamp 0) is
+    re-sent during the handshake and sits alone in the first chunk. That chunk once
+    made the analysis take the topic as unstamped and time it by log times.
+    """
+    from panto_ros.bag import BagWriter
+    from panto_ros.bag.cdr import odometry, string, wrench_stamped
+    line = load_catenary('simple')
+    panto = load_pantograph('en50318_reference')
+    speed, spacing = 250 / 3.6, 120.0
+    batch = simulate(None, line, speed=speed, distance=300.0, x0=spacing,
+                     pantographs=[panto, load_pantograph('en50318_reference')],
+                     spacing=spacing)
+    folder = tmp_path / 'pair'
+    with BagWriter(folder) as w:
+        w.add_topic('line/geometry', 'std_msgs/msg/String')
+        w.write('line/geometry', string(json.dumps(geometry_from_catenary(line))), 0)
+        for i in (1, 2):
+            w.add_topic(f'/pantograph_{i}/contact_force', 'geometry_msgs/msg/WrenchStamped')
+            w.add_topic(f'/pantograph_{i}/train/odometry', 'nav_msgs/msg/Odometry')
+        for k in range(3):                       # the handshake's t0 re-sends
+            for i, r in enumerate(batch.pantographs, start=1):
+                w.write(f'/pantograph_{i}/contact_force',
+                        wrench_stamped([0], [r.initial_force])[0].tobytes(), 1000 + k)
+        w.flush()                                # a chunk of zero stamps alone
+        for i, r in enumerate(batch.pantographs, start=1):
+            stamp = np.round(r.time * 1e9).astype(np.int64)
+            forces = wrench_stamped(stamp, r.force)
+            odos = odometry(stamp, r.position, np.full(stamp.size, speed))
+            for n in range(stamp.size):
+                log = 10_000 + int(stamp[n]) // 3  # log times on another clock
+                w.write(f'/pantograph_{i}/contact_force', forces[n].tobytes(), log)
+                w.write(f'/pantograph_{i}/train/odometry', odos[n].tobytes(), log)
+    def expected(r):
+        # The bag's t0 sample counts too (placed on the track where the odometry puts
+        # t = 0), as in a recorded run; the batch result starts at t1.
+        dt = r.time[1] - r.time[0]
+        return quality.compute(np.r_[r.initial_force, r.force],
+                               np.r_[r.position[0] - speed * dt, r.position],
+                               time=np.r_[0.0, r.time], filter_hz=20.0, fs=1.0 / dt,
+                               window=line.evaluation_window())
+
+    rc, doc, err = _json(capsys, folder)
+    assert rc == 0, err
+    assert [p['index'] for p in doc['pantographs']] == [1, 2]
+    for part, r in zip(doc['pantographs'], batch.pantographs):
+        assert part['time_source'][part['topics']['force']] == 'header.stamp'
+        _close(part['quality'], expected(r))
+    # The leading pantograph's t0 lies inside the window: it is a sample of the run.
+    assert doc['pantographs'][0]['quality']['samples'] == expected(batch.pantographs[0]).samples
+    verdicts = [p['verdict'] for p in doc['pantographs']]
+    assert doc['verdict'] == ('passed' if verdicts == ['passed', 'passed'] else doc['verdict'])
+    assert doc['notes'][-1].endswith(f'pantograph 1 {verdicts[0]}, pantograph 2 {verdicts[1]}')
+    # One of them alone, by number; and the text form names both and the run's verdict.
+    rc, one, _ = _json(capsys, folder, '--pantograph', '2')
+    assert one['topics']['force'] == '/pantograph_2/contact_force'
+    _close(one['quality'], expected(batch.pantographs[1]))
+    assert cli.main(['analyze', str(folder), '--no-progress']) == 0
+    text = capsys.readouterr().out
+    assert 'pantograph 1:' in text and 'pantograph 2:' in text and 'run verdict:' in text

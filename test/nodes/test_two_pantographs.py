@@ -106,6 +106,9 @@ def test_two_pantographs_lockstep_equals_batch(domain, tmp_path):
     # run is not judged, whatever the leading one's verdict.
     assert report['pantographs'][1]['verdict'] == 'no data'
     assert report['verdict'] == 'no data' and report['passed'] is False
+    # Each monitor judged its pantograph on that pantograph_sim's own loop figures.
+    for q in report['pantographs']:
+        assert not [n for n in q['notes'] if 'loop figures' in n], q['notes']
     loops = out.loop_report['pantographs']
     assert [lp['steps'] for lp in loops] == [n, n]
 
