@@ -35,8 +35,14 @@ import math
 
 import numpy as np
 
-from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_line
-from panto_ros.physics.catenary.fem import FemCatenary, active_set, one_blas_thread
+from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_sections
+from panto_ros.physics.catenary.fem import (
+    FemCatenary,
+    _check_sections,
+    active_set,
+    one_blas_thread,
+)
+from panto_ros.physics.catenary.window import SpanLayout
 from panto_ros.physics.params import ConfigError, ParamReader
 
 MIN_BAND = 40.0  # Hz, the band the issue asks the real-time line to keep
@@ -51,7 +57,14 @@ def _dense(band: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-class ModalWindowCatenary(Catenary):
+#: What one composition of the window (the spans it holds) has of its own: the window's
+#: FE model, its modes and what the tick reads from them. The current one's are the
+#: model's attributes of the same names (reassigned whole at a shift).
+_PER_COMPOSITION = ('fe', 'Phi', 'omega', 'freq', 'n_modes', 'n_band', 'zeta', 'PhiD',
+                    'PhiDT', 'U', 'cb', '_factors', 'dofs_per_span', 'per_span_droppers')
+
+
+class ModalWindowCatenary(SpanLayout, Catenary):
     """Modal reduction of a W-span window of the FE line, moved span by span."""
 
     #: Several pantographs: the window starts ``behind`` spans behind the rearmost
@@ -61,11 +74,15 @@ class ModalWindowCatenary(Catenary):
 
     def __init__(self, line_kwargs: dict, *, spans: int = 5, behind: int = 2,
                  modes_up_to: float = 50.0, repeat: bool = False, name: str = '',
-                 where: str = 'modal_window'):
+                 where: str = 'modal_window',
+                 sections: list[tuple[str, dict]] | None = None):
         self.name = name
         self.repeat = bool(repeat)
-        self._args = (dict(line_kwargs), behind, modes_up_to, where)
-        n_line = int(line_kwargs['n_spans'])
+        self._args = (dict(line_kwargs), behind, modes_up_to, where, sections)
+        # The line's spans (fem.section_layout for a line of sections), as the FE
+        # window lays them out.
+        self._layout(line_kwargs, sections)
+        n_line = self.n_line
         if spans < 3:
             raise ConfigError(f'{where}: window.spans = {spans} is too small (>= 3)')
         if not 1 <= behind <= spans - 2:
@@ -75,7 +92,6 @@ class ModalWindowCatenary(Catenary):
         if modes_up_to < MIN_BAND:
             raise ConfigError(f'{where}: window.modes_up_to = {modes_up_to:g} Hz is below the '
                               f'{MIN_BAND:g} Hz the real-time line must keep')
-        self.n_line = n_line
         self.W = spans if self.repeat else min(spans, n_line)
         self.behind = behind
         self.modes_up_to = float(modes_up_to)
@@ -89,32 +105,101 @@ class ModalWindowCatenary(Catenary):
         # dashpots on the end nodes (a rank-4 damping, Woodbury in modal coordinates).
         kw['open_ends'] = (True, True) if self.repeat else (False, False)
         self._window_eval = line_kwargs.get('evaluation_spans')
-        self.fe = FemCatenary(**kw)
-        self.span = self.fe.span
+        self.span = float(line_kwargs['span'])
+        self._compositions(kw)
         self.contact_stiffness = self.fe.contact_stiffness
-        self._modes()
-        self._factors: dict[float, tuple] = {}
         self.reset(0.0, 0.0)
 
     @classmethod
     def from_params(cls, p: ParamReader, name: str = '') -> 'ModalWindowCatenary':
-        """Build from a config's ``parameters``: the FE line's keys plus ``window``."""
+        """Build from a config's ``parameters``: the FE line's keys plus ``window``.
+
+        ``line.sections`` as for the FE line (:meth:`.fem.FemCatenary.from_params`):
+        the sections may differ in their spans and dropper positions only.
+        """
         w = p.section('window', {})
         spans = w.integer('spans', 5, minimum=3)
         behind = w.integer('behind', 2)
         up_to = w.number('modes_up_to', 50.0, positive=True)
         w.done()
-        repeat = read_line(p, 'the modal window has one set of modes, computed once for a '
-                           'window of identical spans; a line of sections would need '
-                           'new modes at every section boundary (not built)')
-        kw = FemCatenary.read_params(p, name)
+        repeat, secs = read_sections(p)
+        section_kw = total = None
+        if secs is not None:
+            section_kw = []
+            for sec_name, sp in secs:
+                section_kw.append((sec_name, FemCatenary.read_params(sp, name)))
+                sp.done()
+            total = math.inf if repeat else sum(k['n_spans'] for _, k in section_kw)
+        kw = FemCatenary.read_params(p, name, total)
+        if section_kw is not None:
+            _check_sections(kw, section_kw)
         return cls(kw, spans=spans, behind=behind, modes_up_to=up_to, repeat=repeat,
-                   name=name, where=p.where)
+                   name=name, where=p.where, sections=section_kw)
+
+    # ------------------------------------------------------------------ compositions
+    def _starts(self) -> range:
+        """Window starts that give every composition: one period, or the finite line's."""
+        return range(self.n_unit) if self.repeat else range(self.n_line - self.W + 1)
+
+    def _compositions(self, kw: dict) -> None:
+        """Build every distinct window's modes and the shift operator of each move.
+
+        A window start k holds spans k..k+W-1; windows over the same kinds of spans
+        share one set of modes. All of it is built here, before any tick.
+        """
+        self._comps: dict[tuple, dict] = {}
+        self._keys = []
+        for k in self._starts():
+            key, layout = self.window_layout(k, self.W)
+            self._keys.append(key)
+            if key not in self._comps:
+                ckw = dict(kw, layout=layout) if self.sections else kw
+                c = self._modes(FemCatenary(**ckw))
+                c['key'] = key
+                self._comps[key] = c
+        # Window shift by one span, from start k to k + 1: q' = (M' Phi')^T E Phi q,
+        # E taking the nodal dofs of the spans both hold (the same spans, so the same
+        # mesh and static shape) to the new window's; the span entering starts from its
+        # static shape (zero displacement from it).
+        self._ops: dict[tuple, np.ndarray] = {}
+        n_keys = len(self._keys)
+        pairs = [(self._keys[k], self._keys[(k + 1) % n_keys]) for k in range(n_keys)
+                 if self.repeat or k + 1 < n_keys]
+        for a_key, b_key in pairs:
+            if (a_key, b_key) in self._ops:
+                continue
+            a, b = self._comps[a_key], self._comps[b_key]
+            n = a['Phi'].shape[0]
+            shift = a['dofs_per_span']
+            self._ops[a_key, b_key] = b['MPhi'][:n - shift].T @ a['Phi'][shift:]
+        for c in self._comps.values():
+            del c['MPhi']                      # only the operators needed it
+        self._use(self._comps[self._keys[0]])
+
+    def _key_at(self, k: int) -> tuple:
+        return self._keys[k % len(self._keys)] if self.repeat else self._keys[k]
+
+    def _use(self, c: dict) -> None:
+        """Make composition ``c`` the window's (its modes, FE model and factors)."""
+        for name in _PER_COMPOSITION:
+            setattr(self, name, c[name])
+        self._key = c['key']
+
+    @property
+    def n_compositions(self) -> int:
+        """Number of distinct windows (sets of modes) the line needs."""
+        return len(self._comps)
+
+    def _x0(self, k: int) -> float:
+        """Track position of span ``k``'s first support."""
+        return self.span_start(k) if self.sections else k * self.span
+
+    def _span_of(self, x: float) -> int:
+        return self.span_index(x) if self.sections else int(x // self.span)
 
     # ------------------------------------------------------------------ modes
-    def _modes(self) -> None:
+    def _modes(self, fe: FemCatenary) -> dict:
         from scipy.linalg import eigh
-        fe = self.fe
         n = fe.ndof
         free = np.setdiff1d(np.arange(n), fe.fixed)
         K = _dense(np.asarray(fe.Kb), n)[np.ix_(free, free)]
@@ -137,32 +222,33 @@ class ModalWindowCatenary(Catenary):
             mr = basis.T @ M @ basis
             w2, X = eigh(kr, mr)
             V = basis @ X
-        self.n_band = int(np.count_nonzero(w2 <= wmax ** 2))
+        c = {'fe': fe, '_factors': {}}
+        c['n_band'] = int(np.count_nonzero(w2 <= wmax ** 2))
         Phi = np.zeros((n, w2.size))
         Phi[free] = V                          # mass-normalised: Phi^T M Phi = I
-        self.omega = np.sqrt(np.clip(w2, 0.0, None))
-        self.freq = self.omega / (2 * np.pi)
-        self.n_modes = w2.size
-        self.Phi = Phi
-        self.zeta = fe.alpha / (2 * self.omega) + fe.beta * self.omega / 2
-        self.PhiD = Phi[fe.d_c] - Phi[fe.d_m]  # droppers x modes
-        self.PhiDT = np.ascontiguousarray(self.PhiD.T)
-        # Window shift by one span: q' = (M Phi)^T E Phi q.
+        c['omega'] = omega = np.sqrt(np.clip(w2, 0.0, None))
+        c['freq'] = omega / (2 * np.pi)
+        c['n_modes'] = w2.size
+        c['Phi'] = Phi
+        c['zeta'] = fe.alpha / (2 * omega) + fe.beta * omega / 2
+        c['PhiD'] = PhiD = Phi[fe.d_c] - Phi[fe.d_m]  # droppers x modes
+        c['PhiDT'] = np.ascontiguousarray(PhiD.T)
         MPhi = np.zeros((n, w2.size))
         MPhi[free] = M @ V
-        shift = 4 * (self.fe.support_nodes[1] - self.fe.support_nodes[0])
-        self.shift_op = MPhi[:n - shift].T @ Phi[shift:]
-        self.dofs_per_span = shift
-        self.per_span_droppers = fe.dropper_pos.size
+        c['MPhi'] = MPhi
+        # The dofs of the window's first span (4 per node, up to its second support).
+        c['dofs_per_span'] = 4 * int(fe.support_nodes[1] - fe.support_nodes[0])
+        c['per_span_droppers'] = int(np.count_nonzero(fe.dropper_x < fe.support_x[1]))
         # End dashpots: U = Phi at the wires' end dofs (4 x modes), C_b their impedances.
-        self.U = None
+        c['U'] = c['cb'] = None
         if any(fe.open_ends):
             last = 4 * (fe.nn - 1)
             ends = np.array([0, 2, last, last + 2])
             zc = np.sqrt(fe.cw['tension'] * fe.cw['mass'])
             zm = np.sqrt(fe.mw['tension'] * fe.mw['mass'])
-            self.U = np.ascontiguousarray(Phi[ends])
-            self.cb = np.array([zc, zm, zc, zm])
+            c['U'] = np.ascontiguousarray(Phi[ends])
+            c['cb'] = np.array([zc, zm, zc, zm])
+        return c
 
     def _factor(self, dt: float):
         f = self._factors.get(dt)
@@ -201,10 +287,31 @@ class ModalWindowCatenary(Catenary):
     @property
     def length(self) -> float:
         """Length of the line (m); infinite when the spans repeat."""
-        return math.inf if self.repeat else self.span * self.n_line
+        if self.repeat:
+            return math.inf
+        return self.unit_length if self.sections else self.span * self.n_line
+
+    @property
+    def period(self) -> float:
+        """Length of the repeated part (one span, or the sequence of sections, m)."""
+        return self.unit_length if self.sections else self.span
+
+    def prepare(self, dt: float) -> None:
+        """Build the step's factors for ``dt`` of every composition now.
+
+        So that no tick computes any: a shift between compositions then only applies
+        a precomputed operator and switches to the next window's arrays.
+        """
+        key = self._key
+        for c in self._comps.values():
+            self._use(c)
+            self._factor(dt)
+        self._use(self._comps[key])
 
     def geometry(self) -> LineGeometry:
         """Supports and droppers of the whole line, or one section of an endless one."""
+        if self.sections:
+            return self.sections_geometry(self.fe.nominal_height)
         n = 1 if self.repeat else self.n_line
         supports = [i * self.span for i in range(n + 1)]
         droppers = [i * self.span + p for i in range(n)
@@ -218,12 +325,14 @@ class ModalWindowCatenary(Catenary):
         if self._window_eval is None:
             return None
         a, b = self._window_eval
+        if self.sections:
+            return self.span_start(a), (math.inf if self.repeat else self.span_start(b))
         if self.repeat:  # endless: from the first evaluated span on
             return a * self.span, math.inf
         return a * self.span, b * self.span
 
     def _window_start(self, x: float) -> int:
-        k = int(x // self.span)
+        k = self._span_of(x)
         if self.repeat:
             return max(k - self.behind, 0)
         return min(max(k - self.behind, 0), self.n_line - self.W)
@@ -232,7 +341,7 @@ class ModalWindowCatenary(Catenary):
         """Mode-shape row and slope row of the contact wire at line position ``x``."""
         if not 0.0 <= x <= self.length + 1e-9:
             raise ValueError(f'contact point {x:g} m is outside the line [0, {self.length:g}]')
-        _, sl, N6, dN6 = self.fe._element(x - self.k0 * self.span)
+        _, sl, N6, dN6 = self.fe._element(x - self.offset)
         rows = self.Phi[sl]                     # contiguous 6 x modes
         z0 = self.fe.z0[sl]
         return N6 @ rows, dN6 @ rows, float(N6 @ z0), float(dN6 @ z0)
@@ -240,12 +349,15 @@ class ModalWindowCatenary(Catenary):
     def reset(self, x0: float, static_force: float) -> None:
         """Put the line in static equilibrium under ``static_force`` at ``x0``, at rest."""
         self.k0 = self._window_start(x0)
+        if self._key_at(self.k0) != self._key:
+            self._use(self._comps[self._key_at(self.k0)])
+        self.offset = self._x0(self.k0)
         self.pos = float(x0)
         self._multi = None
         n = self.n_modes
         self.q = np.zeros(n)
         if static_force:
-            u = self.fe.static_response(x0 - self.k0 * self.span, static_force)
+            u = self.fe.static_response(x0 - self.offset, static_force)
             # Static modal coordinates: q = Omega^-2 Phi^T f with f = K u.
             self.q = (self.Phi.T @ (blas_sbmv(self.fe.Kb, u))) / self.omega ** 2
         self.qd = np.zeros(n)
@@ -264,10 +376,16 @@ class ModalWindowCatenary(Catenary):
 
     def _shift(self, k_new: int) -> None:
         while self.k0 < k_new:
-            state = self.shift_op @ np.column_stack([self.q, self.qd, self.qdd])
+            key = self._key_at(self.k0 + 1)
+            op = self._ops[self._key, key]
+            state = op @ np.column_stack([self.q, self.qd, self.qdd])
             self.q, self.qd, self.qdd = (np.ascontiguousarray(state[:, i]) for i in range(3))
+            if key != self._key:
+                self._use(self._comps[key])
+                self._x2 = np.empty((2, self.n_modes))
             self.k0 += 1
             self.shifts += 1
+        self.offset = self._x0(self.k0)
         self.slack = np.zeros(0, dtype=int)
 
     def step(self, dt: float, x_next: float, force: float) -> None:
@@ -341,10 +459,11 @@ class ModalWindowCatenary(Catenary):
         move, so the window is sized for the most.
         """
         spread = max(xs) - min(xs)
-        return int(spread // self.span) + 1 + self.behind + 2
+        span = self.min_span if self.sections else self.span
+        return int(spread // span) + 1 + self.behind + 2
 
     def _check_reach(self, xs) -> None:
-        k_lead = int(max(xs) // self.span)
+        k_lead = self._span_of(max(xs))
         last = self.k0 + self.W - 1
         if not self.repeat and last == self.n_line - 1:
             last += 1  # the line's own end is the window's: no span needed beyond it
@@ -366,15 +485,16 @@ class ModalWindowCatenary(Catenary):
         if need > self.W and (self.repeat or need <= self.n_line):
             # Grow the window to hold every contact point (the modes are computed again:
             # seconds, once, before the run).
-            kw, behind, up_to, where = self._args
+            kw, behind, up_to, where, sections = self._args
             self.__init__(kw, spans=need, behind=behind, modes_up_to=up_to,
-                          repeat=self.repeat, name=self.name, where=where)
+                          repeat=self.repeat, name=self.name, where=where,
+                          sections=sections)
         self.reset(min(xs), 0.0)
         self._check_reach(xs)
         fe = self.fe
         b = np.zeros(fe.ndof)
         for x, f in zip(xs, static_forces):
-            _, sl, N6, _ = fe._element(x - self.k0 * self.span)
+            _, sl, N6, _ = fe._element(x - self.offset)
             b[sl] += N6 * float(f)
         if np.any(b):
             u = fe._static_solve(b)

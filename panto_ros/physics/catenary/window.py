@@ -51,7 +51,70 @@ from panto_ros.physics.params import ConfigError
 FACTORS_KEPT = 4
 
 
-class MovingWindowFem(Catenary):
+class SpanLayout:
+    """The spans of a line, one section or several (``line.sections``), along the track.
+
+    ``unit`` is the line's spans, (length, dropper positions) each: the sequence that
+    repeats (``repeat``), or the whole finite line; a line of one section repeats one
+    span. ``unit_kind`` numbers the distinct spans, so that windows over the same run
+    of spans share what is built for them (the FE window's mesh and factors, the
+    modal window's modes). Used by :class:`MovingWindowFem` and the modal window
+    (:mod:`.realtime`); the host class sets ``repeat`` first.
+    """
+
+    def _layout(self, kw: dict, sections: list[tuple[str, dict]] | None) -> None:
+        """Lay out the spans of FemCatenary keywords ``kw`` or of ``sections``."""
+        self.sections = None
+        if sections:
+            unit, self.sections = section_layout(sections)
+        else:
+            pos = np.asarray(kw['droppers']['positions'], dtype=float)
+            unit = [(float(kw['span']), pos)] * (1 if self.repeat else int(kw['n_spans']))
+        kinds: dict[tuple, int] = {}
+        self.unit = unit
+        self.unit_kind = [kinds.setdefault((float(L), tuple(p.tolist())), len(kinds))
+                          for L, p in unit]
+        self.unit_starts = np.concatenate([[0.0], np.cumsum([L for L, _ in unit])])
+        self.unit_list = self.unit_starts.tolist()
+        self.n_unit = len(unit)
+        self.unit_length = float(self.unit_starts[-1])
+        self.n_line = self.n_unit if not self.repeat else int(kw['n_spans'])
+        self.min_span = float(min(L for L, _ in unit))
+
+    def span_index(self, x: float) -> int:
+        """Return the index of the span at track position ``x`` (from 0 at the start)."""
+        if self.repeat:
+            q = math.floor(x / self.unit_length)
+            r = x - q * self.unit_length
+        else:
+            q, r = 0, x
+        i = min(max(bisect.bisect_right(self.unit_list, r) - 1, 0), self.n_unit - 1)
+        return q * self.n_unit + i
+
+    def span_start(self, j: int) -> float:
+        """Return the track position (m) of span ``j``'s first support."""
+        q, i = divmod(int(j), self.n_unit) if self.repeat else (0, int(j))
+        return q * self.unit_length + float(self.unit_starts[i])
+
+    def _spec(self, j: int) -> int:
+        return j % self.n_unit if self.repeat else j
+
+    def window_layout(self, k0: int, W: int) -> tuple[tuple, list]:
+        """Return the kinds of spans ``k0``..``k0 + W - 1`` (a key) and their layout."""
+        specs = [self._spec(j) for j in range(k0, k0 + W)]
+        return tuple(self.unit_kind[i] for i in specs), [self.unit[i] for i in specs]
+
+    def sections_geometry(self, nominal_height: float) -> LineGeometry:
+        """Supports, droppers and sections of a line of sections (one period if endless)."""
+        drp = [x0 + p for x0, (_, pos) in zip(self.unit_list, self.unit)
+               for p in pos.tolist()]
+        return LineGeometry(supports=list(self.unit_list), droppers=drp,
+                            length=self.unit_length, nominal_height=nominal_height,
+                            period=self.unit_length if self.repeat else None,
+                            sections=[dict(s) for s in self.sections])
+
+
+class MovingWindowFem(SpanLayout, Catenary):
     """The FE line of :mod:`.fem` on a window of spans that follows the contact points.
 
     ``line_kwargs`` are FemCatenary's keywords (one span section, ``n_spans`` spans);
@@ -80,24 +143,7 @@ class MovingWindowFem(Catenary):
         self.kw['where'] = where
         self.repeat = bool(repeat)
         self.span = float(self.kw['span'])
-        # The line's spans, (length, dropper positions): the sequence that repeats, or
-        # the whole finite line; a line of one section repeats one span.
-        self.sections = None
-        if sections:
-            unit, self.sections = section_layout(sections)
-        else:
-            pos = np.asarray(self.kw['droppers']['positions'], dtype=float)
-            unit = [(self.span, pos)] * (1 if self.repeat else int(self.kw['n_spans']))
-        kinds: dict[tuple, int] = {}
-        self.unit = unit
-        self.unit_kind = [kinds.setdefault((float(L), tuple(p.tolist())), len(kinds))
-                          for L, p in unit]
-        self.unit_starts = np.concatenate([[0.0], np.cumsum([L for L, _ in unit])])
-        self.unit_list = self.unit_starts.tolist()
-        self.n_unit = len(unit)
-        self.unit_length = float(self.unit_starts[-1])
-        self.n_line = self.n_unit if not self.repeat else int(self.kw['n_spans'])
-        self.min_span = float(min(L for L, _ in unit))
+        self._layout(self.kw, sections)
         self.behind = int(behind)
         self.ahead = int(ahead)
         self.absorber_spans = int(absorber_spans)
@@ -128,25 +174,6 @@ class MovingWindowFem(Catenary):
         self.offsets = np.zeros(1)
         self.reset(0.0, 0.0)
 
-    # ------------------------------------------------------------------ spans
-    def span_index(self, x: float) -> int:
-        """Return the index of the span at track position ``x`` (from 0 at the start)."""
-        if self.repeat:
-            q = math.floor(x / self.unit_length)
-            r = x - q * self.unit_length
-        else:
-            q, r = 0, x
-        i = min(max(bisect.bisect_right(self.unit_list, r) - 1, 0), self.n_unit - 1)
-        return q * self.n_unit + i
-
-    def span_start(self, j: int) -> float:
-        """Return the track position (m) of span ``j``'s first support."""
-        q, i = divmod(int(j), self.n_unit) if self.repeat else (0, int(j))
-        return q * self.unit_length + float(self.unit_starts[i])
-
-    def _spec(self, j: int) -> int:
-        return j % self.n_unit if self.repeat else j
-
     # ------------------------------------------------------------------ window
     def window_spans(self, spread: float = 0.0) -> int:
         """Return the window's spans for contact points ``spread`` metres apart."""
@@ -159,23 +186,22 @@ class MovingWindowFem(Catenary):
         return self._model(self.W, *self._ends(k0), k0=k0)
 
     def _key(self, W: int, rear_open: bool, front_open: bool, k0: int = 0) -> tuple:
-        return (W, rear_open, front_open,
-                tuple(self.unit_kind[self._spec(j)] for j in range(k0, k0 + W)))
+        return (W, rear_open, front_open, self.window_layout(k0, W)[0])
 
     def _model(self, W: int, rear_open: bool, front_open: bool, k0: int = 0) -> FemCatenary:
-        specs = [self._spec(j) for j in range(k0, k0 + W)]
         key = self._key(W, rear_open, front_open, k0)
         m = self._models.get(key)
         if m is None:
             kw = dict(self.kw)
-            lengths = [self.unit[i][0] for i in specs]
+            layout = self.window_layout(k0, W)[1]
+            lengths = [L for L, _ in layout]
             a = self.absorber_spans
             La = (sum(lengths[:a]), sum(lengths[W - a:])) if a else (0.0, 0.0)
             strength = tuple(self._strength if self._strength is not None else
                              (0.62 * self._c / v if v > 0 else 0.0) for v in La)
             kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
                       absorber_length=La, absorber_strength=strength,
-                      layout=[self.unit[i] for i in specs])
+                      layout=layout)
             m = FemCatenary(**kw)
             m.block_limit = 0
             self._models[key] = m
@@ -227,12 +253,7 @@ class MovingWindowFem(Catenary):
     def geometry(self) -> LineGeometry:
         """Supports and droppers: the whole line, or one section of an endless one."""
         if self.sections:
-            drp = [x0 + p for x0, (_, pos) in zip(self.unit_list, self.unit)
-                   for p in pos.tolist()]
-            return LineGeometry(supports=list(self.unit_list), droppers=drp,
-                                length=self.unit_length, nominal_height=self.nominal_height,
-                                period=self.unit_length if self.repeat else None,
-                                sections=[dict(s) for s in self.sections])
+            return self.sections_geometry(self.nominal_height)
         n = 1 if self.repeat else self.n_line
         supports = [i * self.span for i in range(n + 1)]
         droppers = [i * self.span + p for i in range(n)
