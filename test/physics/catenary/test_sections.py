@@ -193,14 +193,6 @@ def test_evaluation_spans_past_a_finite_line_of_sections():
         load_catenary('simple_sections', {'line.repeat': False, 'evaluation_spans': [1, 30]})
 
 
-@pytest.mark.parametrize('name, reason', [
-    ('en50318_modal_window', 'new modes at every section boundary'),
-])
-def test_models_without_sections_refuse_them(name, reason):
-    with pytest.raises(ConfigError, match=f'line: sections: .*{reason}'):
-        load_catenary(name, {'line': {'repeat': True, 'sections': [{}, {}]}})
-
-
 def test_analyze_reads_a_bag_over_several_sections(panto, tmp_path, capsys):
     # ``panto analyze`` on a recorded run across three boundaries: the geometry the
     # bag carries lists the sections, and the report is the batch run's.
@@ -307,3 +299,133 @@ def test_fe_sections_may_not_change_the_wires():
         load_catenary('en50318_reference', {'line': {'sections': [FE_A, bad]}})
     with pytest.raises(ConfigError, match='evaluation_spans'):
         load_catenary('en50318_reference', dict(FE_LINE, evaluation_spans=[1, 17]))
+
+
+# ---------------------------------------------------------------- the modal window
+#: A small modal window (4 spans, 1 behind, modes to 40 Hz) for the cheap checks.
+MODAL_SMALL = {'window.spans': 4, 'window.behind': 1, 'window.modes_up_to': 40.0,
+               'evaluation_spans': [1, 3]}
+#: Sections of 2 spans each, A of 60 m, B of 50 m, endless (period 220 m, 4 spans).
+SHORT_SECTIONS = {'line': {'repeat': True, 'sections': [
+    {'name': 'A', 'spans': {'number': 2}}, dict(FE_B, spans={'number': 2, 'length': 50.0})]}}
+
+
+@pytest.fixture(scope='module')
+def modal_sections():
+    return load_catenary('en50318_modal_window', dict(MODAL_SMALL, **SHORT_SECTIONS))
+
+
+def test_modal_window_takes_sections(modal_sections, panto):
+    cat = modal_sections
+    # One set of modes per window start over the 4 spans of the sequence (all differ),
+    # and one shift operator per move between consecutive starts, built before a tick.
+    assert cat.n_compositions == 4 and len(cat._ops) == 4
+    assert cat._keys == [(0, 0, 1, 1), (0, 1, 1, 0), (1, 1, 0, 0), (1, 0, 0, 1)]
+    g = cat.geometry()
+    assert math.isinf(cat.length) and cat.period == 220.0 and g.period == 220.0
+    assert g.supports == [0.0, 60.0, 120.0, 170.0, 220.0]
+    assert [(s['name'], s['start'], s['end']) for s in g.sections] == [
+        ('A', 0.0, 120.0), ('B', 120.0, 220.0)]
+    assert cat.evaluation_window() == (60.0, math.inf)
+    # The window's FE model and first support follow the span layout, 10 periods on.
+    x = 10 * 220.0 + 130.0                       # in a B span, 10 m past its support
+    cat.reset(x, 0.0)
+    assert cat.k0 == 40 + 2 - 1 and cat.offset == 2200.0 + 60.0
+    assert cat.fe.span_lengths.tolist() == [60.0, 50.0, 50.0, 60.0]
+    # Two identical sections are the line of one section: the same force.
+    same = {'line': {'repeat': True, 'sections': [{}, {}]}}
+    two = load_catenary('en50318_modal_window', dict(MODAL_SMALL, **same))
+    one = load_catenary('en50318_modal_window', dict(MODAL_SMALL, **{'line.repeat': True}))
+    assert two.n_compositions == 1 and two.period == 1200.0
+    runs = [simulate(panto, c, speed=300 / 3.6, x0=0.0, distance=200.0) for c in (two, one)]
+    assert two.shifts == one.shifts == 2
+    assert np.abs(runs[0].force - runs[1].force).max() < 1e-9
+
+
+def test_modal_window_refuses_a_tension_section():
+    bad = dict(FE_B, contact_wire={'tension': 27_000.0})
+    with pytest.raises(ConfigError, match=r"sections\[1\]: 'contact_wire.tension' differs.*"
+                                          r'overlap span'):
+        load_catenary('en50318_modal_window', {'line': {'sections': [FE_A, bad]}})
+
+
+def test_modal_shift_keeps_a_static_shape_across_compositions(modal_sections):
+    # Settled under a constant force in the window from span k - 1, the line is
+    # carried by the shift projection into the window from span k (another
+    # composition at every k here): the wire under the force must be the new
+    # window's own static solution. Measured: 7.5e-5 - 9.3e-5 of the deflection at the
+    # force (8.3e-5 on a line of one section: the modal truncation of the static
+    # shape), 0.8-0.9 % of it at worst over the window's contact wire (near the span
+    # entering, which starts from its static shape). A projection that took the wrong
+    # nodes (the spans are 60 and 50 m, so the dofs kept differ per composition) is
+    # off by the wire's whole sag between droppers.
+    cat = modal_sections
+    F = 150.0
+    for k in range(1, 5):
+        x = cat._x0(k + 1) + 0.4 * (cat._x0(k + 2) - cat._x0(k + 1))   # behind = 1
+        cat.reset(x, F)
+        cat.k0 -= 1                               # the same state, one window back
+        cat._use(cat._comps[cat._key_at(cat.k0)])
+        cat.offset = cat._x0(cat.k0)
+        u = cat.fe.static_response(x - cat.offset, F)
+        cat.q = cat.Phi.T @ (cat.fe.Mcsr @ u)     # = Omega^-2 Phi^T K u
+        cat.qd = cat.qdd = np.zeros(cat.n_modes)
+        key = cat._key
+        cat._shift(k)
+        assert cat._key != key and cat.k0 == k
+        phi, _, z0, _ = cat._row(x)
+        ub = cat.fe.static_response(x - cat.offset, F)
+        qb = cat.Phi.T @ (cat.fe.Mcsr @ ub)
+        deflection = float(phi @ qb)
+        assert deflection > 0.05                  # m: 56-67 mm under 150 N
+        assert float(phi @ cat.q) == pytest.approx(deflection, rel=3e-4), k
+        wc = slice(0, None, 4)
+        field = (cat.Phi @ cat.q)[wc] - (cat.Phi @ qb)[wc]
+        assert np.abs(field).max() < 0.02 * deflection, k
+
+
+def test_modal_window_of_sections_takes_several_contacts(modal_sections):
+    # A second contact point 30 m ahead carrying no force: the leading point's wire is
+    # that of the single-contact step, across the boundaries of the sections.
+    cat = modal_sections
+    dt, v, F = 1e-3, 300 / 3.6, 120.0
+    cat.reset(0.0, F)
+    single = []
+    for i in range(1, 3001):
+        cat.step(dt, v * dt * i, F)
+        single.append(cat.wire())
+    assert cat.shifts >= 3
+    cat.reset_multi([0.0, 30.0], [F, 0.0])
+    assert cat.W == 4
+    multi = []
+    for i in range(1, 3001):
+        x = v * dt * i
+        cat.step_multi(dt, [x, x + 30.0], [F, 0.0])
+        multi.append(cat.wires()[0])
+    assert cat.shifts >= 3
+    assert np.allclose(multi, single, rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_modal_window_runs_a_line_of_sections_like_the_fe_window(panto):
+    # The shipped 6-span modal window on the endless line of 2-span sections A (60 m)
+    # and B (50 m), 1120 m at 300 km/h (9 section boundaries; evaluated over 220-1060 m,
+    # past the first period, 7 boundaries), against the FE moving window of the same
+    # sections. Measured (bench/bench_modal_sections.py): Fm +0.07 %, s -0.66 % at
+    # 300 km/h (+0.06 % and -0.94 % at 250 km/h). The modal window of one section
+    # is -1.4 % to -1.7 % in s against the FE line (docs/en50318.md), the error of the
+    # reduction; s is held to 2 %, that reduction error with margin.
+    v = 300 / 3.6
+    modal = load_catenary('en50318_modal_window', SHORT_SECTIONS)
+    fe = load_catenary('en50318_reference', SHORT_SECTIONS)
+    assert modal.n_compositions == 4 and modal.W == 6
+    win = (220.0, 1060.0)
+    reps = []
+    for cat in (modal, fe):
+        r = simulate(panto, cat, speed=v, x0=0.0, distance=1120.0)
+        assert r.position[-1] == pytest.approx(1120.0)
+        reps.append(r.quality(filter_hz=20.0, window=win))
+    assert modal.shifts == modal.span_index(1120.0) - 2 and modal.shifts >= 16
+    m, f = reps
+    assert m.fm == pytest.approx(f.fm, rel=0.005)
+    assert m.s == pytest.approx(f.s, rel=0.02)
