@@ -15,8 +15,27 @@ vector operations on the retained modes.
 When the train crosses into the next span and the window has to move, the state is
 carried over by projection: the overlapping spans keep their displacement and velocity,
 the span entering ahead starts from its static shape, and the modal coordinates of the
-new window are q' = Phi^T M E Phi q (E shifts the nodal field by one span). This
-operator is constant (periodicity) and precomputed.
+new window are q' = (M' Phi')^T E Phi q: E takes the nodal field of the spans both
+windows hold to the new window's dofs, and (M' Phi')^T is the mass-orthogonal
+projection onto the new window's modes (Phi'^T M' Phi' = I). On a line of one section
+the operator is constant (periodicity) and precomputed.
+
+A line of sections (``line.sections``, as for the FE line: the spans of each section
+differ in length and dropper layout, at the same wires and tensions, see
+``fem.SECTION_KEYS``; laid out by :class:`.window.SpanLayout` as the FE moving window
+lays them out) is a sequence of spans, repeated as a whole when the line repeats. The
+modes then depend on which spans the window holds: each window start over the
+sequence (one period of it on an endless line) is a composition, and windows over the
+same kinds of spans share one. Every distinct composition's window FE model, modes,
+attachment modes, dropper rows and end dashpot rows are built at construction, one
+shift operator per pair of consecutive starts, and ``prepare`` factorises each for the
+step, so a tick never computes modes: a move between compositions applies its
+operator and switches to the next window's arrays. The spans both windows hold are the
+same spans, with the same mesh and static shape (a span's static shape depends on its
+own supports and droppers only), so E is the same relabelling as in :mod:`.window`.
+The cost is start-up time and memory, linear in the number of compositions (at most
+one per span of the sequence): about 8 s and 19 MiB each for the 6-span EN 50318
+window (docs/en50318.md, section 6).
 
 Errors of the reduction: on a finite line the window's fixed ends reflect the waves
 that would run on into the line; ``behind`` and the number of spans ahead decide how
@@ -26,7 +45,9 @@ wires' wave impedances sqrt(T rho) as dashpots on the end nodes (as in :mod:`.wi
 they couple the modes through a rank-4 damping, solved exactly each tick by the
 Woodbury identity (a 4 x 4 system). Measured against a fixed FE line long enough that
 nothing comes back, the window's remaining error (s -1.7 % after the 20 Hz filter) is
-the reduction's, not the ends': the dashpots change it by less than 0.1 N.
+the reduction's, not the ends': the dashpots change it by less than 0.1 N. On a line of
+sections against the FE moving window of the same sections
+(bench/bench_modal_sections.py) Fm is within 0.1 % and s within 1 %.
 """
 
 from __future__ import annotations
@@ -468,8 +489,10 @@ class ModalWindowCatenary(SpanLayout, Catenary):
         if not self.repeat and last == self.n_line - 1:
             last += 1  # the line's own end is the window's: no span needed beyond it
         if k_lead >= last:
+            spans = (f'{self.span:g} m' if not self.sections else
+                     f'{self.min_span:g}-{max(L for L, _ in self.unit):g} m')
             raise ValueError(
-                f'the modal window ({self.W} spans of {self.span:g} m, {self.behind} behind '
+                f'the modal window ({self.W} spans of {spans}, {self.behind} behind '
                 f'the rearmost contact) does not reach a span past the leading contact '
                 f'{max(xs) - min(xs):g} m ahead: it needs window.spans >= '
                 f'{self._spans_needed(xs)}')
