@@ -34,7 +34,7 @@ operator and switches to the next window's arrays. The spans both windows hold a
 same spans, with the same mesh and static shape (a span's static shape depends on its
 own supports and droppers only), so E is the same relabelling as in :mod:`.window`.
 The cost is start-up time and memory, linear in the number of compositions (at most
-one per span of the sequence): about 8 s and 19 MiB each for the 6-span EN 50318
+one per span of the sequence): 6-8 s and 19 MiB each for the 6-span EN 50318
 window (docs/en50318.md, section 6).
 
 Errors of the reduction: on a finite line the window's fixed ends reflect the waves
