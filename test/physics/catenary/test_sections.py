@@ -406,6 +406,26 @@ def test_modal_window_of_sections_takes_several_contacts(modal_sections):
     assert np.allclose(multi, single, rtol=0, atol=1e-9)
 
 
+def test_a_prediction_across_composition_changes_leaves_the_line_as_it_was(modal_sections):
+    # The rig bridge's shadow line restores a shallow copy of the model's attributes
+    # after each prediction; a move between compositions inside the horizon switches
+    # the window's arrays, which the copy must bring back.
+    from panto_ros.physics.rig.compensation import LinePredictor
+    v = 300 / 3.6
+    forces = [120.0 + 10 * math.sin(k / 20) for k in range(3000)]   # 250 m
+    plain = LinePredictor(modal_sections, v, 1e-3)
+    plain.start(120.0)
+    ref = [plain.sent(f) for f in forces]
+    assert modal_sections.shifts == 3
+    shadow = LinePredictor(modal_sections, v, 1e-3)
+    shadow.start(120.0)
+    for f, want in zip(forces, ref):
+        z = shadow.sent(f)
+        shadow.predict(0.01, *z)
+        assert z == want
+    assert modal_sections.shifts == 3
+
+
 @pytest.mark.slow
 def test_modal_window_runs_a_line_of_sections_like_the_fe_window(panto):
     # The shipped 6-span modal window on the endless line of 2-span sections A (60 m)
