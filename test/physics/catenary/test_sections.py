@@ -342,6 +342,24 @@ def test_modal_window_takes_sections(modal_sections, panto):
     assert np.abs(runs[0].force - runs[1].force).max() < 1e-9
 
 
+def test_modal_window_runs_a_finite_line_of_sections_to_its_end(panto):
+    # A B A, 3 spans each (510 m): the 4-span window's 6 starts are 6 compositions
+    # (AAAB ... BAAA), 5 moves between them, no wrap-around; the run ends at the
+    # line's anchor with the window on its last 4 spans.
+    secs = [dict(FE_A, spans={'number': 3}), dict(FE_B, spans={'number': 3, 'length': 50.0}),
+            dict(FE_A, spans={'number': 3})]
+    cat = load_catenary('en50318_modal_window', dict(
+        MODAL_SMALL, line={'repeat': False, 'sections': secs}, evaluation_spans=[1, 8]))
+    assert cat.n_compositions == 6 and len(cat._ops) == 5
+    assert cat.length == 510.0 and cat.evaluation_window() == (60.0, 450.0)
+    r = simulate(panto, cat, speed=250 / 3.6, x0=0.0)
+    assert r.position[-1] == pytest.approx(510.0)
+    assert cat.k0 == 9 - 4 and cat.shifts == 5
+    assert cat.fe.span_lengths.tolist() == [50.0, 60.0, 60.0, 60.0]
+    q = r.quality(filter_hz=20.0)
+    assert 110.0 < q.fm < 120.0 and 20.0 < q.s < 30.0     # measured 115.7 N, 25.2 N
+
+
 def test_modal_window_refuses_a_tension_section():
     bad = dict(FE_B, contact_wire={'tension': 27_000.0})
     with pytest.raises(ConfigError, match=r"sections\[1\]: 'contact_wire.tension' differs.*"
