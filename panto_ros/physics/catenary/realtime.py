@@ -86,7 +86,12 @@ _PER_COMPOSITION = ('fe', 'Phi', 'omega', 'freq', 'n_modes', 'n_band', 'zeta', '
 
 
 class ModalWindowCatenary(SpanLayout, Catenary):
-    """Modal reduction of a W-span window of the FE line, moved span by span."""
+    """Modal reduction of a W-span window of the FE line, moved span by span.
+
+    ``line_kwargs`` are FemCatenary's keywords; ``sections``, (name, FemCatenary
+    keywords) in track order, makes the line that sequence of sections, with one set
+    of modes per distinct window composition (``n_compositions``), all built here.
+    """
 
     #: Several pantographs: the window starts ``behind`` spans behind the rearmost
     #: contact and reaches a span past the leading one; ``reset_multi`` grows a window
@@ -507,7 +512,7 @@ class ModalWindowCatenary(SpanLayout, Catenary):
         need = self._spans_needed(xs)
         if need > self.W and (self.repeat or need <= self.n_line):
             # Grow the window to hold every contact point (the modes are computed again:
-            # seconds, once, before the run).
+            # seconds per composition, once, before the run).
             kw, behind, up_to, where, sections = self._args
             self.__init__(kw, spans=need, behind=behind, modes_up_to=up_to,
                           repeat=self.repeat, name=self.name, where=where,
