@@ -11,7 +11,9 @@ sections and on the line of one section, and Fm and s (20 Hz) against the FE mov
 window (MovingWindowFem) of the same sections over a run crossing several section
 boundaries, with the EN 50318 reference pantograph.
 
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/bench_modal_sections.py [SPANS]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/bench_modal_sections.py [SPANS] [--quick]
+
+``--quick``: only the start-up and the comparison at 300 km/h (no tick timing).
 """
 
 import os
@@ -62,7 +64,9 @@ def ticks(cat, panto, speed_kmh, distance, dt=1e-3):
 
 
 def main() -> None:
-    spans = int(sys.argv[1]) if len(sys.argv) > 1 else 2
+    args = [a for a in sys.argv[1:] if a != '--quick']
+    quick = '--quick' in sys.argv[1:]
+    spans = int(args[0]) if args else 2
     period = spans * 110.0
     with threadpool_limits(1):
         print(f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; sections '
@@ -78,14 +82,17 @@ def main() -> None:
               f'{len(cat._ops)} shift operators, built in {build:.1f} s '
               f'({build / cat.n_compositions:.1f} s each); memory kept {kept / 2**20:.0f} MiB, '
               f'peak {peak / 2**20:.0f} MiB', flush=True)
-        t = time.perf_counter()
-        one = load_catenary('en50318_modal_window', {'line.repeat': True})
-        one.prepare(1e-3)
-        print(f'modal window of one section: built in {time.perf_counter() - t:.1f} s',
-              flush=True)
         panto = load_pantograph('en50318_reference')
         dist = 4 * period + 240.0
-        for name, c in (('sections', cat), ('one section', one)):
+        lines = []
+        if not quick:
+            t = time.perf_counter()
+            one = load_catenary('en50318_modal_window', {'line.repeat': True})
+            one.prepare(1e-3)
+            print(f'modal window of one section: built in {time.perf_counter() - t:.1f} s',
+                  flush=True)
+            lines = [('sections', cat), ('one section', one)]
+        for name, c in lines:
             tk, cpu, moved = ticks(c, panto, 300, dist)
             print(f'ticks on {name} at 300 km/h: wall median {np.median(tk):.0f} us, p99 '
                   f'{np.percentile(tk, 99):.0f} us, max {tk.max():.0f} us; thread CPU median '
@@ -96,7 +103,7 @@ def main() -> None:
         fe = load_catenary('en50318_reference', line(spans))
         # From one period in (past the start-up at rest) to the end: >= 3 boundaries.
         win = (period, dist - 60.0)
-        for speed in (250, 300):
+        for speed in (300,) if quick else (250, 300):
             reps = []
             for c in (cat, fe):
                 r = simulate(panto, c, speed=speed / 3.6, x0=0.0, distance=dist)

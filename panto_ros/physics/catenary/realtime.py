@@ -34,7 +34,7 @@ operator and switches to the next window's arrays. The spans both windows hold a
 same spans, with the same mesh and static shape (a span's static shape depends on its
 own supports and droppers only), so E is the same relabelling as in :mod:`.window`.
 The cost is start-up time and memory, linear in the number of compositions (at most
-one per span of the sequence): 6-8 s and 19 MiB each for the 6-span EN 50318
+one per span of the sequence): 6-9 s and 18-19 MiB each for the 6-span EN 50318
 window (docs/en50318.md, section 6).
 
 Errors of the reduction: on a finite line the window's fixed ends reflect the waves
@@ -47,7 +47,8 @@ Woodbury identity (a 4 x 4 system). Measured against a fixed FE line long enough
 nothing comes back, the window's remaining error (s -1.7 % after the 20 Hz filter) is
 the reduction's, not the ends': the dashpots change it by less than 0.1 N. On a line of
 sections against the FE moving window of the same sections
-(bench/bench_modal_sections.py) Fm is within 0.1 % and s within 1 %.
+(bench/bench_modal_sections.py, sections of 2 and 3 spans of 60 m and 50 m) Fm is
+within 0.1 % and s within 1 %.
 """
 
 from __future__ import annotations

@@ -450,7 +450,8 @@ def test_modal_window_runs_a_line_of_sections_like_the_fe_window(panto):
     # and B (50 m), 1120 m at 300 km/h (9 section boundaries; evaluated over 220-1060 m,
     # past the first period, 7 boundaries), against the FE moving window of the same
     # sections. Measured (bench/bench_modal_sections.py): Fm +0.07 %, s -0.66 % at
-    # 300 km/h (+0.06 % and -0.94 % at 250 km/h). The modal window of one section
+    # 300 km/h (+0.06 % and -0.94 % at 250 km/h; sections of 3 spans: +0.06 %,
+    # +0.45 %). The modal window of one section
     # is -1.4 % to -1.7 % in s against the FE line (docs/en50318.md), the error of the
     # reduction; s is held to 2 %, that reduction error with margin.
     v = 300 / 3.6
