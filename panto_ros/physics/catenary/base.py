@@ -110,20 +110,6 @@ def read_sections(p: ParamReader) -> tuple[bool, list[tuple[str, ParamReader]] |
     return repeat, out
 
 
-def read_line(p: ParamReader, refuse: str = 'this model runs a line of one section') -> bool:
-    """Read a config's optional ``line`` section; return whether its spans repeat.
-
-    ``line: {repeat: true}`` makes the configured spans one section of an endless line
-    (``Catenary.length`` is then infinite); the default is the finite line as configured.
-    For models that cannot run a line of several sections: ``line.sections`` is a
-    ConfigError giving ``refuse`` as the reason.
-    """
-    repeat, sections = read_sections(p)
-    if sections is not None:
-        raise ConfigError(f'{p.where}: line: sections: {refuse}')
-    return repeat
-
-
 class SectionTable:
     """Where a track position lies on a line of sections of the given lengths (m).
 
