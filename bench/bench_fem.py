@@ -6,8 +6,11 @@ simulated time and peak memory. ``--convergence`` prints the mesh and step study
 ``--partitioned`` the partitioned (node interface) path against the monolithic one.
 ``--window`` compares the moving window (window.py) with the fixed line: the catenary
 step alone, timed step by step as the catenary node calls it (CatenarySide.advance,
-p50/p99/max), the EN 50318 quantities of both, the reflection against a 30-span line,
-and the memory of a long streamed run.
+p50/p99/max), the EN 50318 quantities of both, the reflection against an 80-span line
+over 2160 m (long enough for the window's front-end reflection to reach the pantograph
+and settle, and for no anchor reflection to come back: about 2 minutes per speed), and
+the memory of a long streamed run. ``--reflection 250`` runs only the reflection at
+that speed.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/bench_fem.py [--convergence] [--window]
 """
@@ -96,9 +99,52 @@ def step_costs(cat, speed_kmh: float = 300.0, distance: float = 420.0, offsets=N
             'cpu_max': float(cpu.max())}
 
 
-def window_study() -> None:
-    import numpy as np
+#: A window with room to move over the 10-span line: one layer span, no tail (8 spans).
+SHORT_WINDOW = {'window.moving': True, 'window.absorber_spans': 1, 'window.tail_spans': 0}
 
+#: The window's boundaries compared by ``reflection``.
+BOUNDARIES = (('default (4 layer spans + 8 coarse tail spans)', {}),
+              ('no tail (4 layer spans, the boundary before)', {'window.tail_spans': 0}),
+              ('dashpots only', {'window.absorber_spans': 0, 'window.tail_spans': 0}))
+
+
+def reflection(panto, speed: int, x0: float = 1200.0, distance: float = 2160.0,
+               spans: int = 80) -> None:
+    """Print the endless window's contact force against a fixed line, pointwise.
+
+    The fixed line is long enough that neither anchor's reflection reaches the
+    pantograph during the run: the wave sent ahead at the start returns after
+    2 D / (c + v) (D = 3600 m to the far anchor: 35-41 s), the one sent back after
+    2 x0 / (c - v) (> 36 s), against a run of at most 39 s (200 km/h). The run is long
+    enough for the window's own front-end reflection, which needs
+    D_f (1 / (c - v) + 1 / (c + v)) with D_f the front end's distance ahead (480 m
+    without a tail: 11.7 s at 250 km/h, 14.8 s at 300 km/h), to arrive and settle.
+    """
+    import numpy as np
+    from scipy.signal import butter, filtfilt
+
+    long = load_catenary('en50318_reference', {'spans.number': spans})
+    r0 = simulate(panto, long, speed=speed / 3.6, x0=x0, distance=distance)
+    sel = r0.position >= x0 + 60.0
+    b, a = butter(4, 20.0 / 500.0)
+    f0 = {'raw': r0.force, '20 Hz': filtfilt(b, a, r0.force)}
+    for label, ov in BOUNDARIES:
+        cat = load_catenary('en50318_reference', dict({'line.repeat': True}, **ov))
+        r1 = simulate(panto, cat, speed=speed / 3.6, x0=x0, distance=distance)
+        f1 = {'raw': r1.force, '20 Hz': filtfilt(b, a, r1.force)}
+        parts = []
+        for k in ('raw', '20 Hz'):
+            s0, m0 = f0[k][sel].std(ddof=1), f0[k][sel].mean()
+            d = np.abs(f1[k] - f0[k])[sel]
+            parts.append(f'{k}: max |dF| {d.max():.2f} N = {100 * d.max() / s0:.1f} % of s '
+                         f'({s0:.2f} N), rms {np.sqrt(np.mean(d ** 2)):.3f} N, s '
+                         f'{100 * (f1[k][sel].std(ddof=1) / s0 - 1):+.3f} %, Fm '
+                         f'{100 * (f1[k][sel].mean() / m0 - 1):+.4f} %')
+        print(f'reflection {speed} km/h, {label} ({cat.W} spans, {cat.fe.ndof} dofs), over '
+              f'{distance:.0f} m from {x0:.0f} m: ' + '; '.join(parts), flush=True)
+
+
+def window_study() -> None:
     from panto_ros.physics.simulation import simulate, simulate_monolithic
     print(f'load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores '
           '(shared machine: figures are pessimistic)', flush=True)
@@ -106,8 +152,11 @@ def window_study() -> None:
     # 1. Cost of the catenary step alone, 300 km/h, 0.5 m mesh.
     cases = [('fixed 10-span line', 'en50318_reference', {}, None),
              ('8-span window (1 layer span) on the 10-span line', 'en50318_reference',
-              {'window.moving': True, 'window.absorber_spans': 1}, None),
-             ('moving window, endless line', 'en50318_reference', {'line.repeat': True}, None),
+              SHORT_WINDOW, None),
+             ('moving window, endless line, no tail (the 14-span window before the tails)',
+              'en50318_reference', {'line.repeat': True, 'window.tail_spans': 0}, None),
+             ('moving window, endless line (default: 8 coarse tail spans each end)',
+              'en50318_reference', {'line.repeat': True}, None),
              ('moving window, endless line, 2 pantographs 200 m apart', 'en50318_reference',
               {'line.repeat': True}, [0.0, -200.0])]
     for label, name, ov, offsets in cases:
@@ -123,8 +172,7 @@ def window_study() -> None:
         fixed = load_catenary('en50318_reference')
         ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6,
                                                     dt=1e-3, x0=0.0, x1=420.0))
-        for label, ov in (('8-span window moving over the 10-span line',
-                           {'window.moving': True, 'window.absorber_spans': 1}),
+        for label, ov in (('8-span window moving over the 10-span line', SHORT_WINDOW),
                           ('endless line', {'line.repeat': True})):
             cat = load_catenary('en50318_reference', ov)
             # Over the reference window (an endless line evaluates to the run's end).
@@ -137,24 +185,9 @@ def window_study() -> None:
                   f'{ref["s"]:.3f}); largest relative difference of the 8 rows '
                   f'{max(abs(q[k] - ref[k]) / max(abs(ref[k]), 1e-9) for k in ref):.1e}; '
                   f'all 8 rows in range: {ok}', flush=True)
-    # 3. Reflection: the endless window against a fixed line long enough that no wave
-    # comes back during the run (50 spans, 1200 m from 1200 m; the anchors' reflections
-    # would arrive only after 14.4 s), pointwise and on the statistics.
-    long = load_catenary('en50318_reference', {'spans.number': 50})
+    # 3. Reflection against a fixed line long enough that nothing comes back.
     for speed in (200, 250, 300):
-        r0 = simulate(panto, long, speed=speed / 3.6, x0=1200.0, distance=1200.0)
-        sel = r0.position >= 1260.0
-        s0, m0 = r0.force[sel].std(ddof=1), r0.force[sel].mean()
-        for label, ov in (('default (4 layer spans)', {}),
-                          ('1 layer span', {'window.absorber_spans': 1}),
-                          ('dashpots only', {'window.absorber_spans': 0})):
-            cat = load_catenary('en50318_reference', dict({'line.repeat': True}, **ov))
-            r1 = simulate(panto, cat, speed=speed / 3.6, x0=1200.0, distance=1200.0)
-            d = np.abs(r1.force - r0.force)
-            print(f'reflection {speed} km/h, {label} ({cat.W} spans): max |dF| {d.max():.2f} N '
-                  f'= {100 * d.max() / s0:.2f} % of s ({s0:.2f} N), rms {d[sel].std():.3f} N, '
-                  f's {100 * (r1.force[sel].std(ddof=1) / s0 - 1):+.3f} %, '
-                  f'Fm {100 * (r1.force[sel].mean() / m0 - 1):+.4f} %', flush=True)
+        reflection(panto, speed)
     # 4. Memory of a long streamed run (the CLI streams when it writes no CSV), after
     # the model is built: the memory the run itself takes must not grow with distance.
     cat = load_catenary('en50318_reference', {'line.repeat': True})
@@ -179,7 +212,14 @@ def main() -> None:
     ap.add_argument('--quick', action='store_true', help='one repeat only')
     ap.add_argument('--window', action='store_true',
                     help='only the moving window against the fixed line')
+    ap.add_argument('--reflection', type=int, metavar='KMH',
+                    help="only the window's reflection at this speed (km/h)")
     args = ap.parse_args()
+    if args.reflection:
+        with threadpool_limits(1):
+            print(f'load average {os.getloadavg()[0]:.2f}', flush=True)
+            reflection(load_pantograph('en50318_reference'), args.reflection)
+        return
     if args.window:
         with threadpool_limits(1):
             window_study()

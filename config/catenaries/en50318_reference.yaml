@@ -26,7 +26,7 @@ source: >-
   fixed line long enough that no wave comes back (docs/en50318.md, section 10).
 parameters:
   line: {repeat: false}
-  window: {moving: false, behind: 2, ahead: 3, absorber_spans: 4}
+  window: {moving: false, behind: 2, ahead: 3, absorber_spans: 4, tail_spans: 6, tail_element: 2.2}
   spans: {number: 10, length: 60.0}
   contact_wire: {mass: 1.35, tension: 20000.0, bending_stiffness: 195.0}
   messenger: {mass: 1.07, tension: 16000.0, bending_stiffness: 131.7}

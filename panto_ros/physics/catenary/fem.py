@@ -235,7 +235,8 @@ class FemCatenary(Catenary):
                  contact_stiffness: float = 50_000.0, coupling: str = 'force',
                  nominal_height: float = 5.3, gravity: float = G, name: str = '',
                  open_ends: tuple[bool, bool] = (False, False), absorber_length=0.0,
-                 absorber_strength=0.0, where: str = 'fem',
+                 absorber_strength=0.0, coarse_spans=(0, 0), coarse_element=2.2,
+                 where: str = 'fem',
                  layout: list[tuple[float, list[float]]] | None = None,
                  sections: list[dict] | None = None):
         self.name = name
@@ -283,6 +284,10 @@ class FemCatenary(Catenary):
         # Per end (rear, front); one value serves both.
         self.absorber_length = tuple(float(v) for v in np.broadcast_to(absorber_length, 2))
         self.absorber_strength = tuple(float(v) for v in np.broadcast_to(absorber_strength, 2))
+        # The outer spans of each open end meshed with one element per dropper interval
+        # (an absorbing tail, window.py: only waves below its mesh cut-off reach it).
+        self.coarse_spans = tuple(int(v) for v in np.broadcast_to(coarse_spans, 2))
+        self.coarse_element = float(coarse_element)
         self._check(where)
         self._mesh()
         self._assemble()
@@ -331,10 +336,15 @@ class FemCatenary(Catenary):
     def _mesh(self) -> None:
         nodes = [0.0]
         starts = np.concatenate([[0.0], np.cumsum(self.span_lengths)])
-        for x0, L, pos in zip(starts.tolist(), self.span_lengths.tolist(), self.span_droppers):
+        ns = self.n_spans
+        cr, cf = self.coarse_spans
+        for i, (x0, L, pos) in enumerate(zip(starts.tolist(), self.span_lengths.tolist(),
+                                             self.span_droppers)):
             breaks = [0.0, *pos.tolist(), L]
+            coarse = i < cr or i >= ns - cf
             for a, b in zip(breaks[:-1], breaks[1:]):
-                n = max(1, math.ceil((b - a) / self.element_length - 1e-9))
+                h = self.coarse_element if coarse else self.element_length
+                n = max(1, math.ceil((b - a) / h - 1e-9))
                 for k in range(1, n + 1):
                     nodes.append(x0 + a + (b - a) * k / n)
         self.x = np.asarray(nodes)
@@ -558,7 +568,9 @@ class FemCatenary(Catenary):
             window = {'moving': w.boolean('moving', False),
                       'behind': w.integer('behind', 2, minimum=1),
                       'ahead': w.integer('ahead', 3, minimum=1),
-                      'absorber_spans': w.integer('absorber_spans', 4, minimum=0)}
+                      'absorber_spans': w.integer('absorber_spans', 4, minimum=0),
+                      'tail_spans': w.integer('tail_spans', 6, minimum=0),
+                      'tail_element': w.number('tail_element', 2.2, positive=True)}
             w.done()
         total = None
         if section_kw is not None:  # an endless line evaluates past its sequence's spans

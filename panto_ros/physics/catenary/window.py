@@ -51,6 +51,53 @@ from panto_ros.physics.params import ConfigError
 FACTORS_KEPT = 4
 
 
+def _hermite(x: np.ndarray, y: np.ndarray, xq: np.ndarray) -> np.ndarray:
+    """Deflection and slope at ``xq`` of a wire given at nodes ``x`` (``y``: [w, th] rows).
+
+    The cubic Hermite interpolation the beam elements use (beam.shape), so a field
+    carried from a coarse span to a fine one is the coarse elements' own field.
+    """
+    e = np.clip(np.searchsorted(x, xq, side='right') - 1, 0, x.size - 2)
+    h = x[e + 1] - x[e]
+    xi = (xq - x[e]) / h
+    xi2, xi3 = xi * xi, xi * xi * xi
+    w0, t0, w1, t1 = y[e, 0], y[e, 1], y[e + 1, 0], y[e + 1, 1]
+    w = ((1 - 3 * xi2 + 2 * xi3) * w0 + h * (xi - 2 * xi2 + xi3) * t0
+         + (3 * xi2 - 2 * xi3) * w1 + h * (xi3 - xi2) * t1)
+    th = ((-6 * xi + 6 * xi2) / h * w0 + (1 - 4 * xi + 3 * xi2) * t0
+          + (6 * xi - 6 * xi2) / h * w1 + (3 * xi2 - 2 * xi) * t1)
+    return np.stack([w, th], axis=1)
+
+
+def _carry_spans(old: FemCatenary, new: FemCatenary, shift: int, fields) -> list[np.ndarray]:
+    """Carry ``fields`` (nodal vectors of ``old``) over a shift to the mesh of ``new``.
+
+    Span i of ``new`` is span i + shift of ``old``: copied node for node where both
+    mesh it alike, interpolated (Hermite, both wires) where one of them is a coarse
+    tail span; the spans entering ahead start at zero.
+    """
+    outs = [np.zeros(new.ndof) for _ in fields]
+    so, sn = old.support_nodes, new.support_nodes
+    for i in range(new.n_spans):
+        j = i + shift
+        if j >= old.n_spans:
+            break
+        a0, a1 = int(so[j]), int(so[j + 1]) + 1
+        b0, b1 = int(sn[i]), int(sn[i + 1]) + 1
+        if a1 - a0 == b1 - b0:
+            for out, src in zip(outs, fields):
+                out[4 * b0:4 * b1] = src[4 * a0:4 * a1]
+            continue
+        xo = old.x[a0:a1] - old.x[a0]
+        xq = new.x[b0:b1] - new.x[b0]
+        for out, src in zip(outs, fields):
+            blk = src[4 * a0:4 * a1].reshape(-1, 4)
+            res = out[4 * b0:4 * b1].reshape(-1, 4)
+            res[:, 0:2] = _hermite(xo, blk[:, 0:2], xq)
+            res[:, 2:4] = _hermite(xo, blk[:, 2:4], xq)
+    return outs
+
+
 class MovingWindowFem(Catenary):
     """The FE line of :mod:`.fem` on a window of spans that follows the contact points.
 
@@ -65,6 +112,7 @@ class MovingWindowFem(Catenary):
 
     def __init__(self, line_kwargs: dict, *, behind: int = 2, ahead: int = 3,
                  absorber_spans: int = 4, absorber_strength: float | None = None,
+                 tail_spans: int = 6, tail_element: float = 2.2,
                  repeat: bool = False, name: str = '', where: str = 'fem',
                  sections: list[tuple[str, dict]] | None = None):
         if behind < 1 or ahead < 1:
@@ -73,6 +121,11 @@ class MovingWindowFem(Catenary):
         if absorber_spans < 0:
             raise ConfigError(f'{where}: window.absorber_spans must be >= 0, '
                               f'got {absorber_spans}')
+        if tail_spans < 0:
+            raise ConfigError(f'{where}: window.tail_spans must be >= 0, got {tail_spans}')
+        if not tail_element > 0:
+            raise ConfigError(f'{where}: window.tail_element must be > 0 m, '
+                              f'got {tail_element}')
         self.name = name
         self.where = where
         self.kw = dict(line_kwargs)
@@ -101,6 +154,10 @@ class MovingWindowFem(Catenary):
         self.behind = int(behind)
         self.ahead = int(ahead)
         self.absorber_spans = int(absorber_spans)
+        self.tail_spans = int(tail_spans)
+        self.tail_element = float(tail_element)
+        #: Spans of each open end's damping layer (fine absorber spans and coarse tail).
+        self.layer_spans = self.absorber_spans + self.tail_spans
         cw = self.kw['contact_wire']
         c = math.sqrt(cw['tension'] / cw['mass'])
         # Quadratic ramp to alpha_max over the layer: a wave crossing it and back keeps
@@ -111,7 +168,7 @@ class MovingWindowFem(Catenary):
         # foundation whose impedance the dashpot cannot match (docs/en50318.md, 10).
         self._c = c
         self._strength = None if absorber_strength is None else float(absorber_strength)
-        La = self.absorber_spans * self.span
+        La = self.layer_spans * self.span
         self.absorber_strength = (self._strength if self._strength is not None
                                   else (0.62 * c / La if La > 0 else 0.0))
         self._eval = self.kw.get('evaluation_spans')
@@ -127,6 +184,15 @@ class MovingWindowFem(Catenary):
                 self._eval_x = (self.span_start(self._eval[0]), self.span_start(self._eval[1]))
         self.offsets = np.zeros(1)
         self.reset(0.0, 0.0)
+
+    def _default_strength(self, La: float) -> float:
+        """Layer strength alpha_max (1/s) of a layer ``La`` metres long."""
+        if self.tail_spans == 0:
+            return 0.62 * self._c / La
+        # Longer layers keep the largest gradient of the 4-span layer (2 alpha_max / La
+        # at its deep end, what sets its own reflection) and so absorb more.
+        L4 = 4 * self.span
+        return 0.62 * self._c * La / L4 ** 2
 
     # ------------------------------------------------------------------ spans
     def span_index(self, x: float) -> int:
@@ -150,7 +216,7 @@ class MovingWindowFem(Catenary):
     # ------------------------------------------------------------------ window
     def window_spans(self, spread: float = 0.0) -> int:
         """Return the window's spans for contact points ``spread`` metres apart."""
-        w = (2 * self.absorber_spans + self.behind + self.ahead + 1
+        w = (2 * self.layer_spans + self.behind + self.ahead + 1
              + int(math.ceil(spread / self.min_span - 1e-9)))
         return w if self.repeat else min(w, self.n_line)
 
@@ -169,12 +235,15 @@ class MovingWindowFem(Catenary):
         if m is None:
             kw = dict(self.kw)
             lengths = [self.unit[i][0] for i in specs]
-            a = self.absorber_spans
+            a = self.layer_spans
             La = (sum(lengths[:a]), sum(lengths[W - a:])) if a else (0.0, 0.0)
             strength = tuple(self._strength if self._strength is not None else
-                             (0.62 * self._c / v if v > 0 else 0.0) for v in La)
+                             (self._default_strength(v) if v > 0 else 0.0) for v in La)
+            t = self.tail_spans
             kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
                       absorber_length=La, absorber_strength=strength,
+                      coarse_spans=(t if rear_open else 0, t if front_open else 0),
+                      coarse_element=self.tail_element,
                       layout=[self.unit[i] for i in specs])
             m = FemCatenary(**kw)
             m.block_limit = 0
@@ -198,7 +267,7 @@ class MovingWindowFem(Catenary):
         return len({self._key(self.W, *self._ends(k), k0=k) for k in starts}) > FACTORS_KEPT
 
     def _start_span(self, x_rear: float) -> int:
-        k = self.span_index(x_rear) - self.behind - self.absorber_spans
+        k = self.span_index(x_rear) - self.behind - self.layer_spans
         if self.repeat:
             return max(k, 0)
         return min(max(k, 0), self.n_line - self.W)
@@ -283,7 +352,7 @@ class MovingWindowFem(Catenary):
                 break
             done.add(key)
             m = self._model_at(k)
-            a = self.absorber_spans
+            a = self.layer_spans
             sn = m.support_nodes
             m.prepare(dt, range(int(sn[min(a, self.W)]), int(sn[max(self.W - a, 0)])))
         self._model_at(self.k0)   # the window in use is the most recent
@@ -318,12 +387,17 @@ class MovingWindowFem(Catenary):
         s, sd, slack = m._s, m._sd, m.slack
         new.adopt(m)
         nd = new.ndof
-        keep = min(m.ndof - d, nd)
-        for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
-            out = np.zeros(nd)
-            out[:keep] = src[d:d + keep]
-            out[new.fixed] = 0.0
-            setattr(new, name, out)
+        if m.coarse_spans == (0, 0) and new.coarse_spans == (0, 0):
+            keep = min(m.ndof - d, nd)
+            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
+                out = np.zeros(nd)
+                out[:keep] = src[d:d + keep]
+                out[new.fixed] = 0.0
+                setattr(new, name, out)
+        else:
+            for name, out in zip(('u', 'v', 'a'), _carry_spans(m, new, shift, (u, v, a))):
+                out[new.fixed] = 0.0
+                setattr(new, name, out)
         # The dropper stretch of the entering span is that of its static shape (zero).
         kd = min(m.n_droppers - dd, new.n_droppers)
         for src, name in ((s, '_s'), (sd, '_sd')):
