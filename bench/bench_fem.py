@@ -61,7 +61,8 @@ def quantities(h: float, dt: float, speed: int) -> dict:
     return statistics(cat, hist)
 
 
-def step_costs(cat, speed_kmh: float = 300.0, distance: float = 420.0, offsets=None):
+def step_costs(cat, speed_kmh: float = 300.0, distance: float = 420.0, offsets=None,
+               x0: float = 0.0):
     """Per-step cost (us) of the catenary half alone, fed the forces of a coupled run."""
     import numpy as np
 
@@ -72,7 +73,7 @@ def step_costs(cat, speed_kmh: float = 300.0, distance: float = 420.0, offsets=N
     panto.set_speed(speed_kmh / 3.6)
     n_p = 1 if offsets is None else len(offsets)
     sides = [PantographSide(panto, PenaltyContact(), dt) for _ in range(n_p)]
-    x0 = 0.0 if offsets is None else -min(offsets)
+    x0 = x0 if offsets is None else x0 - min(offsets)
     line = CatenarySide(cat, speed_kmh / 3.6, dt, x0, offsets)
     f0 = [s.initial_force(0.0) for s in sides]
     wires = [line.start(f0[0])] if n_p == 1 else line.start_multi(f0)
@@ -161,10 +162,12 @@ def window_study() -> None:
               {'line.repeat': True}, [0.0, -200.0])]
     for label, name, ov, offsets in cases:
         cat = load_catenary(name, ov)
-        c = step_costs(cat, offsets=offsets)
+        # An endless line from 1200 m: the window moves (both ends open) from the start.
+        x0 = 1200.0 if ov.get('line.repeat') else 0.0
+        c = step_costs(cat, offsets=offsets, x0=x0)
         ndof = cat.fe.ndof if hasattr(cat, 'fe') else cat.ndof
-        print(f'step cost, {label}: {ndof} dofs, {c["steps"]} steps; wall p50 {c["p50"]:.0f} '
-              f'us, p99 {c["p99"]:.0f} us, max {c["max"]:.0f} us; thread CPU p50 '
+        print(f'step cost, {label} from {x0:g} m: {ndof} dofs, {c["steps"]} steps; wall p50 '
+              f'{c["p50"]:.0f} us, p99 {c["p99"]:.0f} us, max {c["max"]:.0f} us; thread CPU p50 '
               f'{c["cpu_p50"]:.0f} us, p99 {c["cpu_p99"]:.0f} us, max {c["cpu_max"]:.0f} us',
               flush=True)
     # 2. EN 50318 quantities, moving against fixed (monolithic, as panto validate).

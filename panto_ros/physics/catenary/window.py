@@ -42,6 +42,7 @@ from collections import OrderedDict
 import math
 
 import numpy as np
+import scipy.sparse
 
 from panto_ros.physics.catenary.base import Catenary, LineGeometry
 from panto_ros.physics.catenary.fem import FemCatenary, section_layout
@@ -51,32 +52,17 @@ from panto_ros.physics.params import ConfigError
 FACTORS_KEPT = 4
 
 
-def _hermite(x: np.ndarray, y: np.ndarray, xq: np.ndarray) -> np.ndarray:
-    """Deflection and slope at ``xq`` of a wire given at nodes ``x`` (``y``: [w, th] rows).
-
-    The cubic Hermite interpolation the beam elements use (beam.shape), so a field
-    carried from a coarse span to a fine one is the coarse elements' own field.
-    """
-    e = np.clip(np.searchsorted(x, xq, side='right') - 1, 0, x.size - 2)
-    h = x[e + 1] - x[e]
-    xi = (xq - x[e]) / h
-    xi2, xi3 = xi * xi, xi * xi * xi
-    w0, t0, w1, t1 = y[e, 0], y[e, 1], y[e + 1, 0], y[e + 1, 1]
-    w = ((1 - 3 * xi2 + 2 * xi3) * w0 + h * (xi - 2 * xi2 + xi3) * t0
-         + (3 * xi2 - 2 * xi3) * w1 + h * (xi3 - xi2) * t1)
-    th = ((-6 * xi + 6 * xi2) / h * w0 + (1 - 4 * xi + 3 * xi2) * t0
-          + (6 * xi - 6 * xi2) / h * w1 + (3 * xi2 - 2 * xi) * t1)
-    return np.stack([w, th], axis=1)
-
-
-def _carry_spans(old: FemCatenary, new: FemCatenary, shift: int, fields) -> list[np.ndarray]:
-    """Carry ``fields`` (nodal vectors of ``old``) over a shift to the mesh of ``new``.
+def carry_matrix(old: FemCatenary, new: FemCatenary, shift: int) -> scipy.sparse.csr_matrix:
+    """Return the matrix that carries a nodal vector of ``old`` over a shift to ``new``.
 
     Span i of ``new`` is span i + shift of ``old``: copied node for node where both
-    mesh it alike, interpolated (Hermite, both wires) where one of them is a coarse
-    tail span; the spans entering ahead start at zero.
+    mesh it alike, interpolated where one of them is a coarse tail span (the cubic
+    Hermite functions of the old span's elements, beam.shape, for both wires: a coarse
+    field carried to a fine span is the coarse elements' own field); the spans entering
+    ahead start at zero. Each node of ``new`` is set once (a support shared by two
+    spans by the first of them).
     """
-    outs = [np.zeros(new.ndof) for _ in fields]
+    rows, cols, vals = [], [], []
     so, sn = old.support_nodes, new.support_nodes
     for i in range(new.n_spans):
         j = i + shift
@@ -84,18 +70,36 @@ def _carry_spans(old: FemCatenary, new: FemCatenary, shift: int, fields) -> list
             break
         a0, a1 = int(so[j]), int(so[j + 1]) + 1
         b0, b1 = int(sn[i]), int(sn[i + 1]) + 1
+        first = 0 if i == 0 else 1
         if a1 - a0 == b1 - b0:
-            for out, src in zip(outs, fields):
-                out[4 * b0:4 * b1] = src[4 * a0:4 * a1]
+            r = np.arange(4 * (b0 + first), 4 * b1)
+            rows.append(r)
+            cols.append(r - 4 * b0 + 4 * a0)
+            vals.append(np.ones(r.size))
             continue
         xo = old.x[a0:a1] - old.x[a0]
-        xq = new.x[b0:b1] - new.x[b0]
-        for out, src in zip(outs, fields):
-            blk = src[4 * a0:4 * a1].reshape(-1, 4)
-            res = out[4 * b0:4 * b1].reshape(-1, 4)
-            res[:, 0:2] = _hermite(xo, blk[:, 0:2], xq)
-            res[:, 2:4] = _hermite(xo, blk[:, 2:4], xq)
-    return outs
+        xq = (new.x[b0:b1] - new.x[b0])[first:]
+        nodes = np.arange(b0 + first, b1)
+        e = np.clip(np.searchsorted(xo, xq, side='right') - 1, 0, xo.size - 2)
+        h = xo[e + 1] - xo[e]
+        xi = (xq - xo[e]) / h
+        xi2, xi3 = xi * xi, xi * xi * xi
+        shape = (1 - 3 * xi2 + 2 * xi3, h * (xi - 2 * xi2 + xi3), 3 * xi2 - 2 * xi3,
+                 h * (xi3 - xi2))
+        slope = ((-6 * xi + 6 * xi2) / h, 1 - 4 * xi + 3 * xi2, (6 * xi - 6 * xi2) / h,
+                 3 * xi2 - 2 * xi)
+        src = 4 * (a0 + e)
+        for off in (0, 2):
+            for k, dof in enumerate((src + off, src + off + 1, src + 4 + off, src + 5 + off)):
+                for row, w in ((4 * nodes + off, shape[k]), (4 * nodes + off + 1, slope[k])):
+                    rows.append(row)
+                    cols.append(dof)
+                    vals.append(w)
+    P = scipy.sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                         np.concatenate(cols))),
+                                shape=(new.ndof, old.ndof))
+    P.eliminate_zeros()
+    return P
 
 
 class MovingWindowFem(Catenary):
@@ -178,6 +182,7 @@ class MovingWindowFem(Catenary):
         self.nominal_height = float(self.kw.get('nominal_height', 5.3))
         self._models: dict[tuple, FemCatenary] = {}
         self._hot: OrderedDict[tuple, FemCatenary] = OrderedDict()
+        self._carry: dict[tuple, scipy.sparse.csr_matrix] = {}
         if self.sections:
             self._eval_x = None
             if self._eval is not None:
@@ -355,6 +360,13 @@ class MovingWindowFem(Catenary):
             a = self.layer_spans
             sn = m.support_nodes
             m.prepare(dt, range(int(sn[min(a, self.W)]), int(sn[max(self.W - a, 0)])))
+        # The carry matrices of the shifts between those windows (a coarse tail).
+        if self.tail_spans:
+            for k in range(self.k0, min(last, self.k0 + FACTORS_KEPT * self.n_unit)):
+                m = self._models.get(self._key(self.W, *self._ends(k), k0=k))
+                n = self._models.get(self._key(self.W, *self._ends(k + 1), k0=k + 1))
+                if m is not None and n is not None and (id(m), id(n), 1) not in self._carry:
+                    self._carry[id(m), id(n), 1] = carry_matrix(m, n, 1)
         self._model_at(self.k0)   # the window in use is the most recent
 
     def reset_multi(self, xs, static_forces) -> None:
@@ -395,7 +407,14 @@ class MovingWindowFem(Catenary):
                 out[new.fixed] = 0.0
                 setattr(new, name, out)
         else:
-            for name, out in zip(('u', 'v', 'a'), _carry_spans(m, new, shift, (u, v, a))):
+            # A coarse tail moves with the window: the spans crossing between it and the
+            # fine mesh are interpolated (the matrix is built once per pair of windows).
+            key = (id(m), id(new), shift)
+            P = self._carry.get(key)
+            if P is None:
+                P = self._carry[key] = carry_matrix(m, new, shift)
+            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
+                out = P @ src
                 out[new.fixed] = 0.0
                 setattr(new, name, out)
         # The dropper stretch of the entering span is that of its static shape (zero).

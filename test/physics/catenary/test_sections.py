@@ -256,7 +256,8 @@ def test_fe_window_over_sections_is_the_fixed_line_of_sections(panto):
     v = 300 / 3.6
     fixed = load_catenary('en50318_reference', FE_LINE)
     moving = load_catenary('en50318_reference', dict(
-        FE_LINE, **{'window.moving': True, 'window.absorber_spans': 1}))
+        FE_LINE, **{'window.moving': True, 'window.absorber_spans': 1,
+                    'window.tail_spans': 0}))
     ref = simulate(panto, fixed, speed=v, x0=0.0, distance=700.0)
     win = simulate(panto, moving, speed=v, x0=0.0, distance=700.0)
     assert moving.W == 8 and moving.shifts == 8 and len(moving._models) == 9
@@ -272,30 +273,32 @@ def test_fe_window_over_sections_is_the_fixed_line_of_sections(panto):
         assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-3)
         assert win.force[sel].std(ddof=1) == pytest.approx(s, rel=1e-3)
     uniform = load_catenary('en50318_reference', {
-        'spans.number': 16, 'window.moving': True, 'window.absorber_spans': 1})
+        'spans.number': 16, 'window.moving': True, 'window.absorber_spans': 1,
+        'window.tail_spans': 0})
     other = simulate(panto, uniform, speed=v, x0=0.0, distance=700.0)
     sel = (ref.position >= 300.0) & (ref.position < 600.0)
     assert np.abs(other.force[sel] - ref.force[sel]).max() > ref.force[sel].std(ddof=1)
 
 
 def test_fe_endless_line_of_sections_keeps_a_bounded_set_of_windows(panto):
-    # Sections of 2 spans each (period 220 m, 4 spans): the 14-span window sees every
+    # Sections of 2 spans each (period 220 m, 4 spans): the 26-span window sees every
     # start of the sequence within the first period, then only those again.
     line = {'line': {'repeat': True, 'sections': [
         {'name': 'A', 'spans': {'number': 2}},
         dict(FE_B, spans={'number': 2, 'length': 50.0})]}}
     cat = load_catenary('en50318_reference', line)
     assert math.isinf(cat.length) and cat.period == 220.0
-    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=900.0)
-    assert cat.shifts == cat.span_index(900.0) - 6 and cat.shifts >= 10
+    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=1300.0)
+    assert cat.shifts == cat.span_index(1300.0) - 12 and cat.shifts >= 10
     assert len(cat._models) <= 5                       # k0 = 0, then 4 starts mod 4
     assert sum(1 for m in cat._models.values() if m._factors) <= 4
     assert np.all(np.isfinite(r.force))
-    assert r.position[-1] == pytest.approx(900.0)
-    # Period after period the force repeats its character.
+    assert r.position[-1] == pytest.approx(1300.0)
+    # Period after period the force repeats its character (the window moves from 660 m).
     s1 = r.force[(r.position >= 440) & (r.position < 660)].std(ddof=1)
-    s2 = r.force[(r.position >= 660) & (r.position < 880)].std(ddof=1)
-    assert s2 == pytest.approx(s1, rel=0.05)
+    for lo in (660, 880):
+        s2 = r.force[(r.position >= lo) & (r.position < lo + 220)].std(ddof=1)
+        assert s2 == pytest.approx(s1, rel=0.05)
     g = cat.geometry()
     assert g.period == 220.0 and g.supports == [0.0, 60.0, 120.0, 170.0, 220.0]
 

@@ -21,29 +21,38 @@ def panto():
 
 @pytest.mark.slow
 def test_reflection_from_the_window_ends_is_negligible(panto):
-    # Reference: a fixed line so long that no wave comes back to the pantograph during
-    # the run (50 spans, from 1200 m to 2400 m at 300 km/h, 14.4 s: the wave sent back
-    # at the start needs 9.9 s to the anchor at 0 and never catches the train again,
-    # the one sent ahead reaches the anchor at 3000 m after 14.8 s). The window's own
-    # reflection comes back from its rear after about 7.5 s and is inside this run.
-    v = 300 / 3.6
-    long = load_catenary('en50318_reference', {'spans.number': 50})
-    ref = simulate(panto, long, speed=v, x0=1200.0, distance=1200.0)
-    cat = load_catenary('en50318_reference', ENDLESS)
-    win = simulate(panto, cat, speed=v, x0=1200.0, distance=1200.0)
-    assert cat.W == 14 and cat.shifts == 20          # the window moved span by span
-    sel = ref.position >= 1260.0                     # one span of start-up left out
+    # At 250 km/h, where the window's front end reflected most (docs/en50318.md, 10):
+    # the waves the pantograph sends ahead meet the front layer in the line's 1-8.5 Hz
+    # passband, which a mass-proportional layer short enough to be cheap does not
+    # absorb and the end dashpot reflects; the reflection reaches the pantograph after
+    # D (1 / (c - v) + 1 / (c + v)), 6-12 s for the front layer 240-480 m ahead.
+    # Reference: a 40-span fixed line from 540 m over 1320 m (19 s), long enough that
+    # neither anchor's reflection comes back during the run (the wave sent back at the
+    # start returns after 2 x0 / (c - v) = 20.6 s, the one sent ahead after
+    # 2 (2400 - 540) / (c + v) = 19.5 s). bench_fem.py --window runs the full
+    # comparison (80 spans, 2160 m, 200-300 km/h).
+    v = 250 / 3.6
+    long = load_catenary('en50318_reference', {'spans.number': 40})
+    ref = simulate(panto, long, speed=v, x0=540.0, distance=1320.0)
+    sel = ref.position >= 600.0                      # one span of start-up left out
     s_ref = ref.force[sel].std(ddof=1)
-    diff = np.abs(win.force - ref.force)
-    # Tolerance: every sample within 3 % of the force's standard deviation, s within
-    # 0.1 %, Fm within 0.01 % (measured: 1.4 % of s at worst, 0.003 % on s).
-    assert diff.max() < 0.03 * s_ref
+
+    def pointwise(override):
+        cat = load_catenary('en50318_reference', dict(ENDLESS, **override))
+        win = simulate(panto, cat, speed=v, x0=540.0, distance=1320.0)
+        return cat, win, np.abs(win.force - ref.force)[sel].max()
+
+    cat, win, diff = pointwise({})
+    assert cat.W == 26 and cat.shifts == 19          # 6 tail + 4 layer spans each end
+    # Tolerance: every sample within 4 % of the force's standard deviation, s within
+    # 0.1 %, Fm within 0.01 % (measured 2.6 % of s, 0.004 % on s; over 2160 m in the
+    # bench 3.1 %). The boundary before the tails (4 layer spans and the dashpots,
+    # 14 spans) measured 22 % of s here, as over 2160 m: it fails this check.
+    assert diff < 0.04 * s_ref
     assert win.force[sel].std(ddof=1) == pytest.approx(s_ref, rel=1e-3)
     assert win.force[sel].mean() == pytest.approx(ref.force[sel].mean(), rel=1e-4)
-    # With dashpots only (no damping layer) the same check sees the reflection.
-    bare = load_catenary('en50318_reference', dict(ENDLESS, **{'window.absorber_spans': 0}))
-    worse = simulate(panto, bare, speed=v, x0=1200.0, distance=1200.0)
-    assert np.abs(worse.force - ref.force).max() > 5 * diff.max()
+    _, _, before = pointwise({'window.tail_spans': 0})
+    assert before > 0.15 * s_ref
 
 
 def test_window_over_the_whole_short_line_is_the_fixed_line(panto):
@@ -59,15 +68,21 @@ def test_window_over_the_whole_short_line_is_the_fixed_line(panto):
 def test_endless_line_runs_past_its_sections_with_bounded_state(panto):
     cat = load_catenary('en50318_reference', ENDLESS)
     assert math.isinf(cat.length)
-    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=800.0)   # > 600 m configured
-    assert cat.shifts == int(800.0 // 60.0) - 6     # behind 2 + absorber 4 before moving
-    assert cat.fe.ndof == load_catenary('en50318_reference', {'spans.number': 14}).ndof
+    r = simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=1000.0)  # > 600 m configured
+    # behind 2 + layer 4 + tail 6 spans before it moves
+    assert cat.shifts == int(1000.0 // 60.0) - 12
+    # 14 spans on the 0.5 m mesh and 6 coarse tail spans each end (30 elements of at
+    # most 2.2 m per span, 3 per dropper interval).
+    fine = load_catenary('en50318_reference', {'spans.number': 14}).ndof
+    assert cat.fe.ndof == fine + 2 * 6 * 4 * 30
     assert np.all(np.isfinite(r.force))
     # The force keeps its periodic character span after span across the shifts.
     s1 = r.force[(r.position >= 300) & (r.position < 540)].std(ddof=1)
     s2 = r.force[(r.position >= 540) & (r.position < 780)].std(ddof=1)
+    s3 = r.force[(r.position >= 780) & (r.position < 1000)].std(ddof=1)
     assert s2 == pytest.approx(s1, rel=0.05)
-    assert r.position[-1] == pytest.approx(800.0)
+    assert s3 == pytest.approx(s1, rel=0.05)
+    assert r.position[-1] == pytest.approx(1000.0)
 
 
 @pytest.mark.parametrize('speed', [250, 300])
@@ -81,11 +96,15 @@ def test_en50318_rows_from_the_moving_window(panto, speed):
     fixed = load_catenary('en50318_reference')
     ref = statistics(fixed, simulate_monolithic(fixed, panto, speed=speed / 3.6, dt=1e-3,
                                                 x0=0.0, x1=420.0))
-    # On the 10-span line a window with one layer span (8 spans) has room to move.
-    for override in ({'window.moving': True, 'window.absorber_spans': 1}, ENDLESS):
+    # On the 10-span line a window with one layer span and no tail (8 spans) has room
+    # to move.
+    for override in ({'window.moving': True, 'window.absorber_spans': 1,
+                      'window.tail_spans': 0}, ENDLESS):
         cat = load_catenary('en50318_reference', override)
         hist = simulate_monolithic(cat, panto, speed=speed / 3.6, dt=1e-3, x0=0.0, x1=420.0)
-        assert cat.shifts >= 1
+        # The 8-span window moves; the endless line's 26-span window holds the anchor
+        # at 0 until 720 m, so over 420 m only its open front end (layer and tail) acts.
+        assert cat.shifts >= 1 if override is not ENDLESS else cat.model.open_ends[1]
         stats = statistics(fixed, hist)     # the reference line's evaluation window
         rows = [judge(Check(f'en50318/{speed}/{q}', RANGES[speed][q], float(stats[q])))
                 for q in RANGES[speed]]
@@ -183,17 +202,41 @@ def test_modal_window_end_dashpots_solve_the_full_modal_system():
 
 def test_a_shift_carries_the_state_of_the_spans_kept(panto):
     cat = load_catenary('en50318_reference', ENDLESS)
-    simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=419.0)   # just before a shift
+    simulate(panto, cat, speed=300 / 3.6, x0=0.0, distance=779.0)   # just before a shift
     old = cat.model
     assert cat.k0 == 0 and old.open_ends == (False, True)
+    assert old.coarse_spans == (0, 6)                  # no tail at the anchored end
     u, v, a, s = old.u.copy(), old.v.copy(), old.a.copy(), old._s.copy()
-    cat._move(421.0)                                   # rear anchor left behind
+    cat._move(781.0)                                   # rear anchor left behind
     new = cat.model
     assert cat.k0 == 1 and new.open_ends == (True, True) and new is not old
-    d = 4 * int(old.support_nodes[1] - old.support_nodes[0])
+    assert new.coarse_spans == (6, 6)
+
+    def span(m, i):
+        return slice(4 * int(m.support_nodes[i]), 4 * int(m.support_nodes[i + 1]) + 4)
+
+    # Spans meshed alike in both windows (new 6..18, old 7..19) are relabelled exactly.
+    for i in range(6, 19):
+        for before, after in ((u, new.u), (v, new.v), (a, new.a)):
+            assert np.array_equal(after[span(new, i)], before[span(old, i + 1)])
+    # A span that changes mesh (old 20, the first of the front tail, is new 19 on the
+    # fine mesh; old 1-6 become the rear tail) carries the coarse elements' own field:
+    # equal at the nodes both meshes share (supports and droppers).
+    for i_new, i_old in ((19, 20), (0, 1), (5, 6)):
+        xn = new.x[new.support_nodes[i_new]:new.support_nodes[i_new + 1] + 1]
+        xo = old.x[old.support_nodes[i_old]:old.support_nodes[i_old + 1] + 1]
+        xn, xo = xn - xn[0], xo - xo[0]
+        common = [x for x in xo if np.min(np.abs(xn - x)) < 1e-9]
+        assert len(common) >= 11                       # 2 supports and 9 droppers
+        for before, after in ((u, new.u), (v, new.v)):
+            bo = before[span(old, i_old)].reshape(-1, 4)
+            an = after[span(new, i_new)].reshape(-1, 4)
+            for x in common:
+                jo, jn = np.argmin(np.abs(xo - x)), np.argmin(np.abs(xn - x))
+                assert an[jn] == pytest.approx(bo[jo], rel=1e-12, abs=1e-15)
+    entering = span(new, new.n_spans - 1)
+    for after in (new.u, new.v, new.a):
+        assert not after[entering][4:].any()           # the span entering starts at rest
     nd = old.dropper_pos.size
-    for before, after in ((u, new.u), (v, new.v), (a, new.a)):
-        assert np.array_equal(after[:-d], before[d:])
-        assert not after[-d:].any()                    # the span entering starts at rest
     assert np.array_equal(new._s[:-nd], s[nd:])
     assert new.wire() == old.wire()
