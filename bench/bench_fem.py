@@ -104,7 +104,7 @@ def step_costs(cat, speed_kmh: float = 300.0, distance: float = 420.0, offsets=N
 SHORT_WINDOW = {'window.moving': True, 'window.absorber_spans': 1, 'window.tail_spans': 0}
 
 #: The window's boundaries compared by ``reflection``.
-BOUNDARIES = (('default (4 layer spans + 8 coarse tail spans)', {}),
+BOUNDARIES = (('default (4 layer spans + 6 coarse tail spans of 2.2 m)', {}),
               ('no tail (4 layer spans, the boundary before)', {'window.tail_spans': 0}),
               ('dashpots only', {'window.absorber_spans': 0, 'window.tail_spans': 0}))
 

@@ -21,9 +21,10 @@ source: >-
   0.3-0.6 % of critical over 10-20 Hz; both wires anchored at the line ends.
   Statistics over spans 5 and 6 (240-360 m), the two central spans. line.repeat: the
   spans repeated without end; window (used when the line repeats or window.moving is
-  set): 2 spans behind the rearmost pantograph, 3 ahead of the leading one and 4
-  damping-layer spans at each open end, a choice of this project measured against a
-  fixed line long enough that no wave comes back (docs/en50318.md, section 10).
+  set): 2 spans behind the rearmost pantograph, 3 ahead of the leading one, and at
+  each open end a damping layer of 4 spans on the line's mesh and 6 tail spans meshed
+  at 2.2 m, a choice of this project measured against a fixed line long enough that
+  no wave comes back (docs/en50318.md, section 10).
 parameters:
   line: {repeat: false}
   window: {moving: false, behind: 2, ahead: 3, absorber_spans: 4, tail_spans: 6, tail_element: 2.2}

@@ -213,6 +213,16 @@ def section_layout(sections: list[tuple[str, dict]]) -> tuple[list, list[dict]]:
     return layout, info
 
 
+def _tail_spans(w: ParamReader):
+    """Read ``window.tail_spans``: one count for both open ends, or [behind, ahead]."""
+    if isinstance(w.data.get('tail_spans'), (list, tuple)):
+        v = w.vector('tail_spans', length=2, minimum=0)
+        if not all(float(x).is_integer() for x in v):
+            raise ConfigError(f"{w.where}: 'tail_spans' must be whole spans, got {v.tolist()}")
+        return (int(v[0]), int(v[1]))
+    return w.integer('tail_spans', 6, minimum=0)
+
+
 def _lower_to_upper(ab: np.ndarray) -> np.ndarray:
     """Return the upper band storage of a symmetric band given in lower storage."""
     kd, n = ab.shape[0] - 1, ab.shape[1]
@@ -440,8 +450,10 @@ class FemCatenary(Catenary):
         without reflection; the wires are tensioned beams coupled by droppers, so the
         match is not exact at low frequency and a mass-proportional layer alpha(d) rho
         (quadratic ramp from 0 to ``absorber_strength`` over ``absorber_length``) damps
-        what the dashpot sends back. Stored as (dof slice, coefficients) per end, the
-        form the predictor adds to its right-hand side.
+        the waves before they reach it (its outer ``coarse_spans`` may be meshed
+        coarsely: window.py's tail); the lumped form alpha rho h per node serves any
+        mesh. Stored as (dof slice, coefficients) per end, the form the predictor adds
+        to its right-hand side.
         """
         self.cx_parts = []
         if not any(self.open_ends):
@@ -569,7 +581,7 @@ class FemCatenary(Catenary):
                       'behind': w.integer('behind', 2, minimum=1),
                       'ahead': w.integer('ahead', 3, minimum=1),
                       'absorber_spans': w.integer('absorber_spans', 4, minimum=0),
-                      'tail_spans': w.integer('tail_spans', 6, minimum=0),
+                      'tail_spans': _tail_spans(w),
                       'tail_element': w.number('tail_element', 2.2, positive=True)}
             w.done()
         total = None

@@ -5,19 +5,33 @@ The line is a section of identical spans (the EN 50318 line's), either as config
 window of spans around the contact points is modelled, with :class:`.fem.FemCatenary`
 on a mesh of the window; where the window's end is not the line's anchor it is open:
 the support's springs, the wires' wave impedances sqrt(T rho) as end dashpots and a
-mass-proportional damping layer over the outer spans, so the waves leave the window
-with negligible reflection (the absorbing-boundary idea of the TU Wien real-time
-catenary: Aschauer, Schirrer & Jakubek, "Realtime-capable FE-based railway catenary
-emulation", 2016-2017, which uses moving coordinates; here the window jumps by whole
-spans instead, so the mesh, the matrices and their factors never change).
+mass-proportional damping layer over the outer ``absorber_spans`` + ``tail_spans``
+spans, the outer ``tail_spans`` meshed coarsely (``tail_element``, 2.2 m), so the waves
+leave the window with small reflection (the absorbing-boundary idea of the TU Wien
+real-time catenary: Aschauer, Schirrer & Jakubek, "Realtime-capable FE-based railway
+catenary emulation", 2016-2017, which uses moving coordinates; here the window jumps
+by whole spans instead, so the meshes, the matrices and their factors never change).
+
+Why the tail: measured against fixed lines long enough that nothing comes back
+(docs/en50318.md, section 10), the reflection came from the open ends, the front
+mostly, in the 1-8.5 Hz passbands of the contact wire loaded by the messenger's span
+resonances: a short layer lets those waves through almost undamped and the end
+dashpot, whose impedance differs from that band's Bloch impedance, reflects them
+(22 % of s pointwise at 250 km/h with 4 layer spans); a stronger short layer reflects
+from its own gradient. A long, strong layer with a gentle gradient absorbs them, and
+on a mesh that resolves only that band (6 elements per wavelength at 8.5 Hz) it costs
+120 dofs per span instead of 484 (3.1 % at 250 km/h, 2.2 % at 300, 4.9 % at 200 km/h;
+the statistics within 0.03 %).
 
 Moving the window by whole spans keeps the state of the spans kept exactly: the span
 geometry is periodic, so the shift is a relabelling of the degrees of freedom
 (displacement, velocity and acceleration from the static shape, the droppers' slack
-set); the span entering ahead starts at rest in its static shape, which the damping
-layer ahead makes consistent (the layer leaves it almost at rest already).
-test/physics/catenary/test_window.py measures the reflection against a fixed line long
-enough that nothing comes back; docs/en50318.md gives the figures.
+set); the span entering ahead starts at rest in its static shape (starting it with the
+fixed line's own state instead changes nothing: the truncation is not what reflects).
+The spans crossing between the fine mesh and a tail at a shift are interpolated with
+the elements' Hermite functions (``carry_matrix``, built when the run is prepared).
+test/physics/catenary/test_window.py checks the reflection at 250 km/h against a fixed
+line; bench/bench_fem.py --window gives the full comparison.
 
 A line of sections (``line.sections``, the spans of each section differing in length
 and dropper layout, at the same wires and tensions: see ``fem.SECTION_KEYS``) is a
@@ -27,7 +41,7 @@ sequence ahead: each window start has its own mesh (one per distinct run of span
 built once, so at most one per span of the sequence), and the shift is still a
 relabelling, as the spans kept are the same spans with the same mesh and static shape
 (a span's static shape depends on its own supports and droppers only). The damping
-layer of each end covers that end's ``absorber_spans`` spans, whatever their length.
+layer of each end covers that end's layer spans, whatever their length.
 The windows' meshes are kept (about 1.4 MB each for the EN 50318 window), their
 factors and contact responses (about 16 MB) only for the ``FACTORS_KEPT`` windows used
 last: a line with more distinct windows factorises again when the window moves into
@@ -107,16 +121,20 @@ class MovingWindowFem(Catenary):
 
     ``line_kwargs`` are FemCatenary's keywords (one span section, ``n_spans`` spans);
     ``repeat`` makes the line endless. The window holds ``behind`` spans behind the
-    rearmost contact point's span, ``ahead`` spans ahead of the leading one's, and
-    ``absorber_spans`` damping-layer spans at each open end. ``sections``, (name,
-    FemCatenary keywords) in track order, makes the line that sequence of sections.
+    rearmost contact point's span, ``ahead`` spans ahead of the leading one's, and at
+    each end ``absorber_spans`` damping-layer spans on the line's mesh and
+    ``tail_spans`` (one count, or (rear, front)) coarse ones with elements of at most
+    ``tail_element`` metres, all in the layer, at both ends; an end at a real anchor has
+    no layer and is meshed finely throughout. ``absorber_strength`` overrides the
+    layer's alpha_max (1/s). ``sections``, (name, FemCatenary keywords) in track order,
+    makes the line that sequence of sections.
     """
 
     multi_contact = True
 
     def __init__(self, line_kwargs: dict, *, behind: int = 2, ahead: int = 3,
                  absorber_spans: int = 4, absorber_strength: float | None = None,
-                 tail_spans: int = 6, tail_element: float = 2.2,
+                 tail_spans: int | tuple[int, int] = 6, tail_element: float = 2.2,
                  repeat: bool = False, name: str = '', where: str = 'fem',
                  sections: list[tuple[str, dict]] | None = None):
         if behind < 1 or ahead < 1:
@@ -125,7 +143,8 @@ class MovingWindowFem(Catenary):
         if absorber_spans < 0:
             raise ConfigError(f'{where}: window.absorber_spans must be >= 0, '
                               f'got {absorber_spans}')
-        if tail_spans < 0:
+        tails = tuple(int(t) for t in np.broadcast_to(np.asarray(tail_spans, dtype=int), 2))
+        if min(tails) < 0:
             raise ConfigError(f'{where}: window.tail_spans must be >= 0, got {tail_spans}')
         if not tail_element > 0:
             raise ConfigError(f'{where}: window.tail_element must be > 0 m, '
@@ -158,23 +177,26 @@ class MovingWindowFem(Catenary):
         self.behind = int(behind)
         self.ahead = int(ahead)
         self.absorber_spans = int(absorber_spans)
-        self.tail_spans = int(tail_spans)
+        #: Coarse tail spans at the rear and front open ends.
+        self.tail_spans = tails
         self.tail_element = float(tail_element)
         #: Spans of each open end's damping layer (fine absorber spans and coarse tail).
-        self.layer_spans = self.absorber_spans + self.tail_spans
+        self.layer_spans = tuple(self.absorber_spans + t for t in tails)
         cw = self.kw['contact_wire']
         c = math.sqrt(cw['tension'] / cw['mass'])
         # Quadratic ramp to alpha_max over the layer: a wave crossing it and back keeps
-        # exp(-alpha_max L / (3 c)) of its amplitude. alpha_max = 0.62 c / L keeps 81 %,
-        # the end dashpot takes most of the rest: measured against a long fixed line,
-        # stronger or shorter layers reflect more from their own gradient at low
-        # frequency, where the contact wire on its droppers is a string on an elastic
-        # foundation whose impedance the dashpot cannot match (docs/en50318.md, 10).
+        # exp(-alpha_max L / (3 c)) of its amplitude (in the line's frame). Without a
+        # tail alpha_max = 0.62 c / L (81 % back, the dashpot takes the rest); with one,
+        # the layer keeps that 4-span layer's largest gradient and absorbs more (27 %
+        # back over 10 spans), since the dashpot reflects the 1-8.5 Hz band
+        # (docs/en50318.md, 10).
         self._c = c
         self._strength = None if absorber_strength is None else float(absorber_strength)
-        La = self.layer_spans * self.span
+        La = self.layer_spans[1] * self.span
+        #: The front layer's alpha_max (1/s).
         self.absorber_strength = (self._strength if self._strength is not None
-                                  else (0.62 * c / La if La > 0 else 0.0))
+                                  else (self._default_strength(La, tails[1]) if La > 0
+                                        else 0.0))
         self._eval = self.kw.get('evaluation_spans')
         self.contact_stiffness = float(self.kw.get('contact_stiffness', 50_000.0))
         self.coupling = self.kw.get('coupling', 'force')
@@ -190,9 +212,9 @@ class MovingWindowFem(Catenary):
         self.offsets = np.zeros(1)
         self.reset(0.0, 0.0)
 
-    def _default_strength(self, La: float) -> float:
+    def _default_strength(self, La: float, tail: int) -> float:
         """Layer strength alpha_max (1/s) of a layer ``La`` metres long."""
-        if self.tail_spans == 0:
+        if tail == 0:
             return 0.62 * self._c / La
         # Longer layers keep the largest gradient of the 4-span layer (2 alpha_max / La
         # at its deep end, what sets its own reflection) and so absorb more.
@@ -221,7 +243,7 @@ class MovingWindowFem(Catenary):
     # ------------------------------------------------------------------ window
     def window_spans(self, spread: float = 0.0) -> int:
         """Return the window's spans for contact points ``spread`` metres apart."""
-        w = (2 * self.layer_spans + self.behind + self.ahead + 1
+        w = (sum(self.layer_spans) + self.behind + self.ahead + 1
              + int(math.ceil(spread / self.min_span - 1e-9)))
         return w if self.repeat else min(w, self.n_line)
 
@@ -240,14 +262,15 @@ class MovingWindowFem(Catenary):
         if m is None:
             kw = dict(self.kw)
             lengths = [self.unit[i][0] for i in specs]
-            a = self.layer_spans
-            La = (sum(lengths[:a]), sum(lengths[W - a:])) if a else (0.0, 0.0)
-            strength = tuple(self._strength if self._strength is not None else
-                             (self._default_strength(v) if v > 0 else 0.0) for v in La)
+            ar, af = self.layer_spans
+            La = (sum(lengths[:ar]), sum(lengths[W - af:]) if af else 0.0)
             t = self.tail_spans
+            strength = tuple(self._strength if self._strength is not None else
+                             (self._default_strength(v, tt) if v > 0 else 0.0)
+                             for v, tt in zip(La, t))
             kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
                       absorber_length=La, absorber_strength=strength,
-                      coarse_spans=(t if rear_open else 0, t if front_open else 0),
+                      coarse_spans=(t[0] if rear_open else 0, t[1] if front_open else 0),
                       coarse_element=self.tail_element,
                       layout=[self.unit[i] for i in specs])
             m = FemCatenary(**kw)
@@ -272,7 +295,7 @@ class MovingWindowFem(Catenary):
         return len({self._key(self.W, *self._ends(k), k0=k) for k in starts}) > FACTORS_KEPT
 
     def _start_span(self, x_rear: float) -> int:
-        k = self.span_index(x_rear) - self.behind - self.layer_spans
+        k = self.span_index(x_rear) - self.behind - self.layer_spans[0]
         if self.repeat:
             return max(k, 0)
         return min(max(k, 0), self.n_line - self.W)
@@ -357,11 +380,11 @@ class MovingWindowFem(Catenary):
                 break
             done.add(key)
             m = self._model_at(k)
-            a = self.layer_spans
+            ar, af = self.layer_spans
             sn = m.support_nodes
-            m.prepare(dt, range(int(sn[min(a, self.W)]), int(sn[max(self.W - a, 0)])))
+            m.prepare(dt, range(int(sn[min(ar, self.W)]), int(sn[max(self.W - af, 0)])))
         # The carry matrices of the shifts between those windows (a coarse tail).
-        if self.tail_spans:
+        if any(self.tail_spans):
             for k in range(self.k0, min(last, self.k0 + FACTORS_KEPT * self.n_unit)):
                 m = self._models.get(self._key(self.W, *self._ends(k), k0=k))
                 n = self._models.get(self._key(self.W, *self._ends(k + 1), k0=k + 1))

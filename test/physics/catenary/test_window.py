@@ -7,6 +7,7 @@ import pytest
 
 from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.physics.catenary.base import geometry_around
+from panto_ros.physics.params import ConfigError
 from panto_ros.physics.simulation import simulate, simulate_monolithic
 from panto_ros.validation import Check, judge
 from panto_ros.validation.en50318 import RANGES, statistics
@@ -240,3 +241,24 @@ def test_a_shift_carries_the_state_of_the_spans_kept(panto):
     nd = old.dropper_pos.size
     assert np.array_equal(new._s[:-nd], s[nd:])
     assert new.wire() == old.wire()
+
+
+def test_tail_spans_per_end_and_bad_values():
+    # One count serves both open ends; [behind, ahead] sets each (an end at a real
+    # anchor has no tail, the contact points run over its spans).
+    front = load_catenary('en50318_reference', dict(ENDLESS, **{'window.tail_spans': [0, 6]}))
+    assert front.W == 20 and front.tail_spans == (0, 6)
+    front.reset(1200.0, 120.0)
+    assert front.model.open_ends == (True, True) and front.model.coarse_spans == (0, 6)
+    both = load_catenary('en50318_reference', ENDLESS)
+    assert both.W == 26 and both.model.coarse_spans == (0, 6)      # anchored at 0
+    both.reset(1200.0, 120.0)
+    assert both.model.coarse_spans == (6, 6)
+    # A coarse span has 30 elements (3 per dropper interval of 5-6.5 m at <= 2.2 m).
+    sn = both.model.support_nodes
+    assert int(sn[1] - sn[0]) == 30 and int(sn[10] - sn[9]) == 120
+    for bad, match in (({'window.tail_spans': -1}, 'tail_spans'),
+                       ({'window.tail_spans': [1.5, 6]}, 'whole spans'),
+                       ({'window.tail_element': 0.0}, 'tail_element')):
+        with pytest.raises(ConfigError, match=match):
+            load_catenary('en50318_reference', dict(ENDLESS, **bad))
