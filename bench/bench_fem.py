@@ -151,19 +151,20 @@ def window_study() -> None:
           '(shared machine: figures are pessimistic)', flush=True)
     panto = load_pantograph('en50318_reference')
     # 1. Cost of the catenary step alone, 300 km/h, 0.5 m mesh.
-    cases = [('fixed 10-span line', 'en50318_reference', {}, None),
-             ('8-span window (1 layer span) on the 10-span line', 'en50318_reference',
-              SHORT_WINDOW, None),
+    # Endless lines from 1200 m, where the window moves (both ends open) from the start,
+    # and once from 0, where it holds the anchor (no rear tail) up to 720 m.
+    endless = {'line.repeat': True}
+    cases = [('fixed 10-span line', {}, None, 0.0),
+             ('8-span window (1 layer span) on the 10-span line', SHORT_WINDOW, None, 0.0),
              ('moving window, endless line, no tail (the 14-span window before the tails)',
-              'en50318_reference', {'line.repeat': True, 'window.tail_spans': 0}, None),
-             ('moving window, endless line (default: 8 coarse tail spans each end)',
-              'en50318_reference', {'line.repeat': True}, None),
-             ('moving window, endless line, 2 pantographs 200 m apart', 'en50318_reference',
-              {'line.repeat': True}, [0.0, -200.0])]
-    for label, name, ov, offsets in cases:
-        cat = load_catenary(name, ov)
-        # An endless line from 1200 m: the window moves (both ends open) from the start.
-        x0 = 1200.0 if ov.get('line.repeat') else 0.0
+              dict(endless, **{'window.tail_spans': 0}), None, 1200.0),
+             ('moving window, endless line (default: 6 coarse tail spans each end)',
+              endless, None, 1200.0),
+             ("the same, anchored at 0 (an endless line's first 720 m)", endless, None, 0.0),
+             ('moving window, endless line, 2 pantographs 200 m apart', endless,
+              [0.0, -200.0], 1200.0)]
+    for label, ov, offsets, x0 in cases:
+        cat = load_catenary('en50318_reference', ov)
         c = step_costs(cat, offsets=offsets, x0=x0)
         ndof = cat.fe.ndof if hasattr(cat, 'fe') else cat.ndof
         print(f'step cost, {label} from {x0:g} m: {ndof} dofs, {c["steps"]} steps; wall p50 '
