@@ -380,12 +380,17 @@ class MovingWindowFem(Catenary):
                 break
             done.add(key)
             m = self._model_at(k)
+            # The contact points cross every span but an open end's layer (at an anchored
+            # end, the spans up to the anchor).
             ar, af = self.layer_spans
             sn = m.support_nodes
-            m.prepare(dt, range(int(sn[min(ar, self.W)]), int(sn[max(self.W - af, 0)])))
+            lo = int(sn[min(ar, self.W)]) if m.open_ends[0] else 0
+            hi = int(sn[max(self.W - af, 0)]) if m.open_ends[1] else int(sn[-1])
+            m.prepare(dt, range(lo, hi))
         # The carry matrices of the shifts between those windows (a coarse tail).
         if any(self.tail_spans):
-            for k in range(self.k0, min(last, self.k0 + FACTORS_KEPT * self.n_unit)):
+            stop = last + 1 if self.repeat else last    # the shifts k -> k + 1 ahead
+            for k in range(self.k0, min(stop, self.k0 + FACTORS_KEPT * self.n_unit)):
                 m = self._models.get(self._key(self.W, *self._ends(k), k0=k))
                 n = self._models.get(self._key(self.W, *self._ends(k + 1), k0=k + 1))
                 if m is not None and n is not None and (id(m), id(n), 1) not in self._carry:
