@@ -20,7 +20,7 @@ dashpot, whose impedance differs from that band's Bloch impedance, reflects them
 (22 % of s pointwise at 250 km/h with 4 layer spans); a stronger short layer reflects
 from its own gradient. A long, strong layer with a gentle gradient absorbs them, and
 on a mesh that resolves only that band (6 elements per wavelength at 8.5 Hz) it costs
-120 dofs per span instead of 484 (3.1 % at 250 km/h, 2.2 % at 300, 4.9 % at 200 km/h;
+120 dofs per span instead of 480 (3.1 % at 250 km/h, 2.2 % at 300, 4.9 % at 200 km/h;
 the statistics within 0.03 %).
 
 Moving the window by whole spans keeps the state of the spans kept exactly: the span
