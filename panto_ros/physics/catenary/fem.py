@@ -213,6 +213,16 @@ def section_layout(sections: list[tuple[str, dict]]) -> tuple[list, list[dict]]:
     return layout, info
 
 
+def _tail_spans(w: ParamReader):
+    """Read ``window.tail_spans``: one count for both open ends, or [behind, ahead]."""
+    if isinstance(w.data.get('tail_spans'), (list, tuple)):
+        v = w.vector('tail_spans', length=2, minimum=0)
+        if not all(float(x).is_integer() for x in v):
+            raise ConfigError(f"{w.where}: 'tail_spans' must be whole spans, got {v.tolist()}")
+        return (int(v[0]), int(v[1]))
+    return w.integer('tail_spans', 6, minimum=0)
+
+
 def _lower_to_upper(ab: np.ndarray) -> np.ndarray:
     """Return the upper band storage of a symmetric band given in lower storage."""
     kd, n = ab.shape[0] - 1, ab.shape[1]
@@ -235,7 +245,8 @@ class FemCatenary(Catenary):
                  contact_stiffness: float = 50_000.0, coupling: str = 'force',
                  nominal_height: float = 5.3, gravity: float = G, name: str = '',
                  open_ends: tuple[bool, bool] = (False, False), absorber_length=0.0,
-                 absorber_strength=0.0, where: str = 'fem',
+                 absorber_strength=0.0, coarse_spans=(0, 0), coarse_element=2.2,
+                 where: str = 'fem',
                  layout: list[tuple[float, list[float]]] | None = None,
                  sections: list[dict] | None = None):
         self.name = name
@@ -283,6 +294,10 @@ class FemCatenary(Catenary):
         # Per end (rear, front); one value serves both.
         self.absorber_length = tuple(float(v) for v in np.broadcast_to(absorber_length, 2))
         self.absorber_strength = tuple(float(v) for v in np.broadcast_to(absorber_strength, 2))
+        # The outer spans of each open end meshed with one element per dropper interval
+        # (an absorbing tail, window.py: only waves below its mesh cut-off reach it).
+        self.coarse_spans = tuple(int(v) for v in np.broadcast_to(coarse_spans, 2))
+        self.coarse_element = float(coarse_element)
         self._check(where)
         self._mesh()
         self._assemble()
@@ -331,10 +346,15 @@ class FemCatenary(Catenary):
     def _mesh(self) -> None:
         nodes = [0.0]
         starts = np.concatenate([[0.0], np.cumsum(self.span_lengths)])
-        for x0, L, pos in zip(starts.tolist(), self.span_lengths.tolist(), self.span_droppers):
+        ns = self.n_spans
+        cr, cf = self.coarse_spans
+        for i, (x0, L, pos) in enumerate(zip(starts.tolist(), self.span_lengths.tolist(),
+                                             self.span_droppers)):
             breaks = [0.0, *pos.tolist(), L]
+            coarse = i < cr or i >= ns - cf
             for a, b in zip(breaks[:-1], breaks[1:]):
-                n = max(1, math.ceil((b - a) / self.element_length - 1e-9))
+                h = self.coarse_element if coarse else self.element_length
+                n = max(1, math.ceil((b - a) / h - 1e-9))
                 for k in range(1, n + 1):
                     nodes.append(x0 + a + (b - a) * k / n)
         self.x = np.asarray(nodes)
@@ -430,8 +450,10 @@ class FemCatenary(Catenary):
         without reflection; the wires are tensioned beams coupled by droppers, so the
         match is not exact at low frequency and a mass-proportional layer alpha(d) rho
         (quadratic ramp from 0 to ``absorber_strength`` over ``absorber_length``) damps
-        what the dashpot sends back. Stored as (dof slice, coefficients) per end, the
-        form the predictor adds to its right-hand side.
+        the waves before they reach it (its outer ``coarse_spans`` may be meshed
+        coarsely: window.py's tail); the lumped form alpha rho h per node serves any
+        mesh. Stored as (dof slice, coefficients) per end, the form the predictor adds
+        to its right-hand side.
         """
         self.cx_parts = []
         if not any(self.open_ends):
@@ -558,7 +580,9 @@ class FemCatenary(Catenary):
             window = {'moving': w.boolean('moving', False),
                       'behind': w.integer('behind', 2, minimum=1),
                       'ahead': w.integer('ahead', 3, minimum=1),
-                      'absorber_spans': w.integer('absorber_spans', 4, minimum=0)}
+                      'absorber_spans': w.integer('absorber_spans', 4, minimum=0),
+                      'tail_spans': _tail_spans(w),
+                      'tail_element': w.number('tail_element', 2.2, positive=True)}
             w.done()
         total = None
         if section_kw is not None:  # an endless line evaluates past its sequence's spans

@@ -5,19 +5,33 @@ The line is a section of identical spans (the EN 50318 line's), either as config
 window of spans around the contact points is modelled, with :class:`.fem.FemCatenary`
 on a mesh of the window; where the window's end is not the line's anchor it is open:
 the support's springs, the wires' wave impedances sqrt(T rho) as end dashpots and a
-mass-proportional damping layer over the outer spans, so the waves leave the window
-with negligible reflection (the absorbing-boundary idea of the TU Wien real-time
-catenary: Aschauer, Schirrer & Jakubek, "Realtime-capable FE-based railway catenary
-emulation", 2016-2017, which uses moving coordinates; here the window jumps by whole
-spans instead, so the mesh, the matrices and their factors never change).
+mass-proportional damping layer over the outer ``absorber_spans`` + ``tail_spans``
+spans, the outer ``tail_spans`` meshed coarsely (``tail_element``, 2.2 m), so the waves
+leave the window with small reflection (the absorbing-boundary idea of the TU Wien
+real-time catenary: Aschauer, Schirrer & Jakubek, "Realtime-capable FE-based railway
+catenary emulation", 2016-2017, which uses moving coordinates; here the window jumps
+by whole spans instead, so the meshes, the matrices and their factors never change).
+
+Why the tail: measured against fixed lines long enough that nothing comes back
+(docs/en50318.md, section 10), the reflection came from the open ends, the front
+mostly, in the 1-8.5 Hz passbands of the contact wire loaded by the messenger's span
+resonances: a short layer lets those waves through almost undamped and the end
+dashpot, whose impedance differs from that band's Bloch impedance, reflects them
+(22 % of s pointwise at 250 km/h with 4 layer spans); a stronger short layer reflects
+from its own gradient. A long, strong layer with a gentle gradient absorbs them, and
+on a mesh that resolves only that band (6 elements per wavelength at 8.5 Hz) it costs
+120 dofs per span instead of 480 (3.1 % at 250 km/h, 2.2 % at 300, 4.9 % at 200 km/h;
+the statistics within 0.03 %).
 
 Moving the window by whole spans keeps the state of the spans kept exactly: the span
 geometry is periodic, so the shift is a relabelling of the degrees of freedom
 (displacement, velocity and acceleration from the static shape, the droppers' slack
-set); the span entering ahead starts at rest in its static shape, which the damping
-layer ahead makes consistent (the layer leaves it almost at rest already).
-test/physics/catenary/test_window.py measures the reflection against a fixed line long
-enough that nothing comes back; docs/en50318.md gives the figures.
+set); the span entering ahead starts at rest in its static shape (starting it with the
+fixed line's own state instead changes nothing: the truncation is not what reflects).
+The spans crossing between the fine mesh and a tail at a shift are interpolated with
+the elements' Hermite functions (``carry_matrix``, built when the run is prepared).
+test/physics/catenary/test_window.py checks the reflection at 250 km/h against a fixed
+line; bench/bench_fem.py --window gives the full comparison.
 
 A line of sections (``line.sections``, the spans of each section differing in length
 and dropper layout, at the same wires and tensions: see ``fem.SECTION_KEYS``) is a
@@ -27,7 +41,7 @@ sequence ahead: each window start has its own mesh (one per distinct run of span
 built once, so at most one per span of the sequence), and the shift is still a
 relabelling, as the spans kept are the same spans with the same mesh and static shape
 (a span's static shape depends on its own supports and droppers only). The damping
-layer of each end covers that end's ``absorber_spans`` spans, whatever their length.
+layer of each end covers that end's layer spans, whatever their length.
 The windows' meshes are kept (about 1.4 MB each for the EN 50318 window), their
 factors and contact responses (about 16 MB) only for the ``FACTORS_KEPT`` windows used
 last: a line with more distinct windows factorises again when the window moves into
@@ -42,6 +56,7 @@ from collections import OrderedDict
 import math
 
 import numpy as np
+import scipy.sparse
 
 from panto_ros.physics.catenary.base import Catenary, LineGeometry
 from panto_ros.physics.catenary.fem import FemCatenary, section_layout
@@ -114,20 +129,75 @@ class SpanLayout:
                             sections=[dict(s) for s in self.sections])
 
 
+def carry_matrix(old: FemCatenary, new: FemCatenary, shift: int) -> scipy.sparse.csr_matrix:
+    """Return the matrix that carries a nodal vector of ``old`` over a shift to ``new``.
+
+    Span i of ``new`` is span i + shift of ``old``: copied node for node where both
+    mesh it alike, interpolated where one of them is a coarse tail span (the cubic
+    Hermite functions of the old span's elements, beam.shape, for both wires: a coarse
+    field carried to a fine span is the coarse elements' own field); the spans entering
+    ahead start at zero. Each node of ``new`` is set once (a support shared by two
+    spans by the first of them).
+    """
+    rows, cols, vals = [], [], []
+    so, sn = old.support_nodes, new.support_nodes
+    for i in range(new.n_spans):
+        j = i + shift
+        if j >= old.n_spans:
+            break
+        a0, a1 = int(so[j]), int(so[j + 1]) + 1
+        b0, b1 = int(sn[i]), int(sn[i + 1]) + 1
+        first = 0 if i == 0 else 1
+        if a1 - a0 == b1 - b0:
+            r = np.arange(4 * (b0 + first), 4 * b1)
+            rows.append(r)
+            cols.append(r - 4 * b0 + 4 * a0)
+            vals.append(np.ones(r.size))
+            continue
+        xo = old.x[a0:a1] - old.x[a0]
+        xq = (new.x[b0:b1] - new.x[b0])[first:]
+        nodes = np.arange(b0 + first, b1)
+        e = np.clip(np.searchsorted(xo, xq, side='right') - 1, 0, xo.size - 2)
+        h = xo[e + 1] - xo[e]
+        xi = (xq - xo[e]) / h
+        xi2, xi3 = xi * xi, xi * xi * xi
+        shape = (1 - 3 * xi2 + 2 * xi3, h * (xi - 2 * xi2 + xi3), 3 * xi2 - 2 * xi3,
+                 h * (xi3 - xi2))
+        slope = ((-6 * xi + 6 * xi2) / h, 1 - 4 * xi + 3 * xi2, (6 * xi - 6 * xi2) / h,
+                 3 * xi2 - 2 * xi)
+        src = 4 * (a0 + e)
+        for off in (0, 2):
+            for k, dof in enumerate((src + off, src + off + 1, src + 4 + off, src + 5 + off)):
+                for row, w in ((4 * nodes + off, shape[k]), (4 * nodes + off + 1, slope[k])):
+                    rows.append(row)
+                    cols.append(dof)
+                    vals.append(w)
+    P = scipy.sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                         np.concatenate(cols))),
+                                shape=(new.ndof, old.ndof))
+    P.eliminate_zeros()
+    return P
+
+
 class MovingWindowFem(SpanLayout, Catenary):
     """The FE line of :mod:`.fem` on a window of spans that follows the contact points.
 
     ``line_kwargs`` are FemCatenary's keywords (one span section, ``n_spans`` spans);
     ``repeat`` makes the line endless. The window holds ``behind`` spans behind the
-    rearmost contact point's span, ``ahead`` spans ahead of the leading one's, and
-    ``absorber_spans`` damping-layer spans at each open end. ``sections``, (name,
-    FemCatenary keywords) in track order, makes the line that sequence of sections.
+    rearmost contact point's span, ``ahead`` spans ahead of the leading one's, and at
+    each end ``absorber_spans`` damping-layer spans on the line's mesh and
+    ``tail_spans`` (one count, or (rear, front)) coarse ones with elements of at most
+    ``tail_element`` metres, all in the layer, at both ends; an end at a real anchor has
+    no layer and is meshed finely throughout. ``absorber_strength`` overrides the
+    layer's alpha_max (1/s). ``sections``, (name, FemCatenary keywords) in track order,
+    makes the line that sequence of sections.
     """
 
     multi_contact = True
 
     def __init__(self, line_kwargs: dict, *, behind: int = 2, ahead: int = 3,
                  absorber_spans: int = 4, absorber_strength: float | None = None,
+                 tail_spans: int | tuple[int, int] = 6, tail_element: float = 2.2,
                  repeat: bool = False, name: str = '', where: str = 'fem',
                  sections: list[tuple[str, dict]] | None = None):
         if behind < 1 or ahead < 1:
@@ -136,6 +206,12 @@ class MovingWindowFem(SpanLayout, Catenary):
         if absorber_spans < 0:
             raise ConfigError(f'{where}: window.absorber_spans must be >= 0, '
                               f'got {absorber_spans}')
+        tails = tuple(int(t) for t in np.broadcast_to(np.asarray(tail_spans, dtype=int), 2))
+        if min(tails) < 0:
+            raise ConfigError(f'{where}: window.tail_spans must be >= 0, got {tail_spans}')
+        if not tail_element > 0:
+            raise ConfigError(f'{where}: window.tail_element must be > 0 m, '
+                              f'got {tail_element}')
         self.name = name
         self.where = where
         self.kw = dict(line_kwargs)
@@ -147,19 +223,26 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.behind = int(behind)
         self.ahead = int(ahead)
         self.absorber_spans = int(absorber_spans)
+        #: Coarse tail spans at the rear and front open ends.
+        self.tail_spans = tails
+        self.tail_element = float(tail_element)
+        #: Spans of each open end's damping layer (fine absorber spans and coarse tail).
+        self.layer_spans = tuple(self.absorber_spans + t for t in tails)
         cw = self.kw['contact_wire']
         c = math.sqrt(cw['tension'] / cw['mass'])
         # Quadratic ramp to alpha_max over the layer: a wave crossing it and back keeps
-        # exp(-alpha_max L / (3 c)) of its amplitude. alpha_max = 0.62 c / L keeps 81 %,
-        # the end dashpot takes most of the rest: measured against a long fixed line,
-        # stronger or shorter layers reflect more from their own gradient at low
-        # frequency, where the contact wire on its droppers is a string on an elastic
-        # foundation whose impedance the dashpot cannot match (docs/en50318.md, 10).
+        # exp(-alpha_max L / (3 c)) of its amplitude (in the line's frame). Without a
+        # tail alpha_max = 0.62 c / L (81 % back, the dashpot takes the rest); with one,
+        # the layer keeps that 4-span layer's largest gradient and absorbs more (27 %
+        # back over 10 spans), since the dashpot reflects the 1-8.5 Hz band
+        # (docs/en50318.md, 10).
         self._c = c
         self._strength = None if absorber_strength is None else float(absorber_strength)
-        La = self.absorber_spans * self.span
+        La = self.layer_spans[1] * self.span
+        #: The front layer's alpha_max (1/s).
         self.absorber_strength = (self._strength if self._strength is not None
-                                  else (0.62 * c / La if La > 0 else 0.0))
+                                  else (self._default_strength(La, tails[1]) if La > 0
+                                        else 0.0))
         self._eval = self.kw.get('evaluation_spans')
         self.contact_stiffness = float(self.kw.get('contact_stiffness', 50_000.0))
         self.coupling = self.kw.get('coupling', 'force')
@@ -167,6 +250,7 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.nominal_height = float(self.kw.get('nominal_height', 5.3))
         self._models: dict[tuple, FemCatenary] = {}
         self._hot: OrderedDict[tuple, FemCatenary] = OrderedDict()
+        self._carry: dict[tuple, scipy.sparse.csr_matrix] = {}
         if self.sections:
             self._eval_x = None
             if self._eval is not None:
@@ -174,10 +258,19 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.offsets = np.zeros(1)
         self.reset(0.0, 0.0)
 
+    def _default_strength(self, La: float, tail: int) -> float:
+        """Layer strength alpha_max (1/s) of a layer ``La`` metres long."""
+        if tail == 0:
+            return 0.62 * self._c / La
+        # Longer layers keep the largest gradient of the 4-span layer (2 alpha_max / La
+        # at its deep end, what sets its own reflection) and so absorb more.
+        L4 = 4 * self.span
+        return 0.62 * self._c * La / L4 ** 2
+
     # ------------------------------------------------------------------ window
     def window_spans(self, spread: float = 0.0) -> int:
         """Return the window's spans for contact points ``spread`` metres apart."""
-        w = (2 * self.absorber_spans + self.behind + self.ahead + 1
+        w = (sum(self.layer_spans) + self.behind + self.ahead + 1
              + int(math.ceil(spread / self.min_span - 1e-9)))
         return w if self.repeat else min(w, self.n_line)
 
@@ -195,12 +288,16 @@ class MovingWindowFem(SpanLayout, Catenary):
             kw = dict(self.kw)
             layout = self.window_layout(k0, W)[1]
             lengths = [L for L, _ in layout]
-            a = self.absorber_spans
-            La = (sum(lengths[:a]), sum(lengths[W - a:])) if a else (0.0, 0.0)
+            ar, af = self.layer_spans
+            La = (sum(lengths[:ar]), sum(lengths[W - af:]) if af else 0.0)
+            t = self.tail_spans
             strength = tuple(self._strength if self._strength is not None else
-                             (0.62 * self._c / v if v > 0 else 0.0) for v in La)
+                             (self._default_strength(v, tt) if v > 0 else 0.0)
+                             for v, tt in zip(La, t))
             kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
                       absorber_length=La, absorber_strength=strength,
+                      coarse_spans=(t[0] if rear_open else 0, t[1] if front_open else 0),
+                      coarse_element=self.tail_element,
                       layout=layout)
             m = FemCatenary(**kw)
             m.block_limit = 0
@@ -224,7 +321,7 @@ class MovingWindowFem(SpanLayout, Catenary):
         return len({self._key(self.W, *self._ends(k), k0=k) for k in starts}) > FACTORS_KEPT
 
     def _start_span(self, x_rear: float) -> int:
-        k = self.span_index(x_rear) - self.behind - self.absorber_spans
+        k = self.span_index(x_rear) - self.behind - self.layer_spans[0]
         if self.repeat:
             return max(k, 0)
         return min(max(k, 0), self.n_line - self.W)
@@ -304,9 +401,21 @@ class MovingWindowFem(SpanLayout, Catenary):
                 break
             done.add(key)
             m = self._model_at(k)
-            a = self.absorber_spans
+            # The contact points cross every span but an open end's layer (at an anchored
+            # end, the spans up to the anchor).
+            ar, af = self.layer_spans
             sn = m.support_nodes
-            m.prepare(dt, range(int(sn[min(a, self.W)]), int(sn[max(self.W - a, 0)])))
+            lo = int(sn[min(ar, self.W)]) if m.open_ends[0] else 0
+            hi = int(sn[max(self.W - af, 0)]) if m.open_ends[1] else int(sn[-1])
+            m.prepare(dt, range(lo, hi))
+        # The carry matrices of the shifts between those windows (a coarse tail).
+        if any(self.tail_spans):
+            stop = last + 1 if self.repeat else last    # the shifts k -> k + 1 ahead
+            for k in range(self.k0, min(stop, self.k0 + FACTORS_KEPT * self.n_unit)):
+                m = self._models.get(self._key(self.W, *self._ends(k), k0=k))
+                n = self._models.get(self._key(self.W, *self._ends(k + 1), k0=k + 1))
+                if m is not None and n is not None and (id(m), id(n), 1) not in self._carry:
+                    self._carry[id(m), id(n), 1] = carry_matrix(m, n, 1)
         self._model_at(self.k0)   # the window in use is the most recent
 
     def reset_multi(self, xs, static_forces) -> None:
@@ -339,12 +448,24 @@ class MovingWindowFem(SpanLayout, Catenary):
         s, sd, slack = m._s, m._sd, m.slack
         new.adopt(m)
         nd = new.ndof
-        keep = min(m.ndof - d, nd)
-        for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
-            out = np.zeros(nd)
-            out[:keep] = src[d:d + keep]
-            out[new.fixed] = 0.0
-            setattr(new, name, out)
+        if m.coarse_spans == (0, 0) and new.coarse_spans == (0, 0):
+            keep = min(m.ndof - d, nd)
+            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
+                out = np.zeros(nd)
+                out[:keep] = src[d:d + keep]
+                out[new.fixed] = 0.0
+                setattr(new, name, out)
+        else:
+            # A coarse tail moves with the window: the spans crossing between it and the
+            # fine mesh are interpolated (the matrix is built once per pair of windows).
+            key = (id(m), id(new), shift)
+            P = self._carry.get(key)
+            if P is None:
+                P = self._carry[key] = carry_matrix(m, new, shift)
+            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
+                out = P @ src
+                out[new.fixed] = 0.0
+                setattr(new, name, out)
         # The dropper stretch of the entering span is that of its static shape (zero).
         kd = min(m.n_droppers - dd, new.n_droppers)
         for src, name in ((s, '_s'), (sd, '_sd')):
