@@ -470,7 +470,11 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     check_run_config(cfg)
     model_config.load_pantograph(cfg.pantograph)
     if line_length is None:
-        line_length = model_config.load_catenary(cfg.catenary).length
+        # The line as the catenary node will load it: with the overrides the run config
+        # gives it (line.repeat=true there makes a long duration legitimate).
+        given = cfg.params.get('catenary', {}).get('line_overrides') or []
+        line_length = model_config.load_catenary(
+            cfg.catenary, node_params.parse_overrides(given) or None).length
     n_p = cfg.pantographs
     if cfg.rig and n_p > 1:
         raise ConfigError(f'--rig puts one pantograph in the loop, not --pantographs {n_p}')
@@ -573,6 +577,12 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             raise ConfigError(f'params: node {node!r} is not part of this run '
                               f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
+    given = cfg.params.get('catenary', {}).get('line_overrides')
+    if given and overrides:
+        # The run's own overrides (for the keys the run config leaves open) and the
+        # given ones, both: a given list alone dropped line.repeat, and the line the plan
+        # had made endless ended after its configured spans.
+        run_params['catenary']['line_overrides'] = list(overrides) + list(given)
     if cfg.rig and 'line_overrides' not in cfg.params.get('rig_bridge', {}):
         # The bridge's shadow line is the catenary node's line.
         run_params['rig_bridge']['line_overrides'] = list(

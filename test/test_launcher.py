@@ -187,6 +187,27 @@ def test_fe_line_runs_as_its_moving_window_in_realtime(tmp_path):
     assert plan.node('catenary').parameters['line_overrides'] == ['window.moving=false']
 
 
+def test_given_line_overrides_keep_the_runs_own(tmp_path):
+    # A run config that tunes the window and runs past the end of the line: the line
+    # still repeats (a given list used to replace the run's own, and the line ended at
+    # 600 m while the plan counted on an endless one).
+    cfg = RunConfig(catenary='en50318_reference', duration=30.0, speed_kmh=300.0,
+                    bag=str(tmp_path / 'a'),
+                    params={'catenary': {'line_overrides': ['window.tail_spans=0']}})
+    plan = plan_run(cfg, tmp_path / 'pa')
+    assert math.isinf(plan.line_length) and plan.steps == 30_000
+    assert plan.node('catenary').parameters['line_overrides'] == [
+        'line.repeat=true', 'window.moving=true', 'window.tail_spans=0']
+    # A given line.repeat makes a long run legitimate (it was refused: "past the end").
+    cfg = RunConfig(catenary='en50318_reference', duration=30.0, speed_kmh=300.0,
+                    bag=str(tmp_path / 'b'),
+                    params={'catenary': {'line_overrides': ['line.repeat=true']}})
+    plan = plan_run(cfg, tmp_path / 'pb')
+    assert math.isinf(plan.line_length)
+    assert plan.node('catenary').parameters['line_overrides'] == [
+        'window.moving=true', 'line.repeat=true']
+
+
 def test_plan_counts_the_recorder_only_on_topics_it_records(tmp_path):
     pytest.importorskip('panto_ros.nodes.recorder')
     cfg = RunConfig(mode='lockstep', duration=1.0, bag=str(tmp_path / 'b'),
