@@ -182,19 +182,27 @@ class LineStats:
 
     physics_n: int = 0  # line advances timed
     physics: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+    #: The same steps in this thread's CPU time: wall minus CPU is time the thread
+    #: waited for a core (preempted, or the machine stalled), not the model's cost.
+    physics_cpu: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
 
     def cost_us(self) -> dict:
         """Percentiles of a sample's cost, callback entry -> answers published (us)."""
         return percentiles_us(self.cost[:min(self.costs, RING)])
 
-    def physics_done(self, ns: int) -> None:
-        """Note the time the line's own step(s) for one sample took."""
+    def physics_done(self, ns: int, cpu_ns: int) -> None:
+        """Note the wall and thread-CPU time the line's own step(s) for one sample took."""
         self.physics[self.physics_n % RING] = ns
+        self.physics_cpu[self.physics_n % RING] = cpu_ns
         self.physics_n += 1
 
     def physics_us(self) -> dict:
         """Percentiles of the line model's step alone (us), without the DDS work."""
         return percentiles_us(self.physics[:min(self.physics_n, RING)])
+
+    def physics_cpu_us(self) -> dict:
+        """Percentiles of the line model's step alone in thread CPU time (us)."""
+        return percentiles_us(self.physics_cpu[:min(self.physics_n, RING)])
     foreign: int = 0  # t0 samples refused while a foreign contact_force publisher is on
 
 
@@ -433,10 +441,10 @@ class CatenaryNode(PantoNode):
         if target <= line.n:
             return False  # waiting for the other pantographs' samples of this step
         st.gaps += target - line.n - 1
-        t_phys = time.monotonic_ns()
+        t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
         while line.n < target:
             line.advance_multi(self.forces)
-        st.physics_done(time.monotonic_ns() - t_phys)
+        st.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
         st.samples += 1
         self._publish_all(target)
         return True
@@ -539,10 +547,10 @@ class CatenaryNode(PantoNode):
             return
         self.stats.gaps += n - line.n - 1
         self.force = f
-        t_phys = time.monotonic_ns()
+        t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
         while line.n < n:
             z, v = line.advance(f)
-        self.stats.physics_done(time.monotonic_ns() - t_phys)
+        self.stats.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
         self.stats.samples += 1
         self._publish(n)
 
@@ -613,11 +621,13 @@ class CatenaryNode(PantoNode):
         # The monitor judges the run on these final values: make sure they arrive.
         self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
         st = self.stats
-        c = st.cost_us()
+        c, ph, pc = st.cost_us(), st.physics_us(), st.physics_cpu_us()
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '
                                f'x={self.line.position:.2f} m); {st.duplicates} re-sent, '
                                f'{st.gaps} bridged, {st.polled} polled; step p50 '
-                               f'{c["p50"]:.0f} us p99 {c["p99"]:.0f} us max {c["max"]:.0f} us')
+                               f'{c["p50"]:.0f} us p99 {c["p99"]:.0f} us max {c["max"]:.0f} us '
+                               f'(line model p50 {ph["p50"]:.0f} us wall, {pc["p50"]:.0f} us '
+                               f'CPU; p99 {ph["p99"]:.0f} / {pc["p99"]:.0f} us)')
         if self.cfg.report_path:
             write_json(self.cfg.report_path, {
                 'catenary': self.line.catenary.name, 'mode': self.cfg.mode,
@@ -625,7 +635,7 @@ class CatenaryNode(PantoNode):
                 'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                 'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
-                'step_us': c, 'physics_us': st.physics_us(), 'gc_runs': st.gc_runs,
+                'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
                 'gc_max_us': st.gc_max_ns / 1e3,
                 'interrupted': interrupted})
 
