@@ -251,11 +251,16 @@ def test_panto_run_default(domain, tmp_path):
 
 
 def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
-    """At 50 Hz the loop closes within a tick: realtime then gives the batch values.
+    """At 10 Hz the loop closes within a tick: realtime then gives the batch values.
 
-    A tick whose answer is late (a scheduling hiccup of more than 20 ms) extrapolates
-    the wire and leaves the batch trajectory for good, so the comparison runs up to the
-    first late tick.
+    A tick whose answer is late (a scheduling hiccup longer than the 100 ms period)
+    extrapolates the wire and leaves the batch trajectory for good, so the comparison
+    runs up to the first late tick. The period is that long because this VM stalls even
+    a SCHED_FIFO thread for tens of milliseconds (bench/bench_latency.py, idle, 2026-12-12:
+    p99 40 ms, max 59 ms, 747 of 10 000 wake-ups more than 5 ms late); at 50 Hz the first
+    late tick came at 1-25 in every run then. The comparison is the same at any period:
+    batch and realtime take the same steps of 0.1 s (the lumped pantograph's exact
+    linear step and the simple line are stable at any step).
     """
     from geometry_msgs.msg import WrenchStamped
     import numpy as np
@@ -263,7 +268,7 @@ def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
 
     from panto_ros.config import load_catenary, load_pantograph
     from panto_ros.physics.simulation import simulate
-    rate, ticks = 50.0, 200
+    rate, ticks = 10.0, 80  # 8 s, 555 m: within the 600 m line
     period_ns = int(1e9 / rate)
     got = {}
     probe.node.create_subscription(
@@ -271,7 +276,7 @@ def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
         lambda m: got.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                   m.wrench.force.z), qos_profile_sensor_data)
     cfg = RunConfig(mode='realtime', duration=ticks / rate, rate_hz=rate, record=False,
-                    bag=str(tmp_path / 'bag'), start_timeout=60.0)
+                    bag=str(tmp_path / 'bag'), start_timeout=60.0, watchdog_s=0.3)
     cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3']}}
     plan = plan_run(cfg, tmp_path / 'params')
     out = run(plan, timeout=120, echo=None, log=None, handle_signals=False)
@@ -279,10 +284,10 @@ def test_realtime_equals_simulate_while_the_loop_closes(probe, tmp_path):
     loop = json.loads(plan.loop_report_path.read_text())
     assert loop['ticks'] == ticks
     last = (loop['first_late_tick'] or ticks + 1) - 1  # forces t_1..t_last: lockstep values
-    # The loop closes on nearly every tick (measured here, loaded: 196 and 199 of 200),
-    # and without a late answer for at least 0.5 s of simulated time (25 ticks; the first
-    # late tick measured here came at 53 and 77). A hiccup can land anywhere, so the
-    # unbroken stretch asked for is the part a loaded machine still gives.
+    # The loop closes on nearly every tick, and without a late answer for at least 0.5 s
+    # of simulated time (5 ticks; a 100 ms stall came after 0.7 s in one run here). A
+    # hiccup can land anywhere, so the unbroken stretch asked for is the part a loaded
+    # machine still gives.
     assert loop['closed_ticks'] >= 0.9 * ticks, loop
     assert last >= rate / 2, loop
     speed = 250 / 3.6
