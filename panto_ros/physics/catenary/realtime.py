@@ -451,11 +451,7 @@ class ModalWindowCatenary(SpanLayout, Catenary):
             S, r, F = active_set(self.slack, t0, ke, s_lin, dgc, H, ngc, w_free,
                                  self.contact_stiffness, None, F)
             q_new = q_lin + gc * F
-            if S.size:
-                corr = (r @ self.PhiD[S]) * inv
-                if wood is not None:
-                    self._apply_inverse_correction(corr, wood)
-                q_new += corr
+            self._slack_correction(q_new, S, r, inv, wood)
         self.slack = S
         self._accept(q_new, dt)
         speed = (x_next - self.pos) / dt
@@ -464,6 +460,19 @@ class ModalWindowCatenary(SpanLayout, Catenary):
         self._wz = z0 + float(phi @ q_new)
         self._wv = float(phi @ self.qd) + speed * (dz0 + float(dphi @ q_new))
 
+
+    def _slack_correction(self, q_new: np.ndarray, S: np.ndarray, r: np.ndarray, inv,
+                          wood) -> None:
+        """Add to ``q_new``, in place, the modal response to the slack droppers ``S``.
+
+        ``r`` are the correction forces that cancel their linear force (active_set),
+        applied through the step's inverse (the end dashpots' share by Woodbury).
+        """
+        if S.size:
+            corr = (r @ self.PhiD[S]) * inv
+            if wood is not None:
+                self._apply_inverse_correction(corr, wood)
+            q_new += corr
 
     def _accept(self, q_new: np.ndarray, dt: float) -> None:
         """Take the step's displacement: Newmark (average acceleration) rates from it."""
@@ -589,11 +598,7 @@ class ModalWindowCatenary(SpanLayout, Catenary):
         else:
             S, r, _ = active_set(self.slack, t0, ke, s_lin, dg, H, 0.0, 0.0,
                                  self.contact_stiffness, None, 1.0)
-            if S.size:
-                corr = (r @ self.PhiD[S]) * inv
-                if wood is not None:
-                    self._apply_inverse_correction(corr, wood)
-                q_new += corr
+            self._slack_correction(q_new, S, r, inv, wood)
         self.slack = S
         self._accept(q_new, dt)
         wires = [self._wire_at(x, (x - x_old) / dt, q_new, self.qd)
