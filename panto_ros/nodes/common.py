@@ -436,18 +436,15 @@ def take_pending(sub, callback) -> tuple[int, float]:
     in the reader (its DDS reception time; 0.0 when none): a sample that waited for
     longer than the executor's own cycle was never announced to it.
     """
-    n = 0
     oldest = 0.0
-    while True:
-        with sub.handle:
-            info = sub.handle.take_message(sub.msg_type, sub.raw)
-        if info is None:
-            return n, oldest
-        n += 1
-        received = info[1].get('received_timestamp') or 0
+
+    def one(msg, info) -> None:
+        nonlocal oldest
+        received = info.get('received_timestamp') or 0
         if received:
             oldest = max(oldest, (time.time_ns() - received) / 1e9)
-        callback(info[0])
+        callback(msg)
+    return take_all(sub, one, sys.maxsize), oldest
 
 
 class PolledGroup(CallbackGroup):
@@ -479,8 +476,10 @@ def polled_only(msg) -> None:
 def take_all(sub, callback, limit: int) -> int:
     """Take up to ``limit`` samples waiting in ``sub``'s reader into ``callback``.
 
-    Oldest first; returns how many were taken. ``limit`` bounds one poll, so one busy
-    topic cannot starve the others.
+    ``callback(msg, info)`` gets each sample (the raw bytes for a ``raw`` subscription)
+    and its message info (``received_timestamp``, ``source_timestamp``), oldest first;
+    returns how many were taken. ``limit`` bounds one poll, so one busy topic cannot
+    starve the others.
     """
     n = 0
     handle, cls, raw = sub.handle, sub.msg_type, sub.raw
@@ -491,7 +490,7 @@ def take_all(sub, callback, limit: int) -> int:
             if got is None:
                 break
             n += 1
-            callback(got[0])
+            callback(*got)
     return n
 
 

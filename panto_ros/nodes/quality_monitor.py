@@ -151,8 +151,8 @@ class QualityMonitor(PantoNode):
         """
         n = 0
         for sub, handle in self._polled:
-            payloads = []
-            n += take_all(sub, payloads.append, POLL_LIMIT)
+            payloads: list[bytes] = []
+            n += take_all(sub, lambda data, _info, out=payloads: out.append(data), POLL_LIMIT)
             if payloads:
                 handle(sub, payloads)
         return n

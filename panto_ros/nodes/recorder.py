@@ -37,7 +37,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
-from panto_ros.nodes.common import PantoNode, PolledGroup, polled_only, run_node
+from panto_ros.nodes.common import PantoNode, PolledGroup, polled_only, run_node, take_all
 from panto_ros.nodes.params import RECORDER, declare, on_set
 
 #: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
@@ -178,18 +178,12 @@ class Recorder(PantoNode):
         return len(batch)
 
     def _take(self, topic: str, sub, batch: list, sim_now: int | None) -> None:
+        def one(data: bytes, info: dict) -> None:
+            recv = sim_now if sim_now is not None else (
+                info.get('received_timestamp') or time.time_ns())
+            batch.append((recv, topic, data, info.get('source_timestamp') or recv))
         try:
-            with sub.handle:
-                take = sub.handle.take_message
-                cls = sub.msg_type
-                for _ in range(DRAIN_LIMIT):
-                    got = take(cls, True)
-                    if got is None:
-                        return
-                    data, info = got
-                    recv = sim_now if sim_now is not None else (
-                        info.get('received_timestamp') or time.time_ns())
-                    batch.append((recv, topic, data, info.get('source_timestamp') or recv))
+            take_all(sub, one, DRAIN_LIMIT)
         except Exception:  # noqa: BLE001 (handle gone at shutdown: the executor stops)
             return
 
