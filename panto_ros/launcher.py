@@ -469,10 +469,10 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     """
     check_run_config(cfg)
     model_config.load_pantograph(cfg.pantograph)
+    given = cfg.params.get('catenary', {}).get('line_overrides') or []
     if line_length is None:
         # The line as the catenary node will load it: with the overrides the run config
         # gives it (line.repeat=true there makes a long duration legitimate).
-        given = cfg.params.get('catenary', {}).get('line_overrides') or []
         line_length = model_config.load_catenary(
             cfg.catenary, node_params.parse_overrides(given) or None).length
     n_p = cfg.pantographs
@@ -577,7 +577,6 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             raise ConfigError(f'params: node {node!r} is not part of this run '
                               f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
-    given = cfg.params.get('catenary', {}).get('line_overrides')
     if given and overrides:
         # The run's own overrides (for the keys the run config leaves open) and the
         # given ones, both: a given list alone dropped line.repeat, and the line the plan
@@ -1209,7 +1208,11 @@ def run(plan: RunPlan, *, timeout: float | None = None,
 
     def on_signal(signum, frame):
         received.append(signum)
-        interrupted.set()
+        # Not interrupted.set() here: the handler runs in the main thread between two
+        # bytecodes, possibly inside interrupted.wait() holding the Event's lock, and
+        # set() takes that (non-reentrant) lock: the run deadlocked
+        # (test_run_outcome_interrupted hung once). A thread sets it once the lock is free.
+        threading.Thread(target=interrupted.set, daemon=True).start()
 
     if handle_signals and threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
