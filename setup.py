@@ -86,7 +86,8 @@ setup(
         'tqdm>=4.60',
     ],
     extras_require={
-        'test': ['pytest>=7', 'pytest-rerunfailures>=14', 'ruff>=0.4', 'rosbags>=0.10',
+        'test': ['pytest>=7', 'pytest-rerunfailures>=14', 'pytest-xdist>=3.5', 'ruff>=0.4',
+                 'rosbags>=0.10',
                  'matplotlib>=3.7', 'colcon-common-extensions>=0.3', 'dask[distributed]>=2024.1'],
         'plot': ['matplotlib>=3.7'],
         'cluster': ['dask[distributed]>=2024.1'],

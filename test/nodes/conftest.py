@@ -35,7 +35,7 @@ def domain(monkeypatch):
     """Give the test a DDS domain of its own, set in the environment the nodes inherit."""
     d = next(_DOMAINS)
     if _BASE:
-        d = _BASE + (d - _BASE) % 20
+        d = _BASE + (d - _BASE) % 18  # the block's last two are the workers' defaults
     elif d > 100:
         d = 20 + d % 80
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
