@@ -22,26 +22,33 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 # Tests that start nodes or talk DDS run one after the other on one worker (xdist
-# ``loadgroup``): two loops side by side on two cores would stall each other's
-# deadlines, and their domains come from one counter. The validation cases share one
-# session cache, so they too stay on one worker. Everything else spreads over both.
+# ``loadgroup``), and only once the computations are done (they are collected last, and
+# pytest.ini keeps that order): a loop beside a busy core misses its deadlines, and
+# their domains come from one counter. The validation cases share one session cache, so
+# they stay on one worker. The quick modules go just before the node tests, so that the
+# computations still running when those start are short ones.
 SERIAL = {
+    'validation': ('test/validation/',),
     'dds': ('test/nodes/', 'test/commands/test_replay.py', 'test/commands/test_run_cli.py',
             'test/analysis/test_recorded_bag.py', 'test/test_launcher.py',
             'test/test_launch_file.py'),
-    'validation': ('test/validation/',),
 }
+QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/test_quality.py')
 
 
 def pytest_collection_modifyitems(config, items):
-    """Put each test of ``SERIAL`` into its xdist group."""
+    """Group the ``SERIAL`` tests and order: computations, quick ones, node tests."""
     root = Path(str(config.rootpath))
-    for item in items:
+
+    def rank(item):
         rel = Path(str(item.path)).relative_to(root).as_posix()
         for group, prefixes in SERIAL.items():
             if rel.startswith(prefixes):
                 item.add_marker(pytest.mark.xdist_group(group))
-                break
+                return 2 if group == 'dds' else 0
+        return 1 if rel.startswith(QUICK) else 0
+
+    items[:] = sorted(items, key=rank)  # stable: collection order within each rank
 
 
 def wait_until(cond, timeout: float, what, poll: float = 0.02, proc=None):
