@@ -13,7 +13,7 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 # Isolate DDS: one domain per test run, discovery on this machine only. Set before any
 # test imports rclpy or starts a node process (children inherit the environment).
 # Under pytest-xdist (pytest.ini runs two workers) every worker has its own default
-# domain: the block's last two (the ``domain`` fixture hands out the first 18).
+# domain: the block's last two (the ``domain`` fixture hands out the first 14).
 _WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
 if os.environ.get('PANTO_TEST_DOMAIN_BASE'):
     os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['PANTO_TEST_DOMAIN_BASE']) + 19

@@ -11,7 +11,7 @@ import pytest
 from test.conftest import wait_until
 
 _BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
-DOMAIN = str(int(_BASE) + 17) if _BASE else str(120 + os.getpid() % 80)
+DOMAIN = str(int(_BASE) + 14) if _BASE else str(120 + os.getpid() % 80)
 N = 40
 T0 = 1_700_000_000_000_000_000
 

@@ -35,7 +35,9 @@ def domain(monkeypatch):
     """Give the test a DDS domain of its own, set in the environment the nodes inherit."""
     d = next(_DOMAINS)
     if _BASE:
-        d = _BASE + (d - _BASE) % 18  # the block's last two are the workers' defaults
+        # 14-15: test_replay's and test_recorder's module domains; 18-19: the xdist
+        # workers' defaults (test/conftest.py).
+        d = _BASE + (d - _BASE) % 14
     elif d > 100:
         d = 20 + d % 80
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))

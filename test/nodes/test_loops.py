@@ -2,9 +2,15 @@
 
 import gc
 import logging
+import os
+from pathlib import Path
+import subprocess
+import sys
 import time
 
 from panto_ros.nodes.loops import DeadlineClock, LoopStats, RealtimeMemory, SlackCollector
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_deadline_clock_never_returns_early():
@@ -61,21 +67,36 @@ def test_slack_collector_forced_when_the_young_generation_runs_away():
         del junk
 
 
-def _rss() -> int:
+RESIDENT_CHECK = """
+from panto_ros.nodes.loops import LoopStats
+
+
+def rss():
     with open('/proc/self/statm') as f:
         return int(f.read().split()[1]) * 4096
 
 
+before = rss()
+stats = LoopStats()
+created = rss() - before
+before = rss()
+for ring in (stats.jitter, stats.work, stats.delay, stats.sent_at):
+    ring[::512] = 1
+print(created, rss() - before)
+"""
+
+
 def test_loop_stats_rings_are_resident():
-    before = _rss()
-    stats = LoopStats()
+    # In a fresh interpreter: in a process that has freed large arrays before (any test
+    # worker), glibc serves 8 MB from pages already resident and the RSS cannot tell.
+    out = subprocess.run([sys.executable, '-c', RESIDENT_CHECK], capture_output=True,
+                         text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.returncode == 0, out.stderr
+    created, written = (int(v) for v in out.stdout.split())
     # 4 rings of 8 MB touched at creation: resident from the start...
-    assert _rss() - before > 0.9 * 4 * 8 * 2**20
-    before = _rss()
-    for ring in (stats.jitter, stats.work, stats.delay, stats.sent_at):
-        ring[::512] = 1
+    assert created > 0.9 * 4 * 8 * 2**20
     # ...so writing into them later during a run grows nothing.
-    assert _rss() - before < 2**20
+    assert written < 2**20
 
 
 def test_recent_samples_of_a_ring_across_the_wrap():

@@ -12,7 +12,7 @@ import yaml
 from ..conftest import wait_until
 
 _BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
-DOMAIN = str(int(_BASE) + 18) if _BASE else str(20 + os.getpid() % 80)
+DOMAIN = str(int(_BASE) + 15) if _BASE else str(20 + os.getpid() % 80)
 N = 200
 
 
