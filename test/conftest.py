@@ -36,6 +36,7 @@ SERIAL = {
 QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/test_quality.py')
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
 def pytest_collection_modifyitems(config, items):
     """Group the ``SERIAL`` tests and order: computations, quick ones, node tests."""
     root = Path(str(config.rootpath))
