@@ -82,7 +82,6 @@ from panto_ros.nodes.common import (
     every,
     parse_wait_for,
     run_node,
-    set_stamp,
     stamp_ns,
     status,
     status_name,
@@ -94,6 +93,7 @@ from panto_ros.nodes.common import (
 )
 from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
 from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
+from panto_ros.nodes.raw import Writer, decode_or_deserialize, wrench_force
 from panto_ros.physics.catenary.base import geometry_around
 from panto_ros.physics.simulation import CatenarySide
 
@@ -104,6 +104,23 @@ POLL_IDLE_S = 0.04
 #: Metres of an endless line shown by ``line/markers`` from the start position.
 MARKERS_AHEAD = 1000.0
 
+
+
+# What the Writers write and the force decoder reads (nodes.raw).
+def _header_stamp(msg):
+    return msg.header.stamp
+
+
+def _put_wire(msg, values) -> None:
+    msg.position[0], msg.velocity[0], msg.effort[0] = values
+
+
+def _put_odometry(msg, values) -> None:
+    msg.pose.pose.position.x, msg.twist.twist.linear.x = values
+
+
+def _force_of_msg(msg: WrenchStamped) -> tuple[int, float]:
+    return stamp_ns(msg.header.stamp), msg.wrench.force.z
 
 def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
@@ -271,21 +288,26 @@ class CatenaryNode(PantoNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         if self.n_p == 1:
+            # Raw: the force is read from the sample's bytes (nodes.raw).
             self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
-                                                      self._on_force, qos)
+                                                      self._on_force, qos, raw=True)
             self.subs = [self.sub_force]
         else:
             self._create_multi_io(qos)
         self.geometry = geometry_json(self.line, self.cfg.rate_hz, self.cfg.run_id)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
         self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
-        self._wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0],
-                                effort=[0.0])
-        self._wire.header.frame_id = self.cfg.frame_id
-        self._odom = Odometry()
-        self._odom.header.frame_id = self.cfg.frame_id
-        self._odom.child_frame_id = 'contact_point'
-        self._odom.pose.pose.orientation.w = 1.0
+        # Serialized once; each step writes its stamp and numbers into the bytes.
+        wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
+        wire.header.frame_id = self.cfg.frame_id
+        odom = Odometry()
+        odom.header.frame_id = self.cfg.frame_id
+        odom.child_frame_id = 'contact_point'
+        odom.pose.pose.orientation.w = 1.0
+        pubs = [(self.pub_wire, self.pub_odom)] if self.n_p == 1 else \
+            list(zip(self.pub_wires, self.pub_odoms))
+        self._wires = [Writer(pw, wire, _header_stamp, _put_wire, 3) for pw, _ in pubs]
+        self._odoms = [Writer(po, odom, _header_stamp, _put_odometry, 2) for _, po in pubs]
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
@@ -304,7 +326,7 @@ class CatenaryNode(PantoNode):
             self.pub_odoms.append(self.create_publisher(Odometry, ns + 'train/odometry', qos))
             self.subs.append(self.create_subscription(
                 WrenchStamped, ns + 'contact_force',
-                lambda msg, i=i: self._on_force_i(i, msg), qos))
+                lambda data, i=i: self._on_force_i(i, data), qos, raw=True))
         self.sub_force = self.subs[0]
         self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
         self.forces = [float('nan')] * self.n_p  # the newest force of each pantograph
@@ -357,15 +379,20 @@ class CatenaryNode(PantoNode):
         gc.freeze()
         gc.disable()
 
-    def _on_force(self, msg: WrenchStamped) -> None:
+    def _on_force(self, data: bytes) -> None:
         t_in = time.monotonic_ns()
-        self._answer(msg)
+        self._answer(data, *self._force_of(data))
         self._answered(t_in)
 
-    def _on_force_i(self, i: int, msg: WrenchStamped) -> None:
+    def _on_force_i(self, i: int, data: bytes) -> None:
         t_in = time.monotonic_ns()
-        if self._answer_multi(i, msg):
+        if self._answer_multi(i, data, *self._force_of(data)):
             self._answered(t_in)
+
+    def _force_of(self, data: bytes) -> tuple[int, float]:
+        """(stamp ns, force) of a raw contact_force sample; (0, nan) if unreadable."""
+        got = decode_or_deserialize(data, WrenchStamped, wrench_force, _force_of_msg)
+        return got if got is not None else (0, math.nan)
 
     def _answered(self, t_in: int) -> None:
         # Time the answer, then use what is left of the tick for a garbage collection.
@@ -380,12 +407,13 @@ class CatenaryNode(PantoNode):
                 return
             self.collector.collect(self._period_ns - (done - t_in))
 
-    def _answer_multi(self, i: int, msg: WrenchStamped) -> bool:
-        """Take pantograph i's sample; return whether the line stepped and answered all."""
+    def _answer_multi(self, i: int, msg: bytes, t: int, f: float) -> bool:
+        """Take pantograph i's sample ``msg`` (stamp ``t`` ns, force ``f``).
+
+        Returns whether the line stepped and answered all.
+        """
         self.activity += 1
         self.last_sample_wall = time.monotonic()
-        f = msg.wrench.force.z
-        t = stamp_ns(msg.header.stamp)
         st, line = self.stats, self.line
         if not math.isfinite(f):
             st.bad += 1
@@ -468,25 +496,17 @@ class CatenaryNode(PantoNode):
             self._publish_odom_i(i, n)
 
     def _publish_wire_i(self, i: int, n: int, z: float, v: float) -> None:
-        w = self._wire
-        set_stamp(w.header.stamp, step_ns(n, self.cfg.rate_hz))
-        w.position[0] = float(z)
-        w.velocity[0] = float(v)
-        w.effort[0] = float(self.forces[i])
-        self.pub_wires[i].publish(w)
+        self._wires[i].publish(step_ns(n, self.cfg.rate_hz), float(z), float(v),
+                               float(self.forces[i]))
 
     def _publish_odom_i(self, i: int, n: int) -> None:
-        odom = self._odom
-        set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
-        odom.pose.pose.position.x = float(self.line.positions[i])
-        odom.twist.twist.linear.x = self.line.speed
-        self.pub_odoms[i].publish(odom)
+        self._odoms[i].publish(step_ns(n, self.cfg.rate_hz), float(self.line.positions[i]),
+                               float(self.line.speed))
 
-    def _answer(self, msg: WrenchStamped) -> None:
+    def _answer(self, msg: bytes, t: int, f: float) -> None:
+        """Take the sample ``msg`` (stamp ``t`` ns, force ``f``)."""
         self.activity += 1
         self.last_sample_wall = time.monotonic()
-        f = msg.wrench.force.z
-        t = stamp_ns(msg.header.stamp)
         if not math.isfinite(f):
             self.stats.bad += 1
             self.get_logger().error(f'non-finite contact force {f!r} at t={t / 1e9:.6f} s: '
@@ -558,19 +578,11 @@ class CatenaryNode(PantoNode):
         # The wire state first: it closes the loop; the odometry is off the critical path.
         z, v = self.line.catenary.wire()
         self._publish_wire(n, z, v, self.force)
-        odom = self._odom
-        set_stamp(odom.header.stamp, step_ns(n, self.cfg.rate_hz))
-        odom.pose.pose.position.x = float(self.line.position)
-        odom.twist.twist.linear.x = self.line.speed_now
-        self.pub_odom.publish(odom)
+        self._odoms[0].publish(step_ns(n, self.cfg.rate_hz), float(self.line.position),
+                               float(self.line.speed_now))
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
-        w = self._wire
-        set_stamp(w.header.stamp, step_ns(n, self.cfg.rate_hz))
-        w.position[0] = float(z)
-        w.velocity[0] = float(v)
-        w.effort[0] = float(f)
-        self.pub_wire.publish(w)
+        self._wires[0].publish(step_ns(n, self.cfg.rate_hz), float(z), float(v), float(f))
 
     def _publish_diagnostics(self) -> None:
         line = self.line

@@ -19,7 +19,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-import numpy as np
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -38,7 +37,6 @@ from panto_ros.nodes.common import (
     every,
     parse_wait_for,
     run_node,
-    set_stamp,
     stamp_ns,
     status,
     status_name,
@@ -49,6 +47,7 @@ from panto_ros.nodes.common import (
 )
 from panto_ros.nodes.loops import LOOPS, LoopStats
 from panto_ros.nodes.params import PANTOGRAPH_SIM, declare, on_set
+from panto_ros.nodes.raw import Writer, decode_or_deserialize, joint_entry
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.simulation import PantographSide
 
@@ -56,6 +55,42 @@ SUPERVISE_S = 0.02  # period of the supervision (handshake, re-sends, overdue po
 #: Samples behind the percentiles in /diagnostics (the reports at exit use them all).
 DIAG_SAMPLES = 2000
 
+
+
+# What the Writers and the wire decoder write and read (nodes.raw).
+def _header_stamp(msg):
+    return msg.header.stamp
+
+
+def _clock_stamp(msg):
+    return msg.clock
+
+
+def _put_force(msg, values) -> None:
+    msg.wrench.force.z = values[0]
+
+
+def _put_state(msg, values) -> None:
+    n = len(msg.position)
+    msg.position[:] = array.array('d', values[:n])
+    msg.velocity[:] = array.array('d', values[n:2 * n])
+    msg.effort[:] = array.array('d', values[2 * n:])
+
+
+def _put_nothing(msg, values) -> None:
+    pass
+
+
+def _wire_entry(data: bytes) -> tuple[int, float, float] | None:
+    return joint_entry(data, WIRE_JOINT)
+
+
+def _wire_entry_of(msg: JointState) -> tuple[int, float, float] | None:
+    try:
+        i = msg.name.index(WIRE_JOINT)
+        return stamp_ns(msg.header.stamp), msg.position[i], msg.velocity[i]
+    except (ValueError, IndexError):
+        return None
 
 class PantographSim(PantoNode):
     """The configured pantograph in a realtime or lockstep loop."""
@@ -103,24 +138,26 @@ class PantographSim(PantoNode):
                           if self.loop.publishes_clock and self.cfg.publish_clock else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
+        # Raw: the wire state is read from its bytes (nodes.raw), not converted by rclpy.
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
-                                                 self.on_wire, qos)
+                                                 self.on_wire, qos, raw=True)
         self.create_subscription(WrenchStamped, 'actuator/command', self._on_command,
                                  COMMAND_QOS)
-        self._msg_force = WrenchStamped()
-        self._msg_force.header.frame_id = self.cfg.frame_id
-        # The messages are built once; each tick writes its numbers into them in place
-        # (the state's arrays through numpy views of the message's own buffers).
+        # The messages are serialized once; each step writes its stamp and numbers into
+        # their bytes (nodes.raw.Writer).
+        force = WrenchStamped()
+        force.header.frame_id = self.cfg.frame_id
+        self._out_force = Writer(self.pub_force, force, _header_stamp, _put_force, 1)
         n = len(self.pantograph.dof_names)
-        self._msg_state = JointState()
-        self._msg_state.header.frame_id = self.cfg.frame_id
-        self._msg_state.name = list(self.pantograph.dof_names)
-        self._msg_state.position = array.array('d', bytes(8 * n))
-        self._msg_state.velocity = array.array('d', bytes(8 * n))
-        self._msg_state.effort = array.array('d', bytes(8 * n))
-        self._state_views = tuple(np.frombuffer(a, dtype=np.float64) for a in (
-            self._msg_state.position, self._msg_state.velocity, self._msg_state.effort))
-        self._msg_clock = Clock()
+        state = JointState()
+        state.header.frame_id = self.cfg.frame_id
+        state.name = list(self.pantograph.dof_names)
+        state.position = array.array('d', bytes(8 * n))
+        state.velocity = array.array('d', bytes(8 * n))
+        state.effort = array.array('d', bytes(8 * n))
+        self._out_state = Writer(self.pub_state, state, _header_stamp, _put_state, 3 * n)
+        self._out_clock = (Writer(self.pub_clock, Clock(), _clock_stamp, _put_nothing, 0)
+                       if self.pub_clock is not None else None)
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
@@ -145,26 +182,23 @@ class PantographSim(PantoNode):
         self.command = float(f)
         self.stats.commands += 1
 
-    def on_wire(self, msg: JointState) -> None:
+    def on_wire(self, data: bytes) -> None:
         """Take a wire state: the t0 answer closes the loop, later ones drive it."""
         self.activity += 1
-        try:
-            i = msg.name.index(WIRE_JOINT)
-            z = msg.position[i]
-            v = msg.velocity[i]
-        except (ValueError, IndexError):
+        entry = decode_or_deserialize(data, JointState, _wire_entry, _wire_entry_of)
+        if entry is None:
             self.stats.bad_wire += 1
             self.get_logger().warning(
                 f'wire/excitation without a {WIRE_JOINT!r} position and velocity: ignored',
                 throttle_duration_sec=1.0)
             return
+        t, z, v = entry
         if not (math.isfinite(z) and math.isfinite(v)):
             self.stats.bad_wire += 1
             self.get_logger().warning(f'non-finite wire state ({z!r}, {v!r}): ignored',
                                       throttle_duration_sec=1.0)
             return
         now = time.monotonic_ns()
-        t = stamp_ns(msg.header.stamp)
         self.wire = (t, z, v, now)
         if self.state == 'running':
             self.stats.answered(step_of(t, self.cfg.rate_hz), self.n, now)
@@ -216,27 +250,18 @@ class PantographSim(PantoNode):
 
     def publish_force(self, n: int, f: float) -> None:
         """Publish the contact force at step ``n``."""
-        msg = self._msg_force
-        set_stamp(msg.header.stamp, step_ns(n, self.cfg.rate_hz))
-        msg.wrench.force.z = float(f)
         self.stats.sent(n)
-        self.pub_force.publish(msg)
+        self._out_force.publish(step_ns(n, self.cfg.rate_hz), float(f))
 
     def publish_state(self, n: int, fa: float) -> None:
         """Publish the pantograph state (and /clock in lockstep) at step ``n``."""
         x = self.side.x
-        msg = self._msg_state
         t_ns = step_ns(n, self.cfg.rate_hz)
-        set_stamp(msg.header.stamp, t_ns)
         p = self.pantograph
-        pos, vel, eff = self._state_views
-        pos[:] = p.positions(x)
-        vel[:] = p.velocities(x)
-        eff[:] = p.efforts(x, self.side.force, fa)
-        self.pub_state.publish(msg)
-        if self.pub_clock is not None:
-            set_stamp(self._msg_clock.clock, t_ns)
-            self.pub_clock.publish(self._msg_clock)
+        self._out_state.publish(t_ns, *p.positions(x), *p.velocities(x),
+                            *p.efforts(x, self.side.force, fa))
+        if self._out_clock is not None:
+            self._out_clock.publish(t_ns)
 
     def _begin(self, z: float, v: float) -> None:
         """Settle on the wire at t0 and start the loop."""

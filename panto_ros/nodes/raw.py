@@ -7,12 +7,13 @@ lockstep the loop's two nodes spend about half their busy time in those conversi
 and of which each step reads or writes a stamp and a few float64 values.
 
 - ``Template``: one message serialized once by rclpy (``serialize_message``, so the
-  bytes are exactly what rclpy would send), into which each step writes its stamp and
+  bytes are what rclpy would send, up to alignment padding), into which each step
+  writes its stamp and
   float64 fields by offset; ``Publisher.publish(bytes)`` sends them as they are (rmw
   ``publish_serialized_message``). The offsets are found by serializing the message
   with marker values, and the template proves itself against rclpy when built: a
-  message it cannot reproduce byte for byte is refused (``NotPlainCDR``) and the node
-  publishes Python messages as before.
+  message it cannot reproduce field for field is refused (``NotPlainCDR``) and the
+  node publishes Python messages as before.
 - ``wrench_force`` and ``joint_entry`` read the fields the loop needs from a raw sample
   (plain CDR, little endian: the encapsulation rmw_fastrtps and rmw_cyclonedds write for
   ROS 2 messages; layout from the ROS 2 message definitions). Anything else, e.g.
@@ -57,10 +58,13 @@ class Template:
             raise NotPlainCDR(f'{type(msg).__name__}: encapsulation {bytes(self._buf[:2])!r}')
         self._at_stamp = self._find(_STAMP.pack(_MARK_SEC, _MARK_NSEC), 'stamp')
         self._at = [self._find(_F64.pack(v), f'field {i}') for i, v in enumerate(_marks(n))]
-        # Check against rclpy with other values, so a field written twice or a
-        # wrong offset cannot pass.
+        # Check against rclpy with other values, so a field written twice or a wrong
+        # offset cannot pass. The messages are compared, not the bytes: Fast CDR leaves
+        # alignment padding as it finds it in its buffer.
         check = [1.5 + 0.25 * i for i in range(n)]
-        if self.fill(123_456_789_012, *check) != self._serialize(123, 456_789_012, check):
+        got = deserialize_message(self.fill(123_456_789_012, *check), type(msg))
+        self._serialize(123, 456_789_012, check)
+        if got != msg:
             raise NotPlainCDR(f'{type(msg).__name__}: the template does not reproduce rclpy')
 
     def _serialize(self, sec: int, nsec: int, values: Sequence[float]) -> bytes:
@@ -149,8 +153,42 @@ def joint_entry(data: bytes, name: str) -> tuple[int, float, float] | None:
 
 
 def decode_or_deserialize(data: bytes, msg_type, fast: Callable, slow: Callable):
-    """``fast(data)``; for a sample it cannot read, ``slow(deserialize_message(...))``."""
+    """``fast(data)``; for a sample it cannot read, ``slow(deserialize_message(...))``.
+
+    None when rclpy cannot deserialize the sample either (a malformed foreign sample:
+    the caller counts it as a bad one).
+    """
     try:
         return fast(data)
     except NotPlainCDR:
-        return slow(deserialize_message(data, msg_type))
+        try:
+            msg = deserialize_message(data, msg_type)
+        except Exception:  # noqa: BLE001 - rclpy raises whatever its C layer reports
+            return None
+        return slow(msg)
+
+
+class Writer:
+    """A publisher of one stream whose steps change a stamp and ``n`` float64 fields.
+
+    Publishes ``Template`` bytes; when the template cannot be built (``NotPlainCDR``)
+    it writes the fields into ``msg`` and publishes the message, as rclpy nodes do.
+    """
+
+    def __init__(self, pub, msg, stamp: Callable, put: Callable[[object, Sequence[float]],
+                                                                 None], n: int):
+        self._pub, self._msg, self._stamp, self._put = pub, msg, stamp, put
+        try:
+            self.template: Template | None = Template(msg, stamp, put, n)
+        except NotPlainCDR:
+            self.template = None
+
+    def publish(self, t_ns: int, *values: float) -> None:
+        """Publish the stream's message stamped ``t_ns`` with ``values``."""
+        if self.template is not None:
+            self._pub.publish(self.template.fill(t_ns, *values))
+            return
+        t = self._stamp(self._msg)
+        t.sec, t.nanosec = divmod(t_ns, 1_000_000_000)
+        self._put(self._msg, values)
+        self._pub.publish(self._msg)
