@@ -189,6 +189,7 @@ class LineStats:
     old: int = 0  # stamps older than the line's step, ignored
     gaps: int = 0  # steps bridged over lost samples
     bad: int = 0  # non-finite forces refused
+    unreadable: int = 0  # samples that are not a WrenchStamped in CDR, refused
     end_refused: int = 0  # steps past the end of the line refused
     restarts: int = 0  # t0 samples after the start
     polled: int = 0  # samples taken by the idle poll, not by the executor
@@ -381,18 +382,27 @@ class CatenaryNode(PantoNode):
 
     def _on_force(self, data: bytes) -> None:
         t_in = time.monotonic_ns()
-        self._answer(data, *self._force_of(data))
-        self._answered(t_in)
+        got = self._force_of(data)
+        if got is not None:
+            self._answer(data, *got)
+            self._answered(t_in)
 
     def _on_force_i(self, i: int, data: bytes) -> None:
         t_in = time.monotonic_ns()
-        if self._answer_multi(i, data, *self._force_of(data)):
+        got = self._force_of(data)
+        if got is not None and self._answer_multi(i, data, *got):
             self._answered(t_in)
 
-    def _force_of(self, data: bytes) -> tuple[int, float]:
-        """(stamp ns, force) of a raw contact_force sample; (0, nan) if unreadable."""
+    def _force_of(self, data: bytes) -> tuple[int, float] | None:
+        """(stamp ns, force) of a raw contact_force sample; None (counted) if unreadable."""
         got = decode_or_deserialize(data, WrenchStamped, wrench_force, _force_of_msg)
-        return got if got is not None else (0, math.nan)
+        if got is None:
+            self.activity += 1
+            self.stats.unreadable += 1
+            self.get_logger().error(f'unreadable contact_force sample ({len(data)} bytes, '
+                                    'not a WrenchStamped in CDR): ignored',
+                                    throttle_duration_sec=1.0)
+        return got
 
     def _answered(self, t_in: int) -> None:
         # Time the answer, then use what is left of the tick for a garbage collection.
@@ -594,6 +604,8 @@ class CatenaryNode(PantoNode):
             level, text = ERROR, 'end of the line reached'
         elif self.stats.bad:
             level, text = ERROR, f'{self.stats.bad} non-finite forces refused'
+        elif self.stats.unreadable:
+            level, text = ERROR, f'{self.stats.unreadable} unreadable samples refused'
         elif not self.started:
             level, text = WARN, 'waiting for the first contact_force'
         elif self.stats.gaps:
@@ -607,6 +619,7 @@ class CatenaryNode(PantoNode):
                   'speed_kmh': line.speed * 3.6, 'force_n': self.force,
                   'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
+                  'refused_unreadable': st.unreadable,
                   'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
                   'gc_runs': st.gc_runs,
                   'refused_foreign': st.foreign, 'run_id': self.cfg.run_id,
@@ -646,6 +659,7 @@ class CatenaryNode(PantoNode):
                 'steps': self.line.n, 'position_m': self.line.position,
                 'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
                 'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
+                'refused_unreadable': st.unreadable,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
                 'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
                 'gc_max_us': st.gc_max_ns / 1e3,

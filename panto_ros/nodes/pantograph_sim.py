@@ -189,8 +189,8 @@ class PantographSim(PantoNode):
         if entry is None:
             self.stats.bad_wire += 1
             self.get_logger().warning(
-                f'wire/excitation without a {WIRE_JOINT!r} position and velocity: ignored',
-                throttle_duration_sec=1.0)
+                f'wire/excitation without a {WIRE_JOINT!r} position and velocity (or not a '
+                'JointState in CDR): ignored', throttle_duration_sec=1.0)
             return
         t, z, v = entry
         if not (math.isfinite(z) and math.isfinite(v)):

@@ -187,3 +187,64 @@ def test_the_nodes_streams_get_templates():
             (state, pantograph_sim._header_stamp, pantograph_sim._put_state, 9),
             (Clock(), pantograph_sim._clock_stamp, pantograph_sim._put_nothing, 0)):
         assert Writer(_Pub(), msg, stamp, put, n).template is not None, type(msg).__name__
+
+
+def test_catenary_refuses_an_unreadable_force_and_reads_another_encoding(domain, tmp_path):
+    # End to end over DDS: a malformed sample is counted and refused, the node keeps
+    # running; a big-endian t0 sample (not what the fast decoder reads) is deserialized
+    # by rclpy and answered with the t0 wire.
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+
+    from panto_ros.nodes.common import LOCKSTEP_QOS
+
+    from .conftest import ROOT, wait_until
+    report = tmp_path / 'catenary.json'
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT),
+                                                       os.environ.get('PYTHONPATH', '')]))
+    cat = subprocess.Popen([sys.executable, '-m', 'panto_ros.nodes.catenary', '--ros-args',
+                            '-p', 'mode:=lockstep', '-p', f'report_path:={report}'],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = Node('raw_probe', context=ctx)
+    wires = []
+    sub = node.create_subscription(JointState, 'wire/excitation', wires.append, LOCKSTEP_QOS,
+                                   raw=True)
+    pub = node.create_publisher(WrenchStamped, 'contact_force', LOCKSTEP_QOS)
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    stop = threading.Event()
+    spin = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.05)
+                                            for _ in iter(stop.is_set, True)], daemon=True)
+    spin.start()
+    try:
+        wait_until(lambda: pub.get_subscription_count() >= 1
+                   and sub.get_publisher_count() >= 1, 60, 'the catenary matched', proc=cat)
+        pub.publish(b'\x00\x01\x00\x00\x01\x02')
+        pub.publish(_big_endian_wrench(0, 0, 'panhead', 100.0))
+        wait_until(lambda: wires, 30, 'the t0 wire state', proc=cat)
+        t, z, v = joint_entry(wires[0], 'contact_wire')
+        assert t == 0 and math.isfinite(z) and v == 0.0
+    finally:
+        stop.set()
+        spin.join(timeout=2)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        cat.send_signal(signal.SIGINT)
+        out, _ = cat.communicate(timeout=30)
+    assert cat.returncode == 0, out
+    rep = json.loads(report.read_text())
+    # (DDS pads the 6 bytes to a multiple of 4.)
+    assert 'unreadable contact_force sample (8 bytes, not a WrenchStamped in CDR)' in out
+    assert rep['refused_unreadable'] == 1 and rep['refused_nonfinite'] == 0, rep
