@@ -52,6 +52,44 @@ def pytest_collection_modifyitems(config, items):
     items[:] = sorted(items, key=rank)  # stable: collection order within each rank
 
 
+def _is_node_test(item) -> bool:
+    return any(m.args[:1] == ('dds',) for m in item.iter_markers('xdist_group'))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Under xdist, let no node test run while a computation runs on the other worker.
+
+    The node tests start once every computation is handed out, but the other worker may
+    still be finishing its last ones. Each test holds a lock of this test run for its
+    setup, call and teardown: shared by computations, exclusive by node tests.
+    """
+    path = _run_lock()
+    if path is None:
+        yield
+        return
+    import fcntl
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if _is_node_test(item) else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # drops the lock
+
+
+def _run_lock() -> Path | None:
+    import tempfile
+    uid = os.environ.get('PYTEST_XDIST_TESTRUNUID')
+    return Path(tempfile.gettempdir()) / f'panto_ros-tests-{uid}.lock' if uid else None
+
+
+def pytest_unconfigure(config):
+    """Remove the lock file: a worker leaves when no test is left for it."""
+    path = _run_lock()
+    if path is not None:
+        path.unlink(missing_ok=True)
+
+
 def wait_until(cond, timeout: float, what, poll: float = 0.02, proc=None):
     """Poll ``cond`` until truthy and return its value; never a fixed sleep.
 
