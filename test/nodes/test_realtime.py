@@ -113,7 +113,10 @@ def test_bad_commands_and_parameters(probe, tmp_path):
     from geometry_msgs.msg import WrenchStamped
     diags = Diagnostics(probe)
     pub = probe.node.create_publisher(WrenchStamped, 'actuator/command', COMMAND_QOS)
-    plan, launcher = start_loop(tmp_path)
+    # 'hold': a stall of this VM (40-80 ms here) trips the 50 ms watchdog, whose default
+    # action zeroes the accepted command before its value can be read back. The run is
+    # long enough for every step below; the test stops it.
+    plan, launcher = start_loop(tmp_path, duration=60.0, watchdog_action='hold')
     try:
         wait_until(lambda: running(launcher), 60, 'the loop to close')
         wait_until(lambda: pub.get_subscription_count() >= 1, 10, 'the command match')
@@ -126,13 +129,14 @@ def test_bad_commands_and_parameters(probe, tmp_path):
             d = diags.get('pantograph_sim: loop')
             return d and d['rejected_commands'] == '4' and d['accepted_commands'] == '1' \
                 and float(d['command_n']) == 25.0 and d
-        d = wait_until(counted, 10, 'the refused commands in /diagnostics')
+        d = wait_until(counted, 10, lambda: 'the refused commands in /diagnostics, got '
+                       f'{diags.get("pantograph_sim: loop")}')
         assert d['level'] == 1  # WARN: commands were refused
         assert any('refused actuator command' in line
                    for line in launcher.procs['pantograph_sim'].tail)
 
         # Safety parameters are read-only while the node runs (issue 9).
-        for name, value in (('watchdog_action', 'hold'), ('watchdog_s', 1.0),
+        for name, value in (('watchdog_action', 'zero_command'), ('watchdog_s', 1.0),
                             ('command_limit', 20.0), ('mode', 'lockstep')):
             bad = _set(probe, 'pantograph_sim', **{name: value})
             assert not bad[0].successful and 'read-only' in bad[0].reason.lower(), name
