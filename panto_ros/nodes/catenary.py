@@ -93,7 +93,7 @@ from panto_ros.nodes.common import (
 )
 from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
 from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
-from panto_ros.nodes.raw import Writer, decode_or_deserialize, wrench_force
+from panto_ros.nodes.raw import Writer, decode_or_deserialize, header_stamp, wrench_force
 from panto_ros.physics.catenary.base import geometry_around
 from panto_ros.physics.simulation import CatenarySide
 
@@ -105,12 +105,7 @@ POLL_IDLE_S = 0.04
 MARKERS_AHEAD = 1000.0
 
 
-
 # What the Writers write and the force decoder reads (nodes.raw).
-def _header_stamp(msg):
-    return msg.header.stamp
-
-
 def _put_wire(msg, values) -> None:
     msg.position[0], msg.velocity[0], msg.effort[0] = values
 
@@ -121,6 +116,7 @@ def _put_odometry(msg, values) -> None:
 
 def _force_of_msg(msg: WrenchStamped) -> tuple[int, float]:
     return stamp_ns(msg.header.stamp), msg.wrench.force.z
+
 
 def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
@@ -307,8 +303,8 @@ class CatenaryNode(PantoNode):
         odom.pose.pose.orientation.w = 1.0
         pubs = [(self.pub_wire, self.pub_odom)] if self.n_p == 1 else \
             list(zip(self.pub_wires, self.pub_odoms))
-        self._wires = [Writer(pw, wire, _header_stamp, _put_wire, 3) for pw, _ in pubs]
-        self._odoms = [Writer(po, odom, _header_stamp, _put_odometry, 2) for _, po in pubs]
+        self._wires = [Writer(pw, wire, header_stamp, _put_wire, 3) for pw, _ in pubs]
+        self._odoms = [Writer(po, odom, header_stamp, _put_odometry, 2) for _, po in pubs]
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""

@@ -47,7 +47,7 @@ from panto_ros.nodes.common import (
 )
 from panto_ros.nodes.loops import LOOPS, LoopStats
 from panto_ros.nodes.params import PANTOGRAPH_SIM, declare, on_set
-from panto_ros.nodes.raw import Writer, decode_or_deserialize, joint_entry
+from panto_ros.nodes.raw import Writer, decode_or_deserialize, header_stamp, joint_entry
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.simulation import PantographSide
 
@@ -56,12 +56,7 @@ SUPERVISE_S = 0.02  # period of the supervision (handshake, re-sends, overdue po
 DIAG_SAMPLES = 2000
 
 
-
 # What the Writers and the wire decoder write and read (nodes.raw).
-def _header_stamp(msg):
-    return msg.header.stamp
-
-
 def _clock_stamp(msg):
     return msg.clock
 
@@ -91,6 +86,7 @@ def _wire_entry_of(msg: JointState) -> tuple[int, float, float] | None:
         return stamp_ns(msg.header.stamp), msg.position[i], msg.velocity[i]
     except (ValueError, IndexError):
         return None
+
 
 class PantographSim(PantoNode):
     """The configured pantograph in a realtime or lockstep loop."""
@@ -147,7 +143,7 @@ class PantographSim(PantoNode):
         # their bytes (nodes.raw.Writer).
         force = WrenchStamped()
         force.header.frame_id = self.cfg.frame_id
-        self._out_force = Writer(self.pub_force, force, _header_stamp, _put_force, 1)
+        self._out_force = Writer(self.pub_force, force, header_stamp, _put_force, 1)
         n = len(self.pantograph.dof_names)
         state = JointState()
         state.header.frame_id = self.cfg.frame_id
@@ -155,9 +151,9 @@ class PantographSim(PantoNode):
         state.position = array.array('d', bytes(8 * n))
         state.velocity = array.array('d', bytes(8 * n))
         state.effort = array.array('d', bytes(8 * n))
-        self._out_state = Writer(self.pub_state, state, _header_stamp, _put_state, 3 * n)
+        self._out_state = Writer(self.pub_state, state, header_stamp, _put_state, 3 * n)
         self._out_clock = (Writer(self.pub_clock, Clock(), _clock_stamp, _put_nothing, 0)
-                       if self.pub_clock is not None else None)
+                           if self.pub_clock is not None else None)
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
@@ -259,7 +255,7 @@ class PantographSim(PantoNode):
         t_ns = step_ns(n, self.cfg.rate_hz)
         p = self.pantograph
         self._out_state.publish(t_ns, *p.positions(x), *p.velocities(x),
-                            *p.efforts(x, self.side.force, fa))
+                                *p.efforts(x, self.side.force, fa))
         if self._out_clock is not None:
             self._out_clock.publish(t_ns)
 

@@ -8,12 +8,11 @@ and of which each step reads or writes a stamp and a few float64 values.
 
 - ``Template``: one message serialized once by rclpy (``serialize_message``, so the
   bytes are what rclpy would send, up to alignment padding), into which each step
-  writes its stamp and
-  float64 fields by offset; ``Publisher.publish(bytes)`` sends them as they are (rmw
-  ``publish_serialized_message``). The offsets are found by serializing the message
-  with marker values, and the template proves itself against rclpy when built: a
-  message it cannot reproduce field for field is refused (``NotPlainCDR``) and the
-  node publishes Python messages as before.
+  writes its stamp and float64 fields by offset; ``Publisher.publish(bytes)`` sends
+  them as they are (rmw ``publish_serialized_message``). The offsets are found by
+  serializing the message with marker values, and the template proves itself against
+  rclpy when built: a message it cannot reproduce field for field is refused
+  (``NotPlainCDR``) and the node publishes Python messages as before.
 - ``wrench_force`` and ``joint_entry`` read the fields the loop needs from a raw sample
   (plain CDR, little endian: the encapsulation rmw_fastrtps and rmw_cyclonedds write for
   ROS 2 messages; layout from the ROS 2 message definitions). Anything else, e.g.
@@ -29,12 +28,18 @@ from typing import Callable, Sequence
 from rclpy.serialization import deserialize_message, serialize_message
 
 from panto_ros.bag.decode import NotPlainCDR
+from panto_ros.nodes.common import set_stamp
 
 PLAIN_CDR_LE = b'\x00\x01'
 _STAMP = struct.Struct('<iI')
 _F64 = struct.Struct('<d')
 _U32 = struct.Struct('<I')
 _MARK_SEC, _MARK_NSEC = 0x1A2B3C4D, 0x2BCDEF01  # an improbable stamp (1983, 0.734 s)
+
+
+def header_stamp(msg):
+    """Return a stamped message's ``header.stamp`` (the Writers' ``stamp``)."""
+    return msg.header.stamp
 
 
 def _marks(n: int) -> list[float]:
@@ -52,7 +57,7 @@ class Template:
 
     def __init__(self, msg, stamp: Callable, put: Callable[[object, Sequence[float]], None],
                  n: int):
-        self._msg, self._stamp, self._put, self.n = msg, stamp, put, n
+        self._msg, self._stamp, self._put = msg, stamp, put
         self._buf = bytearray(self._serialize(_MARK_SEC, _MARK_NSEC, _marks(n)))
         if self._buf[:2] != PLAIN_CDR_LE:
             raise NotPlainCDR(f'{type(msg).__name__}: encapsulation {bytes(self._buf[:2])!r}')
@@ -188,7 +193,6 @@ class Writer:
         if self.template is not None:
             self._pub.publish(self.template.fill(t_ns, *values))
             return
-        t = self._stamp(self._msg)
-        t.sec, t.nanosec = divmod(t_ns, 1_000_000_000)
+        set_stamp(self._stamp(self._msg), t_ns)
         self._put(self._msg, values)
         self._pub.publish(self._msg)

@@ -20,16 +20,13 @@ from panto_ros.nodes.raw import (
     Template,
     Writer,
     decode_or_deserialize,
+    header_stamp,
     joint_entry,
     wrench_force,
 )
 
 # Every alignment case of the string that precedes the numbers.
 FRAME_IDS = ['', 'a', 'ab', 'abc', 'abcd', 'abcde', 'panhead', 'abcdefgh']
-
-
-def _stamp(msg):
-    return msg.header.stamp
 
 
 def _put_force(msg, v):
@@ -56,7 +53,7 @@ def _put_state(msg, v):
 def test_wrench_template_and_decoder_equal_rclpy(frame_id):
     msg = WrenchStamped()
     msg.header.frame_id = frame_id
-    t = Template(msg, _stamp, _put_force, 1)
+    t = Template(msg, header_stamp, _put_force, 1)
     data = t.fill(3_000_000_007, -117.625)
     ref = WrenchStamped()
     ref.header.frame_id = frame_id
@@ -74,7 +71,7 @@ def test_wrench_template_and_decoder_equal_rclpy(frame_id):
 def test_joint_state_template_and_decoder_equal_rclpy(frame_id, names):
     n = len(names)
     values = [0.5 + k for k in range(3 * n)]
-    t = Template(_state(frame_id, names), _stamp, _put_state, 3 * n)
+    t = Template(_state(frame_id, names), header_stamp, _put_state, 3 * n)
     data = t.fill(7_123_456_789, *values)
     ref = _state(frame_id, names)
     ref.header.stamp = Time(sec=7, nanosec=123_456_789)
@@ -104,7 +101,7 @@ def test_odometry_and_clock_templates_equal_rclpy():
 
     def put(m, v):
         m.pose.pose.position.x, m.twist.twist.linear.x = v
-    data = Template(odom, _stamp, put, 2).fill(2_500_000_000, 1234.5, 83.25)
+    data = Template(odom, header_stamp, put, 2).fill(2_500_000_000, 1234.5, 83.25)
     got = deserialize_message(data, Odometry)
     assert (got.header.stamp.sec, got.header.stamp.nanosec) == (2, 500_000_000)
     assert (got.pose.pose.position.x, got.twist.twist.linear.x) == (1234.5, 83.25)
@@ -116,7 +113,7 @@ def test_odometry_and_clock_templates_equal_rclpy():
 def test_a_field_the_put_does_not_write_is_refused():
     # A put that misses its field leaves no marker to find: no template, not a bad one.
     with pytest.raises(NotPlainCDR, match='field 0 not found'):
-        Template(WrenchStamped(), _stamp, lambda m, v: None, 1)
+        Template(WrenchStamped(), header_stamp, lambda m, v: None, 1)
 
 
 def _big_endian_wrench(sec, nsec, frame_id, fz):
@@ -153,19 +150,19 @@ def test_writer_without_a_template_publishes_the_message(monkeypatch):
     msg = WrenchStamped()
     msg.header.frame_id = 'panhead'
     fast, slow = _Pub(), _Pub()
-    Writer(fast, msg, _stamp, _put_force, 1).publish(1_000_000_002, 3.5)
+    Writer(fast, msg, header_stamp, _put_force, 1).publish(1_000_000_002, 3.5)
 
     def refuse(*a, **k):
         raise NotPlainCDR('test')
     monkeypatch.setattr(raw, 'Template', refuse)
-    w = Writer(slow, msg, _stamp, _put_force, 1)
+    w = Writer(slow, msg, header_stamp, _put_force, 1)
     assert w.template is None
     w.publish(1_000_000_002, 3.5)
     assert wrench_force(fast.sent[0]) == wrench_force(slow.sent[0]) == (1_000_000_002, 3.5)
 
 
 def test_nan_force_survives_the_bytes():
-    t = Template(WrenchStamped(), _stamp, _put_force, 1)
+    t = Template(WrenchStamped(), header_stamp, _put_force, 1)
     assert math.isnan(wrench_force(t.fill(1, math.nan))[1])
 
 
@@ -181,10 +178,10 @@ def test_the_nodes_streams_get_templates():
     wire = JointState(name=['contact_wire'], position=[0.0], velocity=[0.0], effort=[0.0])
     state = _state('panhead', ['a', 'b', 'c'])
     for msg, stamp, put, n in (
-            (odom, catenary._header_stamp, catenary._put_odometry, 2),
-            (wire, catenary._header_stamp, catenary._put_wire, 3),
-            (WrenchStamped(), pantograph_sim._header_stamp, pantograph_sim._put_force, 1),
-            (state, pantograph_sim._header_stamp, pantograph_sim._put_state, 9),
+            (odom, header_stamp, catenary._put_odometry, 2),
+            (wire, header_stamp, catenary._put_wire, 3),
+            (WrenchStamped(), header_stamp, pantograph_sim._put_force, 1),
+            (state, header_stamp, pantograph_sim._put_state, 9),
             (Clock(), pantograph_sim._clock_stamp, pantograph_sim._put_nothing, 0)):
         assert Writer(_Pub(), msg, stamp, put, n).template is not None, type(msg).__name__
 

@@ -460,7 +460,6 @@ class ModalWindowCatenary(SpanLayout, Catenary):
         self._wz = z0 + float(phi @ q_new)
         self._wv = float(phi @ self.qd) + speed * (dz0 + float(dphi @ q_new))
 
-
     def _slack_correction(self, q_new: np.ndarray, S: np.ndarray, r: np.ndarray, inv,
                           wood) -> None:
         """Add to ``q_new``, in place, the modal response to the slack droppers ``S``.
