@@ -40,16 +40,19 @@ QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/tes
 def pytest_collection_modifyitems(config, items):
     """Group the ``SERIAL`` tests and order: computations, quick ones, node tests."""
     root = Path(str(config.rootpath))
-
-    def rank(item):
+    rank = {}
+    for item in items:
         rel = Path(str(item.path)).relative_to(root).as_posix()
-        for group, prefixes in SERIAL.items():
-            if rel.startswith(prefixes):
-                item.add_marker(pytest.mark.xdist_group(group))
-                return 2 if group == 'dds' else 0
-        return 1 if rel.startswith(QUICK) else 0
-
-    items[:] = sorted(items, key=rank)  # stable: collection order within each rank
+        group = next((g for g, prefixes in SERIAL.items() if rel.startswith(prefixes)), None)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+        if group == 'dds':
+            rank[item.nodeid] = 2
+        elif group is None and rel.startswith(QUICK):
+            rank[item.nodeid] = 1
+        else:
+            rank[item.nodeid] = 0
+    items.sort(key=lambda item: rank[item.nodeid])  # stable: collection order in a rank
 
 
 def _is_node_test(item) -> bool:
