@@ -33,7 +33,15 @@ source: >-
   samples (0.5 s) and the loop closes once the contact force has stayed within a
   5 N band (4 % of the static force) for 0.5 s at contact; then the train speed
   ramps from 0 to the run speed over 50 m (under a span, so the evaluated spans of
-  the shipped lines are run at full speed).
+  the shipped lines are run at full speed). Supervision (issue 21, stated
+  assumptions): the segment must stay within 5 mm of the actuator model's response
+  to the commands (a 1 ms delay error at the wire's 0.3 m/s is 0.3 mm; a stuck
+  actuator under a moving command leaves it within a few tens of ms) for no longer
+  than 50 ms; parked means measured within 2 mm of park (moving under 20 mm/s)
+  within 2 s of the command reaching it (ten times the 40 Hz actuator's settling);
+  a load-cell drift at park beyond 2 % of the t0 force (about 2.4 N here, five
+  noise rms) degrades the run; a bridge that ran nothing for 200 ms (ten stale
+  limits) trips, since the rig held a stale command all that time.
 actuator:
   delay: 0.005              # s
   natural_frequency: 40.0   # Hz
@@ -71,3 +79,9 @@ limits:
   contact_min: 1.0          # N
   contact_loss_time: 0.1    # s
   stale: 0.02               # s
+  follow_error: 0.005       # m, measured segment off the actuator model's response ...
+  follow_time: 0.05         # s, ... this long: not_following
+  park_tolerance: 0.002     # m, parked when measured this close to park ...
+  park_timeout: 2.0         # s, ... within this after the command reached it
+  offset_drift: 0.02        # 1, load-cell drift at park beyond this share of the t0 force
+  bridge_stall: 0.2         # s, the bridge running nothing this long trips

@@ -21,6 +21,13 @@ except ``running``, where one command answers each wire state):
 - ``running``: the compensated wire trajectory (:class:`.compensation.Compensator`);
 - ``ramp_out``: from the present position back to park; then ``inactive``;
 - ``tripped``: hold ``hold_time``, then to park at ``park_velocity``; stays tripped.
+
+Every command passes the slew limits of :class:`.supervision.CommandShaper`; the
+measured segment is checked against the commands (``not_following``), the load cell
+on the approach (``load_cell_implausible``), and a park counts only once the measured
+state confirms it (:class:`.supervision.ParkCheck`); then the load cell is read again
+at park for its drift. With ``clocked`` (a realtime bridge) the moves run on the
+caller's clock (``now``) rather than one step per command.
 """
 
 from __future__ import annotations
@@ -35,6 +42,13 @@ from panto_ros.physics.rig.compensation import (
 )
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Envelope, Move, Trip
+from panto_ros.physics.rig.supervision import (
+    ApproachCheck,
+    CommandShaper,
+    FollowMonitor,
+    ParkCheck,
+    offset_drift,
+)
 
 #: m, a t0 wire this far from the segment is reached by a move before the loop closes
 REPOSITION_TOLERANCE = 2e-4
@@ -49,8 +63,10 @@ class BridgeCore:
     def __init__(self, rig: RigConfig, dt: float, *, predictor: str | None = None,
                  catenary=None, speed: float = 0.0, x0: float = 0.0,
                  contact_target: float = 0.0, command_lag: int = 0,
-                 speed_ramp: float | None = None, pantograph=None, contact=None):
+                 speed_ramp: float | None = None, pantograph=None, contact=None,
+                 clocked: bool = False):
         self.rig = rig
+        self.clocked = bool(clocked)
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
         kind = predictor or rig.predictor
@@ -77,6 +93,18 @@ class BridgeCore:
         self.command_lag = int(command_lag)
         self.compensator.horizon += self.command_lag * self.dt
         self.envelope = Envelope(rig.limits)
+        self.shaper = CommandShaper(rig.limits.velocity, rig.limits.acceleration, dt)
+        self.shaper.reset(rig.park)
+        self.follow = FollowMonitor(rig, dt)
+        self.approach_check = ApproachCheck(rig)
+        self.park_check = ParkCheck(rig)
+        self.refusal: str | None = None  # why the loop was not closed (load cell)
+        self.follow_fault: str | None = None  # not following while already tripped
+        self.drift_readings: list[float] | None = None
+        self.offset_drift: float | None = None  # N, load cell at park minus the tare
+        self._state_t = None  # stamp of the newest state the checks took
+        self._readings_done = False  # the tare is taken
+        self.ending = False  # ramping out or tripped: the park is to be confirmed
         self.contact_target = float(contact_target)
         self.phase = 'unconfigured'
         self.trip: Trip | None = None
@@ -94,13 +122,29 @@ class BridgeCore:
         self._prev_state = None
 
     # --- transitions (the lifecycle node calls these) -----------------------------------
-    def configure(self) -> None:
-        """Start taring at park."""
+    def configure(self, z_now: float | None = None) -> None:
+        """Start taring at park (from ``z_now``, the measured segment, if known)."""
         self.phase = 'taring'
         self._readings = []
         self.trip = None
-        self.command = self.rig.park
         self.envelope.reset()
+        self.park_check.reset()
+        self.follow.started = False
+        self.drift_readings = None
+        self.offset_drift = None
+        self.refusal = None
+        self.follow_fault = None
+        self._state_t = None
+        self._readings_done = False
+        self.ending = False
+        if z_now is not None and abs(z_now - self.rig.park) > self.rig.limits.park_tolerance:
+            # Not at park: get there within the slew limits before the tare.
+            self.shaper.reset(z_now)
+            self.move = Move(z_now, self.rig.park, self.rig.approach_velocity, self.dt)
+            self.command = float(z_now)
+        else:
+            self.shaper.reset(self.rig.park)
+            self.command = self.rig.park
 
     def activate(self, z_now: float) -> None:
         """Ramp in: from the present segment height to the contact target."""
@@ -109,6 +153,14 @@ class BridgeCore:
         self.move = Move(z_now, self.contact_target, self.rig.approach_velocity, self.dt)
         self.phase = 'approach'
         self.envelope.reset()
+        self.approach_check.reset()
+        self.park_check.reset()
+
+    def place(self, z: float) -> None:
+        """Take the segment as put at ``z`` at rest (a batch loop's reset, not a command)."""
+        self.shaper.reset(z)
+        self.follow.started = False
+        self.command = float(z)
 
     def on_t0_wire(self, z: float, v: float) -> bool:
         """Take the line's wire at t0; return whether the loop closes now.
@@ -148,6 +200,8 @@ class BridgeCore:
         """Ramp out to park."""
         self.move = Move(z_now, self.rig.park, self.rig.approach_velocity, self.dt)
         self.phase = 'ramp_out'
+        self.park_check.reset()
+        self.ending = True
 
     def trip_now(self, trip: Trip, z_now: float) -> None:
         """Latch a trip: hold, then park within the velocity limit."""
@@ -155,8 +209,64 @@ class BridgeCore:
             return
         self.trip = trip
         self.phase = 'tripped'
-        self.move = Move(z_now, self.rig.park, self.rig.park_velocity, self.dt,
+        self.park_check.reset()
+        self.ending = True
+        # From the shaped command: the hold keeps what the hardware was last sent.
+        self.move = Move(self.shaper.u, self.rig.park, self.rig.park_velocity, self.dt,
                          hold=self.rig.hold_time)
+
+    def observe_state(self, t: float, z: float, v: float, now: float | None = None,
+                      sampled_at: float | None = None) -> None:
+        """Check one measured actuator state (stamp ``t``) against the commands sent.
+
+        ``now`` and ``sampled_at`` are the caller's clock (the bridge's): when the state
+        arrived and when the rig sampled it; they date the park confirmation.
+        """
+        if self._state_t is not None and t <= self._state_t:
+            return
+        self._state_t = t
+        if self.phase in ('unconfigured',) or not (abs(z) < 1e9 and abs(v) < 1e9):
+            return
+        when = t if now is None else now
+        self.park_check.observe(z, v, when, when if sampled_at is None else sampled_at)
+        if not self.follow.started:
+            self.follow.start(t, z, v)
+            return
+        hit = self.follow.check(t, z)
+        if hit is None:
+            return
+        err, lasted = hit
+        text = (f"the segment is {err * 1e3:+.1f} mm off the actuator model's response to "
+                f'the commands sent for {lasted * 1e3:.0f} ms (limit '
+                f'{self.rig.limits.follow_error * 1e3:g} mm for '
+                f'{self.rig.limits.follow_time * 1e3:g} ms): the actuator does not follow')
+        if self.phase == 'tripped':
+            if self.follow_fault is None:
+                self.follow_fault = text
+            return
+        self.trip_now(Trip('not_following', text, t, err, self.rig.limits.follow_error),
+                      self.command)
+
+    def supervise(self, now: float) -> None:
+        """Judge the park confirmation on the caller's clock."""
+        if self.ending and self.phase in ('tripped', 'inactive') and self.parked:
+            self.park_check.asked(now)
+        self.park_check.overdue(now)
+
+    @property
+    def parked_measured(self) -> bool:
+        """Whether the measured state confirmed the park."""
+        return self.park_check.confirmed is not None
+
+    @property
+    def park_failed(self) -> bool:
+        """Whether the park was not confirmed in time: the actuator position is unknown."""
+        return self.park_check.failed
+
+    @property
+    def drift_done(self) -> bool:
+        """Whether the load cell has been read again at park (or has no tare to drift from)."""
+        return self.offset_drift is not None or not self._readings_done
 
     # --- per sample ---------------------------------------------------------------------
     def on_sample(self, t: float, reading: float, z: float, v: float,
@@ -170,11 +280,23 @@ class BridgeCore:
         """
         ts = t if t_state is None else t_state
         self.last = (t, reading, z, v, a)
+        self.observe_state(ts, z, v)
+        if self.ending and self.park_check.confirmed is not None \
+                and self.offset_drift is None and self._readings_done:
+            # Parked, measured: read the load cell again for its drift since the tare.
+            if self.drift_readings is None:
+                self.drift_readings = []
+            self.drift_readings.append(reading)
+            if len(self.drift_readings) >= self.rig.tare_samples:
+                self.offset_drift = offset_drift(self.drift_readings, self.estimator.tare)
         if self.phase == 'taring':
             self._prev_state = (ts, z, v)
+            if self.move is not None and not self.move.done:
+                return 0.0  # still moving to park: no tare yet
             self._readings.append(reading)
             if len(self._readings) >= self.rig.tare_samples:
                 self.estimator.set_tare(self._readings)
+                self._readings_done = True
                 self.phase = 'inactive'
             self.estimator.acceleration(t, z, v, a)
             self.force = 0.0
@@ -201,6 +323,12 @@ class BridgeCore:
                                    dz_dt=dz_dt)
         if trip is not None and self.phase != 'tripped':
             self.trip_now(trip, self.command)
+        if self.phase in ('approach', 'settle'):
+            why = self.approach_check.sample(
+                z, f, record=self.phase == 'approach' and not self.repositioned)
+            if why is not None:
+                self._refuse_loop(why, t, f)
+                return f
         if self.phase == 'settle':
             self._settle += 1
             win = self._settle_window
@@ -214,19 +342,34 @@ class BridgeCore:
             if self._settle >= n and (max(win) - min(win) <= self.rig.settle_band
                                       or self._settle >= 10 * n):
                 self.t0_force = sum(win) / len(win)
+                why = self.approach_check.judge(self.t0_force)
+                if why is not None:
+                    self._refuse_loop(why, t, self.t0_force)
+                    return f
                 self.phase = 'ready'
         return f
 
+    def _refuse_loop(self, why: str, t: float, force: float) -> None:
+        self.refusal = why
+        self.trip_now(Trip('load_cell_implausible', why, t, force), self.command)
+
     def _commanded(self, u: float) -> float:
+        u = self.shaper(u)
         self.command = u
         t = self.last[0] if self.last else 0.0
         self.estimator.commanded(t + self.command_lag * self.dt, u)
+        self.follow.command(t + self.command_lag * self.dt, u)
         return u
 
-    def next_command(self) -> float | None:
-        """Return the command for this sample outside ``running`` (None: send nothing)."""
-        if self.phase in ('approach', 'ramp_out', 'tripped') and self.move is not None:
-            self._commanded(self.move.next())
+    def next_command(self, now: float | None = None) -> float | None:
+        """Return the command for this sample outside ``running`` (None: send nothing).
+
+        ``now``: the caller's clock (s), which a ``clocked`` bridge's moves run on.
+        """
+        if self.phase == 'taring' and self.move is not None and not self.move.done:
+            self._commanded(self._advance(now))
+        elif self.phase in ('approach', 'ramp_out', 'tripped') and self.move is not None:
+            self._commanded(self._advance(now))
             if self.move.done:
                 if self.phase == 'approach':
                     self.phase = 'settle'
@@ -240,10 +383,19 @@ class BridgeCore:
             self._commanded(self.command)
         return self.command
 
+    def _advance(self, now: float | None) -> float:
+        if self.clocked and now is not None:
+            return self.move.at(now)
+        return self.move.next()
+
     @property
     def parked(self) -> bool:
-        """Whether the segment is commanded at park and the move there is over."""
-        return self.command == self.rig.park and (self.move is None or self.move.done)
+        """Whether the segment is commanded at park and the move there is over.
+
+        Commanded, not measured: :attr:`parked_measured` says whether it is there.
+        """
+        return abs(self.command - self.rig.park) <= 1e-12 and (self.move is None
+                                                               or self.move.done)
 
     def sent(self, step: int, force: float) -> None:
         """Note that the node published ``force`` for line step ``step`` (0: the t0 handshake)."""

@@ -55,6 +55,14 @@ class Limits:
     contact_min: float       # N, contact force below this counts as loss of contact ...
     contact_loss_time: float  # s, ... for longer than this trips
     stale_s: float           # s, a hardware sample older than this trips
+    # Checks that the hardware does what it is told (physics.rig.supervision):
+    follow_error: float = 0.005   # m, measured segment off the actuator model's response ...
+    follow_time: float = 0.05     # s, ... for longer than this trips not_following
+    park_tolerance: float = 0.002  # m, measured segment this close to park counts as parked
+    park_timeout: float = 2.0     # s, after the command reached park, else: not parked
+    offset_drift: float = 0.02    # 1, load-cell drift at park beyond this share of the
+    #                               static force degrades the run
+    bridge_stall: float = 0.2     # s, the bridge itself running nothing this long trips
 
 
 @dataclass(frozen=True)
@@ -159,7 +167,13 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
         force_time=e.number('force_time', nonneg=True),
         contact_min=e.number('contact_min', nonneg=True),
         contact_loss_time=e.number('contact_loss_time', nonneg=True),
-        stale_s=e.number('stale', positive=True))
+        stale_s=e.number('stale', positive=True),
+        follow_error=e.number('follow_error', Limits.follow_error, positive=True),
+        follow_time=e.number('follow_time', Limits.follow_time, nonneg=True),
+        park_tolerance=e.number('park_tolerance', Limits.park_tolerance, positive=True),
+        park_timeout=e.number('park_timeout', Limits.park_timeout, positive=True),
+        offset_drift=e.number('offset_drift', Limits.offset_drift, positive=True),
+        bridge_stall=e.number('bridge_stall', Limits.bridge_stall, positive=True))
     e.done()
     top.done()
     lo, hi = limits.stroke

@@ -134,6 +134,8 @@ class Move:
             self.ease = min(self.ease, self.distance / self.velocity)
         self.travel = self.distance / self.velocity + self.ease
         self.k = 0
+        self.elapsed = 0.0       # s since the move began (hold included)
+        self.started_at = None   # caller's clock at the start, for :meth:`at`
 
     def _fraction(self, s: float) -> float:
         # Travel time T = D / v + ease; speed rises over ease, holds v, falls over ease.
@@ -153,12 +155,27 @@ class Move:
         return vmax * (ramp(e) + (s - e))
 
     def next(self) -> float:
-        """Return the position for the next sample."""
+        """Return the position for the next sample (one period ``dt`` on)."""
         self.k += 1
-        s = self.k * self.dt - self.hold
-        return self.start + (self.target - self.start) * self._fraction(s)
+        self.elapsed = self.k * self.dt
+        return self.start + (self.target - self.start) * self._fraction(self.elapsed
+                                                                        - self.hold)
+
+    def at(self, now: float) -> float:
+        """Return the position at the caller's time ``now`` (s, monotonic).
+
+        The move runs on that clock, whatever the samples do: the first call is one
+        period in, as :meth:`next` is; a stall of the caller moves the position on by
+        the stall (the command shaper then limits the step the hardware sees).
+        """
+        if self.started_at is None:
+            self.started_at = float(now) - self.dt
+        self.elapsed = max(self.elapsed, float(now) - self.started_at)
+        self.k += 1
+        return self.start + (self.target - self.start) * self._fraction(self.elapsed
+                                                                        - self.hold)
 
     @property
     def done(self) -> bool:
         """Whether the target has been reached."""
-        return self.k * self.dt - self.hold >= self.travel
+        return self.elapsed - self.hold >= self.travel

@@ -110,6 +110,7 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
     zw, vw = line.start(f0)
     s = virtual.reset(zw)
+    core.place(s.z)
     core.estimator.reset()
     core.phase = 'ready'
     f = core.on_sample(s.t, s.load_cell, s.z, s.v)
