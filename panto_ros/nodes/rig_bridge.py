@@ -42,6 +42,7 @@ the loop is deterministic.
 
 from __future__ import annotations
 
+from collections import deque
 import json
 import math
 import time
@@ -50,6 +51,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -89,8 +91,11 @@ from panto_ros.physics.rig.config import RigConfig, load_rig
 from panto_ros.physics.rig.envelope import Trip
 from panto_ros.physics.rig.plant import G
 
-#: Exit code of rig_bridge after a trip (once parked).
+#: Exit code of rig_bridge after a trip (once parked, as measured).
 EXIT_TRIPPED = 3
+#: Exit code when the measured state did not confirm a park in time: the actuator
+#: position is unknown (after a trip or at the end of a run).
+EXIT_NOT_PARKED = 7
 #: Exit code of an autostarting rig_bridge whose configure was refused (the reason is logged).
 EXIT_CONFIG = 2
 SUPERVISE_S = 0.005
@@ -138,6 +143,13 @@ class RigBridge(LifecycleNode):
         self.n_steps = int(round(cfg.duration_s * self.rate)) if cfg.duration_s > 0 else None
 
         qos = stream_qos(self.mode)
+        hw_qos = qos
+        if self.mode == 'realtime':
+            # Deep enough for the samples of the longest stall the bridge rides, so that
+            # after it every sample is still there to be taken, in stamp order.
+            depth = int(self.rate * self.rig_config.limits.bridge_stall) + 16
+            hw_qos = QoSProfile(history=qos.history, depth=max(qos.depth, depth),
+                                reliability=qos.reliability, durability=qos.durability)
         self.pub_force = self.create_publisher(WrenchStamped, 'contact_force', qos)
         self.pub_cmd = self.create_publisher(Float64MultiArray, 'rig/actuator/command',
                                              COMMAND_QOS)
@@ -147,13 +159,14 @@ class RigBridge(LifecycleNode):
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
                                                  self._on_wire, qos)
         self.sub_cell = self.create_subscription(WrenchStamped, 'rig/load_cell',
-                                                 self._on_cell, qos)
+                                                 self._on_cell, hw_qos)
         self.sub_state = self.create_subscription(JointState, 'rig/actuator/state',
-                                                  self._on_state, qos)
+                                                  self._on_state, hw_qos)
         self.accelerometer = self.rig_config.accelerometer
         self.sub_imu = None
         if self.accelerometer:
-            self.sub_imu = self.create_subscription(Imu, 'rig/segment/imu', self._on_imu, qos)
+            self.sub_imu = self.create_subscription(Imu, 'rig/segment/imu', self._on_imu,
+                                                    hw_qos)
         self.srv_estop = self.create_service(Trigger, 'rig/estop', self._on_estop)
         self._orig_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._guarded_change_state
@@ -164,6 +177,7 @@ class RigBridge(LifecycleNode):
         self.core: BridgeCore | None = None
         self.cell = None     # (stamp ns, force, arrival monotonic)
         self.state = None    # (stamp ns, z, v, arrival monotonic)
+        self.states: deque = deque(maxlen=256)  # recent states, to pair with a cell's stamp
         self.accel = None    # (stamp ns, a m/s^2 without g, arrival monotonic)
         self._processed = -1
         self._answered = True
@@ -180,11 +194,27 @@ class RigBridge(LifecycleNode):
         self._exit_after_park = False
         self._last_phase = None
         self._last_cmd_at = time.monotonic()
+        self._sample_cmd_at = -math.inf  # the last command a hardware sample asked for
         self._created = time.monotonic()
         self._transition_at = self._created
         self._supervised_at = self._created
         self.max_ages: dict[str, float] = {}  # realtime: oldest sample seen per stream (s)
         self.max_gaps: dict[str, float] = {}  # longest supervisor period per phase (s)
+        # What the bridge rode (or not): its own stalls, hardware bursts, skipped steps.
+        self.stalls: list[dict] = []
+        self.bursts: list[dict] = []
+        self.skipped_steps = 0
+        self.repeated_samples = 0
+        self.degraded_reasons: list[str] = []
+        self._resumed_at = self._created
+        self._last_gap = 0.0
+        self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
+        self._prev_cell = None  # (stamp ns, arrival) of the previous load-cell sample
+        self._bunch = 0
+        self._bunch_from = None
+        self._park_logged = False
+        self._confirmed_at = None
+        self._drift_note = None
         self.create_timer(self.dt, self._tick)
         self.create_timer(SUPERVISE_S, self._supervise)
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
@@ -267,8 +297,9 @@ class RigBridge(LifecycleNode):
                                speed=cfg.speed_kmh / 3.6, x0=cfg.start_position,
                                command_lag=1 if self.mode == 'realtime' else 0,
                                pantograph=pantograph,
-                               contact=PenaltyContact(cfg.contact_stiffness))
-        self.core.configure()
+                               contact=PenaltyContact(cfg.contact_stiffness),
+                               clocked=self.mode == 'realtime')
+        self.core.configure(self.state[1] if self.state is not None else None)
         self.loop_n = None
         self._handshake = False
         self.run_complete = False
@@ -341,6 +372,8 @@ class RigBridge(LifecycleNode):
         if self.core is not None and self.core.phase not in ('tripped', 'inactive',
                                                              'taring', 'unconfigured'):
             self.core.deactivate(self.core.command)
+        elif self.core is not None and self.core.phase in ('inactive', 'taring'):
+            self.core.ending = True  # parked already: confirm it by measurement
         self._exit_after_park = True
         if self.core is None:
             self.done = True
@@ -363,11 +396,55 @@ class RigBridge(LifecycleNode):
     def _t(self) -> float:
         return self.cell[0] / 1e9 if self.cell else 0.0
 
+    def _hw_clock(self, now: float) -> float:
+        """Return the rig's time now: its newest stamp, run on by this node's clock since.
+
+        The moves run on it: while samples flow they follow the rig's own ticks; when
+        samples stop, this node's clock carries them on (a trip's park included).
+        """
+        best = None
+        for sample, stamp in ((self.cell, 0), (self.state, 0)):
+            if sample is not None:
+                t = sample[stamp] / 1e9 + (now - sample[-1])
+                best = t if best is None else max(best, t)
+        return now if best is None else best
+
     def _on_cell(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
+        if self.mode == 'realtime':
+            self._watch_arrivals(*self.cell[::2])
         if self.mode == 'realtime' or self._lockstep_complete():
             self._process()
+
+    def _watch_arrivals(self, stamp: int, arrived: float) -> None:
+        """Note bursts: samples a period apart in rig time that arrive together."""
+        prev, self._prev_cell = self._prev_cell, (stamp, arrived)
+        if prev is None:
+            return
+        if stamp - prev[0] < 0.5e9 * self.dt:
+            return
+        if arrived - prev[1] < 0.25 * self.dt:
+            if self._bunch == 0:
+                self._bunch_from = prev
+            self._bunch += 1
+            return
+        n, self._bunch = self._bunch, 0
+        if n < 5 or self.core is None or self.core.phase in ('unconfigured', 'taring'):
+            return
+        span = (prev[0] - self._bunch_from[0]) / 1e9
+        # A bridge that ran nothing for about as long caused the bunch itself.
+        if self._last_gap >= 0.8 * span:
+            return
+        self.bursts.append({'samples': n + 1, 'length_ms': span * 1e3,
+                            'phase': self.core.phase, 't_s': stamp / 1e9})
+        self._degrade(f'the hardware delivered {n + 1} samples ({span * 1e3:.1f} ms of rig '
+                      f'time) at once in phase {self.core.phase}; ridden inside the envelope')
+
+    def _degrade(self, reason: str) -> None:
+        if reason not in self.degraded_reasons:
+            self.degraded_reasons.append(reason)
+        self.get_logger().warning(f'degraded: {reason}', throttle_duration_sec=1.0)
 
     def _lockstep_complete(self) -> bool:
         """Lockstep: whether every hardware stream has its sample of the cell's stamp."""
@@ -394,9 +471,17 @@ class RigBridge(LifecycleNode):
             self.get_logger().warning(f'rig/actuator/state without a {self.joint!r} position '
                                       'and velocity: ignored', throttle_duration_sec=1.0)
             return
-        self.state = (stamp_ns(msg.header.stamp), float(z), float(v), time.monotonic())
+        now = time.monotonic()
+        self.state = (stamp_ns(msg.header.stamp), float(z), float(v), now)
+        self.states.append(self.state)
         if self.mode == 'lockstep' and self._lockstep_complete():
             self._process()
+        elif self.mode == 'realtime' and self.core is not None:
+            # Following and the park are checked on every state, whatever the load cell does.
+            was_tripped = self.core.phase == 'tripped'
+            self.core.observe_state(self.state[0] / 1e9, float(z), float(v), now, now)
+            if self.core.phase == 'tripped' and not was_tripped:
+                self._on_trip()
 
     def _process(self) -> None:
         core = self.core
@@ -411,22 +496,31 @@ class RigBridge(LifecycleNode):
         self._answered = True
         now = time.monotonic()
         ages = None
+        state = self.state
         if self.mode == 'realtime':
-            ages = {'load cell': now - self.cell[2], 'actuator state': now - self.state[3]}
+            # The state of this cell's stamp (or the newest before it): a backlog taken
+            # after a stall pairs each reading with its own state, not the newest.
+            for cand in reversed(self.states):
+                if cand[0] <= key:
+                    state = cand
+                    break
+            ages = {'load cell': now - max(self.cell[2], self._resumed_at),
+                    'actuator state': now - max(self.state[3], self._resumed_at)}
         a = None
         if self.accelerometer and self.accel is not None:
             a = self.accel[1]
             if ages is not None:
                 ages['accelerometer'] = now - self.accel[2]
         was_tripped = core.phase == 'tripped'
-        f = core.on_sample(key / 1e9, self.cell[1], self.state[1], self.state[2], a=a,
-                           ages=ages, t_state=self.state[0] / 1e9)
+        f = core.on_sample(key / 1e9, self.cell[1], state[1], state[2], a=a,
+                           ages=ages, t_state=state[0] / 1e9, now=now)
         if core.phase == 'tripped' and not was_tripped:
             self._on_trip()
             return
         if core.phase == 'ready' and core.repositioned:
             core.close_loop()
             self.loop_n = 0
+            self._close_key = key
             self._wire_step = 0
             z, v = core.t0_wire
             self.get_logger().info(f'loop closed: segment on the t0 wire at {z * 1e3:.3f} mm')
@@ -442,11 +536,24 @@ class RigBridge(LifecycleNode):
         elif self.mode == 'realtime' and core.phase not in ('running', 'unconfigured'):
             # One command per hardware sample, so a move advances with the rig's own
             # ticks (a free-running timer would jitter it and shake the panhead).
-            u = core.next_command()
+            u = core.next_command(self._hw_clock(now))
             if u is not None:
                 self._send(u)
         elif core.phase == 'running' and self.loop_n is not None:
-            self.loop_n += 1
+            n = self.loop_n + 1
+            if self.mode == 'realtime' and self._close_key is not None:
+                # The line advances by the samples' stamps, not by their arrival.
+                n = step_of(key - self._close_key, self.rate)
+                if n <= self.loop_n:
+                    self.repeated_samples += 1
+                    return
+                for m in range(self.loop_n + 1, n):  # missed samples: the force held
+                    core.sent(m, f)
+                if n > self.loop_n + 1:
+                    self.skipped_steps += n - self.loop_n - 1
+                    self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
+                                  '(the hardware skipped them or they were lost)')
+            self.loop_n = n
             self.closed_steps = self.loop_n
             self._publish_force(self.loop_n, f)
             core.sent(self.loop_n, f)
@@ -481,6 +588,7 @@ class RigBridge(LifecycleNode):
             self._handshake = False
             if core.on_t0_wire(z, v):
                 self.loop_n = 0
+                self._close_key = self.cell[0] if self.cell is not None else None
                 self._wire_step = 0
                 self.get_logger().info(f'loop closed: wire at t0 {z * 1e3:.3f} mm')
                 self._send(core.on_wire(z, v, 0, 0))
@@ -516,10 +624,12 @@ class RigBridge(LifecycleNode):
 
     # --- outputs ------------------------------------------------------------------------
 
-    def _send(self, u: float) -> None:
+    def _send(self, u: float, timer: bool = False) -> None:
         self._msg_cmd.data = [float(u)]
         self._answered = False
         self._last_cmd_at = time.monotonic()
+        if not timer:
+            self._sample_cmd_at = self._last_cmd_at
         self.pub_cmd.publish(self._msg_cmd)
 
     def _publish_force(self, n: int, f: float) -> None:
@@ -549,9 +659,25 @@ class RigBridge(LifecycleNode):
         except Exception:  # noqa: BLE001 - the state machine is gone at destruction
             return 'unknown'
 
+    def _actuator(self) -> str:
+        """Where the actuator is, as measured: parked, unknown (park not confirmed), ..."""
+        core = self.core
+        if core is None:
+            return 'not commanded'
+        if core.park_failed:
+            return 'unknown'
+        if core.parked_measured:
+            return 'parked'
+        if core.ending:
+            return 'parking'
+        return 'commanded'
+
     def _status_dict(self, message: str = '') -> dict:
         core = self.core
         return {'lifecycle': self._lifecycle_label(),
+                'parked': (core.parked_measured if core and core.ending else None),
+                'actuator': self._actuator(),
+                'degraded': list(self.degraded_reasons),
                 'phase': core.phase if core else 'unconfigured',
                 'trip': core.trip.as_dict() if core and core.trip else None,
                 'tare_n': core.estimator.tare if core and core.phase != 'taring' else None,
@@ -576,23 +702,28 @@ class RigBridge(LifecycleNode):
         core = self.core
         if core is None or core.phase in ('running', 'unconfigured') or self._handshake:
             return
-        if self.mode == 'realtime' and self.samples > 0:
-            return  # realtime: each sample commands the next (see _process)
+        now = time.monotonic()
+        if self.mode == 'realtime' and now - self._sample_cmd_at < 5.0 * self.dt:
+            # Each sample commands the next (see _process); this timer commands only
+            # once samples stop: the moves and a trip's park go on whatever the hardware
+            # sends (a rig takes the newest command, so a double one does no harm).
+            return
         if self.mode == 'lockstep' and not self._answered and self.samples > 0:
             return
-        u = core.next_command()
+        u = core.next_command(self._hw_clock(now))
         if u is not None:
-            self._send(u)
+            self._send(u, timer=True)
         self._phase_changed()
 
     def _supervise(self) -> None:
-        """Stale samples, autostart, the end of a run."""
+        """Stalls, stale samples, the park's confirmation, autostart, the end of a run."""
         core = self.core
         now = time.monotonic()
         # How long this node ran nothing (a stalled PC, not stale hardware): the
         # supervisor is due every SUPERVISE_S.
         gap = now - self._supervised_at
         self._supervised_at = now
+        self._last_gap = gap
         phase = core.phase if core is not None else 'unconfigured'
         if gap > self.max_gaps.get(phase, 0.0):
             self.max_gaps[phase] = gap
@@ -600,13 +731,34 @@ class RigBridge(LifecycleNode):
             self._drive_autostart()
         if core is None:
             return
+        limit = self.rig_config.limits.stale_s
+        moving = phase in ('approach', 'settle', 'ready', 'running', 'ramp_out', 'tripped')
+        if gap > limit and self.mode == 'realtime':
+            # The samples that came meanwhile wait in the reader: age them from now on.
+            self._resumed_at = now
+            if moving:
+                self.stalls.append({'length_ms': gap * 1e3, 'phase': phase,
+                                    'at_s': now - self._created})
+                if gap > self.rig_config.limits.bridge_stall and phase != 'tripped':
+                    core.trip_now(Trip(
+                        'bridge_stall', f'rig_bridge itself ran nothing for {gap * 1e3:.0f} '
+                        f'ms (limit {self.rig_config.limits.bridge_stall * 1e3:.0f} ms): the '
+                        'rig held a stale command all that time; this computer stalled the '
+                        'bridge', self._t(), gap, self.rig_config.limits.bridge_stall),
+                        core.command)
+                    self._on_trip()
+                else:
+                    self._degrade(f'this computer stalled rig_bridge for {gap * 1e3:.1f} ms '
+                                  f'in phase {phase} (longer than the {limit * 1e3:g} ms stale '
+                                  'limit); the rig held its last command meanwhile and the '
+                                  'run stayed inside the envelope')
         if core.phase not in ('tripped', 'unconfigured'):
-            limit = self.rig_config.limits.stale_s
             stale = None
             if self.mode == 'realtime' and self.cell is not None and self.state is not None:
                 # A transition callback that held the executor (configure loads the
-                # config) delays every sample behind it: age them from its end.
-                since = self._transition_at
+                # config), or a stall of this process, delays every sample behind it:
+                # age them from its end.
+                since = max(self._transition_at, self._resumed_at)
                 streams = [('load cell', self.cell[2]), ('actuator state', self.state[3])]
                 if self.accelerometer:
                     # Never arrived counts from the start of the supervision.
@@ -625,19 +777,63 @@ class RigBridge(LifecycleNode):
                     stale = ('hardware answer', now - self._last_cmd_at, timeout)
             if stale is not None:
                 name, age, lim = stale
-                why = ''
-                if gap > lim:
-                    why = (f'; rig_bridge itself ran nothing for {gap * 1e3:.1f} ms (this '
-                           'computer stalled the bridge, the hardware may be fine)')
                 core.trip_now(Trip('stale', f'{name} sample is {age * 1e3:.1f} ms old (limit '
-                                   f'{lim * 1e3:.1f} ms){why}', self._t(), age, lim),
+                                   f'{lim * 1e3:.1f} ms)', self._t(), age, lim),
                               core.command)
                 self._on_trip()
-        parked = core.move is None or core.move.done
-        if core.phase == 'tripped' and parked and self.cfg.exit_on_trip:
-            self.exit_code = EXIT_TRIPPED
+        self._supervise_park(now)
+
+    def _supervise_park(self, now: float) -> None:
+        """Confirm the park by measurement; read the load cell's drift; decide the exit."""
+        core = self.core
+        core.supervise(now)
+        rig = self.rig_config
+        if core.park_failed and not self._park_logged:
+            self._park_logged = True
+            z = core.park_check.last_z
+            where = 'no actuator state arrived' if z is None or (
+                self.state is not None and now - self.state[3] > rig.limits.stale_s) \
+                else f'the last measured segment was at {z * 1e3:.1f} mm'
+            self.get_logger().error(
+                f'NOT PARKED: the command reached park ({rig.park * 1e3:.0f} mm) but the '
+                f'measured state did not confirm it within {rig.limits.park_timeout:g} s '
+                f'({where}); the actuator position is UNKNOWN: secure the rig by hand')
+            self._phase_changed(force=True)
+            self._publish_diagnostics()
+        if core.parked_measured and self._confirmed_at is None:
+            self._confirmed_at = now
+            z, _ = core.park_check.confirmed
+            self.get_logger().info(f'parked: measured at {z * 1e3:.1f} mm; reading the load '
+                                   'cell again for its drift')
+            self._phase_changed(force=True)
+        if core.parked_measured and core.offset_drift is None and core.drift_done is False:
+            # The load cell must be read again at park; a silent one cannot be.
+            wait = 2.0 * rig.tare_samples * self.dt + 0.5
+            if now - self._confirmed_at > wait and self._drift_note is None:
+                self._drift_note = (f'the load cell gave no {rig.tare_samples} readings at '
+                                    f'park within {wait:g} s: its drift is unknown')
+                self._degrade(self._drift_note)
+        if core.offset_drift is not None and self._drift_note is None:
+            drift = core.offset_drift
+            ref = max(core.t0_force, rig.limits.contact_min)
+            allowed = rig.limits.offset_drift * ref
+            self._drift_note = (f'load-cell offset drift at park {drift:+.2f} N '
+                                f'({drift / ref * 100:+.1f} % of the {ref:.1f} N t0 force; '
+                                f'allowed {allowed:.2f} N)')
+            if abs(drift) > allowed and core.t0_force > 0:
+                self._degrade(self._drift_note + ': every force of the run is suspect by '
+                              'up to that amount')
+            else:
+                self.get_logger().info(self._drift_note)
+        settled = core.parked_measured and (core.drift_done or self._drift_note is not None)
+        ending = (core.phase == 'tripped' and self.cfg.exit_on_trip) or (
+            self._exit_after_park and core.phase in ('inactive', 'tripped'))
+        if not ending or not core.parked:
+            return
+        if core.park_failed:
+            self.exit_code = EXIT_NOT_PARKED
             self.done = True
-        elif self._exit_after_park and parked and core.phase in ('inactive', 'tripped'):
+        elif settled:
             self.exit_code = EXIT_TRIPPED if core.phase == 'tripped' else 0
             self.done = True
 
@@ -674,6 +870,10 @@ class RigBridge(LifecycleNode):
         core = self.core
         if core is None:
             level, text = WARN, 'unconfigured'
+        elif core.park_failed:
+            level, text = ERROR, ('NOT PARKED: actuator position unknown'
+                                  + (f'; TRIPPED ({core.trip.code}): {core.trip.reason}'
+                                     if core.trip else ''))
         elif core.phase == 'tripped':
             level, text = ERROR, f'TRIPPED ({core.trip.code}): {core.trip.reason}'
         elif core.phase in ('running',):
@@ -683,11 +883,15 @@ class RigBridge(LifecycleNode):
         values = dict(self.rig_config.limits_dict())
         values.update({'phase': core.phase if core else 'unconfigured',
                        'lifecycle': self._lifecycle_label(), 'samples': self.samples,
-                       'bad_samples': self.bad_samples, 'trips': len(self.trips)})
+                       'bad_samples': self.bad_samples, 'trips': len(self.trips),
+                       'actuator': self._actuator(), 'stalls': len(self.stalls),
+                       'bursts': len(self.bursts), 'skipped_steps': self.skipped_steps})
         if core is not None:
             values['tare_n'] = core.estimator.tare
             values['command_m'] = core.command
             values['force_n'] = core.force
+            values['follow_error_m'] = core.follow.error
+            values['shaped_commands'] = core.shaper.limited
             if core.trip is not None:
                 values['trip_code'] = core.trip.code
                 values['trip_reason'] = core.trip.reason
@@ -710,7 +914,29 @@ class RigBridge(LifecycleNode):
                 'refused_transitions': self.refusals,
                 'max_sample_age_ms': {k: v * 1e3 for k, v in self.max_ages.items()},
                 'max_supervise_gap_ms': {k: v * 1e3 for k, v in self.max_gaps.items()},
-                'limits': self.rig_config.limits_dict(), 'exit_code': self.exit_code}
+                'limits': self.rig_config.limits_dict(), 'exit_code': self.exit_code,
+                'parked': bool(core and core.parked_measured),
+                'actuator': self._actuator(),
+                'park_measured_m': (core.park_check.confirmed[0]
+                                    if core and core.parked_measured else None),
+                'last_measured_m': core.park_check.last_z if core else None,
+                'refusal': core.refusal if core else None,
+                'follow_fault': core.follow_fault if core else None,
+                'follow_max_error_mm': core.follow.max_error * 1e3 if core else None,
+                'approach': ({'stiffness_n_per_m': core.approach_check.stiffness,
+                              'contact_descent_m': core.approach_check.contact_descent,
+                              'min_force_n': (core.approach_check.min_force
+                                              if math.isfinite(core.approach_check.min_force)
+                                              else None)} if core else None),
+                't0_force_n': core.t0_force if core else None,
+                'offset_drift_n': core.offset_drift if core else None,
+                'offset_drift': self._drift_note,
+                'shaped_commands': core.shaper.limited if core else 0,
+                'stalls': self.stalls, 'bursts': self.bursts,
+                'skipped_steps': self.skipped_steps,
+                'repeated_samples': self.repeated_samples,
+                'degraded': bool(self.degraded_reasons),
+                'degraded_reasons': list(self.degraded_reasons)}
 
     def finish(self, interrupted: bool) -> None:
         """Publish the last status and diagnostics; write the report."""
@@ -720,6 +946,10 @@ class RigBridge(LifecycleNode):
         rep['interrupted'] = interrupted
         if self.trips:
             self.get_logger().error(f'run ended TRIPPED: {self.trips[0]["reason"]}')
+        if self.core is not None and self.core.park_failed:
+            self.get_logger().error('run ended NOT PARKED: the actuator position is unknown')
+        elif self.degraded_reasons:
+            self.get_logger().warning('run degraded: ' + '; '.join(self.degraded_reasons))
         path = self.cfg.report_path
         if path:
             write_json(path, rep)

@@ -30,6 +30,7 @@ from std_srvs.srv import Trigger
 import yaml
 
 from panto_ros.nodes.common import COMMAND_QOS, LATCHED_QOS, LOCKSTEP_QOS
+from panto_ros.physics.rig.supervision import SHAPE_MARGIN
 
 from .conftest import ROOT, Output, wait_until
 
@@ -111,12 +112,17 @@ def statuses(rec):
 
 
 def assert_parked(commands, rig: dict, trip_index: int, dt: float):
-    """After the trip: hold, then a move to park within the park velocity, ending there."""
+    """After the trip: hold, then a move to park within the velocity limit, ending there.
+
+    The moves run on the rig's clock carried on by the bridge's (its newest stamp plus the
+    time since it came), so one command may cover a little more than one nominal period
+    when the samples come late; the command shaper bounds every step by the envelope.
+    """
     after = [c.data[0] for c in commands[trip_index:]]
-    park, v = rig['ramps']['park'], rig['ramps']['park_velocity']
+    park, v = rig['ramps']['park'], rig['limits']['velocity']
     assert after[-1] == pytest.approx(park, abs=1e-9), after[-5:]
     steps = np.abs(np.diff(after)) / dt
-    assert steps.max() <= v * 1.0001, steps.max()
+    assert steps.max() <= SHAPE_MARGIN * v * 1.0001, steps.max()
 
 
 # --- the loop ------------------------------------------------------------------------
@@ -264,7 +270,9 @@ class FakeRig:
 @pytest.fixture
 def fake_bridge(domain, probe, procs, tmp_path):
     """rig_bridge configured against the fake rig, waiting in ``inactive``."""
-    path = rig_file(tmp_path, 'fake', **QUICK)
+    # No segment mass: the fake's actuator is ideal (position = command), which no
+    # second-order actuator model matches, so an inertia estimate would read forces.
+    path = rig_file(tmp_path, 'fake', **QUICK, **{'segment.mass': 0.0})
     rig = yaml.safe_load(Path(path).read_text())
     status = Recorder(probe, String, 'rig/status', LATCHED_QOS)
     fake = FakeRig(probe, rig)

@@ -271,16 +271,17 @@ class BridgeCore:
     # --- per sample ---------------------------------------------------------------------
     def on_sample(self, t: float, reading: float, z: float, v: float,
                   a: float | None = None, ages: dict | None = None,
-                  t_state: float | None = None) -> float:
+                  t_state: float | None = None, now: float | None = None) -> float:
         """Feed one hardware sample; return the contact-force estimate (N).
 
         Checks the envelope (a violation trips) and advances the taring and settling.
         ``t_state`` is the actuator state's own stamp when it is not the reading's (a
         realtime bridge pairs the newest of each): the rates between two states use it.
+        ``now``: the caller's clock when the sample arrived (dates the park confirmation).
         """
         ts = t if t_state is None else t_state
         self.last = (t, reading, z, v, a)
-        self.observe_state(ts, z, v)
+        self.observe_state(ts, z, v, now, now)
         if self.ending and self.park_check.confirmed is not None \
                 and self.offset_drift is None and self._readings_done:
             # Parked, measured: read the load cell again for its drift since the tare.
