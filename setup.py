@@ -13,11 +13,15 @@ import sys
 from setuptools import find_packages, setup
 
 PACKAGE = 'panto_ros'
+#: One executable per node module with a main() (test_packaging checks that none is
+#: missing: ``ros2 run`` and the launch file find nodes only here).
 NODES = {
     'pantograph_sim': 'panto_ros.nodes.pantograph_sim:main',
     'catenary': 'panto_ros.nodes.catenary:main',
     'quality_monitor': 'panto_ros.nodes.quality_monitor:main',
     'recorder': 'panto_ros.nodes.recorder:main',
+    'rig_bridge': 'panto_ros.nodes.rig_bridge:main',
+    'virtual_rig': 'panto_ros.nodes.virtual_rig:main',
 }
 # pip copies data files verbatim (no shebang rewriting), so the wrapper finds the
 # Python of its own prefix (<prefix>/lib/panto_ros/<exe> -> <prefix>/bin/python3) rather

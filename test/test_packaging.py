@@ -1,5 +1,6 @@
 """The package installs as ament_python wants it, with pip and with colcon."""
 
+import ast
 import os
 from pathlib import Path
 import shutil
@@ -12,7 +13,55 @@ import zipfile
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-NODES = ['pantograph_sim', 'catenary', 'quality_monitor', 'recorder']
+
+
+def node_modules() -> list[str]:
+    """Return the modules of panto_ros/nodes with a top-level main() (each a node)."""
+    out = []
+    for path in sorted((ROOT / 'panto_ros' / 'nodes').glob('*.py')):
+        tree = ast.parse(path.read_text(encoding='utf-8'))
+        if any(isinstance(n, ast.FunctionDef) and n.name == 'main' for n in tree.body):
+            out.append(path.stem)
+    return out
+
+
+NODES = node_modules()
+
+
+def test_every_node_is_an_executable():
+    # setup.py's NODES (console scripts, wheel wrappers) against the node modules.
+    tree = ast.parse((ROOT / 'setup.py').read_text(encoding='utf-8'))
+    table = next(n.value for n in tree.body if isinstance(n, ast.Assign)
+                 and any(getattr(t, 'id', '') == 'NODES' for t in n.targets))
+    declared = ast.literal_eval(table)
+    assert sorted(declared) == sorted(NODES)
+    for name, target in declared.items():
+        assert target == f'panto_ros.nodes.{name}:main', name
+    # The launcher's table names the same modules (panto run starts them with -m).
+    from panto_ros.launcher import NODE_MODULES
+    assert sorted(NODE_MODULES) == sorted(NODES)
+    assert {'rig_bridge', 'virtual_rig', 'pantograph_sim'} <= set(NODES)
+
+
+def test_ros2_pkg_executables_lists_every_node():
+    """The real ``ros2 pkg executables panto_ros`` (ros2cli, /work/shared/ros2-tools)."""
+    ros2 = _tool('ros2')
+    if ros2 is None:
+        pytest.skip('ros2 (ros2cli) is not installed: pip install --no-deps '
+                    'shared/ros2-tools/*.whl (README there)')
+    installed = Path(sys.prefix) / 'lib' / 'panto_ros'
+    if not (installed / 'pantograph_sim').is_file():
+        pytest.skip(f'panto_ros is not installed in {sys.prefix} (pip install .)')
+    env = dict(os.environ)
+    paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *paths])
+    out = subprocess.run([ros2, 'pkg', 'executables', 'panto_ros'], env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    listed = sorted(ln.split()[1] for ln in out.stdout.splitlines() if ln.strip())
+    assert all(ln.split()[0] == 'panto_ros' for ln in out.stdout.splitlines() if ln.strip())
+    missing = sorted(set(NODES) - set(listed))
+    assert not missing, f'not executables of panto_ros: {missing}; listed: {listed}'
 
 
 def _tool(name):
