@@ -614,8 +614,10 @@ def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> di
     Reasons: the final loop and line figures recorded on /diagnostics, the unique
     contact_force and odometry stamps in the bag against the steps taken, damaged
     chunks, more than one run, and a recorder that stopped writing (``write_error`` in
-    the bag metadata's custom data).
+    the bag metadata's custom data). A rig run's trip on ``rig/status`` makes the
+    verdict 'tripped' (``rig``: the trip and whether the park was measured).
     """
+    from panto_ros.analysis import bagdata as bd
     from panto_ros.analysis import verdict
     force_topic = (result.info.get('topics') or {}).get('force') or ''
     peers = peer_diagnostics(reader, force_namespace(force_topic))
@@ -645,7 +647,8 @@ def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> di
     out = verdict.judge(result.checks, result.report.samples, reasons)
     out['notes'] = notes + verdict.scheduling_note(loop, reasons)
     out['run_id'] = str((loop or {}).get('run_id') or custom.get('run_id') or '')
-    return out
+    # A rig run: a trip on rig/status outweighs every other verdict.
+    return verdict.apply_rig(out, verdict.rig_outcome(bd.rig_statuses(reader)))
 
 
 def geometry_from_catenary(catenary) -> dict:

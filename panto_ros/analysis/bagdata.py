@@ -81,6 +81,27 @@ def geometry_run_ids(reader: BagReader, topic: str) -> tuple[int, list[str]]:
     return count, ids
 
 
+def rig_statuses(reader: BagReader, topic: str = 'rig/status') -> list[dict]:
+    """Return rig_bridge's ``rig/status`` JSON objects in recorded order ([] if none).
+
+    The latched status changes with the phase, a trip and the exit: a few messages a
+    run, whatever its length. A message that is not a JSON object is skipped.
+    """
+    found = resolve_topic(reader, topic)
+    if found is None or reader.topics()[found][0] != STRING:
+        return []
+    dec = reader.decoder(found)
+    out = []
+    for _, _, _, data in reader.messages([found]):
+        try:
+            st = json.loads(dec(data).data)
+        except ValueError:
+            continue
+        if isinstance(st, dict):
+            out.append(st)
+    return out
+
+
 def topic_listing(reader: BagReader) -> str:
     """Return 'topic (type, n msgs), ...' of every topic in the bag."""
     items = sorted(reader.topics().items())

@@ -19,6 +19,11 @@ arriving answers alone, so the data equal ``panto simulate``'s): that is a note,
 reason. Losses without SCHED_FIFO are reasons like any others; the report adds that
 the loop ran with normal scheduling.
 
+A run with a rig is **tripped** when rig_bridge tripped (its envelope or the e-stop):
+the trip, from the latched ``rig/status`` JSON in the bag or from ``rig_report.json``,
+outweighs every other verdict, and the report says whether the park was measured
+(``rig_outcome``, ``apply_rig``).
+
 The inputs are the pantograph_sim loop figures (loop_report.json, or the values of its
 ``pantograph_sim: loop`` diagnostics) and the catenary's ``catenary: line``
 diagnostics values, both as mappings whose values may be strings (DiagnosticStatus
@@ -53,6 +58,13 @@ def peer_key(name: str, namespace: str = '') -> str | None:
 
 #: Verdict values.
 PASSED, FAILED, DEGRADED, NO_DATA = 'passed', 'failed', 'degraded', 'no data'
+#: A rig run whose bridge tripped: its samples end in a hold and a park, not a run.
+TRIPPED = 'tripped'
+#: How a tripped rig run's park stands: measured at park, measured not to be there (the
+#: actuator position is unknown), or not stated by the record.
+PARKED, NOT_PARKED, PARK_NOT_STATED = 'parked', 'not parked', 'not stated'
+#: rig_bridge's exit code for a trip whose park the measured state did not confirm.
+BRIDGE_NOT_PARKED = 7
 
 
 def number(values: Mapping[str, Any] | None, key: str, default: float = 0.0) -> float:
@@ -165,21 +177,90 @@ def judge(checks: list[dict] | None, samples: int, reasons: list[str]) -> dict[s
             'reasons': list(reasons), 'checks_passed': checks_passed}
 
 
+def rig_outcome(statuses: list[Mapping[str, Any]] | None = None,
+                report: Mapping[str, Any] | None = None) -> dict[str, Any] | None:
+    """Return the rig's outcome from its ``rig/status`` messages or its report.
+
+    ``statuses``: the decoded rig/status JSON objects in recorded order (keys 'phase',
+    'trip' (None or {'code', 'reason', 't', 'value', 'limit'}), 'parked' (True, False or
+    None: measured at park), 'actuator' ('parked', 'unknown', ...)). ``report``:
+    rig_bridge's rig_report.json ('trips', and the same 'parked' and 'actuator').
+    The trip is the first one (the cause; later statuses repeat it); the park is the
+    last word on it. None when there is neither (not a rig run).
+    """
+    if not statuses and not report:
+        return None
+    trips, phase, last = [], None, {}
+    if statuses:
+        for st in statuses:
+            trip = st.get('trip')
+            if trip and (not trips or trip != trips[-1]):
+                trips.append(dict(trip))
+        last = statuses[-1]
+        phase = last.get('phase')
+    if report:
+        trips = [{k: v for k, v in t.items() if k != 'wall_time'}
+                 for t in report.get('trips') or []] or trips
+        last = report
+        phase = report.get('phase', phase)
+    parked, actuator = last.get('parked'), last.get('actuator')
+    code = (report or {}).get('exit_code')
+    if parked is False or actuator == 'unknown' or code == BRIDGE_NOT_PARKED:
+        park = NOT_PARKED
+    elif parked is True or actuator == 'parked':
+        park = PARKED
+    else:
+        park = PARK_NOT_STATED
+    return {'tripped': bool(trips), 'trip': trips[0] if trips else None,
+            'trips': len(trips), 'phase': phase, 'parked': parked, 'actuator': actuator,
+            'park': park}
+
+
+def rig_text(rig: Mapping[str, Any]) -> str:
+    """Return one sentence on a tripped rig: the trip's code and reason, and the park."""
+    trip = rig.get('trip') or {}
+    at = trip.get('t')
+    text = (f'the rig tripped ({trip.get("code", "?")}: {trip.get("reason", "no reason")}'
+            + (f', t={float(at):.3f} s' if isinstance(at, (int, float)) else '') + ')')
+    if rig.get('park') == NOT_PARKED:
+        return text + ' and NOT parked: actuator position unknown'
+    if rig.get('park') == PARKED:
+        return text + '; the rig parked (measured)'
+    return text + '; the record does not say whether the park was measured'
+
+
+def apply_rig(out: dict[str, Any], rig: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Make ``out`` (verdict fields) say TRIPPED when ``rig`` tripped; add ``rig``.
+
+    A trip outweighs the limit checks and the other reasons (kept as they are): the
+    samples end in a hold and a park, so the run is neither passed nor failed.
+    """
+    if rig is None:
+        return out
+    out['rig'] = dict(rig)
+    if rig.get('tripped'):
+        out.update(verdict=TRIPPED, passed=False, tripped=rig_text(rig),
+                   not_parked=rig.get('park') == NOT_PARKED)
+    return out
+
+
 def report_lines(info: dict) -> list[str]:
     """Return the verdict, its reasons and notes as the printed reports show them."""
     lines = [f'  verdict: {info["verdict"].upper()}'
              + (' (the limit checks alone would '
                 f'{"pass" if info.get("checks_passed") else "fail"})'
-                if info.get('verdict') == 'degraded' else '')]
+                if info.get('verdict') in (DEGRADED, TRIPPED) else '')]
+    if info.get('tripped'):
+        lines.append(f'    tripped: {info["tripped"]}')
     lines += [f'    degraded: {r}' for r in info.get('reasons', [])]
     lines += [f'    note: {note}' for note in info.get('notes', [])]
     return lines
 
 
-#: Order in which one pantograph's verdict decides a run of several: a degraded one
-#: makes the whole run's samples doubtful, a failed one fails it, one without data
-#: leaves it unjudged.
-_WORST_FIRST = (DEGRADED, FAILED, NO_DATA, PASSED)
+#: Order in which one pantograph's verdict decides a run of several: a tripped rig ends
+#: the run, a degraded one makes the whole run's samples doubtful, a failed one fails it,
+#: one without data leaves it unjudged.
+_WORST_FIRST = (TRIPPED, DEGRADED, FAILED, NO_DATA, PASSED)
 
 
 def combine(parts: list[Mapping[str, Any] | None]) -> dict[str, Any]:

@@ -10,9 +10,13 @@ core's indices with the limit checks. ``--plot DIR`` writes the report figures.
 Every CRC of the bag is checked while it is read. Damaged chunks are skipped and the
 report states what was lost (chunk, byte offset, time range, messages); the analysis
 covers the intact chunks. It also warns when the data show more than one run in the bag.
+A rig run's bag (rig_bridge's latched ``rig/status``) whose bridge tripped gets the
+verdict 'tripped', with the trip's code and reason and whether the park was measured.
 Exit status: 0 (also with a warned loss), 1 a limit check failed with
 ``--fail-on-limits``, 2 bad input or an unreadable bag, 3 data lost (damaged regions)
-with ``--strict``.
+with ``--strict``, 4 the rig tripped (its park measured or not stated), 7 the rig
+tripped and did NOT park: the actuator position is unknown (panto run's code for it).
+A trip is reported before a damaged bag or a failed limit.
 """
 
 from __future__ import annotations
@@ -31,6 +35,10 @@ from panto_ros.physics import quality
 
 #: Exit status of ``--strict`` when the bag has damaged regions.
 EXIT_DAMAGED = 3
+#: The bag's rig run tripped (rig/status): it is no measurement of the line.
+EXIT_TRIPPED = 4
+#: The rig tripped and its park was not confirmed: the actuator position is unknown.
+EXIT_NOT_PARKED = 7
 
 
 def add_arguments(parser) -> None:
@@ -215,6 +223,12 @@ def run(args) -> int:
         run = verdict.combine([r.info for _, r in results])
         print(f'run verdict: {run["verdict"].upper()} ({run["run_notes"][-1]})')
     code = 0
+    rigs = [r.info['rig'] for _, r in results if (r.info.get('rig') or {}).get('tripped')]
+    if rigs:
+        worst = next((g for g in rigs if g.get('park') == verdict.NOT_PARKED), rigs[0])
+        code = EXIT_NOT_PARKED if worst.get('park') == verdict.NOT_PARKED else EXIT_TRIPPED
+        print(f'panto analyze: {verdict.rig_text(worst)}: exit {code}', file=sys.stderr)
+        return code
     if args.strict and not all(r.info['integrity']['intact'] for _, r in results):
         print(f'panto analyze: --strict: {args.bag} is damaged (see the warnings); exit '
               f'{EXIT_DAMAGED}', file=sys.stderr)
