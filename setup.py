@@ -106,5 +106,7 @@ setup(
             'panto = panto_ros.cli:main',
             *(f'{name} = {target}' for name, target in NODES.items()),
         ],
+        # ros2 launch exits with the run's exit code (launch alone exits 0 or 1).
+        'ros2launch.option': ['panto_ros_exit_code = panto_ros.launch_exit:ExitCode'],
     },
 )

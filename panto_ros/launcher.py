@@ -29,17 +29,18 @@ acknowledged), then the monitor (it writes quality_report.json) and the recorder
 closes the bag). SIGINT or SIGTERM stops the simulation first, then the same order.
 A node that exits on its own before that is a failure: the others are stopped the
 same way (so the bag is still closed cleanly). A node that does not stop within
-``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes: 0 finished,
-1 a node died or failed or the run timed out, 2 configuration error (raised as
-ConfigError before the run), 3 the rig's envelope tripped (runs with ``rig``: the rig
-parked, the trip and its cause are in the bag's rig/status and in rig_report.json),
-4 finished but the verdict is degraded (the watchdog tripped, samples were lost or
-bridged, overruns above 1 %, a foreign peer; see panto_ros.analysis.verdict) unless
-``allow_degraded``, 5 the recorder could not write the bag (unwritable folder, full
-disk or file-size limit; the partial bag stays readable), 6 the domain already
-carries a panto_ros run (nothing started), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 +
-the signal, the shell convention, so a supervisor can tell its own stop from a user's
-Ctrl-C).
+``stop_timeout`` after SIGINT gets SIGTERM, then SIGKILL. Exit codes (``conclude``,
+which the launch file uses too): 0 finished, 1 a node died or failed or the run timed
+out, 2 configuration error (raised as ConfigError before the run), 3 the rig's envelope
+tripped (runs with ``rig``: the rig parked, the trip and its cause are in the bag's
+rig/status and in rig_report.json), 4 finished but the verdict is degraded (the
+watchdog tripped, samples were lost or bridged, overruns above 1 %, a foreign peer; see
+panto_ros.analysis.verdict) unless ``allow_degraded``, 5 the recorder could not write
+the bag (unwritable folder, full disk or file-size limit; the partial bag stays
+readable), 6 the domain already carries a panto_ros run (nothing started), 7 the rig
+tripped and the measured state did not confirm its park (the actuator position is
+unknown), 130 SIGINT (Ctrl-C), 143 SIGTERM (128 + the signal, the shell convention, so
+a supervisor can tell its own stop from a user's Ctrl-C).
 
 One run per domain (``claim_domain``): an exclusive ``flock`` per ROS domain on this
 host, held for the run, refuses a second run however close together they start; with
@@ -50,7 +51,11 @@ metadata) and watches the graph for foreign publishers on its inputs
 
 With ``rig`` (``panto run --rig virtual``), virtual_rig and rig_bridge take
 pantograph_sim's place: the bridge configures and activates itself (tare, ramp in),
-runs ``duration`` of closed loop, ramps out, parks and exits; a trip parks and exits 3.
+runs ``duration`` of closed loop, ramps out, parks and exits; a trip parks and exits 3
+(7 when the park is not confirmed). With ``hardware='external'`` (``--hardware
+external``) virtual_rig is left out: the rig's own drivers publish the hardware topics,
+and the run says which of them have no publisher yet (``HardwareWatch``) while the
+bridge waits for them.
 
 ``start(plan)`` runs the same in a background thread and returns a RunHandle.
 """
@@ -118,6 +123,15 @@ EXIT_DEGRADED = 4
 EXIT_WRITE_FAILED = 5
 #: The ROS domain already carries a panto_ros run (lock held, or nodes found); nothing ran.
 EXIT_DOMAIN_BUSY = 6
+#: The rig tripped and the measured actuator state did not confirm its park: the actuator
+#: position is unknown (rig_bridge's own EXIT_NOT_PARKED).
+EXIT_NOT_PARKED = 7
+#: rig_bridge's exit codes that end a run as TRIPPED, and panto run's code for each.
+RIG_EXITS = {EXIT_TRIPPED: EXIT_TRIPPED, EXIT_NOT_PARKED: EXIT_NOT_PARKED}
+#: Where the rig hardware comes from with ``rig``: virtual_rig, or the rig's own drivers.
+HARDWARE = ('virtual', 'external')
+#: The hardware topics rig_bridge waits for (and, with an accelerometer, rig/segment/imu).
+HARDWARE_TOPICS = ('/rig/load_cell', '/rig/actuator/state')
 EXIT_SIGINT = 128 + signal.SIGINT    # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
 
@@ -157,6 +171,7 @@ FIELDS.update({
     'pantographs': (int, _limits('catenary', 'pantographs')),
     'spacing': (float, _limits('catenary', 'spacing')),
     'rig': (str, {}),
+    'hardware': (str, {'choices': HARDWARE}),
 })
 _OPTIONAL = ('duration', 'bag', 'rig')
 
@@ -185,6 +200,7 @@ class RunConfig:
     pantographs: int = 1  # on the line, each ``spacing`` m behind the one before
     spacing: float = 200.0
     rig: str | None = None  # rig config (config/rigs): the virtual rig in the loop
+    hardware: str = 'virtual'  # with rig: 'external' leaves virtual_rig out
     params: dict = field(default_factory=dict)  # extra ROS parameters per node
 
 
@@ -337,6 +353,8 @@ class RunPlan:
     run_id: str = ''  # given to every node (parameter run_id), in every report
     network: bool = False  # discovery beyond this host (the domain probe looks there)
     rig_report_path: Path | None = None  # rig_bridge's report (runs with a rig)
+    hardware: str = ''  # with a rig: 'virtual' (virtual_rig runs) or 'external'
+    hardware_topics: tuple[str, ...] = ()  # what the bridge waits for from the hardware
 
     def default_timeout(self) -> float:
         """Wall-clock limit of the whole run: the duration plus start and stop slack."""
@@ -476,6 +494,9 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         line_length = model_config.load_catenary(
             cfg.catenary, node_params.parse_overrides(given) or None).length
     n_p = cfg.pantographs
+    if cfg.hardware == 'external' and not cfg.rig:
+        raise ConfigError('--hardware external (hardware: external) needs --rig: the rig '
+                          "config of the hardware (its limits are the bridge's)")
     if cfg.rig and n_p > 1:
         raise ConfigError(f'--rig puts one pantograph in the loop, not --pantographs {n_p}')
     # start_position is the rearmost pantograph's; the line is told pantograph 1's.
@@ -548,12 +569,18 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     if cfg.mode == 'realtime':
         run_params['pantograph_sim']['realtime_priority'] = min(99, cfg.realtime_priority + 1) \
             if cfg.realtime_priority else 0
-    start_order, rig_report = START_ORDER, None
+    start_order, rig_report, hardware_topics = START_ORDER, None, ()
     if cfg.rig:
         from panto_ros.physics.rig.config import load_rig
         rig_report = bag / 'rig_report.json'
         start_order = RIG_START_ORDER
+        if cfg.hardware == 'external':
+            start_order = tuple(n for n in RIG_START_ORDER if n != 'virtual_rig')
+            notes.append('--hardware external: no virtual_rig; rig_bridge waits for the rig '
+                         "hardware's topics")
         rig_config = load_rig(cfg.rig)
+        hardware_topics = HARDWARE_TOPICS + (
+            ('/rig/segment/imu',) if rig_config.accelerometer else ())
         run_params['catenary']['speed_ramp_m'] = rig_config.speed_ramp
         sim = run_params.pop('pantograph_sim')
         run_params['virtual_rig'] = {
@@ -572,6 +599,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
             'wait_for': bridge_wait, 'report_path': str(rig_report),
         }
+    if cfg.rig and cfg.hardware == 'external':
+        del run_params['virtual_rig']  # the rig's own drivers
     for node, extra in cfg.params.items():
         if node not in run_params:
             raise ConfigError(f'params: node {node!r} is not part of this run '
@@ -660,7 +689,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
                    notes=notes, pantographs=n_p, spacing=cfg.spacing if n_p > 1 else 0.0,
                    finishers=(RIG_FINISHER,) if cfg.rig else sims,
                    stop_order=RIG_STOP_ORDER if cfg.rig else stop_order,
-                   run_id=run_id, network=bool(cfg.network), rig_report_path=rig_report)
+                   run_id=run_id, network=bool(cfg.network), rig_report_path=rig_report,
+                   hardware=cfg.hardware if cfg.rig else '', hardware_topics=hardware_topics)
 
 
 #: The launch file's arguments (launch/panto_ros.launch.py): RunConfig fields, each
@@ -761,8 +791,9 @@ class Outcome(str, enum.Enum):
     INTERRUPTED = 'interrupted'
     #: The run did not end within its wall-clock limit.
     TIMEOUT = 'timeout'
-    #: A run with a rig: the envelope tripped or the e-stop was pressed, and the rig
-    #: parked (rig_bridge exited EXIT_TRIPPED); ``panto run`` exits 3.
+    #: A run with a rig: the envelope tripped or the e-stop was pressed, and rig_bridge
+    #: exited EXIT_TRIPPED (the rig parked; ``panto run`` exits 3) or EXIT_NOT_PARKED (the
+    #: park was not confirmed; ``panto run`` exits 7).
     TRIPPED = 'tripped'
 
 
@@ -908,7 +939,8 @@ class RunOutcome:
 
     ``exit_code`` is what ``panto run`` exits with: 0 (FINISHED and every node stopped
     cleanly, the bag written when recording), 1 (DIED, TIMEOUT, a node that failed on
-    stop or a missing bag), 130 (INTERRUPTED by SIGINT or the stop event) or 143
+    stop or a missing bag), 3 or 7 (TRIPPED: parked, or not parked), 4 (degraded), 5 (the
+    recorder could not write), 130 (INTERRUPTED by SIGINT or the stop event) or 143
     (INTERRUPTED by SIGTERM).
     """
 
@@ -1133,14 +1165,21 @@ def _recorder_reasons(plan: RunPlan, loop: dict | None) -> list[str]:
     return out
 
 
-def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[dict | None,
-                                                                               bool]:
-    """Add the recorder's losses to the quality report; return it and whether degraded."""
+def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say,
+           rig_report: dict | None = None) -> tuple[dict | None, bool]:
+    """Add the recorder's losses and a rig's trip to the quality report.
+
+    Returns the report and whether it is degraded. A trip in ``rig_report`` makes the
+    verdict 'tripped' (panto_ros.analysis.verdict.apply_rig, as ``panto analyze`` reads
+    the bag's rig/status), so no report of a tripped run says passed.
+    """
     if report is None:
         return None, False
+    from panto_ros.analysis import verdict
     extra = _recorder_reasons(plan, loop)
+    rig = verdict.rig_outcome(report=rig_report) if rig_report else None
+    changed = bool(extra) or bool(rig and rig['tripped'])
     if extra:
-        from panto_ros.analysis import verdict
         reasons = list(report.get('reasons') or []) + extra
         if plan.pantographs > 1:
             # The run's verdict combines the pantographs'; lost samples make it doubtful.
@@ -1150,12 +1189,174 @@ def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[
             judged = (report.get('analysis') or report.get('evaluation') or {})
             report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
                                         reasons))
+    if rig and rig['tripped']:
+        verdict.apply_rig(report, rig)
+    if changed:
         try:
             from panto_ros.nodes.common import write_json
             write_json(str(plan.report_path), report)
         except OSError as exc:
-            say(f"could not add the recorder's losses to {plan.report_path}: {exc}")
+            say(f"could not add the recorder's losses or the rig's trip to "
+                f'{plan.report_path}: {exc}')
     return report, bool(report.get('degraded'))
+
+
+@dataclass
+class Ending:
+    """How a run ends (``conclude``): panto run's exit code and the reports it read."""
+
+    code: int
+    report: dict | None = None
+    loop_report: dict | None = None
+    rig_report: dict | None = None
+    bag: Path | None = None
+
+
+def conclude(plan: RunPlan, outcome: Outcome, node: str | None, status: int | None,
+             codes: Mapping[str, int | None], say: Callable[[str], None], *,
+             sig: int | None = None, timeout: float | None = None,
+             allow_degraded: bool = False, missing: list[str] | None = None) -> Ending:
+    """Return the exit code of a run whose nodes have all exited, and its reports.
+
+    ``outcome``, ``node`` and ``status`` say how the run ended (a TRIPPED one's status is
+    rig_bridge's exit code), ``codes`` every node's exit status. ``say`` gets one
+    sentence for each thing that went wrong. ``panto run`` and the launch file both end
+    here, so their exit codes agree. ``missing``: hardware topics that never had a
+    publisher (``--hardware external``), named when the run timed out.
+    """
+    rig_report = _read_json(plan.rig_report_path) if plan.rig_report_path else None
+    if outcome is Outcome.TRIPPED:
+        trip = ((rig_report or {}).get('trips') or [{}])[0]
+        what = f'{trip.get("code", "?")}: {trip.get("reason", "see the rig report")}'
+        if RIG_EXITS.get(status) == EXIT_NOT_PARKED:
+            say(f'the rig tripped and NOT parked: actuator position unknown ({what})')
+        else:
+            say(f'the rig tripped ({what}); the rig parked')
+        code = RIG_EXITS.get(status, EXIT_TRIPPED)
+    elif outcome is Outcome.DIED and node == 'recorder' and status == EXIT_WRITE_FAILED:
+        say(f'the recorder could not write the bag {plan.bag} (see its error); stopped '
+            'the others')
+        code = EXIT_WRITE_FAILED
+    elif outcome is Outcome.DIED:
+        say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
+        code = EXIT_FAILED
+    elif outcome is Outcome.TIMEOUT:
+        say(f'the run did not finish within {timeout:g} s wall time; stopped the nodes'
+            + (f'; the rig hardware never published {", ".join(missing)}' if missing
+               else ''))
+        code = EXIT_FAILED
+    elif outcome is Outcome.INTERRUPTED:
+        name = signal.Signals(sig).name if sig else 'stop requested'
+        say(f'interrupted ({name}); nodes stopped')
+        code = 128 + sig if sig else EXIT_SIGINT
+    else:
+        code = EXIT_OK
+    for n, c in codes.items():
+        if n == 'recorder' and c == EXIT_WRITE_FAILED and n != node:
+            say(f'the recorder could not write all of the bag {plan.bag} (see its error)')
+            code = code or EXIT_WRITE_FAILED
+        elif c not in (0, None) and n != node:
+            say(f'node {n!r} failed on stop ({describe_exit(c)})')
+            code = code or EXIT_FAILED
+    bag = None
+    if plan.record and (plan.bag / 'metadata.yaml').is_file():
+        bag = plan.bag
+    elif plan.record:
+        say(f'the recorder left no bag at {plan.bag}')
+        code = code or EXIT_FAILED
+    if plan.pantographs > 1:
+        combine_reports(plan)
+    loop = _read_json(plan.loop_report_path)
+    report, degraded = _judge(plan, _read_json(plan.report_path), loop, say, rig_report)
+    if degraded and code == EXIT_OK:
+        if allow_degraded:
+            say('the verdict is degraded (allowed by --allow-degraded)')
+        else:
+            say(f'the verdict is degraded, exit {EXIT_DEGRADED} (--allow-degraded to '
+                'accept it): ' + '; '.join(report.get('reasons') or []))
+            code = EXIT_DEGRADED
+    return Ending(code, report, loop, rig_report, bag)
+
+
+class HardwareWatch:
+    """Say which rig hardware topics have no publisher yet (``--hardware external``).
+
+    rig_bridge waits for the hardware before it tares; this says what it waits for, so a
+    run whose rig drivers are not up names the missing topics instead of waiting in
+    silence: after ``first_s``, then every ``every_s``, until each topic of
+    ``plan.hardware_topics`` has a publisher (then once: found). A graph query from a node
+    of its own in this process (no publisher but rclpy's own, a name no panto_ros node
+    has), on the nodes' domain and discovery range.
+    """
+
+    def __init__(self, plan: RunPlan, say: Callable[[str], None],
+                 environ: Mapping[str, str] | None = None, *, first_s: float = 2.0,
+                 every_s: float = 10.0, poll_s: float = 0.2):
+        self.topics = list(plan.hardware_topics)
+        self.missing = list(self.topics)
+        self._say = say
+        self._env = dict(os.environ if environ is None else environ)
+        self._network = plan.network
+        self._times = (first_s, every_s, poll_s)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._watch, name='hardware-watch',
+                                        daemon=True)
+        self._thread.start()
+
+    def _init(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.node import Node
+        from rclpy.signals import SignalHandlerOptions
+        # rcl reads the discovery range from the environment at init: the nodes' own.
+        disc = discovery_env(self._network, self._env)[0]
+        saved = {k: os.environ.get(k) for k in disc}
+        os.environ.update(disc)
+        try:
+            ctx = Context()
+            rclpy.init(context=ctx, domain_id=domain_id(self._env),
+                       signal_handler_options=SignalHandlerOptions.NO)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        node = Node('panto_run_hardware_watch', context=ctx, start_parameter_services=False,
+                    enable_rosout=False)
+        return rclpy, ctx, node
+
+    def _watch(self) -> None:
+        first_s, every_s, poll_s = self._times
+        rclpy, ctx, node = self._init()
+        try:
+            start = time.monotonic()
+            due = start + first_s
+            while not self._stop.is_set():
+                self.missing = [t for t in self.topics if node.count_publishers(t) == 0]
+                now = time.monotonic()
+                if not self.missing:
+                    self._say('rig hardware found: ' + ', '.join(
+                        f'{t} ({node.count_publishers(t)} publisher(s))' for t in self.topics))
+                    return
+                if now >= due:
+                    domain = domain_id(self._env)
+                    self._say(f'--hardware external: waiting for the rig hardware: no '
+                              f'publisher on {", ".join(self.missing)} after '
+                              f'{now - start:.0f} s (ROS_DOMAIN_ID={domain}, '
+                              f'{"network" if self._network else "this host only"}); '
+                              'rig_bridge tares once they publish; Ctrl-C stops the run')
+                    due = now + every_s
+                self._stop.wait(poll_s)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+    def close(self) -> list[str]:
+        """Stop watching; return the topics that never had a publisher."""
+        self._stop.set()
+        self._thread.join(10.0)
+        return list(self.missing)
 
 
 def run(plan: RunPlan, *, timeout: float | None = None,
@@ -1221,75 +1422,40 @@ def run(plan: RunPlan, *, timeout: float | None = None,
 
     def say(text: str) -> None:
         messages.append(text)
+        tell(text)
+
+    def tell(text: str) -> None:
         if log is not None:
             log(f'panto run: {text}')
+    watch = None
     try:
         launcher.start()
+        if plan.hardware == 'external':
+            watch = HardwareWatch(plan, tell, env)
         if on_start is not None:
             on_start(launcher)
         names = {s.name for s in plan.nodes}
         finishers = [f for f in plan.finishers if f in names] or None
         outcome, node, status = launcher.wait(finishers, timeout=timeout,
                                               interrupted=interrupted)
-        if outcome is Outcome.DIED and node == RIG_FINISHER and status == EXIT_TRIPPED:
+        if outcome is Outcome.DIED and node == RIG_FINISHER and status in RIG_EXITS:
             outcome = Outcome.TRIPPED
         if outcome in (Outcome.FINISHED, Outcome.TRIPPED):
             codes = launcher.stop(order=plan.stop_order[1:])
         else:
             codes = launcher.stop(order=plan.stop_order)
         sig = received[0] if received else None
-        rig_report = _read_json(plan.rig_report_path) if plan.rig_report_path else None
-        if outcome is Outcome.TRIPPED:
-            trip = (rig_report or {}).get('trips') or [{}]
-            say(f'the rig tripped ({trip[0].get("code", "?")}: '
-                f'{trip[0].get("reason", "see the rig report")}); the rig parked')
-            code = EXIT_TRIPPED
-        elif outcome is Outcome.DIED and node == 'recorder' and status == EXIT_WRITE_FAILED:
-            say(f'the recorder could not write the bag {plan.bag} (see its error); stopped '
-                'the others')
-            code = EXIT_WRITE_FAILED
-        elif outcome is Outcome.DIED:
-            say(f'node {node!r} died ({describe_exit(status)}); stopped the others')
-            code = EXIT_FAILED
-        elif outcome is Outcome.TIMEOUT:
-            say(f'the run did not finish within {timeout:g} s wall time; stopped the nodes')
-            code = EXIT_FAILED
-        elif outcome is Outcome.INTERRUPTED:
-            name = signal.Signals(sig).name if sig else 'stop requested'
-            say(f'interrupted ({name}); nodes stopped')
-            code = 128 + sig if sig else EXIT_SIGINT
-        else:
-            code = EXIT_OK
-        for n, c in codes.items():
-            if n == 'recorder' and c == EXIT_WRITE_FAILED and n != node:
-                say(f'the recorder could not write all of the bag {plan.bag} (see its error)')
-                code = code or EXIT_WRITE_FAILED
-            elif c not in (0, None) and n != node:
-                say(f'node {n!r} failed on stop ({describe_exit(c)})')
-                code = code or EXIT_FAILED
-        bag = None
-        if plan.record and (plan.bag / 'metadata.yaml').is_file():
-            bag = plan.bag
-        elif plan.record:
-            say(f'the recorder left no bag at {plan.bag}')
-            code = code or EXIT_FAILED
-        if plan.pantographs > 1:
-            combine_reports(plan)
-        loop = _read_json(plan.loop_report_path)
-        report, degraded = _judge(plan, _read_json(plan.report_path), loop, say)
-        if degraded and code == EXIT_OK:
-            if allow_degraded:
-                say('the verdict is degraded (allowed by --allow-degraded)')
-            else:
-                say(f'the verdict is degraded, exit {EXIT_DEGRADED} (--allow-degraded to '
-                    'accept it): ' + '; '.join(report.get('reasons') or []))
-                code = EXIT_DEGRADED
+        missing = watch.close() if watch is not None else []
+        end = conclude(plan, outcome, node, status, codes, say, sig=sig, timeout=timeout,
+                       allow_degraded=allow_degraded, missing=missing)
         return RunOutcome(
-            outcome=outcome, exit_code=code, node=node, signal=sig, codes=codes,
-            messages=messages, report=report, loop_report=loop, bag=bag,
-            rig_report=rig_report,
+            outcome=outcome, exit_code=end.code, node=node, signal=sig, codes=codes,
+            messages=messages, report=end.report, loop_report=end.loop_report, bag=end.bag,
+            rig_report=end.rig_report,
             tails={n: list(p.tail) for n, p in launcher.procs.items()})
     finally:
+        if watch is not None:
+            watch.close()
         lock.release()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

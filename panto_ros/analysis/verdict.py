@@ -249,7 +249,8 @@ def report_lines(info: dict) -> list[str]:
     lines = [f'  verdict: {info["verdict"].upper()}'
              + (' (the limit checks alone would '
                 f'{"pass" if info.get("checks_passed") else "fail"})'
-                if info.get('verdict') in (DEGRADED, TRIPPED) else '')]
+                if info.get('verdict') == DEGRADED or (
+                    info.get('verdict') == TRIPPED and info.get('checks_passed')) else '')]
     if info.get('tripped'):
         lines.append(f'    tripped: {info["tripped"]}')
     lines += [f'    degraded: {r}' for r in info.get('reasons', [])]

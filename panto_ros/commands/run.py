@@ -1,7 +1,9 @@
 """``panto run``: the whole HIL loop as ROS 2 processes, recorded to a bag.
 
 Starts recorder, quality_monitor, catenary and pantograph_sim (with ``--rig``:
-virtual_rig and rig_bridge in its place) as separate processes
+virtual_rig and rig_bridge in its place; with ``--hardware external`` no virtual_rig:
+the rig's own drivers publish the hardware topics, and the run names those that have
+no publisher yet while the bridge waits for them) as separate processes
 (``panto_ros.launcher.run``), runs for ``--duration`` simulated seconds (default: the
 rest of the line), stops them in order, prints the quality report and the loop timing.
 
@@ -10,14 +12,17 @@ the recorder left no bag; 2 a configuration error (a bad option, a broken model 
 a value outside a node's parameter range, an existing bag), found before any node
 starts, with nothing written; 3 (``--rig``) the rig's safety envelope tripped or its
 e-stop was pressed: the rig parked, the trip and its cause are printed, recorded on
-``rig/status`` in the bag and written to ``rig_report.json`` beside it; 4 the run
+``rig/status`` in the bag and written to ``rig_report.json`` beside it; 7 (``--rig``)
+the rig tripped and NOT parked: the measured actuator state did not confirm the park,
+the actuator position is unknown; 4 the run
 finished but its verdict is degraded (the watchdog tripped, samples were lost or
 bridged, more than 1 % of the ticks overran, a foreign peer on the domain: the reasons
 are in the report) unless ``--allow-degraded``; 5 the recorder could not write the bag
 (the partial bag stays readable); 6 the ROS domain already carries a panto_ros run
 (nothing started; choose another ROS_DOMAIN_ID); 130 interrupted by SIGINT (Ctrl-C);
-143 stopped by SIGTERM (128 + 15, the shell
-convention). Interrupted or not, the nodes are stopped in order and the bag is closed.
+143 stopped by SIGTERM (128 + 15, the shell convention). Interrupted or not, the nodes
+are stopped in order and the bag is closed. ``ros2 launch panto_ros
+panto_ros.launch.py`` ends with the same codes (``launcher.conclude``).
 
 DDS: the nodes discover peers on this host only (ROS_AUTOMATIC_DISCOVERY_RANGE=
 LOCALHOST) unless ``--network`` is given; the run says which. Choose the domain with
@@ -55,7 +60,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--rig', metavar='NAME',
                         help='run the virtual rig (rig config: config/rigs name or path, e.g. '
                              'virtual) and rig_bridge in place of pantograph_sim; exit 3 '
-                             'if its envelope trips')
+                             'if its envelope trips, 7 if it then did not park')
+    parser.add_argument('--hardware', choices=('virtual', 'external'),
+                        help="with --rig: 'virtual' (default) starts virtual_rig; 'external' "
+                             "does not: the rig's own drivers publish rig/load_cell and "
+                             'rig/actuator/state, and the bridge waits for them')
     parser.add_argument('--speed', type=float, metavar='KMH', help='train speed (km/h)')
     parser.add_argument('--rate', type=float, metavar='HZ', help='loop rate (Hz)')
     parser.add_argument('--pantographs', type=int, metavar='N',
@@ -84,7 +93,7 @@ OPTIONS = {
     'catenary': '--catenary', 'speed_kmh': '--speed', 'rate_hz': '--rate',
     'start_timeout': '--start-timeout', 'record': '--no-record', 'network': '--network',
     'overwrite': '--overwrite', 'pantographs': '--pantographs', 'spacing': '--spacing',
-    'rig': '--rig',
+    'rig': '--rig', 'hardware': '--hardware',
 }
 _ARGS = {'speed_kmh': 'speed', 'rate_hz': 'rate'}
 
@@ -159,6 +168,13 @@ def print_rig(plan, rep: dict | None, out=sys.stdout) -> None:
     for trip in rep.get('trips') or []:
         print(f'rig TRIPPED ({trip.get("code")}) at t={trip.get("t", 0):.3f} s: '
               f'{trip.get("reason")}', file=out)
+    from panto_ros.analysis import verdict
+    rig = verdict.rig_outcome(report=rep)
+    if rig and rig['tripped']:
+        print({verdict.PARKED: 'rig parked (measured)',
+               verdict.NOT_PARKED: 'rig NOT parked: actuator position unknown',
+               verdict.PARK_NOT_STATED: 'rig park: not stated by the rig report'}[rig['park']],
+              file=out)
     print(f'rig report: {plan.rig_report_path}', file=out)
 
 

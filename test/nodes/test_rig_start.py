@@ -1,0 +1,318 @@
+"""A rig started where rig users are; a trip ends each way with panto run's code.
+
+``ros2 run``, ``ros2 launch ... sim:=false`` and ``panto run --hardware external``; the
+records of a trip (printed report, rig_report.json, the bag's rig/status, panto
+analyze) agree.
+
+The ROS tools are the real ones (ros2cli and launch from shared/ros2-tools); these tests
+skip, saying so, where they are not installed. "External hardware" is virtual_rig
+started by the test itself, as a rig's drivers would be.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from panto_ros import cli, launcher
+from panto_ros.bag import BagReader
+
+from .conftest import ROOT, Output, panto, wait_until
+
+
+def _ros2() -> str | None:
+    path = Path(sys.executable).parent / 'ros2'
+    return str(path) if path.exists() else shutil.which('ros2')
+
+
+def _missing_tools() -> str | None:
+    if _ros2() is None:
+        return ('ros2 (ros2cli, launch) is not installed: pip install --no-deps '
+                'shared/ros2-tools/*.whl (see its README)')
+    exe = Path(sys.prefix) / 'lib' / 'panto_ros' / 'rig_bridge'
+    if not exe.is_file():
+        return f'no {exe}: ros2 run and launch_ros run the installed executables (pip install .)'
+    return None
+
+
+needs_ros2 = pytest.mark.skipif(_missing_tools() is not None, reason=_missing_tools() or '')
+
+
+def rig_yaml(tmp_path, **changes) -> str:
+    """Write a rig config that closes its loop quickly in lockstep (as test_rig_run's)."""
+    data = yaml.safe_load((ROOT / 'config' / 'rigs' / 'virtual.yaml').read_text())
+    data['actuator'].update(delay=0.001, natural_frequency=60.0)
+    data['compensation']['predictor'] = 'taylor'
+    data['ramps']['tare_samples'] = 100
+    for key, value in changes.items():
+        section, _, k = key.partition('.')
+        data[section][k] = value
+    path = tmp_path / 'rig.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def ros2(tmp_path, *args, **kw) -> subprocess.Popen:
+    """Start the real ``ros2 ...`` in its own session (stdout+stderr piped)."""
+    env = dict(os.environ)
+    paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *paths])
+    env['ROS_LOG_DIR'] = str(tmp_path / 'ros_log')
+    env['PYTHONUNBUFFERED'] = '1'
+    return subprocess.Popen([_ros2(), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
+
+
+def external_rig(tmp_path, rig: str, mode: str = 'lockstep') -> subprocess.Popen:
+    """Start the rig's "own drivers": virtual_rig by ``ros2 run``, outside the run."""
+    return ros2(tmp_path, 'run', 'panto_ros', 'virtual_rig', '--ros-args',
+                '--params-file', str(ROOT / 'config' / 'params' / 'virtual_rig.yaml'),
+                '-p', f'mode:={mode}', '-p', f'rig:={rig}', '-p', 'speed_kmh:=250.0',
+                '-p', 'pantograph:=en50318_reference')
+
+
+def stop(proc: subprocess.Popen, timeout: float = 30) -> int:
+    """SIGINT the process group, then SIGKILL if it does not end."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    return proc.returncode
+
+
+def estop_via_ros2(tmp_path) -> str:
+    """Press the e-stop with the real ``ros2 service call``; return its output."""
+    call = ros2(tmp_path, 'service', 'call', '/rig/estop', 'std_srvs/srv/Trigger')
+    out, _ = call.communicate(timeout=120)
+    assert call.returncode == 0, out
+    return out
+
+
+def bag_statuses(bag: Path) -> list[dict]:
+    with BagReader(bag) as r:
+        dec = r.decoder('/rig/status')
+        return [json.loads(dec(data).data) for _, _, _, data in r.messages('/rig/status')]
+
+
+def analyze_json(bag: Path, capsys) -> tuple[int, dict]:
+    capsys.readouterr()
+    rc = cli.main(['analyze', str(bag), '--json', '--no-progress'])
+    return rc, json.loads(capsys.readouterr().out)
+
+
+def check_records_agree(bag: Path, capsys, code: str) -> dict:
+    """Check one trip everywhere: rig_report.json, rig/status, quality report, analyze."""
+    rep = json.loads((bag / 'rig_report.json').read_text())
+    assert rep['tripped'] and rep['trips'], rep
+    reported = {k: v for k, v in rep['trips'][0].items() if k != 'wall_time'}
+    assert reported['code'] == code, reported
+    trips = [s['trip'] for s in bag_statuses(bag) if s.get('trip')]
+    assert trips, 'no trip on rig/status in the bag'
+    assert trips[0] == reported  # the bag and the rig report agree
+    quality = json.loads((bag / 'quality_report.json').read_text())
+    assert quality['verdict'] == 'tripped' and quality['passed'] is False, quality
+    assert quality['rig']['trip'] == reported
+    rc, doc = analyze_json(bag, capsys)
+    assert doc['verdict'] == 'tripped' and doc['rig']['trip'] == reported, doc
+    not_parked = doc['rig']['park'] == 'not parked'
+    assert rc == (7 if not_parked else 4)
+    return reported
+
+
+# --- the plan ----------------------------------------------------------------------------
+
+def test_plan_with_external_hardware(tmp_path):
+    cfg = launcher.RunConfig(rig='virtual', hardware='external', duration=2.0,
+                             bag=str(tmp_path / 'bag'))
+    plan = launcher.plan_run(cfg, tmp_path / 'params')
+    assert [s.name for s in plan.nodes] == ['recorder', 'quality_monitor', 'catenary',
+                                           'rig_bridge']
+    assert plan.hardware == 'external'
+    assert plan.hardware_topics == ('/rig/load_cell', '/rig/actuator/state')
+    assert plan.finishers == (launcher.RIG_FINISHER,)
+    assert any('--hardware external' in n for n in plan.notes)
+    virtual = launcher.plan_run(launcher.RunConfig(rig='virtual', duration=2.0,
+                                                   bag=str(tmp_path / 'b2')), tmp_path / 'p2')
+    assert 'virtual_rig' in [s.name for s in virtual.nodes] and virtual.hardware == 'virtual'
+    with pytest.raises(launcher.ConfigError, match='needs --rig'):
+        launcher.plan_run(launcher.RunConfig(hardware='external', duration=1.0,
+                                             bag=str(tmp_path / 'b3')), tmp_path / 'p3')
+    with pytest.raises(launcher.ConfigError, match='hardware must be one of virtual, external'):
+        launcher.check_run_config(launcher.RunConfig(rig='virtual', hardware='simulated'))
+    with pytest.raises(launcher.ConfigError, match="node 'virtual_rig' is not part"):
+        launcher.plan_run(launcher.RunConfig(rig='virtual', hardware='external', duration=1.0,
+                                             bag=str(tmp_path / 'b4'),
+                                             params={'virtual_rig': {'seed': 3}}),
+                          tmp_path / 'p4')
+
+
+def test_exit_codes_of_a_tripped_rig(tmp_path):
+    """rig_bridge's 3 and 7 are panto run's (conclude), with their messages."""
+    plan = launcher.plan_run(launcher.RunConfig(rig='virtual', duration=1.0,
+                                                bag=str(tmp_path / 'bag'), record=False),
+                             tmp_path / 'params')
+    assert launcher.EXIT_NOT_PARKED == 7 and launcher.RIG_EXITS == {3: 3, 7: 7}
+    plan.rig_report_path.parent.mkdir(parents=True)
+    trip = {'code': 'stale', 'reason': 'load cell sample is 30.0 ms old', 't': 1.0}
+    plan.rig_report_path.write_text(json.dumps({'trips': [trip], 'tripped': True}))
+    for status, code, text in (
+            (3, 3, 'the rig tripped (stale: load cell sample is 30.0 ms old); the rig parked'),
+            (7, 7, 'the rig tripped and NOT parked: actuator position unknown (stale: load '
+                   'cell sample is 30.0 ms old)')):
+        said = []
+        end = launcher.conclude(plan, launcher.Outcome.TRIPPED, 'rig_bridge', status,
+                                {'rig_bridge': status, 'catenary': 0}, said.append)
+        assert end.code == code and said == [text], said
+        assert end.rig_report['trips'] == [trip]
+
+
+# --- ros2 run ----------------------------------------------------------------------------
+
+@needs_ros2
+def test_ros2_run_rig_bridge_starts_and_publishes_its_status(domain, probe, tmp_path):
+    from std_msgs.msg import String
+
+    from panto_ros.nodes.common import LATCHED_QOS
+    got = []
+    probe.node.create_subscription(String, 'rig/status', lambda m: got.append(m.data),
+                                   LATCHED_QOS)
+    proc = ros2(tmp_path, 'run', 'panto_ros', 'rig_bridge', '--ros-args',
+                '--params-file', str(ROOT / 'config' / 'params' / 'rig_bridge.yaml'),
+                '-p', f'rig:={rig_yaml(tmp_path)}', '-p', 'mode:=lockstep')
+    out = Output(proc)
+    try:
+        wait_until(lambda: got, 120, lambda: 'the latched rig/status:\n' + out.text(),
+                   proc=None)
+        status = json.loads(got[0])
+        assert status['phase'] == 'unconfigured' and status['lifecycle'] == 'unconfigured'
+        assert status['trip'] is None and 'node started' in status['message'], status
+        out.wait_for('waiting for configure', 30)
+    finally:
+        code = stop(proc)
+        out.join()
+    assert code == 0, out.text()
+
+
+# --- ros2 launch against external hardware ------------------------------------------------
+
+@needs_ros2
+@pytest.mark.slow
+def test_launch_with_external_hardware_trips_with_panto_runs_code(domain, tmp_path, capsys):
+    rig = rig_yaml(tmp_path)
+    bag = tmp_path / 'bag'
+    run = ros2(tmp_path, 'launch', 'panto_ros', 'panto_ros.launch.py', f'rig:={rig}',
+               'sim:=false', 'mode:=lockstep', 'catenary:=simple', 'duration:=60.0',
+               f'bag:={bag}')
+    out = Output(run)
+    hardware = None
+    try:
+        out.wait_for('rig_bridge waits for the rig hardware', 120)
+        hardware = external_rig(tmp_path, rig)
+        out.wait_for('loop closed', 240)
+        assert 'tripped: ' in estop_via_ros2(tmp_path)
+        code = run.wait(timeout=180)
+    finally:
+        stop(run)
+        if hardware is not None:
+            stop(hardware)
+        out.join()
+    text = out.text()
+    # The launch started no virtual_rig: the test's own was the hardware.
+    assert not any('[virtual_rig-' in ln for ln in out.lines), text
+    assert code == launcher.EXIT_TRIPPED, text  # 3, as panto run (test below)
+    assert ('[panto_ros.launch] exit 3 (as panto run): the rig tripped (estop: e-stop '
+            'requested on rig/estop)') in text
+    assert 'rig TRIPPED (estop)' in text and 'verdict: TRIPPED' in text
+    check_records_agree(bag, capsys, 'estop')
+
+
+# --- panto run ---------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_panto_run_estop_exits_3_and_its_records_agree(domain, probe, tmp_path, capsys):
+    from std_srvs.srv import Trigger
+    bag = tmp_path / 'bag'
+    proc = panto('run', '--rig', rig_yaml(tmp_path), '--mode', 'lockstep', '--catenary',
+                 'simple', '--duration', '60', '--bag', str(bag))
+    out = Output(proc)
+    try:
+        out.wait_for('loop closed', 240)
+        client = probe.node.create_client(Trigger, 'rig/estop')
+        assert client.wait_for_service(timeout_sec=30)
+        answer = client.call_async(Trigger.Request())
+        wait_until(answer.done, 30, 'the e-stop answer')
+        assert answer.result().success, answer.result().message
+        proc.wait(timeout=180)
+    finally:
+        stop(proc)
+        out.join()
+    text = out.text()
+    assert proc.returncode == launcher.EXIT_TRIPPED, text
+    assert 'panto run: the rig tripped (estop: e-stop requested on rig/estop)' in text
+    assert 'rig TRIPPED (estop)' in text and 'verdict: TRIPPED' in text
+    check_records_agree(bag, capsys, 'estop')
+
+
+@pytest.mark.slow
+def test_panto_run_with_external_hardware_completes(domain, tmp_path):
+    rig = rig_yaml(tmp_path)
+    bag = tmp_path / 'bag'
+    proc = panto('run', '--rig', rig, '--hardware', 'external', '--mode', 'lockstep',
+                 '--catenary', 'simple', '--duration', '0.5', '--bag', str(bag))
+    out = Output(proc)
+    hardware = None
+    try:
+        out.wait_for('rig_bridge waits for the rig hardware', 120)
+        hardware = external_rig(tmp_path, rig)
+        proc.wait(timeout=300)
+    finally:
+        stop(proc)
+        if hardware is not None:
+            stop(hardware)
+        out.join()
+    text = out.text()
+    assert proc.returncode == 0, text
+    assert 'rig hardware found: /rig/load_cell (1 publisher(s)), /rig/actuator/state' in text
+    assert not any(ln.startswith('[virtual_rig]') for ln in out.lines), text
+    rep = json.loads((bag / 'rig_report.json').read_text())
+    assert rep['loop_steps'] == 500 and rep['run_complete'] and not rep['tripped'], rep
+    with BagReader(bag) as r:
+        assert r.topics()['/contact_force'][1] >= 501
+
+
+@pytest.mark.slow
+def test_panto_run_without_hardware_waits_names_it_and_stops_on_sigint(domain, tmp_path):
+    bag = tmp_path / 'bag'
+    proc = panto('run', '--rig', rig_yaml(tmp_path), '--hardware', 'external', '--mode',
+                 'lockstep', '--catenary', 'simple', '--duration', '0.5', '--bag', str(bag))
+    out = Output(proc)
+    try:
+        line = out.wait_for('waiting for the rig hardware: no publisher on', 180)
+        assert '/rig/load_cell, /rig/actuator/state' in line, line
+        proc.send_signal(signal.SIGINT)  # Ctrl-C
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        out.join()
+    text = out.text()
+    assert proc.returncode == launcher.EXIT_SIGINT, text
+    assert 'interrupted (SIGINT); nodes stopped' in text
+    assert (bag / 'metadata.yaml').is_file(), text
+    statuses = bag_statuses(bag)  # a valid bag: every message readable
+    assert statuses and all(s['trip'] is None for s in statuses), statuses
+    assert statuses[0]['phase'] == 'unconfigured'
+    with BagReader(bag) as r:
+        assert r.topics()['/contact_force'][1] == 0  # the loop never closed
