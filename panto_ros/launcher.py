@@ -1328,7 +1328,12 @@ class HardwareWatch:
 
     def _watch(self) -> None:
         first_s, every_s, poll_s = self._times
-        rclpy, ctx, node = self._init()
+        try:
+            rclpy, ctx, node = self._init()
+        except Exception as exc:  # noqa: BLE001 - the run goes on; the bridge still waits
+            self._say(f'cannot watch the rig hardware topics ({exc}); rig_bridge waits for '
+                      f'{", ".join(self.topics)}')
+            return
         try:
             start = time.monotonic()
             due = start + first_s
