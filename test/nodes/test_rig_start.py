@@ -316,3 +316,26 @@ def test_panto_run_without_hardware_waits_names_it_and_stops_on_sigint(domain, t
     assert statuses[0]['phase'] == 'unconfigured'
     with BagReader(bag) as r:
         assert r.topics()['/contact_force'][1] == 0  # the loop never closed
+
+
+@needs_ros2
+@pytest.mark.slow
+def test_launch_with_the_virtual_rig_interrupted_exits_130(domain, tmp_path):
+    # sim:=true (the default) with rig:=FILE: the launch starts virtual_rig itself.
+    bag = tmp_path / 'bag'
+    run = ros2(tmp_path, 'launch', 'panto_ros', 'panto_ros.launch.py',
+               f'rig:={rig_yaml(tmp_path)}', 'mode:=lockstep', 'catenary:=simple',
+               'duration:=60.0', f'bag:={bag}')
+    out = Output(run)
+    try:
+        out.wait_for('loop closed', 240)
+        os.killpg(run.pid, signal.SIGINT)  # Ctrl-C in the terminal
+        code = run.wait(timeout=120)
+    finally:
+        stop(run)
+        out.join()
+    text = out.text()
+    assert any('[virtual_rig-' in ln and 'process started' in ln for ln in out.lines), text
+    assert code == launcher.EXIT_SIGINT, text  # as panto run
+    assert '[panto_ros.launch] exit 130 (as panto run): interrupted (SIGINT)' in text
+    assert (bag / 'metadata.yaml').is_file() and bag_statuses(bag)
