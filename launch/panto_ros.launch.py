@@ -74,7 +74,7 @@ def _nodes(context, *args, **kwargs):
           f'{plan.bag if plan.record else "(not recorded)"}', flush=True)
     for note in plan.notes:
         print(f'[panto_ros.launch] {note}', flush=True)
-    stopping, exited, shutdown, first = set(), {}, [], []
+    stopping, exited, shutdown, own_exits = set(), {}, [], []
 
     def sigint(names):
         stopping.update(names)
@@ -97,8 +97,8 @@ def _nodes(context, *args, **kwargs):
             # A node's own exit, unless launch is already stopping every node (Ctrl-C:
             # the nodes get the terminal's SIGINT too, maybe before launch's Shutdown).
             own = name not in stopping and not shutdown and not context.is_shutdown
-            if own and not first:
-                first.append((name, event.returncode))
+            if own:
+                own_exits.append((name, event.returncode))
             if all(n in exited for n in nodes):
                 return conclude()
             if shutdown or context.is_shutdown:
@@ -117,7 +117,9 @@ def _nodes(context, *args, **kwargs):
     def conclude():
         """End as panto run does: the reports, the exit code (launcher.conclude), printed."""
         from panto_ros.commands.run import print_results, print_rig
-        name, code = first[0] if first else (None, None)
+        # The exit that ended the run: the first that was not a finisher's normal end.
+        ends = [e for e in own_exits if not (ends_run(*e) and e[1] == 0)] or own_exits
+        name, code = ends[0] if ends else (None, None)
         sig = None
         if name is None:
             interrupted = any(getattr(e, 'due_to_sigint', False) for e in shutdown)
