@@ -1177,8 +1177,11 @@ def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say,
         return None, False
     from panto_ros.analysis import verdict
     extra = _recorder_reasons(plan, loop)
+    # What rig_bridge rode (its stalls, hardware bursts, skipped steps, load-cell drift):
+    # the run's figures are doubtful, so the verdict says degraded with the reason.
+    extra += [f'rig_bridge: {r}' for r in (rig_report or {}).get('degraded_reasons') or []]
     rig = verdict.rig_outcome(report=rig_report) if rig_report else None
-    changed = bool(extra) or bool(rig and rig['tripped'])
+    changed = bool(extra) or bool(rig and (rig['tripped'] or rig['park'] == verdict.NOT_PARKED))
     if extra:
         reasons = list(report.get('reasons') or []) + extra
         if plan.pantographs > 1:
@@ -1189,7 +1192,7 @@ def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say,
             judged = (report.get('analysis') or report.get('evaluation') or {})
             report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
                                         reasons))
-    if rig and rig['tripped']:
+    if rig and (rig['tripped'] or rig['park'] == verdict.NOT_PARKED):
         verdict.apply_rig(report, rig)
     if changed:
         try:
@@ -1228,7 +1231,10 @@ def conclude(plan: RunPlan, outcome: Outcome, node: str | None, status: int | No
     if outcome is Outcome.TRIPPED:
         trip = ((rig_report or {}).get('trips') or [{}])[0]
         what = f'{trip.get("code", "?")}: {trip.get("reason", "see the rig report")}'
-        if RIG_EXITS.get(status) == EXIT_NOT_PARKED:
+        if RIG_EXITS.get(status) == EXIT_NOT_PARKED and not (rig_report or {}).get('trips'):
+            say('the run ended but the rig did NOT confirm its park: actuator position '
+                "unknown (see rig_bridge's log)")
+        elif RIG_EXITS.get(status) == EXIT_NOT_PARKED:
             say(f'the rig tripped and NOT parked: actuator position unknown ({what})')
         else:
             say(f'the rig tripped ({what}); the rig parked')

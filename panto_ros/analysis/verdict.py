@@ -241,6 +241,12 @@ def apply_rig(out: dict[str, Any], rig: Mapping[str, Any] | None) -> dict[str, A
     if rig.get('tripped'):
         out.update(verdict=TRIPPED, passed=False, tripped=rig_text(rig),
                    not_parked=rig.get('park') == NOT_PARKED)
+    elif rig.get('park') == NOT_PARKED:
+        # No trip, but the park at the end was not confirmed: nothing about the run
+        # can pass while the actuator's position is unknown.
+        out.update(verdict=TRIPPED, passed=False, not_parked=True,
+                   tripped='the rig did not confirm its park at the end of the run: '
+                           'actuator position unknown')
     return out
 
 

@@ -207,6 +207,7 @@ class RigBridge(LifecycleNode):
         self.repeated_samples = 0
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
+        self._cpu_at = time.thread_time()
         self._last_gap = 0.0
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
         self._prev_cell = None  # (stamp ns, arrival) of the previous load-cell sample
@@ -441,6 +442,20 @@ class RigBridge(LifecycleNode):
         self._degrade(f'the hardware delivered {n + 1} samples ({span * 1e3:.1f} ms of rig '
                       f'time) at once in phase {self.core.phase}; ridden inside the envelope')
 
+    def _stall_reason(self) -> None:
+        """One degraded reason for every stall the bridge rode (replaced as they add up)."""
+        st = self.stalls
+        busy = sum(1 for x in st if x['cause'] == 'busy')
+        text = (f'rig_bridge ran nothing for longer than the '
+                f'{self.rig_config.limits.stale_s * 1e3:g} ms stale limit {len(st)} time(s) '
+                f'(longest {max(x["length_ms"] for x in st):.1f} ms, in all '
+                f'{sum(x["length_ms"] for x in st):.0f} ms; {busy} busy with its own '
+                f'callbacks, {len(st) - busy} not scheduled); the rig held its last command '
+                'meanwhile and stayed inside the envelope')
+        self.degraded_reasons = [r for r in self.degraded_reasons
+                                 if not r.startswith('rig_bridge ran nothing')]
+        self._degrade(text)
+
     def _degrade(self, reason: str) -> None:
         if reason not in self.degraded_reasons:
             self.degraded_reasons.append(reason)
@@ -495,6 +510,7 @@ class RigBridge(LifecycleNode):
         self.samples += 1
         self._answered = True
         now = time.monotonic()
+        core.clock = now
         ages = None
         state = self.state
         if self.mode == 'realtime':
@@ -571,6 +587,7 @@ class RigBridge(LifecycleNode):
         core = self.core
         if core is None:
             return
+        core.clock = time.monotonic()
         try:
             i = list(msg.name).index(WIRE_JOINT) if msg.name else 0
             z, v = msg.position[i], msg.velocity[i]
@@ -703,6 +720,7 @@ class RigBridge(LifecycleNode):
         if core is None or core.phase in ('running', 'unconfigured') or self._handshake:
             return
         now = time.monotonic()
+        core.clock = now
         if self.mode == 'realtime' and now - self._sample_cmd_at < 5.0 * self.dt:
             # Each sample commands the next (see _process); this timer commands only
             # once samples stop: the moves and a trip's park go on whatever the hardware
@@ -724,6 +742,8 @@ class RigBridge(LifecycleNode):
         gap = now - self._supervised_at
         self._supervised_at = now
         self._last_gap = gap
+        cpu = time.thread_time()
+        busy, self._cpu_at = cpu - self._cpu_at, cpu
         phase = core.phase if core is not None else 'unconfigured'
         if gap > self.max_gaps.get(phase, 0.0):
             self.max_gaps[phase] = gap
@@ -737,21 +757,23 @@ class RigBridge(LifecycleNode):
             # The samples that came meanwhile wait in the reader: age them from now on.
             self._resumed_at = now
             if moving:
-                self.stalls.append({'length_ms': gap * 1e3, 'phase': phase,
-                                    'at_s': now - self._created})
+                # Its own CPU time tells a bridge that could not keep up (its callbacks
+                # took the time) from one this computer did not run.
+                cause = ('rig_bridge was busy (its own callbacks took '
+                         f"{busy * 1e3:.0f} ms of CPU: it cannot keep up with the rig's "
+                         'rate)') if busy > 0.5 * gap else 'this computer did not run rig_bridge'
+                self.stalls.append({'length_ms': gap * 1e3, 'cpu_ms': busy * 1e3,
+                                    'phase': phase, 'at_s': now - self._created,
+                                    'cause': 'busy' if busy > 0.5 * gap else 'not scheduled'})
                 if gap > self.rig_config.limits.bridge_stall and phase != 'tripped':
                     core.trip_now(Trip(
-                        'bridge_stall', f'rig_bridge itself ran nothing for {gap * 1e3:.0f} '
-                        f'ms (limit {self.rig_config.limits.bridge_stall * 1e3:.0f} ms): the '
-                        'rig held a stale command all that time; this computer stalled the '
-                        'bridge', self._t(), gap, self.rig_config.limits.bridge_stall),
-                        core.command)
+                        'bridge_stall', f'rig_bridge ran no supervision for {gap * 1e3:.0f} '
+                        f'ms (limit {self.rig_config.limits.bridge_stall * 1e3:.0f} ms), so '
+                        f'the rig held a stale command all that time: {cause}', self._t(),
+                        gap, self.rig_config.limits.bridge_stall), core.command)
                     self._on_trip()
                 else:
-                    self._degrade(f'this computer stalled rig_bridge for {gap * 1e3:.1f} ms '
-                                  f'in phase {phase} (longer than the {limit * 1e3:g} ms stale '
-                                  'limit); the rig held its last command meanwhile and the '
-                                  'run stayed inside the envelope')
+                    self._stall_reason()
         if core.phase not in ('tripped', 'unconfigured'):
             stale = None
             if self.mode == 'realtime' and self.cell is not None and self.state is not None:

@@ -67,6 +67,7 @@ class BridgeCore:
                  clocked: bool = False):
         self.rig = rig
         self.clocked = bool(clocked)
+        self.clock: float | None = None  # the caller's clock (s), set before each call
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
         kind = predictor or rig.predictor
@@ -355,7 +356,7 @@ class BridgeCore:
         self.trip_now(Trip('load_cell_implausible', why, t, force), self.command)
 
     def _commanded(self, u: float) -> float:
-        u = self.shaper(u)
+        u = self.shaper(u, self.clock if self.clocked else None)
         self.command = u
         t = self.last[0] if self.last else 0.0
         self.estimator.commanded(t + self.command_lag * self.dt, u)

@@ -38,7 +38,11 @@ class CommandShaper:
     Each command moves at most ``v dt`` from the previous one and changes its rate by at
     most ``a dt``, however long it has been since the previous one: after a stall the
     hardware, which held the last command, gets a command one period further, not the
-    whole way at once. ``limited`` counts the commands that were shaped.
+    whole way at once. Given the caller's clock (``now``), the travel is also budgeted on
+    it: the budget grows at ``v`` per second up to one period's ``v dt``, so a burst of
+    commands sent within a millisecond (a backlog taken after a stall, of which the
+    hardware applies only the newest) moves no further than one command would.
+    ``limited`` counts the commands that were shaped.
     """
 
     def __init__(self, velocity: float, acceleration: float, dt: float):
@@ -52,9 +56,11 @@ class CommandShaper:
         self.u = float(u)
         self.rate = 0.0
         self.limited = 0
+        self.budget = self.v_max * self.dt
+        self._t = None
 
-    def __call__(self, target: float) -> float:
-        """Return the shaped command toward ``target``."""
+    def __call__(self, target: float, now: float | None = None) -> float:
+        """Return the shaped command toward ``target`` (``now``: the caller's clock, s)."""
         dt = self.dt
         d = float(target) - self.u
         # Brake in time: no faster than the acceleration limit can stop within the
@@ -63,6 +69,14 @@ class CommandShaper:
         want = max(-cap, min(cap, d / dt))
         step = self.a_max * dt
         rate = max(self.rate - step, min(self.rate + step, want))
+        if now is not None:
+            if self._t is not None:
+                self.budget = min(self.v_max * dt,
+                                  self.budget + self.v_max * max(0.0, now - self._t))
+            self._t = float(now)
+            if abs(rate) * dt > self.budget:
+                rate = math.copysign(self.budget / dt, rate)
+            self.budget -= abs(rate) * dt
         if abs(rate * dt - d) > 1e-12:
             self.limited += 1
         self.rate = rate
