@@ -5,6 +5,7 @@ computes), so each row is compared with the value pinned when it was last review
 Update the pins deliberately: ``panto validate --update-golden test/validation/golden.json``.
 """
 
+import math
 from pathlib import Path
 
 import pytest
@@ -50,6 +51,79 @@ def test_a_deviation_that_moves_is_caught():
         == 'deviation'
 
 
+def _moved_pins(path, pinned: dict) -> dict:
+    """Return ``{case: why}`` for every pin of the file ``path`` that moved from ``pinned``.
+
+    The values are judged as ``--golden`` judges a run, within each row's tolerance, not
+    bit for bit: another CPU, BLAS kernel or thread layout moves the long runs' results
+    at 1e-14 (issue 24: en50318_window/250/stat_max by 2e-14 relative), and a re-pin on
+    such a machine is the same pin. The rows and their tolerances must match exactly.
+    """
+    repinned = golden.load(path)
+    rows = [Row(k, None, v['computed'], '', v['status']) for k, v in repinned.items()]
+    moved = golden.compare(rows, pinned)
+    moved.update({k: f'tolerances {v["rel_tol"]:g}, {v["abs_tol"]:g}, pinned '
+                     f'{pinned[k]["rel_tol"]:g}, {pinned[k]["abs_tol"]:g}'
+                  for k, v in repinned.items() if k in pinned
+                  and (v['rel_tol'], v['abs_tol'])
+                  != (pinned[k]['rel_tol'], pinned[k]['abs_tol'])})
+    return moved
+
+
+def _float_pins() -> dict:
+    return {k: v for k, v in PINNED.items()
+            if isinstance(v['computed'], float) and math.isfinite(v['computed'])}
+
+
+def test_every_pin_takes_round_off_and_fails_a_change_of_1e_4():
+    # 1e-12 relative: round-off of another CPU or BLAS kernel (2e-14 measured, issue 24)
+    # with a margin of 50; it passes every pin. 1e-4 relative: far below what a change
+    # of a model input moves; it fails every pin above abs_tol / 1e-4 = 1e-5. The pins
+    # below are round-off themselves (a constraint drift of 1e-10 m, Lagrange against
+    # Kane at 1e-14), whose relative change between CPUs is of order one: abs_tol holds
+    # them, and twice abs_tol fails them.
+    pins = _float_pins()
+    assert len(pins) >= 190
+    held_relatively = 0
+    for name, pin in pins.items():
+        g, tol = pin['computed'], pin['abs_tol']
+        row = Row(name, 0.0, g, '', pin['status'])
+        for rel in (1e-12, -1e-12):
+            row.computed = g * (1 + rel)
+            assert golden.check_row(row, pin) == '', (name, rel)
+        for rel in (1e-4, -1e-4):
+            row.computed = g * (1 + rel)
+            why = golden.check_row(row, pin)
+            assert bool(why) == (abs(g) * 1e-4 > tol), (name, rel, why)
+        held_relatively += abs(g) * 1e-4 > tol
+        row.computed = g + 2 * max(tol, pin['rel_tol'] * abs(g))
+        assert 'moved from the pinned' in golden.check_row(row, pin), name
+    assert held_relatively >= 160  # 171 of 191 today; the other 20 are round-off or 0.0
+
+
+def test_a_whole_file_repinned_within_round_off_is_the_same_pins(tmp_path):
+    # The comparison the full re-pin test makes, on the committed values moved by 1e-12
+    # (passes) and one of them by 1e-4 (fails that row only).
+    pins = _float_pins()
+    rows = [Row(k, 0.0, v['computed'] * (1 + 1e-12) if k in pins else v['computed'], '',
+                v['status']) for k, v in PINNED.items()]
+    fresh = tmp_path / 'fresh.json'
+    golden.write(fresh, rows, PINNED)
+    assert _moved_pins(fresh, PINNED) == {}
+    name = 'en50318_window/250/stat_max'
+    next(r for r in rows if r.case == name).computed *= 1 + 1e-4
+    golden.write(fresh, rows, PINNED)
+    moved = _moved_pins(fresh, PINNED)
+    assert list(moved) == [name] and 'moved from the pinned' in moved[name]
+    # a tolerance that changed, a row gone: changes of the pins too
+    first = rows[0].case
+    golden.write(fresh, rows, {first: {'rel_tol': 1e-3}})
+    assert _moved_pins(fresh, PINNED).keys() == {name, first}
+    golden.write(fresh, rows[1:], PINNED)
+    assert _moved_pins(fresh, PINNED) == {first: 'pinned, but not computed',
+                                          name: moved[name]}
+
+
 def test_compare_and_write_round_trip(tmp_path):
     rows = [Row('a/x', 1.0, 2.0, '1 %', 'reproduced'),
             Row('a/y', 'up', 'down', 'same', 'deviation', 'why'),
@@ -93,4 +167,7 @@ def test_validate_command_checks_and_updates_the_pins(tmp_path, monkeypatch, cap
     monkeypatch.setattr(validation, 'run_case', case_rows)
     fresh = tmp_path / 'fresh.json'
     assert cli.main(['validate', '--update-golden', str(fresh)]) == 0
-    assert golden.load(fresh) == PINNED
+    assert _moved_pins(fresh, PINNED) == {}
+    # the same comparison fails a pin that moved beyond its tolerance
+    moved = _moved_pins(fresh, golden.load(nudged))
+    assert list(moved) == ['ec160/omega2_1'], moved
