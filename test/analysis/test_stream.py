@@ -142,6 +142,7 @@ def test_envelope_fast_path_equals_general_path():
         perm = rng.permutation(b - a)  # unsorted: the ufunc.at path
         slow.add(x[a:b][perm], y[a:b][perm])
     fa, sa = fast.arrays(), slow.arrays()
+    # exact: bin centres and samples selected, no sums; the means add in another order
     for key in ('x', 'min', 'max'):
         np.testing.assert_array_equal(fa[key], sa[key])
     np.testing.assert_allclose(fa['mean'], sa['mean'], rtol=1e-12)

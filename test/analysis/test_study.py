@@ -118,8 +118,13 @@ def test_parallel_equals_serial():
     specs = sw.plan(_study(values=[1.0, 3.0, 5.0]))
     serial = sw.run(specs, jobs=1)
     parallel = sw.run(specs, jobs=2)
-    assert [r['s'] for r in serial] == [r['s'] for r in parallel]
-    assert [r['fm'] for r in serial] == [r['fm'] for r in parallel]
+    # Worker processes run the same code on one BLAS thread, as the serial run does, but
+    # not in this process: equal to round-off over the 5400 steps (a few ulps a step,
+    # 1e-12); 1e-9 stays far below the points' own differences (s 9 %, fm 2e-7 apart).
+    for key in ('s', 'fm'):
+        assert [r[key] for r in parallel] == pytest.approx([r[key] for r in serial],
+                                                           rel=1e-9), key
+    assert len({r['s'] for r in serial}) == 3
 
 
 def test_dominant_frequency_is_the_support_harmonic_nearest_the_frame_mode():

@@ -73,7 +73,27 @@ def test_dask_cluster_gives_identical_results(tmp_path, processes):
                                   dashboard_address=None) as cluster:
         assert cli.main(['sweep', *args, '--cluster', cluster.scheduler_address,
                          '--out', str(tmp_path / 'dask'), '--name', 'x']) == 0
-    assert _rows(tmp_path / 'local' / 'x.csv') == _rows(tmp_path / 'dask' / 'x.csv')
+    _same_table(_rows(tmp_path / 'dask' / 'x.csv'), _rows(tmp_path / 'local' / 'x.csv'))
+
+
+def _same_table(got, want):
+    """Assert two sweep tables are the same: each text cell exactly, each number to 1e-9.
+
+    A Dask worker runs the same code on one BLAS thread, but in its own thread or
+    process: a figure may differ from the local run's by round-off over the 5400 steps
+    (a few ulps a step, 1e-12); 1e-9 stays far below the points' own differences (s
+    apart by 15 %, fm by 1e-6).
+    """
+    assert len(got) == len(want) and len(want) >= 1
+    for g, w in zip(got, want):
+        assert g.keys() == w.keys()
+        for key, text in w.items():
+            try:
+                value = float(text)
+            except ValueError:
+                assert g[key] == text, key  # status, failed checks, empty figures
+            else:
+                assert float(g[key]) == pytest.approx(value, rel=1e-9, abs=1e-12), key
 
 
 def test_point_without_samples_is_no_data(tmp_path, capsys):

@@ -103,6 +103,10 @@ def _check(plan, rec, report, pantograph, speed):
     batch = simulate(p, load_catenary('simple'), speed=speed, distance=n * speed * dt,
                      dt=dt)
     assert batch.force.size == n
+    # The nodes run the batch's code on this machine with its BLAS settings, in their own
+    # processes; the float64 values cross DDS unchanged. Measured: equal to the bit (also
+    # on the Sandybridge BLAS kernel). The bounds (1e-11 of the force, 1e-10 of the wire
+    # height) leave room for a process's round-off, not for a step done otherwise.
     force = np.array([f for _, f in rec['force'][1:]])
     assert abs(rec['force'][0][1] - batch.initial_force) <= 1e-9
     assert np.max(np.abs(force - batch.force)) <= 1e-9

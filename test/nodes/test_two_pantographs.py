@@ -73,6 +73,7 @@ def test_two_pantographs_lockstep_equals_batch(domain, tmp_path):
                          'en50318_reference')], spacing=spacing)
     assert len(batch.pantographs) == 2
     steps = [round(i * 1e6) for i in range(n + 1)]
+    # the bounds of test_lockstep.py's _check: the same code in the node processes
     for k, (rec, ref) in enumerate(zip(streams, batch.pantographs)):
         assert [t for t, _ in rec['force']] == steps, k
         assert [t for t, _ in rec['wire']] == steps, k

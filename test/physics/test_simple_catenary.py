@@ -64,7 +64,7 @@ def test_irregularity_rms_and_determinism():
     x = np.linspace(0, 600, 60_001)
     za = np.array([a.unloaded_height(xi) for xi in x])
     zb = np.array([b.unloaded_height(xi) for xi in x])
-    assert np.array_equal(za, zb)
+    assert np.array_equal(za, zb)  # exact: the same seed and code, in this process
     assert np.sqrt(np.mean(za ** 2)) == pytest.approx(1e-3, rel=0.15)
 
 

@@ -23,6 +23,8 @@ def test_halves_replay_batch_exactly():
         f = side.advance(z, v)
         z, v = line.advance(f)
         forces.append(f)
+    # Exact: simulate() steps these same two classes in this order, in this process, so
+    # every operation is the same; a difference is a step the batch run does otherwise.
     assert np.array_equal(np.array(forces), batch.force)
     assert batch.initial_force == f0
 
@@ -73,6 +75,7 @@ def test_two_pantographs_halves_replay_batch_exactly():
         forces.append(f)
     forces = np.array(forces)
     assert [r.force.size for r in batch.pantographs] == [forces.shape[0]] * 2
+    # exact: the same classes, the same order, this process (as above)
     assert np.array_equal(forces[:, 0], batch.pantographs[0].force)
     assert np.array_equal(forces[:, 1], batch.pantographs[1].force)
     assert np.allclose(batch.pantographs[1].position + spacing, batch.position)

@@ -205,4 +205,5 @@ def test_run_coupled_name_is_the_monolithic_simulation():
                     x0=0.0, x1=60.0)
     b = simulate_monolithic(load_catenary('en50318_reference', SHORT), panto, speed=80.0,
                             dt=1e-3, x0=0.0, x1=60.0)
+    # exact: one function under two names, run twice in this process
     assert np.array_equal(a['force'], b['force']) and np.array_equal(a['uplift'], b['uplift'])

@@ -443,7 +443,7 @@ def test_a_prediction_across_composition_changes_leaves_the_line_as_it_was(modal
     for f, want in zip(forces, ref):
         z = shadow.sent(f)
         shadow.predict(0.01, *z)
-        assert z == want
+        assert z == want  # exact: the same code in this process, as test_loop.py's
     assert modal_sections.shifts == 3
 
 

@@ -63,6 +63,8 @@ def test_window_over_the_whole_short_line_is_the_fixed_line(panto):
     assert moving.W == 3
     a = simulate(panto, fixed, speed=80.0, distance=150.0)
     b = simulate(panto, moving, speed=80.0, distance=150.0)
+    # Exact: a window over all 3 spans is the fixed line's FE model, stepped by the same
+    # code in this process; any difference is the window doing something of its own.
     assert np.array_equal(a.force, b.force)
 
 
@@ -216,7 +218,8 @@ def test_a_shift_carries_the_state_of_the_spans_kept(panto):
     def span(m, i):
         return slice(4 * int(m.support_nodes[i]), 4 * int(m.support_nodes[i + 1]) + 4)
 
-    # Spans meshed alike in both windows (new 6..18, old 7..19) are relabelled exactly.
+    # Spans meshed alike in both windows (new 6..18, old 7..19) are relabelled exactly
+    # (a copy: no arithmetic).
     for i in range(6, 19):
         for before, after in ((u, new.u), (v, new.v), (a, new.a)):
             assert np.array_equal(after[span(new, i)], before[span(old, i + 1)])

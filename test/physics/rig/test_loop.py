@@ -50,6 +50,8 @@ def test_prediction_leaves_the_shadow_line_as_it_was():
         za = a.sent(f)
         zb = b.sent(f)
         a.predict(0.005, *za)
+        # exact: the same code in this process; a prediction that left any state behind
+        # in the line would show
         assert za == zb
     assert a.side.catenary.wire() == b.side.catenary.wire()
 

@@ -34,6 +34,8 @@ def test_the_stroke_end_changes_nothing_inside_the_stroke():
                             body_names=p.dof_names)
     a = simulate(p, load_catenary('simple'), speed=250 / 3.6, distance=100.0)
     b = simulate(free, load_catenary('simple'), speed=250 / 3.6, distance=100.0)
+    # Exact: the same model code in this process; inside the stroke the stop adds 0.0,
+    # which changes no bit (a stop that acts inside the stroke would).
     assert np.array_equal(a.force, b.force)
 
 
@@ -164,7 +166,7 @@ def test_a_stroke_end_changes_nothing_inside_the_stroke(name, tmp_path):
                  distance=100.0)
     b = simulate(_without_stroke_end(name, tmp_path), load_catenary('simple'),
                  speed=250 / 3.6, distance=100.0)
-    assert np.array_equal(a.force, b.force)
+    assert np.array_equal(a.force, b.force)  # exact: the same code, a stop adding 0.0
     assert np.ptp(a.force) > 1.0  # the runs are dynamic, not a resting head
 
 
