@@ -55,9 +55,10 @@ def _moved_pins(path, pinned: dict) -> dict:
     """Return ``{case: why}`` for every pin of the file ``path`` that moved from ``pinned``.
 
     The values are judged as ``--golden`` judges a run, within each row's tolerance, not
-    bit for bit: another CPU, BLAS kernel or thread layout moves the long runs' results
-    at 1e-14 (issue 24: en50318_window/250/stat_max by 2e-14 relative), and a re-pin on
-    such a machine is the same pin. The rows and their tolerances must match exactly.
+    bit for bit: another CPU or BLAS kernel moves the long runs' results by round-off
+    (issue 24: en50318_window/250/stat_max by 2e-14 relative; up to 6e-13 here against
+    the committed pins, 2e-12 on OpenBLAS's Sandybridge kernel), and a re-pin on such a
+    machine is the same pin. The rows and their tolerances must match exactly.
     """
     repinned = golden.load(path)
     rows = [Row(k, None, v['computed'], '', v['status']) for k, v in repinned.items()]
@@ -76,19 +77,19 @@ def _float_pins() -> dict:
 
 
 def test_every_pin_takes_round_off_and_fails_a_change_of_1e_4():
-    # 1e-12 relative: round-off of another CPU or BLAS kernel (2e-14 measured, issue 24)
-    # with a margin of 50; it passes every pin. 1e-4 relative: far below what a change
-    # of a model input moves; it fails every pin above abs_tol / 1e-4 = 1e-5. The pins
-    # below are round-off themselves (a constraint drift of 1e-10 m, Lagrange against
-    # Kane at 1e-14), whose relative change between CPUs is of order one: abs_tol holds
-    # them, and twice abs_tol fails them.
+    # 1e-12 relative, the round-off another CPU or BLAS kernel gives the long runs (see
+    # _moved_pins; 2e-12 at most measured), and 1e-9 passes every pin. 1e-4 relative,
+    # far below what a change of a model input moves, fails every pin above abs_tol /
+    # 1e-4 = 1e-5. The pins below are round-off themselves (a constraint drift of 1e-10
+    # m, Lagrange against Kane at 1e-14, a force residual of 4e-10 N that another BLAS
+    # kernel moved by 15 %): abs_tol alone holds them, and twice abs_tol fails them.
     pins = _float_pins()
     assert len(pins) >= 190
     held_relatively = 0
     for name, pin in pins.items():
         g, tol = pin['computed'], pin['abs_tol']
         row = Row(name, 0.0, g, '', pin['status'])
-        for rel in (1e-12, -1e-12):
+        for rel in (1e-12, -1e-12, 1e-9):
             row.computed = g * (1 + rel)
             assert golden.check_row(row, pin) == '', (name, rel)
         for rel in (1e-4, -1e-4):
