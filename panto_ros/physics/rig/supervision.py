@@ -58,15 +58,23 @@ class CommandShaper:
         self.limited = 0
         self.budget = self.v_max * self.dt
         self._t = None
+        self._target = None
 
     def __call__(self, target: float, now: float | None = None) -> float:
         """Return the shaped command toward ``target`` (``now``: the caller's clock, s)."""
         dt = self.dt
         d = float(target) - self.u
-        # Brake in time: no faster than the acceleration limit can stop within the
-        # remaining distance (v^2 = 2 a d), so a step target is not overshot.
-        cap = min(self.v_max, max(math.sqrt(2.0 * self.a_max * abs(d)), self.a_max * dt))
-        want = max(-cap, min(cap, d / dt))
+        # Brake in time: no faster than steps slowing by a dt each can stop within the
+        # remaining distance (v^2 / 2a + v dt / 2 = d), so a step target is not overshot.
+        # Judged relative to the target's own motion, so a moving target that the command
+        # follows is not braked.
+        a = self.a_max
+        w = 0.0 if self._target is None else (float(target) - self._target) / dt
+        self._target = float(target)
+        brake = math.sqrt(0.25 * (a * dt) ** 2 + 2.0 * a * abs(d)) - 0.5 * a * dt
+        rel = max(brake, min(abs(d) / dt, a * dt))
+        want = w + max(-rel, min(rel, d / dt - w))
+        want = max(-self.v_max, min(self.v_max, want))
         step = self.a_max * dt
         rate = max(self.rate - step, min(self.rate + step, want))
         if now is not None:
