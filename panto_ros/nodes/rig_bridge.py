@@ -27,11 +27,16 @@ Lifecycle (standard services ``rig_bridge/change_state`` etc., ``ros2 lifecycle`
 
 Envelope (limits from the rig config, read-only at run time): stroke, velocity,
 acceleration, force over a limit for too long, loss of contact for too long, stale
-hardware samples, NaN/inf in any input. A trip (or ``rig/estop``, std_srvs/Trigger)
-holds the command, then ramps to park within the velocity limit; /diagnostics goes to
+hardware samples, NaN/inf in any input; and the checks of
+:mod:`panto_ros.physics.rig.supervision` (command following, the load cell on the
+approach, a measured park, the drift at park, shaped commands). A trip (or
+``rig/estop``, std_srvs/Trigger) holds the command, then ramps to park within the
+velocity limit, on this node's clock whatever the hardware sends; /diagnostics goes to
 ERROR with the reason; ``rig/status`` (latched JSON, recorded in the bag) and the
-report carry the trip and its cause; with ``exit_on_trip`` the node exits with
-EXIT_TRIPPED once parked (``panto run`` then exits with its own documented code).
+report carry the trip, its cause and whether the park was measured. With
+``exit_on_trip`` the node exits EXIT_TRIPPED once the park is measured, or
+EXIT_NOT_PARKED when it is not confirmed in time. A stall of this node is aged from its
+end, degrades the run and trips past ``limits.bridge_stall``.
 
 Modes: ``realtime``: each load-cell sample gives one contact_force sample (stamped
 with the loop's step, as pantograph_sim's ticks are), each wire state one command.
