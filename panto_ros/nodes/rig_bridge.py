@@ -77,6 +77,7 @@ from panto_ros.nodes.common import (
     step_ns,
     step_of,
     stream_qos,
+    take_all,
     to_stamp,
     write_json,
 )
@@ -104,6 +105,8 @@ EXIT_NOT_PARKED = 7
 #: Exit code of an autostarting rig_bridge whose configure was refused (the reason is logged).
 EXIT_CONFIG = 2
 SUPERVISE_S = 0.005
+#: Wire states taken at once when answering the newest (a bound, not a buffer).
+WIRE_DRAIN = 64
 
 HINTS = {
     'activate': 'configure first (it loads the rig config and tares the load cell)',
@@ -210,6 +213,7 @@ class RigBridge(LifecycleNode):
         self.bursts: list[dict] = []
         self.skipped_steps = 0
         self.repeated_samples = 0
+        self.superseded_wires = 0  # realtime: wire states a newer one made unneeded
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
         self._cpu_at = time.thread_time()
@@ -442,6 +446,7 @@ class RigBridge(LifecycleNode):
         # A bridge that ran nothing for about as long caused the bunch itself.
         if self._last_gap >= 0.8 * span:
             return
+        self.core.follow.started = False  # the rig's commands were late: check afresh
         self.bursts.append({'samples': n + 1, 'length_ms': span * 1e3,
                             'phase': self.core.phase, 't_s': stamp / 1e9})
         self._degrade(f'the hardware delivered {n + 1} samples ({span * 1e3:.1f} ms of rig '
@@ -625,7 +630,25 @@ class RigBridge(LifecycleNode):
             if self.mode == 'lockstep':
                 if t == step_ns(self.loop_n, self.rate):
                     self._send(core.on_wire(z, v, m, m))
-            elif self._wire_step < m <= self.loop_n:
+                return
+            # Only the newest waiting answer is worth a command: behind (a stall, a
+            # busy bridge), one compensation instead of one per queued answer lets the
+            # bridge catch up rather than fall further behind.
+            newer = []
+            take_all(self.sub_wire, lambda w, _info: newer.append(w), WIRE_DRAIN)
+            for w in reversed(newer):
+                try:
+                    j = list(w.name).index(WIRE_JOINT) if w.name else 0
+                    wz, wv = w.position[j], w.velocity[j]
+                except (ValueError, IndexError):
+                    self.bad_samples += 1
+                    continue
+                wm = step_of(stamp_ns(w.header.stamp), self.rate)
+                if math.isfinite(wz) and math.isfinite(wv) and wm <= self.loop_n:
+                    self.superseded_wires += 1 + newer.index(w)
+                    z, v, m = wz, wv, wm
+                    break
+            if self._wire_step < m <= self.loop_n:
                 self._wire_step = m
                 self._send(core.on_wire(z, v, m, self.loop_n))
 
@@ -761,6 +784,9 @@ class RigBridge(LifecycleNode):
         if gap > limit and self.mode == 'realtime':
             # The samples that came meanwhile wait in the reader: age them from now on.
             self._resumed_at = now
+            # Commands sent late reach the rig later than the actuator model assumes:
+            # start the following check again from the measured segment.
+            core.follow.started = False
             if moving:
                 # Its own CPU time tells a bridge that could not keep up (its callbacks
                 # took the time) from one this computer did not run.
@@ -962,6 +988,7 @@ class RigBridge(LifecycleNode):
                 'stalls': self.stalls, 'bursts': self.bursts,
                 'skipped_steps': self.skipped_steps,
                 'repeated_samples': self.repeated_samples,
+                'superseded_wires': self.superseded_wires,
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 
