@@ -45,6 +45,10 @@ class Actuator:
         self.model = model
         self.h = float(h)
         self._phi, self._gam = second_order_update(model.omega, model.damping, self.h)
+        # The 2x2 update as plain floats: a sub-step runs tens of times per sample in the
+        # bridge's predictors, where numpy's per-call cost outweighs the arithmetic.
+        (self._p00, self._p01), (self._p10, self._p11) = self._phi.tolist()
+        self._g0, self._g1 = self._gam.tolist()
         self.reset(0.0)
 
     def reset(self, z0: float, t0: float = 0.0) -> None:
@@ -80,8 +84,8 @@ class Actuator:
         u = self._delayed(self.t + 0.5 * self.h - m.delay)
         self.u_applied = u
         z0, v0 = self.z, self.v
-        x = self._phi @ np.array([z0, v0]) + self._gam * u
-        z, v = float(x[0]), float(x[1])
+        z = self._p00 * z0 + self._p01 * v0 + self._g0 * u
+        v = self._p10 * z0 + self._p11 * v0 + self._g1 * u
         vmax = m.velocity_limit
         limited = False
         if abs(v) > vmax or abs(z - z0) > vmax * self.h:
