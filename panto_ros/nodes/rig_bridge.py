@@ -913,10 +913,17 @@ class RigBridge(LifecycleNode):
             self._transition_at = time.monotonic()
             self._autostart = None
         elif self._autostart == 'configure' and time.monotonic() - self._created > 10.0:
-            self.get_logger().warning('autostart: no rig hardware yet (realtime: no load-cell '
-                                      'and actuator-state samples; lockstep: nobody subscribes '
-                                      'rig/actuator/command) or the wait_for conditions '
-                                      f'{self.cfg.wait_for} do not hold',
+            if self.mode == 'realtime':
+                missing = [self.resolve_topic_name(name) for name, got in (
+                    ('rig/load_cell', self.cell), ('rig/actuator/state', self.state),
+                    ('rig/segment/imu', self.accel if self.accelerometer else True))
+                    if got is None]
+            else:
+                missing = [] if self.pub_cmd.get_subscription_count() else [
+                    'a subscriber of ' + self.resolve_topic_name('rig/actuator/command')]
+            what = ('no samples yet on ' + ', '.join(missing)) if missing else \
+                f'the wait_for conditions {self.cfg.wait_for} do not hold'
+            self.get_logger().warning(f'autostart: waiting for the rig hardware: {what}',
                                       throttle_duration_sec=5.0)
 
     def _publish_diagnostics(self) -> None:
