@@ -48,6 +48,7 @@ the loop is deterministic.
 from __future__ import annotations
 
 from collections import deque
+import gc
 import json
 import math
 import time
@@ -217,6 +218,11 @@ class RigBridge(LifecycleNode):
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
         self._cpu_at = time.thread_time()
+        # The collector's pauses, by generation: a stall this node's own CPU time calls
+        # busy may be one of them.
+        self.gc_pauses = {0: [0, 0.0], 1: [0, 0.0], 2: [0, 0.0]}  # count, longest s
+        self._gc_start = None
+        gc.callbacks.append(self._on_gc)
         self._last_gap = 0.0
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
         self._prev_cell = None  # (stamp ns, arrival) of the previous load-cell sample
@@ -234,6 +240,15 @@ class RigBridge(LifecycleNode):
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
         self._autostart = 'configure' if cfg.autostart else None
         self.conditions = parse_wait_for(cfg.wait_for)
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == 'start':
+            self._gc_start = time.perf_counter()
+        elif self._gc_start is not None:
+            took = time.perf_counter() - self._gc_start
+            rec = self.gc_pauses[info.get('generation', 2)]
+            rec[0] += 1
+            rec[1] = max(rec[1], took)
 
     # --- PantoNode protocol (run_node) --------------------------------------------------
 
@@ -996,6 +1011,8 @@ class RigBridge(LifecycleNode):
                 'skipped_steps': self.skipped_steps,
                 'repeated_samples': self.repeated_samples,
                 'superseded_wires': self.superseded_wires,
+                'gc_pauses': {f'gen{g}': {'count': c, 'longest_ms': m * 1e3}
+                              for g, (c, m) in self.gc_pauses.items()},
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 
