@@ -62,6 +62,7 @@ import dataclasses
 from dataclasses import dataclass, field
 import enum
 import importlib.util
+import json
 import math
 import os
 from pathlib import Path
@@ -97,6 +98,8 @@ RIG_START_ORDER = ('recorder', 'quality_monitor', 'catenary', 'virtual_rig', 'ri
 RIG_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'catenary', ('quality_monitor', 'recorder'))
 RIG_FINISHER = 'rig_bridge'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
+#: The catenary's report in the bag folder (its readers' losses, per-sample cost).
+LINE_REPORT = 'line_report.json'
 #: The processes in the loop's critical path, at SCHED_FIFO in realtime (a virtual rig's
 #: load cell arrived 35 ms late at normal scheduling, even on an idle machine).
 LOOP_NODES = ('pantograph_sim', 'catenary', 'virtual_rig', 'rig_bridge')
@@ -502,12 +505,20 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         full = topic if topic.startswith('/') else f'{ns}/{topic}'
         return f'{topic}>={others + (1 if recorded(full) else 0)}'
 
+    # Every listener (each monitor, the recorder) subscribes the latched line geometry
+    # only once its readers of the loop's streams have matched their writers on its own
+    # side (a writer's matched count comes first, and the reader drops what it is sent
+    # until it has matched too: the monitor missed the first 41 samples so). The loop's
+    # first sample waits for those subscriptions in the graph.
+    listeners = f'/line/geometry>={n_p + (1 if recorded("/line/geometry") else 0)}'
+
     def sim_wait(ns: str = '', clock: bool = True) -> list[str]:
         out = [count('contact_force', 2, ns)]  # catenary and monitor (+ recorder)
         if recorded(f'{ns}/panhead/state'):
             out.append(count('panhead/state', 0, ns))
         if clock and cfg.mode == 'lockstep' and recorded('/clock'):
             out.append(count('/clock', 0))
+        out.append(listeners)
         return out
 
     if n_p == 1:
@@ -530,7 +541,7 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         'catenary': {
             'mode': cfg.mode, 'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
             'start_position': lead.start_position, 'rate_hz': cfg.rate_hz,
-            'wait_for': cat_wait,
+            'wait_for': cat_wait, 'report_path': str(bag / LINE_REPORT),
         },
         'quality_monitor': {
             'mode': cfg.mode, 'limit_profile': cfg.limit_profile,
@@ -538,6 +549,11 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         },
         'recorder': {'bag': str(bag), 'overwrite': bool(cfg.overwrite)},
     }
+    streams = ('contact_force', 'panhead/state', 'wire/excitation', 'train/odometry')
+    run_params['recorder']['start_topics'] = [
+        t for t in ([f'/{s}' for s in streams] if n_p == 1 else
+                    [f'/pantograph_{i}/{s}' for i in range(1, n_p + 1) for s in streams])
+        + (['/clock'] if cfg.mode == 'lockstep' else []) if recorded(t)] or ['']
     if n_p > 1:
         run_params['catenary'].update(pantographs=n_p, spacing=cfg.spacing)
     if overrides:
@@ -564,6 +580,11 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         bridge_wait = [count('contact_force', 2)]  # catenary and monitor (+ recorder)
         if recorded('/rig/status'):
             bridge_wait.append(count('rig/status', 0))
+        bridge_wait.append(listeners)
+        run_params['recorder']['start_topics'] = [
+            t for t in ('/contact_force', '/wire/excitation', '/train/odometry',
+                        '/rig/load_cell', '/rig/actuator/state', '/rig/actuator/command')
+            if recorded(t)] or ['']
         run_params['rig_bridge'] = {
             'mode': cfg.mode, 'rig': cfg.rig, 'rate_hz': cfg.rate_hz,
             'catenary': cfg.catenary, 'speed_kmh': cfg.speed_kmh,
@@ -1101,44 +1122,81 @@ def claim_domain(plan: RunPlan, environ: Mapping[str, str] | None = None) -> Dom
 
 
 def _recorder_reasons(plan: RunPlan, loop: dict | None) -> list[str]:
-    """Compare the contact_force samples in the bag with what each pantograph_sim sent.
+    """Reasons for the loop samples the bag lacks (``_run_losses``)."""
+    return _run_losses(plan, loop)[2]
 
-    Every step is one sample, plus t0 and each re-send (``retransmits``): a bag with
-    fewer lost some on the way (a best-effort recorder under load). With several
-    pantographs each has its topic (``/pantograph_i/contact_force``) and its loop
-    figures (the loop report's ``pantographs`` list).
+
+def _run_losses(plan: RunPlan, loop: dict | None) -> tuple[dict, dict | None, list[str]]:
+    """Return every node's reader counts per stream, the bag's completeness and reasons.
+
+    The counts are the readers' own (``nodes.common.ReaderLoss``): the monitors' in
+    their reports, pantograph_sim's in the loop report (its wire misses counted against
+    what the catenary sent), the catenary's in line_report.json, the recorder's in
+    metadata.yaml (``reader_losses``). The bag is complete when the recorder holds every
+    sample that was sent: every step is one contact_force and one panhead/state sample,
+    plus t0 and each re-send (``retransmits``); the recorder's sequence numbers count
+    the other streams' gaps. With several pantographs each has its topics
+    (``/pantograph_i/contact_force``) and its loop figures (the loop report's
+    ``pantographs`` list).
     """
-    if not plan.record or not loop:
-        return []
+    from panto_ros.analysis import losses
+    line = _read_json(plan.bag / LINE_REPORT)
+    nodes: dict[str, dict] = {}
+    if plan.pantographs > 1:
+        loops = [(f'/pantograph_{i}', lp or {}) for i, lp in
+                 enumerate((loop or {}).get('pantographs') or [], start=1)]
+    else:
+        loops = [('', loop or {})]
+    for i, (ns, lp) in enumerate(loops, start=1):
+        suffix = f'_{i}' if ns else ''
+        monitor = _read_json(plan.bag / f'quality_report{suffix}.json') or {}
+        if monitor.get('readers'):
+            nodes[f'{ns.lstrip("/")}/quality_monitor'.lstrip('/')] = monitor['readers']
+        line_values = None
+        if line and not ns:
+            line_values = {'samples': line.get('samples'), 'resent': line.get('resent')}
+        wire = losses.wire_entry(lp.get('readers'), line_values)
+        if wire:
+            nodes[f'{ns.lstrip("/")}/pantograph_sim'.lstrip('/')] = {'wire/excitation': wire}
+    if line and line.get('readers'):
+        nodes['catenary'] = line['readers']
+    if not plan.record:
+        return nodes, None, []
     meta = model_config.read_yaml(plan.bag / 'metadata.yaml') if \
         (plan.bag / 'metadata.yaml').is_file() else None
     info = (meta or {}).get('rosbag2_bagfile_information') or {}
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in info.get('topics_with_message_count') or []}
-    if plan.pantographs > 1:
-        loops = [(f'/pantograph_{i}/contact_force', lp or {}) for i, lp in
-                 enumerate(loop.get('pantographs') or [], start=1)]
-    else:
-        loops = [('/contact_force', loop)]
-    out = []
-    for topic, lp in loops:
+    try:
+        readers = json.loads(((info.get('custom_data') or {}).get('reader_losses')) or '{}')
+    except ValueError:
+        readers = {}
+    if readers:
+        nodes['recorder'] = readers
+    sent = {}
+    for ns, lp in loops:
         if not lp.get('final'):
             continue
-        sent = int(lp.get('steps') or 0) + 1 + int(lp.get('retransmits') or 0)
-        if topic not in counts:
-            continue  # not recorded (a recorder told to leave it out)
-        have = int(counts[topic])
-        if have < sent:
-            out.append(f'recorder: {sent - have} of {sent} {topic[1:]} samples lost')
-    return out
+        for topic, n in ((f'{ns}/contact_force', int(lp.get('steps') or 0) + 1
+                          + int(lp.get('retransmits') or 0)),
+                         (f'{ns}/panhead/state', int(lp.get('steps') or 0) + 1)):
+            if topic in counts:  # else not recorded (a recorder told to leave it out)
+                sent[topic] = n
+    bag = losses.bag_status({t: e for t, e in readers.items() if any(
+        t.endswith(s) for s in losses.LOOP_TOPICS)}, counts, sent)
+    return nodes, bag, losses.recorder_reasons(bag)
 
 
 def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[dict | None,
                                                                                bool]:
-    """Add the recorder's losses to the quality report; return it and whether degraded."""
+    """Add every reader's losses and the recorder's to the quality report.
+
+    Returns the report and whether the run is degraded.
+    """
     if report is None:
         return None, False
-    extra = _recorder_reasons(plan, loop)
+    nodes, bag, extra = _run_losses(plan, loop)
+    report['losses'], report['bag'] = nodes, bag
     if extra:
         from panto_ros.analysis import verdict
         reasons = list(report.get('reasons') or []) + extra
@@ -1150,11 +1208,11 @@ def _judge(plan: RunPlan, report: dict | None, loop: dict | None, say) -> tuple[
             judged = (report.get('analysis') or report.get('evaluation') or {})
             report.update(verdict.judge(judged.get('checks'), judged.get('samples', 0),
                                         reasons))
-        try:
-            from panto_ros.nodes.common import write_json
-            write_json(str(plan.report_path), report)
-        except OSError as exc:
-            say(f"could not add the recorder's losses to {plan.report_path}: {exc}")
+    try:
+        from panto_ros.nodes.common import write_json
+        write_json(str(plan.report_path), report)
+    except OSError as exc:
+        say(f"could not add the readers' losses to {plan.report_path}: {exc}")
     return report, bool(report.get('degraded'))
 
 

@@ -74,11 +74,13 @@ def test_plan_parameter_files(tmp_path):
     assert sim.params_files[0] == ROOT / 'config' / 'params' / 'pantograph_sim.yaml'
     gen = yaml.safe_load(sim.params_files[1].read_text())['pantograph_sim']['ros__parameters']
     assert gen['mode'] == 'lockstep' and gen['duration_s'] == 2.0
-    assert gen['wait_for'] == ['contact_force>=2']
+    # The monitor's geometry subscription says its readers hear both streams.
+    assert gen['wait_for'] == ['contact_force>=2', '/line/geometry>=1']
     cat = yaml.safe_load(plan.nodes[1].params_files[1].read_text())['catenary']
     assert cat['ros__parameters']['wait_for'] == ['train/odometry>=1', 'wire/excitation>=1',
                                                   '/line/geometry>=1']
     assert gen['report_path'] == str(tmp_path / 'b' / 'loop_report.json')
+    assert cat['ros__parameters']['report_path'] == str(tmp_path / 'b' / 'line_report.json')
     mon = yaml.safe_load(plan.nodes[0].params_files[1].read_text())
     assert mon['quality_monitor']['ros__parameters']['window_length'] == 30.0
     argv = sim.argv()
@@ -96,11 +98,15 @@ def test_plan_with_recorder_waits_for_it(tmp_path):
     plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
     assert [n.name for n in plan.nodes][0] == 'recorder'
     sim = plan.nodes[-1].parameters
-    assert sim['wait_for'] == ['contact_force>=3', 'panhead/state>=1', '/clock>=1']
+    assert sim['wait_for'] == ['contact_force>=3', 'panhead/state>=1', '/clock>=1',
+                               '/line/geometry>=2']
     cat = plan.nodes[-2].parameters
     assert cat['wait_for'] == ['train/odometry>=2', 'wire/excitation>=2', '/line/geometry>=2']
-    assert plan.nodes[0].parameters == {'bag': str(tmp_path / 'b'), 'overwrite': False,
-                                        'run_id': plan.run_id}
+    # The recorder subscribes the line geometry only once it records every loop stream.
+    assert plan.nodes[0].parameters == {
+        'bag': str(tmp_path / 'b'), 'overwrite': False, 'run_id': plan.run_id,
+        'start_topics': ['/contact_force', '/panhead/state', '/wire/excitation',
+                         '/train/odometry', '/clock']}
     # One run id for every node of the run, a new one for the next run.
     assert plan.run_id and {n.parameters['run_id'] for n in plan.nodes} == {plan.run_id}
     assert plan_run(cfg, tmp_path / 'q', line_length=600.0).run_id != plan.run_id
@@ -213,11 +219,15 @@ def test_plan_counts_the_recorder_only_on_topics_it_records(tmp_path):
     cfg = RunConfig(mode='lockstep', duration=1.0, bag=str(tmp_path / 'b'),
                     params={'recorder': {'exclude': ['/clock', '/panhead/*']}})
     plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
-    assert plan.nodes[-1].parameters['wait_for'] == ['contact_force>=3']
+    assert plan.nodes[-1].parameters['wait_for'] == ['contact_force>=3', '/line/geometry>=2']
+    assert plan.nodes[0].parameters['start_topics'] == ['/contact_force', '/wire/excitation',
+                                                        '/train/odometry']
     cfg.params = {'recorder': {'topics': ['contact_force']}}
     plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
     assert plan.nodes[-2].parameters['wait_for'] == ['train/odometry>=1',
                                                      'wire/excitation>=1', '/line/geometry>=1']
+    assert plan.nodes[-1].parameters['wait_for'] == ['contact_force>=3', '/line/geometry>=1']
+    assert plan.nodes[0].parameters['start_topics'] == ['/contact_force']
 
 
 def test_run_fields_keep_the_nodes_ranges():
@@ -481,5 +491,9 @@ def test_the_reports_of_two_pantographs_judge_the_run_on_both(tmp_path):
     loop = json.loads(plan.loop_report_path.read_text())
     report, degraded = launcher._judge(plan, rep, loop, said.append)
     assert degraded and report['verdict'] == 'degraded' and report['passed'] is False
-    assert report['reasons'] == ['recorder: 5 of 101 pantograph_2/contact_force samples lost']
+    assert report['reasons'] == ['recorder: 5 of 101 pantograph_2/contact_force samples lost '
+                                 '(no reader counts for it in metadata.yaml): the bag is not '
+                                 'complete']
+    assert report['bag']['complete'] is False
+    assert report['bag']['missing']['/pantograph_2/contact_force']['samples'] == 5
     assert json.loads(plan.report_path.read_text())['verdict'] == 'degraded'

@@ -142,6 +142,10 @@ def print_results(plan, out=sys.stdout, *, loop: dict | None = None,
     elif rep:
         print(format_report(rep), file=out)
         print(f'report: {plan.report_path}', file=out)
+    if rep and rep.get('losses'):
+        from panto_ros.analysis.losses import lines
+        for text in lines(rep['losses'], rep.get('bag')):
+            print(text, file=out)
     else:
         print(f'panto run: no quality report at {plan.report_path}', file=out)
     return rep

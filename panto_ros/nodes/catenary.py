@@ -78,8 +78,10 @@ from panto_ros.nodes.common import (
     WIRE_JOINT,
     GraphWatch,
     PantoNode,
+    ReaderLoss,
     conditions_met,
     every,
+    lost_events,
     parse_wait_for,
     run_node,
     stamp_ns,
@@ -286,8 +288,10 @@ class CatenaryNode(PantoNode):
                                               DIAGNOSTICS_QOS)
         if self.n_p == 1:
             # Raw: the force is read from the sample's bytes (nodes.raw).
-            self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
-                                                      self._on_force, qos, raw=True)
+            self.loss = [ReaderLoss('contact_force', qos.depth)]
+            self.sub_force = self.create_subscription(
+                WrenchStamped, 'contact_force', self._on_force, qos, raw=True,
+                event_callbacks=lost_events(self.loss[0]))
             self.subs = [self.sub_force]
         else:
             self._create_multi_io(qos)
@@ -315,15 +319,17 @@ class CatenaryNode(PantoNode):
 
     def _create_multi_io(self, qos) -> None:
         """Streams of pantographs 1..N under pantograph_i/ (see the module docstring)."""
-        self.pub_wires, self.pub_odoms, self.subs = [], [], []
+        self.pub_wires, self.pub_odoms, self.subs, self.loss = [], [], [], []
         for i in range(self.n_p):
             ns = f'pantograph_{i + 1}/'
             self.pub_wires.append(self.create_publisher(JointState, ns + 'wire/excitation',
                                                         qos))
             self.pub_odoms.append(self.create_publisher(Odometry, ns + 'train/odometry', qos))
+            self.loss.append(ReaderLoss(ns + 'contact_force', qos.depth))
             self.subs.append(self.create_subscription(
                 WrenchStamped, ns + 'contact_force',
-                lambda data, i=i: self._on_force_i(i, data), qos, raw=True))
+                lambda data, i=i: self._on_force_i(i, data), qos, raw=True,
+                event_callbacks=lost_events(self.loss[i])))
         self.sub_force = self.subs[0]
         self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
         self.forces = [float('nan')] * self.n_p  # the newest force of each pantograph
@@ -462,6 +468,9 @@ class CatenaryNode(PantoNode):
         if n < self.latest[i]:
             st.old += 1
             return False
+        self.loss[i].took(None, t)
+        if n > self.latest[i] + 1 and self.latest[i] >= 0:
+            self.loss[i].stamp_gap(n - self.latest[i] - 1)
         last = line.x0 + line.speed * n * line.dt
         if last > line.catenary.length + 1e-9:
             st.end_refused += 1
@@ -572,6 +581,9 @@ class CatenaryNode(PantoNode):
                 f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
             return
         self.stats.gaps += n - line.n - 1
+        self.loss[0].took(None, t)
+        if n > line.n + 1:
+            self.loss[0].stamp_gap(n - line.n - 1)
         self.force = f
         t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
         while line.n < n:
@@ -622,6 +634,8 @@ class CatenaryNode(PantoNode):
                   'final': self.final, **self.graph.values()}
         for q, v in st.cost_us().items():
             values[f'step_{q}_us'] = v
+        for loss in self.loss:
+            values.update(loss.values())
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(status_name(self, 'line'), level, text, values,
@@ -659,6 +673,7 @@ class CatenaryNode(PantoNode):
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
                 'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
                 'gc_max_us': st.gc_max_ns / 1e3,
+                'readers': {loss.topic: loss.as_dict() for loss in self.loss},
                 'interrupted': interrupted})
 
 

@@ -157,6 +157,161 @@ def conditions_met(node: Node, conditions: list[tuple[str, int]], publishers) ->
     return True
 
 
+# --- what each reader lost (issue 18) ------------------------------------------------------
+
+class ReaderLoss:
+    """Where one reader's samples of a stream went: taken, or missed and why.
+
+    A best-effort sample can miss a reader in three places, each counted apart so that a
+    loss names its place:
+
+    - ``lost``: the middleware saw it never arrive: rmw's message-lost event, which Fast
+      DDS raises when a writer's sequence numbers skip at the reader (a transport queue
+      overflowed, e.g. a shared-memory port's 512 descriptors; measured here);
+    - ``overwritten``: it arrived, but the keep-last history (``depth``) was full and a
+      newer sample replaced it before the node took it. Fast DDS raises nothing for that
+      (measured): it is the gaps in the publication sequence numbers of the samples
+      taken, less ``lost``;
+    - ``before_start``: the writer sent it before this reader had matched the writer
+      (the writer's sequence number of the first sample taken, less one): the reader
+      was not yet listening. Fast DDS raises nothing for that either.
+
+    ``max_backlog`` is the most samples one take found waiting (against ``depth``). A
+    reader whose take gives no message info (a callback of the EventsExecutor) counts
+    ``missed`` from the stamps instead (``stamp_gap``); the sequence counts stay None.
+    """
+
+    def __init__(self, topic: str, depth: int):
+        self.topic = topic
+        self.depth = depth
+        self.taken = 0
+        self.lost = 0
+        self.skipped = 0  # sequence-number gaps between samples taken (lost + overwritten)
+        self.before_start = 0
+        self.max_backlog = 0
+        self.writers = 0  # writers whose sequence began (a restart, a second publisher)
+        self.first_stamp_ns: int | None = None
+        self._last_seq: int | None = None
+        self._sequenced = False
+        self.stamp_missed = 0
+
+    def on_lost(self, info) -> None:
+        """Take a message-lost event (``total_count`` is cumulative: keep the largest)."""
+        self.lost = max(self.lost, int(info.total_count))
+
+    def took(self, info: dict | None, stamp_ns: int | None = None) -> None:
+        """Count one sample taken, with its message info (sequence number) if any."""
+        self.taken += 1
+        if stamp_ns is not None and self.first_stamp_ns is None:
+            self.first_stamp_ns = stamp_ns
+        seq = (info or {}).get('publication_sequence_number')
+        if not seq:
+            return
+        self._sequenced = True
+        last = self._last_seq
+        if last is None or seq <= last:
+            # A writer's first sample here (or a new writer: sequences start at 1).
+            self.writers += 1
+            self.before_start += seq - 1
+        else:
+            self.skipped += seq - last - 1
+        self._last_seq = seq
+
+    def backlog(self, n: int) -> None:
+        """Note that one take found ``n`` samples waiting."""
+        if n > self.max_backlog:
+            self.max_backlog = n
+
+    def stamp_gap(self, steps: int) -> None:
+        """Count ``steps`` samples missing between two stamps (readers without info)."""
+        self.stamp_missed += steps
+
+    @property
+    def overwritten(self) -> int | None:
+        """Samples that arrived but were replaced in the history before the take."""
+        if not self._sequenced:
+            return None
+        return max(0, self.skipped - self.lost)
+
+    @property
+    def missed(self) -> int:
+        """Samples of the run this reader did not take once it listened."""
+        return max(self.skipped, self.lost) if self._sequenced else max(
+            self.stamp_missed, self.lost)
+
+    def as_dict(self) -> dict:
+        """Return the counts (the reports' ``readers`` entries)."""
+        return {'topic': self.topic, 'depth': self.depth, 'taken': self.taken,
+                'lost': self.lost, 'overwritten': self.overwritten,
+                'before_start': self.before_start if self._sequenced else None,
+                'missed': self.missed, 'max_backlog': self.max_backlog,
+                'writers': self.writers if self._sequenced else None,
+                'first_stamp_s': (self.first_stamp_ns / 1e9
+                                  if self.first_stamp_ns is not None else None)}
+
+    def values(self, prefix: str | None = None) -> dict:
+        """Diagnostics values ``<topic>.<count>`` (None counts left out)."""
+        prefix = prefix or self.topic.lstrip('/')
+        return {f'{prefix}.{k}': v for k, v in self.as_dict().items()
+                if k != 'topic' and v is not None}
+
+    def cause(self) -> str:
+        """Say where the missed samples went, in words (empty when none)."""
+        from panto_ros.analysis.losses import cause
+        return cause(self.as_dict())
+
+
+def lost_events(loss: ReaderLoss):
+    """SubscriptionEventCallbacks counting message-lost events into ``loss``.
+
+    For a subscription the executor serves. A polled one (``PolledGroup``) reads the
+    event itself (``PolledLost``): in a wait set the event's condition stays triggered
+    while samples wait unread, and the executor spun at 60-80 % of a core between two
+    polls (measured), enough SCHED_FIFO time to make the kernel throttle every realtime
+    thread for 50 ms each second.
+    """
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    return SubscriptionEventCallbacks(message_lost=loss.on_lost)
+
+
+class PolledLost:
+    """The message-lost status of a polled subscription, read when the node polls it."""
+
+    def __init__(self, sub, loss: ReaderLoss):
+        from rclpy.event_handler import QoSSubscriptionEventType
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        self.loss = loss
+        with sub.handle:
+            self._event = _rclpy.EventHandle(
+                sub.handle, QoSSubscriptionEventType.RCL_SUBSCRIPTION_MESSAGE_LOST)
+
+    def poll(self) -> None:
+        """Take the event's status (cumulative count) into the loss counts."""
+        if self._event is None:
+            return
+        with self._event:
+            info = self._event.take_event()
+        if info is not None:
+            self.loss.on_lost(info)
+
+    def destroy(self) -> None:
+        """Release the event (before its subscription goes)."""
+        if self._event is not None:
+            self._event.destroy_when_not_in_use()
+            self._event = None
+
+
+def readers_matched(subs) -> bool:
+    """Whether every subscription has matched at least one publisher (its own side).
+
+    A writer counts a reader as matched when it has discovered it; the reader may
+    discover the writer tens of ms later, and until then it drops what the writer sends
+    (measured: 54 samples at 1 kHz). A listener says it is ready only once its readers
+    have matched.
+    """
+    return all(s.get_publisher_count() >= 1 for s in subs)
+
+
 # --- diagnostics ------------------------------------------------------------------------
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,

@@ -33,8 +33,10 @@ from panto_ros.nodes.common import (
     WIRE_JOINT,
     GraphWatch,
     PantoNode,
+    ReaderLoss,
     conditions_met,
     every,
+    lost_events,
     parse_wait_for,
     run_node,
     stamp_ns,
@@ -135,8 +137,12 @@ class PantographSim(PantoNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         # Raw: the wire state is read from its bytes (nodes.raw), not converted by rclpy.
+        # Its losses counted (common.ReaderLoss; a step the catenary bridged sends no
+        # wire state, so gaps in the stamps are not this reader's).
+        self.wire_loss = ReaderLoss('wire/excitation', qos.depth)
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
-                                                 self.on_wire, qos, raw=True)
+                                                 self.on_wire, qos, raw=True,
+                                                 event_callbacks=lost_events(self.wire_loss))
         self.create_subscription(WrenchStamped, 'actuator/command', self._on_command,
                                  COMMAND_QOS)
         # The messages are serialized once; each step writes its stamp and numbers into
@@ -189,6 +195,7 @@ class PantographSim(PantoNode):
                 'JointState in CDR): ignored', throttle_duration_sec=1.0)
             return
         t, z, v = entry
+        self.wire_loss.took(None, t)
         if not (math.isfinite(z) and math.isfinite(v)):
             self.stats.bad_wire += 1
             self.get_logger().warning(f'non-finite wire state ({z!r}, {v!r}): ignored',
@@ -304,6 +311,7 @@ class PantographSim(PantoNode):
         }
         out.update(self.graph.values())
         out.update(self.loop.timing(last))
+        out['readers'] = {'wire/excitation': self.wire_loss.as_dict()}
         return out
 
     def _publish_diagnostics(self) -> None:
@@ -331,6 +339,7 @@ class PantographSim(PantoNode):
         for key in ('jitter_us', 'loop_delay_us'):
             for q, v in tm.get(key, {}).items():
                 values[f'{key[:-3]}_{q}_us'] = v
+        values.update(self.wire_loss.values())
         values['command_n'] = self.command
         if self.wire is not None:
             values['wire_stamp_s'] = self.wire[0] / 1e9

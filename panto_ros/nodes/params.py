@@ -330,6 +330,10 @@ RECORDER = ParamTable('recorder', (
     Param('compression', str, 'zstd', 'MCAP chunk compression.', choices=COMPRESSIONS),
     Param('flush_period_s', float, 1.0, 'Close the open chunk and refresh metadata.yaml '
           'this often (s).', range=(0.01, 3600.0)),
+    Param('start_topics', list, [''], 'Topics to be recording (subscribed and matched to '
+          "their publishers on the recorder's side) before any latched topic is "
+          'subscribed; panto run lists the loop streams, and the loop waits for the latched '
+          "line/geometry's subscriptions. Empty: none."),
     _run_id(),
 ))
 

@@ -49,7 +49,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from panto_ros.analysis import verdict
+from panto_ros.analysis import losses, verdict
 from panto_ros.bag.decode import NotPlainCDR, decode_payloads
 from panto_ros.bag.errors import BagError
 from panto_ros.nodes.common import (
@@ -62,8 +62,11 @@ from panto_ros.nodes.common import (
     GraphWatch,
     PantoNode,
     PolledGroup,
+    PolledLost,
+    ReaderLoss,
     listener_qos,
     polled_only,
+    readers_matched,
     run_node,
     stamp_ns,
     status,
@@ -129,19 +132,43 @@ class QualityMonitor(PantoNode):
         # the monitor about a third of a core in the 1 kHz loop, on the loop's cores.
         # They are taken raw and decoded a batch at a time (panto_ros.bag.decode): a
         # Python message object per sample was most of the rest of its cost.
+        # Each reader counts what it took and what it missed, and why (ReaderLoss).
         polled = PolledGroup()
-        self._polled = [
-            (self.create_subscription(WrenchStamped, 'contact_force', polled_only, qos,
-                                      callback_group=polled, raw=True), self._forces),
-            (self.create_subscription(Odometry, 'train/odometry', polled_only, qos,
-                                      callback_group=polled, raw=True), self._odometries)]
+        self.loss = {'contact_force': ReaderLoss('contact_force', qos.depth),
+                     'train/odometry': ReaderLoss('train/odometry', qos.depth)}
+        self._polled = []
+        for cls, topic, handle in ((WrenchStamped, 'contact_force', self._forces),
+                                   (Odometry, 'train/odometry', self._odometries)):
+            sub = self.create_subscription(cls, topic, polled_only, qos, callback_group=polled,
+                                           raw=True)
+            self._polled.append((sub, handle, self.loss[topic],
+                                 PolledLost(sub, self.loss[topic])))
         self._poll_timer = self.create_timer(
             cfg.poll_period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(String, 'line/geometry', self._on_geometry, LATCHED_QOS)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                  DIAGNOSTICS_QOS)
+        # The latched line/geometry is subscribed once both readers have matched their
+        # publishers (``listening``): the loop's start conditions count the geometry's
+        # subscriptions, so t0 waits for a monitor that hears both streams.
+        self.sub_geometry = None
+        self._listen()
         self.get_logger().info(f'monitoring contact_force and train/odometry ({cfg.mode}), '
                                f'limits {cfg.limit_profile}')
+
+    def _listen(self) -> None:
+        """Subscribe line/geometry once both stream readers have matched a publisher.
+
+        A writer counts this reader as matched before the reader has matched the writer,
+        and until then the reader drops what it is sent (the first 41 samples of a run
+        were lost so): the loop starts on the geometry's subscription count instead.
+        """
+        if self.sub_geometry is not None or not readers_matched(
+                [p[0] for p in self._polled]):
+            return
+        self.sub_geometry = self.create_subscription(String, 'line/geometry',
+                                                     self._on_geometry, LATCHED_QOS)
+        self.get_logger().info('contact_force and train/odometry matched: subscribed '
+                               'line/geometry (the loop may start)')
 
     def poll(self) -> int:
         """Take every queued force and odometry sample (each topic in order).
@@ -149,11 +176,19 @@ class QualityMonitor(PantoNode):
         Pairing needs each topic in order only (``_paired``), so the forces of a poll
         may all come before its odometries.
         """
+        self._listen()
         n = 0
-        for sub, handle in self._polled:
+        for sub, handle, loss, lost in self._polled:
             payloads: list[bytes] = []
-            n += take_all(sub, lambda data, _info, out=payloads: out.append(data), POLL_LIMIT)
+            lost.poll()
+
+            def one(data, info, out=payloads, took=loss.took):
+                out.append(data)
+                took(info)
+            got = take_all(sub, one, POLL_LIMIT)
+            n += got
             if payloads:
+                loss.backlog(got)
                 handle(sub, payloads)
         return n
 
@@ -184,21 +219,32 @@ class QualityMonitor(PantoNode):
         block = self._decoded(sub, payloads)
         if block is None:
             for m in self._one_by_one(sub, payloads):
+                self._first(self.loss['contact_force'], stamp_ns(m.header.stamp))
                 self._force(stamp_ns(m.header.stamp), m.wrench.force.z)
             return
-        for t, f in zip(block['stamp'].tolist(), block['force'][:, 2].tolist()):
+        stamps = block['stamp'].tolist()
+        self._first(self.loss['contact_force'], stamps[0])
+        for t, f in zip(stamps, block['force'][:, 2].tolist()):
             self._force(t, f)
 
     def _odometries(self, sub, payloads: list) -> None:
         block = self._decoded(sub, payloads)
         if block is None:
             for m in self._one_by_one(sub, payloads):
+                self._first(self.loss['train/odometry'], stamp_ns(m.header.stamp))
                 self._odometry(stamp_ns(m.header.stamp), m.pose.pose.position.x,
                                m.twist.twist.linear.x)
             return
-        for t, x, v in zip(block['stamp'].tolist(), block['position'][:, 0].tolist(),
+        stamps = block['stamp'].tolist()
+        self._first(self.loss['train/odometry'], stamps[0])
+        for t, x, v in zip(stamps, block['position'][:, 0].tolist(),
                            block['linear'][:, 0].tolist()):
             self._odometry(t, x, v)
+
+    @staticmethod
+    def _first(loss: ReaderLoss, t: int) -> None:
+        if loss.first_stamp_ns is None:
+            loss.first_stamp_ns = t
 
     def _apply(self, name: str, value) -> None:
         """Take a run-time parameter change (validated by params.on_set)."""
@@ -361,9 +407,10 @@ class QualityMonitor(PantoNode):
         reasons += more
         notes += more_notes
         if loop and verdict.flag(loop, 'final'):
-            reasons += verdict.sample_reasons(int(verdict.number(loop, 'steps')),
-                                              self.force_count, self.odometry_count,
-                                              'quality_monitor')
+            more, more_notes = self._loss_reasons(loop, line)
+            reasons += more
+            notes += more_notes
+            reasons += losses.wire_reasons(loop, line)
         else:
             notes.append('no final loop figures from pantograph_sim: sample counts not '
                          'checked')
@@ -379,6 +426,57 @@ class QualityMonitor(PantoNode):
             notes.append('no line/geometry received: no evaluation window, the whole '
                          'record is judged')
         return reasons, notes + verdict.scheduling_note(loop, reasons)
+
+    def _loss_reasons(self, loop: dict, line: dict | None) -> tuple[list[str], list[str]]:
+        """Return (reasons, notes) for the samples this monitor lacks, each with its place.
+
+        A sample of the run can be missing here because the monitor was not listening
+        yet (its first sample is after the stream's first), because its reader missed it
+        (``ReaderLoss``: lost in transport or overwritten in the history), or because it
+        was never sent (the catenary sends no odometry for the steps it bridged: a
+        reason of the catenary's, noted here).
+        """
+        steps = int(verdict.number(loop, 'steps'))
+        rate = verdict.number(loop, 'rate_hz', 0.0)
+        bridged = int(verdict.number(line, 'gaps')) if line else 0
+        reasons, notes = [], []
+        for topic, have, want, first_step in (
+                ('contact_force', self.force_count, steps + 1, 0),
+                ('train/odometry', self.odometry_count, steps, 1)):
+            loss = self.loss[topic]
+            if have > want:
+                reasons.append(f'quality_monitor: {have - want} more {topic} samples than '
+                               f'the {steps} steps (another run on the domain?)')
+                continue
+            missing = want - have
+            if not missing:
+                continue
+            entry = loss.as_dict()
+            late = entry['before_start']
+            if late is None and loss.first_stamp_ns is not None and rate > 0:
+                # No sequence numbers: the stamps say how far into the stream it began.
+                late = max(0, round(loss.first_stamp_ns * rate / 1e9) - first_step)
+            late = min(late or 0, missing)
+            if late:
+                reasons.append(
+                    f'quality_monitor was not listening at the start: {late} {topic} '
+                    f'samples were sent before it had matched the writer (its first is at '
+                    f't={(loss.first_stamp_ns or 0) / 1e9:.3f} s): a partial record, not a '
+                    'loss of its reader')
+            missed = min(loss.missed, missing - late)
+            if missed:
+                reasons.append(f'quality_monitor: {missed} of {want} {topic} samples lost '
+                               'by its reader: '
+                               f'{losses.cause(dict(entry, before_start=0)) or "gaps"}')
+            unsent = missing - late - missed
+            if unsent and topic == 'train/odometry' and unsent <= bridged:
+                notes.append(f'{unsent} train/odometry samples never sent: the catenary '
+                             f'bridged {bridged} steps (no odometry for a bridged step)')
+            elif unsent:
+                reasons.append(f'quality_monitor: {unsent} of {want} {topic} samples '
+                               'missing without a gap its reader saw (never sent, or lost '
+                               'after its last sample)')
+        return reasons, notes
 
     # --- reports ------------------------------------------------------------------------
 
@@ -420,6 +518,7 @@ class QualityMonitor(PantoNode):
             out['sliding'] = None
         main = out['evaluation'] or out['whole']
         reasons, notes = self.degradation()
+        out['readers'] = {t: loss.as_dict() for t, loss in self.loss.items()}
         out.update({'run_id': self.cfg.run_id, 'notes': notes,
                     'counts': {'contact_force': self.force_count,
                                'train/odometry': self.odometry_count,
@@ -461,13 +560,21 @@ class QualityMonitor(PantoNode):
                 values[f'sliding.{k}'] = rep['sliding'][k]
         for c in main['checks']:
             values[f'check.{c["name"]}'] = 'pass' if c['passed'] else 'FAIL'
+        for loss in self.loss.values():
+            values.update(loss.values())
         values.update({'verdict': rep['verdict'], 'run_id': self.cfg.run_id,
-                       **self.graph.values()})
+                       'listening': self.sub_geometry is not None, **self.graph.values()})
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(status_name(self, 'current collection'), level, text, values,
                              hardware_id=str(rep['catenary'] or ''))]
         self.pub_diag.publish(msg)
+
+    def destroy_node(self) -> None:
+        """Release the message-lost events before their subscriptions go."""
+        for p in self._polled:
+            p[3].destroy()
+        super().destroy_node()
 
     def finish(self, interrupted: bool) -> None:
         """Take what is still queued, print the report and write it as JSON."""

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import json
 import sys
 import time
 
@@ -37,7 +38,15 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
-from panto_ros.nodes.common import PantoNode, PolledGroup, polled_only, run_node, take_all
+from panto_ros.nodes.common import (
+    PantoNode,
+    PolledGroup,
+    PolledLost,
+    ReaderLoss,
+    polled_only,
+    run_node,
+    take_all,
+)
 from panto_ros.nodes.params import RECORDER, declare, on_set
 
 #: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
@@ -70,6 +79,13 @@ class Recorder(PantoNode):
         self._subs = {}
         self._ignored: set[str] = set()
         self._polled = PolledGroup()
+        #: Best-effort topics: what each reader missed and why (common.ReaderLoss).
+        self.loss: dict[str, ReaderLoss] = {}
+        self._lost: dict[str, PolledLost] = {}
+        self._start = [self._expand(t) for t in cfg.start_topics if t]
+        self._started = not self._start
+        self._held: set[str] = set()  # latched topics held until the start topics match
+        self._latched: set[str] = set()
         self.discover()
         # Housekeeping runs on the steady clock: with use_sim_time a stopped or slow
         # simulation clock must not stop discovery or flushing.
@@ -122,7 +138,39 @@ class Recorder(PantoNode):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue  # only subscribers so far: nothing to record yet
+            if not self._started and topic not in self._start and all(
+                    qos.from_rclpy(i.qos_profile)['durability'] == 'transient_local'
+                    for i in infos):
+                self._held.add(topic)  # nothing is lost waiting: it is latched
+                continue
             self._subscribe(topic, types[0], infos)
+        self._check_started()
+
+    def _check_started(self) -> None:
+        """Subscribe the held latched topics once every start topic is being recorded.
+
+        ``start_topics`` (``panto run``: the loop's streams) must be subscribed and
+        matched on the recorder's own side first: a writer counts a reader as matched
+        before the reader has matched it, and the reader drops what comes meanwhile. The
+        loop starts on the latched line/geometry's subscriptions, so it waits for this.
+        """
+        if self._started:
+            return
+        for topic in self._start:
+            sub = self._subs.get(topic)
+            if sub is None or sub.get_publisher_count() < max(1, self.count_publishers(topic)):
+                return
+        self._started = True
+        if self._start:
+            self.get_logger().info(f'recording {", ".join(self._start)}: subscribing the '
+                                   'latched topics (the loop may start)')
+        self._latched = set(self._held)
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._held and len(types) == 1:
+                infos = self.get_publishers_info_by_topic(topic)
+                if infos:
+                    self._subscribe(topic, types[0], infos)
+        self._held.clear()
 
     def _subscribe(self, topic: str, msg_type: str, infos) -> None:
         try:
@@ -149,6 +197,9 @@ class Recorder(PantoNode):
                         else DurabilityPolicy.VOLATILE))
         sub = self.create_subscription(cls, topic, polled_only, profile, raw=True,
                                        callback_group=self._polled)
+        if request['reliability'] != 'reliable':
+            self.loss[topic] = ReaderLoss(topic, request['depth'])
+            self._lost[topic] = PolledLost(sub, self.loss[topic])
         self._subs[topic] = sub
         self.get_logger().info(
             f'recording {topic} [{msg_type}] ({request["reliability"]}, '
@@ -159,6 +210,8 @@ class Recorder(PantoNode):
         """Take every queued sample of every topic and write them; return how many."""
         if self._closed or self.writer.failed:
             return 0
+        if not self._started:
+            self._check_started()
         batch = []
         # With use_sim_time a sample's log time is the node's clock when it is taken (as
         # rosbag2 stamps it in its callback): one reading serves the whole poll.
@@ -178,14 +231,22 @@ class Recorder(PantoNode):
         return len(batch)
 
     def _take(self, topic: str, sub, batch: list, sim_now: int | None) -> None:
+        loss = self.loss.get(topic)
+        if loss is not None:
+            self._lost[topic].poll()
+
         def one(data: bytes, info: dict) -> None:
             recv = sim_now if sim_now is not None else (
                 info.get('received_timestamp') or time.time_ns())
             batch.append((recv, topic, data, info.get('source_timestamp') or recv))
+            if loss is not None:
+                loss.took(info)
         try:
-            take_all(sub, one, DRAIN_LIMIT)
+            n = take_all(sub, one, DRAIN_LIMIT)
         except Exception:  # noqa: BLE001 (handle gone at shutdown: the executor stops)
             return
+        if loss is not None and n:
+            loss.backlog(n)
 
     def _write_failed(self, exc: BagWriteError) -> None:
         """Say once that the bag cannot be written, and end the recording (exit 5).
@@ -201,7 +262,14 @@ class Recorder(PantoNode):
                                 'written stays readable (panto analyze reads it, with the '
                                 'loss stated)')
 
+    def _losses(self) -> None:
+        """Keep each best-effort reader's counts in metadata.yaml (``reader_losses``)."""
+        if self.loss:
+            self.writer.custom_data['reader_losses'] = json.dumps(
+                {t: loss.as_dict() for t, loss in self.loss.items()}, sort_keys=True)
+
     def _flush(self) -> None:
+        self._losses()
         if not self._closed and not self.writer.failed:
             try:
                 self.writer.flush()
@@ -219,6 +287,7 @@ class Recorder(PantoNode):
             return self.counts if hasattr(self, 'writer') else {}
         self._closed = True
         counts = self.counts
+        self._losses()
         try:
             self.writer.close()
         except BagWriteError as exc:
@@ -227,6 +296,9 @@ class Recorder(PantoNode):
             return counts
         lines = ', '.join(f'{t}: {n}' for t, n in counts.items()) or 'no topics'
         msg = f'bag {self.writer.folder} closed: {sum(counts.values())} messages ({lines})'
+        missed = [f'{t}: {loss.cause()}' for t, loss in self.loss.items() if loss.missed]
+        if missed:
+            msg += '; readers missed samples: ' + '; '.join(missed)
         try:
             self.get_logger().info(msg)
         except Exception:  # noqa: BLE001 (logging unavailable after shutdown)
@@ -234,13 +306,29 @@ class Recorder(PantoNode):
         return counts
 
     def finish(self, interrupted: bool) -> None:
-        """Take what is still queued, then close the bag."""
+        """Take what is still queued, then close the bag.
+
+        Latched topics still held (a start topic never came: the loop did not start)
+        are recorded now, so the bag keeps the line geometry of a run that failed.
+        """
+        if self._held:
+            self.get_logger().warning('the start topics never all matched: recording the '
+                                      f'held latched topics {sorted(self._held)} now')
+            self._start, self._started = [], False
+            self._check_started()
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end and any(
+                    self.counts.get(t, 0) == 0 for t in self._subs if t in self._latched):
+                self.poll()
+                time.sleep(0.01)
         self.poll()
         self.close()
 
     def destroy_node(self) -> None:
         """Close the bag (if finish did not run) before the node goes."""
         self.close()
+        for lost in self._lost.values():
+            lost.destroy()
         super().destroy_node()
 
 
