@@ -31,7 +31,7 @@ def cause(entry: Mapping[str, Any]) -> str:
     over = entry.get('overwritten')
     if over:
         parts.append(f'{over} overwritten in its reader (keep-last depth {depth}, backlog '
-                     f'up to {entry.get("max_backlog")})')
+                     f'up to {entry.get("max_backlog")} at a take)')
     rest = int(entry.get('missed') or 0) - lost
     if over is None and rest > 0:
         parts.append(f'{rest} missing with no message-lost event (its keep-last depth '
@@ -69,8 +69,6 @@ def wire_entry(loop_readers: Mapping[str, Any] | None,
         return entry or None
     entry['missed'] = max(0, sent - int(entry.get('taken') or 0))
     entry['sent'] = sent
-    if entry['missed'] > int(entry.get('lost') or 0):
-        entry['overwritten'] = entry['missed'] - int(entry.get('lost') or 0)
     return entry
 
 
@@ -140,9 +138,10 @@ def lines(losses: Mapping[str, Mapping[str, Any]] | None,
             if not e:
                 continue
             n = missed(e)
+            backlog = e.get('max_backlog')
             out.append(f'  {node} {topic.lstrip("/")}: taken {e.get("taken")}, missed {n}'
-                       + (f' ({cause(e)})' if n else '')
-                       + f'; depth {e.get("depth")}, backlog max {e.get("max_backlog")}')
+                       + (f' ({cause(e)})' if n else '') + f'; depth {e.get("depth")}'
+                       + (f', backlog max {backlog}' if backlog is not None else ''))
     if bag is not None:
         out.append('  bag: complete (every sample sent is recorded)' if bag.get('complete')
                    else '  bag: NOT complete: ' + '; '.join(

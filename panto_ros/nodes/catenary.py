@@ -81,6 +81,7 @@ from panto_ros.nodes.common import (
     ReaderLoss,
     conditions_met,
     every,
+    loop_reader_qos,
     lost_events,
     parse_wait_for,
     run_node,
@@ -93,7 +94,7 @@ from panto_ros.nodes.common import (
     take_pending,
     write_json,
 )
-from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
+from panto_ros.nodes.loops import RING, SlackCollector, _recent, percentiles_us
 from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
 from panto_ros.nodes.raw import Writer, decode_or_deserialize, header_stamp, wrench_force
 from panto_ros.physics.catenary.base import geometry_around
@@ -101,6 +102,10 @@ from panto_ros.physics.simulation import CatenarySide
 
 #: Poll the contact_force reader when no sample came for this long (s, wall).
 POLL_IDLE_S = 0.04
+#: Samples behind the percentiles in /diagnostics (the report at exit uses them all): a
+#: percentile over the whole ring, in the thread that answers the samples, grows with
+#: the run (up to 2^20 samples).
+DIAG_SAMPLES = 2000
 
 
 #: Metres of an endless line shown by ``line/markers`` from the start position.
@@ -202,9 +207,9 @@ class LineStats:
     #: waited for a core (preempted, or the machine stalled), not the model's cost.
     physics_cpu: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
 
-    def cost_us(self) -> dict:
+    def cost_us(self, last: int | None = None) -> dict:
         """Percentiles of a sample's cost, callback entry -> answers published (us)."""
-        return percentiles_us(self.cost[:min(self.costs, RING)])
+        return percentiles_us(_recent(self.cost, self.costs, last))
 
     def physics_done(self, ns: int, cpu_ns: int) -> None:
         """Note the wall and thread-CPU time the line's own step(s) for one sample took."""
@@ -220,6 +225,9 @@ class LineStats:
         """Percentiles of the line model's step alone in thread CPU time (us)."""
         return percentiles_us(self.physics_cpu[:min(self.physics_n, RING)])
     foreign: int = 0  # t0 samples refused while a foreign contact_force publisher is on
+    #: The most steps a sample came behind the wall clock since t0: about the samples
+    #: waiting in the reader then (its backlog; a callback cannot see it otherwise).
+    max_lag: int = 0
 
 
 class CatenaryNode(PantoNode):
@@ -255,11 +263,15 @@ class CatenaryNode(PantoNode):
         self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
         self._period_ns = int(round(1e9 / cfg.rate_hz))
         self._frozen = False
+        self._t0_wall = 0
         self.final = False
         self._create_io()
         self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped'})
         self.add_on_set_parameters_callback(on_set(
             CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
+        # numpy's percentile code loads on its first call, which took 19-90 ms here: in
+        # the first diagnostics after t0 that stalled the answers (15 steps bridged).
+        percentiles_us(np.arange(2, dtype=np.int64))
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
         self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                              self._publish_diagnostics)
@@ -286,15 +298,16 @@ class CatenaryNode(PantoNode):
         self.pub_markers = self.create_publisher(MarkerArray, 'line/markers', LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
+        reader = loop_reader_qos(self.cfg.mode)
         if self.n_p == 1:
             # Raw: the force is read from the sample's bytes (nodes.raw).
-            self.loss = [ReaderLoss('contact_force', qos.depth)]
+            self.loss = [ReaderLoss('contact_force', reader.depth)]
             self.sub_force = self.create_subscription(
-                WrenchStamped, 'contact_force', self._on_force, qos, raw=True,
+                WrenchStamped, 'contact_force', self._on_force, reader, raw=True,
                 event_callbacks=lost_events(self.loss[0]))
             self.subs = [self.sub_force]
         else:
-            self._create_multi_io(qos)
+            self._create_multi_io(qos, reader)
         self.geometry = geometry_json(self.line, self.cfg.rate_hz, self.cfg.run_id)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
         self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
@@ -317,7 +330,7 @@ class CatenaryNode(PantoNode):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(value, self._publish_diagnostics)
 
-    def _create_multi_io(self, qos) -> None:
+    def _create_multi_io(self, qos, reader) -> None:
         """Streams of pantographs 1..N under pantograph_i/ (see the module docstring)."""
         self.pub_wires, self.pub_odoms, self.subs, self.loss = [], [], [], []
         for i in range(self.n_p):
@@ -325,10 +338,10 @@ class CatenaryNode(PantoNode):
             self.pub_wires.append(self.create_publisher(JointState, ns + 'wire/excitation',
                                                         qos))
             self.pub_odoms.append(self.create_publisher(Odometry, ns + 'train/odometry', qos))
-            self.loss.append(ReaderLoss(ns + 'contact_force', qos.depth))
+            self.loss.append(ReaderLoss(ns + 'contact_force', reader.depth))
             self.subs.append(self.create_subscription(
                 WrenchStamped, ns + 'contact_force',
-                lambda data, i=i: self._on_force_i(i, data), qos, raw=True,
+                lambda data, i=i: self._on_force_i(i, data), reader, raw=True,
                 event_callbacks=lost_events(self.loss[i])))
         self.sub_force = self.subs[0]
         self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
@@ -375,6 +388,20 @@ class CatenaryNode(PantoNode):
                     f'{age * 1e3:.0f} ms in the reader ({self.stats.polled} so far)',
                     throttle_duration_sec=1.0)
 
+    def _lag(self, n: int) -> None:
+        lag = (time.monotonic_ns() - self._t0_wall) // self._period_ns - n
+        if lag > self.stats.max_lag:
+            self.stats.max_lag = lag
+
+    def _before_t0_answer(self) -> None:
+        """Realtime: freeze the heap now, while the pantograph waits for its t0 answer.
+
+        Done after the answer, the collection stalled the first samples of the run for
+        27 ms (22 steps bridged, measured): the handshake has time for it, a tick has not.
+        """
+        if self.collector is not None and not self._frozen:
+            self._freeze_heap()
+
     def _freeze_heap(self) -> None:
         """Realtime, once the line runs: freeze the start-up heap, no automatic gc."""
         self._frozen = True
@@ -410,8 +437,9 @@ class CatenaryNode(PantoNode):
         # Time the answer, then use what is left of the tick for a garbage collection.
         st = self.stats
         done = time.monotonic_ns()
-        st.cost[st.costs % RING] = done - t_in
-        st.costs += 1
+        if self.line.n > 0:  # the t0 answer settles the line (and freezes the heap)
+            st.cost[st.costs % RING] = done - t_in
+            st.costs += 1
         if self.collector is not None:
             if not self._frozen:
                 if self.started:
@@ -453,7 +481,9 @@ class CatenaryNode(PantoNode):
             line.start_multi(self.forces)
             self.latest = [0] * self.n_p
             self.started = True
+            self._before_t0_answer()
             self._publish_all(0)
+            self._t0_wall = time.monotonic_ns()
             return True
         if not self.started:
             st.old += 1
@@ -468,6 +498,7 @@ class CatenaryNode(PantoNode):
         if n < self.latest[i]:
             st.old += 1
             return False
+        self._lag(n)
         self.loss[i].took(None, t)
         if n > self.latest[i] + 1 and self.latest[i] >= 0:
             self.loss[i].stamp_gap(n - self.latest[i] - 1)
@@ -553,7 +584,9 @@ class CatenaryNode(PantoNode):
             if not self.started:
                 self.graph.pin('contact_force')  # the pantograph of this run sent t0
             self.started = True
+            self._before_t0_answer()
             self._publish_wire(0, z, v, f)
+            self._t0_wall = time.monotonic_ns()
             return
         if not self.started:
             self.stats.old += 1
@@ -581,6 +614,7 @@ class CatenaryNode(PantoNode):
                 f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
             return
         self.stats.gaps += n - line.n - 1
+        self._lag(n)
         self.loss[0].took(None, t)
         if n > line.n + 1:
             self.loss[0].stamp_gap(n - line.n - 1)
@@ -629,10 +663,10 @@ class CatenaryNode(PantoNode):
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
                   'refused_unreadable': st.unreadable,
                   'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
-                  'gc_runs': st.gc_runs,
+                  'gc_runs': st.gc_runs, 'max_lag_steps': st.max_lag,
                   'refused_foreign': st.foreign, 'run_id': self.cfg.run_id,
                   'final': self.final, **self.graph.values()}
-        for q, v in st.cost_us().items():
+        for q, v in st.cost_us(None if self.final else DIAG_SAMPLES).items():
             values[f'step_{q}_us'] = v
         for loss in self.loss:
             values.update(loss.values())
@@ -672,7 +706,7 @@ class CatenaryNode(PantoNode):
                 'refused_unreadable': st.unreadable,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
                 'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
-                'gc_max_us': st.gc_max_ns / 1e3,
+                'gc_max_us': st.gc_max_ns / 1e3, 'max_lag_steps': st.max_lag,
                 'readers': {loss.topic: loss.as_dict() for loss in self.loss},
                 'interrupted': interrupted})
 

@@ -96,6 +96,22 @@ LISTENER_REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                                    durability=DurabilityPolicy.VOLATILE)
 
 
+#: The loop's own readers in realtime (the catenary's contact_force, pantograph_sim's
+#: wire/excitation): best effort like the writers, but a history that holds the largest
+#: backlog the loop survives. pantograph_sim drops a backlog of more than
+#: ``max_lag_ticks`` (100) as a slip; anything less is a burst of samples its peer must
+#: take in order. The sensor-data depth of 5 overflowed at every stall of the reader's
+#: thread longer than 5 ms (7-22 steps bridged at the start of every run, measured).
+LOOP_READER_REALTIME_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                                      durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_reader_qos(mode: str) -> QoSProfile:
+    """QoS of a reader inside the loop (catenary, pantograph_sim) in ``mode``."""
+    return LOOP_READER_REALTIME_QOS if mode == 'realtime' else stream_qos(mode)
+
+
 def listener_qos(mode: str) -> QoSProfile:
     """QoS of a subscription outside the loop (monitor, tools) in ``mode``."""
     return LISTENER_REALTIME_QOS if mode == 'realtime' else stream_qos(mode)
@@ -188,7 +204,7 @@ class ReaderLoss:
         self.lost = 0
         self.skipped = 0  # sequence-number gaps between samples taken (lost + overwritten)
         self.before_start = 0
-        self.max_backlog = 0
+        self.max_backlog: int | None = None  # known only to a reader that polls
         self.writers = 0  # writers whose sequence began (a restart, a second publisher)
         self.first_stamp_ns: int | None = None
         self._last_seq: int | None = None
@@ -219,7 +235,7 @@ class ReaderLoss:
 
     def backlog(self, n: int) -> None:
         """Note that one take found ``n`` samples waiting."""
-        if n > self.max_backlog:
+        if self.max_backlog is None or n > self.max_backlog:
             self.max_backlog = n
 
     def stamp_gap(self, steps: int) -> None:

@@ -36,6 +36,7 @@ from panto_ros.nodes.common import (
     ReaderLoss,
     conditions_met,
     every,
+    loop_reader_qos,
     lost_events,
     parse_wait_for,
     run_node,
@@ -139,9 +140,10 @@ class PantographSim(PantoNode):
         # Raw: the wire state is read from its bytes (nodes.raw), not converted by rclpy.
         # Its losses counted (common.ReaderLoss; a step the catenary bridged sends no
         # wire state, so gaps in the stamps are not this reader's).
-        self.wire_loss = ReaderLoss('wire/excitation', qos.depth)
+        reader = loop_reader_qos(self.cfg.mode)
+        self.wire_loss = ReaderLoss('wire/excitation', reader.depth)
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
-                                                 self.on_wire, qos, raw=True,
+                                                 self.on_wire, reader, raw=True,
                                                  event_callbacks=lost_events(self.wire_loss))
         self.create_subscription(WrenchStamped, 'actuator/command', self._on_command,
                                  COMMAND_QOS)
@@ -373,7 +375,9 @@ class PantographSim(PantoNode):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run panto_ros pantograph_sim``."""
-    return run_node(PantographSim, args)
+    # The queued callbacks are served before finishing: the answer to the last step
+    # may come after the last tick (a wire state counted missed otherwise).
+    return run_node(PantographSim, args, drain_on_stop=True)
 
 
 if __name__ == '__main__':
