@@ -625,6 +625,8 @@ def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> di
     reasons += more
     notes += more_notes
     if loop and verdict.flag(loop, 'final'):
+        from panto_ros.analysis.losses import wire_reasons
+        reasons += wire_reasons(loop, line)  # as the monitor judges it
         if use_odo:
             reasons += verdict.sample_reasons(int(verdict.number(loop, 'steps')),
                                               ana.n_force, ana.n_odometry, 'bag')

@@ -42,7 +42,7 @@ def _odometry(k):
 
 
 def test_a_polled_batch_is_paired_and_counted(monitor):
-    (sub_f, on_f), (sub_o, on_o) = monitor._polled
+    (sub_f, on_f, *_), (sub_o, on_o, *_) = monitor._polled
     on_f(sub_f, [_force(k) for k in range(5)])           # t0 and four steps
     on_o(sub_o, [_odometry(k) for k in range(1, 5)])     # odometry from t1 on
     assert monitor.force_count == 5 and monitor.odometry_count == 4
@@ -56,7 +56,7 @@ def test_a_polled_batch_is_paired_and_counted(monitor):
 
 
 def test_a_sample_that_does_not_decode_is_counted_and_degrades(monitor):
-    (sub_f, on_f), _ = monitor._polled
+    (sub_f, on_f, *_), _ = monitor._polled
     on_f(sub_f, [_force(0), b'\x00\x01\x00\x00\x01', _force(1)])
     # The batch went one by one: the two good samples count, the bad one is named.
     assert monitor.force_count == 2 and monitor.undecodable == 1
