@@ -190,9 +190,12 @@ class ReaderLoss:
       taken, less ``lost``;
     - ``before_start``: the writer sent it before this reader had matched the writer
       (the writer's sequence number of the first sample taken, less one): the reader
-      was not yet listening. Fast DDS raises nothing for that either.
+      was not yet listening. Fast DDS raises nothing for that either. (A history that
+      overflowed before the first take counts its overwritten samples here too: the
+      sequence numbers cannot tell them apart.)
 
-    ``max_backlog`` is the most samples one take found waiting (against ``depth``). A
+    ``max_backlog`` is the most samples one poll took (against ``depth``; with those
+    that arrived while it took them). A
     reader whose take gives no message info (a callback of the EventsExecutor) counts
     ``missed`` from the stamps instead (``stamp_gap``); the sequence counts stay None.
     """

@@ -110,7 +110,7 @@ def _monitor_spec(plan, name: str, report: Path) -> NodeSpec:
 
 
 def test_a_late_monitor_holds_t0_and_a_late_joiner_is_not_a_loss(domain, tmp_path):
-    cfg = RunConfig(mode='realtime', duration=3.0, record=False, bag=str(tmp_path / 'bag'),
+    cfg = RunConfig(mode='realtime', duration=10.0, record=False, bag=str(tmp_path / 'bag'),
                     start_timeout=120.0)
     plan = plan_run(cfg, tmp_path / 'params')
     loop = Launcher([n for n in plan.nodes if n.name != 'quality_monitor'], echo=None)
@@ -138,8 +138,12 @@ def test_a_late_monitor_holds_t0_and_a_late_joiner_is_not_a_loss(domain, tmp_pat
                         echo=None)
         monitors.append(late)
         late.start()
-        wait_until(lambda: sim.returncode is not None, 60, 'the end of the run',
-                   proc=None)
+        joiner = late.procs['late_monitor']
+        wait_until(lambda: _started(joiner, 'subscribed line/geometry'), 30,
+                   lambda: f'the late monitor listening: {list(joiner.tail)}',
+                   proc=joiner.proc)
+        assert sim.returncode is None, 'the run ended before the late monitor listened'
+        wait_until(lambda: sim.returncode is not None, 60, 'the end of the run')
         assert sim.returncode == 0, list(sim.tail)
         loop.stop(order=('catenary',))
         for m in monitors:
@@ -209,6 +213,8 @@ def test_message_lost_counts_reach_the_report(probe, tmp_path):
         wait_until(lambda: values.get('listening') == 'True', 60,
                    lambda: f'the monitor listening: {values}', proc=proc)
         send(20, 5)
+        wait_until(lambda: values.get('contact_force.taken') == '20', 30,
+                   lambda: f'the first 20 samples taken: {values}', proc=proc)
         # Too slow a reader: 3000 samples a second, taken every 0.5 s from a history of
         # 1000, which overflows between two takes.
         send(6000, 15)
@@ -240,8 +246,8 @@ def test_message_lost_counts_reach_the_report(probe, tmp_path):
     assert force['before_start'] == 0, force
     assert force['lost'] > 0 and force['overwritten'] > 0, force
     assert force['missed'] == force['lost'] + force['overwritten'], force
-    # The history held 1000 at a take, never more.
-    assert force['max_backlog'] == 1000, force
+    # A take found the history full (and took what came meanwhile).
+    assert force['max_backlog'] >= force['depth'] == 1000, force
     reason = next(r for r in rep['reasons'] if 'contact_force samples lost by its reader'
                   in r)
     assert f'{force["missed"]} of {k} contact_force' in reason, reason
