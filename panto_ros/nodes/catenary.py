@@ -92,7 +92,7 @@ from panto_ros.nodes.common import (
     step_of,
     stream_qos,
     take_pending,
-    write_json,
+    write_report,
 )
 from panto_ros.nodes.loops import RING, SlackCollector, _recent, percentiles_us
 from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
@@ -698,7 +698,9 @@ class CatenaryNode(PantoNode):
                                f'(line model p50 {ph["p50"]:.0f} us wall, {pc["p50"]:.0f} us '
                                f'CPU; p99 {ph["p99"]:.0f} / {pc["p99"]:.0f} us)')
         if self.cfg.report_path:
-            write_json(self.cfg.report_path, {
+            # (panto run puts it in the bag folder: a folder the recorder could not
+            # write is one ERROR line of the catenary's too, not a traceback.)
+            write_report(self, self.cfg.report_path, {
                 'catenary': self.line.catenary.name, 'mode': self.cfg.mode,
                 'steps': self.line.n, 'position_m': self.line.position,
                 'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
@@ -708,7 +710,7 @@ class CatenaryNode(PantoNode):
                 'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
                 'gc_max_us': st.gc_max_ns / 1e3, 'max_lag_steps': st.max_lag,
                 'readers': {loss.topic: loss.as_dict() for loss in self.loss},
-                'interrupted': interrupted})
+                'interrupted': interrupted}, 'line report')
 
 
 def main(args=None) -> int:
