@@ -559,6 +559,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         run_params['virtual_rig'] = {
             'mode': cfg.mode, 'rig': cfg.rig, 'pantograph': cfg.pantograph,
             'speed_kmh': cfg.speed_kmh, 'rate_hz': cfg.rate_hz, 'substeps': cfg.substeps,
+            # The truth no sensor gives (true contact force, segment position, a fault).
+            'report_path': str(bag / 'rig_truth.json'), 'run_id': run_id,
         }
         del sim
         bridge_wait = [count('contact_force', 2)]  # catenary and monitor (+ recorder)

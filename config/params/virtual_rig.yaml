@@ -14,5 +14,15 @@ virtual_rig:
     joint: wire_segment
     realtime_priority: 0
     max_lag_ticks: 5            # realtime: a longer backlog is dropped (the rig's time pauses)
+    time_runs_on: false         # realtime: true: the rig's time runs on while the process is
+                                # not scheduled (missed ticks integrated, newest published)
+    fault: ''                   # '' none | load_cell_stale | nan_force | stuck | sign_flip |
+                                # state_dropped | offset_drift | burst | stall
+    fault_at_s: 0.0             # s of rig time, from fault_from, to the fault's onset
+    fault_from: start           # start (the rig's start) | contact (first panhead contact)
+    fault_value: 0.0            # offset_drift: N/s; burst, stall: s
+    publish_truth: true         # rig/truth: true segment z, v, contact force (effort)
+    report_path: ''             # JSON at exit: the truth and the fault as played
+    run_id: ''
     diagnostics_period_s: 1.0
     frame_id: rig_load_cell

@@ -18,6 +18,7 @@ from typing import Any, Callable, Mapping
 
 from panto_ros.physics.contact import DEFAULT_STIFFNESS
 from panto_ros.physics.params import ConfigError
+from panto_ros.physics.rig.plant import FAULT_FROM, FAULTS, check_fault
 
 MODES = ('realtime', 'lockstep')
 WATCHDOG_ACTIONS = ('hold', 'zero_command')
@@ -378,6 +379,17 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
     Param('frame_id', str, 'panhead', 'header.frame_id of contact_force.'),
 ))
 
+def _fault_name_ok(value) -> str | None:
+    if value and value not in FAULTS:
+        return f'unknown fault {value!r}; known: "" (none), {", ".join(FAULTS)}'
+    return None
+
+
+def _fault_ok(values) -> str | None:
+    return check_fault(values['fault'], values['fault_at_s'], values['fault_value'],
+                       values['fault_from'])
+
+
 VIRTUAL_RIG = ParamTable('virtual_rig', (
     _mode(),
     Param('rig', str, 'virtual', 'Rig config: shipped name (config/rigs) or YAML path.'),
@@ -394,12 +406,32 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
     Param('joint', str, 'wire_segment', 'Joint name of the segment actuator.'),
     Param('realtime_priority', int, 0, 'SCHED_FIFO priority of the tick thread (0: normal '
           'scheduling).', range=(0, 99)),
-    Param('max_lag_ticks', int, 5, 'Realtime: a backlog of more ticks is dropped (the '
-          "rig's time pauses).", range=(1, 100000)),
+    Param('max_lag_ticks', int, 5, 'Realtime, without time_runs_on: a backlog of more '
+          "ticks is dropped (the rig's time pauses).", range=(1, 100000)),
+    Param('time_runs_on', bool, False, "Realtime: the rig's time runs on while its process "
+          "is not scheduled, as a real rig's does: the plant is integrated over the missed "
+          'ticks on the last command and only the newest sample is published (what a '
+          'ros2_control loop does after an overrun). false: a backlog beyond max_lag_ticks '
+          "is dropped and the rig's time pauses."),
+    Param('fault', str, '', 'Fault to play (read-only): "" none, ' + ', '.join(
+          f'{k} ({v})' for k, v in FAULTS.items()) + '.',
+          validator=_fault_name_ok),
+    Param('fault_at_s', float, 0.0, "Rig time (s) of the fault's onset, counted from "
+          'fault_from (0: from the start).', range=(0.0, 1e6)),
+    Param('fault_value', float, 0.0, 'The amount of a fault that needs one: offset_drift '
+          'N/s, burst and stall s.', range=(-1e6, 1e6)),
+    Param('fault_from', str, 'start', "What fault_at_s counts from: the rig's start, or the "
+          "panhead's first contact with the segment.", choices=FAULT_FROM),
+    Param('publish_truth', bool, True, 'Publish rig/truth (sensor_msgs/JointState, every '
+          'sample): what no sensor reports, the true segment height, velocity and contact '
+          'force (effort) and the panhead height.'),
+    Param('report_path', str, '', 'Report (JSON) written at exit: the true contact force '
+          'and segment position, and the fault as played; empty: none.'),
+    _run_id(),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('frame_id', str, 'rig_load_cell', 'header.frame_id of the load cell.'),
-))
+), checks=(_fault_ok,))
 
 
 def limit_rows(limits: Mapping[str, float]) -> tuple[Param, ...]:

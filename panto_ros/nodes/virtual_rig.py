@@ -16,11 +16,26 @@ hardware side"):
   linear_acceleration.z: the segment's specific force, m/s^2), before the load cell.
 
 Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines with the
-newest command (what hardware does; a backlog of more than ``max_lag_ticks`` is dropped,
-so the rig's time pauses while its process is not scheduled); ``lockstep`` advances
-one period per command received and answers it, so a lockstep loop is deterministic
-and equals the batch rig loop. The rig starts parked: segment at the rig config's park height, the
-pantograph raised against its stop below it.
+newest command (what hardware does). While its process is not scheduled, by default a
+backlog of more than ``max_lag_ticks`` is dropped, so the rig's time pauses; with
+``time_runs_on`` its time runs on as a real rig's does: the plant is integrated over
+the missed ticks on the last command and only the newest sample goes out, which is
+what a ros2_control loop does after an overrun (controller_manager skips the missed
+cycles: no read, no broadcast for them; the next cycle reads the hardware as it is
+now). ``lockstep`` advances one period per command received and answers it, so a
+lockstep loop is deterministic and equals the batch rig loop. The rig starts parked:
+segment at the rig config's park height, the pantograph raised against its stop below
+it.
+
+Faults (``fault``, ``fault_at_s``, ``fault_from``, ``fault_value``; read-only, see
+:class:`panto_ros.physics.rig.plant.FaultInjector`): the rig plays a stale or NaN load
+cell, a stuck actuator, a flipped sign, a dropped state, a drifting offset, a burst or
+a stall of its publishing. The truth no sensor gives goes out on ``rig/truth``
+(sensor_msgs/JointState, every sample, stamped like the others, whatever the fault):
+joint ``joint`` with the true segment position, velocity and, as effort, the true
+contact force between panhead and segment (N, pressing positive); joint ``panhead``
+with the panhead height. ``report_path`` gets at exit the fault as played and the true
+figures (largest contact force and when, the segment's final position).
 """
 
 from __future__ import annotations
@@ -45,14 +60,16 @@ from panto_ros.nodes.common import (
     run_node,
     status,
     status_name,
+    step_ns,
     stream_qos,
     to_stamp,
+    write_report,
 )
 from panto_ros.nodes.loops import AbsoluteSleeper, freeze_heap
 from panto_ros.nodes.params import VIRTUAL_RIG, declare
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.config import load_rig
-from panto_ros.physics.rig.plant import G, VirtualRig
+from panto_ros.physics.rig.plant import Fault, FaultInjector, G, Truth, VirtualRig
 
 
 class VirtualRigNode(PantoNode):
@@ -72,7 +89,10 @@ class VirtualRigNode(PantoNode):
         self.rig = VirtualRig(pantograph, self.rig_config, self.dt, substeps=cfg.substeps,
                               seed=cfg.seed, contact=PenaltyContact(cfg.contact_stiffness),
                               gravity=cfg.gravity)
-        self.rig.reset(self.rig_config.park)
+        self.fault = Fault(cfg.fault, cfg.fault_at_s, cfg.fault_value, cfg.fault_from)
+        self.injector = FaultInjector(self.fault)
+        self.truth = Truth()
+        self.truth.add(self.rig.reset(self.rig_config.park))
         qos = stream_qos(self.mode)
         self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
         self.pub_cell = self.create_publisher(WrenchStamped, 'rig/load_cell', qos)
@@ -85,6 +105,12 @@ class VirtualRigNode(PantoNode):
             # not provided).
             self._imu.orientation_covariance[0] = -1.0
             self._imu.angular_velocity_covariance[0] = -1.0
+        self.pub_truth = None
+        if cfg.publish_truth:
+            self.pub_truth = self.create_publisher(JointState, 'rig/truth', qos)
+            self._truth = JointState()
+            self._truth.header.frame_id = 'rig_base'
+            self._truth.name = [cfg.joint, 'panhead']
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         self.sub_cmd = self.create_subscription(Float64MultiArray, 'rig/actuator/command',
@@ -99,6 +125,8 @@ class VirtualRigNode(PantoNode):
         self.refused = 0
         self.steps = 0
         self.slips = 0  # realtime: backlogs dropped (the rig's time paused)
+        self.missed = 0  # realtime with time_runs_on: ticks integrated but not published
+        self.max_late_ms = 0.0  # realtime: the latest wake-up of the tick thread
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = None
@@ -112,7 +140,16 @@ class VirtualRigNode(PantoNode):
             f'{self.mode} at {self.rate:g} Hz: rig {self.rig_config.name!r} (actuator delay '
             f'{a.delay * 1e3:g} ms, {a.natural_hz:g} Hz, damping {a.damping:g}; segment '
             f'{self.rig_config.segment_mass:g} kg), pantograph {pantograph.name!r}, parked at '
-            f'{self.rig_config.park * 1e3:.0f} mm')
+            f'{self.rig_config.park * 1e3:.0f} mm'
+            + ("; the rig's time runs on" if cfg.time_runs_on and self.mode == 'realtime'
+               else ''))
+        if self.fault.kind:
+            f = self.fault
+            value = f', value {f.value:g}' if f.value else ''
+            self.get_logger().warning(
+                f'fault {f.kind!r} ({self.injector.report()["description"]}) from '
+                f'{f.at_s:g} s after the {"rig start" if f.since == "start" else "first contact"}'
+                f'{value}')
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.activity += 1
@@ -130,25 +167,48 @@ class VirtualRigNode(PantoNode):
         if self.mode == 'lockstep':
             self._step()
 
-    def _step(self) -> None:
+    def _step(self, publish: bool = True) -> None:
+        """Advance the plant one period; publish what the (faulty) rig sends of it.
+
+        ``publish`` False: a tick the rig's driver missed (its time ran on), integrated
+        but not sent. The truth goes out either way.
+        """
+        injector = self.injector
         with self._lock:
+            self.rig.stuck = injector.stuck
             s = self.rig.step(self.command)
             self.steps += 1
-        stamp = to_stamp(int(round(self.steps * 1e9 / self.rate)))
-        st = self._state
-        st.header.stamp = stamp
-        st.position = [s.z]
-        st.velocity = [s.v]
-        self.pub_state.publish(st)
-        if self.pub_imu is not None:
+            out = injector.process(s) if publish else ()
+            self.truth.add(s, injector.began is not None)
+        for o in out:
+            self._publish(o)
+        if self.pub_truth is not None:
+            tr = self._truth
+            tr.header.stamp = to_stamp(step_ns(s.n, self.rate))
+            tr.position = [s.z, s.head_z]
+            tr.velocity = [s.v, 0.0]
+            tr.effort = [s.contact_force, s.contact_force]
+            self.pub_truth.publish(tr)
+
+    def _publish(self, o) -> None:
+        s = o.sample
+        stamp = to_stamp(step_ns(s.n, self.rate))
+        if o.state:
+            st = self._state
+            st.header.stamp = stamp
+            st.position = [s.z]
+            st.velocity = [s.v]
+            self.pub_state.publish(st)
+        if self.pub_imu is not None and o.imu:
             imu = self._imu
             imu.header.stamp = stamp
             imu.linear_acceleration.z = float(s.a + G)  # specific force: an accelerometer
             self.pub_imu.publish(imu)
-        c = self._cell
-        c.header.stamp = stamp
-        c.wrench.force.z = float(s.load_cell)
-        self.pub_cell.publish(c)
+        if o.load_cell is not None:
+            c = self._cell
+            c.header.stamp = stamp
+            c.wrench.force.z = float(o.load_cell)
+            self.pub_cell.publish(c)
 
     def _tick_loop(self) -> None:
         sleeper = AbsoluteSleeper()
@@ -158,12 +218,26 @@ class VirtualRigNode(PantoNode):
             except (OSError, AttributeError) as exc:
                 self.get_logger().warning(f'SCHED_FIFO refused ({exc})')
         period = 1e9 / self.rate
+        runs_on = self.cfg.time_runs_on
         t0 = time.monotonic_ns()
         k = 0
         while not self._stop.is_set():
             k += 1
             deadline = t0 + int(round(k * period))
             sleeper.until(deadline)
+            late = time.monotonic_ns() - deadline
+            if late > self.max_late_ms * 1e6:
+                self.max_late_ms = late / 1e6
+            if runs_on:
+                # Woken after later deadlines too: those ticks happened on the hardware
+                # (its time runs on, on the last command) but nobody read them.
+                behind = int(late // period)
+                for _ in range(behind):
+                    self._step(publish=False)
+                k += behind
+                self.missed += behind
+                self._step()
+                continue
             self._step()
             late = time.monotonic_ns() - deadline
             if late > self.cfg.max_lag_ticks * period:
@@ -176,11 +250,15 @@ class VirtualRigNode(PantoNode):
 
     def _publish_diagnostics(self) -> None:
         s = self.rig.sample()
-        level = WARN if self.refused else OK
+        level = WARN if self.refused or self.fault.kind else OK
         values = {'steps': self.steps, 'commands': self.commands, 'refused': self.refused,
-                  'slips': self.slips,
+                  'slips': self.slips, 'missed_ticks': self.missed,
+                  'max_late_ms': self.max_late_ms,
                   'segment_z_m': s.z, 'contact_force_n': s.contact_force,
                   'saturated_substeps': self.rig.actuator.saturated}
+        if self.fault.kind:
+            values.update(fault=self.fault.kind, fault_onset_s=self.injector.onset,
+                          fault_began_s=self.injector.began)
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(status_name(self, 'rig'), level,
@@ -189,11 +267,39 @@ class VirtualRigNode(PantoNode):
                              hardware_id=self.rig_config.name)]
         self.pub_diag.publish(msg)
 
+    def report(self) -> dict:
+        """Return the fault as played and the truth of the run."""
+        with self._lock:
+            truth = self.truth.report()
+            fault = self.injector.report()
+        limits = self.rig_config.limits
+        force_max = truth['max_contact_force_n']
+        return {'node': 'virtual_rig', 'run_id': self.cfg.run_id, 'rig': self.rig_config.name,
+                'mode': self.mode, 'rate_hz': self.rate, 'time_runs_on': self.cfg.time_runs_on,
+                'steps': self.steps, 'commands': self.commands, 'refused': self.refused,
+                'slips': self.slips, 'missed_ticks': self.missed,
+                'max_late_ms': self.max_late_ms, 'fault': fault, 'truth': truth,
+                'park_m': self.rig_config.park, 'force_limit_n': limits.force_max,
+                'velocity_limit_mps': limits.velocity,
+                'force_within_limit': force_max is None or force_max <= limits.force_max}
+
     def finish(self, interrupted: bool) -> None:
-        """Stop the tick thread."""
+        """Stop the tick thread; log the truth and write the report."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        rep = self.report()
+        rep['interrupted'] = interrupted
+        t = rep['truth']
+        if t['final_segment_z_m'] is not None:
+            self.get_logger().info(
+                f'truth: largest contact force {t["max_contact_force_n"]:.1f} N at '
+                f't={t["max_contact_force_t_s"]:.3f} s (limit {rep["force_limit_n"]:g} N); '
+                f'segment at {t["final_segment_z_m"] * 1e3:.1f} mm at the end (park '
+                f'{rep["park_m"] * 1e3:.0f} mm), contact force '
+                f'{t["final_contact_force_n"]:.1f} N')
+        if self.cfg.report_path:
+            write_report(self, self.cfg.report_path, rep, 'virtual_rig report')
 
 
 def main(args=None) -> int:

@@ -19,11 +19,17 @@ sub-steps; in each one:
 
 At the end of the period the rig publishes one load-cell reading (offset and noise
 included) and the actuator state (position, velocity, acceleration) at t_n+1.
+
+Faults (what ``virtual_rig`` plays to test the bridge's supervision): a :class:`Fault`
+says which, from when and how much; :class:`FaultInjector` turns each sample into what
+a rig with that fault publishes, and says when the actuator sticks (``VirtualRig.stuck``);
+:class:`Truth` keeps what no sensor reports: the true contact force and segment motion.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.pantograph.base import Pantograph
@@ -45,6 +51,7 @@ class RigSample:
     a: float             # m/s^2, segment acceleration
     contact_force: float  # N, the true force between panhead and segment (not measured)
     head_z: float        # m, panhead height (not measured)
+    n: int = 0           # sample index (t = n dt)
 
 
 class VirtualRig:
@@ -69,6 +76,8 @@ class VirtualRig:
         self.n = 0
         self.t = 0.0
         self.force = 0.0
+        #: The actuator is stuck: the segment stays where it is, whatever the command.
+        self.stuck = False
 
     def _surface(self) -> tuple[float, float, bool]:
         z, v = self.actuator.z, self.actuator.v
@@ -95,7 +104,7 @@ class VirtualRig:
         """Return the reading and the state now (draws the load-cell noise)."""
         a = self.actuator
         return RigSample(self.t, self.cell.sample(), a.z, a.v, a.a, self.force,
-                         self.side.head()[0])
+                         self.side.head()[0], self.n)
 
     def step(self, command: float) -> RigSample:
         """Apply ``command`` (m) from now and advance one period; return the new sample."""
@@ -104,9 +113,220 @@ class VirtualRig:
         for _ in range(self.substeps):
             zw, vw, on_segment = self._surface()
             f = self.side.advance(zw, vw, 0.0)
-            act.substep()
+            if self.stuck:
+                # A seized actuator (a jammed valve, a brake): the segment keeps its
+                # height and the pantograph presses on it as on a fixed wire.
+                act.t += act.h
+                act.v = act.a = 0.0
+            else:
+                act.substep()
             self.force = f if on_segment else 0.0
             self.cell.filter(self.force - self.mass * (act.a + self.g))
         self.n += 1
         self.t = act.t
         return self.sample()
+
+
+# --- faults --------------------------------------------------------------------------
+
+#: The faults a virtual rig plays (virtual_rig's ``fault`` parameter; '' is none).
+FAULTS = {
+    'load_cell_stale': 'the load cell stops publishing',
+    'nan_force': 'the load cell publishes NaN',
+    'stuck': 'the actuator stops following: the segment stays where it is',
+    'sign_flip': "the load cell's sign is flipped",
+    'state_dropped': 'the actuator state stops publishing',
+    'offset_drift': "the load cell's offset drifts at fault_value N/s",
+    'burst': 'samples are withheld for fault_value s, then published at once',
+    'stall': "publishing stalls for fault_value s while the rig's time runs on",
+}
+#: The faults that need ``fault_value``, and what it is.
+FAULT_VALUES = {'offset_drift': 'the drift rate (N/s, not 0)',
+                'burst': 'how long samples are withheld (s, > 0)',
+                'stall': 'how long publishing stalls (s, > 0)'}
+#: What ``fault_at_s`` counts from: the rig's start, or the panhead's first contact with
+#: the segment (so a test can place a fault in the closed loop whatever the start-up took).
+FAULT_FROM = ('start', 'contact')
+#: True contact force (N) above which the panhead touches the segment.
+CONTACT_N = 1.0
+
+
+def check_fault(kind: str, at_s: float, value: float, since: str = 'start') -> str | None:
+    """Return why a fault setting is refused, naming the parameter; None if it is sound."""
+    if kind not in ('', *FAULTS):
+        return (f'fault {kind!r} is unknown; known: "" (none), {", ".join(FAULTS)}')
+    if not (math.isfinite(at_s) and at_s >= 0.0):
+        return f'fault_at_s must be a time >= 0 s (rig time of the onset), got {at_s!r}'
+    if not math.isfinite(value):
+        return f'fault_value must be finite, got {value!r}'
+    if since not in FAULT_FROM:
+        return f'fault_from {since!r} is not one of {", ".join(FAULT_FROM)}'
+    if not kind:
+        if at_s or value:
+            return ('fault_at_s and fault_value need a fault (fault is "", none); got '
+                    f'fault_at_s={at_s!r}, fault_value={value!r}')
+        return None
+    need = FAULT_VALUES.get(kind)
+    if need is None and value:
+        return f'fault {kind!r} takes no fault_value, got {value!r}'
+    if need is not None:
+        if kind == 'offset_drift' and value == 0.0:
+            return f'fault {kind!r} needs fault_value: {need}'
+        if kind != 'offset_drift' and not value > 0.0:
+            return f'fault {kind!r} needs fault_value: {need}; got {value!r}'
+    return None
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Which fault, its onset ``at_s`` (rig time, s, counted ``since``) and its value."""
+
+    kind: str = ''
+    at_s: float = 0.0
+    value: float = 0.0
+    since: str = 'start'
+
+    def __post_init__(self):
+        reason = check_fault(self.kind, self.at_s, self.value, self.since)
+        if reason:
+            raise ValueError(reason)
+
+
+@dataclass
+class Outgoing:
+    """One sample as a faulty rig publishes it (None / False: that stream sends nothing)."""
+
+    sample: RigSample
+    load_cell: float | None
+    state: bool = True
+    imu: bool = True
+
+
+class FaultInjector:
+    """What a rig with ``fault`` publishes of each sample, and whether its actuator sticks.
+
+    ``process`` takes the samples in order and returns what goes out for each, in order:
+    usually one :class:`Outgoing`; none while a burst withholds or a stall drops them;
+    all the withheld ones (with their own stamps) and the new one when a burst ends. The
+    single-stream faults (stale, NaN, stuck, sign flip, dropped state, drift) last from
+    the onset to the end; a burst and a stall happen once.
+    """
+
+    def __init__(self, fault: Fault | None = None):
+        self.fault = fault or Fault()
+        #: Rig time (s) of the onset; None until it is known (``since='contact'``).
+        self.onset: float | None = None
+        if self.fault.kind and self.fault.since == 'start':
+            self.onset = self.fault.at_s
+        self.contact_t: float | None = None
+        self.began: float | None = None  # time of the first sample the fault touched
+        self.withheld = 0   # samples a burst held back (then published)
+        self.dropped = 0    # samples a stall never published
+        self._held: list[Outgoing] = []
+        self._window_over = False
+
+    def active(self, t: float) -> bool:
+        """Whether the fault has begun at rig time ``t``."""
+        return self.onset is not None and t >= self.onset - 1e-9
+
+    @property
+    def stuck(self) -> bool:
+        """Whether the actuator is seized now (from the onset of a 'stuck' fault)."""
+        return self.fault.kind == 'stuck' and self.began is not None
+
+    def process(self, s: RigSample) -> list[Outgoing]:
+        """Return what goes out for sample ``s`` (see the class docstring)."""
+        f = self.fault
+        if f.kind and self.contact_t is None and s.contact_force > CONTACT_N:
+            self.contact_t = s.t
+            if f.since == 'contact':
+                self.onset = s.t + f.at_s
+        out = Outgoing(s, s.load_cell)
+        if not self.active(s.t):
+            return [out]
+        if self.began is None:
+            self.began = s.t
+        kind = f.kind
+        if kind in ('burst', 'stall'):
+            if self._window_over:
+                return [out]
+            if s.t < self.onset + f.value - 1e-9:
+                if kind == 'burst':
+                    self._held.append(out)
+                    self.withheld += 1
+                else:
+                    self.dropped += 1
+                return []
+            self._window_over = True
+            held, self._held = self._held, []
+            return [*held, out]
+        if kind == 'load_cell_stale':
+            out.load_cell = None
+        elif kind == 'nan_force':
+            out.load_cell = math.nan
+        elif kind == 'sign_flip':
+            out.load_cell = -s.load_cell
+        elif kind == 'state_dropped':
+            out.state = False
+        elif kind == 'offset_drift':
+            out.load_cell = s.load_cell + f.value * (s.t - self.onset)
+        return [out]
+
+    def report(self) -> dict:
+        """Return the fault as played: kind, value, the onset asked and when it began."""
+        f = self.fault
+        return {'fault': f.kind, 'description': FAULTS.get(f.kind, 'none'),
+                'fault_at_s': f.at_s, 'fault_from': f.since, 'fault_value': f.value,
+                'onset_s': self.onset, 'began_s': self.began,
+                'first_contact_s': self.contact_t, 'withheld_samples': self.withheld,
+                'dropped_samples': self.dropped}
+
+
+class Truth:
+    """What the rig's sensors do not report: the true contact force and segment motion.
+
+    ``add`` takes every plant sample (published or not); ``after`` marks those from a
+    fault's onset on, so the figures after it are kept apart.
+    """
+
+    def __init__(self):
+        self.samples = 0
+        self.force_max = -math.inf
+        self.force_max_t = math.nan
+        self.speed_max = 0.0
+        self.speed_max_after = 0.0
+        self.force_max_after = -math.inf
+        self.last: RigSample | None = None
+
+    def add(self, s: RigSample, after: bool = False) -> None:
+        """Take one sample."""
+        self.samples += 1
+        self.last = s
+        if s.contact_force > self.force_max:
+            self.force_max, self.force_max_t = s.contact_force, s.t
+        speed = abs(s.v)
+        if speed > self.speed_max:
+            self.speed_max = speed
+        if after:
+            if speed > self.speed_max_after:
+                self.speed_max_after = speed
+            if s.contact_force > self.force_max_after:
+                self.force_max_after = s.contact_force
+
+    def report(self) -> dict:
+        """Return the true figures of the run (None where no sample was taken)."""
+        last = self.last
+
+        def value(x):
+            return x if math.isfinite(x) else None
+        return {'samples': self.samples,
+                'max_contact_force_n': value(self.force_max),
+                'max_contact_force_t_s': value(self.force_max_t),
+                'max_contact_force_after_onset_n': value(self.force_max_after),
+                'max_segment_speed_mps': self.speed_max,
+                'max_segment_speed_after_onset_mps': self.speed_max_after,
+                'final_t_s': last.t if last else None,
+                'final_segment_z_m': last.z if last else None,
+                'final_segment_v_mps': last.v if last else None,
+                'final_contact_force_n': last.contact_force if last else None,
+                'final_panhead_z_m': last.head_z if last else None}
