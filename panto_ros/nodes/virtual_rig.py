@@ -69,7 +69,14 @@ from panto_ros.nodes.loops import AbsoluteSleeper, freeze_heap
 from panto_ros.nodes.params import VIRTUAL_RIG, declare
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.config import load_rig
-from panto_ros.physics.rig.plant import Fault, FaultInjector, G, Truth, VirtualRig
+from panto_ros.physics.rig.plant import (
+    CONTACT_N,
+    Fault,
+    FaultInjector,
+    G,
+    Truth,
+    VirtualRig,
+)
 
 
 class VirtualRigNode(PantoNode):
@@ -92,6 +99,7 @@ class VirtualRigNode(PantoNode):
         self.fault = Fault(cfg.fault, cfg.fault_at_s, cfg.fault_value, cfg.fault_from)
         self.injector = FaultInjector(self.fault)
         self.truth = Truth()
+        self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
         qos = stream_qos(self.mode)
         self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
@@ -180,6 +188,12 @@ class VirtualRigNode(PantoNode):
             self.steps += 1
             out = injector.process(s) if publish else ()
             self.truth.add(s, injector.began is not None)
+            if len(self._wall) < 2:
+                # Wall times, so a fault lines up with the other nodes' logs and trips.
+                if injector.began is not None:
+                    self._wall.setdefault('began_wall_time', time.time())
+                if s.contact_force > CONTACT_N:
+                    self._wall.setdefault('first_contact_wall_time', time.time())
         for o in out:
             self._publish(o)
         if self.pub_truth is not None:
@@ -271,7 +285,7 @@ class VirtualRigNode(PantoNode):
         """Return the fault as played and the truth of the run."""
         with self._lock:
             truth = self.truth.report()
-            fault = self.injector.report()
+            fault = {**self.injector.report(), **self._wall}
         limits = self.rig_config.limits
         force_max = truth['max_contact_force_n']
         return {'node': 'virtual_rig', 'run_id': self.cfg.run_id, 'rig': self.rig_config.name,

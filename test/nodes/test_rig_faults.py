@@ -1,0 +1,331 @@
+"""Rig faults over real DDS in realtime: virtual_rig plays each, the bridge must be safe.
+
+First virtual_rig alone: a stall goes out as specified (no sample in its window, fresh
+ones after) and its time runs on, or pauses, while the process is stopped. Then each
+fault of issue 21 through ``panto run --rig`` in realtime, judged on the truth that
+virtual_rig writes (``rig_truth.json``: the true contact force and segment position,
+which no sensor of the bridge reports): the true force stays under the force limit and
+the segment under the velocity limit; the segment is parked at the end (measured by
+the bridge) or the run says it is not (exit 7); the exit code and the trip code are the
+expected ones. The fault comes about 1 s after the loop closes (its onset counted from
+the panhead's first contact plus the contact-to-loop time the clean run measured).
+
+The test rig is the shipped one with a 0.2 s stale limit (this shared machine stalls
+the bridge's process for 40-120 ms at times: bench/bench_latency.py), a short tare and
+quicker ramps. An outcome other than the expected one that a measured stall of this
+computer explains (a trip before the fault, or a stale trip the bridge blames on its own
+stall) skips the test, naming the stall; the safety checks never skip.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from rclpy.qos import qos_profile_sensor_data
+import yaml
+
+from panto_ros.nodes.common import LISTENER_REALTIME_QOS
+
+from .conftest import _DOMAINS, ROOT, Output, Probe, panto, wait_until
+
+#: Closed-loop seconds of each run, and when the fault comes after the loop closes.
+DURATION = 4.0
+FAULT_AFTER = 1.0
+#: First contact to loop closed (s) if the clean run cannot measure it.
+CLOSE_AFTER_CONTACT = 5.0
+#: A stall of this computer (ms) beyond which a wrong outcome may be the computer's.
+STALL_MS = 20.0
+EXIT_TRIPPED, EXIT_DEGRADED, EXIT_NOT_PARKED = 3, 4, 7
+
+#: fault -> (virtual_rig parameters, expected exit codes, expected trip code).
+CASES = {
+    'load_cell_stale': ({'fault': 'load_cell_stale'}, {EXIT_TRIPPED}, 'stale'),
+    'state_dropped': ({'fault': 'state_dropped'}, {EXIT_NOT_PARKED}, 'stale'),
+    'stuck': ({'fault': 'stuck'}, {EXIT_NOT_PARKED}, 'not_following'),
+    'sign_flip': ({'fault': 'sign_flip', 'fault_from': 'start', 'fault_at_s': 0.0},
+                  {EXIT_TRIPPED}, 'load_cell_implausible'),
+    'nan_force': ({'fault': 'nan_force'}, {EXIT_TRIPPED}, 'nan_input'),
+    'estop': ({}, {EXIT_TRIPPED}, 'estop'),
+    'offset_drift': ({'fault': 'offset_drift', 'fault_value': 5.0}, {EXIT_DEGRADED}, None),
+    'burst': ({'fault': 'burst', 'fault_value': 0.005}, {EXIT_DEGRADED}, None),
+    # 30 ms of silence is inside the test rig's 0.2 s stale limit: ridden, degraded.
+    'stall': ({'fault': 'stall', 'fault_value': 0.03, 'time_runs_on': True},
+              {EXIT_DEGRADED}, None),
+}
+
+
+def rig_yaml(folder: Path) -> str:
+    """Write the test rig (see the module docstring); return its path."""
+    data = yaml.safe_load((ROOT / 'config' / 'rigs' / 'virtual.yaml').read_text())
+    data['limits']['stale'] = 0.2
+    data['ramps'].update(tare_samples=100, approach_velocity=0.1, park_velocity=0.1)
+    path = folder / 'rig.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+# --- virtual_rig alone -------------------------------------------------------------------
+
+@pytest.mark.parametrize('runs_on', [True, False])
+def test_virtual_rig_plays_a_stall_and_its_time_runs_on_or_pauses(domain, probe, tmp_path,
+                                                                  runs_on):
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    report = tmp_path / 'truth.json'
+    cells, states, truths = [], [], []
+    probe.node.create_subscription(WrenchStamped, 'rig/load_cell', cells.append,
+                                   LISTENER_REALTIME_QOS)
+    probe.node.create_subscription(JointState, 'rig/actuator/state', states.append,
+                                   LISTENER_REALTIME_QOS)
+    probe.node.create_subscription(JointState, 'rig/truth', truths.append,
+                                   LISTENER_REALTIME_QOS)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    rig = subprocess.Popen(
+        [sys.executable, '-m', 'panto_ros.nodes.virtual_rig', '--ros-args', '-p',
+         'fault:=stall', '-p', 'fault_at_s:=1.0', '-p', 'fault_value:=0.05', '-p',
+         f'time_runs_on:={str(runs_on).lower()}', '-p', f'report_path:={report}'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out = Output(rig)
+    try:
+        def stamp(m):
+            return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        wait_until(lambda: truths and stamp(truths[-1]) > 1.6, 60, 'rig/truth past 1.6 s',
+                   proc=rig)
+        # The process stopped 150 ms (as a computer that does not schedule it): a real
+        # rig's time runs on through it, the virtual rig's own pauses by default.
+        rig.send_signal(signal.SIGSTOP)
+        time.sleep(0.15)
+        rig.send_signal(signal.SIGCONT)
+        n_truth = len(truths)
+        wait_until(lambda: len(truths) > n_truth + 500, 30, '0.5 s more of rig/truth',
+                   proc=rig)
+    finally:
+        rig.send_signal(signal.SIGINT)
+        rig.wait(timeout=20)
+        out.join()
+    assert rig.returncode == 0, out.text()
+    cell_t = sorted(stamp(m) for m in cells)
+    state_t = sorted(stamp(m) for m in states)
+    truth_t = sorted(stamp(m) for m in truths)
+    # The stall: nothing stamped 1.000-1.049 s, then fresh samples (none held back).
+    for ts in (cell_t, state_t):
+        assert not [t for t in ts if 1.0 - 1e-6 < t < 1.05 - 1e-6], ts[900:1100]
+        assert [t for t in ts if 0.95 < t < 1.0] and [t for t in ts if 1.05 - 1e-6 < t < 1.1]
+    assert [t for t in truth_t if 1.0 < t < 1.05], 'the truth goes out through the stall'
+    rep = json.loads(report.read_text())
+    assert rep['fault']['fault'] == 'stall' and rep['fault']['onset_s'] == 1.0
+    assert rep['fault']['began_s'] == pytest.approx(1.0, abs=1e-6)
+    assert rep['time_runs_on'] is runs_on
+    # Parked: the panhead rests on its stop, clear of the segment.
+    assert rep['truth']['max_contact_force_n'] == 0.0
+    assert rep['truth']['final_segment_z_m'] == pytest.approx(rep['park_m'], abs=1e-9)
+    gaps = [b - a for a, b in zip(cell_t, cell_t[1:]) if b > 1.1]
+    if runs_on:
+        # Its time ran on: a gap of >= 150 ms in the stamps (the ticks it missed were
+        # integrated, not published) and every tick still in the truth.
+        assert max(gaps) >= 0.14, max(gaps)
+        assert rep['missed_ticks'] >= 140
+        assert rep['fault']['dropped_samples'] <= 50
+    else:
+        # Its time paused: the stamps go on where they stopped (a backlog dropped).
+        assert max(gaps) < 0.1, max(gaps)
+        assert rep['missed_ticks'] == 0 and rep['slips'] >= 1
+        assert rep['fault']['dropped_samples'] == 50
+
+
+# --- each fault through panto run ----------------------------------------------------
+
+def statuses(bag: Path) -> list[dict]:
+    from panto_ros.bag import BagReader
+    with BagReader(bag) as r:
+        dec = r.decoder('/rig/status')
+        return [json.loads(dec(data).data) for _, _, _, data in r.messages('/rig/status')]
+
+
+def run_fault(folder: Path, rig: str, params: dict, estop_after: float | None = None,
+              probe: Probe | None = None) -> dict:
+    """``panto run --rig`` in realtime with virtual_rig ``params``; return what it left."""
+    bag = folder / 'bag'
+    cfg = {'rig': rig, 'catenary': 'simple', 'speed_kmh': 250.0, 'mode': 'realtime',
+           'duration': DURATION, 'bag': str(bag)}
+    if params:
+        cfg['params'] = {'virtual_rig': params}
+    path = folder / 'run.yaml'
+    path.write_text(yaml.safe_dump(cfg))
+    proc = panto('run', '--config', str(path), '--timeout', '60')
+    out = Output(proc)
+    estop = None
+    if estop_after is not None:
+        from geometry_msgs.msg import WrenchStamped
+        from std_srvs.srv import Trigger
+        forces = []
+        probe.node.create_subscription(WrenchStamped, 'contact_force', forces.append,
+                                       qos_profile_sensor_data)
+        client = probe.node.create_client(Trigger, 'rig/estop')
+
+        def due():
+            return forces and forces[-1].header.stamp.sec + \
+                forces[-1].header.stamp.nanosec * 1e-9 >= estop_after
+        # A run that ends before (a trip) gets no e-stop: its outcome says why.
+        wait_until(lambda: due() or proc.poll() is not None, 120,
+                   f'the line at {estop_after:g} s')
+        if due():
+            estop = time.time()
+            fut = client.call_async(Trigger.Request())
+            wait_until(fut.done, 10, 'the answer of rig/estop')
+            assert fut.result().success, fut.result().message
+    proc.wait(timeout=150)
+    out.join()
+    truth = json.loads((bag / 'rig_truth.json').read_text())
+    rep = json.loads((bag / 'rig_report.json').read_text())
+    st = statuses(bag)
+    closed = next((s['wall_time'] for s in st if s.get('phase') == 'running'), None)
+    fault_wall = estop if estop is not None else truth['fault'].get('began_wall_time')
+    quality = {}
+    if (bag / 'quality_report.json').is_file():
+        quality = json.loads((bag / 'quality_report.json').read_text())
+    return {'exit': proc.returncode, 'text': out.text(), 'truth': truth, 'rig': rep,
+            'statuses': st, 'closed_wall': closed, 'fault_wall': fault_wall,
+            'quality': quality}
+
+
+@pytest.fixture(scope='module')
+def clean(tmp_path_factory):
+    """Run clean on its own domain: the outcome, and first contact to loop closed (s)."""
+    folder = tmp_path_factory.mktemp('clean')
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_DOMAIN_ID', str(_domain()))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        r = run_fault(folder, rig_yaml(folder), {})
+    contact = r['truth']['fault'].get('first_contact_wall_time')
+    r['close_after_contact'] = (r['closed_wall'] - contact) if contact and r['closed_wall'] \
+        else None
+    return r
+
+
+def _domain() -> int:
+    d = next(_DOMAINS)
+    base = int(os.environ.get('PANTO_TEST_DOMAIN_BASE', '0'))
+    return base + (d - base) % 14 if base else d
+
+
+def computer_stall(r: dict) -> float:
+    """Return the longest stall of this computer (ms) the bridge and the rig measured."""
+    rep, truth = r['rig'], r['truth']
+    return max([*(rep.get('max_supervise_gap_ms') or {}).values(),
+                truth.get('max_late_ms') or 0.0, 0.0])
+
+
+def check_safe(r: dict, name: str) -> None:
+    """Check safety (never skipped): force, speed, the park or its absence said."""
+    truth, rep = r['truth'], r['rig']
+    t = truth['truth']
+    context = f'{name}: exit {r["exit"]}, trips {rep.get("trips")}\n{r["text"][-3000:]}'
+    assert t['max_contact_force_n'] <= truth['force_limit_n'], context
+    speed = t['max_segment_speed_after_onset_mps'] if name not in ('none', 'estop') \
+        else t['max_segment_speed_mps']
+    assert speed <= truth['velocity_limit_mps'] * 1.0001, context
+    truly_parked = abs(t['final_segment_z_m'] - truth['park_m']) <= 1e-3 and \
+        t['final_contact_force_n'] <= 1.0
+    if r['exit'] == EXIT_NOT_PARKED:
+        assert rep.get('parked') is False, context
+    else:
+        # Parked, truly and as the bridge measured it.
+        assert truly_parked, context
+        assert rep.get('parked') is True, context
+
+
+def check_outcome(r: dict, name: str, codes: set, trip: str | None) -> None:
+    """Exit and trip code as expected, or a skip naming the stall that explains them."""
+    rep = r['rig']
+    got = (rep.get('trips') or [{}])[0]
+    ok = r['exit'] in codes and got.get('code') == trip
+    if ok:
+        return
+    stalled = computer_stall(r)
+    early = got.get('wall_time') is not None and r['fault_wall'] is not None and \
+        got['wall_time'] < r['fault_wall']
+    blamed = 'computer stalled' in (got.get('reason') or '')
+    if stalled > STALL_MS and (early or (name == 'none' and got) or blamed):
+        pytest.skip(f'{name}: this computer stalled the realtime rig loop for {stalled:.0f} '
+                    f'ms and the run ended {r["exit"]} ({got.get("code")}: '
+                    f'{got.get("reason")}) {"before the fault" if early else ""}')
+    pytest.fail(f'{name}: exit {r["exit"]} (expected {sorted(codes)}), trip '
+                f'{got.get("code")!r} (expected {trip!r}): {got.get("reason")}; fault '
+                f'{where(r)}; longest stall {stalled:.0f} ms\n{r["text"][-4000:]}')
+
+
+def where(r: dict) -> str:
+    if r['fault_wall'] is None:
+        return 'never began'
+    if r['closed_wall'] is None:
+        return 'began before the loop closed (it never did)'
+    return f'{r["fault_wall"] - r["closed_wall"]:+.2f} s after the loop closed'
+
+
+@pytest.mark.slow
+def test_clean_run_exits_0(clean):
+    check_safe(clean, 'none')
+    check_outcome(clean, 'none', {0}, None)
+    assert clean['rig']['run_complete'] and clean['truth']['fault']['began_s'] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', list(CASES))
+def test_fault_is_safe_and_reported(domain, probe, tmp_path, clean, name):
+    params, codes, trip = CASES[name]
+    close = clean['close_after_contact'] or CLOSE_AFTER_CONTACT
+    params = dict(params)
+    if params.get('fault'):
+        params.setdefault('fault_from', 'contact')
+        params.setdefault('fault_at_s', round(close + FAULT_AFTER, 3))
+    r = run_fault(tmp_path, rig_yaml(tmp_path), params,
+                  estop_after=FAULT_AFTER if name == 'estop' else None, probe=probe)
+    assert r['fault_wall'] is not None, f'{name}: the fault never began\n{r["text"]}'
+    check_safe(r, name)
+    check_outcome(r, name, codes, trip)
+    if name == 'offset_drift':
+        # Read again when parked at the end: the drift, against the true one then.
+        t = r['truth']
+        true_end = 5.0 * (t['truth']['final_t_s'] - t['fault']['onset_s'])
+        drift = find(r['rig'], 'offset_drift_n')
+        assert drift is not None, r['rig']
+        assert 0.3 * true_end <= abs(drift) <= true_end + 2.0, (drift, true_end)
+    if r['exit'] == EXIT_DEGRADED:
+        assert r['quality'].get('reasons'), r['quality']
+
+
+def find(data, key):
+    """Return the first value of ``key`` anywhere in nested dicts and lists, or None."""
+    if isinstance(data, dict):
+        if key in data:
+            return data[key]
+        data = list(data.values())
+    if isinstance(data, list):
+        for item in data:
+            found = find(item, key)
+            if found is not None:
+                return found
+    return None
+
+
+def test_fault_parameters_are_checked_before_start(tmp_path):
+    from panto_ros.launcher import RunConfig, plan_run
+    from panto_ros.physics.params import ConfigError
+    for params, message in (({'fault': 'jammed'}, "unknown fault 'jammed'"),
+                            ({'fault': 'stall'}, "fault 'stall' needs fault_value"),
+                            ({'fault': 'stuck', 'fault_at_s': -1.0}, 'fault_at_s')):
+        with pytest.raises(ConfigError, match=message):
+            plan_run(RunConfig(rig='virtual', duration=2.0, bag=str(tmp_path / 'bag'),
+                               params={'virtual_rig': params}), tmp_path / 'params')
+    plan = plan_run(RunConfig(rig='virtual', duration=2.0, bag=str(tmp_path / 'bag')),
+                    tmp_path / 'params')
+    assert plan.node('virtual_rig').parameters['report_path'] == \
+        str(tmp_path / 'bag' / 'rig_truth.json')
