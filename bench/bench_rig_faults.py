@@ -302,7 +302,14 @@ def main() -> int:
     ap.add_argument('--lock', help='flock held for each run and its latency measurement')
     ap.add_argument('--keep', metavar='DIR', help='keep the bags and reports here')
     ap.add_argument('--json', metavar='FILE', help='write the rows as JSON')
+    ap.add_argument('--report', metavar='DIR',
+                    help='print the table of the runs kept in DIR (--keep) and exit')
     args = ap.parse_args()
+    if args.report:
+        rows = [json.loads(p.read_text()) for p in sorted(Path(args.report).glob('*.row.json'),
+                                                          key=lambda p: p.stat().st_mtime)]
+        print_rows(rows)
+        return 0
     names = args.only.split(',') if args.only else list(FAULTS)
     unknown = [n for n in names if n not in FAULTS]
     if unknown:
@@ -337,6 +344,7 @@ def main() -> int:
         tag = name if queue.count(name) == 1 else f'{name}_{i + 1}'
         row = run_one(name, args, onset, workdir, tag)
         rows.append(row)
+        (workdir / f'{tag}.row.json').write_text(json.dumps(row, indent=1, default=str))
         contact = (row['truth'].get('fault') or {}).get('first_contact_wall_time')
         if contact and row['loop_closed_wall']:
             if close_after is None:
@@ -347,6 +355,15 @@ def main() -> int:
         print(f'{tag}: exit {row["exit"]} in {row["wall_s"]:.0f} s; {row["latency"]}',
               flush=True)
     print()
+    print_rows(rows)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
+    print(f'bags and reports: {workdir}')
+    return 0
+
+
+def print_rows(rows: list[dict]) -> None:
+    """Print the table, then per run the latency, the trip and what went wrong."""
     print(table(rows))
     print()
     for r in rows:
@@ -361,10 +378,6 @@ def main() -> int:
             print(f'  bridge supervisor longest gap: {max(gaps.values()):.1f} ms')
         if verdict(r)[0] != 'ok':
             print('  ' + '\n  '.join(r['tail']))
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
-    print(f'bags and reports: {workdir}')
-    return 0
 
 
 if __name__ == '__main__':
