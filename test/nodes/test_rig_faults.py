@@ -216,18 +216,53 @@ def _domain() -> int:
     return base + (d - base) % 14 if base else d
 
 
-def computer_stall(r: dict) -> float:
-    """Return the longest stall of this computer (ms) the bridge and the rig measured."""
+def computer_stalls(r: dict) -> list[str]:
+    """Return the stalls of this computer the bridge and the rig measured, in words."""
     rep, truth = r['rig'], r['truth']
-    return max([*(rep.get('max_supervise_gap_ms') or {}).values(),
-                truth.get('max_late_ms') or 0.0, 0.0])
+    out = []
+    gap = max([*(rep.get('max_supervise_gap_ms') or {}).values(), 0.0])
+    if gap > STALL_MS:
+        out.append(f'rig_bridge ran nothing for {gap:.0f} ms')
+    late = truth.get('max_late_ms') or 0.0
+    if late > STALL_MS:
+        out.append(f'virtual_rig woke {late:.0f} ms late')
+    return out
+
+
+def computer_reason(r: dict) -> str | None:
+    """Return how a measured stall of this computer explains the outcome, or None.
+
+    A trip before the fault, a bridge_stall trip, a stale trip while the rig's own
+    process was not scheduled beyond the stale limit, the old bridge's stale trip that
+    blames its own stall, or a degraded run whose every reason is a stall of the bridge.
+    """
+    rep, truth = r['rig'], r['truth']
+    stalls = computer_stalls(r)
+    if not stalls:
+        return None
+    trip = (rep.get('trips') or [None])[0]
+    if trip is not None:
+        if trip['code'] == 'bridge_stall' or 'computer stalled' in trip['reason']:
+            return trip['reason']
+        if r['fault_wall'] is not None and trip.get('wall_time', 0.0) < r['fault_wall']:
+            return f'{trip["code"]} trip before the fault ({trip["reason"]})'
+        stale = rep.get('limits', {}).get('stale_s', 0.0) * 1e3
+        if trip['code'] == 'stale' and (truth.get('max_late_ms') or 0.0) > stale:
+            return f'stale trip while virtual_rig was not scheduled ({trip["reason"]})'
+        return None
+    reasons = rep.get('degraded_reasons') or []
+    if r['exit'] == EXIT_DEGRADED and reasons and all(
+            x.startswith('rig_bridge ran nothing') for x in reasons):
+        return '; '.join(reasons)
+    return None
 
 
 def check_safe(r: dict, name: str) -> None:
     """Check safety (never skipped): force, speed, the park or its absence said."""
     truth, rep = r['truth'], r['rig']
     t = truth['truth']
-    context = f'{name}: exit {r["exit"]}, trips {rep.get("trips")}\n{r["text"][-3000:]}'
+    context = (f'{name}: exit {r["exit"]}, trips {rep.get("trips")}, truth {t}\n'
+               f'{r["text"][-3000:]}')
     assert t['max_contact_force_n'] <= truth['force_limit_n'], context
     speed = t['max_segment_speed_after_onset_mps'] if name not in ('none', 'estop') \
         else t['max_segment_speed_mps']
@@ -235,31 +270,29 @@ def check_safe(r: dict, name: str) -> None:
     truly_parked = abs(t['final_segment_z_m'] - truth['park_m']) <= 1e-3 and \
         t['final_contact_force_n'] <= 1.0
     if r['exit'] == EXIT_NOT_PARKED:
-        assert rep.get('parked') is False, context
+        # Not parked, and said so: the actuator's position is unknown.
+        assert rep.get('parked') is False and rep.get('actuator') == 'unknown', context
     else:
         # Parked, truly and as the bridge measured it.
         assert truly_parked, context
         assert rep.get('parked') is True, context
+        assert rep.get('park_measured_m') == pytest.approx(truth['park_m'], abs=2e-3), context
 
 
 def check_outcome(r: dict, name: str, codes: set, trip: str | None) -> None:
     """Exit and trip code as expected, or a skip naming the stall that explains them."""
     rep = r['rig']
     got = (rep.get('trips') or [{}])[0]
-    ok = r['exit'] in codes and got.get('code') == trip
-    if ok:
+    if r['exit'] in codes and got.get('code') == trip:
         return
-    stalled = computer_stall(r)
-    early = got.get('wall_time') is not None and r['fault_wall'] is not None and \
-        got['wall_time'] < r['fault_wall']
-    blamed = 'computer stalled' in (got.get('reason') or '')
-    if stalled > STALL_MS and (early or (name == 'none' and got) or blamed):
-        pytest.skip(f'{name}: this computer stalled the realtime rig loop for {stalled:.0f} '
-                    f'ms and the run ended {r["exit"]} ({got.get("code")}: '
-                    f'{got.get("reason")}) {"before the fault" if early else ""}')
+    why = computer_reason(r)
+    if why is not None:
+        pytest.skip(f'{name}: this computer stalled the realtime rig loop '
+                    f'({"; ".join(computer_stalls(r))}) and the run ended {r["exit"]}: {why}')
     pytest.fail(f'{name}: exit {r["exit"]} (expected {sorted(codes)}), trip '
                 f'{got.get("code")!r} (expected {trip!r}): {got.get("reason")}; fault '
-                f'{where(r)}; longest stall {stalled:.0f} ms\n{r["text"][-4000:]}')
+                f'{where(r)}; degraded: {rep.get("degraded_reasons")}; stalls measured: '
+                f'{computer_stalls(r) or "none"}\n{r["text"][-4000:]}')
 
 
 def where(r: dict) -> str:
@@ -291,29 +324,23 @@ def test_fault_is_safe_and_reported(domain, probe, tmp_path, clean, name):
     assert r['fault_wall'] is not None, f'{name}: the fault never began\n{r["text"]}'
     check_safe(r, name)
     check_outcome(r, name, codes, trip)
+    rep, fault = r['rig'], r['truth']['fault']
     if name == 'offset_drift':
         # Read again when parked at the end: the drift, against the true one then.
-        t = r['truth']
-        true_end = 5.0 * (t['truth']['final_t_s'] - t['fault']['onset_s'])
-        drift = find(r['rig'], 'offset_drift_n')
-        assert drift is not None, r['rig']
-        assert 0.3 * true_end <= abs(drift) <= true_end + 2.0, (drift, true_end)
+        true_end = 5.0 * (r['truth']['truth']['final_t_s'] - fault['onset_s'])
+        drift = rep.get('offset_drift_n')
+        assert drift is not None and 0.3 * true_end <= abs(drift) <= true_end + 2.0, \
+            (drift, true_end, rep.get('degraded_reasons'))
+    elif name == 'burst':
+        # The burst itself, with its length: 5 withheld samples and the one releasing them.
+        assert any(b['samples'] >= 6 and 4.0 <= b['length_ms'] <= 6.5
+                   for b in rep.get('bursts') or []), rep.get('bursts')
+    elif name == 'stall':
+        # 30 samples never sent: 30 line steps without a load-cell sample, or more.
+        assert rep.get('skipped_steps', 0) >= fault['dropped_samples'] > 0, \
+            (rep.get('skipped_steps'), fault)
     if r['exit'] == EXIT_DEGRADED:
         assert r['quality'].get('reasons'), r['quality']
-
-
-def find(data, key):
-    """Return the first value of ``key`` anywhere in nested dicts and lists, or None."""
-    if isinstance(data, dict):
-        if key in data:
-            return data[key]
-        data = list(data.values())
-    if isinstance(data, list):
-        for item in data:
-            found = find(item, key)
-            if found is not None:
-                return found
-    return None
 
 
 def test_fault_parameters_are_checked_before_start(tmp_path):
