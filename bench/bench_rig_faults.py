@@ -323,9 +323,9 @@ def main() -> int:
     workdir.mkdir(parents=True, exist_ok=True)
     args.rig_path = args.rig
     if args.stale is not None:
-        from panto_ros.config import config_dir
+        # The rig config of this checkout (the one panto run uses from here).
         src = Path(args.rig) if Path(args.rig).is_file() else \
-            config_dir() / 'rigs' / f'{args.rig}.yaml'
+            HERE.parent / 'config' / 'rigs' / f'{args.rig}.yaml'
         data = yaml.safe_load(src.read_text())
         data['limits']['stale'] = args.stale
         args.rig_path = str(workdir / 'rig.yaml')
