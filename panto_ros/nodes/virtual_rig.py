@@ -98,7 +98,7 @@ class VirtualRigNode(PantoNode):
                               gravity=cfg.gravity)
         self.fault = Fault(cfg.fault, cfg.fault_at_s, cfg.fault_value, cfg.fault_from)
         self.injector = FaultInjector(self.fault)
-        self.truth = Truth()
+        self.truth = Truth(self.rig_config.limits.force_max)
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
         qos = stream_qos(self.mode)
@@ -312,6 +312,11 @@ class VirtualRigNode(PantoNode):
                 f'segment at {t["final_segment_z_m"] * 1e3:.1f} mm at the end (park '
                 f'{rep["park_m"] * 1e3:.0f} mm), contact force '
                 f'{t["final_contact_force_n"]:.1f} N')
+        if t['over_force_limit_count']:
+            self.get_logger().error(
+                f'truth: the contact force went over the {rep["force_limit_n"]:g} N limit '
+                f'{t["over_force_limit_count"]} time(s), the longest for '
+                f'{t["over_force_limit_longest_s"] * 1e3:.0f} ms')
         if self.cfg.report_path:
             write_report(self, self.cfg.report_path, rep, 'virtual_rig report')
 

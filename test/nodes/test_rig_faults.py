@@ -232,9 +232,11 @@ def computer_stalls(r: dict) -> list[str]:
 def computer_reason(r: dict) -> str | None:
     """Return how a measured stall of this computer explains the outcome, or None.
 
-    A trip before the fault, a bridge_stall trip, a stale trip while the rig's own
+    A trip before the fault, a bridge_stall trip of a bridge this computer did not run
+    (not one busy with its own callbacks), a stale trip while the rig's own
     process was not scheduled beyond the stale limit, the old bridge's stale trip that
-    blames its own stall, or a degraded run whose every reason is a stall of the bridge.
+    blames its own stall, or a degraded run whose every reason is a stall of the bridge
+    or the catenary bridging the samples the stalled bridge sent late.
     """
     rep, truth = r['rig'], r['truth']
     stalls = computer_stalls(r)
@@ -242,7 +244,11 @@ def computer_reason(r: dict) -> str | None:
         return None
     trip = (rep.get('trips') or [None])[0]
     if trip is not None:
-        if trip['code'] == 'bridge_stall' or 'computer stalled' in trip['reason']:
+        if trip['code'] == 'bridge_stall':
+            # One that the bridge's own callbacks caused ('busy') is the bridge's.
+            return trip['reason'] if 'this computer did not run rig_bridge' in \
+                trip['reason'] else None
+        if 'computer stalled' in trip['reason']:
             return trip['reason']
         if r['fault_wall'] is not None and trip.get('wall_time', 0.0) < r['fault_wall']:
             return f'{trip["code"]} trip before the fault ({trip["reason"]})'
@@ -250,10 +256,13 @@ def computer_reason(r: dict) -> str | None:
         if trip['code'] == 'stale' and (truth.get('max_late_ms') or 0.0) > stale:
             return f'stale trip while virtual_rig was not scheduled ({trip["reason"]})'
         return None
-    reasons = rep.get('degraded_reasons') or []
+    # Degraded by the stalls alone: the bridge's own, or the contact_force samples the
+    # stalled bridge sent too late for the catenary (which bridged them).
+    reasons = (r['quality'].get('reasons') or []) + (rep.get('degraded_reasons') or [])
     if r['exit'] == EXIT_DEGRADED and reasons and all(
-            x.startswith('rig_bridge ran nothing') for x in reasons):
-        return '; '.join(reasons)
+            x.startswith('rig_bridge ran nothing') or 'bridged by the catenary' in x
+            for x in reasons):
+        return '; '.join(dict.fromkeys(reasons))
     return None
 
 

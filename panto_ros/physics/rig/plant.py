@@ -286,10 +286,15 @@ class Truth:
     """What the rig's sensors do not report: the true contact force and segment motion.
 
     ``add`` takes every plant sample (published or not); ``after`` marks those from a
-    fault's onset on, so the figures after it are kept apart.
+    fault's onset on, so the figures after it are kept apart. With ``force_limit`` (N)
+    it also keeps the longest time the true force stayed above it, and how often.
     """
 
-    def __init__(self):
+    def __init__(self, force_limit: float = math.inf):
+        self.force_limit = float(force_limit)
+        self.over_s = 0.0        # longest time above force_limit (s)
+        self.over_count = 0      # times the true force went above it
+        self._over_from: float | None = None
         self.samples = 0
         self.force_max = -math.inf
         self.force_max_t = math.nan
@@ -297,6 +302,7 @@ class Truth:
         self.speed_max_after = 0.0
         self.force_max_after = -math.inf
         self.last: RigSample | None = None
+        self._prev_t = 0.0
 
     def add(self, s: RigSample, after: bool = False) -> None:
         """Take one sample."""
@@ -304,6 +310,14 @@ class Truth:
         self.last = s
         if s.contact_force > self.force_max:
             self.force_max, self.force_max_t = s.contact_force, s.t
+        if s.contact_force > self.force_limit:
+            if self._over_from is None:
+                self._over_from = s.t
+                self.over_count += 1
+            self.over_s = max(self.over_s, s.t - self._over_from + (s.t - self._prev_t))
+        else:
+            self._over_from = None
+        self._prev_t = s.t
         speed = abs(s.v)
         if speed > self.speed_max:
             self.speed_max = speed
@@ -323,6 +337,8 @@ class Truth:
                 'max_contact_force_n': value(self.force_max),
                 'max_contact_force_t_s': value(self.force_max_t),
                 'max_contact_force_after_onset_n': value(self.force_max_after),
+                'over_force_limit_count': self.over_count,
+                'over_force_limit_longest_s': self.over_s,
                 'max_segment_speed_mps': self.speed_max,
                 'max_segment_speed_after_onset_mps': self.speed_max_after,
                 'final_t_s': last.t if last else None,

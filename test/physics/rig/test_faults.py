@@ -146,7 +146,7 @@ def test_stuck_actuator_holds_the_segment_whatever_the_command(rig):
 
 
 def test_truth_keeps_the_largest_force_and_the_end():
-    t = Truth()
+    t = Truth(force_limit=350.0)
     for n, f in enumerate([0.0, 120.0, 351.5, 80.0, 0.0]):
         t.add(RigSample(n * DT, 0.0, 0.1 - 0.01 * n, -0.3 + 0.1 * n, 0.0, f, 0.1, n),
               after=n >= 3)
@@ -157,4 +157,18 @@ def test_truth_keeps_the_largest_force_and_the_end():
     assert r['max_segment_speed_mps'] == pytest.approx(0.3)
     assert r['max_segment_speed_after_onset_mps'] == pytest.approx(0.1)
     assert r['final_segment_z_m'] == pytest.approx(0.06) and r['final_contact_force_n'] == 0.0
+    assert r['over_force_limit_count'] == 1
+    assert r['over_force_limit_longest_s'] == pytest.approx(DT)
     assert Truth().report()['max_contact_force_n'] is None
+
+
+def test_truth_times_the_force_over_the_limit():
+    t = Truth(force_limit=350.0)
+    forces = [100.0] * 5 + [360.0] * 30 + [100.0] * 5 + [400.0] * 12 + [100.0]
+    for n, f in enumerate(forces):
+        t.add(RigSample(n * DT, 0.0, 0.0, 0.0, 0.0, f, 0.0, n))
+    r = t.report()
+    assert r['over_force_limit_count'] == 2
+    assert r['over_force_limit_longest_s'] == pytest.approx(0.030)
+    assert r['max_contact_force_n'] == 400.0 and r['max_contact_force_t_s'] == \
+        pytest.approx(0.040)
