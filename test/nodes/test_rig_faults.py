@@ -11,10 +11,11 @@ expected ones. The fault comes about 1 s after the loop closes (its onset counte
 the panhead's first contact plus the contact-to-loop time the clean run measured).
 
 The test rig is the shipped one with a 0.2 s stale limit (this shared machine stalls
-the bridge's process for 40-120 ms at times: bench/bench_latency.py), a short tare and
-quicker ramps. An outcome other than the expected one that a measured stall of this
-computer explains (a trip before the fault, or a stale trip the bridge blames on its own
-stall) skips the test, naming the stall; the safety checks never skip.
+the bridge's process for 40-120 ms at times: bench/bench_latency.py), a short tare,
+quicker ramps and a shorter settle. An outcome other than the expected one that a
+measured stall of this computer explains (see ``computer_reason``) skips the test,
+naming the stall; the safety checks never skip. bench/bench_rig_faults.py runs the
+same faults on the shipped rig, in longer runs, as a table.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from panto_ros.nodes.common import LISTENER_REALTIME_QOS
 from .conftest import _DOMAINS, ROOT, Output, Probe, panto, wait_until
 
 #: Closed-loop seconds of each run, and when the fault comes after the loop closes.
-DURATION = 4.0
+DURATION = 3.0
 FAULT_AFTER = 1.0
 #: First contact to loop closed (s) if the clean run cannot measure it.
 CLOSE_AFTER_CONTACT = 5.0
@@ -65,7 +66,8 @@ def rig_yaml(folder: Path) -> str:
     """Write the test rig (see the module docstring); return its path."""
     data = yaml.safe_load((ROOT / 'config' / 'rigs' / 'virtual.yaml').read_text())
     data['limits']['stale'] = 0.2
-    data['ramps'].update(tare_samples=100, approach_velocity=0.1, park_velocity=0.1)
+    data['ramps'].update(tare_samples=100, approach_velocity=0.1, park_velocity=0.1,
+                         settle_time=0.3, settle_band=10.0)
     path = folder / 'rig.yaml'
     path.write_text(yaml.safe_dump(data))
     return str(path)
