@@ -237,6 +237,9 @@ def verdict(row: dict) -> tuple[str, bool]:
     else:
         v = 'ok'
     trip = row['trip'].get('code')
+    if trip is not None and row['fault_wall'] is not None and \
+            row['trip'].get('wall_time', math.inf) < row['fault_wall']:
+        return v, False  # tripped before the fault: it says nothing of the fault
     expected = code in row['expected_exit'] and (
         trip == row['expected_trip'] or (row['expected_trip'] == 'stale' and code == 4
                                          and row['name'] == 'stall')
@@ -261,6 +264,7 @@ def table(rows: list[dict]) -> str:
         z = truth.get('final_segment_z_m')
         fmax = truth.get('max_contact_force_n')
         v, expected = verdict(r)
+        early = to_trip is not None and to_trip < 0
         reason = (trip.get('reason') or '-').replace('|', '/')
         if len(reason) > 90:
             reason = reason[:87] + '...'
@@ -271,6 +275,7 @@ def table(rows: list[dict]) -> str:
             _f(z * 1e3 if z is not None else None, '.1f'),
             f'{_f(fmax, ".1f")} / {r["truth"].get("force_limit_n", "?")}',
             str(r['exit']), v, 'yes' if expected else
+            'no: tripped before the fault' if early else
             f'no (exit {"/".join(map(str, r["expected_exit"]))}, '
             f'trip {r["expected_trip"] or "none"})']) + ' |')
     return '\n'.join(out)
@@ -370,12 +375,26 @@ def print_rows(rows: list[dict]) -> None:
         print(f'{r["tag"]}: latency in the same lock: {r["latency"]}')
         if r['trip'].get('reason'):
             print(f'  trip: {r["trip"]["code"]}: {r["trip"]["reason"]}')
+        truth = r['truth'].get('truth') or {}
+        fault = r['truth'].get('fault') or {}
+        if truth.get('max_contact_force_n') is not None:
+            at = truth['max_contact_force_t_s']
+            rel = '' if fault.get('began_s') is None else \
+                f', {at - fault["began_s"]:+.2f} s from the fault\'s onset'
+            over = truth.get('over_force_limit_count') or 0
+            print(f'  largest true force {truth["max_contact_force_n"]:.1f} N at t={at:.3f} s '
+                  f'(rig time{rel})' + (f'; over the limit {over} time(s), the longest '
+                                        f'{truth["over_force_limit_longest_s"] * 1e3:.0f} ms'
+                                        if over else ''))
         if r['estop_answer']:
             print(f'  e-stop answered in {r["estop_answer"][0] * 1e3:.0f} ms: '
                   f'{r["estop_answer"][1]}')
         gaps = (r['rig_report'].get('max_supervise_gap_ms') or {})
         if gaps:
-            print(f'  bridge supervisor longest gap: {max(gaps.values()):.1f} ms')
+            print(f'  bridge supervisor longest gap: {max(gaps.values()):.1f} ms; virtual_rig '
+                  f'woke at most {r["truth"].get("max_late_ms", 0.0):.1f} ms late')
+        for reason in r['rig_report'].get('degraded_reasons') or []:
+            print(f'  degraded: {reason}')
         if verdict(r)[0] != 'ok':
             print('  ' + '\n  '.join(r['tail']))
 
