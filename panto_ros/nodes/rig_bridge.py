@@ -27,11 +27,16 @@ Lifecycle (standard services ``rig_bridge/change_state`` etc., ``ros2 lifecycle`
 
 Envelope (limits from the rig config, read-only at run time): stroke, velocity,
 acceleration, force over a limit for too long, loss of contact for too long, stale
-hardware samples, NaN/inf in any input. A trip (or ``rig/estop``, std_srvs/Trigger)
-holds the command, then ramps to park within the velocity limit; /diagnostics goes to
+hardware samples, NaN/inf in any input; and the checks of
+:mod:`panto_ros.physics.rig.supervision` (command following, the load cell on the
+approach, a measured park, the drift at park, shaped commands). A trip (or
+``rig/estop``, std_srvs/Trigger) holds the command, then ramps to park within the
+velocity limit, on this node's clock whatever the hardware sends; /diagnostics goes to
 ERROR with the reason; ``rig/status`` (latched JSON, recorded in the bag) and the
-report carry the trip and its cause; with ``exit_on_trip`` the node exits with
-EXIT_TRIPPED once parked (``panto run`` then exits with its own documented code).
+report carry the trip, its cause and whether the park was measured. With
+``exit_on_trip`` the node exits EXIT_TRIPPED once the park is measured, or
+EXIT_NOT_PARKED when it is not confirmed in time. A stall of this node is aged from its
+end, degrades the run and trips past ``limits.bridge_stall``.
 
 Modes: ``realtime``: each load-cell sample gives one contact_force sample (stamped
 with the loop's step, as pantograph_sim's ticks are), each wire state one command.
@@ -43,6 +48,7 @@ the loop is deterministic.
 from __future__ import annotations
 
 from collections import deque
+import gc
 import json
 import math
 import time
@@ -72,6 +78,7 @@ from panto_ros.nodes.common import (
     step_ns,
     step_of,
     stream_qos,
+    take_all,
     to_stamp,
     write_json,
 )
@@ -99,6 +106,8 @@ EXIT_NOT_PARKED = 7
 #: Exit code of an autostarting rig_bridge whose configure was refused (the reason is logged).
 EXIT_CONFIG = 2
 SUPERVISE_S = 0.005
+#: Wire states taken at once when answering the newest (a bound, not a buffer).
+WIRE_DRAIN = 64
 
 HINTS = {
     'activate': 'configure first (it loads the rig config and tares the load cell)',
@@ -205,9 +214,15 @@ class RigBridge(LifecycleNode):
         self.bursts: list[dict] = []
         self.skipped_steps = 0
         self.repeated_samples = 0
+        self.superseded_wires = 0  # realtime: wire states a newer one made unneeded
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
         self._cpu_at = time.thread_time()
+        # The collector's pauses, by generation: a stall this node's own CPU time calls
+        # busy may be one of them.
+        self.gc_pauses = {0: [0, 0.0], 1: [0, 0.0], 2: [0, 0.0]}  # count, longest s
+        self._gc_start = None
+        gc.callbacks.append(self._on_gc)
         self._last_gap = 0.0
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
         self._prev_cell = None  # (stamp ns, arrival) of the previous load-cell sample
@@ -225,6 +240,15 @@ class RigBridge(LifecycleNode):
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
         self._autostart = 'configure' if cfg.autostart else None
         self.conditions = parse_wait_for(cfg.wait_for)
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == 'start':
+            self._gc_start = time.perf_counter()
+        elif self._gc_start is not None:
+            took = time.perf_counter() - self._gc_start
+            rec = self.gc_pauses[info.get('generation', 2)]
+            rec[0] += 1
+            rec[1] = max(rec[1], took)
 
     # --- PantoNode protocol (run_node) --------------------------------------------------
 
@@ -437,6 +461,7 @@ class RigBridge(LifecycleNode):
         # A bridge that ran nothing for about as long caused the bunch itself.
         if self._last_gap >= 0.8 * span:
             return
+        self.core.follow.started = False  # the rig's commands were late: check afresh
         self.bursts.append({'samples': n + 1, 'length_ms': span * 1e3,
                             'phase': self.core.phase, 't_s': stamp / 1e9})
         self._degrade(f'the hardware delivered {n + 1} samples ({span * 1e3:.1f} ms of rig '
@@ -620,7 +645,25 @@ class RigBridge(LifecycleNode):
             if self.mode == 'lockstep':
                 if t == step_ns(self.loop_n, self.rate):
                     self._send(core.on_wire(z, v, m, m))
-            elif self._wire_step < m <= self.loop_n:
+                return
+            # Only the newest waiting answer is worth a command: behind (a stall, a
+            # busy bridge), one compensation instead of one per queued answer lets the
+            # bridge catch up rather than fall further behind.
+            newer = []
+            take_all(self.sub_wire, lambda w, _info: newer.append(w), WIRE_DRAIN)
+            for w in reversed(newer):
+                try:
+                    j = list(w.name).index(WIRE_JOINT) if w.name else 0
+                    wz, wv = w.position[j], w.velocity[j]
+                except (ValueError, IndexError):
+                    self.bad_samples += 1
+                    continue
+                wm = step_of(stamp_ns(w.header.stamp), self.rate)
+                if math.isfinite(wz) and math.isfinite(wv) and wm <= self.loop_n:
+                    self.superseded_wires += 1 + newer.index(w)
+                    z, v, m = wz, wv, wm
+                    break
+            if self._wire_step < m <= self.loop_n:
                 self._wire_step = m
                 self._send(core.on_wire(z, v, m, self.loop_n))
 
@@ -756,6 +799,9 @@ class RigBridge(LifecycleNode):
         if gap > limit and self.mode == 'realtime':
             # The samples that came meanwhile wait in the reader: age them from now on.
             self._resumed_at = now
+            # Commands sent late reach the rig later than the actuator model assumes:
+            # start the following check again from the measured segment.
+            core.follow.started = False
             if moving:
                 # Its own CPU time tells a bridge that could not keep up (its callbacks
                 # took the time) from one this computer did not run.
@@ -882,10 +928,17 @@ class RigBridge(LifecycleNode):
             self._transition_at = time.monotonic()
             self._autostart = None
         elif self._autostart == 'configure' and time.monotonic() - self._created > 10.0:
-            self.get_logger().warning('autostart: no rig hardware yet (realtime: no load-cell '
-                                      'and actuator-state samples; lockstep: nobody subscribes '
-                                      'rig/actuator/command) or the wait_for conditions '
-                                      f'{self.cfg.wait_for} do not hold',
+            if self.mode == 'realtime':
+                missing = [self.resolve_topic_name(name) for name, got in (
+                    ('rig/load_cell', self.cell), ('rig/actuator/state', self.state),
+                    ('rig/segment/imu', self.accel if self.accelerometer else True))
+                    if got is None]
+            else:
+                missing = [] if self.pub_cmd.get_subscription_count() else [
+                    'a subscriber of ' + self.resolve_topic_name('rig/actuator/command')]
+            what = ('no samples yet on ' + ', '.join(missing)) if missing else \
+                f'the wait_for conditions {self.cfg.wait_for} do not hold'
+            self.get_logger().warning(f'autostart: waiting for the rig hardware: {what}',
                                       throttle_duration_sec=5.0)
 
     def _publish_diagnostics(self) -> None:
@@ -957,6 +1010,9 @@ class RigBridge(LifecycleNode):
                 'stalls': self.stalls, 'bursts': self.bursts,
                 'skipped_steps': self.skipped_steps,
                 'repeated_samples': self.repeated_samples,
+                'superseded_wires': self.superseded_wires,
+                'gc_pauses': {f'gen{g}': {'count': c, 'longest_ms': m * 1e3}
+                              for g, (c, m) in self.gc_pauses.items()},
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 
