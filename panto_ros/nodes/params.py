@@ -424,7 +424,7 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
           "panhead's first contact with the segment.", choices=FAULT_FROM),
     Param('publish_truth', bool, True, 'Publish rig/truth (sensor_msgs/JointState, every '
           'sample): what no sensor reports, the true segment height, velocity and contact '
-          'force (effort) and the panhead height.'),
+          'force (effort) and the panhead height and velocity.'),
     Param('report_path', str, '', 'Report (JSON) written at exit: the true contact force '
           'and segment position, and the fault as played; empty: none.'),
     _run_id(),

@@ -34,8 +34,9 @@ a stall of its publishing. The truth no sensor gives goes out on ``rig/truth``
 (sensor_msgs/JointState, every sample, stamped like the others, whatever the fault):
 joint ``joint`` with the true segment position, velocity and, as effort, the true
 contact force between panhead and segment (N, pressing positive); joint ``panhead``
-with the panhead height. ``report_path`` gets at exit the fault as played and the true
-figures (largest contact force and when, the segment's final position).
+with the panhead height and velocity (the same force as effort). ``report_path`` gets
+at exit the fault as played and the true figures (largest contact force and when, how
+long it stayed over the force limit, the segment's final position).
 """
 
 from __future__ import annotations
@@ -200,7 +201,7 @@ class VirtualRigNode(PantoNode):
             tr = self._truth
             tr.header.stamp = to_stamp(step_ns(s.n, self.rate))
             tr.position = [s.z, s.head_z]
-            tr.velocity = [s.v, 0.0]
+            tr.velocity = [s.v, s.head_v]
             tr.effort = [s.contact_force, s.contact_force]
             self.pub_truth.publish(tr)
 

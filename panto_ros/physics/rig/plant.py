@@ -52,6 +52,7 @@ class RigSample:
     contact_force: float  # N, the true force between panhead and segment (not measured)
     head_z: float        # m, panhead height (not measured)
     n: int = 0           # sample index (t = n dt)
+    head_v: float = 0.0  # m/s, panhead velocity (not measured)
 
 
 class VirtualRig:
@@ -103,8 +104,9 @@ class VirtualRig:
     def sample(self) -> RigSample:
         """Return the reading and the state now (draws the load-cell noise)."""
         a = self.actuator
-        return RigSample(self.t, self.cell.sample(), a.z, a.v, a.a, self.force,
-                         self.side.head()[0], self.n)
+        head_z, head_v = self.side.head()
+        return RigSample(self.t, self.cell.sample(), a.z, a.v, a.a, self.force, head_z,
+                         self.n, head_v)
 
     def step(self, command: float) -> RigSample:
         """Apply ``command`` (m) from now and advance one period; return the new sample."""
