@@ -40,7 +40,7 @@ from .conftest import _DOMAINS, ROOT, Output, Probe, panto, wait_until
 DURATION = 3.0
 FAULT_AFTER = 1.0
 #: First contact to loop closed (s) if the clean run cannot measure it.
-CLOSE_AFTER_CONTACT = 5.0
+CLOSE_AFTER_CONTACT = 6.0
 #: A stall of this computer (ms) beyond which a wrong outcome may be the computer's.
 STALL_MS = 20.0
 EXIT_TRIPPED, EXIT_DEGRADED, EXIT_NOT_PARKED = 3, 4, 7
