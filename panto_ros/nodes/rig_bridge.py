@@ -225,9 +225,9 @@ class RigBridge(LifecycleNode):
         gc.callbacks.append(self._on_gc)
         self._last_gap = 0.0
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
-        self._prev_cell = None  # (stamp ns, arrival) of the previous load-cell sample
-        self._bunch = 0
-        self._bunch_from = None
+        self._prev_cell = None  # (stamp ns, arrival, CPU time) of the previous load cell
+        self._bunch = 0  # in a burst: the samples sent with its first
+        self._bunch_base = 0.0
         self._park_logged = False
         self._confirmed_at = None
         self._drift_note = None
@@ -438,34 +438,44 @@ class RigBridge(LifecycleNode):
         self.activity += 1
         self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
         if self.mode == 'realtime':
-            self._watch_arrivals(*self.cell[::2])
+            self._watch_bursts(self.cell[0], self.cell[2])
         if self.mode == 'realtime' or self._lockstep_complete():
             self._process()
 
-    def _watch_arrivals(self, stamp: int, arrived: float) -> None:
-        """Note bursts: samples a period apart in rig time that arrive together."""
-        prev, self._prev_cell = self._prev_cell, (stamp, arrived)
+    def _watch_bursts(self, stamp: int, arrived: float) -> None:
+        """Note bursts: samples a period apart in rig time that come together, late.
+
+        A burst is the hardware's only when this node was waiting meanwhile: its own
+        CPU time over the gap was small (not busy) and its supervision ran during it (it
+        was scheduled). (The EventsExecutor gives no DDS source timestamps.)
+        """
+        cpu = time.thread_time()
+        prev, self._prev_cell = self._prev_cell, (stamp, arrived, cpu)
         if prev is None:
             return
-        if stamp - prev[0] < 0.5e9 * self.dt:
+        wall = arrived - prev[1]
+        if self._bunch and arrived - stamp / 1e9 - self._bunch_base > 0.5 * self.dt:
+            # Still behind the offset before the burst: one of the samples sent with it.
+            self.bursts[-1]['samples'] += 1
             return
-        if arrived - prev[1] < 0.25 * self.dt:
-            if self._bunch == 0:
-                self._bunch_from = prev
-            self._bunch += 1
+        self._bunch = 0
+        late = wall - (stamp - prev[0]) / 1e9
+        if late < 4.0 * self.dt or self.core is None \
+                or self.core.phase in ('unconfigured', 'taring'):
             return
-        n, self._bunch = self._bunch, 0
-        if n < 5 or self.core is None or self.core.phase in ('unconfigured', 'taring'):
-            return
-        span = (prev[0] - self._bunch_from[0]) / 1e9
-        # A bridge that ran nothing for about as long caused the bunch itself.
-        if self._last_gap >= 0.8 * span:
-            return
+        if cpu - prev[2] > 0.5 * wall or self._supervised_at < prev[1] + 0.25 * wall:
+            return  # busy, or not scheduled: this node's lateness, not the rig's
+        self._bunch = 1
+        self._bunch_base = prev[1] - prev[0] / 1e9  # arrival minus stamp before it
         self.core.follow.started = False  # the rig's commands were late: check afresh
-        self.bursts.append({'samples': n + 1, 'length_ms': span * 1e3,
-                            'phase': self.core.phase, 't_s': stamp / 1e9})
-        self._degrade(f'the hardware delivered {n + 1} samples ({span * 1e3:.1f} ms of rig '
-                      f'time) at once in phase {self.core.phase}; ridden inside the envelope')
+        self.bursts.append({'samples': 1, 'length_ms': late * 1e3, 'phase': self.core.phase,
+                            't_s': stamp / 1e9})
+        worst = max(b['length_ms'] for b in self.bursts)
+        reason = (f'the rig sent its samples late and together {len(self.bursts)} '
+                  f'time(s) (longest {worst:.1f} ms late); ridden inside the envelope')
+        self.degraded_reasons = [r for r in self.degraded_reasons
+                                 if not r.startswith('the rig sent')]
+        self._degrade(reason)
 
     def _stall_reason(self) -> None:
         """One degraded reason for every stall the bridge rode (replaced as they add up)."""
@@ -592,6 +602,8 @@ class RigBridge(LifecycleNode):
                     core.sent(m, f)
                 if n > self.loop_n + 1:
                     self.skipped_steps += n - self.loop_n - 1
+                    self.degraded_reasons = [r for r in self.degraded_reasons
+                                             if 'line steps had no load-cell' not in r]
                     self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
                                   '(the hardware skipped them or they were lost)')
             self.loop_n = n
