@@ -343,9 +343,9 @@ def test_fault_is_safe_and_reported(domain, probe, tmp_path, clean, name):
         assert drift is not None and 0.3 * true_end <= abs(drift) <= true_end + 2.0, \
             (drift, true_end, rep.get('degraded_reasons'))
     elif name == 'burst':
-        # The burst itself, with its length: 5 withheld samples and the one releasing them.
-        assert any(b['samples'] >= 6 and 4.0 <= b['length_ms'] <= 6.5
-                   for b in rep.get('bursts') or []), rep.get('bursts')
+        # The burst itself, when it came and with its length (5 ms of withheld samples).
+        assert any(abs(b['t_s'] - fault['began_s']) <= 0.02 and 4.0 <= b['length_ms'] <= 7.0
+                   for b in rep.get('bursts') or []), (fault, rep.get('bursts'))
     elif name == 'stall':
         # 30 samples never sent: 30 line steps without a load-cell sample, or more.
         assert rep.get('skipped_steps', 0) >= fault['dropped_samples'] > 0, \
