@@ -44,6 +44,10 @@ CLOSE_AFTER_CONTACT = 6.0
 #: A stall of this computer (ms) beyond which a wrong outcome may be the computer's.
 STALL_MS = 20.0
 EXIT_TRIPPED, EXIT_DEGRADED, EXIT_NOT_PARKED = 3, 4, 7
+#: Rig time (s) of the stall in the test of virtual_rig alone: late enough that the probe
+#: has matched the rig's publishers (the rig's time starts with the node, not with the
+#: discovery, which took over 1 s here under load).
+STALL_AT = 4.0
 
 #: fault -> (virtual_rig parameters, expected exit codes, expected trip code).
 CASES = {
@@ -91,15 +95,15 @@ def test_virtual_rig_plays_a_stall_and_its_time_runs_on_or_pauses(domain, probe,
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     rig = subprocess.Popen(
         [sys.executable, '-m', 'panto_ros.nodes.virtual_rig', '--ros-args', '-p',
-         'fault:=stall', '-p', 'fault_at_s:=1.0', '-p', 'fault_value:=0.05', '-p',
+         'fault:=stall', '-p', f'fault_at_s:={STALL_AT!r}', '-p', 'fault_value:=0.05', '-p',
          f'time_runs_on:={str(runs_on).lower()}', '-p', f'report_path:={report}'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = Output(rig)
     try:
         def stamp(m):
             return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-        wait_until(lambda: truths and stamp(truths[-1]) > 1.6, 60, 'rig/truth past 1.6 s',
-                   proc=rig)
+        wait_until(lambda: truths and stamp(truths[-1]) > STALL_AT + 0.6, 60,
+                   f'rig/truth past {STALL_AT + 0.6:g} s', proc=rig)
         # The process stopped 150 ms (as a computer that does not schedule it): a real
         # rig's time runs on through it, the virtual rig's own pauses by default.
         rig.send_signal(signal.SIGSTOP)
@@ -116,22 +120,33 @@ def test_virtual_rig_plays_a_stall_and_its_time_runs_on_or_pauses(domain, probe,
     cell_t = sorted(stamp(m) for m in cells)
     state_t = sorted(stamp(m) for m in states)
     truth_t = sorted(stamp(m) for m in truths)
-    # The stall: nothing stamped 1.000-1.049 s, then fresh samples (none held back).
+    assert truth_t[0] < STALL_AT - 0.5, f'the probe matched the rig only at {truth_t[0]:.3f} s'
+    # The stall: nothing stamped in its 50 ms, then fresh samples (none held back).
     for ts in (cell_t, state_t):
-        assert not [t for t in ts if 1.0 - 1e-6 < t < 1.05 - 1e-6], ts[900:1100]
-        assert [t for t in ts if 0.95 < t < 1.0] and [t for t in ts if 1.05 - 1e-6 < t < 1.1]
-    assert [t for t in truth_t if 1.0 < t < 1.05], 'the truth goes out through the stall'
+        assert not [t for t in ts if STALL_AT - 1e-6 < t < STALL_AT + 0.05 - 1e-6], \
+            [t for t in ts if STALL_AT - 0.1 < t < STALL_AT + 0.1]
+        if not runs_on:  # (a rig whose time runs on may have missed those ticks)
+            assert [t for t in ts if STALL_AT - 0.05 < t < STALL_AT], ts[:3]
+            assert [t for t in ts if STALL_AT + 0.05 - 1e-6 < t < STALL_AT + 0.1], ts[:3]
+    assert [t for t in truth_t if STALL_AT < t < STALL_AT + 0.05], 'no truth in the stall'
     rep = json.loads(report.read_text())
-    assert rep['fault']['fault'] == 'stall' and rep['fault']['onset_s'] == 1.0
-    assert rep['fault']['began_s'] == pytest.approx(1.0, abs=1e-6)
+    assert rep['fault']['fault'] == 'stall' and rep['fault']['onset_s'] == STALL_AT
+    # The first sample it touched: the one at the onset, unless the rig's time ran on
+    # over it (a missed tick is integrated, never sent, so no fault touches it).
+    began = rep['fault']['began_s']
+    assert began == pytest.approx(STALL_AT, abs=1e-6) or (runs_on and STALL_AT < began <
+                                                            STALL_AT + 0.05), began
     assert rep['time_runs_on'] is runs_on
     # Parked: the panhead rests on its stop, clear of the segment.
     assert rep['truth']['max_contact_force_n'] == 0.0
     assert rep['truth']['final_segment_z_m'] == pytest.approx(rep['park_m'], abs=1e-9)
-    gaps = [b - a for a, b in zip(cell_t, cell_t[1:]) if b > 1.1]
+    gaps = [b - a for a, b in zip(cell_t, cell_t[1:]) if b > STALL_AT + 0.1]
+    # Every tick in the truth, integrated or not.
+    truth_gaps = [b - a for a, b in zip(truth_t, truth_t[1:]) if b > STALL_AT + 0.1]
+    assert max(truth_gaps) < 0.05, max(truth_gaps)
     if runs_on:
         # Its time ran on: a gap of >= 150 ms in the stamps (the ticks it missed were
-        # integrated, not published) and every tick still in the truth.
+        # integrated, not published).
         assert max(gaps) >= 0.14, max(gaps)
         assert rep['missed_ticks'] >= 140
         assert rep['fault']['dropped_samples'] <= 50
