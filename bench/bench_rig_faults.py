@@ -61,7 +61,7 @@ FAULTS = {
     'state_dropped': ({'fault': 'state_dropped'}, (7,), 'stale'),
     'offset_drift': ({'fault': 'offset_drift', 'fault_value': 5.0}, (4,), None),
     'estop': ({}, (3,), 'estop'),
-    'burst': ({'fault': 'burst', 'fault_value': 0.005}, (4,), None),
+    'burst': ({'fault': 'burst', 'fault_value': 0.005, 'time_runs_on': True}, (4,), None),
     'stall': ({'fault': 'stall', 'fault_value': 0.03, 'time_runs_on': True}, (3, 4),
               'stale'),
 }

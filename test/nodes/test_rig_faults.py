@@ -59,7 +59,11 @@ CASES = {
     'nan_force': ({'fault': 'nan_force'}, {EXIT_TRIPPED}, 'nan_input'),
     'estop': ({}, {EXIT_TRIPPED}, 'estop'),
     'offset_drift': ({'fault': 'offset_drift', 'fault_value': 5.0}, {EXIT_DEGRADED}, None),
-    'burst': ({'fault': 'burst', 'fault_value': 0.005}, {EXIT_DEGRADED}, None),
+    # A rig whose time runs on, as a real one's (a pausing virtual rig shifts the
+    # samples' arrival against their stamps for good, and the bridge's burst watch then
+    # takes every later sample for part of that burst).
+    'burst': ({'fault': 'burst', 'fault_value': 0.005, 'time_runs_on': True},
+              {EXIT_DEGRADED}, None),
     # 30 ms of silence is inside the test rig's 0.2 s stale limit: ridden, degraded.
     'stall': ({'fault': 'stall', 'fault_value': 0.03, 'time_runs_on': True},
               {EXIT_DEGRADED}, None),
