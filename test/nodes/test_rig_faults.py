@@ -256,8 +256,8 @@ def computer_reason(r: dict) -> str | None:
     A trip before the fault, a bridge_stall trip of a bridge this computer did not run
     (not one busy with its own callbacks), a stale trip while the rig's own
     process was not scheduled beyond the stale limit, the old bridge's stale trip that
-    blames its own stall, or a degraded run whose every reason is a stall of the bridge
-    or the catenary bridging the samples the stalled bridge sent late.
+    blames its own stall, or a degraded run whose every reason is this computer's (see
+    below).
     """
     rep, truth = r['rig'], r['truth']
     stalls = computer_stalls(r)
@@ -277,12 +277,20 @@ def computer_reason(r: dict) -> str | None:
         if trip['code'] == 'stale' and (truth.get('max_late_ms') or 0.0) > stale:
             return f'stale trip while virtual_rig was not scheduled ({trip["reason"]})'
         return None
-    # Degraded by the stalls alone: the bridge's own, or the contact_force samples the
-    # stalled bridge sent too late for the catenary (which bridged them).
+    # Degraded by the stalls alone: the bridge's own, the contact_force samples the
+    # stalled bridge sent too late for the catenary (which bridged them), the samples
+    # of a virtual_rig this computer did not run (late together, or never sent by a rig
+    # whose time ran on).
+    late = truth.get('max_late_ms') or 0.0
+    worst_burst = max([b['length_ms'] for b in rep.get('bursts') or []] + [0.0])
+
+    def computers(x: str) -> bool:
+        return (x.startswith('rig_bridge ran nothing') or 'bridged by the catenary' in x
+                or (x.startswith('the rig sent its samples late') and late >= worst_burst)
+                or ('line steps had no load-cell sample' in x and truth.get('missed_ticks')))
     reasons = (r['quality'].get('reasons') or []) + (rep.get('degraded_reasons') or [])
-    if r['exit'] == EXIT_DEGRADED and reasons and all(
-            x.startswith('rig_bridge ran nothing') or 'bridged by the catenary' in x
-            for x in reasons):
+    reasons = [x.split(': ', 1)[1] if x.startswith('rig_bridge: ') else x for x in reasons]
+    if r['exit'] == EXIT_DEGRADED and reasons and all(computers(x) for x in reasons):
         return '; '.join(dict.fromkeys(reasons))
     return None
 
