@@ -280,12 +280,13 @@ def computer_reason(r: dict) -> str | None:
     # Degraded by the stalls alone: the bridge's own, the contact_force samples the
     # stalled bridge sent too late for the catenary (which bridged them), the samples
     # of a virtual_rig this computer did not run (late together, or never sent by a rig
-    # whose time ran on).
+    # whose time ran on), samples a listener (recorder, monitor) lost meanwhile.
     late = truth.get('max_late_ms') or 0.0
     worst_burst = max([b['length_ms'] for b in rep.get('bursts') or []] + [0.0])
 
     def computers(x: str) -> bool:
         return (x.startswith('rig_bridge ran nothing') or 'bridged by the catenary' in x
+                or 'lost in transport' in x
                 or (x.startswith('the rig sent its samples late') and late >= worst_burst)
                 or ('line steps had no load-cell sample' in x and truth.get('missed_ticks')))
     reasons = (r['quality'].get('reasons') or []) + (rep.get('degraded_reasons') or [])
