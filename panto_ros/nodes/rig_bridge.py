@@ -228,6 +228,7 @@ class RigBridge(LifecycleNode):
         self._prev_cell = None  # (stamp ns, arrival, CPU time) of the previous load cell
         self._bunch = 0  # in a burst: the samples sent with its first
         self._bunch_base = 0.0
+        self._bunch_max = 0
         self._park_logged = False
         self._confirmed_at = None
         self._drift_note = None
@@ -454,7 +455,8 @@ class RigBridge(LifecycleNode):
         if prev is None:
             return
         wall = arrived - prev[1]
-        if self._bunch and arrived - stamp / 1e9 - self._bunch_base > 0.5 * self.dt:
+        if self._bunch and self.bursts[-1]['samples'] < self._bunch_max \
+                and arrived - stamp / 1e9 - self._bunch_base > 0.5 * self.dt:
             # Still behind the offset before the burst: one of the samples sent with it.
             self.bursts[-1]['samples'] += 1
             return
@@ -467,6 +469,7 @@ class RigBridge(LifecycleNode):
             return  # busy, or not scheduled: this node's lateness, not the rig's
         self._bunch = 1
         self._bunch_base = prev[1] - prev[0] / 1e9  # arrival minus stamp before it
+        self._bunch_max = int(round(late / self.dt)) + 1  # the held ones and this one
         self.core.follow.started = False  # the rig's commands were late: check afresh
         self.bursts.append({'samples': 1, 'length_ms': late * 1e3, 'phase': self.core.phase,
                             't_s': stamp / 1e9})
