@@ -263,6 +263,9 @@ def computer_reason(r: dict) -> str | None:
     reasons = (r['quality'].get('reasons') or []) + (rep.get('degraded_reasons') or [])
     if r['exit'] == EXIT_DEGRADED and reasons and all(
             x.startswith('rig_bridge ran nothing') or 'bridged by the catenary' in x
+            or (x.startswith('rig_bridge: the rig sent its samples late')
+                or x.startswith('the rig sent its samples late'))
+            and (truth.get('max_late_ms') or 0.0) > STALL_MS
             for x in reasons):
         return '; '.join(dict.fromkeys(reasons))
     return None
