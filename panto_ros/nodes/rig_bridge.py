@@ -459,6 +459,8 @@ class RigBridge(LifecycleNode):
                 and arrived - stamp / 1e9 - self._bunch_base > 0.5 * self.dt:
             # Still behind the offset before the burst: one of the samples sent with it.
             self.bursts[-1]['samples'] += 1
+            if self.bursts[-1]['samples'] == 3:
+                self._burst_reason()
             return
         self._bunch = 0
         late = wall - (stamp - prev[0]) / 1e9
@@ -473,8 +475,13 @@ class RigBridge(LifecycleNode):
         self.core.follow.started = False  # the rig's commands were late: check afresh
         self.bursts.append({'samples': 1, 'length_ms': late * 1e3, 'phase': self.core.phase,
                             't_s': stamp / 1e9})
-        worst = max(b['length_ms'] for b in self.bursts)
-        reason = (f'the rig sent its samples late and together {len(self.bursts)} '
+
+    def _burst_reason(self) -> None:
+        # Three samples or more held back and sent together: one late sample alone is a
+        # rig that woke late, not a driver that held its samples.
+        real = [b for b in self.bursts if b['samples'] >= 3]
+        worst = max(b['length_ms'] for b in real)
+        reason = (f'the rig sent its samples late and together {len(real)} '
                   f'time(s) (longest {worst:.1f} ms late); ridden inside the envelope')
         self.degraded_reasons = [r for r in self.degraded_reasons
                                  if not r.startswith('the rig sent')]
