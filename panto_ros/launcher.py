@@ -789,6 +789,9 @@ def _die_with_parent() -> None:
         libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     except OSError:
         pass
+    # Ignored until the recorder installs its handler (an ignored signal stays ignored
+    # across exec): an early release request must not kill a recorder still starting.
+    signal.signal(getattr(signal, node_params.RELEASE_HELD_SIGNAL), signal.SIG_IGN)
 
 
 def describe_exit(code: int | None) -> str:
@@ -820,15 +823,21 @@ class Outcome(str, enum.Enum):
     TRIPPED = 'tripped'
 
 
+#: The recorder's output lines the launcher waits for (``Launcher.release_held``).
+RECORDER_MARKS = (node_params.HELD_RELEASED, node_params.HELD_RECORDED)
+
+
 class NodeProcess:
     """A running node: its process, its last output lines."""
 
     def __init__(self, spec: NodeSpec, env: dict, echo: Callable[[str], None] | None,
-                 log_lines: int = 40):
+                 log_lines: int = 40, marks: tuple[str, ...] = ()):
         self.spec = spec
         self.name = spec.name
         self.tail = collections.deque(maxlen=log_lines)
         self._echo = echo
+        #: Output lines seen containing each of ``marks`` (set once seen).
+        self.marks = {m: threading.Event() for m in marks}
         self.proc = subprocess.Popen(
             spec.argv(), env=env, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True, bufsize=1, start_new_session=True,
@@ -842,6 +851,9 @@ class NodeProcess:
         for line in self.proc.stdout:
             line = line.rstrip('\n')
             self.tail.append(line)
+            for mark, seen in self.marks.items():
+                if mark in line:
+                    seen.set()
             if self._echo is not None:
                 self._echo(f'[{self.name}] {line}')
         self.proc.stdout.close()
@@ -880,7 +892,25 @@ class Launcher:
         """Start every node (listeners first)."""
         echo = self._echo_line if self.echo is not None else None
         for spec in self.specs:
-            self.procs[spec.name] = NodeProcess(spec, {**self.env, **spec.env}, echo)
+            marks = RECORDER_MARKS if spec.name == 'recorder' else ()
+            self.procs[spec.name] = NodeProcess(spec, {**self.env, **spec.env}, echo,
+                                                marks=marks)
+
+    def release_held(self, timeout: float = 3.0) -> bool:
+        """Have a recorder still holding latched topics record them now; wait for it.
+
+        Called before the nodes are stopped: they go before the recorder, and a
+        latched topic's sample goes with its publisher. A recorder that released them
+        (the loop started) is left alone. True once the recorder says they are in.
+        """
+        rec = self.procs.get('recorder')
+        if rec is None or rec.returncode is not None or \
+                rec.marks[node_params.HELD_RELEASED].is_set():
+            return False
+        done = rec.marks[node_params.HELD_RECORDED]
+        done.clear()
+        rec.signal(getattr(signal, node_params.RELEASE_HELD_SIGNAL))
+        return done.wait(timeout)
 
     def _echo_line(self, line: str) -> None:
         with self._lock:
@@ -1507,6 +1537,7 @@ def run(plan: RunPlan, *, timeout: float | None = None,
                                               interrupted=interrupted)
         if outcome is Outcome.DIED and node == RIG_FINISHER and status in RIG_EXITS:
             outcome = Outcome.TRIPPED
+        launcher.release_held()
         if outcome in (Outcome.FINISHED, Outcome.TRIPPED):
             codes = launcher.stop(order=plan.stop_order[1:])
         else:

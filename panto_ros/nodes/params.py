@@ -316,6 +316,16 @@ QUALITY_MONITOR = ParamTable('quality_monitor', (
     _run_id(),
 ))
 
+#: A recorder holds latched topics until its start topics match (the loop's start
+#: signal). A run stopped before that would lose them, their publishers gone first:
+#: ``panto run`` sends the recorder this signal before it stops any node, and the
+#: recorder answers with ``HELD_RECORDED`` once the held topics' latched samples are in.
+RELEASE_HELD_SIGNAL = 'SIGUSR1'
+HELD_RECORDED = 'held latched topics recorded'
+#: The recorder's line once nothing is held any more (the loop may start).
+HELD_RELEASED = 'subscribing the latched topics (the loop may start)'
+
+
 RECORDER = ParamTable('recorder', (
     Param('bag', str, '', 'Output bag folder (metadata.yaml + <folder>_0.mcap); empty: '
           'panto_bag_<UTC date-time> in the working directory.'),

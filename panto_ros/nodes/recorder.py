@@ -31,7 +31,9 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import json
+import signal
 import sys
+import threading
 import time
 
 from rclpy.clock import Clock, ClockType
@@ -47,7 +49,8 @@ from panto_ros.nodes.common import (
     run_node,
     take_all,
 )
-from panto_ros.nodes.params import RECORDER, declare, on_set
+from panto_ros.nodes.params import (
+    HELD_RECORDED, HELD_RELEASED, RECORDER, RELEASE_HELD_SIGNAL, declare, on_set)
 
 #: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
 DRAIN_LIMIT = 5000
@@ -86,6 +89,11 @@ class Recorder(PantoNode):
         self._started = not self._start
         self._held: set[str] = set()  # latched topics held until the start topics match
         self._latched: set[str] = set()
+        #: panto run's RELEASE_HELD_SIGNAL came (the run stops before the loop started).
+        self._release = False
+        self._release_wait: tuple[float, list[str]] | None = None
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(getattr(signal, RELEASE_HELD_SIGNAL), self._on_release)
         self.discover()
         # Housekeeping runs on the steady clock: with use_sim_time a stopped or slow
         # simulation clock must not stop discovery or flushing.
@@ -162,8 +170,7 @@ class Recorder(PantoNode):
                 return
         self._started = True
         if self._start:
-            self.get_logger().info(f'recording {", ".join(self._start)}: subscribing the '
-                                   'latched topics (the loop may start)')
+            self.get_logger().info(f'recording {", ".join(self._start)}: {HELD_RELEASED}')
         self._latched = set(self._held)
         for topic, types in self.get_topic_names_and_types():
             if topic in self._held and len(types) == 1:
@@ -212,14 +219,21 @@ class Recorder(PantoNode):
             return 0
         if not self._started:
             self._check_started()
+        if self._release:
+            self._release_held()
         batch = []
         # With use_sim_time a sample's log time is the node's clock when it is taken (as
         # rosbag2 stamps it in its callback): one reading serves the whole poll.
         sim_now = self.get_clock().now().nanoseconds if self._sim_time else None
         for topic, sub in list(self._subs.items()):
             self._take(topic, sub, batch, sim_now)
-        if not batch:
-            return 0
+        if batch:
+            self._write(batch)
+        if self._release_wait is not None:
+            self._check_released()
+        return len(batch)
+
+    def _write(self, batch: list) -> None:
         self.activity += 1
         batch.sort(key=lambda item: item[0])
         write = self.writer.write
@@ -228,7 +242,38 @@ class Recorder(PantoNode):
                 write(topic, data, recv, sent)
         except BagWriteError as exc:
             self._write_failed(exc)
-        return len(batch)
+
+    # -------------------------------------------------------------- release
+    def _on_release(self, signum, frame) -> None:
+        self._release = True  # a flag: the handler runs between two bytecodes
+
+    def _release_held(self) -> None:
+        """Subscribe the held latched topics now, while their publishers still run.
+
+        panto run asks for this (RELEASE_HELD_SIGNAL) before it stops a run whose loop
+        never started (rig hardware that never came): its nodes go before the
+        recorder, and their latched line geometry and rig status with them.
+        """
+        self._release = False
+        if self._release_wait is not None:
+            return  # one is being answered
+        held = sorted(self._held)
+        if held:
+            self.get_logger().warning('stopping before the start topics all matched: '
+                                      f'recording the held latched topics {held} now')
+            self._start, self._started = [], False
+            self._check_started()
+        self._release_wait = (time.monotonic() + 1.0,
+                              [t for t in held if t in self._subs])
+
+    def _check_released(self) -> None:
+        """Say HELD_RECORDED once each released topic has its sample (1 s at most)."""
+        end, topics = self._release_wait
+        if time.monotonic() < end and any(self.counts.get(t, 0) == 0 for t in topics):
+            return
+        self._release_wait = None  # a later request is answered again
+        got = ', '.join(f'{t}: {self.counts.get(t, 0)}' for t in topics) or 'none held'
+        self.get_logger().info(f'{HELD_RECORDED}: {got}')
 
     def _take(self, topic: str, sub, batch: list, sim_now: int | None) -> None:
         loss = self.loss.get(topic)

@@ -72,21 +72,38 @@ def ros2(tmp_path, *args, **kw) -> subprocess.Popen:
 
 
 def external_rig(tmp_path, rig: str, mode: str = 'lockstep') -> subprocess.Popen:
-    """Start the rig's "own drivers": virtual_rig by ``ros2 run``, outside the run."""
-    return ros2(tmp_path, 'run', 'panto_ros', 'virtual_rig', '--ros-args',
-                '--params-file', str(ROOT / 'config' / 'params' / 'virtual_rig.yaml'),
-                '-p', f'mode:={mode}', '-p', f'rig:={rig}', '-p', 'speed_kmh:=250.0',
-                '-p', 'pantograph:=en50318_reference')
+    """Start the rig's "own drivers": virtual_rig outside the run.
+
+    By ``ros2 run`` where ros2cli is installed, else by the executable it would run
+    (``<prefix>/lib/panto_ros/virtual_rig``, as installed by pip).
+    """
+    args = ['--ros-args',
+            '--params-file', str(ROOT / 'config' / 'params' / 'virtual_rig.yaml'),
+            '-p', f'mode:={mode}', '-p', f'rig:={rig}', '-p', 'speed_kmh:=250.0',
+            '-p', 'pantograph:=en50318_reference']
+    if _ros2() is not None:
+        return ros2(tmp_path, 'run', 'panto_ros', 'virtual_rig', *args)
+    exe = Path(sys.prefix) / 'lib' / 'panto_ros' / 'virtual_rig'
+    if not exe.is_file():
+        pytest.skip(f'no ros2 and no {exe}: install the package (pip install .)')
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / 'ros_log'), PYTHONUNBUFFERED='1')
+    return subprocess.Popen([str(exe), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30) -> int:
     """SIGINT the process group, then SIGKILL if it does not end."""
+    def group(sig):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass  # the leader was reaped between poll and kill: the group is gone
     if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
+        group(signal.SIGINT)
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
+            group(signal.SIGKILL)
             proc.wait(10)
     return proc.returncode
 
