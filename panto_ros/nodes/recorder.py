@@ -50,7 +50,13 @@ from panto_ros.nodes.common import (
     take_all,
 )
 from panto_ros.nodes.params import (
-    HELD_RECORDED, HELD_RELEASED, RECORDER, RELEASE_HELD_SIGNAL, declare, on_set)
+    HELD_RECORDED,
+    HELD_RELEASED,
+    RECORDER,
+    RELEASE_HELD_SIGNAL,
+    declare,
+    on_set,
+)
 
 #: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
 DRAIN_LIMIT = 5000

@@ -26,7 +26,8 @@ Lifecycle (standard services ``rig_bridge/change_state`` etc., ``ros2 lifecycle`
   ``rig/status``.
 
 Envelope (limits from the rig config, read-only at run time): stroke, velocity,
-acceleration, force over a limit for too long, loss of contact for too long, stale
+acceleration, force over a limit for too long, loss of contact for too long, contact
+lost and regained again and again (``contact_chatter``, a loop oscillation), stale
 hardware samples, NaN/inf in any input; and the checks of
 :mod:`panto_ros.physics.rig.supervision` (command following, the load cell on the
 approach, a measured park, the drift at park, shaped commands). A trip (or

@@ -63,6 +63,8 @@ class Limits:
     offset_drift: float = 0.02    # 1, load-cell drift at park beyond this share of the
     #                               static force degrades the run
     bridge_stall: float = 0.2     # s, the bridge itself running nothing this long trips
+    chatter_count: int = 3        # contact losses, each ended by a landing, ...
+    chatter_window: float = 0.25  # s, ... within this window trip contact_chatter
 
 
 @dataclass(frozen=True)
@@ -173,7 +175,9 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
         park_tolerance=e.number('park_tolerance', Limits.park_tolerance, positive=True),
         park_timeout=e.number('park_timeout', Limits.park_timeout, positive=True),
         offset_drift=e.number('offset_drift', Limits.offset_drift, positive=True),
-        bridge_stall=e.number('bridge_stall', Limits.bridge_stall, positive=True))
+        bridge_stall=e.number('bridge_stall', Limits.bridge_stall, positive=True),
+        chatter_count=e.integer('chatter_count', Limits.chatter_count, minimum=2),
+        chatter_window=e.number('chatter_window', Limits.chatter_window, positive=True))
     e.done()
     top.done()
     lo, hi = limits.stroke

@@ -13,6 +13,16 @@ no parameter call can widen them. Every hardware sample goes through
 - the contact force above ``force_max`` for longer than ``force_time`` (``force``);
 - the contact force below ``contact_min`` for longer than ``contact_loss_time``
   (``contact_loss``; only checked while the loop is closed);
+- the contact lost and regained ``chatter_count`` times within ``chatter_window``
+  (``contact_chatter``; closed loop only). A healthy line at speed loses contact
+  rarely and briefly; losses and landings one after another at some 20-30 Hz are a
+  limit cycle of the closed HIL loop (its delays against the contact stiffness; see
+  Facchinetti & Bruni 2012 on the stability of pantograph HIL loops), each landing
+  harder than the last. Measured on virtual_rig after a 74 ms stall of the computer:
+  landings of 208, 240, 290 ... 479 N within 0.6 s while every single peak was too
+  short for ``force_time``. The trip comes at the third loss, before the peaks grow.
+  A loss ends (and a landing counts) once the force is back above ten times
+  ``contact_min``, so the load cell's noise about zero during one loss counts once;
 - a load-cell or actuator-state sample older than ``stale_s`` (``stale``; the caller
   passes the ages, measured on its own clock at the moment it uses the samples).
 
@@ -23,6 +33,7 @@ park velocity, below the velocity limit by construction of the config).
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 import math
 
@@ -62,6 +73,8 @@ class Envelope:
         """Clear the timers (not a latched trip: that is the owner's business)."""
         self._over_since = None
         self._loss_since = None
+        self._in_loss = False
+        self._losses = collections.deque()  # start times of the recent contact losses
 
     def check(self, t: float, *, z: float, v: float, a: float, force: float,
               ages: dict | None = None, contact_checks: bool = True,
@@ -109,6 +122,25 @@ class Envelope:
                             lim.contact_min)
         else:
             self._loss_since = None
+        return self._chatter(t, force) if contact_checks else None
+
+    def _chatter(self, t: float, force: float) -> Trip | None:
+        lim = self._limits
+        if not self._in_loss and force < lim.contact_min:
+            self._in_loss = True
+            self._losses.append(t)
+            while self._losses and t - self._losses[0] > lim.chatter_window:
+                self._losses.popleft()
+            if len(self._losses) >= lim.chatter_count:
+                span = t - self._losses[0]
+                hz = (len(self._losses) - 1) / span if span > 0 else math.inf
+                return Trip('contact_chatter', f'contact lost {len(self._losses)} times '
+                            f'within {span * 1e3:.0f} ms (about {hz:.0f} Hz; limit '
+                            f'{lim.chatter_count} within {lim.chatter_window * 1e3:.0f} ms): '
+                            'the loop oscillates, its landings grow', t,
+                            float(len(self._losses)), float(lim.chatter_count))
+        elif self._in_loss and force > 10.0 * max(lim.contact_min, 1.0):
+            self._in_loss = False
         return None
 
 
