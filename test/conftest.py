@@ -18,14 +18,19 @@ _WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
 if os.environ.get('PANTO_TEST_DOMAIN_BASE'):
     os.environ['ROS_DOMAIN_ID'] = str(int(os.environ['PANTO_TEST_DOMAIN_BASE']) + 19
                                       - _WORKER % 2)
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+# Without a base: 2-17, below the domains the fixtures hand out (20-199).
+os.environ.setdefault('ROS_DOMAIN_ID', str(2 + os.getpid() % 8 * 2 + _WORKER % 2))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-# Tests that start nodes or talk DDS run one after the other on one worker (xdist
-# ``loadgroup``), and only once the computations are done (they are collected last, and
-# pytest.ini keeps that order): a loop beside a busy core misses its deadlines, and
-# their domains come from one counter. The validation cases share one session cache, so
-# they stay on one worker. The quick modules go just before the node tests, so that the
+# Tests that start nodes or talk DDS run only once the computations are done (they are
+# collected last, and pytest.ini keeps that order). Those whose outcome depends on the
+# wall clock (realtime loops, deadlines, stall detection) run one after the other on one
+# worker (xdist ``loadgroup`` 'dds') and alone on the machine (the lock below): a loop
+# beside a busy core misses its deadlines. Those that do not (lockstep loops, a node's
+# start and stop, parameters, replays: ``SHARED_DDS``) run beside anything, one module
+# per group (a module's fixtures may own a domain), each worker on domains of its own
+# (test/nodes/conftest.py). The validation cases share one session cache, so they stay
+# on one worker. The quick modules go just before the node tests, so that the
 # computations still running when those start are short ones.
 SERIAL = {
     'validation': ('test/validation/',),
@@ -33,6 +38,22 @@ SERIAL = {
             'test/analysis/test_recorded_bag.py', 'test/test_launcher.py',
             'test/test_launch_file.py'),
 }
+#: Node tests (modules, or single tests) whose outcome does not depend on the wall clock.
+SHARED_DDS = (
+    'test/nodes/test_lockstep.py', 'test/nodes/test_rig_start.py',
+    'test/nodes/test_two_pantographs.py', 'test/commands/test_replay.py',
+    'test/nodes/test_rig_run.py', 'test/nodes/test_raw.py', 'test/nodes/test_recorder.py',
+    'test/nodes/test_take_pending.py', 'test/nodes/test_monitor_poll.py',
+    'test/test_launch_file.py', 'test/analysis/test_recorded_bag.py',
+    'test/nodes/test_rig.py::test_lockstep_virtual_rig_equals_batch',
+    'test/nodes/test_rig.py::test_each_limit_trips_and_parks',
+    'test/nodes/test_rig.py::test_wrong_order_transitions_are_refused',
+    'test/nodes/test_hil_run.py::test_panto_run_lockstep_bag',
+    'test/nodes/test_faults.py::test_lockstep_live_report_equals_analyze',
+    'test/nodes/test_faults.py::test_second_run_on_the_domain_is_refused',
+    'test/nodes/test_faults.py::test_foreign_publisher_is_refused_and_degrades',
+    'test/nodes/test_faults.py::test_bag_write_failures_exit_5_without_tracebacks',
+)
 QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/test_quality.py')
 
 
@@ -44,7 +65,9 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         rel = Path(str(item.path)).relative_to(root).as_posix()
         group = next((g for g, prefixes in SERIAL.items() if rel.startswith(prefixes)), None)
-        if group is not None:
+        if group == 'dds' and _shared(rel, item.name):
+            item.add_marker(pytest.mark.xdist_group(f'dds-shared:{rel}'))
+        elif group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
         if group == 'dds':
             rank[item.nodeid] = 2
@@ -55,17 +78,24 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: rank[item.nodeid])  # stable: collection order in a rank
 
 
+def _shared(rel: str, name: str) -> bool:
+    base = name.split('[', 1)[0]
+    return any(rel == entry or f'{rel}::{base}' == entry for entry in SHARED_DDS)
+
+
 def _is_node_test(item) -> bool:
+    """Tell whether a node test must run alone on the machine (group 'dds')."""
     return any(m.args[:1] == ('dds',) for m in item.iter_markers('xdist_group'))
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    """Under xdist, let no node test run while a computation runs on the other worker.
+    """Under xdist, let no wall-clock node test run beside any other test.
 
     The node tests start once every computation is handed out, but the other worker may
     still be finishing its last ones. Each test holds a lock of this test run for its
-    setup, call and teardown: shared by computations, exclusive by node tests.
+    setup, call and teardown: shared by computations and SHARED_DDS tests, exclusive by
+    the other node tests.
     """
     path = _run_lock()
     if path is None:

@@ -101,9 +101,8 @@ class Launch:
 
 @pytest.fixture
 def launch_domain(monkeypatch):
-    base = int(os.environ.get('PANTO_TEST_DOMAIN_BASE', '0'))
-    if base:
-        monkeypatch.setenv('ROS_DOMAIN_ID', str(base + 18))
+    from .nodes.conftest import next_domain
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(next_domain()))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 

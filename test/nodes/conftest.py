@@ -27,19 +27,27 @@ ROOT = Path(__file__).resolve().parents[2]
 # PANTO_TEST_DOMAIN_BASE pins a block of 20 domains, so that test runs started side by
 # side on one machine (several work trees) can never share a domain.
 _BASE = int(os.environ.get('PANTO_TEST_DOMAIN_BASE', '0')) or None
-_DOMAINS = itertools.count(_BASE if _BASE else (os.getpid() * 7) % 60 + 20)
+# Two xdist workers may run node tests at once (test/conftest.py SHARED_DDS): each hands
+# out domains of its own half, 7 of the block's first 14 with a base, else 40 of 20-99.
+_WORKER = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0) % 2
+_DOMAINS = itertools.count(_BASE + 7 * _WORKER if _BASE else
+                           20 + 40 * _WORKER + (os.getpid() * 7) % 40)
+
+
+def next_domain() -> int:
+    """Return the next DDS domain of this worker's half (see ``_DOMAINS``)."""
+    d = next(_DOMAINS)
+    if _BASE:
+        # 14-15: test_replay's and test_recorder's module domains; 18-19: the xdist
+        # workers' defaults (test/conftest.py).
+        return _BASE + 7 * _WORKER + (d - _BASE) % 7
+    return 20 + 40 * _WORKER + (d - 20) % 40
 
 
 @pytest.fixture
 def domain(monkeypatch):
     """Give the test a DDS domain of its own, set in the environment the nodes inherit."""
-    d = next(_DOMAINS)
-    if _BASE:
-        # 14-15: test_replay's and test_recorder's module domains; 18-19: the xdist
-        # workers' defaults (test/conftest.py).
-        d = _BASE + (d - _BASE) % 14
-    elif d > 100:
-        d = 20 + d % 80
+    d = next_domain()
     monkeypatch.setenv('ROS_DOMAIN_ID', str(d))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     monkeypatch.setenv('OPENBLAS_NUM_THREADS', '1')

@@ -12,7 +12,8 @@ import yaml
 from ..conftest import wait_until
 
 _BASE = os.environ.get('PANTO_TEST_DOMAIN_BASE')
-DOMAIN = str(int(_BASE) + 15) if _BASE else str(20 + os.getpid() % 80)
+# Outside the domain fixture's 20-99 and test_replay's 120-199.
+DOMAIN = str(int(_BASE) + 15) if _BASE else str(100 + os.getpid() % 20)
 N = 200
 
 

@@ -34,7 +34,7 @@ import yaml
 
 from panto_ros.nodes.common import LISTENER_REALTIME_QOS
 
-from .conftest import _DOMAINS, ROOT, Output, Probe, panto, wait_until
+from .conftest import ROOT, Output, Probe, next_domain, panto, wait_until
 
 #: Closed-loop seconds of each run, and when the fault comes after the loop closes.
 DURATION = 3.0
@@ -232,9 +232,7 @@ def clean(tmp_path_factory):
 
 
 def _domain() -> int:
-    d = next(_DOMAINS)
-    base = int(os.environ.get('PANTO_TEST_DOMAIN_BASE', '0'))
-    return base + (d - base) % 14 if base else d
+    return next_domain()
 
 
 def computer_stalls(r: dict) -> list[str]:
@@ -254,7 +252,8 @@ def computer_reason(r: dict) -> str | None:
     """Return how a measured stall of this computer explains the outcome, or None.
 
     A trip before the fault, a bridge_stall trip of a bridge this computer did not run
-    (not one busy with its own callbacks), a stale trip while the rig's own
+    (not one busy with its own callbacks), a contact_chatter trip (the stall set the
+    loop oscillating), a stale trip while the rig's own
     process was not scheduled beyond the stale limit, the old bridge's stale trip that
     blames its own stall, or a degraded run whose every reason is this computer's (see
     below).
@@ -273,6 +272,10 @@ def computer_reason(r: dict) -> str | None:
             return trip['reason']
         if r['fault_wall'] is not None and trip.get('wall_time', 0.0) < r['fault_wall']:
             return f'{trip["code"]} trip before the fault ({trip["reason"]})'
+        if trip['code'] == 'contact_chatter':
+            # A stall of the loop set it oscillating (as the 74 ms one of
+            # test/physics/rig/chatter_run.txt): the trip is the envelope doing its job.
+            return f'the loop oscillated after the stall: {trip["reason"]}'
         stale = rep.get('limits', {}).get('stale_s', 0.0) * 1e3
         if trip['code'] == 'stale' and (truth.get('max_late_ms') or 0.0) > stale:
             return f'stale trip while virtual_rig was not scheduled ({trip["reason"]})'
