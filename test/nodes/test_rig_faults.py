@@ -52,7 +52,13 @@ STALL_AT = 4.0
 #: fault -> (virtual_rig parameters, expected exit codes, expected trip code).
 CASES = {
     'load_cell_stale': ({'fault': 'load_cell_stale'}, {EXIT_TRIPPED}, 'stale'),
-    'state_dropped': ({'fault': 'state_dropped'}, {EXIT_NOT_PARKED}, 'stale'),
+    # Blind to the segment for up to the test rig's 0.2 s stale limit, the bridge feeds
+    # the line the load cell's uncompensated segment inertia (3 kg): the loop may
+    # oscillate first, the measured force swinging -18..260 N at 39-59 Hz while the true
+    # one stayed 36-196 N (2 of 3 runs here): contact_chatter. The shipped 20 ms limit
+    # trips stale before that.
+    'state_dropped': ({'fault': 'state_dropped'}, {EXIT_NOT_PARKED},
+                      ('stale', 'contact_chatter')),
     'stuck': ({'fault': 'stuck'}, {EXIT_NOT_PARKED}, 'not_following'),
     'sign_flip': ({'fault': 'sign_flip', 'fault_from': 'start', 'fault_at_s': 0.0},
                   {EXIT_TRIPPED}, 'load_cell_implausible'),
@@ -322,11 +328,12 @@ def check_safe(r: dict, name: str) -> None:
         assert rep.get('park_measured_m') == pytest.approx(truth['park_m'], abs=2e-3), context
 
 
-def check_outcome(r: dict, name: str, codes: set, trip: str | None) -> None:
+def check_outcome(r: dict, name: str, codes: set, trip: str | tuple | None) -> None:
     """Exit and trip code as expected, or a skip naming the stall that explains them."""
     rep = r['rig']
     got = (rep.get('trips') or [{}])[0]
-    if r['exit'] in codes and got.get('code') == trip:
+    trips = trip if isinstance(trip, tuple) else (trip,)
+    if r['exit'] in codes and got.get('code') in trips:
         return
     why = computer_reason(r)
     if why is not None:

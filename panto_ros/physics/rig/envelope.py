@@ -21,6 +21,9 @@ no parameter call can widen them. Every hardware sample goes through
   harder than the last. Measured on virtual_rig after a 74 ms stall of the computer:
   landings of 208, 240, 290 ... 479 N within 0.6 s while every single peak was too
   short for ``force_time``. The trip comes at the third loss, before the peaks grow.
+  The force checked is the bridge's measured one: a bridge blind to the segment (its
+  state dropped) feeds the line the load cell's uncompensated segment inertia, and the
+  loop oscillates with apparent losses while the true force stays up; that trips too.
   A loss ends (and a landing counts) once the force is back above ten times
   ``contact_min``, so the load cell's noise about zero during one loss counts once;
 - a load-cell or actuator-state sample older than ``stale_s`` (``stale``; the caller
@@ -135,9 +138,10 @@ class Envelope:
                 span = t - self._losses[0]
                 hz = (len(self._losses) - 1) / span if span > 0 else math.inf
                 return Trip('contact_chatter', f'contact lost {len(self._losses)} times '
-                            f'within {span * 1e3:.0f} ms (about {hz:.0f} Hz; limit '
+                            f'within {span * 1e3:.0f} ms (measured force below '
+                            f'{lim.contact_min:g} N, about {hz:.0f} Hz; limit '
                             f'{lim.chatter_count} within {lim.chatter_window * 1e3:.0f} ms): '
-                            'the loop oscillates, its landings grow', t,
+                            'the loop oscillates', t,
                             float(len(self._losses)), float(lim.chatter_count))
         elif self._in_loss and force > 10.0 * max(lim.contact_min, 1.0):
             self._in_loss = False

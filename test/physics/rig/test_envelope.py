@@ -106,7 +106,8 @@ def test_contact_chatter_trips_at_the_third_loss_within_the_window(env, rig):
     # The losses start at 1/44 s + k/22 s: the third at 2/22 s after the first.
     first = 1 / 44
     assert trip.t == pytest.approx(first + 2 / 22, abs=0.0015), trip
-    assert 'contact lost 3 times within 91 ms (about 22 Hz' in trip.reason, trip.reason
+    assert 'contact lost 3 times within 91 ms (measured force below 1 N, about 22 Hz' \
+        in trip.reason, trip.reason
     env.reset()
     assert _run(env, zip(t, force), contact_checks=False) is None  # loop open: not checked
 
