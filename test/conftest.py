@@ -22,14 +22,14 @@ if os.environ.get('PANTO_TEST_DOMAIN_BASE'):
 os.environ.setdefault('ROS_DOMAIN_ID', str(2 + os.getpid() % 8 * 2 + _WORKER % 2))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
-# Tests that start nodes or talk DDS run only once the computations are done (they are
-# collected last, and pytest.ini keeps that order). Those whose outcome depends on the
-# wall clock (realtime loops, deadlines, stall detection) run one after the other on one
-# worker (xdist ``loadgroup`` 'dds') and alone on the machine (the lock below): a loop
-# beside a busy core misses its deadlines. Those that do not (lockstep loops, a node's
-# start and stop, parameters, replays: ``SHARED_DDS``) run beside anything, one module
-# per group (a module's fixtures may own a domain), each worker on domains of its own
-# (test/nodes/conftest.py). The validation cases share one session cache, so they stay
+# Tests that start nodes or talk DDS and whose outcome depends on the wall clock
+# (realtime loops, deadlines, stall detection) run last, once the computations are
+# done (pytest.ini keeps this order), one after the other on one worker (xdist
+# ``loadgroup`` 'dds') and alone on the machine (the lock below): a loop beside a busy
+# core misses its deadlines. Those that do not (lockstep loops, a node's start and
+# stop, parameters, replays: ``SHARED_DDS``) run first, beside the computations, one
+# module per group (a module's fixtures may own a domain), each worker on domains of its
+# own (test/nodes/conftest.py). The validation cases share one session cache, so they stay
 # on one worker. The quick modules go just before the node tests, so that the
 # computations still running when those start are short ones.
 SERIAL = {
@@ -59,17 +59,25 @@ QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/tes
 
 @pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
 def pytest_collection_modifyitems(config, items):
-    """Group the ``SERIAL`` tests and order: computations, quick ones, node tests."""
+    """Group the ``SERIAL`` tests and put the wall-clock node tests last.
+
+    Order: shared node tests and computations, quick ones, wall-clock node tests.
+    """
     root = Path(str(config.rootpath))
     rank = {}
     for item in items:
         rel = Path(str(item.path)).relative_to(root).as_posix()
         group = next((g for g, prefixes in SERIAL.items() if rel.startswith(prefixes)), None)
-        if group == 'dds' and _shared(rel, item.name):
+        shared = group == 'dds' and _shared(rel, item.name)
+        if shared:
             item.add_marker(pytest.mark.xdist_group(f'dds-shared:{rel}'))
         elif group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
-        if group == 'dds':
+        if shared:
+            # First: they run beside the computations (both hold the lock shared), so
+            # the wall-clock node tests, alone at the end, wait for neither.
+            rank[item.nodeid] = -1
+        elif group == 'dds':
             rank[item.nodeid] = 2
         elif group is None and rel.startswith(QUICK):
             rank[item.nodeid] = 1

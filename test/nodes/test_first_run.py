@@ -53,6 +53,7 @@ def _readme_command() -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # a venv install and a realtime run alone: 1-2 min
 def test_the_readme_command_passes_from_a_clean_clone(domain, tmp_path):
     if shutil.which('git') is None or not (ROOT / '.git').exists():
         pytest.skip('not a git work tree: nothing to clone')

@@ -360,8 +360,15 @@ def test_clean_run_exits_0(clean):
     assert clean['rig']['run_complete'] and clean['truth']['fault']['began_s'] is None
 
 
+#: The faults CI runs; the others are acceptance runs (``pytest -m acceptance``; about
+#: 20 s each, alone on the machine). These two were unsafe before issue 21: the park
+#: that waited for samples, and the segment nothing checked.
+IN_CI = ('load_cell_stale', 'stuck')
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize('name', list(CASES))
+@pytest.mark.parametrize('name', [
+    n if n in IN_CI else pytest.param(n, marks=pytest.mark.acceptance) for n in CASES])
 def test_fault_is_safe_and_reported(domain, probe, tmp_path, clean, name):
     params, codes, trip = CASES[name]
     close = clean['close_after_contact'] or CLOSE_AFTER_CONTACT
