@@ -241,6 +241,60 @@ def freeze_heap() -> int:
     return gc.get_freeze_count()
 
 
+class YoungCollector:
+    """The cyclic collector of an event-driven loop node: young generations only, when told.
+
+    ``start`` switches the automatic collector off; ``collect`` (called where the node
+    has time: after a rig tick, in the bridge's supervision timer) runs the generation
+    CPython's thresholds would have chosen, except the full one: where a gen-2
+    collection is due, the survivors of gen 1 join the frozen heap instead
+    (``gc.freeze``). A full collection walks every object the run has made: measured
+    23 ms in rig_bridge and 30-50 ms wake-ups of virtual_rig's tick thread, which the
+    collection in the executor thread held off the GIL, each enough to trip a 20 ms
+    stale limit. The cost: cyclic garbage that survived two collections stays until the
+    node ends (objects freed by their reference count still go at once).
+    """
+
+    def __init__(self):
+        self.threshold = gc.get_threshold()
+        self.runs = 0
+        self.freezes = 0
+        self.max_ns = 0
+        self._was_enabled = None
+
+    def start(self) -> None:
+        """Switch the automatic collector off (idempotent)."""
+        if self._was_enabled is None:
+            self._was_enabled = gc.isenabled()
+        gc.disable()
+
+    def stop(self) -> None:
+        """Give the automatic collector back as it was."""
+        if self._was_enabled:
+            gc.enable()
+        self._was_enabled = None
+
+    def collect(self) -> None:
+        """Collect the due young generation, if one is due."""
+        c0, c1, c2 = gc.get_count()
+        t0, t1, t2 = self.threshold
+        if c0 < (t0 or 700):
+            return
+        start = time.monotonic_ns()
+        if c2 >= (t2 or 10):
+            gc.collect(1)
+            gc.freeze()
+            self.freezes += 1
+        else:
+            gc.collect(1 if c1 >= (t1 or 10) else 0)
+        self.runs += 1
+        self.max_ns = max(self.max_ns, time.monotonic_ns() - start)
+
+    def as_dict(self) -> dict:
+        """Return the counts for a report."""
+        return {'runs': self.runs, 'freezes': self.freezes, 'max_ms': self.max_ns / 1e6}
+
+
 class SlackCollector:
     """Run the cyclic garbage collector between ticks, never inside one.
 

@@ -83,7 +83,7 @@ from panto_ros.nodes.common import (
     to_stamp,
     write_json,
 )
-from panto_ros.nodes.loops import freeze_heap
+from panto_ros.nodes.loops import YoungCollector, freeze_heap
 from panto_ros.nodes.params import (
     RIG_BRIDGE,
     declare,
@@ -222,6 +222,7 @@ class RigBridge(LifecycleNode):
         # The collector's pauses, by generation: a stall this node's own CPU time calls
         # busy may be one of them.
         self.gc_pauses = {0: [0, 0.0], 1: [0, 0.0], 2: [0, 0.0]}  # count, longest s
+        self.gc = YoungCollector()
         self._gc_start = None
         gc.callbacks.append(self._on_gc)
         self._last_gap = 0.0
@@ -332,6 +333,10 @@ class RigBridge(LifecycleNode):
         self.run_complete = False
         self._answered = True
         freeze_heap()
+        if self.mode == 'realtime':
+            # No full collection inside the loop (one took 23 ms here): the supervision
+            # timer collects the young generations (loops.YoungCollector).
+            self.gc.start()
         self.get_logger().info(f'configured: rig {rig.name!r}, predictor {kind}; taring the '
                                f'load cell over {rig.tare_samples} samples at park '
                                f'({rig.park * 1e3:.0f} mm)')
@@ -807,6 +812,7 @@ class RigBridge(LifecycleNode):
         # supervisor is due every SUPERVISE_S.
         gap = now - self._supervised_at
         self._supervised_at = now
+        self.gc.collect()
         self._last_gap = gap
         cpu = time.thread_time()
         busy, self._cpu_at = cpu - self._cpu_at, cpu
@@ -1036,6 +1042,7 @@ class RigBridge(LifecycleNode):
                 'superseded_wires': self.superseded_wires,
                 'gc_pauses': {f'gen{g}': {'count': c, 'longest_ms': m * 1e3}
                               for g, (c, m) in self.gc_pauses.items()},
+                'gc_collector': self.gc.as_dict(),
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 

@@ -66,7 +66,7 @@ from panto_ros.nodes.common import (
     to_stamp,
     write_report,
 )
-from panto_ros.nodes.loops import AbsoluteSleeper, freeze_heap
+from panto_ros.nodes.loops import AbsoluteSleeper, YoungCollector, freeze_heap
 from panto_ros.nodes.params import VIRTUAL_RIG, declare
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.config import load_rig
@@ -140,7 +140,11 @@ class VirtualRigNode(PantoNode):
         self._stop = threading.Event()
         self._thread = None
         freeze_heap()
+        #: Realtime: no automatic collection (one in the executor thread held the tick
+        #: thread off the GIL for 30-50 ms); the tick thread collects in its slack.
+        self.gc = YoungCollector()
         if self.mode == 'realtime':
+            self.gc.start()
             self._thread = threading.Thread(target=self._tick_loop, name='rig', daemon=True)
             self._thread.start()
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
@@ -225,6 +229,10 @@ class VirtualRigNode(PantoNode):
             c.wrench.force.z = float(o.load_cell)
             self.pub_cell.publish(c)
 
+    def _collect(self, next_deadline: int) -> None:
+        if next_deadline - time.monotonic_ns() > 300_000:  # a young collection fits
+            self.gc.collect()
+
     def _tick_loop(self) -> None:
         sleeper = AbsoluteSleeper()
         if self.priority > 0:
@@ -252,8 +260,10 @@ class VirtualRigNode(PantoNode):
                 k += behind
                 self.missed += behind
                 self._step()
+                self._collect(deadline + int(period))
                 continue
             self._step()
+            self._collect(deadline + int(period))
             late = time.monotonic_ns() - deadline
             if late > self.cfg.max_lag_ticks * period:
                 # Behind by more than a few samples (the process was not scheduled):
@@ -293,7 +303,8 @@ class VirtualRigNode(PantoNode):
                 'mode': self.mode, 'rate_hz': self.rate, 'time_runs_on': self.cfg.time_runs_on,
                 'steps': self.steps, 'commands': self.commands, 'refused': self.refused,
                 'slips': self.slips, 'missed_ticks': self.missed,
-                'max_late_ms': self.max_late_ms, 'fault': fault, 'truth': truth,
+                'max_late_ms': self.max_late_ms, 'gc': self.gc.as_dict(), 'fault': fault,
+                'truth': truth,
                 'park_m': self.rig_config.park, 'force_limit_n': limits.force_max,
                 'velocity_limit_mps': limits.velocity,
                 'force_within_limit': force_max is None or force_max <= limits.force_max}

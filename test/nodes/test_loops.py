@@ -8,7 +8,13 @@ import subprocess
 import sys
 import time
 
-from panto_ros.nodes.loops import DeadlineClock, LoopStats, RealtimeMemory, SlackCollector
+from panto_ros.nodes.loops import (
+    DeadlineClock,
+    LoopStats,
+    RealtimeMemory,
+    SlackCollector,
+    YoungCollector,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -109,3 +115,39 @@ def test_recent_samples_of_a_ring_across_the_wrap():
     assert list(_recent(ring, 10, 50)) == list(range(10))
     # RING + 5 writes: the last 8 went to the ring's last 3 slots, then slots 0..4.
     assert list(_recent(ring, RING + 5, 8)) == [RING - 3, RING - 2, RING - 1, 0, 1, 2, 3, 4]
+
+
+def test_young_collector_never_runs_a_full_collection():
+    """Automatic gc off; young collections when due; a due full one freezes instead."""
+    full = []
+
+    def watch(phase, info):
+        if phase == 'start' and info['generation'] == 2:
+            full.append(info)
+    col = YoungCollector()
+    was = gc.isenabled()
+    frozen = gc.get_freeze_count()
+    gc.callbacks.append(watch)
+    try:
+        col.start()
+        assert not gc.isenabled()
+        gc.collect(0)
+        col.collect()
+        assert col.runs == 0  # nothing due just after a collection
+        t0, t1, t2 = gc.get_threshold()
+        garbage = []
+        for _ in range(2 * t0 * t1 * t2):  # twice what CPython needs to want gen 2
+            a = []
+            a.append(a)  # a cycle: only the collector frees it
+            garbage.append(None)
+            col.collect()
+        assert col.runs >= t1 * t2, col.as_dict()
+        assert col.freezes >= 1 and full == [], (col.as_dict(), full)
+        assert gc.get_freeze_count() > frozen
+        col.stop()
+        assert gc.isenabled() == was
+    finally:
+        gc.callbacks.remove(watch)
+        gc.unfreeze()
+        if was:
+            gc.enable()
