@@ -467,6 +467,42 @@ def discovery_env(network: bool, environ: Mapping[str, str] | None = None
     return {}, text
 
 
+#: The kernel's realtime throttling: SCHED_FIFO tasks get this much of each period.
+RT_RUNTIME_FILE = Path('/proc/sys/kernel/sched_rt_runtime_us')
+RT_PERIOD_FILE = Path('/proc/sys/kernel/sched_rt_period_us')
+
+
+def rt_throttling(runtime_file: Path = RT_RUNTIME_FILE,
+                  period_file: Path = RT_PERIOD_FILE) -> tuple[int, int] | None:
+    """Return the kernel's RT throttling (runtime, period) in us; None when off or unknown."""
+    try:
+        runtime = int(runtime_file.read_text().split()[0])
+        period = int(period_file.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None if runtime < 0 or runtime >= period else (runtime, period)
+
+
+def rt_throttling_note(throttle: tuple[int, int] | None) -> str | None:
+    """Say what RT throttling does to a realtime rig loop, or None when it is off.
+
+    Measured here (2 cores, a quiet machine by cyclictest): the rig loop's SCHED_FIFO
+    processes (bridge, virtual rig, catenary, monitor, recorder) use about 1.1-1.3
+    cores; with the default 950000 of 1000000 us the kernel stopped them for up to 50
+    ms at a time and 7 of 7 runs of 25 s tripped stale (20 ms) within 3-20 s; with
+    throttling off, 2 of 2 ran the 25 s with no trip.
+    """
+    if throttle is None:
+        return None
+    runtime, period = throttle
+    return (f'kernel RT throttling is on (sched_rt_runtime_us {runtime} of '
+            f'sched_rt_period_us {period}): SCHED_FIFO processes that use more than '
+            f'{runtime / period:.0%} of a CPU are stopped for the rest of each '
+            f'{period / 1e6:g} s period (up to {(period - runtime) / 1e3:g} ms), beyond the '
+            "rig's stale limit; the rig loop comes close on 2 cores. On a rig PC: sysctl "
+            'kernel.sched_rt_runtime_us=-1 (README, "The rig PC")')
+
+
 def _shipped_parameters(path: Path, node: str) -> dict:
     """Return the ros__parameters of ``node`` in a shipped parameter file."""
     data = model_config.read_yaml(path) or {}
@@ -590,6 +626,10 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         from panto_ros.physics.rig.config import load_rig
         rig_report = bag / 'rig_report.json'
         start_order = RIG_START_ORDER
+        if cfg.mode == 'realtime' and cfg.realtime_priority > 0:
+            note = rt_throttling_note(rt_throttling())
+            if note is not None:
+                notes.append(note)
         if cfg.hardware == 'external':
             start_order = tuple(n for n in RIG_START_ORDER if n != 'virtual_rig')
             notes.append('--hardware external: no virtual_rig; rig_bridge waits for the rig '

@@ -497,3 +497,28 @@ def test_the_reports_of_two_pantographs_judge_the_run_on_both(tmp_path):
     assert report['bag']['complete'] is False
     assert report['bag']['missing']['/pantograph_2/contact_force']['samples'] == 5
     assert json.loads(plan.report_path.read_text())['verdict'] == 'degraded'
+
+
+def test_rt_throttling_is_read_and_named_in_a_realtime_rig_plan(tmp_path, monkeypatch):
+    runtime, period = tmp_path / 'runtime', tmp_path / 'period'
+    period.write_text('1000000\n')
+    for text, want in (('950000\n', (950000, 1000000)), ('-1\n', None),
+                       ('1000000\n', None), ('garbage\n', None)):
+        runtime.write_text(text)
+        assert launcher.rt_throttling(runtime, period) == want, text
+    assert launcher.rt_throttling(tmp_path / 'missing', period) is None
+    note = launcher.rt_throttling_note((950000, 1000000))
+    assert 'more than 95% of a CPU' in note and 'up to 50 ms' in note, note
+    assert 'sysctl kernel.sched_rt_runtime_us=-1' in note
+    assert launcher.rt_throttling_note(None) is None
+    # In the plan of a realtime rig run, not of a lockstep one.
+    monkeypatch.setattr(launcher, 'rt_throttling', lambda: (950000, 1000000))
+    for mode, said in (('realtime', True), ('lockstep', False)):
+        plan = launcher.plan_run(launcher.RunConfig(rig='virtual', mode=mode, duration=1.0,
+                                                    bag=str(tmp_path / f'b_{mode}')),
+                                 tmp_path / f'p_{mode}')
+        assert any('kernel RT throttling is on' in n for n in plan.notes) == said, plan.notes
+    monkeypatch.setattr(launcher, 'rt_throttling', lambda: None)
+    plan = launcher.plan_run(launcher.RunConfig(rig='virtual', mode='realtime', duration=1.0,
+                                                bag=str(tmp_path / 'b_off')), tmp_path / 'p_off')
+    assert not any('RT throttling' in n for n in plan.notes)
