@@ -53,7 +53,7 @@ STALL_AT = 4.0
 CASES = {
     'load_cell_stale': ({'fault': 'load_cell_stale'}, {EXIT_TRIPPED}, 'stale'),
     # Blind to the segment for up to the test rig's 0.2 s stale limit, the bridge feeds
-    # the line the load cell's uncompensated segment inertia (3 kg): the loop may
+    # the line the load cell's uncompensated segment inertia (2 kg): the loop may
     # oscillate first, the measured force swinging -18..260 N at 39-59 Hz while the true
     # one stayed 36-196 N (2 of 3 runs here): contact_chatter. The shipped 20 ms limit
     # trips stale before that.
