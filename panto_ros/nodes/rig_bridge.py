@@ -454,7 +454,8 @@ class RigBridge(LifecycleNode):
 
         A burst is the hardware's only when this node was waiting meanwhile: its own
         CPU time over the gap was small (not busy) and its supervision ran during it (it
-        was scheduled). (The EventsExecutor gives no DDS source timestamps.)
+        was scheduled: no supervision gap as long as half the lateness). (The
+        EventsExecutor gives no DDS source timestamps.)
         """
         cpu = time.thread_time()
         prev, self._prev_cell = self._prev_cell, (stamp, arrived, cpu)
@@ -473,8 +474,12 @@ class RigBridge(LifecycleNode):
         if late < 4.0 * self.dt or self.core is None \
                 or self.core.phase in ('unconfigured', 'taring'):
             return
-        if cpu - prev[2] > 0.5 * wall or self._supervised_at < prev[1] + 0.25 * wall:
-            return  # busy, or not scheduled: this node's lateness, not the rig's
+        if cpu - prev[2] > 0.5 * wall or self._supervised_at < prev[1] + 0.25 * wall \
+                or self._last_gap > 0.5 * late:
+            # Busy, or not scheduled: this node's lateness, not the rig's. The supervisor
+            # may run first when the node resumes (then its last gap is the stall: a
+            # 62 ms one of the kernel's RT throttling was taken for a rig's burst).
+            return
         self._bunch = 1
         self._bunch_base = prev[1] - prev[0] / 1e9  # arrival minus stamp before it
         self._bunch_max = int(round(late / self.dt)) + 1  # the held ones and this one
