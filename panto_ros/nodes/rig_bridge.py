@@ -454,7 +454,7 @@ class RigBridge(LifecycleNode):
 
         A burst is the hardware's only when this node was waiting meanwhile: its own
         CPU time over the gap was small (not busy) and its supervision ran during it (it
-        was scheduled: no supervision gap as long as half the lateness). (The
+        was scheduled: no supervision gap beyond its period by half the lateness). (The
         EventsExecutor gives no DDS source timestamps.)
         """
         cpu = time.thread_time()
@@ -475,7 +475,7 @@ class RigBridge(LifecycleNode):
                 or self.core.phase in ('unconfigured', 'taring'):
             return
         if cpu - prev[2] > 0.5 * wall or self._supervised_at < prev[1] + 0.25 * wall \
-                or self._last_gap > 0.5 * late:
+                or self._last_gap - SUPERVISE_S > 0.5 * late:
             # Busy, or not scheduled: this node's lateness, not the rig's. The supervisor
             # may run first when the node resumes (then its last gap is the stall: a
             # 62 ms one of the kernel's RT throttling was taken for a rig's burst).
