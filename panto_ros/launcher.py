@@ -487,10 +487,11 @@ def rt_throttling_note(throttle: tuple[int, int] | None) -> str | None:
     """Say what RT throttling does to a realtime rig loop, or None when it is off.
 
     Measured here (2 cores, a quiet machine by cyclictest): the rig loop's SCHED_FIFO
-    processes (bridge, virtual rig, catenary, monitor, recorder) use about 1.1-1.3
-    cores; with the default 950000 of 1000000 us the kernel stopped them for up to 50
-    ms at a time and 7 of 7 runs of 25 s tripped stale (20 ms) 2-18 s into the loop; with
-    throttling off, 5 of 5 ran the 25 s with no trip (4 degraded by recorder losses).
+    processes (bridge, virtual rig, catenary, monitor, recorder) use 1.05 cores on
+    average over a run, more at times; with the default 950000 of 1000000 us the
+    kernel stopped them for up to 50 ms at a time and 7 of 7 runs of 25 s tripped
+    stale (20 ms) 2-18 s into the loop; with throttling off, 5 of 5 ran the 25 s with
+    no trip (4 degraded by recorder losses).
     """
     if throttle is None:
         return None
