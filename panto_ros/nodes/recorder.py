@@ -253,20 +253,23 @@ class Recorder(PantoNode):
     def _on_release(self, signum, frame) -> None:
         self._release = True  # a flag: the handler runs between two bytecodes
 
-    def _release_held(self) -> None:
+    def _release_held(self, why: str = 'stopping before the start topics all matched'
+                      ) -> None:
         """Subscribe the held latched topics now, while their publishers still run.
 
         panto run asks for this (RELEASE_HELD_SIGNAL) before it stops a run whose loop
         never started (rig hardware that never came): its nodes go before the
-        recorder, and their latched line geometry and rig status with them.
+        recorder, and their latched line geometry and rig status with them. ``finish``
+        does the same for the topics still held at the end. ``poll`` then waits for
+        their samples (``_check_released``, 1 s at most).
         """
         self._release = False
         if self._release_wait is not None:
             return  # one is being answered
         held = sorted(self._held)
         if held:
-            self.get_logger().warning('stopping before the start topics all matched: '
-                                      f'recording the held latched topics {held} now')
+            self.get_logger().warning(f'{why}: recording the held latched topics {held} '
+                                      'now')
             self._start, self._started = [], False
             self._check_started()
         self._release_wait = (time.monotonic() + 1.0,
@@ -363,15 +366,12 @@ class Recorder(PantoNode):
         are recorded now, so the bag keeps the line geometry of a run that failed.
         """
         if self._held:
-            self.get_logger().warning('the start topics never all matched: recording the '
-                                      f'held latched topics {sorted(self._held)} now')
-            self._start, self._started = [], False
-            self._check_started()
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end and any(
-                    self.counts.get(t, 0) == 0 for t in self._subs if t in self._latched):
-                self.poll()
-                time.sleep(0.01)
+            self._release_held('the start topics never all matched')
+        # Also a release panto run asked for and that is still waiting for its samples.
+        while self._release_wait is not None and not self._closed \
+                and not self.writer.failed:
+            self.poll()
+            time.sleep(0.01)
         self.poll()
         self.close()
 
