@@ -241,6 +241,15 @@ def freeze_heap() -> int:
     return gc.get_freeze_count()
 
 
+def _due_generation(threshold: tuple[int, int, int]) -> tuple[int | None, int]:
+    """Return (the generation CPython's thresholds call for or None, the gen-0 count)."""
+    c0, c1, c2 = gc.get_count()
+    t0, t1, t2 = threshold
+    if c0 < (t0 or 700):
+        return None, c0
+    return (2 if c2 >= (t2 or 10) else 1 if c1 >= (t1 or 10) else 0), c0
+
+
 class YoungCollector:
     """The cyclic collector of an event-driven loop node: young generations only, when told.
 
@@ -248,11 +257,14 @@ class YoungCollector:
     has time: after a rig tick, in the bridge's supervision timer) runs the generation
     CPython's thresholds would have chosen, except the full one: where a gen-2
     collection is due, the survivors of gen 1 join the frozen heap instead
-    (``gc.freeze``). A full collection walks every object the run has made: measured
-    23 ms in rig_bridge and 30-50 ms wake-ups of virtual_rig's tick thread, which the
-    collection in the executor thread held off the GIL, each enough to trip a 20 ms
-    stale limit. The cost: cyclic garbage that survived two collections stays until the
-    node ends (objects freed by their reference count still go at once).
+    (``gc.freeze``). A full collection walks every object the run has made, and one
+    in the executor thread also holds the tick thread off the GIL; 23 ms was measured
+    in rig_bridge, but that was the collection of ``freeze_heap`` at configure. In the
+    loop of a 25 s run the collector ran 0 times in virtual_rig and 4 times in the
+    bridge: the 30-100 ms stalls of realtime rig runs here were the kernel's RT
+    throttling (launcher.rt_throttling_note), not the collector. This keeps a long run
+    free of full collections. The cost: cyclic garbage that survived two collections
+    stays until the node ends (objects freed by their reference count still go at once).
     """
 
     def __init__(self):
@@ -276,17 +288,16 @@ class YoungCollector:
 
     def collect(self) -> None:
         """Collect the due young generation, if one is due."""
-        c0, c1, c2 = gc.get_count()
-        t0, t1, t2 = self.threshold
-        if c0 < (t0 or 700):
+        gen, _ = _due_generation(self.threshold)
+        if gen is None:
             return
         start = time.monotonic_ns()
-        if c2 >= (t2 or 10):
+        if gen == 2:
             gc.collect(1)
             gc.freeze()
             self.freezes += 1
         else:
-            gc.collect(1 if c1 >= (t1 or 10) else 0)
+            gc.collect(gen)
         self.runs += 1
         self.max_ns = max(self.max_ns, time.monotonic_ns() - start)
 
@@ -313,11 +324,9 @@ class SlackCollector:
 
     def collect(self, slack_ns: int) -> None:
         """Collect if one is due and ``slack_ns`` allows it."""
-        c0, c1, c2 = gc.get_count()
-        t0, t1, t2 = self.threshold
-        if c0 < (t0 or 700) or (slack_ns < self.budget_ns and c0 < self.force_after):
+        gen, c0 = _due_generation(self.threshold)
+        if gen is None or (slack_ns < self.budget_ns and c0 < self.force_after):
             return
-        gen = 2 if c2 >= (t2 or 10) else 1 if c1 >= (t1 or 10) else 0
         start = time.monotonic_ns()
         gc.collect(gen)
         took = time.monotonic_ns() - start

@@ -334,8 +334,8 @@ class RigBridge(LifecycleNode):
         self._answered = True
         freeze_heap()
         if self.mode == 'realtime':
-            # No full collection inside the loop (one took 23 ms here): the supervision
-            # timer collects the young generations (loops.YoungCollector).
+            # No full collection inside the loop (freeze_heap's own took 23 ms here): the
+            # supervision timer collects the young generations (loops.YoungCollector).
             self.gc.start()
         self.get_logger().info(f'configured: rig {rig.name!r}, predictor {kind}; taring the '
                                f'load cell over {rig.tare_samples} samples at park '

@@ -140,8 +140,8 @@ class VirtualRigNode(PantoNode):
         self._stop = threading.Event()
         self._thread = None
         freeze_heap()
-        #: Realtime: no automatic collection (one in the executor thread held the tick
-        #: thread off the GIL for 30-50 ms); the tick thread collects in its slack.
+        #: Realtime: no automatic collection (one in the executor thread would hold the
+        #: tick thread off the GIL); the tick thread collects in its slack.
         self.gc = YoungCollector()
         if self.mode == 'realtime':
             self.gc.start()
