@@ -228,17 +228,13 @@ def clean(tmp_path_factory):
     """Run clean on its own domain: the outcome, and first contact to loop closed (s)."""
     folder = tmp_path_factory.mktemp('clean')
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv('ROS_DOMAIN_ID', str(_domain()))
+        mp.setenv('ROS_DOMAIN_ID', str(next_domain()))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         r = run_fault(folder, rig_yaml(folder), {})
     contact = r['truth']['fault'].get('first_contact_wall_time')
     r['close_after_contact'] = (r['closed_wall'] - contact) if contact and r['closed_wall'] \
         else None
     return r
-
-
-def _domain() -> int:
-    return next_domain()
 
 
 def computer_stalls(r: dict) -> list[str]:

@@ -60,15 +60,20 @@ def rig_yaml(tmp_path, **changes) -> str:
     return str(path)
 
 
-def ros2(tmp_path, *args, **kw) -> subprocess.Popen:
-    """Start the real ``ros2 ...`` in its own session (stdout+stderr piped)."""
+def _start(tmp_path, argv: list[str], **kw) -> subprocess.Popen:
+    """Start ``argv`` in its own session (stdout+stderr piped), this prefix on ament's path."""
     env = dict(os.environ)
     paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *paths])
     env['ROS_LOG_DIR'] = str(tmp_path / 'ros_log')
     env['PYTHONUNBUFFERED'] = '1'
-    return subprocess.Popen([_ros2(), *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
+    return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True, **kw)
+
+
+def ros2(tmp_path, *args, **kw) -> subprocess.Popen:
+    """Start the real ``ros2 ...``."""
+    return _start(tmp_path, [_ros2(), *args], **kw)
 
 
 def external_rig(tmp_path, rig: str, mode: str = 'lockstep') -> subprocess.Popen:
@@ -86,9 +91,7 @@ def external_rig(tmp_path, rig: str, mode: str = 'lockstep') -> subprocess.Popen
     exe = Path(sys.prefix) / 'lib' / 'panto_ros' / 'virtual_rig'
     if not exe.is_file():
         pytest.skip(f'no ros2 and no {exe}: install the package (pip install .)')
-    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path / 'ros_log'), PYTHONUNBUFFERED='1')
-    return subprocess.Popen([str(exe), *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    return _start(tmp_path, [str(exe), *args])
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30) -> int:
