@@ -494,9 +494,7 @@ class RigBridge(LifecycleNode):
         worst = max(b['length_ms'] for b in real)
         reason = (f'the rig sent its samples late and together {len(real)} '
                   f'time(s) (longest {worst:.1f} ms late); ridden inside the envelope')
-        self.degraded_reasons = [r for r in self.degraded_reasons
-                                 if not r.startswith('the rig sent')]
-        self._degrade(reason)
+        self._degrade(reason, replaces='the rig sent its samples late')
 
     def _stall_reason(self) -> None:
         """One degraded reason for every stall the bridge rode (replaced as they add up)."""
@@ -508,11 +506,12 @@ class RigBridge(LifecycleNode):
                 f'{sum(x["length_ms"] for x in st):.0f} ms; {busy} busy with its own '
                 f'callbacks, {len(st) - busy} not scheduled); the rig held its last command '
                 'meanwhile and stayed inside the envelope')
-        self.degraded_reasons = [r for r in self.degraded_reasons
-                                 if not r.startswith('rig_bridge ran nothing')]
-        self._degrade(text)
+        self._degrade(text, replaces='rig_bridge ran nothing for longer')
 
-    def _degrade(self, reason: str) -> None:
+    def _degrade(self, reason: str, replaces: str | None = None) -> None:
+        """Add ``reason``; ``replaces``: the text of an earlier count of it, dropped."""
+        if replaces is not None:
+            self.degraded_reasons = [r for r in self.degraded_reasons if replaces not in r]
         if reason not in self.degraded_reasons:
             self.degraded_reasons.append(reason)
         self.get_logger().warning(f'degraded: {reason}', throttle_duration_sec=1.0)
@@ -623,10 +622,9 @@ class RigBridge(LifecycleNode):
                     core.sent(m, f)
                 if n > self.loop_n + 1:
                     self.skipped_steps += n - self.loop_n - 1
-                    self.degraded_reasons = [r for r in self.degraded_reasons
-                                             if 'line steps had no load-cell' not in r]
                     self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
-                                  '(the hardware skipped them or they were lost)')
+                                  '(the hardware skipped them or they were lost)',
+                                  replaces='line steps had no load-cell sample')
             self.loop_n = n
             self.closed_steps = self.loop_n
             self._publish_force(self.loop_n, f)

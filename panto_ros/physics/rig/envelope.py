@@ -25,7 +25,7 @@ no parameter call can widen them. Every hardware sample goes through
   state dropped) feeds the line the load cell's uncompensated segment inertia, and the
   loop oscillates with apparent losses while the true force stays up; that trips too.
   A loss ends (and a landing counts) once the force is back above ten times
-  ``contact_min``, so the load cell's noise about zero during one loss counts once;
+  ``contact_min`` (10 N at least), so the load cell's noise about zero during one loss counts once;
 - a load-cell or actuator-state sample older than ``stale_s`` (``stale``; the caller
   passes the ages, measured on its own clock at the moment it uses the samples).
 
