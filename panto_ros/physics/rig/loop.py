@@ -69,13 +69,16 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
              predictor: str | None = None, substeps: int = 4, seed: int = 0,
              distance: float | None = None, x0: float = 0.0,
              contact: PenaltyContact | None = None, line_copy=None,
-             measured_acceleration: bool = False, pantograph_model=None) -> RigRun:
+             measured_acceleration: bool = False, pantograph_model=None,
+             true_rig: RigConfig | None = None) -> RigRun:
     """Run the rig loop from static contact at ``x0`` over ``distance`` m.
 
     ``line_copy`` is a second instance of the catenary model for the bridge's shadow
     line (``predictor='line'``); the catenary itself is the line the train runs on.
     ``pantograph_model`` is the bridge's model of the pantograph (``predictor='model'``;
     default: a copy of ``pantograph``, the ideal identified model).
+    ``true_rig`` is the rig the virtual rig simulates when it is not the one the bridge
+    is told (``rig``): a wrong identification of the actuator, segment or load cell.
     The envelope is watched but does not stop the run: its first violation is
     reported as ``would_trip``.
     """
@@ -86,7 +89,8 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     if distance is None:
         distance = catenary.length - x0
     pantograph.set_speed(speed)
-    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
+                         contact=contact)
     core = BridgeCore(rig, dt, predictor=kind, catenary=line_copy, speed=speed, x0=x0,
                       speed_ramp=0.0, contact=contact,
                       pantograph=_model_of(pantograph, pantograph_model, speed, kind))
@@ -199,7 +203,7 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
             idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
             line_copy=None, command_lag: int = 0, pantograph_model=None,
-            measured_acceleration: bool = False) -> dict:
+            measured_acceleration: bool = False, true_rig: RigConfig | None = None) -> dict:
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
@@ -209,10 +213,12 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the one at t0.
     ``measured_acceleration``: the bridge takes the segment acceleration from an
     accelerometer (the rig config's ``segment.accelerometer``) instead of estimating it.
+    ``true_rig``: the rig simulated when it is not the one the bridge is told (``rig``).
     """
     contact = contact or PenaltyContact()
     pantograph.set_speed(speed)
-    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
+                         contact=contact)
     core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0,
                       command_lag=command_lag, contact=contact,
                       pantograph=_model_of(pantograph, pantograph_model, speed,
