@@ -64,6 +64,10 @@ FAULTS = {
     'burst': ({'fault': 'burst', 'fault_value': 0.005, 'time_runs_on': True}, (4,), None),
     'stall': ({'fault': 'stall', 'fault_value': 0.03, 'time_runs_on': True}, (3, 4),
               'stale'),
+    # The rig's driver stalls 150 ms on the approach (no sample, no command read): past
+    # the shipped 20 ms stale limit, a stale trip from a bridge that held its command.
+    'approach_freeze': ({'fault': 'freeze', 'fault_value': 0.15, 'time_runs_on': True,
+                         'fault_from': 'approach', 'fault_at_s': 0.2}, (3,), 'stale'),
 }
 
 

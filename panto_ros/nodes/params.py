@@ -434,7 +434,8 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
           'fault_from (0: from the start).', range=(0.0, 1e6)),
     Param('fault_value', float, 0.0, 'The amount of a fault that needs one: offset_drift '
           'N/s, burst and stall s.', range=(-1e6, 1e6)),
-    Param('fault_from', str, 'start', "What fault_at_s counts from: the rig's start, or the "
+    Param('fault_from', str, 'start', "What fault_at_s counts from: the rig's start, the "
+          "segment's first move down from its start height (the approach), or the "
           "panhead's first contact with the segment.", choices=FAULT_FROM),
     Param('publish_truth', bool, True, 'Publish rig/truth (sensor_msgs/JointState, every '
           'sample): what no sensor reports, the true segment height, velocity and contact '

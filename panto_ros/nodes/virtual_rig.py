@@ -78,6 +78,10 @@ from panto_ros.physics.rig.plant import (
     VirtualRig,
 )
 
+#: What ``fault_at_s`` counts from, in the start-up log.
+SINCE_WORDS = {'start': 'rig start', 'approach': 'start of the approach',
+               'contact': 'first contact'}
+
 
 class VirtualRigNode(PantoNode):
     """The simulated rig hardware."""
@@ -99,6 +103,7 @@ class VirtualRigNode(PantoNode):
         self.fault = Fault(cfg.fault, cfg.fault_at_s, cfg.fault_value, cfg.fault_from)
         self.injector = FaultInjector(self.fault)
         self.truth = Truth(self.rig_config.limits.force_max)
+        self._frozen = None  # the command a stalled driver holds (the 'freeze' fault)
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
         qos = stream_qos(self.mode)
@@ -160,7 +165,7 @@ class VirtualRigNode(PantoNode):
             value = f', value {f.value:g}' if f.value else ''
             self.get_logger().warning(
                 f'fault {f.kind!r} ({self.injector.report()["description"]}) from '
-                f'{f.at_s:g} s after the {"rig start" if f.since == "start" else "first contact"}'
+                f'{f.at_s:g} s after the {SINCE_WORDS[f.since]}'
                 f'{value}')
 
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -188,7 +193,14 @@ class VirtualRigNode(PantoNode):
         injector = self.injector
         with self._lock:
             self.rig.stuck = injector.stuck
-            s = self.rig.step(self.command)
+            if injector.holds_command(self.rig.t + self.dt):
+                # A stalled driver (the 'freeze' fault) passes on no new command.
+                if self._frozen is None:
+                    self._frozen = self.command
+                u = self._frozen
+            else:
+                u, self._frozen = self.command, None
+            s = self.rig.step(u)
             self.steps += 1
             out = injector.process(s) if publish else ()
             self.truth.add(s, injector.began is not None)

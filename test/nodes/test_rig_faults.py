@@ -49,6 +49,10 @@ EXIT_TRIPPED, EXIT_DEGRADED, EXIT_NOT_PARKED = 3, 4, 7
 #: discovery, which took over 1 s here under load).
 STALL_AT = 4.0
 
+#: Seconds into the approach of the approach freeze: from park (0.15 m) to the panhead's
+#: stop (0.10 m) at 0.1 m/s takes 0.5 s.
+APPROACH_STALL_AT = 0.2
+
 #: fault -> (virtual_rig parameters, expected exit codes, expected trip code).
 CASES = {
     'load_cell_stale': ({'fault': 'load_cell_stale'}, {EXIT_TRIPPED}, 'stale'),
@@ -73,6 +77,14 @@ CASES = {
     # 30 ms of silence is inside the test rig's 0.2 s stale limit: ridden, degraded.
     'stall': ({'fault': 'stall', 'fault_value': 0.03, 'time_runs_on': True},
               {EXIT_DEGRADED}, None),
+    # The rig's driver stalls 150 ms on the approach, its time running on: it sends no
+    # sample and reads no command, then takes the newest. The bridge holds its last
+    # command while blind (inside the 0.2 s stale limit: ridden, degraded). Carried on
+    # at the approach's 0.1 m/s, the move woke the rig to a command 15 mm further down
+    # (a velocity trip at the actuator's limit).
+    'approach_freeze': ({'fault': 'freeze', 'fault_value': 0.15, 'time_runs_on': True,
+                         'fault_from': 'approach', 'fault_at_s': APPROACH_STALL_AT},
+                       {EXIT_DEGRADED}, None),
 }
 
 
@@ -361,9 +373,10 @@ def test_clean_run_exits_0(clean):
 
 
 #: The faults CI runs; the others are acceptance runs (``pytest -m acceptance``; about
-#: 20 s each, alone on the machine). These two were unsafe before issue 21: the park
-#: that waited for samples, and the segment nothing checked.
-IN_CI = ('load_cell_stale', 'stuck')
+#: 20 s each, alone on the machine). The first two were unsafe before issue 21: the park
+#: that waited for samples, and the segment nothing checked; the third pins the blind
+#: approach's hold.
+IN_CI = ('load_cell_stale', 'stuck', 'approach_freeze')
 
 
 @pytest.mark.slow
@@ -403,6 +416,9 @@ def test_fault_is_safe_and_reported(domain, probe, tmp_path, clean, name):
         # 30 samples never sent: 30 line steps without a load-cell sample, or more.
         assert rep.get('skipped_steps', 0) >= fault['dropped_samples'] > 0, \
             (rep.get('skipped_steps'), fault)
+    elif name == 'approach_freeze':
+        before = [s['phase'] for s in r['statuses'] if s['wall_time'] <= r['fault_wall']]
+        assert before and before[-1] == 'approach', (before[-3:], fault)
     if r['exit'] == EXIT_DEGRADED:
         assert r['quality'].get('reasons'), r['quality']
 

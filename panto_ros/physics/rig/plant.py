@@ -141,16 +141,23 @@ FAULTS = {
     'offset_drift': "the load cell's offset drifts at fault_value N/s",
     'burst': 'samples are withheld for fault_value s, then published at once',
     'stall': "publishing stalls for fault_value s while the rig's time runs on",
+    'freeze': "the rig's driver stalls for fault_value s: it publishes nothing and reads "
+              'no command (the actuator holds the last one it read) while its time runs '
+              'on, then takes the newest command',
 }
 #: The faults that need ``fault_value``, and what it is.
 FAULT_VALUES = {'offset_drift': 'the drift rate (N/s, not 0)',
                 'burst': 'how long samples are withheld (s, > 0)',
-                'stall': 'how long publishing stalls (s, > 0)'}
-#: What ``fault_at_s`` counts from: the rig's start, or the panhead's first contact with
-#: the segment (so a test can place a fault in the closed loop whatever the start-up took).
-FAULT_FROM = ('start', 'contact')
+                'stall': 'how long publishing stalls (s, > 0)',
+                'freeze': 'how long the driver stalls (s, > 0)'}
+#: What ``fault_at_s`` counts from: the rig's start, the segment's first move down from
+#: its start height (the approach), or the panhead's first contact with the segment (so a
+#: test can place a fault in the approach or the closed loop whatever the start-up took).
+FAULT_FROM = ('start', 'approach', 'contact')
 #: True contact force (N) above which the panhead touches the segment.
 CONTACT_N = 1.0
+#: m, how far below its start height the segment has moved when the approach has begun.
+APPROACH_M = 1e-3
 
 
 def check_fault(kind: str, at_s: float, value: float, since: str = 'start') -> str | None:
@@ -221,6 +228,7 @@ class FaultInjector:
         if self.fault.kind and self.fault.since == 'start':
             self.onset = self.fault.at_s
         self.contact_t: float | None = None
+        self._start_z: float | None = None  # the segment's height at the first sample
         self.began: float | None = None  # time of the first sample the fault touched
         self.withheld = 0   # samples a burst held back (then published)
         self.dropped = 0    # samples a stall never published
@@ -230,6 +238,12 @@ class FaultInjector:
     def active(self, t: float) -> bool:
         """Whether the fault has begun at rig time ``t``."""
         return self.onset is not None and t >= self.onset - 1e-9
+
+    def holds_command(self, t: float) -> bool:
+        """Whether the driver reads no command for the period ending at rig time ``t``."""
+        f = self.fault
+        return (f.kind == 'freeze' and self.active(t) and not self._window_over
+                and t < self.onset + f.value - 1e-9)
 
     @property
     def stuck(self) -> bool:
@@ -243,13 +257,17 @@ class FaultInjector:
             self.contact_t = s.t
             if f.since == 'contact':
                 self.onset = s.t + f.at_s
+        if self._start_z is None:
+            self._start_z = s.z
+        elif f.since == 'approach' and self.onset is None and s.z < self._start_z - APPROACH_M:
+            self.onset = s.t + f.at_s
         out = Outgoing(s, s.load_cell)
         if not self.active(s.t):
             return [out]
         if self.began is None:
             self.began = s.t
         kind = f.kind
-        if kind in ('burst', 'stall'):
+        if kind in ('burst', 'stall', 'freeze'):
             if self._window_over:
                 return [out]
             if s.t < self.onset + f.value - 1e-9:

@@ -40,7 +40,7 @@ def play(fault: Fault, n: int, **kw) -> tuple[FaultInjector, list[list]]:
     ('stuck', 1.0, 2.0, 'start', "fault 'stuck' takes no fault_value, got 2.0"),
     ('', 4.0, 0.0, 'start', 'fault_at_s and fault_value need a fault'),
     ('stall', 1.0, math.nan, 'start', 'fault_value must be finite'),
-    ('stall', 1.0, 0.03, 'loop', "fault_from 'loop' is not one of start, contact"),
+    ('stall', 1.0, 0.03, 'loop', "fault_from 'loop' is not one of start, approach, contact"),
 ])
 def test_bad_fault_settings_name_the_parameter(kind, at, value, since, message):
     assert message in check_fault(kind, at, value, since)
@@ -51,7 +51,8 @@ def test_bad_fault_settings_name_the_parameter(kind, at, value, since, message):
 def test_sound_fault_settings():
     assert check_fault('', 0.0, 0.0) is None
     for kind in FAULTS:
-        value = {'offset_drift': -5.0, 'burst': 0.005, 'stall': 0.03}.get(kind, 0.0)
+        value = {'offset_drift': -5.0, 'burst': 0.005, 'stall': 0.03,
+                 'freeze': 0.03}.get(kind, 0.0)
         assert check_fault(kind, 4.0, value, 'contact') is None, kind
 
 
@@ -125,6 +126,29 @@ def test_onset_counted_from_the_first_contact():
     assert rep['fault'] == 'load_cell_stale' and rep['onset_s'] == pytest.approx(0.151)
     assert rep['began_s'] == pytest.approx(0.151) and rep['first_contact_s'] == \
         pytest.approx(0.101)
+
+
+def test_onset_counted_from_the_approach():
+    # The segment rests at its start height, then moves down at 0.1 m/s: the approach has
+    # begun once it is over 1 mm down (sample 111), and the stall counts 0.02 s from there.
+    inj = FaultInjector(Fault('stall', 0.02, 0.03, since='approach'))
+    out = [inj.process(sample(n, z=0.15)) for n in range(1, 101)]
+    assert all(len(o) == 1 for o in out) and inj.onset is None
+    out = [inj.process(sample(n, z=0.15 - 1e-4 * (n - 100))) for n in range(101, 300)]
+    assert inj.onset == pytest.approx(0.131)
+    dropped = [n for n, o in zip(range(101, 300), out) if not o]
+    assert dropped[0] == 131 and len(dropped) == 30 and inj.dropped == 30
+
+
+def test_freeze_drops_the_samples_and_holds_the_command_over_its_window():
+    inj = FaultInjector(Fault('freeze', 0.1, 0.03))
+    held, out = [], []
+    for n in range(1, 201):
+        held.append(inj.holds_command(n * DT))
+        out.append(inj.process(sample(n)))
+    assert [n for n, h in zip(range(1, 201), held) if h] == list(range(100, 130))
+    assert all(len(o) == 0 for o in out[99:129]) and inj.dropped == 30
+    assert [o.sample.n for o in out[129]] == [130]
 
 
 def test_stuck_actuator_holds_the_segment_whatever_the_command(rig):
