@@ -30,7 +30,8 @@ it.
 Faults (``fault``, ``fault_at_s``, ``fault_from``, ``fault_value``; read-only, see
 :class:`panto_ros.physics.rig.plant.FaultInjector`): the rig plays a stale or NaN load
 cell, a stuck actuator, a flipped sign, a dropped state, a drifting offset, a burst or
-a stall of its publishing. The truth no sensor gives goes out on ``rig/truth``
+a stall of its publishing, or a stalled driver (``freeze``: no sample sent and no
+command read, the actuator on the last one). The truth no sensor gives goes out on ``rig/truth``
 (sensor_msgs/JointState, every sample, stamped like the others, whatever the fault):
 joint ``joint`` with the true segment position, velocity and, as effort, the true
 contact force between panhead and segment (N, pressing positive); joint ``panhead``
