@@ -18,7 +18,7 @@ COMMANDS = {
     'analyze': ('panto_ros.commands.analyze', 'quality report and plots from a bag'),
     'replay': ('panto_ros.commands.replay', 'publish a recorded bag with its timing'),
     'sweep': ('panto_ros.commands.sweep', 'parameter studies on the batch simulator'),
-    'rig': ('panto_ros.commands.rig', 'rig in the loop: fidelity, identify, excite'),
+    'rig': ('panto_ros.commands.rig', 'rig in the loop: fidelity, identify, excite, frf, fit'),
 }
 
 

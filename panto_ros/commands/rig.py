@@ -9,6 +9,12 @@
   a recorded chirp or step (actuator command against actuator state).
 - ``panto rig excite BAG``: run the virtual rig's actuator through a chirp or steps and
   write the command and state topics as a rosbag2 bag (what ``identify`` reads).
+- ``panto rig frf OUT.yaml``: the pantograph's frequency response measured through the
+  segment (stepped sine about a static contact point; apparent mass and receptance),
+  on the batch virtual rig with ``--pantograph`` pressing on it.
+- ``panto rig fit MEASUREMENT.yaml -o PANTOGRAPH.yaml``: a 2- or 3-mass lumped model
+  fitted to that measurement, written as a pantograph config (the bridge's
+  ``pantograph`` parameter takes its path).
 """
 
 from __future__ import annotations
@@ -67,6 +73,46 @@ def add_arguments(parser) -> None:
     e.add_argument('--damping', type=float, default=None)
     e.add_argument('--overwrite', action='store_true')
     e.set_defaults(_rig=run_excite)
+    r = sub.add_parser('frf', help="the pantograph's frequency response through the segment")
+    r.add_argument('out', help='measurement file to write (YAML)')
+    r.add_argument('--rig', default='virtual', help='rig config: name or path (default '
+                   'virtual)')
+    r.add_argument('--pantograph', default='en50318_reference',
+                   help='the pantograph the virtual rig simulates (name or YAML path)')
+    r.add_argument('--z0', type=float, default=0.0,
+                   help='static contact height of the segment (m, default 0)')
+    r.add_argument('--fmin', type=float, default=pid_defaults()[0], help='lowest frequency (Hz)')
+    r.add_argument('--fmax', type=float, default=pid_defaults()[1],
+                   help='highest frequency (Hz)')
+    r.add_argument('--points', type=int, default=pid_defaults()[2],
+                   help='log-spaced frequencies')
+    r.add_argument('--max-amplitude-mm', type=float, default=20.0,
+                   help='largest segment amplitude (mm, default 20)')
+    r.add_argument('--force-share', type=float, default=0.25,
+                   help='largest force amplitude as a share of the static force (default '
+                        '0.25: the contact holds with margin)')
+    r.add_argument('--seed', type=int, default=0, help='load-cell noise seed')
+    r.add_argument('--overwrite', action='store_true')
+    r.add_argument('--json', action='store_true', help='print one JSON object')
+    r.set_defaults(_rig=run_frf)
+    t = sub.add_parser('fit', help='a lumped pantograph model fitted to a `rig frf` file')
+    t.add_argument('measurement', help='file written by `panto rig frf`')
+    t.add_argument('-o', '--out', required=True, help='pantograph config to write (YAML)')
+    t.add_argument('--masses', type=int, choices=[2, 3], default=2,
+                   help='bodies of the chain (default 2)')
+    t.add_argument('--contact-stiffness', type=float, default=None,
+                   help='panhead-segment contact stiffness (N/m, default 50000, EN 50318)')
+    t.add_argument('--starts', type=int, default=24,
+                   help='starting points of the least-squares fit (default 24)')
+    t.add_argument('--overwrite', action='store_true')
+    t.add_argument('--json', action='store_true', help='print one JSON object')
+    t.set_defaults(_rig=run_fit)
+
+
+def pid_defaults() -> tuple[float, float, int]:
+    """Default band of ``rig frf``: fmin, fmax (Hz) and points."""
+    from panto_ros.physics.rig import pantograph_id as pid
+    return pid.DEFAULT_FMIN, pid.DEFAULT_FMAX, pid.DEFAULT_POINTS
 
 
 def run(args) -> int:
@@ -379,4 +425,152 @@ def run_excite(args) -> int:
           f'virtual actuator (delay {a.delay * 1e3:g} ms, {a.natural_hz:g} Hz, damping '
           f'{a.damping:g}); saturated sub-steps: {info["saturated_substeps"]}')
     print(f'identify it with: panto rig identify {args.bag}')
+    return 0
+
+
+# --- frf and fit ---------------------------------------------------------------------
+
+def _writable(path: str, overwrite: bool) -> None:
+    import os
+    if os.path.exists(path) and not overwrite:
+        raise ConfigError(f'{path} exists; pass --overwrite to replace it')
+
+
+def _dump_yaml(path: str, data: dict, header: str) -> None:
+    import yaml
+    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=99)
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(header + text)
+
+
+def measure_frf(rig_name: str = 'virtual', pantograph: str = 'en50318_reference',
+                z0: float = 0.0, fmin: float | None = None, fmax: float | None = None,
+                points: int | None = None, max_amplitude: float = 0.02,
+                force_share: float = 0.25, seed: int = 0):
+    """Run ``rig frf`` on the batch virtual rig; return the measurement."""
+    from panto_ros.config import load_pantograph, load_rig
+    from panto_ros.physics.rig import pantograph_id as pid
+    rig = load_rig(rig_name)
+    lo, hi, n = pid_defaults()
+    try:
+        plan = pid.default_plan(z0, fmin or lo, fmax or hi, points or n,
+                                max_amplitude=max_amplitude, force_share=force_share)
+        plan.check(rig)
+    except ValueError as exc:
+        raise ConfigError(f'rig frf: {exc}') from None
+    model = load_pantograph(pantograph)
+    try:
+        meas = pid.run_virtual(model, rig, plan, seed=seed)
+    except pid.FrfAborted as exc:
+        raise ConfigError(f'rig frf stopped: {exc}') from None
+    meas.info.update({'rig': rig.name, 'virtual_pantograph': str(pantograph), 'seed': seed,
+                      'path': 'batch virtual rig (physics.rig.plant.VirtualRig)'})
+    return meas
+
+
+def run_frf(args) -> int:
+    """``panto rig frf OUT.yaml``."""
+    _writable(args.out, args.overwrite)
+    meas = measure_frf(args.rig, args.pantograph, args.z0, args.fmin, args.fmax, args.points,
+                       args.max_amplitude_mm / 1e3, args.force_share, args.seed)
+    _dump_yaml(args.out, meas.as_dict(),
+               '# Written by `panto rig frf`: the response at the segment, force on the '
+               "pantograph\n# up (panto frf's sign), complex values as re and im; fit it "
+               'with `panto rig fit`.\n')
+    if args.json:
+        print(json.dumps(_clean(meas.as_dict()), indent=2, sort_keys=True))
+        return 0
+    print(f'rig frf: {meas.info["virtual_pantograph"]} on the virtual rig {meas.info["rig"]} '
+          f'at z0 = {meas.z0:g} m: static force {meas.static_force:.2f} N; '
+          f'{meas.freqs.size} frequencies in {meas.duration:.1f} s of rig time')
+    print(f'  {"Hz":>8} {"|z| mm":>8} {"|F| N":>8} {"|m_app| kg":>11} {"phase deg":>10}'
+          f' {"|H| mm/N":>9}  settled')
+    for k, f in enumerate(meas.freqs):
+        app = meas.apparent_mass[k]
+        print(f'  {f:8.3f} {abs(meas.z[k]) * 1e3:8.3f} {abs(meas.force[k]):8.3f} '
+              f'{abs(app):11.3f} {math.degrees(np.angle(app)):10.2f} '
+              f'{abs(meas.receptance[k]) * 1e3:9.4f}  {"yes" if meas.settled[k] else "no"}')
+    print(f'wrote {args.out}; fit it with: panto rig fit {args.out} -o PANTOGRAPH.yaml')
+    return 0
+
+
+def fit_measurement(path: str, masses: int = 2, contact_stiffness: float | None = None,
+                    starts: int = 24):
+    """Read a ``rig frf`` file and fit it; return (measurement, fit)."""
+    from panto_ros.config import read_yaml
+    from panto_ros.physics.rig import pantograph_id as pid
+    try:
+        data = read_yaml(path)
+    except (OSError, ConfigError) as exc:
+        raise ConfigError(f'{path}: cannot read the measurement: {exc}') from None
+    if not isinstance(data, dict):
+        raise ConfigError(f'{path}: not a `panto rig frf` file (no mapping)')
+    try:
+        meas = pid.FrfMeasurement.from_dict(data, path)
+        fit = pid.fit_lumped(meas, masses, contact_stiffness=contact_stiffness, starts=starts)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return meas, fit
+
+
+def _truth(meas) -> list | None:
+    """Natural frequencies of the virtual rig's pantograph, where the file names one."""
+    name = meas.info.get('virtual_pantograph')
+    if not name:
+        return None
+    from panto_ros.config import load_pantograph
+    from panto_ros.physics.modes import modal_analysis
+    try:
+        return [float(f) for f in modal_analysis(load_pantograph(name))[0]]
+    except (ConfigError, ValueError, OSError):
+        return None
+
+
+def run_fit(args) -> int:
+    """``panto rig fit MEASUREMENT.yaml -o PANTOGRAPH.yaml``."""
+    from panto_ros.config import load_pantograph
+    _writable(args.out, args.overwrite)
+    meas, fit = fit_measurement(args.measurement, args.masses, args.contact_stiffness,
+                                args.starts)
+    d = fit.as_dict()
+    res = d['residual']
+    source = (f'fitted by panto rig fit from {args.measurement} ({fit.used} of '
+              f'{meas.freqs.size} frequencies, {meas.info.get("rig", "rig")} rig, '
+              f'contact stiffness {fit.contact_stiffness:g} N/m): residual rms '
+              f'{100 * res["rms_log_magnitude"]:.2f} % in magnitude and '
+              f'{res["rms_phase_deg"]:.2f} deg in phase of the dynamic stiffness at the '
+              f'segment, largest error {100 * res["max_relative_error"]:.2f} %. Static force '
+              f'from the {meas.static_force:.2f} N measured at z0 = {meas.z0:g} m. No stroke '
+              'ends: a small-amplitude test cannot see them.')
+    cfg = fit.config(source, f'{args.masses}-mass lumped model of the pantograph on the rig, '
+                             f'natural frequencies '
+                             + ', '.join(f'{f:.4g}' for f in fit.natural_hz) + ' Hz')
+    _dump_yaml(args.out, cfg, '# Written by `panto rig fit`; give its path to the bridge '
+                              "(rig_bridge's pantograph parameter, predictor 'model').\n")
+    try:
+        load_pantograph(args.out)
+    except ConfigError as exc:  # the writer and the loader disagree: say so, do not pass
+        raise ConfigError(f'{args.out}: the written config does not load: {exc}') from None
+    truth = _truth(meas)
+    if truth is not None and len(truth) == len(fit.natural_hz):
+        d['virtual_pantograph_natural_frequencies_hz'] = truth
+        d['natural_frequency_errors_pct'] = [100.0 * (f - t) / t
+                                             for f, t in zip(fit.natural_hz, truth)]
+    d['config'] = args.out
+    if args.json:
+        print(json.dumps(_clean(d), indent=2, sort_keys=True))
+        return 0
+    print(f'rig fit: {args.masses}-mass chain fitted to {args.measurement} '
+          f'({fit.used} frequencies)')
+    for key, unit, vals in (('masses', 'kg', fit.masses), ('stiffness', 'N/m', fit.stiffness),
+                            ('damping', 'Ns/m', fit.damping)):
+        print(f'  {key:<13}' + ' '.join(f'{v:11.4g}' for v in vals) + f'  {unit}')
+    print(f'  static force {fit.static_force:11.4f}  N')
+    print('  natural frequencies ' + ', '.join(f'{f:.4f}' for f in fit.natural_hz) + ' Hz')
+    if 'natural_frequency_errors_pct' in d:
+        print("  virtual rig's pantograph: " + ', '.join(f'{f:.4f}' for f in truth) + ' Hz ('
+              + ', '.join(f'{e:+.2f} %' for e in d['natural_frequency_errors_pct']) + ')')
+    print(f'  residual: rms {100 * res["rms_log_magnitude"]:.2f} % magnitude, '
+          f'{res["rms_phase_deg"]:.2f} deg phase; largest {100 * res["max_relative_error"]:.2f} %')
+    print(f'wrote {args.out}')
     return 0
