@@ -384,9 +384,9 @@ class SteppedSine:
             # more at the amplitude it allows, where the frame's spring shows best.
             self._probed = True
             if self._amplitude(f) > 2.0 * self._amp:
-                self._start_step(0)
-                self._out.pop()
-                return
+                self._start_step(0)  # its amplitude from the probe, still in _out
+            self._out.pop()
+            return  # else measured on, at the probe's amplitude, until it settles
         if self._k + 1 < len(self._steps):
             self._start_step(self._k + 1)
         else:

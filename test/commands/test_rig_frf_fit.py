@@ -1,0 +1,71 @@
+"""``panto rig frf`` and ``panto rig fit``: the files they write and read."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from panto_ros.cli import main
+from panto_ros.config import load_pantograph
+from panto_ros.physics.modes import modal_analysis
+from panto_ros.physics.rig import pantograph_id as pid
+
+
+def exact_measurement(path, pantograph='en50318_reference'):
+    """Write a `rig frf` file of a model's exact response (what a noise-free rig measures)."""
+    p = load_pantograph(pantograph)
+    freqs = np.geomspace(0.3, 20.0, 12)
+    d = pid.segment_stiffness(p.masses, p.stiffness, p.damping, freqs, 50_000.0)
+    z = np.full(freqs.size, 0.002 + 0j)
+    meas = pid.FrfMeasurement(freqs, z, -d * z, np.zeros(freqs.size), 118.5, 0.0, 2.0, 500.0,
+                              info={'rig': 'virtual', 'virtual_pantograph': pantograph})
+    path.write_text(yaml.safe_dump(meas.as_dict()))
+    return meas
+
+
+def test_fit_writes_a_pantograph_config_that_loads(tmp_path, capsys):
+    src, out = tmp_path / 'm.yaml', tmp_path / 'fitted.yaml'
+    exact_measurement(src)
+    assert main(['rig', 'fit', str(src), '-o', str(out), '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert max(abs(e) for e in report['natural_frequency_errors_pct']) < 0.1, report
+    cfg = yaml.safe_load(out.read_text())
+    assert cfg['model'] == 'lumped'
+    assert cfg['source'].startswith(f'fitted by panto rig fit from {src}')
+    assert 'residual rms' in cfg['source']
+    fitted = load_pantograph(str(out))  # what the bridge's pantograph parameter does
+    assert modal_analysis(fitted)[0] == pytest.approx(
+        modal_analysis(load_pantograph('en50318_reference'))[0], rel=1e-3)
+    # the static force reproduces the measured 118.5 N at z0 = 0
+    x = fitted.static_state(0.0, 50_000.0)
+    assert 50_000.0 * x[fitted.n - 1] == pytest.approx(118.5, rel=1e-6)
+
+
+def test_fit_refuses_to_overwrite_and_names_a_bad_file(tmp_path, capsys):
+    src, out = tmp_path / 'm.yaml', tmp_path / 'fitted.yaml'
+    exact_measurement(src)
+    out.write_text('x')
+    assert main(['rig', 'fit', str(src), '-o', str(out)]) == 2
+    assert '--overwrite' in capsys.readouterr().err
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text(yaml.safe_dump({'frequency_hz': [1, 2, 3]}))
+    assert main(['rig', 'fit', str(bad), '-o', str(tmp_path / 'o.yaml')]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and 'segment_z_m' in err
+
+
+def test_frf_on_the_virtual_rig_writes_the_measurement(tmp_path, capsys):
+    # A short band (4 frequencies about the head's mode) keeps this test quick.
+    out = tmp_path / 'm.yaml'
+    assert main(['rig', 'frf', str(out), '--fmin', '3', '--fmax', '12', '--points', '4']) == 0
+    text = capsys.readouterr().out
+    assert 'static force' in text and 'wrote' in text
+    meas = pid.FrfMeasurement.from_dict(yaml.safe_load(out.read_text()))
+    assert meas.freqs.size == 4 and meas.settled.all()
+    p = load_pantograph('en50318_reference')
+    exact = pid.segment_stiffness(p.masses, p.stiffness, p.damping, meas.freqs, 50_000.0)
+    # load-cell noise 0.5 N, offset 12 N, 500 Hz low-pass on: within a few per cent
+    assert np.max(np.abs(meas.stiffness / exact - 1.0)) < 0.05
+    assert main(['rig', 'frf', str(tmp_path / 'n.yaml'), '--z0', '0.5']) == 2
+    assert 'z0' in capsys.readouterr().err
