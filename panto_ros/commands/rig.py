@@ -102,8 +102,8 @@ def add_arguments(parser) -> None:
                    help='bodies of the chain (default 2)')
     t.add_argument('--contact-stiffness', type=float, default=None,
                    help='panhead-segment contact stiffness (N/m, default 50000, EN 50318)')
-    t.add_argument('--starts', type=int, default=24,
-                   help='starting points of the least-squares fit (default 24)')
+    t.add_argument('--starts', type=int, default=12,
+                   help='least-squares starts, the best of 4000 random chains (default 12)')
     t.add_argument('--overwrite', action='store_true')
     t.add_argument('--json', action='store_true', help='print one JSON object')
     t.set_defaults(_rig=run_fit)
@@ -495,7 +495,7 @@ def run_frf(args) -> int:
 
 
 def fit_measurement(path: str, masses: int = 2, contact_stiffness: float | None = None,
-                    starts: int = 24):
+                    starts: int = 12):
     """Read a ``rig frf`` file and fit it; return (measurement, fit)."""
     from panto_ros.config import read_yaml
     from panto_ros.physics.rig import pantograph_id as pid

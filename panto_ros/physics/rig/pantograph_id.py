@@ -452,17 +452,21 @@ def chain_matrices(masses, stiffness, damping):
 
 def segment_stiffness(masses, stiffness, damping, freqs, contact_stiffness: float,
                       contact_damping: float = 0.0) -> np.ndarray:
-    """``D = 1 / (G_hh + 1 / k_c)`` of a chain at ``freqs`` (complex)."""
-    M, C, K = chain_matrices(masses, stiffness, damping)
+    """``D = 1 / (G_hh + 1 / k_c)`` of a chain at ``freqs`` (complex).
+
+    A chain's driving point at its top is a continued fraction: looking down from body
+    i, element i in series with body i-1 and all below it (the fit calls this some
+    ten thousand times: a matrix solve per frequency would cost ten times as much).
+    """
     w = 2.0 * np.pi * np.asarray(freqs, dtype=float)
-    dyn = K[None] - (w ** 2)[:, None, None] * M[None] + 1j * w[:, None, None] * C[None]
-    n = len(masses)
-    e = np.zeros(n, dtype=complex)
-    e[-1] = 1.0
-    rhs = np.broadcast_to(e, (w.size, n))[..., None]
-    g = np.linalg.solve(dyn, rhs)[:, -1, 0]
+    w2 = w ** 2
+    below = stiffness[0] + 1j * w * damping[0]
+    for i in range(1, len(masses)):
+        element = stiffness[i] + 1j * w * damping[i]
+        below = 1.0 / (1.0 / element + 1.0 / (below - w2 * masses[i - 1]))
+    head = below - w2 * masses[-1]
     kc = contact_stiffness + 1j * w * contact_damping
-    return 1.0 / (g + 1.0 / kc)
+    return 1.0 / (1.0 / head + 1.0 / kc)
 
 
 def natural_frequencies(masses, stiffness) -> np.ndarray:
@@ -486,7 +490,7 @@ class LumpedFit:
     rms_phase_deg: float     # rms of the phase error (deg)
     max_rel_error: float     # largest |D_fit - D_meas| / |D_meas|
     contact_stiffness: float
-    starts: int
+    starts: int              # least-squares starts run
     used: int = 0            # frequencies fitted (the settled ones)
 
     def as_dict(self) -> dict:
@@ -543,7 +547,7 @@ def _static_force(masses, stiffness, damping, z0: float, force0: float,
 
 def fit_lumped(meas: FrfMeasurement, n_masses: int = 2, *,
                contact_stiffness: float | None = None, contact_damping: float = 0.0,
-               starts: int = 24, seed: int = 0) -> LumpedFit:
+               starts: int = 12, seed: int = 0) -> LumpedFit:
     """Fit a chain of ``n_masses`` to the measured dynamic stiffness (see the module doc)."""
     from scipy.optimize import least_squares
 
@@ -580,18 +584,28 @@ def fit_lumped(meas: FrfMeasurement, n_masses: int = 2, *,
         return np.where(np.isfinite(out), out, 1e3)
 
     rng = np.random.default_rng(seed)
-    # The total mass from the mid band, where the apparent mass is mostly inertia.
+    # Screen: the cost of many random chains at once (the continued fraction
+    # broadcasts), the least-squares fit started from the best few. From random starts
+    # alone, one in 24 found a 3-mass chain's minimum.
     total = float(np.clip(np.median(np.abs(meas.apparent_mass[use])), 1.0, 200.0))
+    n_screen = 20000
+    m0 = np.clip(total * rng.dirichlet(np.ones(n), n_screen), 0.2, 400.0)
+    k0 = np.exp(rng.uniform(np.log(1.0), np.log(1e5), (n_screen, n)))
+    c0 = np.exp(rng.uniform(np.log(1e-2), np.log(1e3), (n_screen, n)))
+    with np.errstate(all='ignore'):
+        d0 = segment_stiffness(m0.T[..., None], k0.T[..., None], c0.T[..., None], freqs, kc,
+                               contact_damping)
+        r0 = np.log(d0) - log_d
+        cost0 = np.sum(r0.real ** 2 + ((r0.imag + np.pi) % (2.0 * np.pi) - np.pi) ** 2, axis=1)
+    cost0 = np.where(np.isfinite(cost0), cost0, np.inf)
     best = None
-    for _ in range(starts):
-        share = rng.dirichlet(np.ones(n))
-        m0 = np.clip(total * share, 0.2, 400.0)
-        k0 = np.exp(rng.uniform(np.log(1.0), np.log(3e4), n))
-        c0 = np.exp(rng.uniform(np.log(0.5), np.log(300.0), n))
-        p0 = np.clip(np.log(np.r_[m0, k0, c0]), lo + 1e-9, hi - 1e-9)
+    tried = 0
+    for j in np.argsort(cost0)[:starts]:
+        p0 = np.clip(np.log(np.r_[m0[j], k0[j], c0[j]]), lo + 1e-9, hi - 1e-9)
         r = least_squares(residual, p0, bounds=(lo, hi), x_scale=1.0, max_nfev=400)
         if best is None or r.cost < best.cost:
             best = r
+        tried += 1
     m, k, c = split(best.x)
     res = residual(best.x)
     with np.errstate(all='ignore'):
@@ -602,4 +616,4 @@ def fit_lumped(meas: FrfMeasurement, n_masses: int = 2, *,
                      rms_log_mag=float(np.sqrt(np.mean(res[:freqs.size] ** 2))),
                      rms_phase_deg=float(np.degrees(np.sqrt(np.mean(res[freqs.size:] ** 2)))),
                      max_rel_error=float(np.max(np.abs(d_fit - d) / np.abs(d))),
-                     contact_stiffness=kc, starts=starts, used=int(use.sum()))
+                     contact_stiffness=kc, starts=tried, used=int(use.sum()))

@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+import yaml
 
 from panto_ros.config import load_catenary, load_pantograph, load_rig
+from panto_ros.physics import frf
 from panto_ros.physics.modes import modal_analysis
 from panto_ros.physics.rig import loop
 from panto_ros.physics.rig import pantograph_id as pid
@@ -59,6 +61,27 @@ def test_fit_recovers_a_chain_from_a_noisy_response(chain):
                                                                                  rel=1e-9)
 
 
+@pytest.mark.parametrize('name', ['en50318_reference', 'dsa380_three_mass'])
+def test_segment_stiffness_is_panto_frfs_exact_response(name):
+    # The fit's continued fraction against panto frf's matrix solve on its 50 kN/m
+    # exciter spring: the force on the head per unit exciter displacement.
+    p = load_pantograph(name)
+    freqs = np.geomspace(0.1, 30.0, 25)
+    ex = frf.exact_response(p, freqs)
+    force = ex.apparent_mass * -(2 * np.pi * freqs) ** 2 * ex.transmissibility
+    d = pid.segment_stiffness(p.masses, p.stiffness, p.damping, freqs, 50_000.0)
+    assert np.max(np.abs(d / force - 1.0)) < 1e-9
+
+
+def test_fit_of_a_nearly_free_frame_finds_the_modes_it_can_see():
+    # dsa380_three_mass: undamped upper elements and a 0.1 N/m frame spring, whose
+    # 0.012 Hz mode no dynamic test sees; the two others it does.
+    p = load_pantograph('dsa380_three_mass')
+    fit = pid.fit_lumped(synthetic(p.masses, p.stiffness, p.damping), 3)
+    err = errors_pct(fit.natural_hz[1:], modal_analysis(p)[0][1:])
+    assert max(abs(e) for e in err) < 1.0, (err, fit.as_dict())
+
+
 def test_a_chain_of_the_wrong_size_shows_in_the_residual():
     m, k, c = [10.0, 6.0, 7.12], [300.0, 14100.0, 9430.0], [70.0, 20.0, 15.0]
     two = pid.fit_lumped(synthetic(m, k, c, noise=0.0), 2)
@@ -79,7 +102,7 @@ def test_frf_and_fit_recover_the_virtual_rigs_pantograph(en50318_fit):
     assert np.max(np.abs(meas.force)) < 0.3 * meas.static_force
 
 
-def test_the_fitted_model_meets_the_exact_knowledge_row(en50318_fit):
+def test_the_fitted_model_meets_the_exact_knowledge_row(en50318_fit, tmp_path):
     # issue 22's target for exact knowledge, with the bridge given the fitted model:
     # truth s within 2 % of the pure simulation, max within 5 %, reported s within 2 %
     # of the truth (simple line, 250 km/h, 5 ms / 40 Hz). The batch loop forgives small
@@ -87,11 +110,15 @@ def test_the_fitted_model_meets_the_exact_knowledge_row(en50318_fit):
     # contact_chatter, head mass x2 with head stiffness /2 leaves s +12 %).
     _, fit = en50318_fit
     pan, cat = 'en50318_reference', 'simple'
+    # the bridge loads its model from the written config (rig_bridge's pantograph path)
+    path = tmp_path / 'fitted.yaml'
+    path.write_text(yaml.safe_dump(fit.config('fitted by panto rig fit from a test')))
+    model = load_pantograph(str(path))
     ref = loop.reference(load_pantograph(pan), load_catenary(cat), speed=V)
     rig = loop.fidelity_case_rig(load_rig('virtual'), 0.005, 40.0)
     run = loop.run_loop(load_pantograph(pan), load_catenary(cat), rig, speed=V,
                         predictor='model', line_copy=load_catenary(cat),
-                        pantograph_model=fit.pantograph())
+                        pantograph_model=model)
     truth = loop.summary(run.quality('true_force'))
     reported = loop.summary(run.quality())
     err = loop.errors_pct(truth, ref)
