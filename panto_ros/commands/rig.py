@@ -91,6 +91,9 @@ def add_arguments(parser) -> None:
     r.add_argument('--force-share', type=float, default=0.25,
                    help='largest force amplitude as a share of the static force (default '
                         '0.25: the contact holds with margin)')
+    r.add_argument('--true-rig', default=None,
+                   help='the rig the virtual rig simulates when it is not --rig (an '
+                        'actuator identified with some error; default: --rig)')
     r.add_argument('--seed', type=int, default=0, help='load-cell noise seed')
     r.add_argument('--overwrite', action='store_true')
     r.add_argument('--json', action='store_true', help='print one JSON object')
@@ -446,7 +449,7 @@ def _dump_yaml(path: str, data: dict, header: str) -> None:
 def measure_frf(rig_name: str = 'virtual', pantograph: str = 'en50318_reference',
                 z0: float = 0.0, fmin: float | None = None, fmax: float | None = None,
                 points: int | None = None, max_amplitude: float = 0.02,
-                force_share: float = 0.25, seed: int = 0):
+                force_share: float = 0.25, seed: int = 0, true_rig: str | None = None):
     """Run ``rig frf`` on the batch virtual rig; return the measurement."""
     from panto_ros.config import load_pantograph, load_rig
     from panto_ros.physics.rig import pantograph_id as pid
@@ -460,10 +463,12 @@ def measure_frf(rig_name: str = 'virtual', pantograph: str = 'en50318_reference'
         raise ConfigError(f'rig frf: {exc}') from None
     model = load_pantograph(pantograph)
     try:
-        meas = pid.run_virtual(model, rig, plan, seed=seed)
+        meas = pid.run_virtual(model, rig, plan, seed=seed,
+                               true_rig=load_rig(true_rig) if true_rig else None)
     except pid.FrfAborted as exc:
         raise ConfigError(f'rig frf stopped: {exc}') from None
     meas.info.update({'rig': rig.name, 'virtual_pantograph': str(pantograph), 'seed': seed,
+                      'true_rig': true_rig or rig.name,
                       'path': 'batch virtual rig (physics.rig.plant.VirtualRig)'})
     return meas
 
@@ -472,7 +477,8 @@ def run_frf(args) -> int:
     """``panto rig frf OUT.yaml``."""
     _writable(args.out, args.overwrite)
     meas = measure_frf(args.rig, args.pantograph, args.z0, args.fmin, args.fmax, args.points,
-                       args.max_amplitude_mm / 1e3, args.force_share, args.seed)
+                       args.max_amplitude_mm / 1e3, args.force_share, args.seed,
+                       args.true_rig)
     _dump_yaml(args.out, meas.as_dict(),
                '# Written by `panto rig frf`: the response at the segment, force on the '
                "pantograph\n# up (panto frf's sign), complex values as re and im; fit it "

@@ -408,14 +408,18 @@ class SteppedSine:
 
 
 def run_virtual(pantograph, rig: RigConfig, plan: SinePlan, *, dt: float = 1e-3,
-                substeps: int = 4, seed: int = 0, contact=None) -> FrfMeasurement:
+                substeps: int = 4, seed: int = 0, contact=None,
+                true_rig: RigConfig | None = None) -> FrfMeasurement:
     """Run the stepped sine on a batch :class:`.plant.VirtualRig` with ``pantograph``.
 
     As the batch loop does (:func:`.loop.run_loop`): tare parked, then static contact at
     ``z0``; the load cell's offset, noise and low-pass are those of the rig config.
+    ``true_rig``: the rig simulated when it is not the one the test is told (``rig``), as
+    in :func:`.loop.run_loop`: an actuator identified with some error.
     """
     from panto_ros.physics.rig.plant import VirtualRig
-    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
+                         contact=contact)
     s = virtual.reset(rig.park)
     readings = [s.load_cell]
     while len(readings) < rig.tare_samples:

@@ -141,6 +141,16 @@ def test_the_fit_follows_the_pantograph_on_the_rig_not_its_config():
     assert abs(errors_pct(config, true)[1]) > 10.0  # the config's head mode is that far off
 
 
+def test_a_wrong_actuator_model_shows_in_the_residual(rig):
+    # The inertia correction runs the identified actuator model between samples: told
+    # 40 Hz for a true 48 Hz, the fit's residual grows from 0.5 % to about 9 %
+    # (measured; the frame's mode then +3.5 %): identify the actuator first.
+    meas = pid.run_virtual(load_pantograph('en50318_reference'), rig, pid.default_plan(),
+                           true_rig=rig.with_actuator(natural_hz=48.0))
+    fit = pid.fit_lumped(meas, 2)
+    assert fit.rms_log_mag > 0.03, fit.as_dict()
+
+
 def test_plan_refuses_a_contact_point_off_the_rig(rig):
     with pytest.raises(ValueError, match='z0'):
         pid.default_plan(z0=rig.pantograph_stop + 0.01).check(rig)
