@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from panto_ros.physics.rig.config import RigConfig
+from panto_ros.physics.rig.envelope import Envelope
 
 #: Default frequencies (Hz) of the test: the frame's and the head's modes of the
 #: shipped pantographs lie in 0.2-15 Hz; below 0.3 Hz a cycle costs more than 3 s.
@@ -188,7 +189,7 @@ class FrfMeasurement:
 
 
 class FrfAborted(RuntimeError):
-    """The test stopped: the force left the band in which the contact surely holds."""
+    """The test stopped: the envelope tripped, or the force left the band of sure contact."""
 
 
 def fundamental(t: np.ndarray, x: np.ndarray, freq: float) -> tuple[complex, float]:
@@ -230,7 +231,8 @@ class SteppedSine:
         # response at 0.4 Hz here); the actuator model run between samples removes it.
         self.estimator = ForceEstimator(rig, dt, substeps)
         self.estimator.tare = self.tare
-        self._t = None
+        self.envelope = Envelope(rig.limits)
+        self._t = self._z = self._v = None
         self.n = 0
         self._hold_n = max(1, int(round(plan.hold / dt)))
         self._steps = []
@@ -316,8 +318,19 @@ class SteppedSine:
         if self.done:
             return
         self.n += 1
-        self._t = float(t)
         force = self.estimator.force(load_cell, t, z, v, a)
+        # The bridge's envelope on every sample (acceleration from the velocities where
+        # there is no accelerometer, as the bridge's), contact loss included.
+        a_env, dz_dt = (0.0 if a is None else a), None
+        if self._t is not None and t > self._t:
+            dz_dt = (z - self._z) / (t - self._t)
+            if a is None:
+                a_env = (v - self._v) / (t - self._t)
+        self._t, self._z, self._v = float(t), float(z), float(v)
+        trip = self.envelope.check(t, z=z, v=v, a=a_env, force=force,
+                                   extra={'load-cell reading': load_cell}, dz_dt=dz_dt)
+        if trip is not None:
+            raise FrfAborted(f'envelope: {trip.reason} (at t = {t:.3f} s)')
         if self._k < 0:
             self._hold.append(force)
             if len(self._hold) >= self._hold_n:

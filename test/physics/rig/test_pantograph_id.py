@@ -159,13 +159,21 @@ def test_plan_refuses_a_contact_point_off_the_rig(rig):
 
 
 def test_the_test_stops_when_the_contact_is_lost(rig):
-    # A segment held above the panhead's stop presses on nothing: no static force.
-    plan = pid.default_plan(z0=0.0)
-    test = pid.SteppedSine(rig, plan, 1e-3, tare=0.0)
-    with pytest.raises(pid.FrfAborted, match='no contact'):
-        for _ in range(5000):
+    # The load cell reads no contact: the envelope's contact loss after 100 ms.
+    test = pid.SteppedSine(rig, pid.default_plan(z0=0.0), 1e-3, tare=0.0)
+    with pytest.raises(pid.FrfAborted, match='contact force -1.0 N below 1 N'):
+        for n in range(5000):
             test.command()
-            test.on_sample(0.0, -1.0, 0.0, 0.0)
+            test.on_sample(n * 1e-3, -1.0, 0.0, 0.0)
+    assert 100 <= test.n <= 102
+
+
+def test_the_test_stops_on_the_envelope(rig):
+    test = pid.SteppedSine(rig, pid.default_plan(z0=0.0), 1e-3, tare=0.0)
+    test.on_sample(0.0, 100.0, 0.0, 0.0)
+    test.command()
+    with pytest.raises(pid.FrfAborted, match='envelope: segment velocity 0.900 m/s'):
+        test.on_sample(1e-3, 100.0, 0.0, 0.9)
 
 
 def test_measurement_round_trips_through_its_file_form(en50318_fit):
