@@ -214,10 +214,11 @@ class SteppedSine:
     Starts at rest in static contact at ``plan.z0`` (the caller tared at park and
     approached). The amplitude of each step is the largest within the stroke, the
     share ``envelope_share`` of the velocity and acceleration limits, ``max_amplitude``
-    and, from the stiffness measured at the step before (scaled by the frequency ratio
+    and, from the stiffnesses measured so far (the worst, scaled by the frequency ratio
     squared, a mass line's growth), ``force_share`` of the static force. The command
     is divided by the actuator model's gain, so the segment moves by about that
-    amplitude; between steps amplitude, frequency and gain change smoothly.
+    amplitude; between steps amplitude, frequency and gain change smoothly. The
+    envelope (the bridge's :class:`.envelope.Envelope`) is checked on every sample.
     """
 
     def __init__(self, rig: RigConfig, plan: SinePlan, dt: float, tare: float,
@@ -255,7 +256,8 @@ class SteppedSine:
         self._backoffs = 0
         self.static_force = math.nan
         self.done = False
-        self._out: list[tuple[float, complex, complex, float, float]] = []
+        # per step: frequency, Z, F, load-cell residual, dwell, settled
+        self._out: list[tuple[float, complex, complex, float, float, bool]] = []
 
     def _amplitude(self, f: float) -> float:
         p, lim = self.plan, self.rig.limits
