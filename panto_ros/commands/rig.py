@@ -538,6 +538,11 @@ def run_fit(args) -> int:
     _writable(args.out, args.overwrite)
     meas, fit = fit_measurement(args.measurement, args.masses, args.contact_stiffness,
                                 args.starts)
+    if fit.degenerate:
+        raise ConfigError(f'{args.measurement}: the {args.masses}-mass fit is degenerate ('
+                          f'{"; ".join(fit.degenerate)}): the response shows fewer '
+                          'bodies; fit --masses '
+                          f'{args.masses - 1 if args.masses > 2 else 2} (nothing written)')
     d = fit.as_dict()
     res = d['residual']
     source = (f'fitted by panto rig fit from {args.measurement} ({fit.used} of '

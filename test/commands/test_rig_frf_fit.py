@@ -69,3 +69,15 @@ def test_frf_on_the_virtual_rig_writes_the_measurement(tmp_path, capsys):
     assert np.max(np.abs(meas.stiffness / exact - 1.0)) < 0.05
     assert main(['rig', 'frf', str(tmp_path / 'n.yaml'), '--z0', '0.5']) == 2
     assert 'z0' in capsys.readouterr().err
+
+
+def test_fit_refuses_a_chain_with_more_bodies_than_the_response_shows(tmp_path, capsys):
+    # en50318_reference is two masses: a third fits the response with a body the data
+    # do not show (measured: noise-free, 0.11 kg on 9e5 N/m, a mode at 457 Hz; from the
+    # virtual rig, 500 kg on 7e5 N/m, on the search's bound, and 1.7 MN of uplift).
+    src, out = tmp_path / 'm.yaml', tmp_path / 'f3.yaml'
+    exact_measurement(src)
+    assert main(['rig', 'fit', str(src), '-o', str(out), '--masses', '3']) == 2
+    err = capsys.readouterr().err
+    assert 'degenerate' in err and 'Hz, above twice' in err and '--masses 2' in err
+    assert not out.exists()

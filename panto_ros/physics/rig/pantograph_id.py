@@ -511,6 +511,7 @@ class LumpedFit:
     contact_stiffness: float
     starts: int              # least-squares starts run
     used: int = 0            # frequencies fitted (the settled ones)
+    degenerate: list = field(default_factory=list)  # parameters on a bound that matters
 
     def as_dict(self) -> dict:
         """JSON-ready form."""
@@ -522,7 +523,7 @@ class LumpedFit:
                              'rms_phase_deg': self.rms_phase_deg,
                              'max_relative_error': self.max_rel_error},
                 'contact_stiffness_n_per_m': self.contact_stiffness, 'starts': self.starts,
-                'frequencies_used': self.used}
+                'frequencies_used': self.used, 'degenerate': list(self.degenerate)}
 
     def pantograph(self, name: str = 'fitted'):
         """Return the fitted chain as a :class:`LumpedPantograph` (what its config builds)."""
@@ -626,13 +627,26 @@ def fit_lumped(meas: FrfMeasurement, n_masses: int = 2, *,
             best = r
         tried += 1
     m, k, c = split(best.x)
+    # A mass on either bound, a spring on its upper one or a mode far above the band is
+    # a body the response does not show (a chain with more bodies than the pantograph
+    # has): no model to use. A damper on its lower bound is an undamped element, a
+    # spring there a free one.
+    near = 1e-3
+    degenerate = [f'masses[{i}] = {m[i]:.4g} kg' for i in range(n)
+                  if best.x[i] < lo[i] + near or best.x[i] > hi[i] - near]
+    degenerate += [f'stiffness[{i}] = {k[i]:.4g} N/m' for i in range(n)
+                   if best.x[n + i] > hi[n + i] - near]
+    natural = natural_frequencies(m, k)
+    degenerate += [f'a mode at {f:.4g} Hz, above twice the highest frequency measured'
+                   for f in natural if f > 2.0 * freqs.max()]
     res = residual(best.x)
     with np.errstate(all='ignore'):
         d_fit = segment_stiffness(m, k, c, freqs, kc, contact_damping)
     static = _static_force(m, k, c, meas.z0, meas.static_force, kc)
     return LumpedFit(masses=m, stiffness=k, damping=c, static_force=float(static),
-                     natural_hz=natural_frequencies(m, k),
+                     natural_hz=natural,
                      rms_log_mag=float(np.sqrt(np.mean(res[:freqs.size] ** 2))),
                      rms_phase_deg=float(np.degrees(np.sqrt(np.mean(res[freqs.size:] ** 2)))),
                      max_rel_error=float(np.max(np.abs(d_fit - d) / np.abs(d))),
-                     contact_stiffness=kc, starts=tried, used=int(use.sum()))
+                     contact_stiffness=kc, starts=tried, used=int(use.sum()),
+                     degenerate=degenerate)

@@ -80,6 +80,7 @@ def test_fit_of_a_nearly_free_frame_finds_the_modes_it_can_see():
     fit = pid.fit_lumped(synthetic(p.masses, p.stiffness, p.damping), 3)
     err = errors_pct(fit.natural_hz[1:], modal_analysis(p)[0][1:])
     assert max(abs(e) for e in err) < 1.0, (err, fit.as_dict())
+    assert not fit.degenerate  # undamped elements are no degeneracy
 
 
 def test_a_chain_of_the_wrong_size_shows_in_the_residual():
@@ -95,6 +96,7 @@ def test_frf_and_fit_recover_the_virtual_rigs_pantograph(en50318_fit):
     assert max(abs(e) for e in err) < 2.0, (err, fit.as_dict())
     assert meas.settled.all(), meas.dwell
     assert fit.rms_log_mag < 0.02 and fit.rms_phase_deg < 1.0, fit.as_dict()
+    assert not fit.degenerate
     assert fit.static_force == pytest.approx(120.0, rel=0.01)
     # inside the envelope all along: no saturation, amplitudes within the plan's bounds
     assert meas.info['saturated_substeps'] == 0
