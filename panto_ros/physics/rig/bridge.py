@@ -35,6 +35,7 @@ from __future__ import annotations
 from collections import deque
 import dataclasses
 
+from panto_ros.physics.rig.actuator import trajectory_point
 from panto_ros.physics.rig.compensation import (
     Compensator,
     ForceEstimator,
@@ -115,6 +116,12 @@ class BridgeCore:
         self.phase = 'unconfigured'
         self.trip: Trip | None = None
         self.command = rig.park
+        # What goes to the actuator (rig/actuator/command): data[0], the position
+        # (``command`` itself, or with a position-velocity interface the trajectory point
+        # at the period's end that matches it), and data[1], the velocity (None: none).
+        self.command_sent = self.command
+        self.command_velocity = 0.0 \
+            if rig.actuator.command_interface == 'position_velocity' else None
         self.force = 0.0
         self.move: Move | None = None
         self._readings: list[float] = []
@@ -382,8 +389,12 @@ class BridgeCore:
             # reach the inertia correction and the predicted force).
             at = max(at, self.rig_now)
         self._command_at = at = max(at, self._command_at)
-        self.estimator.commanded(at, u)
-        self.follow.command(at, u)
+        sent, vel = u, None
+        if self.command_velocity is not None:
+            sent, vel = trajectory_point(u, self.shaper.rate, self.shaper.rate_prev, self.dt)
+        self.command_sent, self.command_velocity = sent, vel
+        self.estimator.commanded(at, sent, vel)
+        self.follow.command(at, sent, vel)
         return u
 
     def next_command(self, now: float | None = None) -> float | None:

@@ -64,7 +64,7 @@ class ForceEstimator:
         h = self.dt / self.substeps
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * self.dt)
         self.alpha_h = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * h)
-        self.model = Actuator(rig.actuator, h)
+        self.model = Actuator(rig.actuator, h, period=self.dt)
         self.tare = 0.0
         self.reset()
 
@@ -72,6 +72,7 @@ class ForceEstimator:
         """Forget the state and the filter (before a new run)."""
         self._prev = None  # (t, z, v) of the previous sample
         self.a_filtered = 0.0
+        self._a_prev = None  # the previous measured acceleration
         self._pending: list[tuple[float, float]] = []
 
     def set_tare(self, readings) -> float:
@@ -82,12 +83,12 @@ class ForceEstimator:
         self.tare = sum(values) / len(values)
         return self.tare
 
-    def commanded(self, t: float, u: float) -> None:
-        """Record the actuator command ``u`` sent after the sample at ``t``."""
+    def commanded(self, t: float, u: float, velocity: float | None = None) -> None:
+        """Record the command ``u`` (and its ``velocity``) sent after the sample at ``t``."""
         if self._prev is None:
-            self._pending.append((float(t), float(u)))
+            self._pending.append((float(t), float(u), velocity))
         else:
-            self.model.command(t, u)
+            self.model.command(t, u, velocity)
 
     def acceleration(self, t: float, z: float, v: float,
                      a_measured: float | None = None) -> float:
@@ -105,14 +106,14 @@ class ForceEstimator:
         damper in the loop (measured here: +13 % on s with an ideal actuator).
         """
         if a_measured is not None:
-            self.a_filtered += self.alpha * (float(a_measured) - self.a_filtered)
+            self._filter_measured(float(a_measured))
             self._prev = (float(t), float(z), float(v))
             return self.a_filtered
         m = self.model
         if self._prev is None:
             m.reset(float(z), float(t))
-            for tc, u in self._pending:
-                m.command(tc, u)
+            for tc, u, vc in self._pending:
+                m.command(tc, u, vc)
             self._pending = []
         else:
             t0, z0, v0 = self._prev
@@ -131,6 +132,21 @@ class ForceEstimator:
                 self.a_filtered += self.alpha_h * (a + corr - self.a_filtered)
         self._prev = (float(t), float(z), float(v))
         return self.a_filtered
+
+    def _filter_measured(self, a: float) -> None:
+        # The accelerometer's samples, taken linear in between, through the cell's
+        # low-pass at the sub-step as the cell filters the force: a once-per-sample
+        # update (y += alpha (a - y), alpha at dt) lags 0.2 ms where the 300 Hz cell lags
+        # 0.5 ms, and on a 3 kg segment at 400 Hz that mismatch is enough to close an
+        # unstable loop through the line (measured: s +360 %).
+        prev = self._a_prev
+        self._a_prev = a
+        if prev is None:
+            self.a_filtered += self.alpha * (a - self.a_filtered)
+            return
+        n = self.substeps
+        for j in range(1, n + 1):
+            self.a_filtered += self.alpha_h * (prev + (a - prev) * j / n - self.a_filtered)
 
     def force(self, reading: float, t: float, z: float, v: float,
               a_measured: float | None = None) -> float:

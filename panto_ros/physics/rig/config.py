@@ -19,6 +19,10 @@ from panto_ros.physics.params import ConfigError, ParamReader
 PREDICTORS = ('none', 'taylor', 'line', 'model')
 
 
+#: What an actuator's controller can take as its command (ActuatorModel.command_interface).
+COMMAND_INTERFACES = ('position', 'position_velocity')
+
+
 @dataclass(frozen=True)
 class ActuatorModel:
     """Position actuator: pure delay, then a second-order closed-loop response."""
@@ -28,6 +32,10 @@ class ActuatorModel:
     damping: float           # 1, damping ratio of that loop
     stroke: tuple[float, float]  # m, mechanical end stops (segment height)
     velocity_limit: float    # m/s, saturation of the actuator speed
+    # What the actuator's controller takes on rig/actuator/command: 'position' (data[0],
+    # held until the next) or 'position_velocity' (data[0] and the velocity data[1],
+    # interpolated at the hardware's rate: .actuator.Actuator.command).
+    command_interface: str = 'position'
 
     @property
     def omega(self) -> float:
@@ -155,7 +163,9 @@ def _actuator(a: ParamReader) -> ActuatorModel:
         natural_hz=a.number('natural_frequency', positive=True),
         damping=a.number('damping', positive=True, maximum=5.0),
         stroke=_pair(a, 'stroke'),
-        velocity_limit=a.number('velocity_limit', positive=True))
+        velocity_limit=a.number('velocity_limit', positive=True),
+        command_interface=a.string('command_interface', 'position',
+                                   choices=COMMAND_INTERFACES))
     a.done()
     return actuator
 

@@ -99,7 +99,8 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     s = virtual.reset(rig.park)
     while core.phase == 'taring':
         core.on_sample(s.t, s.load_cell, s.z, s.v)
-        s = virtual.step(core.next_command())
+        core.next_command()
+        s = virtual.step(core.command_sent, core.command_velocity)
     # 2. In static contact on the line's wire at t0 (the reference's start).
     line = CatenarySide(catenary, speed, dt, x0)
     f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
@@ -118,7 +119,7 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     would = None
     for i in range(n_steps):
         u = core.on_wire(zw, vw, i, i)
-        s = virtual.step(u)
+        s = virtual.step(core.command_sent, core.command_velocity)
         f = core.on_sample(s.t, s.load_cell, s.z, s.v, s.a if measured_acceleration else None)
         if core.phase == 'tripped':  # watched only: keep the loop closed
             core.phase = 'running'
@@ -224,7 +225,8 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
                       pantograph=_model_of(pantograph, pantograph_model, speed,
                                            predictor or rig.predictor))
     line = CatenarySide(catenary, speed, dt, x0, ramp=rig.speed_ramp)
-    loop = _Lockstep(core, virtual, line, [rig.park] * command_lag, measured_acceleration)
+    loop = _Lockstep(core, virtual, line, [(rig.park, core.command_velocity)] * command_lag,
+                     measured_acceleration)
     zw, vw, t0_sent, handshakes = loop.close(rig.park, idle)
     forces, wire = loop.run(zw, vw, steps)
     return {'force': forces, 'wire_z': wire, 't0_force': t0_sent,
@@ -243,8 +245,8 @@ class _Lockstep:
 
     def rig_step(self, u: float):
         """Advance the rig one period under the command sent ``command_lag`` samples ago."""
-        self.queue.append(u)
-        return self.virtual.step(self.queue.pop(0))
+        self.queue.append((self.core.command_sent, self.core.command_velocity))
+        return self.virtual.step(*self.queue.pop(0))
 
     def on_sample(self, s) -> float:
         """Hand the bridge the rig's sample (the accelerometer's reading if it has one)."""

@@ -71,7 +71,7 @@ class VirtualRig:
         self.g = G if gravity else 0.0
         self.contact = contact or PenaltyContact()
         self.side = PantographSide(pantograph, self.contact, self.h, substeps=1)
-        self.actuator = Actuator(rig.actuator, self.h)
+        self.actuator = Actuator(rig.actuator, self.h, period=self.dt)
         self.cell = LoadCell(rig.load_cell, self.h, seed)
         self.stop = rig.pantograph_stop
         self.n = 0
@@ -108,10 +108,14 @@ class VirtualRig:
         return RigSample(self.t, self.cell.sample(), a.z, a.v, a.a, self.force, head_z,
                          self.n, head_v)
 
-    def step(self, command: float) -> RigSample:
-        """Apply ``command`` (m) from now and advance one period; return the new sample."""
+    def step(self, command: float, velocity: float | None = None) -> RigSample:
+        """Apply ``command`` (m) from now and advance one period; return the new sample.
+
+        ``velocity`` (m/s): the command's velocity feed-forward (a position-velocity
+        command interface), which makes the actuator interpolate it over the period.
+        """
         act = self.actuator
-        act.command(self.t, command)
+        act.command(self.t, command, velocity)
         for _ in range(self.substeps):
             zw, vw, on_segment = self._surface()
             f = self.side.advance(zw, vw, 0.0)

@@ -55,6 +55,7 @@ class CommandShaper:
         """Start at rest at ``u``."""
         self.u = float(u)
         self.rate = 0.0
+        self.rate_prev = 0.0  # the rate of the command before the newest
         self.limited = 0
         self.budget = self.v_max * self.dt
         self._t = None
@@ -87,6 +88,7 @@ class CommandShaper:
             self.budget -= abs(rate) * dt
         if abs(rate * dt - d) > 1e-12:
             self.limited += 1
+        self.rate_prev = self.rate
         self.rate = rate
         self.u += rate * dt
         return self.u
@@ -105,7 +107,7 @@ class FollowMonitor:
     TAU = 1.0  # s, the pull of the model toward the measurement
 
     def __init__(self, rig: RigConfig, dt: float, substeps: int = 2):
-        self.model = Actuator(rig.actuator, float(dt) / substeps)
+        self.model = Actuator(rig.actuator, float(dt) / substeps, period=float(dt))
         self.h = float(dt) / substeps
         self.tolerance = rig.limits.follow_error
         self.time = rig.limits.follow_time
@@ -124,10 +126,10 @@ class FollowMonitor:
         self._over_since = None
         self._checked = None
 
-    def command(self, t: float, u: float) -> None:
-        """Record the command ``u``, in effect at the rig from sample time ``t``."""
+    def command(self, t: float, u: float, velocity: float | None = None) -> None:
+        """Record the command ``u`` (and its ``velocity``), in effect from sample time ``t``."""
         if self.started:
-            self.model.command(t, u)
+            self.model.command(t, u, velocity)
 
     def check(self, t: float, z: float) -> tuple[float, float] | None:
         """Advance the model to ``t``; return (error, duration) once it trips, else None."""
