@@ -21,7 +21,11 @@ remapped onto the rig's controllers:
   any others): position (m) is the segment height as a displacement from the nominal
   contact-wire height, z up (the coordinate of ``wire/excitation``), velocity (m/s).
 - ``rig/actuator/command``, std_msgs/Float64MultiArray, as forward_command_controller
-  takes it: ``data[0]`` (m) is the segment height command, same coordinate.
+  takes it: ``data[0]`` (m) is the segment height command, same coordinate. With
+  ``actuator: {command_interface: position_velocity}`` in the rig config also
+  ``data[1]`` (m/s): the pair is a trajectory point, the segment's position and
+  velocity one period on, which the hardware interpolates to at its own rate (a rig
+  that reads only data[0] holds it: it still works, half a period early).
 - ``rig/segment/imu`` (only with ``segment: {accelerometer: true}`` in the rig config),
   sensor_msgs/Imu, as imu_sensor_broadcaster publishes it: ``linear_acceleration.z``
   (m/s^2) is an accelerometer on the segment, z up, reading specific force (REP 145:

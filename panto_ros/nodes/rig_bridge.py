@@ -723,7 +723,12 @@ class RigBridge(LifecycleNode):
     # --- outputs ------------------------------------------------------------------------
 
     def _send(self, u: float, timer: bool = False) -> None:
-        self._msg_cmd.data = [float(u)]
+        core = self.core
+        if core is not None and core.command_velocity is not None:
+            # A position-velocity interface: the point and its velocity (the shaped rate).
+            self._msg_cmd.data = [float(u), float(core.command_velocity)]
+        else:
+            self._msg_cmd.data = [float(u)]
         self._answered = False
         self._last_cmd_at = time.monotonic()
         if not timer:

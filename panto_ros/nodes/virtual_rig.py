@@ -7,7 +7,8 @@ speaks exactly the hardware contract of ``panto_ros.nodes.common`` (section "rig
 hardware side"):
 
 - subscribes ``rig/actuator/command`` (std_msgs/Float64MultiArray, data[0] = segment
-  height command in m, as forward_command_controller takes it);
+  height command in m, as forward_command_controller takes it; data[1], if sent, its
+  velocity in m/s: a trajectory point the actuator interpolates to over the period);
 - publishes ``rig/actuator/state`` (sensor_msgs/JointState, one joint, position m and
   velocity m/s, as joint_state_broadcaster does) and ``rig/load_cell``
   (geometry_msgs/WrenchStamped, force.z in N, as force_torque_sensor_broadcaster does),
@@ -134,7 +135,7 @@ class VirtualRigNode(PantoNode):
         self._state.name = [cfg.joint]
         self._cell = WrenchStamped()
         self._cell.header.frame_id = cfg.frame_id
-        self.command = self.rig_config.park
+        self.command = (self.rig_config.park, None)  # (position, velocity or None)
         self.commands = 0
         self.refused = 0
         self.steps = 0
@@ -171,7 +172,7 @@ class VirtualRigNode(PantoNode):
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.activity += 1
-        if len(msg.data) < 1 or not math.isfinite(msg.data[0]):
+        if len(msg.data) < 1 or not all(math.isfinite(x) for x in msg.data[:2]):
             # Hardware would take it and the bridge's envelope sees the result; the
             # virtual rig keeps its last command and counts the refusal instead.
             self.refused += 1
@@ -181,7 +182,9 @@ class VirtualRigNode(PantoNode):
                 self._step()
             return
         self.commands += 1
-        self.command = float(msg.data[0])
+        # data[1], when sent, is the velocity of a position-velocity command: the
+        # actuator interpolates to the point rather than holding data[0].
+        self.command = (float(msg.data[0]), float(msg.data[1]) if len(msg.data) > 1 else None)
         if self.mode == 'lockstep':
             self._step()
 
@@ -201,7 +204,7 @@ class VirtualRigNode(PantoNode):
                 u = self._frozen
             else:
                 u, self._frozen = self.command, None
-            s = self.rig.step(u)
+            s = self.rig.step(*u)
             self.steps += 1
             out = injector.process(s) if publish else ()
             self.truth.add(s, injector.began is not None)
@@ -233,7 +236,8 @@ class VirtualRigNode(PantoNode):
         if self.pub_imu is not None and o.imu:
             imu = self._imu
             imu.header.stamp = stamp
-            imu.linear_acceleration.z = float(s.a + G)  # specific force: an accelerometer
+            # Specific force, as an accelerometer reads it (raw, or conditioned as the cell).
+            imu.linear_acceleration.z = float(s.accelerometer + G)
             self.pub_imu.publish(imu)
         if o.load_cell is not None:
             c = self._cell

@@ -12,8 +12,8 @@ command controller holds it). A position with a velocity (a position-velocity co
 interface, a trajectory point as ros2_control's JointTrajectoryController takes it) is
 the reference's position and velocity one ``period`` on: the hardware interpolates a
 cubic from its present reference to that point at its own rate, then holds (see
-:meth:`Actuator.command`); :func:`trajectory_point` makes that point from a held
-command stream, so that both put the same mean reference in each period.
+:meth:`Actuator.command`). The point is reached a period after the command, half a
+period later than a held command's mean: the bridge's horizon counts it.
 
 with the velocity saturated at ``velocity_limit`` and the position stopped at the
 ``stroke`` ends. Each sub-step uses the exact update of that linear system for the
@@ -32,23 +32,6 @@ import math
 import numpy as np
 
 from panto_ros.physics.rig.config import ActuatorModel, LoadCellModel
-
-
-def trajectory_point(u: float, rate: float, rate_prev: float,
-                     period: float) -> tuple[float, float]:
-    """Return the point (m, m/s) at the period's end that matches the held command ``u``.
-
-    ``u`` is a held command (its value is the reference's mean over the period, at the
-    period's middle); ``rate`` and ``rate_prev`` are the command's rate over this and
-    the previous period ((u_k - u_{k-1}) / period), which for a smooth trajectory are
-    its slope at the period's start and one period before. The point extrapolates the
-    trajectory to the period's end with that slope and its change; a stream of such
-    points lies on one smooth trajectory (a quadratic exactly), so the cubics between
-    them join without the acceleration ripple that inconsistent slopes make.
-    """
-    accel = (rate - rate_prev) / period
-    return (u + 0.5 * rate * period + 0.375 * accel * period * period,
-            rate + accel * period)
 
 
 def second_order_update(omega: float, zeta: float, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -35,7 +35,6 @@ from __future__ import annotations
 from collections import deque
 import dataclasses
 
-from panto_ros.physics.rig.actuator import trajectory_point
 from panto_ros.physics.rig.compensation import (
     Compensator,
     ForceEstimator,
@@ -99,6 +98,10 @@ class BridgeCore:
         # has begun (the loop through the catenary takes about a millisecond).
         self.command_lag = int(command_lag)
         self.compensator.horizon += self.command_lag * self.dt
+        if rig.actuator.command_interface == 'position_velocity':
+            # An interpolated command reaches its point a period after it is sent: half a
+            # period later than a held one, whose mean the horizon counts.
+            self.compensator.horizon += 0.5 * self.dt
         self.envelope = Envelope(rig.limits)
         self.shaper = CommandShaper(rig.limits.velocity, rig.limits.acceleration, dt)
         self.shaper.reset(rig.park)
@@ -116,10 +119,8 @@ class BridgeCore:
         self.phase = 'unconfigured'
         self.trip: Trip | None = None
         self.command = rig.park
-        # What goes to the actuator (rig/actuator/command): data[0], the position
-        # (``command`` itself, or with a position-velocity interface the trajectory point
-        # at the period's end that matches it), and data[1], the velocity (None: none).
-        self.command_sent = self.command
+        # m/s, the newest command's velocity (rig/actuator/command data[1], the shaped
+        # command's rate) for an actuator that takes position and velocity; else None.
         self.command_velocity = 0.0 \
             if rig.actuator.command_interface == 'position_velocity' else None
         self.force = 0.0
@@ -389,12 +390,10 @@ class BridgeCore:
             # reach the inertia correction and the predicted force).
             at = max(at, self.rig_now)
         self._command_at = at = max(at, self._command_at)
-        sent, vel = u, None
-        if self.command_velocity is not None:
-            sent, vel = trajectory_point(u, self.shaper.rate, self.shaper.rate_prev, self.dt)
-        self.command_sent, self.command_velocity = sent, vel
-        self.estimator.commanded(at, sent, vel)
-        self.follow.command(at, sent, vel)
+        vel = None if self.command_velocity is None else self.shaper.rate
+        self.command_velocity = vel
+        self.estimator.commanded(at, u, vel)
+        self.follow.command(at, u, vel)
         return u
 
     def next_command(self, now: float | None = None) -> float | None:

@@ -65,6 +65,9 @@ class ForceEstimator:
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * self.dt)
         self.alpha_h = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * h)
         self.model = Actuator(rig.actuator, h, period=self.dt)
+        # The accelerometer already passed the cell's own low-pass before it was sampled.
+        self.accel_conditioned = rig.accelerometer_filter == 'load_cell'
+
         self.tare = 0.0
         self.reset()
 
@@ -94,7 +97,11 @@ class ForceEstimator:
                      a_measured: float | None = None) -> float:
         """Return the segment acceleration as the load cell's low-pass sees it (m/s^2).
 
-        Measured: the measured acceleration through the cell's low-pass. Estimated:
+        Measured: the accelerometer's reading as it is when the rig conditions it
+        through the cell's own low-pass before sampling (``accelerometer_filter:
+        load_cell``); otherwise its samples through that low-pass here, which cannot
+        recover what the sampling missed (on a 400 Hz actuator the acceleration lives
+        at 300-500 Hz, near the 1 kHz sampling's Nyquist). Estimated:
         the actuator model (:class:`.actuator.Actuator`, the identified delay and
         dynamics) is started from the previous sample's measured state and driven
         over the period by the commands the bridge sent; its acceleration passes the
@@ -105,6 +112,11 @@ class ForceEstimator:
         the sample instant as a force in phase with the segment velocity, a spurious
         damper in the loop (measured here: +13 % on s with an ideal actuator).
         """
+        if a_measured is not None and self.accel_conditioned:
+            # The same band as the reading, sampled at the same instant: nothing to align.
+            self.a_filtered = float(a_measured)
+            self._prev = (float(t), float(z), float(v))
+            return self.a_filtered
         if a_measured is not None:
             self._filter_measured(float(a_measured))
             self._prev = (float(t), float(z), float(v))

@@ -19,6 +19,8 @@ from panto_ros.physics.params import ConfigError, ParamReader
 PREDICTORS = ('none', 'taylor', 'line', 'model')
 
 
+#: What a segment accelerometer's signal passes before it is sampled.
+ACCELEROMETER_FILTERS = ('raw', 'load_cell')
 #: What an actuator's controller can take as its command (ActuatorModel.command_interface).
 COMMAND_INTERFACES = ('position', 'position_velocity')
 
@@ -101,6 +103,11 @@ class RigConfig:
     # An accelerometer on the segment (rig/segment/imu): the inertia correction uses
     # its reading instead of the actuator model's estimate.
     accelerometer: bool = False
+    # What the accelerometer's signal passes before it is sampled: 'raw' (nothing, the
+    # bridge filters the samples as the cell filters the force) or 'load_cell' (the load
+    # cell's own conditioning low-pass, as matched amplifier channels or an
+    # acceleration-compensated load cell give it: the bridge takes it as it is).
+    accelerometer_filter: str = 'raw'
 
     def with_actuator(self, **changes) -> 'RigConfig':
         """Return a copy with some actuator values changed (fidelity studies)."""
@@ -139,6 +146,8 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     s = top.section('segment')
     mass = s.number('mass', nonneg=True)
     accelerometer = s.boolean('accelerometer', False)
+    accelerometer_filter = s.string('accelerometer_filter', 'raw',
+                                    choices=ACCELEROMETER_FILTERS)
     s.done()
     c = top.section('load_cell')
     cell = LoadCellModel(offset=c.number('offset'), noise_rms=c.number('noise_rms', nonneg=True),
@@ -154,7 +163,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     _check_envelope(where, actuator, limits, ramps, stop)
     return RigConfig(name=name, actuator=actuator, segment_mass=mass, load_cell=cell,
                      **compensation, **ramps, pantograph_stop=stop, limits=limits,
-                     accelerometer=accelerometer)
+                     accelerometer=accelerometer, accelerometer_filter=accelerometer_filter)
 
 
 def _actuator(a: ParamReader) -> ActuatorModel:

@@ -99,8 +99,7 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     s = virtual.reset(rig.park)
     while core.phase == 'taring':
         core.on_sample(s.t, s.load_cell, s.z, s.v)
-        core.next_command()
-        s = virtual.step(core.command_sent, core.command_velocity)
+        s = virtual.step(core.next_command(), core.command_velocity)
     # 2. In static contact on the line's wire at t0 (the reference's start).
     line = CatenarySide(catenary, speed, dt, x0)
     f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
@@ -119,8 +118,9 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     would = None
     for i in range(n_steps):
         u = core.on_wire(zw, vw, i, i)
-        s = virtual.step(core.command_sent, core.command_velocity)
-        f = core.on_sample(s.t, s.load_cell, s.z, s.v, s.a if measured_acceleration else None)
+        s = virtual.step(u, core.command_velocity)
+        f = core.on_sample(s.t, s.load_cell, s.z, s.v,
+                           s.accelerometer if measured_acceleration else None)
         if core.phase == 'tripped':  # watched only: keep the loop closed
             core.phase = 'running'
         if would is None:
@@ -245,13 +245,13 @@ class _Lockstep:
 
     def rig_step(self, u: float):
         """Advance the rig one period under the command sent ``command_lag`` samples ago."""
-        self.queue.append((self.core.command_sent, self.core.command_velocity))
+        self.queue.append((u, self.core.command_velocity))
         return self.virtual.step(*self.queue.pop(0))
 
     def on_sample(self, s) -> float:
         """Hand the bridge the rig's sample (the accelerometer's reading if it has one)."""
         return self.core.on_sample(s.t, s.load_cell, s.z, s.v,
-                                   s.a if self.measured_acceleration else None)
+                                   s.accelerometer if self.measured_acceleration else None)
 
     def close(self, park: float, idle: int):
         """Configure, ``idle`` samples inactive, activate, the t0 handshake, reposition.

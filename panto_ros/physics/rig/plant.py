@@ -53,6 +53,9 @@ class RigSample:
     head_z: float        # m, panhead height (not measured)
     n: int = 0           # sample index (t = n dt)
     head_v: float = 0.0  # m/s, panhead velocity (not measured)
+    # m/s^2, the segment accelerometer's reading (without g): ``a``, or ``a`` through the
+    # load cell's low-pass when the rig config's segment.accelerometer_filter says so
+    accelerometer: float = 0.0
 
 
 class VirtualRig:
@@ -73,6 +76,9 @@ class VirtualRig:
         self.side = PantographSide(pantograph, self.contact, self.h, substeps=1)
         self.actuator = Actuator(rig.actuator, self.h, period=self.dt)
         self.cell = LoadCell(rig.load_cell, self.h, seed)
+        # The accelerometer through the load cell's conditioning low-pass (sub-step rate).
+        self.accel_filtered = rig.accelerometer_filter == 'load_cell'
+        self._a_cell = 0.0
         self.stop = rig.pantograph_stop
         self.n = 0
         self.t = 0.0
@@ -99,6 +105,7 @@ class VirtualRig:
         f = self.side.start(zw, 0.0, t0)
         self.force = f if on_segment else 0.0
         self.cell.reset(self.force - self.mass * self.g)
+        self._a_cell = 0.0
         return self.sample()
 
     def sample(self) -> RigSample:
@@ -106,7 +113,7 @@ class VirtualRig:
         a = self.actuator
         head_z, head_v = self.side.head()
         return RigSample(self.t, self.cell.sample(), a.z, a.v, a.a, self.force, head_z,
-                         self.n, head_v)
+                         self.n, head_v, self._a_cell if self.accel_filtered else a.a)
 
     def step(self, command: float, velocity: float | None = None) -> RigSample:
         """Apply ``command`` (m) from now and advance one period; return the new sample.
@@ -128,6 +135,7 @@ class VirtualRig:
                 act.substep()
             self.force = f if on_segment else 0.0
             self.cell.filter(self.force - self.mass * (act.a + self.g))
+            self._a_cell += self.cell.alpha * (act.a - self._a_cell)
         self.n += 1
         self.t = act.t
         return self.sample()

@@ -55,7 +55,6 @@ class CommandShaper:
         """Start at rest at ``u``."""
         self.u = float(u)
         self.rate = 0.0
-        self.rate_prev = 0.0  # the rate of the command before the newest
         self.limited = 0
         self.budget = self.v_max * self.dt
         self._t = None
@@ -88,7 +87,6 @@ class CommandShaper:
             self.budget -= abs(rate) * dt
         if abs(rate * dt - d) > 1e-12:
             self.limited += 1
-        self.rate_prev = self.rate
         self.rate = rate
         self.u += rate * dt
         return self.u
