@@ -98,8 +98,8 @@ class Actuator:
         position and rate at ``t`` to ``u`` with rate ``v`` at ``t + period``, and holds
         there. A stream of them, one a period, gives a reference with a continuous
         position and rate, so the segment's acceleration is the trajectory's, not a
-        train of kicks (a step of ``v dt`` at each period is a kick of ``w_n^2 v dt``:
-        at 400 Hz and 0.2 m/s, 1300 m/s^2, which the load cell reads as 4 kN on 3 kg).
+        train of kicks (a step of ``v dt`` each period: at 400 Hz and 0.2 m/s, 300 m/s^2
+        over the first 0.25 ms, which the load cell reads as 1 kN on 3 kg).
         """
         t = float(t)
         if v is None:

@@ -46,8 +46,8 @@ def run(told, true=None, measured=False):
 
 def test_an_interpolated_command_does_not_kick_the_segment(rig):
     # A ramp at 0.2 m/s, one command a millisecond: held, each step kicks the 400 Hz
-    # actuator by w_n^2 v dt (about 1.3 km/s^2); as position-velocity points the
-    # reference is smooth and the acceleration is the ramp's, zero.
+    # actuator (300 m/s^2 at the 0.25 ms sub-step, 1 kN on 3 kg); as position-velocity
+    # points the reference is smooth and the acceleration is the ramp's, zero.
     model = fast(rig).actuator
     peaks = {}
     for v in (None, 0.2):
@@ -64,7 +64,7 @@ def test_an_interpolated_command_does_not_kick_the_segment(rig):
         peaks[v] = peak
         if v is not None:
             assert act.v == pytest.approx(0.2, rel=0.01)
-    assert peaks[None] > 500.0, peaks
+    assert peaks[None] > 200.0, peaks
     assert peaks[0.2] < 2.0, peaks
 
 
