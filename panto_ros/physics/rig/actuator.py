@@ -96,10 +96,10 @@ class Actuator:
         Without ``v`` the reference steps to ``u`` at ``t`` (before the delay). With it,
         (u, v) is a trajectory point: the reference runs a cubic (Hermite) from its
         position and rate at ``t`` to ``u`` with rate ``v`` at ``t + period``, and holds
-        there. A stream of them, one a period, gives a reference with a continuous
-        position and rate, so the segment's acceleration is the trajectory's, not a
-        train of kicks (a step of ``v dt`` each period: at 400 Hz and 0.2 m/s, 300 m/s^2
-        over the first 0.25 ms, which the load cell reads as 1 kN on 3 kg).
+        there (the same point again is held). A stream of them, one a period, gives a
+        reference with a continuous position and rate, so the segment's acceleration
+        is the trajectory's, not a train of kicks (a step of ``v dt`` each period: at
+        400 Hz and 0.2 m/s, 300 m/s^2 over the first 0.25 ms, 1 kN on a 3 kg segment).
         """
         t = float(t)
         if v is None:
@@ -110,13 +110,18 @@ class Actuator:
             raise ValueError('a position-velocity command needs the command period '
                              '(Actuator(..., period=dt))')
         times = self._times
+        u, v = float(u), float(v)
+        last = self._values[-1]
+        if last.__class__ is not float and last[2] == u and last[3] == v:
+            # The same point again (a driver that read no new command): it is held, not
+            # started over from the reference's rate.
+            return
         i = len(times) - 1
         while i > 0 and times[i] > t:
             i -= 1
         p0, m0 = self._piece(i, t)
-        v = float(v)
         self._times.append(t)
-        self._values.append((p0, m0, float(u), v, self.period))
+        self._values.append((p0, m0, u, v, self.period))
 
     def _piece(self, i: int, s: float) -> tuple[float, float]:
         """Return the reference and its rate at ``s`` on command ``i``'s piece."""

@@ -76,6 +76,12 @@ def test_a_point_is_reached_in_one_period_and_held(rig):
     assert act._reference(0.5e-3) == pytest.approx(0.011)  # the cubic's middle
     assert act._reference(1e-3) == pytest.approx(0.012)
     assert act._reference(5e-3) == pytest.approx(0.012)
+    # The same point again (a driver that read nothing new) is held, not run again.
+    moving = Actuator(fast(rig).actuator, 0.25e-3, period=1e-3)
+    moving.reset(0.0)
+    moving.command(0.0, 0.0002, 0.2)
+    moving.command(1e-3, 0.0002, 0.2)
+    assert moving._reference(1.5e-3) == pytest.approx(0.0002)
     with pytest.raises(ValueError, match='period'):
         Actuator(fast(rig).actuator, 0.25e-3).command(0.0, 0.01, 0.1)
 
@@ -100,7 +106,7 @@ def test_the_rig_config_names_a_bad_interface_or_filter():
 def test_fast_rig_told_exactly_reports_within_2_percent(rig, reference):
     # Position-velocity points and the default 300 m/s^2 acceleration limit: a held
     # command on this rig also meets the statistics, but the interpolated one is
-    # closer (truth s -0.02 % against +0.46 %, reported +0.02 % against -0.56 %).
+    # closer (truth s +0.02 % against +0.46 %, reported +0.02 % against -0.56 %).
     r, truth, rep = run(fast(rig))
     err = loop.errors_pct(truth, reference)
     assert r.would_trip is None, r.would_trip
