@@ -67,6 +67,7 @@ class ForceEstimator:
         self.model = Actuator(rig.actuator, h, period=self.dt)
         # The accelerometer already passed the cell's own low-pass before it was sampled.
         self.accel_conditioned = rig.accelerometer_filter == 'load_cell'
+        self.interpolated = rig.actuator.command_interface == 'position_velocity'
 
         self.tare = 0.0
         self.reset()
@@ -146,14 +147,15 @@ class ForceEstimator:
         return self.a_filtered
 
     def _filter_measured(self, a: float) -> None:
-        # The accelerometer's samples, taken linear in between, through the cell's
-        # low-pass at the sub-step as the cell filters the force: a once-per-sample
-        # update (y += alpha (a - y), alpha at dt) lags 0.2 ms where the 300 Hz cell lags
-        # 0.5 ms, and on a 3 kg segment at 400 Hz that mismatch is enough to close an
-        # unstable loop through the line (measured: s +360 %).
+        # Interpolated commands: the accelerometer's samples, taken linear in between,
+        # through the cell's low-pass at the sub-step as the cell filters the force (a
+        # once-per-sample update lags 0.2 ms where a 300 Hz cell lags 0.5 ms; on the
+        # 5 ms / 40 Hz rig: truth max +0.07 % against +1.03 %). Held commands make the
+        # acceleration jump at each sample, so joined samples are not its shape there:
+        # the once-per-sample update stays (joined, a 1 ms / 60 Hz loop rang at 6 N).
         prev = self._a_prev
         self._a_prev = a
-        if prev is None:
+        if prev is None or not self.interpolated:
             self.a_filtered += self.alpha * (a - self.a_filtered)
             return
         n = self.substeps
