@@ -160,8 +160,7 @@ class Actuator:
             return val
         return self._piece(0, s)[0]
 
-    def _delayed(self, s: float) -> float:
-        return self._reference(s)
+    _delayed = _reference  # (the name the bridge's predictors call)
 
     def _at(self, s: float) -> float:
         """Return the reference at ``s``, forgetting no command (``s`` within the kept ones)."""
