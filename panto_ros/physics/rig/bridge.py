@@ -98,6 +98,10 @@ class BridgeCore:
         # has begun (the loop through the catenary takes about a millisecond).
         self.command_lag = int(command_lag)
         self.compensator.horizon += self.command_lag * self.dt
+        if rig.actuator.command_interface == 'position_velocity':
+            # An interpolated command reaches its point a period after it is sent: half a
+            # period later than a held one, whose mean the horizon counts.
+            self.compensator.horizon += 0.5 * self.dt
         self.envelope = Envelope(rig.limits)
         self.shaper = CommandShaper(rig.limits.velocity, rig.limits.acceleration, dt)
         self.shaper.reset(rig.park)
@@ -115,6 +119,10 @@ class BridgeCore:
         self.phase = 'unconfigured'
         self.trip: Trip | None = None
         self.command = rig.park
+        # m/s, the newest command's velocity (rig/actuator/command data[1], the shaped
+        # command's rate) for an actuator that takes position and velocity; else None.
+        self.command_velocity = 0.0 \
+            if rig.actuator.command_interface == 'position_velocity' else None
         self.force = 0.0
         self.move: Move | None = None
         self._readings: list[float] = []
@@ -382,8 +390,10 @@ class BridgeCore:
             # reach the inertia correction and the predicted force).
             at = max(at, self.rig_now)
         self._command_at = at = max(at, self._command_at)
-        self.estimator.commanded(at, u)
-        self.follow.command(at, u)
+        vel = None if self.command_velocity is None else self.shaper.rate
+        self.command_velocity = vel
+        self.estimator.commanded(at, u, vel)
+        self.follow.command(at, u, vel)
         return u
 
     def next_command(self, now: float | None = None) -> float | None:

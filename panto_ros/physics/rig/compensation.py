@@ -64,7 +64,11 @@ class ForceEstimator:
         h = self.dt / self.substeps
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * self.dt)
         self.alpha_h = 1.0 - math.exp(-2.0 * math.pi * rig.load_cell.cutoff_hz * h)
-        self.model = Actuator(rig.actuator, h)
+        self.model = Actuator(rig.actuator, h, period=self.dt)
+        # The accelerometer already passed the cell's own low-pass before it was sampled.
+        self.accel_conditioned = rig.accelerometer_filter == 'load_cell'
+        self.interpolated = rig.actuator.command_interface == 'position_velocity'
+
         self.tare = 0.0
         self.reset()
 
@@ -72,6 +76,7 @@ class ForceEstimator:
         """Forget the state and the filter (before a new run)."""
         self._prev = None  # (t, z, v) of the previous sample
         self.a_filtered = 0.0
+        self._a_prev = None  # the previous measured acceleration
         self._pending: list[tuple[float, float]] = []
 
     def set_tare(self, readings) -> float:
@@ -82,18 +87,22 @@ class ForceEstimator:
         self.tare = sum(values) / len(values)
         return self.tare
 
-    def commanded(self, t: float, u: float) -> None:
-        """Record the actuator command ``u`` sent after the sample at ``t``."""
+    def commanded(self, t: float, u: float, velocity: float | None = None) -> None:
+        """Record the command ``u`` (and its ``velocity``) sent after the sample at ``t``."""
         if self._prev is None:
-            self._pending.append((float(t), float(u)))
+            self._pending.append((float(t), float(u), velocity))
         else:
-            self.model.command(t, u)
+            self.model.command(t, u, velocity)
 
     def acceleration(self, t: float, z: float, v: float,
                      a_measured: float | None = None) -> float:
         """Return the segment acceleration as the load cell's low-pass sees it (m/s^2).
 
-        Measured: the measured acceleration through the cell's low-pass. Estimated:
+        Measured: the accelerometer's reading as it is when the rig conditions it
+        through the cell's own low-pass before sampling (``accelerometer_filter:
+        load_cell``); otherwise its samples through that low-pass here, which cannot
+        recover what the sampling missed (on a 400 Hz actuator the acceleration lives
+        at 300-500 Hz, near the 1 kHz sampling's Nyquist). Estimated:
         the actuator model (:class:`.actuator.Actuator`, the identified delay and
         dynamics) is started from the previous sample's measured state and driven
         over the period by the commands the bridge sent; its acceleration passes the
@@ -104,15 +113,20 @@ class ForceEstimator:
         the sample instant as a force in phase with the segment velocity, a spurious
         damper in the loop (measured here: +13 % on s with an ideal actuator).
         """
+        if a_measured is not None and self.accel_conditioned:
+            # The same band as the reading, sampled at the same instant: nothing to align.
+            self.a_filtered = float(a_measured)
+            self._prev = (float(t), float(z), float(v))
+            return self.a_filtered
         if a_measured is not None:
-            self.a_filtered += self.alpha * (float(a_measured) - self.a_filtered)
+            self._filter_measured(float(a_measured))
             self._prev = (float(t), float(z), float(v))
             return self.a_filtered
         m = self.model
         if self._prev is None:
             m.reset(float(z), float(t))
-            for tc, u in self._pending:
-                m.command(tc, u)
+            for tc, u, vc in self._pending:
+                m.command(tc, u, vc)
             self._pending = []
         else:
             t0, z0, v0 = self._prev
@@ -131,6 +145,22 @@ class ForceEstimator:
                 self.a_filtered += self.alpha_h * (a + corr - self.a_filtered)
         self._prev = (float(t), float(z), float(v))
         return self.a_filtered
+
+    def _filter_measured(self, a: float) -> None:
+        # Interpolated commands: the accelerometer's samples, taken linear in between,
+        # through the cell's low-pass at the sub-step as the cell filters the force (a
+        # once-per-sample update lags 0.2 ms where a 300 Hz cell lags 0.5 ms; on the
+        # 5 ms / 40 Hz rig: truth max +0.07 % against +1.03 %). Held commands make the
+        # acceleration jump at each sample, so joined samples are not its shape there:
+        # the once-per-sample update stays (joined, a 1 ms / 60 Hz loop rang at 6 N).
+        prev = self._a_prev
+        self._a_prev = a
+        if prev is None or not self.interpolated:
+            self.a_filtered += self.alpha * (a - self.a_filtered)
+            return
+        n = self.substeps
+        for j in range(1, n + 1):
+            self.a_filtered += self.alpha_h * (prev + (a - prev) * j / n - self.a_filtered)
 
     def force(self, reading: float, t: float, z: float, v: float,
               a_measured: float | None = None) -> float:

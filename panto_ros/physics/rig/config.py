@@ -19,6 +19,12 @@ from panto_ros.physics.params import ConfigError, ParamReader
 PREDICTORS = ('none', 'taylor', 'line', 'model')
 
 
+#: What a segment accelerometer's signal passes before it is sampled.
+ACCELEROMETER_FILTERS = ('raw', 'load_cell')
+#: What an actuator's controller can take as its command (ActuatorModel.command_interface).
+COMMAND_INTERFACES = ('position', 'position_velocity')
+
+
 @dataclass(frozen=True)
 class ActuatorModel:
     """Position actuator: pure delay, then a second-order closed-loop response."""
@@ -28,6 +34,10 @@ class ActuatorModel:
     damping: float           # 1, damping ratio of that loop
     stroke: tuple[float, float]  # m, mechanical end stops (segment height)
     velocity_limit: float    # m/s, saturation of the actuator speed
+    # What the actuator's controller takes on rig/actuator/command: 'position' (data[0],
+    # held until the next) or 'position_velocity' (data[0] and the velocity data[1],
+    # interpolated at the hardware's rate: .actuator.Actuator.command).
+    command_interface: str = 'position'
 
     @property
     def omega(self) -> float:
@@ -93,6 +103,11 @@ class RigConfig:
     # An accelerometer on the segment (rig/segment/imu): the inertia correction uses
     # its reading instead of the actuator model's estimate.
     accelerometer: bool = False
+    # What the accelerometer's signal passes before it is sampled: 'raw' (nothing, the
+    # bridge filters the samples as the cell filters the force) or 'load_cell' (the load
+    # cell's own conditioning low-pass, as matched amplifier channels or an
+    # acceleration-compensated load cell give it: the bridge takes it as it is).
+    accelerometer_filter: str = 'raw'
 
     def with_actuator(self, **changes) -> 'RigConfig':
         """Return a copy with some actuator values changed (fidelity studies)."""
@@ -131,6 +146,8 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     s = top.section('segment')
     mass = s.number('mass', nonneg=True)
     accelerometer = s.boolean('accelerometer', False)
+    accelerometer_filter = s.string('accelerometer_filter', 'raw',
+                                    choices=ACCELEROMETER_FILTERS)
     s.done()
     c = top.section('load_cell')
     cell = LoadCellModel(offset=c.number('offset'), noise_rms=c.number('noise_rms', nonneg=True),
@@ -146,7 +163,7 @@ def rig_from_mapping(data, where: str, name: str = '') -> RigConfig:
     _check_envelope(where, actuator, limits, ramps, stop)
     return RigConfig(name=name, actuator=actuator, segment_mass=mass, load_cell=cell,
                      **compensation, **ramps, pantograph_stop=stop, limits=limits,
-                     accelerometer=accelerometer)
+                     accelerometer=accelerometer, accelerometer_filter=accelerometer_filter)
 
 
 def _actuator(a: ParamReader) -> ActuatorModel:
@@ -155,7 +172,9 @@ def _actuator(a: ParamReader) -> ActuatorModel:
         natural_hz=a.number('natural_frequency', positive=True),
         damping=a.number('damping', positive=True, maximum=5.0),
         stroke=_pair(a, 'stroke'),
-        velocity_limit=a.number('velocity_limit', positive=True))
+        velocity_limit=a.number('velocity_limit', positive=True),
+        command_interface=a.string('command_interface', 'position',
+                                   choices=COMMAND_INTERFACES))
     a.done()
     return actuator
 
