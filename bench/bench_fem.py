@@ -10,7 +10,10 @@ p50/p99/max), the EN 50318 quantities of both, the reflection against an 80-span
 over 2160 m (long enough for the window's front-end reflection to reach the pantograph
 and settle, and for no anchor reflection to come back: about 2 minutes per speed), and
 the memory of a long streamed run. ``--reflection 250`` runs only the reflection at
-that speed.
+that speed. ``--stages`` times the window step (``CatenarySide.advance`` on the endless
+line from 1200 m, both ends open) by stage: the window move, the predictor (its mass
+product and banded solve), the dropper/contact solve, the Newmark update and the wire
+read-out, each wrapped with a clock in sequence, and the banded solve alone.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=. python bench/bench_fem.py [--convergence] [--window]
 """
@@ -209,6 +212,69 @@ def window_study() -> None:
               f'{r.streamed.s:.2f}', flush=True)
 
 
+def window_stages(n: int = 5000) -> None:
+    """Print the FE window step's cost by stage (us, wall and the whole step's CPU)."""
+    import numpy as np
+    from scipy.linalg import lapack
+
+    from panto_ros.physics.catenary.fem import FemCatenary
+    from panto_ros.physics.contact import PenaltyContact
+    from panto_ros.physics.simulation import CatenarySide, PantographSide
+    dt, speed = 1e-3, 300 / 3.6
+    cat = load_catenary('en50318_reference', {'line.repeat': True})
+    panto = load_pantograph('en50318_reference')
+    panto.set_speed(speed)
+    side = PantographSide(panto, PenaltyContact(), dt)
+    line = CatenarySide(cat, speed, dt, 1200.0)
+    z, v = line.start(side.initial_force(0.0))
+    side.start(z, v)
+    clock = time.perf_counter_ns
+    names = ('_move', '_predict', '_mass_product', '_solve', '_newmark_update', '_element',
+             '_wire_at')
+    acc = {k: [] for k in names}
+
+    def wrap(obj, name, f):
+        def timed(*a, **k):
+            t = clock()
+            r = f(*a, **k)
+            acc[name].append(clock() - t)
+            return r
+        setattr(obj, name, timed)
+
+    for m in cat._models.values():
+        for name in names[1:]:
+            wrap(m, name, getattr(FemCatenary, name).__get__(m))
+    wrap(cat, '_move', cat._move)
+    wall, cpu = np.empty(n), np.empty(n)
+    for i in range(n):
+        f = side.advance(z, v)
+        c = time.thread_time_ns()
+        t = clock()
+        z, v = line.advance(f)
+        wall[i] = clock() - t
+        cpu[i] = time.thread_time_ns() - c
+    m = cat.model
+    print(f'FE window step, endless line from 1200 m, 300 km/h: {m.ndof} dofs, '
+          f'{m.n_droppers} droppers, {n} steps, {cat.shifts} span moves; wall p50 '
+          f'{np.median(wall) / 1e3:.0f} us, p99 {np.percentile(wall, 99) / 1e3:.0f} us; '
+          f'thread CPU p50 {np.median(cpu) / 1e3:.0f} us, p99 '
+          f'{np.percentile(cpu, 99) / 1e3:.0f} us', flush=True)
+    for name in names:
+        a = np.asarray(acc[name]) / 1e3
+        print(f'  {name:16s} p50 {np.median(a):7.1f} us  p99 {np.percentile(a, 99):7.1f} us  '
+              f'mean {a.mean():7.1f} us', flush=True)
+    fac = m.factor(dt)
+    rhs = np.random.default_rng(0).standard_normal(m.ndof)
+    ts = []
+    for _ in range(2000):
+        b = rhs.copy()
+        t = clock()
+        lapack.dpbtrs(fac.chol, b, lower=0, overwrite_b=1)
+        ts.append(clock() - t)
+    print(f'  banded solve alone (dpbtrs, band {fac.chol.shape[0] - 1}): p50 '
+          f'{np.median(ts) / 1e3:.1f} us', flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument('--convergence', action='store_true')
@@ -216,6 +282,8 @@ def main() -> None:
     ap.add_argument('--quick', action='store_true', help='one repeat only')
     ap.add_argument('--window', action='store_true',
                     help='only the moving window against the fixed line')
+    ap.add_argument('--stages', action='store_true',
+                    help="only the window step's cost by stage")
     ap.add_argument('--reflection', type=int, metavar='KMH',
                     help="only the window's reflection at this speed (km/h)")
     args = ap.parse_args()
@@ -223,6 +291,10 @@ def main() -> None:
         with threadpool_limits(1):
             print(f'load average {os.getloadavg()[0]:.2f}', flush=True)
             reflection(load_pantograph('en50318_reference'), args.reflection)
+        return
+    if args.stages:
+        with threadpool_limits(1):
+            window_stages()
         return
     if args.window:
         with threadpool_limits(1):
