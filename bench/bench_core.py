@@ -5,8 +5,9 @@ in a 1 kHz loop), and ``panto simulate`` with en50318_reference at 300 km/h over
 10 spans of the simple line at >= 100x real time.
 
 Then the per-step cost of that ``simulate()`` by stage (issue 19), so that a regression
-names its stage: the pantograph tick (``stepper.step``, with the contact checks of the
-exact update), the contact force at t_n+1, the line step (``CatenarySide.advance``),
+names its stage: the pantograph tick (``stepper.step_force``, the exact update), the
+contact (the two evaluations of the contact law and the head read-out in that tick,
+at the start and at the end), the line step (``CatenarySide.advance``),
 the statistics (the 20 Hz quality report, per step of the run) and the bookkeeping
 (``simulate()``'s own loop: the rest of its best run's time per step). The stages are
 timed in a replay of simulate()'s one-pantograph loop, each stage's median less the
@@ -74,22 +75,22 @@ def stage_costs(name: str = 'en50318_reference', repeats: int = 7) -> dict:
     cost = np.empty((n, 4))
     for i in range(n):
         t0 = clock()
-        x = stepper.step(side.t, side.x, zw, vw, 0.0)
+        x, f = stepper.step_force(side.t, side.x, zw, vw, 0.0)
         t1 = clock()
         side.x = x
         side.t += dt
-        f = stepper.contact_force(x, zw + vw * dt, vw)
+        # Not used: one evaluation of the contact law as the tick makes it (twice).
+        stepper.contact_force(x, zw + vw * dt, vw)
         t2 = clock()
         zw, vw = line.advance(f)
         t3 = clock()
-        side.head()
-        cost[i] = (t1 - t0, t2 - t1, t3 - t2, clock() - t3)
+        cost[i] = (t1 - t0, t2 - t1, t3 - t2)
     overhead = np.median(np.diff([clock() for _ in range(1001)]))
     med = np.maximum(np.median(cost, axis=0) - overhead, 0.0)
     total = min(walls) / n
-    out = {'pantograph tick': med[0], 'contact': med[1], 'line step': med[2],
+    out = {'pantograph tick': med[0] - 2 * med[1], 'contact': 2 * med[1], 'line step': med[2],
            'statistics': stats}
-    out['bookkeeping'] = total - med[:3].sum()
+    out['bookkeeping'] = total - med[0] - med[2]
     out = {k: v / 1e3 for k, v in out.items()}
     out['total'] = total / 1e3
     out['streamed total'] = min(walls_streamed) / n / 1e3

@@ -64,6 +64,12 @@ class PantographStepper:
             x = rk4_step(f, t + i * h, x, h)
         return panto.project(x)
 
+    def step_force(self, t: float, x: np.ndarray, z_wire: float, v_wire: float,
+                   actuator: float = 0.0) -> tuple[np.ndarray, float]:
+        """Return :meth:`step`'s state and its contact force on the wire extrapolated to t + dt."""
+        x1 = self.step(t, x, z_wire, v_wire, actuator)
+        return x1, self.contact_force(x1, z_wire + v_wire * self.dt, v_wire)
+
 
 class LinearStepper(PantographStepper):
     """Exact tick update for linear pantographs (``linear_mck()`` is not None).
@@ -122,23 +128,37 @@ class LinearStepper(PantographStepper):
         self._aug = np.zeros(m)
         self._aug[2 * n] = 1.0
         # A model linear only between limits (modelled stroke ends) is stepped by
-        # Runge-Kutta on its full rhs wherever a tick starts or ends beyond them.
+        # Runge-Kutta on its full rhs wherever a tick starts or ends beyond them; None
+        # for a model linear everywhere (the base class's test), so no tick asks.
         self._linear = pantograph.in_linear_range
+        if getattr(type(pantograph), 'in_linear_range', None) is Pantograph.in_linear_range:
+            self._linear = None
 
     def step(self, t, x, z_wire, v_wire, actuator=0.0):
         """Return the state at ``t + dt`` (exact while the contact state holds)."""
-        f0 = self.contact_force(x, z_wire, v_wire)
+        return self.step_force(t, x, z_wire, v_wire, actuator)[0]
+
+    def step_force(self, t, x, z_wire, v_wire, actuator=0.0):
+        """Return the state at ``t + dt`` and its contact force (the exact update's own)."""
+        head, force = self.pantograph.head, self.contact.force
+        zh, vh = head(x)
+        f0 = force(zh, vh, z_wire, v_wire)
         aug = self._aug
-        aug[:2 * self.n] = x
-        aug[2 * self.n + 1] = actuator
-        aug[2 * self.n + 2] = z_wire
-        aug[2 * self.n + 3] = v_wire
-        phi = self._phi_contact if f0 > 0.0 else self._phi_free
-        x1 = phi @ aug
-        f1 = self.contact_force(x1, z_wire + v_wire * self.dt, v_wire)
-        if (f1 > 0.0) == (f0 > 0.0) and self._linear(x1) and self._linear(x):
-            return x1
-        return super().step(t, x, z_wire, v_wire, actuator)
+        n2 = 2 * self.n
+        aug[:n2] = x
+        aug[n2 + 1] = actuator
+        aug[n2 + 2] = z_wire
+        aug[n2 + 3] = v_wire
+        # ndarray.dot: the same BLAS product as @ at half its dispatch cost here.
+        x1 = (self._phi_contact if f0 > 0.0 else self._phi_free).dot(aug)
+        zh, vh = head(x1)
+        z1 = z_wire + v_wire * self.dt
+        f1 = force(zh, vh, z1, v_wire)
+        linear = self._linear
+        if (f1 > 0.0) == (f0 > 0.0) and (linear is None or (linear(x1) and linear(x))):
+            return x1, f1
+        x1 = PantographStepper.step(self, t, x, z_wire, v_wire, actuator)
+        return x1, self.contact_force(x1, z1, v_wire)
 
 
 def make_stepper(pantograph: Pantograph, contact: PenaltyContact, dt: float,

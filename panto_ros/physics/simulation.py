@@ -63,9 +63,8 @@ class PantographSide:
 
     def advance(self, z_wire: float, v_wire: float, actuator: float = 0.0) -> float:
         """Advance one tick against the wire at the tick start; return the new force."""
-        self.x = self.stepper.step(self.t, self.x, z_wire, v_wire, actuator)
+        self.x, self.force = self.stepper.step_force(self.t, self.x, z_wire, v_wire, actuator)
         self.t += self.dt
-        self.force = self.stepper.contact_force(self.x, z_wire + v_wire * self.dt, v_wire)
         return self.force
 
     def head(self) -> tuple[float, float]:
@@ -163,7 +162,7 @@ class CatenarySide:
     def advance(self, force: float) -> tuple[float, float]:
         """Advance one tick under ``force``; return the wire state at the new time."""
         self.n += 1
-        self.catenary.step(self.dt, self.position, force)
+        self.catenary.step(self.dt, self.position_at(self.n), force)
         return self.catenary.wire()
 
     def start_multi(self, static_forces) -> list[tuple[float, float]]:
@@ -392,7 +391,12 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
     states = ([np.empty((n_steps, m.n_state)) for m in models]
               if record_states and record else None)
     j = 0
-    for i in range(n_steps):
+    if n_p == 1:
+        # One pantograph: the same steps without the lists and arrays of N contacts.
+        _one_loop(sides[0], line, wires[0], actuator, n_steps, outs[0],
+                  states[0] if states is not None else None, block,
+                  streams[0] if streams is not None else None)
+    for i in range(n_steps if n_p > 1 else 0):
         fa = actuator(sides[0].t) if actuator is not None else 0.0
         forces = [side.advance(zw, vw, fa) for side, (zw, vw) in zip(sides, wires)]
         if n_p == 1:
@@ -431,6 +435,29 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
     if n_p > 1:
         main.pantographs = results
     return main
+
+
+def _one_loop(side: PantographSide, line: CatenarySide, wire, actuator, n_steps: int,
+              out: np.ndarray, states: np.ndarray | None, block: int, stream) -> None:
+    """Run ``simulate()``'s ticks for one pantograph (rows of ``out`` as its loop's)."""
+    advance, head, line_advance = side.advance, side.head, line.advance
+    position_at, dt = line.position_at, line.dt
+    zw, vw = wire
+    last = n_steps - 1
+    j = 0
+    for i in range(n_steps):
+        fa = actuator(side.t) if actuator is not None else 0.0
+        f = advance(zw, vw, fa)
+        zw, vw = line_advance(f)
+        zh, vh = head()
+        n = line.n
+        out[j] = (n * dt, position_at(n), f, zh, vh, zw, vw)
+        if states is not None:
+            states[i] = side.x
+        j += 1
+        if stream is not None and (j == block or i == last):
+            stream.add(out[:j, 0], out[:j, 1], out[:j, 2])
+            j = 0
 
 
 class NewmarkPantograph:

@@ -93,6 +93,8 @@ class SimpleCatenary(Catenary):
         self._u = 0.0
         self._v = 0.0
         self._points = None
+        self._hx = math.nan   # the position whose unloaded height is kept (_height)
+        self._hz = 0.0
         # A line of sections: (name, line of one section) in track order; the keywords
         # above are then the config's base values, the sections' are what runs.
         self.sections = list(sections) if sections else None
@@ -245,9 +247,15 @@ class SimpleCatenary(Catenary):
         self._u = static_force / self.stiffness(x0)
         self._v = 0.0
 
+    def _height(self, x: float) -> float:
+        """Return ``unloaded_height(x)``, kept for the last ``x`` (a tick asks three times)."""
+        if x != self._hx:
+            self._hx, self._hz = x, self.unloaded_height(x)
+        return self._hz
+
     def wire(self) -> tuple[float, float]:
         """Wire height and velocity at the contact point."""
-        return self.unloaded_height(self._x) + self._u, self._v
+        return self._height(self._x) + self._u, self._v
 
     def step(self, dt: float, x_next: float, force: float) -> None:
         """Exact solution of c u' + k u = F over dt with k taken at the step's midpoint."""
@@ -258,8 +266,8 @@ class SimpleCatenary(Catenary):
         u_inf = force / k
         decay = math.exp(-k * dt / damping)
         u_new = u_inf + (self._u - u_inf) * decay
-        z_old = self.unloaded_height(self._x) + self._u
-        z_new = self.unloaded_height(x_next) + u_new
+        z_old = self._height(self._x) + self._u
+        z_new = self._height(x_next) + u_new
         # Report the velocity of the wire height at the contact point, including the
         # slope of the presag the point travels over, so extrapolation is consistent.
         self._v = (force - k * u_new) / damping + (

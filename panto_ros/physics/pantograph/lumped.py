@@ -61,6 +61,7 @@ class LumpedPantograph(Pantograph):
         self._ea[self.actuated_body] = 1.0
         self._eh = np.zeros(n)
         self._eh[-1] = 1.0
+        self._ih, self._iv = n - 1, 2 * n - 1  # the panhead's height and velocity in x
         # Stroke ends of the lowest body (the frame): (lower, upper, stiffness, damping).
         self.stroke_end = checked_stroke_end(stroke_end, 0.0, '0', '(m from the working height)',
                                              ValueError)
@@ -126,10 +127,8 @@ class LumpedPantograph(Pantograph):
 
     def in_linear_range(self, x) -> bool:
         """Whether the frame is between its stroke ends (the chain is linear there)."""
-        if self.stroke_end is None:
-            return True
-        lo, hi = self.stroke_end[:2]
-        return lo <= x[0] <= hi
+        se = self.stroke_end
+        return se is None or se[0] <= x[0] <= se[1]
 
     def rhs(self, t, x, fc, fa):
         """Return dx/dt of the chain."""
@@ -146,7 +145,7 @@ class LumpedPantograph(Pantograph):
 
     def head(self, x):
         """Panhead height and velocity."""
-        return float(x[self.n - 1]), float(x[2 * self.n - 1])
+        return float(x[self._ih]), float(x[self._iv])
 
     def efforts(self, x, fc, fa):
         """Net force on each body (N)."""
