@@ -81,6 +81,8 @@ setup(
         'ros-jazzy-common-interfaces>=5.3,<6',
         'numpy>=1.24,<3',
         'scipy>=1.10,<2',
+        # The FE line's compiled step (physics/catenary/kernels.py; LAPACK without it).
+        'numba>=0.59',
         'pyyaml>=6,<7',
         'mcap>=1.2,<2',
         'mcap-ros2-support>=0.5,<1',

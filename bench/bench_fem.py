@@ -261,6 +261,8 @@ def window_stages(n: int = 5000) -> None:
           f'{np.percentile(cpu, 99) / 1e3:.0f} us', flush=True)
     for name in names:
         a = np.asarray(acc[name]) / 1e3
+        if not a.size:   # not called (the compiled predictor forms M y itself)
+            continue
         print(f'  {name:16s} p50 {np.median(a):7.1f} us  p99 {np.percentile(a, 99):7.1f} us  '
               f'mean {a.mean():7.1f} us', flush=True)
     fac = m.factor(dt)

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.linalg import blas, lapack
 import scipy.sparse
 
-from panto_ros.physics.catenary import beam
+from panto_ros.physics.catenary import beam, kernels
 from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_sections
 from panto_ros.physics.params import ConfigError, ParamReader
 
@@ -41,6 +41,9 @@ except ImportError:  # pragma: no cover - other scipy layouts
 # k wide enough that what is cut off is below this fraction of its peak, i.e. far
 # below double rounding.
 RESPONSE_CUTOFF = 1e-30
+#: The predictor and Newmark update through the compiled kernels (kernels.py) when numba
+#: is there; False takes LAPACK and numpy (the same results up to round-off).
+USE_KERNELS = kernels.AVAILABLE
 
 
 def one_blas_thread():
@@ -93,6 +96,11 @@ class _Factor:
         # right-hand side (the share of it that K y2 / ck does not already hold).
         self.cx_parts = [(sl, c / self.ck) for sl, c in cat.cx_parts]
         self.a1 = a1
+        if kernels.AVAILABLE:  # the kernels' form of the same (kernels.predict)
+            self.cx_full = np.zeros(cat.ndof)
+            for sl, c in self.cx_parts:
+                self.cx_full[sl] += c
+            self.fwd, self.bwd, self.rdiag = kernels.scaled_factor(self.chol)
         # Dropper responses and their mutual flexibility.
         nd = cat.n_droppers
         D = np.zeros((cat.ndof, nd))
@@ -306,6 +314,7 @@ class FemCatenary(Catenary):
         # Cached contact responses kept per factor (0: all, as a moving window keeps
         # those of the spans its contact points keep crossing).
         self.block_limit = 64
+        self._ell = None   # M row by row for the kernels (kernels.ell_rows), when used
         self._static = None
         self.reset(0.0, 0.0)
 
@@ -692,6 +701,8 @@ class FemCatenary(Catenary):
         fac = self.factor(dt)
         for e in elements:
             fac.element_block(self, e)
+        if USE_KERNELS:
+            kernels.warm_up()
 
     def factor(self, dt: float) -> _Factor:
         """Return the factorised Newmark matrix for step ``dt`` (built once per size)."""
@@ -864,6 +875,13 @@ class FemCatenary(Catenary):
         """
         u, v = self.u, self.v
         y1 = self._y1
+        if USE_KERNELS:
+            if self._ell is None:
+                self._ell = kernels.ell_rows(self.Mcsr)
+            out = np.empty(self.ndof)
+            kernels.predict(u, v, self.a, fac.p_u, fac.p_v, *self._ell, fac.cx_full, fac.a1,
+                            fac.fwd, fac.bwd, fac.rdiag, fac.q_u, fac.q_v, y1, out)
+            return out
         np.multiply(u, fac.p_u, out=y1)
         daxpy(v, y1, a=fac.p_v)
         daxpy(self.a, y1)
@@ -890,13 +908,16 @@ class FemCatenary(Catenary):
 
     def _newmark_update(self, dt: float, u_new: np.ndarray) -> None:
         # a' = 4/dt^2 (u' - u) - 4/dt v - a,  v' = 2/dt (u' - u) - v, in place.
-        du = np.subtract(u_new, self.u, out=self._du)
         a, v = self.a, self.v
-        np.negative(a, out=a)
-        daxpy(du, a, a=4.0 / dt ** 2)
-        daxpy(v, a, a=-4.0 / dt)
-        np.negative(v, out=v)
-        daxpy(du, v, a=2.0 / dt)
+        if USE_KERNELS:
+            kernels.newmark(self.u, u_new, v, a, dt)
+        else:
+            du = np.subtract(u_new, self.u, out=self._du)
+            np.negative(a, out=a)
+            daxpy(du, a, a=4.0 / dt ** 2)
+            daxpy(v, a, a=-4.0 / dt)
+            np.negative(v, out=v)
+            daxpy(du, v, a=2.0 / dt)
         self.u = u_new
         # Dropper stretch (known from the solve on the fast path) and its rate.
         s_new = self._s_next
@@ -948,8 +969,10 @@ class FemCatenary(Catenary):
         self.slack = S
         gc *= F
         u_lin[lo:hi] += gc
-        if S.size:
-            u_lin += r @ fac.GdT[S]
+        # Row by row: r @ GdT[S] would copy |S| full rows first (30 us for 5 droppers).
+        gdt = fac.GdT
+        for i, ri in zip(S.tolist(), r.tolist()):
+            daxpy(gdt[i], u_lin, a=ri)
         return u_lin, F
 
     def step(self, dt: float, x_next: float, force: float) -> None:

@@ -1,0 +1,138 @@
+"""Compiled kernels of the FE line's step (numba): the predictor and the Newmark update.
+
+The FE step is a banded Cholesky solve of the whole line per tick, plus a few vector
+passes. LAPACK's ``dpbtrs`` on the band of 5 spends most of its time in per-column
+call overhead (about 220 us for the 8164 dofs of the EN 50318 window, issue 19); the
+same two triangular sweeps as plain loops, with the right-hand side (mass product, the
+open ends' damping) formed in the forward sweep's own pass and the reciprocal of the
+diagonal taken once, run in a third of that. The arithmetic is that of the LAPACK
+path up to round-off (the sums and products are the same, their order and the
+division by the diagonal differ): the step's results agree to about 1e-15 relative.
+
+``AVAILABLE`` is False when numba cannot be imported; the FE line then uses LAPACK
+(fem.py), with the same results up to that round-off. The first call compiles (a few
+seconds, cached on disk where the package folder is writable); ``warm_up`` does it
+before a run's first tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; the LAPACK path remains
+    numba = None
+
+AVAILABLE = numba is not None
+
+
+def _predict(u, v, a, p_u, p_v, m_idx, m_val, cx, a1, fwd, bwd, rdiag, q_u, q_v, y1, out):
+    """Return in ``out`` A^-1 (M (p_u u + p_v v + a) + cx (a1 u + v)) + q_u u + q_v v.
+
+    A = U^T U (band of 5). ``fwd[j, d - 1]`` is U[j - d, j] / U[j, j] and ``bwd[j, d - 1]``
+    U[j, j + d] / U[j, j] (zero outside the matrix), ``rdiag`` 1 / U[j, j]; M is
+    given row by row as 6 (column, value) pairs (``m_idx``, ``m_val``, padded with
+    zeros); ``cx`` is the open ends' diagonal damping over c_k (zero elsewhere).
+    ``y1`` is scratch. In each sweep the term of the previous row comes last, so that
+    only one multiply-subtract a row waits for it.
+    """
+    n = u.size
+    for i in range(n):
+        y1[i] = u[i] * p_u + v[i] * p_v + a[i]
+    # Forward sweep U^T w = rhs, each row's right-hand side formed as it is reached.
+    for j in range(n):
+        s = (m_val[j, 0] * y1[m_idx[j, 0]] + m_val[j, 1] * y1[m_idx[j, 1]]
+             + m_val[j, 2] * y1[m_idx[j, 2]] + m_val[j, 3] * y1[m_idx[j, 3]]
+             + m_val[j, 4] * y1[m_idx[j, 4]] + m_val[j, 5] * y1[m_idx[j, 5]])
+        c = cx[j]
+        if c != 0.0:
+            s += c * (a1 * u[j] + v[j])
+        s *= rdiag[j]
+        if j >= 5:
+            s -= (fwd[j, 4] * out[j - 5] + fwd[j, 3] * out[j - 4] + fwd[j, 2] * out[j - 3]
+                  + fwd[j, 1] * out[j - 2])
+            out[j] = s - fwd[j, 0] * out[j - 1]
+        else:
+            for d in range(j, 0, -1):
+                s -= fwd[j, d - 1] * out[j - d]
+            out[j] = s
+    # Backward sweep U x = w.
+    for j in range(n - 1, -1, -1):
+        s = out[j] * rdiag[j]
+        if j + 5 < n:
+            s -= (bwd[j, 4] * out[j + 5] + bwd[j, 3] * out[j + 4] + bwd[j, 2] * out[j + 3]
+                  + bwd[j, 1] * out[j + 2])
+            out[j] = s - bwd[j, 0] * out[j + 1]
+        else:
+            for d in range(n - 1 - j, 0, -1):
+                s -= bwd[j, d - 1] * out[j + d]
+            out[j] = s
+    if q_u != 0.0 or q_v != 0.0:
+        for i in range(n):
+            out[i] += q_u * u[i] + q_v * v[i]
+
+
+def scaled_factor(chol: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return ``fwd``, ``bwd`` and ``rdiag`` of :func:`predict` from LAPACK's upper band."""
+    kd, n = chol.shape[0] - 1, chol.shape[1]
+    if kd != 5:
+        raise ValueError(f'the kernels take a band of 5, got {kd}')
+    rdiag = 1.0 / chol[kd]
+    fwd = np.zeros((n, 5))
+    bwd = np.zeros((n, 5))
+    for d in range(1, 6):
+        # U[j - d, j] sits in row kd - d of column j.
+        fwd[d:, d - 1] = chol[kd - d, d:] * rdiag[d:]
+        bwd[:n - d, d - 1] = chol[kd - d, d:] * rdiag[:n - d]
+    return fwd, bwd, rdiag
+
+
+def ell_rows(csr) -> tuple[np.ndarray, np.ndarray]:
+    """Return a CSR matrix of at most 6 entries a row as (columns, values), n x 6 each.
+
+    The FE line's M has 6 (a node's two Hermite dofs and its neighbours' on one wire).
+    """
+    n = csr.shape[0]
+    counts = np.diff(csr.indptr)
+    if counts.max(initial=0) > 6:
+        raise ValueError(f'a row has {counts.max()} entries; the kernels take 6')
+    idx = np.repeat(np.arange(n)[:, None], 6, axis=1)
+    val = np.zeros((n, 6))
+    for j in range(n):
+        a, b = csr.indptr[j], csr.indptr[j + 1]
+        idx[j, :b - a] = csr.indices[a:b]
+        val[j, :b - a] = csr.data[a:b]
+    return idx, val
+
+
+def _newmark(u, u_new, v, a, dt):
+    """Update ``a`` and ``v`` in place (Newmark average acceleration).
+
+    a' = 4/dt^2 (u' - u) - 4/dt v - a and v' = 2/dt (u' - u) - v.
+    """
+    c2, c4, c1 = 4.0 / dt ** 2, -4.0 / dt, 2.0 / dt
+    for i in range(u.size):
+        du = u_new[i] - u[i]
+        vi = v[i]
+        a[i] = (c2 * du - a[i]) + c4 * vi
+        v[i] = c1 * du - vi
+
+
+if AVAILABLE:
+    predict = numba.njit(cache=True, nogil=True)(_predict)
+    newmark = numba.njit(cache=True, nogil=True)(_newmark)
+else:  # pragma: no cover
+    predict = newmark = None
+
+
+def warm_up() -> None:
+    """Compile the kernels now (a tiny system), so that no tick pays for it."""
+    if not AVAILABLE:
+        return
+    n = 8
+    z = np.zeros(n)
+    idx = np.repeat(np.arange(n)[:, None], 6, axis=1)
+    predict(z, z, z, 1.0, 1.0, idx, np.zeros((n, 6)), z, 1.0, np.zeros((n, 5)),
+            np.zeros((n, 5)), np.ones(n), 0.0, 0.0, np.empty(n), np.empty(n))
+    newmark(z, z.copy(), z.copy(), z.copy(), 1e-3)
