@@ -108,6 +108,13 @@ class _Factor:
         D[cat.d_m, np.arange(nd)] = -1.0
         Gd = self.solve(D)
         self.GdT = np.ascontiguousarray(Gd.T)   # droppers x dofs: rows gather fast
+        # Each dropper's response decays along the line like a contact response: the
+        # dofs where it exceeds RESPONSE_CUTOFF of its peak, (first, end) per dropper,
+        # are all a slack dropper's correction needs to touch.
+        big = np.abs(self.GdT) > RESPONSE_CUTOFF * np.abs(self.GdT).max(axis=1, keepdims=True)
+        first = big.argmax(axis=1)
+        end = cat.ndof - big[:, ::-1].argmax(axis=1)
+        self.gd_span = list(zip(first.tolist(), end.tolist()))
         self.H = Gd[cat.d_c, :] - Gd[cat.d_m, :]
         self.k_eff = cat.k_dropper * (1.0 + a1 * be)
         self.blocks: dict[int, tuple] = {}
@@ -969,10 +976,12 @@ class FemCatenary(Catenary):
         self.slack = S
         gc *= F
         u_lin[lo:hi] += gc
-        # Row by row: r @ GdT[S] would copy |S| full rows first (30 us for 5 droppers).
-        gdt = fac.GdT
+        # Row by row over each response's reach: r @ GdT[S] copies |S| full rows first
+        # (30 us for 5 droppers) and adds 0 to every dof beyond them.
+        gdt, spans = fac.GdT, fac.gd_span
         for i, ri in zip(S.tolist(), r.tolist()):
-            daxpy(gdt[i], u_lin, a=ri)
+            a, b = spans[i]
+            daxpy(gdt[i, a:b], u_lin[a:b], a=ri)
         return u_lin, F
 
     def step(self, dt: float, x_next: float, force: float) -> None:
