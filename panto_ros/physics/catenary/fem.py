@@ -971,8 +971,15 @@ class FemCatenary(Catenary):
                 self._s_next = s_new
                 return u_lin, F
         self._s_next = None
-        S, r, F = active_set(self.slack, t0p, ke, s_lin, dgc, fac.H, ngc, w_free, kc, contact,
-                             self._f_given)
+        if contact is None and USE_KERNELS:   # a prescribed force: the compiled loop
+            F = self._f_given
+            S, r, settled = kernels.active_set_force(self.slack, t0p, ke, s_lin, dgc, fac.H,
+                                                     F)
+            if not settled:
+                raise RuntimeError('dropper/contact active set did not settle')
+        else:
+            S, r, F = active_set(self.slack, t0p, ke, s_lin, dgc, fac.H, ngc, w_free, kc,
+                                 contact, self._f_given)
         self.slack = S
         gc *= F
         u_lin[lo:hi] += gc

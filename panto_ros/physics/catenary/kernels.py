@@ -119,11 +119,96 @@ def _newmark(u, u_new, v, a, dt):
         v[i] = c1 * du - vi
 
 
+def _solve_small(A, b):
+    """Solve A x = b in place of copies (Gaussian elimination, partial pivoting)."""
+    m = b.size
+    if m == 1:
+        return b / A[0, 0]
+    A = A.copy()
+    x = b.copy()
+    for k in range(m):
+        p = k
+        big = abs(A[k, k])
+        for i in range(k + 1, m):
+            if abs(A[i, k]) > big:
+                big = abs(A[i, k])
+                p = i
+        if big == 0.0:
+            raise ZeroDivisionError('singular active-set system')
+        if p != k:
+            for j in range(m):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+            x[k], x[p] = x[p], x[k]
+        for i in range(k + 1, m):
+            f = A[i, k] / A[k, k]
+            if f != 0.0:
+                for j in range(k + 1, m):
+                    A[i, j] -= f * A[k, j]
+                x[i] -= f * x[k]
+    for k in range(m - 1, -1, -1):
+        s = x[k]
+        for j in range(k + 1, m):
+            s -= A[k, j] * x[j]
+        x[k] = s / A[k, k]
+    return x
+
+
+def _active_set_force(S, t0p, ke, s_lin, dgc, H, F):
+    """Slack droppers of a step under a prescribed contact force ``F`` (fem.active_set).
+
+    Returns (S, r, settled): the slack set, the corrections r_i = -t_i cancelling their
+    linear forces, and whether the set settled within 60 rounds.
+    """
+    nd = s_lin.size
+    r = np.zeros(S.size)
+    for _ in range(60):
+        m = S.size
+        if m:
+            A = np.empty((m, m))
+            b = np.empty(m)
+            for i in range(m):
+                for j in range(m):
+                    A[i, j] = H[S[i], S[j]] * -ke
+                A[i, i] += 1.0
+                b[i] = (ke * s_lin[S[i]] - t0p[S[i]]) + (ke * F) * dgc[S[i]]
+            r = _solve_small(A, b)
+            if r.min() <= 0:
+                keep = r > 0
+                S = S[keep]
+                r = r[keep]
+                continue
+        t = s_lin + dgc * F
+        for i in range(m):
+            ri = r[i]
+            for j in range(nd):
+                t[j] += ri * H[S[i], j]
+        n_new = 0
+        for j in range(nd):
+            t[j] = t[j] * -ke + t0p[j]
+        for i in range(m):
+            t[S[i]] = 1.0
+        for j in range(nd):
+            if t[j] < 0:
+                n_new += 1
+        if n_new == 0:
+            return S, r, True
+        new = np.empty(n_new, dtype=np.int64)
+        k = 0
+        for j in range(nd):
+            if t[j] < 0:
+                new[k] = j
+                k += 1
+        S = np.sort(np.concatenate((S, new)))
+    return S, r, False
+
+
 if AVAILABLE:
     predict = numba.njit(cache=True, nogil=True)(_predict)
     newmark = numba.njit(cache=True, nogil=True)(_newmark)
+    _solve_small = numba.njit(cache=True, nogil=True)(_solve_small)
+    active_set_force = numba.njit(cache=True, nogil=True)(_active_set_force)
 else:  # pragma: no cover
-    predict = newmark = None
+    predict = newmark = active_set_force = None
 
 
 def warm_up() -> None:
@@ -136,3 +221,4 @@ def warm_up() -> None:
     predict(z, z, z, 1.0, 1.0, idx, np.zeros((n, 6)), z, 1.0, np.zeros((n, 5)),
             np.zeros((n, 5)), np.ones(n), 0.0, 0.0, np.empty(n), np.empty(n))
     newmark(z, z.copy(), z.copy(), z.copy(), 1e-3)
+    active_set_force(np.zeros(0, dtype=np.int64), np.ones(n), 1.0, z, z, np.eye(n), 0.0)
