@@ -1,52 +1,12 @@
 """catenary: the contact line and the train, closing the loop around the pantograph.
 
-Runs the configured catenary model (any in the registry, chosen by config name) as
-``CatenarySide`` of panto_ros.physics.simulation, the object the batch simulator uses.
-Subscribes ``contact_force``; publishes ``wire/excitation``, ``train/odometry``,
-``line/geometry`` and ``line/markers`` (latched) and ``/diagnostics``. Topics, messages
-and QoS: docs/hil_protocol.md; parameters: ``params.CATENARY``.
-
-The line is driven by the force samples' stamps, never by its own clock, so it is the
-same node in both modes:
-- a sample stamped t0 (= 0) starts (or restarts) the line under that static force and
-  answers with the wire at t0;
-- a sample stamped t_n, n > the line's step, advances the line to t_n under that force
-  (n - step ticks: a realtime sample lost on the way is bridged by holding the newer
-  force over the gap, counted as ``gaps``), then publishes the wire state (which closes
-  the loop) and the odometry at t_n;
-- a sample with the stamp the line already has is a re-send (the pantograph did not
-  get the answer): the same wire state goes out again; an older stamp is ignored.
-
-Until the ``wait_for`` conditions hold (e.g. the monitor and the recorder matched on
-train/odometry), the t0 sample is held back and answered once they do. A finite line
-refuses to run past its end: the sample is refused, /diagnostics goes to ERROR. A line
-whose spans repeat (``line_overrides: ['line.repeat=true']``, which ``panto run`` sets
-for a run longer than the configured line) never ends: the train position is a float
-along the track and grows without limit; the models keep a bounded window around it.
-
-``line/geometry`` (latched, once) of a finite line lists every support and dropper; of
-an endless line, the repeating section once (``endless: true``, ``period`` in m, the
-supports and droppers of [0, period]; a track position x lies at x mod period in it),
-``length`` and the open end of ``evaluation_window`` as null. ``line/markers`` shows the
-section tiled over the first kilometre from the start position. A line of several
-sections (``line.sections``) also lists them in ``sections`` (name, start, end, span).
-
-Each sample's cost (arrival in the callback -> its wire state published) is kept in a
-ring and reported (``step_us`` in /diagnostics, ``report_path``). In realtime mode the
-heap that exists at the start is frozen and the cyclic collector runs only right after
-an answer went out (``loops.SlackCollector``), never between a sample and its answer.
-
-Several pantographs (``pantographs`` > 1, each ``spacing`` m behind the one before,
-pantograph 1 at ``start_position``): pantograph i (from 1) has its own streams under
-``pantograph_i/`` (contact_force in; wire/excitation and train/odometry, its contact
-point's position, out). The line steps under all forces at once (``CatenarySide``
-with offsets): it advances to step n once every pantograph's sample for n (or later)
-is in, and answers each of them. The t0 samples of all are collected before the line
-settles. A re-sent sample of the current step is answered again to its pantograph.
-
-When no sample has come for ``POLL_IDLE_S``, the contact_force reader is polled
-(``take_pending``): a sample the executor was never woken for is answered there
-(counted as ``polled``) instead of leaving the pantograph waiting.
+Runs the configured catenary model as ``CatenarySide`` of panto_ros.physics.simulation,
+the object the batch simulator uses. Subscribes ``contact_force``; publishes
+``wire/excitation``, ``train/odometry``, ``line/geometry`` and ``line/markers`` (latched)
+and ``/diagnostics``. The line is driven by the force samples' stamps, never by its own
+clock, so it is the same node in both modes; several pantographs have their streams under
+``pantograph_i/``. Topics, messages and QoS: docs/hil_protocol.md (how the node answers
+each sample: "The catenary node"); parameters: ``params.CATENARY``.
 """
 
 from __future__ import annotations
@@ -76,10 +36,14 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     WIRE_JOINT,
+    WIRE_SLOT_JOINTS,
     GraphWatch,
     PantoNode,
+    ReaderLoss,
     conditions_met,
     every,
+    loop_reader_qos,
+    lost_events,
     parse_wait_for,
     run_node,
     stamp_ns,
@@ -89,9 +53,9 @@ from panto_ros.nodes.common import (
     step_of,
     stream_qos,
     take_pending,
-    write_json,
+    write_report,
 )
-from panto_ros.nodes.loops import RING, SlackCollector, percentiles_us
+from panto_ros.nodes.loops import RING, SlackCollector, _recent, percentiles_us
 from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
 from panto_ros.nodes.raw import Writer, decode_or_deserialize, header_stamp, wrench_force
 from panto_ros.physics.catenary.base import geometry_around
@@ -99,6 +63,10 @@ from panto_ros.physics.simulation import CatenarySide
 
 #: Poll the contact_force reader when no sample came for this long (s, wall).
 POLL_IDLE_S = 0.04
+#: Samples behind the percentiles in /diagnostics (the report at exit uses them all): a
+#: percentile over the whole ring, in the thread that answers the samples, grows with
+#: the run (up to 2^20 samples).
+DIAG_SAMPLES = 2000
 
 
 #: Metres of an endless line shown by ``line/markers`` from the start position.
@@ -108,6 +76,13 @@ MARKERS_AHEAD = 1000.0
 # What the Writers write and the force decoder reads (nodes.raw).
 def _put_wire(msg, values) -> None:
     msg.position[0], msg.velocity[0], msg.effort[0] = values
+
+
+def _put_wires(msg, values) -> None:
+    # (z, v, f) of the lower wire, then (z, v, f) of each wire slot.
+    n = len(msg.position)
+    for i in range(n):
+        msg.position[i], msg.velocity[i], msg.effort[i] = values[3 * i:3 * i + 3]
 
 
 def _put_odometry(msg, values) -> None:
@@ -141,6 +116,7 @@ def geometry_json(line: CatenarySide, rate_hz: float, run_id: str = '') -> dict:
         'span': float(sorted(spans)[len(spans) // 2]) if spans else None,
         'supports': supports, 'droppers': [float(d) for d in geo.droppers],
         'sections': [dict(s) for s in geo.sections],
+        'overlaps': [dict(o) for o in geo.overlaps],
         'evaluation_window': [_finite(w) for w in window] if window else None,
         'speed': line.speed, 'start_position': line.x0, 'rate_hz': rate_hz,
         'run_id': run_id,
@@ -200,9 +176,9 @@ class LineStats:
     #: waited for a core (preempted, or the machine stalled), not the model's cost.
     physics_cpu: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
 
-    def cost_us(self) -> dict:
+    def cost_us(self, last: int | None = None) -> dict:
         """Percentiles of a sample's cost, callback entry -> answers published (us)."""
-        return percentiles_us(self.cost[:min(self.costs, RING)])
+        return percentiles_us(_recent(self.cost, self.costs, last))
 
     def physics_done(self, ns: int, cpu_ns: int) -> None:
         """Note the wall and thread-CPU time the line's own step(s) for one sample took."""
@@ -218,6 +194,9 @@ class LineStats:
         """Percentiles of the line model's step alone in thread CPU time (us)."""
         return percentiles_us(self.physics_cpu[:min(self.physics_n, RING)])
     foreign: int = 0  # t0 samples refused while a foreign contact_force publisher is on
+    #: The most steps a sample came behind the wall clock since t0: about the samples
+    #: waiting in the reader then (its backlog; a callback cannot see it otherwise).
+    max_lag: int = 0
 
 
 class CatenaryNode(PantoNode):
@@ -227,6 +206,12 @@ class CatenaryNode(PantoNode):
         super().__init__('catenary')
         self.cfg = cfg = declare(self, CATENARY)
         catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None)
+        #: A line with overlaps: wire/excitation carries each wire; the contact force
+        #: received is their sum, split again by the wires sent (CatenarySide.advance_split).
+        self.wired = getattr(catenary, 'wire_slots', 1) > 1
+        if self.wired and cfg.pantographs > 1:
+            raise ValueError(f'{cfg.catenary}: a line with overlaps (two contact wires) takes '
+                             'one pantograph')
         if cfg.start_position >= catenary.length:
             raise ValueError(f'start_position {cfg.start_position:g} m is beyond the end of '
                              f'the line ({catenary.length:g} m)')
@@ -253,11 +238,15 @@ class CatenaryNode(PantoNode):
         self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
         self._period_ns = int(round(1e9 / cfg.rate_hz))
         self._frozen = False
+        self._t0_wall = 0
         self.final = False
         self._create_io()
         self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped'})
         self.add_on_set_parameters_callback(on_set(
             CATENARY, lambda: dataclasses.asdict(self.cfg), self._apply))
+        # numpy's percentile code loads on its first call, which took 19-90 ms here: in
+        # the first diagnostics after t0 that stalled the answers (15 steps bridged).
+        percentiles_us(np.arange(2, dtype=np.int64))
         self.create_timer(POLL_IDLE_S / 2, self._check_pending)
         self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
                                              self._publish_diagnostics)
@@ -284,18 +273,23 @@ class CatenaryNode(PantoNode):
         self.pub_markers = self.create_publisher(MarkerArray, 'line/markers', LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
+        reader = loop_reader_qos(self.cfg.mode)
         if self.n_p == 1:
             # Raw: the force is read from the sample's bytes (nodes.raw).
-            self.sub_force = self.create_subscription(WrenchStamped, 'contact_force',
-                                                      self._on_force, qos, raw=True)
+            self.loss = [ReaderLoss('contact_force', reader.depth)]
+            self.sub_force = self.create_subscription(
+                WrenchStamped, 'contact_force', self._on_force, reader, raw=True,
+                event_callbacks=lost_events(self.loss[0]))
             self.subs = [self.sub_force]
         else:
-            self._create_multi_io(qos)
+            self._create_multi_io(qos, reader)
         self.geometry = geometry_json(self.line, self.cfg.rate_hz, self.cfg.run_id)
         self.pub_geo.publish(String(data=json.dumps(self.geometry)))
         self.pub_markers.publish(markers(self.geometry, self.cfg.frame_id, self.line))
         # Serialized once; each step writes its stamp and numbers into the bytes.
-        wire = JointState(name=[WIRE_JOINT], position=[0.0], velocity=[0.0], effort=[0.0])
+        names = [WIRE_JOINT, *WIRE_SLOT_JOINTS] if self.wired else [WIRE_JOINT]
+        zeros = [0.0] * len(names)
+        wire = JointState(name=names, position=zeros, velocity=zeros, effort=zeros)
         wire.header.frame_id = self.cfg.frame_id
         odom = Odometry()
         odom.header.frame_id = self.cfg.frame_id
@@ -303,7 +297,8 @@ class CatenaryNode(PantoNode):
         odom.pose.pose.orientation.w = 1.0
         pubs = [(self.pub_wire, self.pub_odom)] if self.n_p == 1 else \
             list(zip(self.pub_wires, self.pub_odoms))
-        self._wires = [Writer(pw, wire, header_stamp, _put_wire, 3) for pw, _ in pubs]
+        put, n_values = (_put_wires, 3 * len(names)) if self.wired else (_put_wire, 3)
+        self._wires = [Writer(pw, wire, header_stamp, put, n_values) for pw, _ in pubs]
         self._odoms = [Writer(po, odom, header_stamp, _put_odometry, 2) for _, po in pubs]
 
     def _apply(self, name: str, value) -> None:
@@ -313,17 +308,19 @@ class CatenaryNode(PantoNode):
             self.destroy_timer(self._diag_timer)
             self._diag_timer = self.create_timer(value, self._publish_diagnostics)
 
-    def _create_multi_io(self, qos) -> None:
+    def _create_multi_io(self, qos, reader) -> None:
         """Streams of pantographs 1..N under pantograph_i/ (see the module docstring)."""
-        self.pub_wires, self.pub_odoms, self.subs = [], [], []
+        self.pub_wires, self.pub_odoms, self.subs, self.loss = [], [], [], []
         for i in range(self.n_p):
             ns = f'pantograph_{i + 1}/'
             self.pub_wires.append(self.create_publisher(JointState, ns + 'wire/excitation',
                                                         qos))
             self.pub_odoms.append(self.create_publisher(Odometry, ns + 'train/odometry', qos))
+            self.loss.append(ReaderLoss(ns + 'contact_force', reader.depth))
             self.subs.append(self.create_subscription(
                 WrenchStamped, ns + 'contact_force',
-                lambda data, i=i: self._on_force_i(i, data), qos, raw=True))
+                lambda data, i=i: self._on_force_i(i, data), reader, raw=True,
+                event_callbacks=lost_events(self.loss[i])))
         self.sub_force = self.subs[0]
         self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
         self.forces = [float('nan')] * self.n_p  # the newest force of each pantograph
@@ -369,6 +366,20 @@ class CatenaryNode(PantoNode):
                     f'{age * 1e3:.0f} ms in the reader ({self.stats.polled} so far)',
                     throttle_duration_sec=1.0)
 
+    def _lag(self, n: int) -> None:
+        lag = (time.monotonic_ns() - self._t0_wall) // self._period_ns - n
+        if lag > self.stats.max_lag:
+            self.stats.max_lag = lag
+
+    def _before_t0_answer(self) -> None:
+        """Realtime: freeze the heap now, while the pantograph waits for its t0 answer.
+
+        Done after the answer, the collection stalled the first samples of the run for
+        27 ms (22 steps bridged, measured): the handshake has time for it, a tick has not.
+        """
+        if self.collector is not None and not self._frozen:
+            self._freeze_heap()
+
     def _freeze_heap(self) -> None:
         """Realtime, once the line runs: freeze the start-up heap, no automatic gc."""
         self._frozen = True
@@ -404,8 +415,9 @@ class CatenaryNode(PantoNode):
         # Time the answer, then use what is left of the tick for a garbage collection.
         st = self.stats
         done = time.monotonic_ns()
-        st.cost[st.costs % RING] = done - t_in
-        st.costs += 1
+        if self.line.n > 0:  # the t0 answer settles the line (and freezes the heap)
+            st.cost[st.costs % RING] = done - t_in
+            st.costs += 1
         if self.collector is not None:
             if not self._frozen:
                 if self.started:
@@ -420,35 +432,65 @@ class CatenaryNode(PantoNode):
         """
         self.activity += 1
         self.last_sample_wall = time.monotonic()
-        st, line = self.stats, self.line
         if not math.isfinite(f):
-            st.bad += 1
+            self.stats.bad += 1
             self.get_logger().error(f'pantograph {i + 1}: non-finite contact force {f!r} at '
                                     f't={t / 1e9:.6f} s: ignored', throttle_duration_sec=1.0)
             return False
         n = step_of(t, self.cfg.rate_hz)
         if n == 0:
-            if self.started:
-                if line.n == 0:
-                    st.duplicates += 1
-                    self._publish_i(i, 0)
-                else:
-                    st.old += 1  # one pantograph restarting alone cannot restart the line
-                    self.get_logger().warning(f'pantograph {i + 1} sent t0 again at line step '
-                                              f'{line.n}: ignored', throttle_duration_sec=1.0)
-                return False
-            if not self._conditions_met():
-                self.pending_multi[i] = msg
-                return False
-            self.t0_forces[i] = f
-            if any(x is None for x in self.t0_forces):
-                return False
-            self.forces = list(self.t0_forces)
-            line.start_multi(self.forces)
-            self.latest = [0] * self.n_p
-            self.started = True
-            self._publish_all(0)
-            return True
+            return self._answer_multi_t0(i, msg, f)
+        if not self._takes_multi(i, n, t):
+            return False
+        line = self.line
+        self.latest[i] = n
+        self.forces[i] = f
+        target = min(self.latest)
+        if target <= line.n:
+            return False  # waiting for the other pantographs' samples of this step
+        self.stats.gaps += target - line.n - 1
+        t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
+        while line.n < target:
+            line.advance_multi(self.forces)
+        self.stats.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
+        self.stats.samples += 1
+        self._publish_all(target)
+        return True
+
+    def _answer_multi_t0(self, i: int, msg: bytes, f: float) -> bool:
+        """Collect pantograph i's t0 force; once all are in, start the line and answer."""
+        st, line = self.stats, self.line
+        if self.started:
+            if line.n == 0:
+                st.duplicates += 1
+                self._publish_i(i, 0)
+            else:
+                st.old += 1  # one pantograph restarting alone cannot restart the line
+                self.get_logger().warning(f'pantograph {i + 1} sent t0 again at line step '
+                                          f'{line.n}: ignored', throttle_duration_sec=1.0)
+            return False
+        if not self._conditions_met():
+            self.pending_multi[i] = msg
+            return False
+        self.t0_forces[i] = f
+        if any(x is None for x in self.t0_forces):
+            return False
+        self.forces = list(self.t0_forces)
+        line.start_multi(self.forces)
+        self.latest = [0] * self.n_p
+        self.started = True
+        self._before_t0_answer()
+        self._publish_all(0)
+        self._t0_wall = time.monotonic_ns()
+        return True
+
+    def _takes_multi(self, i: int, n: int, t: int) -> bool:
+        """Whether pantograph i's sample for step ``n`` (> 0, stamp ``t``) is a new one.
+
+        A re-send of the line's step is answered again; one before the start, an older
+        one or one past the end of the line is refused. A new one is counted (lag, loss).
+        """
+        st, line = self.stats, self.line
         if not self.started:
             st.old += 1
             return False
@@ -462,6 +504,10 @@ class CatenaryNode(PantoNode):
         if n < self.latest[i]:
             st.old += 1
             return False
+        self._lag(n)
+        self.loss[i].took(None, t)
+        if n > self.latest[i] + 1 and self.latest[i] >= 0:
+            self.loss[i].stamp_gap(n - self.latest[i] - 1)
         last = line.x0 + line.speed * n * line.dt
         if last > line.catenary.length + 1e-9:
             st.end_refused += 1
@@ -469,18 +515,6 @@ class CatenaryNode(PantoNode):
                 f'step {n} would take the train to {last:.3f} m, past the end of the line '
                 f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
             return False
-        self.latest[i] = n
-        self.forces[i] = f
-        target = min(self.latest)
-        if target <= line.n:
-            return False  # waiting for the other pantographs' samples of this step
-        st.gaps += target - line.n - 1
-        t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
-        while line.n < target:
-            line.advance_multi(self.forces)
-        st.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
-        st.samples += 1
-        self._publish_all(target)
         return True
 
     def _publish_all(self, n: int) -> None:
@@ -519,43 +553,62 @@ class CatenaryNode(PantoNode):
                                     'ignored', throttle_duration_sec=1.0)
             return
         n = step_of(t, self.cfg.rate_hz)
-        line = self.line
         if n == 0:
-            if not self._conditions_met():
-                self.pending = msg
-                return
-            if self.started and line.n == 0:
-                self.stats.duplicates += 1  # a re-sent t0 sample: the same answer again
-                self._publish_wire(0, *line.catenary.wire(), self.force)
-                return
-            if self.started:
-                self.graph.check()  # a t0 after the start: whose is it?
-            if self.started and self.graph.has_foreign('contact_force'):
-                # Another run's t0, most likely: restarting would mix the two runs.
-                self.stats.foreign += 1
-                self.get_logger().error('contact_force at t0 again while a foreign publisher '
-                                        'is on the topic: refused', throttle_duration_sec=1.0)
-                return
-            if self.started:
-                self.stats.restarts += 1
-                self.get_logger().warning('contact_force at t0 again: line restarted')
-            self.force = f
-            z, v = line.start(f)
-            if not self.started:
-                self.graph.pin('contact_force')  # the pantograph of this run sent t0
-            self.started = True
-            self._publish_wire(0, z, v, f)
+            self._answer_t0(msg, f)
+        elif self._moves_line(n):
+            self._advance_to(n, t, f)
+
+    def _answer_t0(self, msg: bytes, f: float) -> None:
+        """Start (or restart) the line under the t0 force and answer with the t0 wire."""
+        line = self.line
+        if not self._conditions_met():
+            self.pending = msg
             return
+        if self.started and line.n == 0:
+            self.stats.duplicates += 1  # a re-sent t0 sample: the same answer again
+            self._publish_wire(0, *line.catenary.wire(), self.force)
+            return
+        if self.started:
+            self.graph.check()  # a t0 after the start: whose is it?
+        if self.started and self.graph.has_foreign('contact_force'):
+            # Another run's t0, most likely: restarting would mix the two runs.
+            self.stats.foreign += 1
+            self.get_logger().error('contact_force at t0 again while a foreign publisher '
+                                    'is on the topic: refused', throttle_duration_sec=1.0)
+            return
+        if self.started:
+            self.stats.restarts += 1
+            self.get_logger().warning('contact_force at t0 again: line restarted')
+        self.force = f
+        if self.wired:
+            line.start_wires(f)
+            z, v = line.catenary.wire()
+        else:
+            z, v = line.start(f)
+        if not self.started:
+            self.graph.pin('contact_force')  # the pantograph of this run sent t0
+        self.started = True
+        self._before_t0_answer()
+        self._publish_wire(0, z, v, f)
+        self._t0_wall = time.monotonic_ns()
+
+    def _moves_line(self, n: int) -> bool:
+        """Whether the sample for step ``n`` (> 0) advances the line.
+
+        A re-send of the current step is answered again; a sample before the start, an
+        older one, a foreign jump in lockstep or one past the end of the line is refused.
+        """
+        line = self.line
         if not self.started:
             self.stats.old += 1
-            return
+            return False
         if n == line.n:
             self.stats.duplicates += 1
             self._publish(n)
-            return
+            return False
         if n < line.n:
             self.stats.old += 1
-            return
+            return False
         if n > line.n + 1 and self.cfg.mode == 'lockstep' and \
                 self.graph.has_foreign('contact_force'):
             # Lockstep never skips a step: a jump is another run's sample.
@@ -563,19 +616,31 @@ class CatenaryNode(PantoNode):
             self.get_logger().error(f'contact_force for step {n} at step {line.n} while a '
                                     'foreign publisher is on the topic: refused',
                                     throttle_duration_sec=1.0)
-            return
+            return False
         last = line.position_at(n)
         if last > line.catenary.length + 1e-9:
             self.stats.end_refused += 1
             self.get_logger().error(
                 f'step {n} would take the train to {last:.3f} m, past the end of the line '
                 f'({line.catenary.length:g} m): refused', throttle_duration_sec=1.0)
-            return
+            return False
+        return True
+
+    def _advance_to(self, n: int, t: int, f: float) -> None:
+        """Advance the line to step ``n`` under ``f`` (holding it over a gap); answer."""
+        line = self.line
         self.stats.gaps += n - line.n - 1
+        self._lag(n)
+        self.loss[0].took(None, t)
+        if n > line.n + 1:
+            self.loss[0].stamp_gap(n - line.n - 1)
         self.force = f
         t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
         while line.n < n:
-            z, v = line.advance(f)
+            if self.wired:
+                line.advance_split(f, line.catenary.contact_stiffness)
+            else:
+                line.advance(f)
         self.stats.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
         self.stats.samples += 1
         self._publish(n)
@@ -588,6 +653,14 @@ class CatenaryNode(PantoNode):
                                float(self.line.speed_now))
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
+        if self.wired:   # the lower wire, then each wire slot with its share of f
+            values = [float(z), float(v), float(f)]
+            for w, fw in zip(self.line.catenary.wire_states(),
+                             self.line.catenary.wire_forces()):
+                values += [float(w[0]), float(w[1]), float(fw)] if w is not None \
+                    else [math.nan, math.nan, 0.0]
+            self._wires[0].publish(step_ns(n, self.cfg.rate_hz), *values)
+            return
         self._wires[0].publish(step_ns(n, self.cfg.rate_hz), float(z), float(v), float(f))
 
     def _publish_diagnostics(self) -> None:
@@ -617,11 +690,13 @@ class CatenaryNode(PantoNode):
                   'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
                   'refused_unreadable': st.unreadable,
                   'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
-                  'gc_runs': st.gc_runs,
+                  'gc_runs': st.gc_runs, 'max_lag_steps': st.max_lag,
                   'refused_foreign': st.foreign, 'run_id': self.cfg.run_id,
                   'final': self.final, **self.graph.values()}
-        for q, v in st.cost_us().items():
+        for q, v in st.cost_us(None if self.final else DIAG_SAMPLES).items():
             values[f'step_{q}_us'] = v
+        for loss in self.loss:
+            values.update(loss.values())
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status(status_name(self, 'line'), level, text, values,
@@ -650,7 +725,9 @@ class CatenaryNode(PantoNode):
                                f'(line model p50 {ph["p50"]:.0f} us wall, {pc["p50"]:.0f} us '
                                f'CPU; p99 {ph["p99"]:.0f} / {pc["p99"]:.0f} us)')
         if self.cfg.report_path:
-            write_json(self.cfg.report_path, {
+            # (panto run puts it in the bag folder: a folder the recorder could not
+            # write is one ERROR line of the catenary's too, not a traceback.)
+            write_report(self, self.cfg.report_path, {
                 'catenary': self.line.catenary.name, 'mode': self.cfg.mode,
                 'steps': self.line.n, 'position_m': self.line.position,
                 'samples': st.samples, 'resent': st.duplicates, 'old': st.old,
@@ -658,8 +735,9 @@ class CatenaryNode(PantoNode):
                 'refused_unreadable': st.unreadable,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
                 'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
-                'gc_max_us': st.gc_max_ns / 1e3,
-                'interrupted': interrupted})
+                'gc_max_us': st.gc_max_ns / 1e3, 'max_lag_steps': st.max_lag,
+                'readers': {loss.topic: loss.as_dict() for loss in self.loss},
+                'interrupted': interrupted}, 'line report')
 
 
 def main(args=None) -> int:

@@ -241,6 +241,71 @@ def freeze_heap() -> int:
     return gc.get_freeze_count()
 
 
+def _due_generation(threshold: tuple[int, int, int]) -> tuple[int | None, int]:
+    """Return (the generation CPython's thresholds call for or None, the gen-0 count)."""
+    c0, c1, c2 = gc.get_count()
+    t0, t1, t2 = threshold
+    if c0 < (t0 or 700):
+        return None, c0
+    return (2 if c2 >= (t2 or 10) else 1 if c1 >= (t1 or 10) else 0), c0
+
+
+class YoungCollector:
+    """The cyclic collector of an event-driven loop node: young generations only, when told.
+
+    ``start`` switches the automatic collector off; ``collect`` (called where the node
+    has time: after a rig tick, in the bridge's supervision timer) runs the generation
+    CPython's thresholds would have chosen, except the full one: where a gen-2
+    collection is due, the survivors of gen 1 join the frozen heap instead
+    (``gc.freeze``). A full collection walks every object the run has made, and one
+    in the executor thread also holds the tick thread off the GIL; 23 ms was measured
+    in rig_bridge, but that was the collection of ``freeze_heap`` at configure. In the
+    loop of a 25 s run the collector ran 0 times in virtual_rig and 4 times in the
+    bridge: the 30-100 ms stalls of realtime rig runs here were the kernel's RT
+    throttling (run.plan.rt_throttling_note), not the collector. This keeps a long run
+    free of full collections. The cost: cyclic garbage that survived two collections
+    stays until the node ends (objects freed by their reference count still go at once).
+    """
+
+    def __init__(self):
+        self.threshold = gc.get_threshold()
+        self.runs = 0
+        self.freezes = 0
+        self.max_ns = 0
+        self._was_enabled = None
+
+    def start(self) -> None:
+        """Switch the automatic collector off (idempotent)."""
+        if self._was_enabled is None:
+            self._was_enabled = gc.isenabled()
+        gc.disable()
+
+    def stop(self) -> None:
+        """Give the automatic collector back as it was."""
+        if self._was_enabled:
+            gc.enable()
+        self._was_enabled = None
+
+    def collect(self) -> None:
+        """Collect the due young generation, if one is due."""
+        gen, _ = _due_generation(self.threshold)
+        if gen is None:
+            return
+        start = time.monotonic_ns()
+        if gen == 2:
+            gc.collect(1)
+            gc.freeze()
+            self.freezes += 1
+        else:
+            gc.collect(gen)
+        self.runs += 1
+        self.max_ns = max(self.max_ns, time.monotonic_ns() - start)
+
+    def as_dict(self) -> dict:
+        """Return the counts for a report."""
+        return {'runs': self.runs, 'freezes': self.freezes, 'max_ms': self.max_ns / 1e6}
+
+
 class SlackCollector:
     """Run the cyclic garbage collector between ticks, never inside one.
 
@@ -259,11 +324,9 @@ class SlackCollector:
 
     def collect(self, slack_ns: int) -> None:
         """Collect if one is due and ``slack_ns`` allows it."""
-        c0, c1, c2 = gc.get_count()
-        t0, t1, t2 = self.threshold
-        if c0 < (t0 or 700) or (slack_ns < self.budget_ns and c0 < self.force_after):
+        gen, c0 = _due_generation(self.threshold)
+        if gen is None or (slack_ns < self.budget_ns and c0 < self.force_after):
             return
-        gen = 2 if c2 >= (t2 or 10) else 1 if c1 >= (t1 or 10) else 0
         start = time.monotonic_ns()
         gc.collect(gen)
         took = time.monotonic_ns() - start
@@ -330,7 +393,7 @@ class LockstepLoop:
             node.stale = False
             node.get_logger().info(f'catenary answering again at step {node.n}')
         fa = node.command
-        f = node.side.advance(z, v, fa)
+        f = node.advance_side(z, v, fa, node.wire[4] if node.wire is not None else None)
         node.n += 1
         stats.ticks += 1
         stats.step_wall = time.monotonic()
@@ -524,7 +587,7 @@ class RealtimeLoop:
     def _tick(self, k: int) -> tuple[float, float]:
         """Integrate t_k-1 -> t_k; return the contact force and the actuator force."""
         node, stats, cfg = self.node, self.node.stats, self.node.cfg
-        t_ns, z, v, _ = node.wire
+        t_ns, z, v, _, wires = node.wire
         t_start = step_ns(k - 1, cfg.rate_hz)
         age = (t_start - t_ns) / 1e9
         if t_ns == t_start:
@@ -544,13 +607,13 @@ class RealtimeLoop:
                 fa = 0.0
             z_use, v_use = z, 0.0  # hold: no extrapolation into the unknown
             stats.stale_ticks += 1
-        else:
-            if node.stale:
-                node.stale = False
-                node.get_logger().info(f'wire/excitation fresh again at '
-                                       f't={t_start / 1e9:.3f} s')
-            z_use, v_use = z + v * max(age, 0.0), v
-        return node.side.advance(z_use, v_use, fa), fa
+            return node.advance_side(z_use, v_use, fa, wires, hold=True), fa
+        if node.stale:
+            node.stale = False
+            node.get_logger().info(f'wire/excitation fresh again at '
+                                   f't={t_start / 1e9:.3f} s')
+        z_use, v_use = z + v * max(age, 0.0), v
+        return node.advance_side(z_use, v_use, fa, wires, age=max(age, 0.0)), fa
 
 
 LOOPS = {'lockstep': LockstepLoop, 'realtime': RealtimeLoop}

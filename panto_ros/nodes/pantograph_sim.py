@@ -7,7 +7,9 @@ cross DDS are the batch values. Publishes ``contact_force``, ``panhead/state``,
 ``actuator/command`` (topics and QoS: docs/hil_protocol.md). The loop is a
 ``LockstepLoop`` (equals ``simulate()``) or a ``RealtimeLoop`` (absolute deadlines) of
 panto_ros.nodes.loops; parameters: ``params.PANTOGRAPH_SIM``. The handshake at t0,
-re-sends, the watchdog and its safe behaviour are in docs/hil_protocol.md.
+re-sends, the watchdog and its safe behaviour are in docs/hil_protocol.md. When the t0
+wire state carries each contact wire (``WIRE_SLOT_JOINTS``: a line with overlaps) the
+panhead presses on each (``PantographSide.advance_wires``) and the force is their sum.
 """
 
 from __future__ import annotations
@@ -31,10 +33,14 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     WIRE_JOINT,
+    WIRE_SLOT_JOINTS,
     GraphWatch,
     PantoNode,
+    ReaderLoss,
     conditions_met,
     every,
+    loop_reader_qos,
+    lost_events,
     parse_wait_for,
     run_node,
     stamp_ns,
@@ -80,6 +86,30 @@ def _wire_entry(data: bytes) -> tuple[int, float, float] | None:
     return joint_entry(data, WIRE_JOINT)
 
 
+def _slot_entries(data: bytes) -> list | None:
+    got = [joint_entry(data, name) for name in WIRE_SLOT_JOINTS]
+    return None if all(g is None for g in got) else got
+
+
+def _slot_entries_of(msg: JointState) -> list | None:
+    got = []
+    for name in WIRE_SLOT_JOINTS:
+        try:
+            i = msg.name.index(name)
+            got.append((0, msg.position[i], msg.velocity[i]))
+        except (ValueError, IndexError):
+            got.append(None)
+    return None if all(g is None for g in got) else got
+
+
+def _slots(entries) -> list | None:
+    """Per wire slot (z, v), None where the wire is absent (NaN); None: one wire."""
+    if entries is None:
+        return None
+    return [(e[1], e[2]) if e is not None and math.isfinite(e[1]) and math.isfinite(e[2])
+            else None for e in entries]
+
+
 def _wire_entry_of(msg: JointState) -> tuple[int, float, float] | None:
     try:
         i = msg.name.index(WIRE_JOINT)
@@ -107,7 +137,12 @@ class PantographSim(PantoNode):
         self.stats = LoopStats()
         self.state = 'waiting'  # -> handshake -> running -> done
         self.n = 0  # steps taken; the pantograph is at t_n
-        self.wire = None  # (stamp ns, z, v, monotonic ns at arrival)
+        # (stamp ns, z, v, monotonic ns at arrival, per wire slot (z, v) or None on a line
+        # with overlaps, else None): one tuple, so the realtime tick reads one sample.
+        self.wire = None
+        # A line with overlaps sends each contact wire too (WIRE_SLOT_JOINTS): then the
+        # force is the sum of the penalty forces on each (PantographSide.advance_wires).
+        self.multi_wire = False
         self.command = 0.0
         self.stale = False
         self.conditions = parse_wait_for(cfg.wait_for)
@@ -135,8 +170,13 @@ class PantographSim(PantoNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
         # Raw: the wire state is read from its bytes (nodes.raw), not converted by rclpy.
+        # Its losses counted (common.ReaderLoss; a step the catenary bridged sends no
+        # wire state, so gaps in the stamps are not this reader's).
+        reader = loop_reader_qos(self.cfg.mode)
+        self.wire_loss = ReaderLoss('wire/excitation', reader.depth)
         self.sub_wire = self.create_subscription(JointState, 'wire/excitation',
-                                                 self.on_wire, qos, raw=True)
+                                                 self.on_wire, reader, raw=True,
+                                                 event_callbacks=lost_events(self.wire_loss))
         self.create_subscription(WrenchStamped, 'actuator/command', self._on_command,
                                  COMMAND_QOS)
         # The messages are serialized once; each step writes its stamp and numbers into
@@ -189,13 +229,27 @@ class PantographSim(PantoNode):
                 'JointState in CDR): ignored', throttle_duration_sec=1.0)
             return
         t, z, v = entry
+        self.wire_loss.took(None, t)
         if not (math.isfinite(z) and math.isfinite(v)):
             self.stats.bad_wire += 1
             self.get_logger().warning(f'non-finite wire state ({z!r}, {v!r}): ignored',
                                       throttle_duration_sec=1.0)
             return
+        if self.state == 'handshake' and t == 0:
+            self.multi_wire = _slots(decode_or_deserialize(
+                data, JointState, _slot_entries, _slot_entries_of)) is not None
+        wires = None
+        if self.multi_wire:
+            wires = _slots(decode_or_deserialize(data, JointState, _slot_entries,
+                                                 _slot_entries_of))
+            if wires is None or all(w is None for w in wires):
+                self.stats.bad_wire += 1
+                self.get_logger().warning('wire/excitation without its contact wires '
+                                          f'{WIRE_SLOT_JOINTS}: ignored',
+                                          throttle_duration_sec=1.0)
+                return
         now = time.monotonic_ns()
-        self.wire = (t, z, v, now)
+        self.wire = (t, z, v, now, wires)
         if self.state == 'running':
             self.stats.answered(step_of(t, self.cfg.rate_hz), self.n, now)
             self.loop.on_wire(t, z, v)
@@ -259,9 +313,26 @@ class PantographSim(PantoNode):
         if self._out_clock is not None:
             self._out_clock.publish(t_ns)
 
+    def advance_side(self, z: float, v: float, fa: float, wires=None, age: float = 0.0,
+                     hold: bool = False) -> float:
+        """Advance the pantograph one tick on the wire (z, v); return the contact force.
+
+        On a line with overlaps, on every wire of ``wires`` (the sample's, ``wire[4]``)
+        instead, each moved on by ``age`` s at its rate (held still, rate 0, with
+        ``hold``) as the loop moves the single wire; the force is the sum of the wires'.
+        """
+        if wires is None:
+            return self.side.advance(z, v, fa)
+        ws = [None if w is None else ((w[0], 0.0) if hold else (w[0] + w[1] * age, w[1]))
+              for w in wires]
+        return sum(self.side.advance_wires(ws, fa))
+
     def _begin(self, z: float, v: float) -> None:
         """Settle on the wire at t0 and start the loop."""
-        self.side.start(z, v)
+        if self.multi_wire:
+            self.side.start_wires(self.wire[4])
+        else:
+            self.side.start(z, v)
         self.n = 0
         self.state = 'running'
         # The catenary that answered t0 is this run's; commands may come from anyone.
@@ -304,6 +375,7 @@ class PantographSim(PantoNode):
         }
         out.update(self.graph.values())
         out.update(self.loop.timing(last))
+        out['readers'] = {'wire/excitation': self.wire_loss.as_dict()}
         return out
 
     def _publish_diagnostics(self) -> None:
@@ -331,6 +403,7 @@ class PantographSim(PantoNode):
         for key in ('jitter_us', 'loop_delay_us'):
             for q, v in tm.get(key, {}).items():
                 values[f'{key[:-3]}_{q}_us'] = v
+        values.update(self.wire_loss.values())
         values['command_n'] = self.command
         if self.wire is not None:
             values['wire_stamp_s'] = self.wire[0] / 1e9
@@ -364,7 +437,9 @@ class PantographSim(PantoNode):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run panto_ros pantograph_sim``."""
-    return run_node(PantographSim, args)
+    # The queued callbacks are served before finishing: the answer to the last step
+    # may come after the last tick (a wire state counted missed otherwise).
+    return run_node(PantographSim, args, drain_on_stop=True)
 
 
 if __name__ == '__main__':

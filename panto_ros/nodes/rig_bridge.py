@@ -1,48 +1,20 @@
 """rig_bridge: a physical rig in place of pantograph_sim (a lifecycle node).
 
 Catenary side: exactly the contract of pantograph_sim (``contact_force`` out,
-``wire/excitation`` in; see panto_ros.nodes.common), so catenary, monitor and recorder
-do not change. Hardware side: ros2_control's conventions (``rig/load_cell``
-WrenchStamped as force_torque_sensor_broadcaster publishes it, ``rig/actuator/state``
-JointState with one joint as joint_state_broadcaster publishes it,
-``rig/actuator/command`` Float64MultiArray as forward_command_controller takes it), so
-a ros2_control rig connects by remapping. Signs, units and frames: RIG_CONTRACT below.
-
-The physics is :class:`panto_ros.physics.rig.bridge.BridgeCore` (force = load cell
-corrected for the segment's inertia, tared at configure; command = the wire trajectory
-compensated for the actuator's delay and dynamics; the safety envelope; the ramps), the
-object the batch rig loop uses, so a lockstep run equals ``physics.rig.loop``.
-
-Lifecycle (standard services ``rig_bridge/change_state`` etc., ``ros2 lifecycle``):
-
-- configure: load the rig config (its limits must equal the read-only ``limits.*``
-  parameters the node started with), command park, tare the load cell over
-  ``tare_samples`` readings (the pantograph is not in contact at park);
-- activate (refused until the tare is done, and after a trip): ramp in. The segment
-  moves from park to contact at the approach velocity, settles, the bridge sends the
-  contact force at t0, the catenary starts under it, and the loop closes;
-- deactivate: ramp out to park; shutdown: park, then the node exits;
-- a transition asked in the wrong order is refused, with the reason in the log and on
-  ``rig/status``.
-
-Envelope (limits from the rig config, read-only at run time): stroke, velocity,
-acceleration, force over a limit for too long, loss of contact for too long, stale
-hardware samples, NaN/inf in any input. A trip (or ``rig/estop``, std_srvs/Trigger)
-holds the command, then ramps to park within the velocity limit; /diagnostics goes to
-ERROR with the reason; ``rig/status`` (latched JSON, recorded in the bag) and the
-report carry the trip and its cause; with ``exit_on_trip`` the node exits with
-EXIT_TRIPPED once parked (``panto run`` then exits with its own documented code).
-
-Modes: ``realtime``: each load-cell sample gives one contact_force sample (stamped
-with the loop's step, as pantograph_sim's ticks are), each wire state one command.
-``lockstep``: the bridge waits for the load-cell and state samples of the same stamp
-before it answers, and paces its moves at ``rate_hz``; with ``virtual_rig`` in lockstep
-the loop is deterministic.
+``wire/excitation`` in). Hardware side: ros2_control's conventions (``rig/load_cell``,
+``rig/actuator/state``, ``rig/actuator/command``), so a ros2_control rig connects by
+remapping; signs, units and frames: RIG_CONTRACT below. The physics is
+:class:`panto_ros.physics.rig.bridge.BridgeCore`, the object the batch rig loop uses, so a
+lockstep run equals ``physics.rig.loop``. The limits are read-only at run time; a trip or
+``rig/estop`` parks the segment on this node's clock. Lifecycle, envelope, trips and
+modes: docs/rig.md, "The rig_bridge node".
 """
 
 from __future__ import annotations
 
 from collections import deque
+import dataclasses
+import gc
 import json
 import math
 import time
@@ -56,6 +28,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from panto_ros.config import load_rig
 from panto_ros.nodes.common import (
     COMMAND_QOS,
     DIAGNOSTICS_QOS,
@@ -72,10 +45,11 @@ from panto_ros.nodes.common import (
     step_ns,
     step_of,
     stream_qos,
+    take_all,
     to_stamp,
     write_json,
 )
-from panto_ros.nodes.loops import freeze_heap
+from panto_ros.nodes.loops import YoungCollector, freeze_heap
 from panto_ros.nodes.params import (
     RIG_BRIDGE,
     declare,
@@ -87,7 +61,7 @@ from panto_ros.nodes.params import (
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.params import ConfigError
 from panto_ros.physics.rig.bridge import BridgeCore
-from panto_ros.physics.rig.config import RigConfig, load_rig
+from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Trip
 from panto_ros.physics.rig.plant import G
 
@@ -99,6 +73,11 @@ EXIT_NOT_PARKED = 7
 #: Exit code of an autostarting rig_bridge whose configure was refused (the reason is logged).
 EXIT_CONFIG = 2
 SUPERVISE_S = 0.005
+#: A sample this many periods older than the rig's time is part of a backlog: it
+#: commands nothing (the timer does, as when samples stop).
+BACKLOG_PERIODS = 5
+#: Wire states taken at once when answering the newest (a bound, not a buffer).
+WIRE_DRAIN = 64
 
 HINTS = {
     'activate': 'configure first (it loads the rig config and tares the load cell)',
@@ -142,6 +121,24 @@ class RigBridge(LifecycleNode):
         BridgeCore(self.rig_config, self.dt, predictor='taylor')
         self.n_steps = int(round(cfg.duration_s * self.rate)) if cfg.duration_s > 0 else None
 
+        self._create_streams()
+        self._msg_force = WrenchStamped()
+        self._msg_force.header.frame_id = cfg.frame_id
+        self._msg_cmd = Float64MultiArray()
+        self._init_loop_state()
+        self._init_ride_through()
+        self.create_timer(self.dt, self._tick)
+        self.create_timer(SUPERVISE_S, self._supervise)
+        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
+        self._publish_status('node started: unconfigured')
+        self.get_logger().info(
+            f'{self.mode} at {self.rate:g} Hz, rig {self.rig_config.name!r}; envelope '
+            f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
+        self._autostart = 'configure' if cfg.autostart else None
+        self.conditions = parse_wait_for(cfg.wait_for)
+
+    def _create_streams(self) -> None:
+        """Create the catenary-side and hardware-side topics and the services."""
         qos = stream_qos(self.mode)
         hw_qos = qos
         if self.mode == 'realtime':
@@ -171,9 +168,8 @@ class RigBridge(LifecycleNode):
         self._orig_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._guarded_change_state
 
-        self._msg_force = WrenchStamped()
-        self._msg_force.header.frame_id = cfg.frame_id
-        self._msg_cmd = Float64MultiArray()
+    def _init_loop_state(self) -> None:
+        """Start the loop empty: no samples, no handshake, zero counters, fresh clocks."""
         self.core: BridgeCore | None = None
         self.cell = None     # (stamp ns, force, arrival monotonic)
         self.state = None    # (stamp ns, z, v, arrival monotonic)
@@ -198,6 +194,9 @@ class RigBridge(LifecycleNode):
         self._created = time.monotonic()
         self._transition_at = self._created
         self._supervised_at = self._created
+
+    def _init_ride_through(self) -> None:
+        """Start the records of what the bridge rides: ages, stalls, bursts, GC pauses."""
         self.max_ages: dict[str, float] = {}  # realtime: oldest sample seen per stream (s)
         self.max_gaps: dict[str, float] = {}  # longest supervisor period per phase (s)
         # What the bridge rode (or not): its own stalls, hardware bursts, skipped steps.
@@ -205,26 +204,37 @@ class RigBridge(LifecycleNode):
         self.bursts: list[dict] = []
         self.skipped_steps = 0
         self.repeated_samples = 0
+        self.superseded_wires = 0  # realtime: wire states a newer one made unneeded
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
         self._cpu_at = time.thread_time()
+        # The collector's pauses, by generation: a stall this node's own CPU time calls
+        # busy may be one of them.
+        self.gc_pauses = {0: [0, 0.0], 1: [0, 0.0], 2: [0, 0.0]}  # count, longest s
+        self.gc = YoungCollector()
+        self._gc_start = None
+        gc.callbacks.append(self._on_gc)
         self._last_gap = 0.0
+        self._gaps: deque = deque(maxlen=400)  # (clock, gap) of the supervisor, 2 s or so
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
-        self._prev_cell = None  # (stamp ns, arrival) of the previous load-cell sample
-        self._bunch = 0
-        self._bunch_from = None
+        self._prev_cell = None  # (stamp ns, arrival, CPU time) of the previous load cell
+        self._rig_offset = None  # s, rig time minus this node's clock, from on-time samples
+        self.backlog_samples = 0  # samples taken too late to command (outside the loop)
+        self._bunch = 0  # in a burst: the samples sent with its first
+        self._bunch_base = 0.0
+        self._bunch_max = 0
         self._park_logged = False
         self._confirmed_at = None
         self._drift_note = None
-        self.create_timer(self.dt, self._tick)
-        self.create_timer(SUPERVISE_S, self._supervise)
-        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
-        self._publish_status('node started: unconfigured')
-        self.get_logger().info(
-            f'{self.mode} at {self.rate:g} Hz, rig {self.rig_config.name!r}; envelope '
-            f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
-        self._autostart = 'configure' if cfg.autostart else None
-        self.conditions = parse_wait_for(cfg.wait_for)
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == 'start':
+            self._gc_start = time.perf_counter()
+        elif self._gc_start is not None:
+            took = time.perf_counter() - self._gc_start
+            rec = self.gc_pauses[info.get('generation', 2)]
+            rec[0] += 1
+            rec[1] = max(rec[1], took)
 
     # --- PantoNode protocol (run_node) --------------------------------------------------
 
@@ -306,6 +316,10 @@ class RigBridge(LifecycleNode):
         self.run_complete = False
         self._answered = True
         freeze_heap()
+        if self.mode == 'realtime':
+            # No full collection inside the loop (freeze_heap's own took 23 ms here): the
+            # supervision timer collects the young generations (loops.YoungCollector).
+            self.gc.start()
         self.get_logger().info(f'configured: rig {rig.name!r}, predictor {kind}; taring the '
                                f'load cell over {rig.tare_samples} samples at park '
                                f'({rig.park * 1e3:.0f} mm)')
@@ -414,33 +428,70 @@ class RigBridge(LifecycleNode):
         self.activity += 1
         self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
         if self.mode == 'realtime':
-            self._watch_arrivals(*self.cell[::2])
+            self._watch_bursts(self.cell[0], self.cell[2])
         if self.mode == 'realtime' or self._lockstep_complete():
             self._process()
 
-    def _watch_arrivals(self, stamp: int, arrived: float) -> None:
-        """Note bursts: samples a period apart in rig time that arrive together."""
-        prev, self._prev_cell = self._prev_cell, (stamp, arrived)
+    def _rig_time(self, now: float) -> float:
+        """Return the rig's time now, to date a command sent now.
+
+        A backlog taken after this node stalled is handled when it is taken, so its
+        samples look fresh: the rig's offset from this node's clock, measured on the
+        samples that came on time, says how old they are.
+        """
+        t = self._hw_clock(now)
+        if self._rig_offset is not None:
+            t = max(t, now + self._rig_offset)
+        return t
+
+    def _watch_bursts(self, stamp: int, arrived: float) -> None:
+        """Note bursts: samples a period apart in rig time that come together, late.
+
+        A burst is the hardware's only when this node was waiting meanwhile: its own
+        CPU time over the gap was small (not busy) and its supervision ran during it (it
+        was scheduled: no supervision gap beyond its period by half the lateness). (The
+        EventsExecutor gives no DDS source timestamps.)
+        """
+        cpu = time.thread_time()
+        prev, self._prev_cell = self._prev_cell, (stamp, arrived, cpu)
         if prev is None:
             return
-        if stamp - prev[0] < 0.5e9 * self.dt:
+        wall = arrived - prev[1]
+        if self._bunch and self.bursts[-1]['samples'] < self._bunch_max \
+                and arrived - stamp / 1e9 - self._bunch_base > 0.5 * self.dt:
+            # Still behind the offset before the burst: one of the samples sent with it.
+            self.bursts[-1]['samples'] += 1
+            if self.bursts[-1]['samples'] == 3:
+                self._burst_reason()
             return
-        if arrived - prev[1] < 0.25 * self.dt:
-            if self._bunch == 0:
-                self._bunch_from = prev
-            self._bunch += 1
+        self._bunch = 0
+        late = wall - (stamp - prev[0]) / 1e9
+        if late < 2.0 * self.dt:
+            self._rig_offset = stamp / 1e9 - arrived
+        if late < 4.0 * self.dt or self.core is None \
+                or self.core.phase in ('unconfigured', 'taring'):
             return
-        n, self._bunch = self._bunch, 0
-        if n < 5 or self.core is None or self.core.phase in ('unconfigured', 'taring'):
+        if cpu - prev[2] > 0.5 * wall or self._supervised_at < prev[1] + 0.25 * wall \
+                or self._last_gap - SUPERVISE_S > 0.5 * late:
+            # Busy, or not scheduled: this node's lateness, not the rig's. The supervisor
+            # may run first when the node resumes (then its last gap is the stall: a
+            # 62 ms one of the kernel's RT throttling was taken for a rig's burst).
             return
-        span = (prev[0] - self._bunch_from[0]) / 1e9
-        # A bridge that ran nothing for about as long caused the bunch itself.
-        if self._last_gap >= 0.8 * span:
-            return
-        self.bursts.append({'samples': n + 1, 'length_ms': span * 1e3,
-                            'phase': self.core.phase, 't_s': stamp / 1e9})
-        self._degrade(f'the hardware delivered {n + 1} samples ({span * 1e3:.1f} ms of rig '
-                      f'time) at once in phase {self.core.phase}; ridden inside the envelope')
+        self._bunch = 1
+        self._bunch_base = prev[1] - prev[0] / 1e9  # arrival minus stamp before it
+        self._bunch_max = int(round(late / self.dt)) + 1  # the held ones and this one
+        self.core.follow.started = False  # the rig's commands were late: check afresh
+        self.bursts.append({'samples': 1, 'length_ms': late * 1e3, 'phase': self.core.phase,
+                            't_s': stamp / 1e9})
+
+    def _burst_reason(self) -> None:
+        # Three samples or more held back and sent together: one late sample alone is a
+        # rig that woke late, not a driver that held its samples.
+        real = [b for b in self.bursts if b['samples'] >= 3]
+        worst = max(b['length_ms'] for b in real)
+        reason = (f'the rig sent its samples late and together {len(real)} '
+                  f'time(s) (longest {worst:.1f} ms late); ridden inside the envelope')
+        self._degrade(reason, replaces='the rig sent its samples late')
 
     def _stall_reason(self) -> None:
         """One degraded reason for every stall the bridge rode (replaced as they add up)."""
@@ -452,11 +503,12 @@ class RigBridge(LifecycleNode):
                 f'{sum(x["length_ms"] for x in st):.0f} ms; {busy} busy with its own '
                 f'callbacks, {len(st) - busy} not scheduled); the rig held its last command '
                 'meanwhile and stayed inside the envelope')
-        self.degraded_reasons = [r for r in self.degraded_reasons
-                                 if not r.startswith('rig_bridge ran nothing')]
-        self._degrade(text)
+        self._degrade(text, replaces='rig_bridge ran nothing for longer')
 
-    def _degrade(self, reason: str) -> None:
+    def _degrade(self, reason: str, replaces: str | None = None) -> None:
+        """Add ``reason``; ``replaces``: the text of an earlier count of it, dropped."""
+        if replaces is not None:
+            self.degraded_reasons = [r for r in self.degraded_reasons if replaces not in r]
         if reason not in self.degraded_reasons:
             self.degraded_reasons.append(reason)
         self.get_logger().warning(f'degraded: {reason}', throttle_duration_sec=1.0)
@@ -550,11 +602,21 @@ class RigBridge(LifecycleNode):
             self.get_logger().info(f'at contact: t0 force {f0:.2f} N (mean over the settle '
                                    'time); starting the line')
         elif self.mode == 'realtime' and core.phase not in ('running', 'unconfigured'):
-            # One command per hardware sample, so a move advances with the rig's own
-            # ticks (a free-running timer would jitter it and shake the panhead).
-            u = core.next_command(self._hw_clock(now))
-            if u is not None:
-                self._send(u)
+            # Only commands outside the loop are dated by the rig's time (BridgeCore).
+            core.rig_now = self._rig_time(now)
+            if core.rig_now - key / 1e9 > BACKLOG_PERIODS * self.dt:
+                # A sample of a backlog (this node stalled). The rig takes only the
+                # newest command, and commands answering each old sample, a fraction of
+                # a millisecond apart, would catch the move up at several times the
+                # slew limits per rig period (seen: -448 m/s^2 after a 130 ms stall).
+                # The timer commands meanwhile, one per period, on the rig's clock.
+                self.backlog_samples += 1
+            else:
+                # One command per hardware sample, so a move advances with the rig's
+                # own ticks (a free-running timer would jitter it and shake the panhead).
+                u = core.next_command(self._hw_clock(now))
+                if u is not None:
+                    self._send(u)
         elif core.phase == 'running' and self.loop_n is not None:
             n = self.loop_n + 1
             if self.mode == 'realtime' and self._close_key is not None:
@@ -568,7 +630,8 @@ class RigBridge(LifecycleNode):
                 if n > self.loop_n + 1:
                     self.skipped_steps += n - self.loop_n - 1
                     self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
-                                  '(the hardware skipped them or they were lost)')
+                                  '(the hardware skipped them or they were lost)',
+                                  replaces='line steps had no load-cell sample')
             self.loop_n = n
             self.closed_steps = self.loop_n
             self._publish_force(self.loop_n, f)
@@ -620,7 +683,25 @@ class RigBridge(LifecycleNode):
             if self.mode == 'lockstep':
                 if t == step_ns(self.loop_n, self.rate):
                     self._send(core.on_wire(z, v, m, m))
-            elif self._wire_step < m <= self.loop_n:
+                return
+            # Only the newest waiting answer is worth a command: behind (a stall, a
+            # busy bridge), one compensation instead of one per queued answer lets the
+            # bridge catch up rather than fall further behind.
+            newer = []
+            take_all(self.sub_wire, lambda w, _info: newer.append(w), WIRE_DRAIN)
+            for w in reversed(newer):
+                try:
+                    j = list(w.name).index(WIRE_JOINT) if w.name else 0
+                    wz, wv = w.position[j], w.velocity[j]
+                except (ValueError, IndexError):
+                    self.bad_samples += 1
+                    continue
+                wm = step_of(stamp_ns(w.header.stamp), self.rate)
+                if math.isfinite(wz) and math.isfinite(wv) and wm <= self.loop_n:
+                    self.superseded_wires += 1 + newer.index(w)
+                    z, v, m = wz, wv, wm
+                    break
+            if self._wire_step < m <= self.loop_n:
                 self._wire_step = m
                 self._send(core.on_wire(z, v, m, self.loop_n))
 
@@ -658,7 +739,12 @@ class RigBridge(LifecycleNode):
     def _on_trip(self) -> None:
         core = self.core
         self._stop_loop()
-        trip = core.trip
+        # A trip that follows a stall of this node may be the stall's doing (a command
+        # that reached the rig late reads as an actuator that did not follow): say so.
+        now = time.monotonic()
+        recent = max((g for at, g in self._gaps if now - at <= 1.0), default=0.0)
+        core.trip = trip = dataclasses.replace(core.trip, context={
+            **(core.trip.context or {}), 'bridge_longest_gap_1s_ms': recent * 1e3})
         info = trip.as_dict()
         info['wall_time'] = time.time()
         self.trips.append(info)
@@ -667,6 +753,10 @@ class RigBridge(LifecycleNode):
             f'TRIP {trip.code}: {trip.reason} (t={trip.t:.3f} s); holding '
             f'{rig.hold_time:g} s, then parking at {rig.park * 1e3:.0f} mm at '
             f'{rig.park_velocity:g} m/s')
+        if recent > 4.0 * SUPERVISE_S:
+            self.get_logger().error(
+                f'rig_bridge itself ran nothing for {recent * 1e3:.0f} ms within the second '
+                'before this trip: its commands may have reached the rig that late')
         self._phase_changed(force=True)
         self._publish_diagnostics()
 
@@ -721,12 +811,19 @@ class RigBridge(LifecycleNode):
             return
         now = time.monotonic()
         core.clock = now
+        core.rig_now = self._rig_time(now)
         if self.mode == 'realtime' and now - self._sample_cmd_at < 5.0 * self.dt:
             # Each sample commands the next (see _process); this timer commands only
             # once samples stop: the moves and a trip's park go on whatever the hardware
             # sends (a rig takes the newest command, so a double one does no harm).
             return
         if self.mode == 'lockstep' and not self._answered and self.samples > 0:
+            return
+        if self.mode == 'realtime' and core.phase == 'approach':
+            # Toward the pantograph only on fresh samples: blind, the approach holds (the
+            # hardware keeps its last command) and the stale limit judges. Carried on, a
+            # rig that stalled 334 ms woke to a command 16 mm further down and tripped
+            # on velocity at its actuator's limit. A park moves away: it goes on.
             return
         u = core.next_command(self._hw_clock(now))
         if u is not None:
@@ -741,7 +838,9 @@ class RigBridge(LifecycleNode):
         # supervisor is due every SUPERVISE_S.
         gap = now - self._supervised_at
         self._supervised_at = now
+        self.gc.collect()
         self._last_gap = gap
+        self._gaps.append((now, gap))
         cpu = time.thread_time()
         busy, self._cpu_at = cpu - self._cpu_at, cpu
         phase = core.phase if core is not None else 'unconfigured'
@@ -756,6 +855,9 @@ class RigBridge(LifecycleNode):
         if gap > limit and self.mode == 'realtime':
             # The samples that came meanwhile wait in the reader: age them from now on.
             self._resumed_at = now
+            # Commands sent late reach the rig later than the actuator model assumes:
+            # start the following check again from the measured segment.
+            core.follow.started = False
             if moving:
                 # Its own CPU time tells a bridge that could not keep up (its callbacks
                 # took the time) from one this computer did not run.
@@ -882,10 +984,17 @@ class RigBridge(LifecycleNode):
             self._transition_at = time.monotonic()
             self._autostart = None
         elif self._autostart == 'configure' and time.monotonic() - self._created > 10.0:
-            self.get_logger().warning('autostart: no rig hardware yet (realtime: no load-cell '
-                                      'and actuator-state samples; lockstep: nobody subscribes '
-                                      'rig/actuator/command) or the wait_for conditions '
-                                      f'{self.cfg.wait_for} do not hold',
+            if self.mode == 'realtime':
+                missing = [self.resolve_topic_name(name) for name, got in (
+                    ('rig/load_cell', self.cell), ('rig/actuator/state', self.state),
+                    ('rig/segment/imu', self.accel if self.accelerometer else True))
+                    if got is None]
+            else:
+                missing = [] if self.pub_cmd.get_subscription_count() else [
+                    'a subscriber of ' + self.resolve_topic_name('rig/actuator/command')]
+            what = ('no samples yet on ' + ', '.join(missing)) if missing else \
+                f'the wait_for conditions {self.cfg.wait_for} do not hold'
+            self.get_logger().warning(f'autostart: waiting for the rig hardware: {what}',
                                       throttle_duration_sec=5.0)
 
     def _publish_diagnostics(self) -> None:
@@ -955,8 +1064,13 @@ class RigBridge(LifecycleNode):
                 'offset_drift': self._drift_note,
                 'shaped_commands': core.shaper.limited if core else 0,
                 'stalls': self.stalls, 'bursts': self.bursts,
+                'backlog_samples': self.backlog_samples,
                 'skipped_steps': self.skipped_steps,
                 'repeated_samples': self.repeated_samples,
+                'superseded_wires': self.superseded_wires,
+                'gc_pauses': {f'gen{g}': {'count': c, 'longest_ms': m * 1e3}
+                              for g, (c, m) in self.gc_pauses.items()},
+                'gc_collector': self.gc.as_dict(),
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 

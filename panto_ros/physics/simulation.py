@@ -1,24 +1,12 @@
 """The coupled pantograph-catenary step, shared by the batch simulator and the nodes.
 
-The step is partitioned into the two halves that run in different processes in the
-HIL loop, and the batch simulator composes exactly the same halves, so a lockstep DDS
-run reproduces ``simulate()`` value for value:
-
-1. ``PantographSide.initial_force()``: the static contact force against the wire at
-   its nominal height; published first (contact_force at t0).
-2. ``CatenarySide.start(F0)``: the line settles under F0; its wire state at t0 is
-   published (wire/excitation at t0).
-3. ``PantographSide.start(z, v)``: the pantograph settles on that wire.
-4. Each tick n -> n+1: ``PantographSide.advance(z_n, v_n, actuator)`` integrates the
-   pantograph over the tick against the wire at t_n extrapolated linearly, and returns
-   the contact force at t_n+1; ``CatenarySide.advance(F_n+1)`` moves the train by
-   v dt and advances the line under that force, returning the wire at t_n+1.
-
-Several pantographs on one line: one ``PantographSide`` each, one ``CatenarySide``
-with their contact points (``offsets``); the line takes all contact forces in one step
-(``start_multi``/``advance_multi``). The monolithic variant for linear pantographs on
-the FE line (``simulate_monolithic``: line, penalty contact and pantograph in one
-Newmark step, EN 50318's reference computation) is at the end of this module.
+The step is split into the two halves that run in different processes in the HIL loop,
+``PantographSide`` and ``CatenarySide``; ``simulate()`` composes exactly these halves, so
+a lockstep DDS run reproduces it value for value. Several pantographs on one line: one
+``PantographSide`` each, one ``CatenarySide`` with their contact points. The monolithic
+variant (``simulate_monolithic``: line, penalty contact and a linear pantograph in one
+Newmark step, EN 50318's reference computation) is at the end. The call sequence:
+docs/hil_protocol.md, "The coupled step".
 """
 
 from __future__ import annotations
@@ -70,6 +58,34 @@ class PantographSide:
     def head(self) -> tuple[float, float]:
         """Panhead height and velocity now."""
         return self.pantograph.head(self.x)
+
+    # -------------------------------------------- several contact wires (overlaps)
+    # ``wires``: per wire slot of the line, (z, v) or None where that wire is absent.
+    # The panhead is in penalty contact with each wire; ``force`` is the sum.
+    def start_wires(self, wires, t0: float = 0.0) -> list[float]:
+        """Settle statically on the lower wire; return each wire's force."""
+        z_low = min(w[0] for w in wires if w is not None)
+        self.t = t0
+        self.x = self.pantograph.static_state(z_low, self.contact.stiffness)
+        out = [self.stepper.contact_force(self.x, *w) if w is not None else 0.0
+               for w in wires]
+        self.force = sum(out)
+        return out
+
+    def advance_wires(self, wires, actuator: float = 0.0) -> list[float]:
+        """Advance one tick against every present wire; return each wire's force."""
+        idx = [i for i, w in enumerate(wires) if w is not None]
+        out = [0.0] * len(wires)
+        if len(idx) == 1:      # one wire: exactly the single-wire tick
+            out[idx[0]] = self.advance(*wires[idx[0]], actuator)
+            return out
+        self.x = self.stepper.step_wires(self.t, self.x, [wires[i] for i in idx], actuator)
+        self.t += self.dt
+        for i in idx:
+            z, v = wires[i]
+            out[i] = self.stepper.contact_force(self.x, z + v * self.dt, v)
+        self.force = sum(out)
+        return out
 
 
 class CatenarySide:
@@ -180,6 +196,31 @@ class CatenarySide:
         self.catenary.step_multi(self.dt, self.positions, forces)
         return self.catenary.wires()
 
+    def start_wires(self, static_force: float) -> list:
+        """Settle under ``static_force``; return every wire slot's state (or None)."""
+        self.n = 0
+        self.catenary.reset(self.x0, static_force)
+        self.catenary.prepare(self.dt)
+        return self.catenary.wire_states()
+
+    def advance_wires(self, forces) -> list:
+        """Advance one tick, wire slot i under ``forces[i]``; return the wire states."""
+        self.n += 1
+        self.catenary.step_wires(self.dt, self.position, forces)
+        return self.catenary.wire_states()
+
+    def advance_split(self, force: float, stiffness: float) -> list:
+        """Advance one tick under a total contact force; return the wire states.
+
+        For a node that receives only the sum of the per-wire penalty forces: each
+        wire's share is recovered from the wire states sent last
+        (``overlap.split_force``: exact for a penalty of ``stiffness`` without contact
+        damping, to rounding).
+        """
+        from panto_ros.physics.catenary.overlap import split_force
+        forces = split_force(force, self.catenary.wire_states(), stiffness, self.dt)
+        return self.advance_wires(forces)
+
     def _check_forces(self, forces) -> None:
         if len(forces) != self.n_contacts:
             raise ValueError(f'{len(forces)} contact force(s) for {self.n_contacts} '
@@ -218,6 +259,11 @@ class SimulationResult:
     streamed: quality.QualityReport | None = None
     final_time: float | None = None
     pantographs: list['SimulationResult'] = field(default_factory=list, repr=False)
+    #: A line with overlaps (``wire_slots`` > 1): per tick and wire slot, the wire's
+    #: contact force (N, they sum to ``force``) and height at the contact point (m, NaN
+    #: where that wire is absent); ``wire_z`` is then the lower wire's.
+    wire_forces: np.ndarray | None = field(default=None, repr=False)
+    wire_heights: np.ndarray | None = field(default=None, repr=False)
 
     def quality(self, filter_hz: float | None = None,
                 window: tuple[float, float] | None | str = 'default') -> quality.QualityReport:
@@ -342,6 +388,32 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
     """
     contact = contact or PenaltyContact()
     models = list(pantographs) if pantographs else [pantograph]
+    x0, distance, offsets = _run_extent(models, catenary, speed, distance, x0, spacing)
+    n_p = len(models)
+    for m in models:
+        m.set_speed(speed)
+    if getattr(catenary, 'wire_slots', 1) > 1:
+        return _simulate_wires(models[0], catenary, contact, speed=speed, distance=distance,
+                               dt=dt, substeps=substeps, x0=x0, actuator=actuator,
+                               exact=exact, record=record, filter_hz=filter_hz,
+                               window=window, record_states=record_states)
+    sides = [PantographSide(m, contact, dt, substeps, exact) for m in models]
+    line = CatenarySide(catenary, speed, dt, x0, offsets if n_p > 1 else None)
+    f0, wires = _settle(sides, line)
+    n_steps = int(round(distance / (speed * dt)))
+    ev, window = _windows(catenary, x0 + distance + 0.5 * speed * dt, window)
+    rows = _Histories(models, n_steps, dt, record, record_states, window, filter_hz)
+    _run_ticks(sides, line, wires, n_steps, actuator, rows)
+    results = rows.results(speed, dt, f0, ev, line.time)
+    main = results[0]
+    if n_p > 1:
+        main.pantographs = results
+    return main
+
+
+def _run_extent(models, catenary: Catenary, speed: float, distance: float | None,
+                x0: float | None, spacing: float) -> tuple[float, float, np.ndarray]:
+    """Check the run's arguments; return pantograph 1's start, the distance, the offsets."""
     if any(m is None for m in models):
         raise ValueError('simulate() needs a pantograph or a list of pantographs')
     n_p = len(models)
@@ -367,42 +439,51 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
     if x0 + offsets[-1] < -1e-9:
         raise ValueError(f'pantograph {n_p} would start at {x0 + offsets[-1]:g} m, before '
                          'the line starts')
-    for m in models:
-        m.set_speed(speed)
-    sides = [PantographSide(m, contact, dt, substeps, exact) for m in models]
-    line = CatenarySide(catenary, speed, dt, x0, offsets if n_p > 1 else None)
+    return x0, distance, offsets
+
+
+def _windows(catenary: Catenary, end: float, window):
+    """Return the line's evaluation window and the report's (``window``, or the line's).
+
+    An endless line evaluates from its first evaluated span to the run's ``end``.
+    """
+    ev = catenary.evaluation_window()
+    if ev is not None and not math.isfinite(ev[1]):
+        ev = (ev[0], end)
+    return ev, (ev if window == 'default' else window)
+
+
+def _settle(sides: list[PantographSide], line: CatenarySide) -> tuple[list, list]:
+    """Run the t0 handshake: the static forces, the line under them, each side settled."""
     f0 = [side.initial_force(0.0) for side in sides]
-    if n_p == 1:
+    if len(sides) == 1:
         wires = [line.start(f0[0])]
     else:
         wires = line.start_multi(f0)
     for side, (zw, vw) in zip(sides, wires):
         side.start(zw, vw)
-    n_steps = int(round(distance / (speed * dt)))
-    ev = catenary.evaluation_window()
-    if ev is not None and not math.isfinite(ev[1]):
-        # An endless line evaluates from its first evaluated span to the run's end.
-        ev = (ev[0], x0 + distance + 0.5 * speed * dt)
-    if window == 'default':
-        window = ev
-    block = n_steps if record else min(n_steps, _Stream.BLOCK)
-    outs = [np.empty((block, 7)) for _ in range(n_p)]
-    streams = None if record else [_Stream(window, filter_hz, 1.0 / dt) for _ in range(n_p)]
-    states = ([np.empty((n_steps, m.n_state)) for m in models]
-              if record_states and record else None)
-    j = 0
+    return f0, wires
+
+
+def _run_ticks(sides: list[PantographSide], line: CatenarySide, wires, n_steps: int,
+               actuator, rows: '_Histories') -> None:
+    """Run the ticks n -> n+1: every pantograph, then the line under all their forces.
+
+    One loop with local names: this is the batch simulator's inner loop.
+    """
+    n_p = len(sides)
+    outs, states, streams, block = rows.outs, rows.states, rows.streams, rows.block
     if n_p == 1:
         # One pantograph: the same steps without the lists and arrays of N contacts.
         _one_loop(sides[0], line, wires[0], actuator, n_steps, outs[0],
                   states[0] if states is not None else None, block,
                   streams[0] if streams is not None else None)
-    for i in range(n_steps if n_p > 1 else 0):
+        return
+    j = 0
+    for i in range(n_steps):
         fa = actuator(sides[0].t) if actuator is not None else 0.0
         forces = [side.advance(zw, vw, fa) for side, (zw, vw) in zip(sides, wires)]
-        if n_p == 1:
-            wires = [line.advance(forces[0])]
-        else:
-            wires = line.advance_multi(forces)
+        wires = line.advance_multi(forces)
         t, xs = line.time, line.positions
         for k in range(n_p):
             zh, vh = sides[k].head()
@@ -411,30 +492,100 @@ def simulate(pantograph: Pantograph | None, catenary: Catenary, *, speed: float,
                 states[k][i] = sides[k].x
         j += 1
         if streams is not None and (j == block or i == n_steps - 1):
-            for k in range(n_p):
-                o = outs[k][:j]
-                streams[k].add(o[:, 0], o[:, 1], o[:, 2])
+            rows.hand_on(j)
             j = 0
-    results = []
-    for k in range(n_p):
-        if record:
-            o = outs[k]
-            r = SimulationResult(
-                time=o[:, 0], position=o[:, 1], force=o[:, 2], head_z=o[:, 3],
-                head_v=o[:, 4], wire_z=o[:, 5], wire_v=o[:, 6], speed=speed, dt=dt,
-                initial_force=f0[k], evaluation_window=ev,
-                states=states[k] if states is not None else None)
-        else:
-            e = np.zeros(0)
-            r = SimulationResult(
-                time=e, position=e, force=e, head_z=e, head_v=e, wire_z=e, wire_v=e,
-                speed=speed, dt=dt, initial_force=f0[k], evaluation_window=ev,
-                streamed=streams[k].report(), final_time=line.time)
-        results.append(r)
-    main = results[0]
-    if n_p > 1:
-        main.pantographs = results
-    return main
+
+
+class _Histories:
+    """Each pantograph's row per tick (t, x, F, head z, v, wire z, v): kept or streamed."""
+
+    def __init__(self, models, n_steps, dt, record, record_states, window, filter_hz):
+        n_p = len(models)
+        self.record = record
+        self.block = n_steps if record else min(n_steps, _Stream.BLOCK)
+        self.outs = [np.empty((self.block, 7)) for _ in range(n_p)]
+        self.streams = (None if record else
+                        [_Stream(window, filter_hz, 1.0 / dt) for _ in range(n_p)])
+        self.states = ([np.empty((n_steps, m.n_state)) for m in models]
+                       if record_states and record else None)
+
+    def hand_on(self, j: int) -> None:
+        """Hand the block's first ``j`` rows of each pantograph to its stream."""
+        for out, stream in zip(self.outs, self.streams):
+            o = out[:j]
+            stream.add(o[:, 0], o[:, 1], o[:, 2])
+
+    def results(self, speed, dt, f0, ev, final_time) -> list[SimulationResult]:
+        """One result per pantograph: its histories, or its streamed report."""
+        results = []
+        for k, o in enumerate(self.outs):
+            if self.record:
+                r = SimulationResult(
+                    time=o[:, 0], position=o[:, 1], force=o[:, 2], head_z=o[:, 3],
+                    head_v=o[:, 4], wire_z=o[:, 5], wire_v=o[:, 6], speed=speed, dt=dt,
+                    initial_force=f0[k], evaluation_window=ev,
+                    states=self.states[k] if self.states is not None else None)
+            else:
+                e = np.zeros(0)
+                r = SimulationResult(
+                    time=e, position=e, force=e, head_z=e, head_v=e, wire_z=e, wire_v=e,
+                    speed=speed, dt=dt, initial_force=f0[k], evaluation_window=ev,
+                    streamed=self.streams[k].report(), final_time=final_time)
+            results.append(r)
+        return results
+
+
+def _simulate_wires(pantograph, catenary, contact, *, speed, distance, dt, substeps, x0,
+                    actuator, exact, record, filter_hz, window, record_states):
+    """Run :func:`simulate` on a line with several contact wires (overlaps).
+
+    The same partitioned step, with one penalty force per wire
+    (``PantographSide.advance_wires``) and the line stepped under each
+    (``CatenarySide.advance_wires``); the recorded force is their sum.
+    """
+    ns = int(catenary.wire_slots)
+    side = PantographSide(pantograph, contact, dt, substeps, exact)
+    line = CatenarySide(catenary, speed, dt, x0)
+    f0 = side.initial_force(0.0)
+    wires = line.start_wires(f0)
+    side.start_wires(wires)
+    n_steps = int(round(distance / (speed * dt)))
+    ev, window = _windows(catenary, x0 + distance + 0.5 * speed * dt, window)
+    block = n_steps if record else min(n_steps, _Stream.BLOCK)
+    out = np.empty((block, 7 + 2 * ns))
+    stream = None if record else _Stream(window, filter_hz, 1.0 / dt)
+    states = np.empty((n_steps, pantograph.n_state)) if record_states and record else None
+    nan = float('nan')
+    j = 0
+    for i in range(n_steps):
+        fa = actuator(side.t) if actuator is not None else 0.0
+        fw = side.advance_wires(wires, fa)
+        wires = line.advance_wires(fw)
+        zh, vh = side.head()
+        zw, vw = min((w for w in wires if w is not None), key=lambda w: w[0])
+        row = out[j]
+        row[:7] = (line.time, line.position, side.force, zh, vh, zw, vw)
+        row[7:7 + ns] = fw
+        row[7 + ns:] = [w[0] if w is not None else nan for w in wires]
+        if states is not None:
+            states[i] = side.x
+        j += 1
+        if stream is not None and (j == block or i == n_steps - 1):
+            o = out[:j]
+            stream.add(o[:, 0], o[:, 1], o[:, 2])
+            j = 0
+    if record:
+        o = out
+        return SimulationResult(
+            time=o[:, 0], position=o[:, 1], force=o[:, 2], head_z=o[:, 3], head_v=o[:, 4],
+            wire_z=o[:, 5], wire_v=o[:, 6], speed=speed, dt=dt, initial_force=f0,
+            evaluation_window=ev, states=states, wire_forces=o[:, 7:7 + ns],
+            wire_heights=o[:, 7 + ns:])
+    e = np.zeros(0)
+    return SimulationResult(
+        time=e, position=e, force=e, head_z=e, head_v=e, wire_z=e, wire_v=e, speed=speed,
+        dt=dt, initial_force=f0, evaluation_window=ev, streamed=stream.report(),
+        final_time=line.time)
 
 
 def _one_loop(side: PantographSide, line: CatenarySide, wire, actuator, n_steps: int,
@@ -583,7 +734,8 @@ def simulate_monolithic(cat, pantograph: Pantograph, *, speed: float, dt: float,
     dict
         ``time``, ``position``, ``force``, ``head_z``, ``wire_z`` (one per step),
         ``uplift`` (contact-wire displacement at the supports ``support_x``,
-        steps x supports), ``dt``, ``speed``.
+        steps x supports), ``dt``, ``speed``; on a line with overlaps also
+        ``wire_forces`` (steps x wires, N).
     """
     kc = contact_stiffness or cat.contact_stiffness
     cat.contact_stiffness = kc
@@ -607,11 +759,18 @@ def simulate_monolithic(cat, pantograph: Pantograph, *, speed: float, dt: float,
         sx = cat.support_x.copy()
         sup = 4 * cat.support_nodes
     up = np.empty((n, sx.size))
+    slots = getattr(cat, 'wire_slots', 1)
+    wf = np.empty((n, slots)) if slots > 1 else None
     for i in range(n):
         x = x0 + speed * dt * (i + 1)
         F = cat.coupled_step(dt, x, panto)
         out[i] = ((i + 1) * dt, x, F, panto.head()[0], cat.wire()[0])
         up[i] = cat.support_uplift_at(sx) if windowed else cat.u[sup]
-    return {'time': out[:, 0], 'position': out[:, 1], 'force': out[:, 2],
-            'head_z': out[:, 3], 'wire_z': out[:, 4], 'uplift': up,
-            'support_x': sx, 'dt': dt, 'speed': speed}
+        if wf is not None:
+            wf[i] = cat.wire_forces()
+    res = {'time': out[:, 0], 'position': out[:, 1], 'force': out[:, 2],
+           'head_z': out[:, 3], 'wire_z': out[:, 4], 'uplift': up,
+           'support_x': sx, 'dt': dt, 'speed': speed}
+    if wf is not None:  # a line with overlaps: each wire's force (they sum to force)
+        res['wire_forces'] = wf
+    return res

@@ -13,6 +13,19 @@ no parameter call can widen them. Every hardware sample goes through
 - the contact force above ``force_max`` for longer than ``force_time`` (``force``);
 - the contact force below ``contact_min`` for longer than ``contact_loss_time``
   (``contact_loss``; only checked while the loop is closed);
+- the contact lost and regained ``chatter_count`` times within ``chatter_window``
+  (``contact_chatter``; closed loop only). A healthy line at speed loses contact
+  rarely and briefly; losses and landings one after another at some 20-30 Hz are a
+  limit cycle of the closed HIL loop (its delays against the contact stiffness; see
+  Facchinetti & Bruni 2012 on the stability of pantograph HIL loops), each landing
+  harder than the last. Measured on virtual_rig after a 74 ms stall of the computer:
+  landings of 208, 240, 290 ... 479 N within 0.6 s while every single peak was too
+  short for ``force_time``. The trip comes at the third loss, before the peaks grow.
+  The force checked is the bridge's measured one: a bridge blind to the segment (its
+  state dropped) feeds the line the load cell's uncompensated segment inertia, and the
+  loop oscillates with apparent losses while the true force stays up; that trips too.
+  A loss ends (and a landing counts) once the force is back above ten times
+  ``contact_min`` (10 N at least), so the load cell's noise about zero during one loss counts once;
 - a load-cell or actuator-state sample older than ``stale_s`` (``stale``; the caller
   passes the ages, measured on its own clock at the moment it uses the samples).
 
@@ -23,6 +36,7 @@ park velocity, below the velocity limit by construction of the config).
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 import math
 
@@ -39,11 +53,15 @@ class Trip:
     t: float         # s, sample time of the trip
     value: float = float('nan')
     limit: float = float('nan')
+    context: dict | None = None  # the bridge's state when it tripped (phase, command, ...)
 
     def as_dict(self) -> dict:
         """JSON-ready form."""
-        return {'code': self.code, 'reason': self.reason, 't': self.t,
-                'value': self.value, 'limit': self.limit}
+        out = {'code': self.code, 'reason': self.reason, 't': self.t,
+               'value': self.value, 'limit': self.limit}
+        if self.context is not None:
+            out['context'] = dict(self.context)
+        return out
 
 
 class Envelope:
@@ -62,6 +80,8 @@ class Envelope:
         """Clear the timers (not a latched trip: that is the owner's business)."""
         self._over_since = None
         self._loss_since = None
+        self._in_loss = False
+        self._losses = collections.deque()  # start times of the recent contact losses
 
     def check(self, t: float, *, z: float, v: float, a: float, force: float,
               ages: dict | None = None, contact_checks: bool = True,
@@ -109,6 +129,26 @@ class Envelope:
                             lim.contact_min)
         else:
             self._loss_since = None
+        return self._chatter(t, force) if contact_checks else None
+
+    def _chatter(self, t: float, force: float) -> Trip | None:
+        lim = self._limits
+        if not self._in_loss and force < lim.contact_min:
+            self._in_loss = True
+            self._losses.append(t)
+            while self._losses and t - self._losses[0] > lim.chatter_window:
+                self._losses.popleft()
+            if len(self._losses) >= lim.chatter_count:
+                span = t - self._losses[0]
+                hz = (len(self._losses) - 1) / span if span > 0 else math.inf
+                return Trip('contact_chatter', f'contact lost {len(self._losses)} times '
+                            f'within {span * 1e3:.0f} ms (measured force below '
+                            f'{lim.contact_min:g} N, about {hz:.0f} Hz; limit '
+                            f'{lim.chatter_count} within {lim.chatter_window * 1e3:.0f} ms): '
+                            'the loop oscillates', t,
+                            float(len(self._losses)), float(lim.chatter_count))
+        elif self._in_loss and force > 10.0 * max(lim.contact_min, 1.0):
+            self._in_loss = False
         return None
 
 
@@ -118,6 +158,9 @@ class Move:
     The position follows a ramp whose speed is eased in and out over ``ease`` s (a
     cosine blend), so the commanded acceleration stays bounded (velocity / ease).
     """
+
+    #: periods a clocked move advances at most per call (it rides jitter, pauses on stalls)
+    CATCH_UP = 5
 
     def __init__(self, start: float, target: float, velocity: float, dt: float,
                  hold: float = 0.0, ease: float = 0.05):
@@ -136,6 +179,7 @@ class Move:
         self.k = 0
         self.elapsed = 0.0       # s since the move began (hold included)
         self.started_at = None   # caller's clock at the start, for :meth:`at`
+        self._last = None        # caller's clock at the newest call of :meth:`at`
 
     def _fraction(self, s: float) -> float:
         # Travel time T = D / v + ease; speed rises over ease, holds v, falls over ease.
@@ -165,12 +209,16 @@ class Move:
         """Return the position at the caller's time ``now`` (s, monotonic).
 
         The move runs on that clock, whatever the samples do: the first call is one
-        period in, as :meth:`next` is; a stall of the caller moves the position on by
-        the stall (the command shaper then limits the step the hardware sees).
+        period in, as :meth:`next` is. Each call advances it by the time since the last
+        one, at most ``CATCH_UP`` periods: a stall of the caller pauses the move rather
+        than jump it on by the stall (an approach that caught up a 130 ms stall pressed
+        the pantograph at contact at up to the shaper's speed, 15 times the approach's).
         """
+        now = float(now)
         if self.started_at is None:
-            self.started_at = float(now) - self.dt
-        self.elapsed = max(self.elapsed, float(now) - self.started_at)
+            self.started_at = self._last = now - self.dt
+        self.elapsed += min(max(0.0, now - self._last), self.CATCH_UP * self.dt)
+        self._last = max(self._last, now)
         self.k += 1
         return self.start + (self.target - self.start) * self._fraction(self.elapsed
                                                                         - self.hold)

@@ -1,20 +1,11 @@
 """Batch simulation of the whole virtual-rig loop: catenary, bridge, virtual rig.
 
 The same objects and the same call order as the nodes in lockstep (catenary node,
-``rig_bridge``, ``virtual_rig``), with no DDS in between:
-
-1. parked, the bridge tares the load cell (``tare_samples`` readings);
-2. in contact: the rig is settled on the segment at the line's static wire height,
-   the bridge takes the contact force at t0 from the load cell and the line starts
-   under it (the handshake of simulation.py);
-3. each tick: the wire state at t_n -> bridge command -> the rig advances one period
-   -> load-cell reading and actuator state at t_n+1 -> bridge force estimate -> the
-   line advances to t_n+1 under it.
-
-:func:`reference` is the pure simulation (``simulate()``) of the same case, and
-:func:`fidelity` compares the two: Fm, s, max and min of the force the catenary gets
-(the bridge's estimate, as recorded on ``contact_force``) over the evaluation window,
-filtered at 20 Hz as EN 50318 evaluates it.
+``rig_bridge``, ``virtual_rig``), with no DDS in between: tare at park, the t0
+handshake, then each tick wire -> command -> rig -> load cell -> force estimate -> line.
+:func:`reference` is the pure simulation (``simulate()``) of the same case and
+:func:`fidelity` compares the two (EN 50318's statistics of the force the catenary gets).
+The sequence in full: docs/rig.md, "The batch rig loop".
 """
 
 from __future__ import annotations
@@ -78,13 +69,16 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
              predictor: str | None = None, substeps: int = 4, seed: int = 0,
              distance: float | None = None, x0: float = 0.0,
              contact: PenaltyContact | None = None, line_copy=None,
-             measured_acceleration: bool = False, pantograph_model=None) -> RigRun:
+             measured_acceleration: bool = False, pantograph_model=None,
+             true_rig: RigConfig | None = None) -> RigRun:
     """Run the rig loop from static contact at ``x0`` over ``distance`` m.
 
     ``line_copy`` is a second instance of the catenary model for the bridge's shadow
     line (``predictor='line'``); the catenary itself is the line the train runs on.
     ``pantograph_model`` is the bridge's model of the pantograph (``predictor='model'``;
     default: a copy of ``pantograph``, the ideal identified model).
+    ``true_rig`` is the rig the virtual rig simulates when it is not the one the bridge
+    is told (``rig``): a wrong identification of the actuator, segment or load cell.
     The envelope is watched but does not stop the run: its first violation is
     reported as ``would_trip``.
     """
@@ -95,7 +89,8 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     if distance is None:
         distance = catenary.length - x0
     pantograph.set_speed(speed)
-    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
+                         contact=contact)
     core = BridgeCore(rig, dt, predictor=kind, catenary=line_copy, speed=speed, x0=x0,
                       speed_ramp=0.0, contact=contact,
                       pantograph=_model_of(pantograph, pantograph_model, speed, kind))
@@ -151,9 +146,9 @@ def _model_of(pantograph, model, speed: float, kind: str):
     return model
 
 
-#: The fidelity case of issue 9.
-FIDELITY_CASE = {'pantograph': 'en50318_reference', 'catenary': 'en50318_modal_window',
-                 'speed_kmh': 250.0, 'damping': 0.7, 'segment_mass': 2.0, 'noise_rms': 0.5}
+#: The fidelity case of issue 9, on the models of ``panto_ros.commands.rig.FIDELITY_MODELS``
+#: (loaded by the caller).
+FIDELITY_CASE = {'speed_kmh': 250.0, 'damping': 0.7, 'segment_mass': 2.0, 'noise_rms': 0.5}
 
 
 def errors_pct(run: dict, ref: dict) -> dict:
@@ -172,40 +167,43 @@ def fidelity_case_rig(rig: RigConfig, delay: float, natural_hz: float,
                            load_cell=replace(out.load_cell, noise_rms=float(case['noise_rms'])))
 
 
-def fidelity_run(rig: RigConfig, delay: float, natural_hz: float, predictor: str, *,
-                 case: dict | None = None, seed: int = 0, dt: float = 1e-3) -> dict:
-    """One rig-loop run of the fidelity case: Fm, s, max, min and what limited it."""
-    from panto_ros.config import load_catenary, load_pantograph
+def fidelity_run(pantograph, catenary, rig: RigConfig, delay: float, natural_hz: float,
+                 predictor: str, *, line_copy=None, case: dict | None = None, seed: int = 0,
+                 dt: float = 1e-3) -> dict:
+    """One rig-loop run of the fidelity case: Fm, s, max, min and what limited it.
+
+    ``pantograph`` and ``catenary`` are the case's models, fresh: the run advances
+    them. ``line_copy``, a second instance of the catenary, is the bridge's shadow line
+    (predictors ``line`` and ``model``).
+    """
     case = {**FIDELITY_CASE, **(case or {})}
     r = fidelity_case_rig(rig, delay, natural_hz, case)
-    cat = load_catenary(case['catenary'])
-    copy = load_catenary(case['catenary']) if predictor in ('line', 'model') else None
-    window = cat.evaluation_window()
+    window = catenary.evaluation_window()
     distance = window[1] + 20.0 if window else None
-    run = run_loop(load_pantograph(case['pantograph']), cat, r, speed=case['speed_kmh'] / 3.6,
-                   predictor=predictor, seed=seed, dt=dt, line_copy=copy, distance=distance)
+    run = run_loop(pantograph, catenary, r, speed=case['speed_kmh'] / 3.6,
+                   predictor=predictor, seed=seed, dt=dt, line_copy=line_copy,
+                   distance=distance)
     out = summary(run.quality())
     out['would_trip'] = run.would_trip
     out['saturated_substeps'] = run.saturated
     return out
 
 
-def fidelity_reference(case: dict | None = None, dt: float = 1e-3) -> dict:
+def fidelity_reference(pantograph, catenary, case: dict | None = None,
+                       dt: float = 1e-3) -> dict:
     """Run the pure simulation of the fidelity case (same distance as the rig runs)."""
-    from panto_ros.config import load_catenary, load_pantograph
     case = {**FIDELITY_CASE, **(case or {})}
-    cat = load_catenary(case['catenary'])
-    window = cat.evaluation_window()
+    window = catenary.evaluation_window()
     distance = window[1] + 20.0 if window else None
-    return reference(load_pantograph(case['pantograph']), cat,
-                     speed=case['speed_kmh'] / 3.6, dt=dt, distance=distance)
+    return reference(pantograph, catenary, speed=case['speed_kmh'] / 3.6, dt=dt,
+                     distance=distance)
 
 
 def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
             idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
             line_copy=None, command_lag: int = 0, pantograph_model=None,
-            measured_acceleration: bool = False) -> dict:
+            measured_acceleration: bool = False, true_rig: RigConfig | None = None) -> dict:
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
@@ -215,58 +213,89 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     ``force`` are the contact_force samples t_1..t_steps and ``t0_force`` the one at t0.
     ``measured_acceleration``: the bridge takes the segment acceleration from an
     accelerometer (the rig config's ``segment.accelerometer``) instead of estimating it.
+    ``true_rig``: the rig simulated when it is not the one the bridge is told (``rig``).
     """
     contact = contact or PenaltyContact()
     pantograph.set_speed(speed)
-    virtual = VirtualRig(pantograph, rig, dt, substeps=substeps, seed=seed, contact=contact)
+    virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
+                         contact=contact)
     core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0,
                       command_lag=command_lag, contact=contact,
                       pantograph=_model_of(pantograph, pantograph_model, speed,
                                            predictor or rig.predictor))
     line = CatenarySide(catenary, speed, dt, x0, ramp=rig.speed_ramp)
-    queue = [rig.park] * command_lag
-
-    def late(u):  # ``command_lag`` samples between a command and the period it acts in
-        queue.append(u)
-        return queue.pop(0)
-    core.configure()
-    virtual.reset(rig.park)
-    s = virtual.step(late(core.next_command()))
-    inactive = 0
-    handshakes = 0
-    def acc(sample):
-        return sample.a if measured_acceleration else None
-    while True:
-        core.on_sample(s.t, s.load_cell, s.z, s.v, acc(s))
-        if core.phase == 'tripped':
-            raise RuntimeError(f'tripped before the loop closed: {core.trip.reason}')
-        if core.phase == 'inactive':
-            inactive += 1
-            if inactive == idle:
-                core.activate(s.z)
-        if core.phase == 'ready' and core.repositioned:
-            core.close_loop()
-            zw, vw = core.t0_wire
-            break
-        if core.phase == 'ready':
-            handshakes += 1
-            t0_sent = core.t0_force
-            core.sent(0, t0_sent)
-            zw, vw = line.start(core.t0_force)
-            if core.on_t0_wire(zw, vw):
-                break
-        s = virtual.step(late(core.next_command()))
-    forces = np.empty(steps)
-    wire = np.empty(steps)
-    u = core.on_wire(zw, vw, 0, 0)
-    for n in range(1, steps + 1):
-        s = virtual.step(late(u))
-        f = core.on_sample(s.t, s.load_cell, s.z, s.v, acc(s))
-        forces[n - 1] = f
-        core.sent(n, f)
-        zw, vw = line.advance(f)
-        wire[n - 1] = zw
-        u = core.on_wire(zw, vw, n, n)
+    loop = _Lockstep(core, virtual, line, [rig.park] * command_lag, measured_acceleration)
+    zw, vw, t0_sent, handshakes = loop.close(rig.park, idle)
+    forces, wire = loop.run(zw, vw, steps)
     return {'force': forces, 'wire_z': wire, 't0_force': t0_sent,
             'tare': core.estimator.tare, 'handshakes': handshakes, 'phase': core.phase,
             'trip': core.trip.as_dict() if core.trip else None}
+
+
+class _Lockstep:
+    """The bridge, the virtual rig and the line, called as the nodes call them in lockstep."""
+
+    def __init__(self, core: BridgeCore, virtual: VirtualRig, line: CatenarySide,
+                 queue: list, measured_acceleration: bool):
+        self.core, self.virtual, self.line = core, virtual, line
+        self.queue = queue  # the commands on their way to the rig (``command_lag``)
+        self.measured_acceleration = measured_acceleration
+
+    def rig_step(self, u: float):
+        """Advance the rig one period under the command sent ``command_lag`` samples ago."""
+        self.queue.append(u)
+        return self.virtual.step(self.queue.pop(0))
+
+    def on_sample(self, s) -> float:
+        """Hand the bridge the rig's sample (the accelerometer's reading if it has one)."""
+        return self.core.on_sample(s.t, s.load_cell, s.z, s.v,
+                                   s.a if self.measured_acceleration else None)
+
+    def close(self, park: float, idle: int):
+        """Configure, ``idle`` samples inactive, activate, the t0 handshake, reposition.
+
+        Returns the t0 wire state, the contact force sent at t0 and the handshakes.
+        """
+        core, line = self.core, self.line
+        core.configure()
+        self.virtual.reset(park)
+        s = self.rig_step(core.next_command())
+        inactive = 0
+        handshakes = 0
+        while True:
+            self.on_sample(s)
+            if core.phase == 'tripped':
+                raise RuntimeError(f'tripped before the loop closed: {core.trip.reason}')
+            if core.phase == 'inactive':
+                inactive += 1
+                if inactive == idle:
+                    core.activate(s.z)
+            if core.phase == 'ready' and core.repositioned:
+                core.close_loop()
+                zw, vw = core.t0_wire
+                break
+            if core.phase == 'ready':
+                handshakes += 1
+                t0_sent = core.t0_force
+                core.sent(0, t0_sent)
+                zw, vw = line.start(core.t0_force)
+                if core.on_t0_wire(zw, vw):
+                    break
+            s = self.rig_step(core.next_command())
+        return zw, vw, t0_sent, handshakes
+
+    def run(self, zw: float, vw: float, steps: int):
+        """Run ``steps`` closed-loop steps from the t0 wire; the forces and wire heights."""
+        core, line = self.core, self.line
+        forces = np.empty(steps)
+        wire = np.empty(steps)
+        u = core.on_wire(zw, vw, 0, 0)
+        for n in range(1, steps + 1):
+            s = self.rig_step(u)
+            f = self.on_sample(s)
+            forces[n - 1] = f
+            core.sent(n, f)
+            zw, vw = line.advance(f)
+            wire[n - 1] = zw
+            u = core.on_wire(zw, vw, n, n)
+        return forces, wire
