@@ -44,8 +44,17 @@ except ImportError:  # pragma: no cover - other scipy layouts
 # below double rounding.
 RESPONSE_CUTOFF = 1e-30
 #: The predictor and Newmark update through the compiled kernels (kernels.py) when numba
-#: is there; False takes LAPACK and numpy (the same results up to round-off).
+#: is there; False takes LAPACK and numpy (the same results up to round-off). Set False
+#: by the first factor when numba fails to import.
 USE_KERNELS = kernels.AVAILABLE
+
+
+def _kernels() -> bool:
+    """Load the kernels if ``USE_KERNELS``; whether the step takes them."""
+    global USE_KERNELS
+    if USE_KERNELS and not kernels.load():
+        USE_KERNELS = False
+    return USE_KERNELS
 
 
 def one_blas_thread():
@@ -98,7 +107,7 @@ class _Factor:
         # right-hand side (the share of it that K y2 / ck does not already hold).
         self.cx_parts = [(sl, c / self.ck) for sl, c in cat.cx_parts]
         self.a1 = a1
-        if kernels.AVAILABLE:  # the kernels' form of the same (kernels.predict)
+        if _kernels():  # the kernels' form of the same (kernels.predict)
             self.cx_full = np.zeros(cat.ndof)
             for sl, c in self.cx_parts:
                 self.cx_full[sl] += c
@@ -771,7 +780,7 @@ class FemCatenary(Catenary):
         fac = self.factor(dt)
         for e in elements:
             fac.element_block(self, e)
-        if USE_KERNELS:
+        if _kernels():
             kernels.warm_up()
 
     def factor(self, dt: float) -> _Factor:

@@ -9,22 +9,25 @@ diagonal taken once, run in a third of that. The arithmetic is that of the LAPAC
 path up to round-off (the sums and products are the same, their order and the
 division by the diagonal differ): the step's results agree to about 1e-15 relative.
 
-``AVAILABLE`` is False when numba cannot be imported; the FE line then uses LAPACK
-(fem.py), with the same results up to that round-off. The first call compiles (a few
-seconds, cached on disk where the package folder is writable); ``warm_up`` does it
-before a run's first tick.
+numba is imported only by :func:`load`, when a line first builds its factor: a process
+that imports the FE line but never steps it (the modal window, a config check) does
+not pay its import (0.2-0.8 s). ``load`` returns False where numba is not installed or
+does not import; the FE line then uses LAPACK (fem.py), with the same results up to
+that round-off. The first call in a fresh install compiles (6-12 s on the 2-core VM
+under load 4-5), cached on disk (``cache=True``: ``__pycache__`` beside this file where
+it is writable, else ``NUMBA_CACHE_DIR`` or numba's user cache); every later process
+loads the cache (0.3-0.6 s with the import). ``warm_up`` does either before a run's
+first tick.
 """
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; the LAPACK path remains
-    numba = None
-
-AVAILABLE = numba is not None
+#: Whether numba is installed (found, not yet imported); False after a failed import.
+AVAILABLE = importlib.util.find_spec('numba') is not None
 
 
 def _predict(u, v, a, p_u, p_v, m_idx, m_val, cx, a1, fwd, bwd, rdiag, q_u, q_v, y1, out):
@@ -202,18 +205,36 @@ def _active_set_force(S, t0p, ke, s_lin, dgc, H, F):
     return S, r, False
 
 
-if AVAILABLE:
-    predict = numba.njit(cache=True, nogil=True)(_predict)
-    newmark = numba.njit(cache=True, nogil=True)(_newmark)
-    _solve_small = numba.njit(cache=True, nogil=True)(_solve_small)
-    active_set_force = numba.njit(cache=True, nogil=True)(_active_set_force)
-else:  # pragma: no cover
-    predict = newmark = active_set_force = None
+#: The compiled kernels, set by :func:`load`.
+predict = newmark = active_set_force = None
+
+
+def load() -> bool:
+    """Import numba and compile the kernels (lazily, from the disk cache when there).
+
+    Returns False, and sets ``AVAILABLE`` False, where numba is missing or fails to import.
+    """
+    global AVAILABLE, predict, newmark, active_set_force, _solve_small
+    if predict is not None:
+        return True
+    if not AVAILABLE:
+        return False
+    try:
+        import numba
+    except ImportError:  # a broken install: the LAPACK path remains
+        AVAILABLE = False
+        return False
+    jit = numba.njit(cache=True, nogil=True)
+    _solve_small = jit(_solve_small)   # called by active_set_force, so compiled too
+    newmark = jit(_newmark)
+    active_set_force = jit(_active_set_force)
+    predict = jit(_predict)
+    return True
 
 
 def warm_up() -> None:
     """Compile the kernels now (a tiny system), so that no tick pays for it."""
-    if not AVAILABLE:
+    if not load():
         return
     n = 8
     z = np.zeros(n)
