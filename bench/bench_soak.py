@@ -178,6 +178,9 @@ def main():
               f'{c["p99"]:.0f} us, max {c["max"]:.0f} us (target p99 < 400 us); the line model '
               f'alone p50 {ph["p50"]:.0f} us, p99 {ph["p99"]:.0f} us; {line["gaps"]} steps '
               f'bridged, {line["gc_runs"]} collections')
+        if line.get('stages_us'):   # where the rest goes (the node's last 65 s)
+            print('  catenary stages (p50 / p99 us): ' + ', '.join(
+                f'{k} {v["p50"]:.0f} / {v["p99"]:.0f}' for k, v in line['stages_us'].items()))
     steps = loop['steps']
     expected = {
         '/contact_force': steps + 1 + loop['retransmits'],

@@ -61,6 +61,9 @@ from panto_ros.nodes.raw import Writer, decode_or_deserialize, header_stamp, wre
 from panto_ros.physics.catenary.base import geometry_around
 from panto_ros.physics.simulation import CatenarySide
 
+#: Samples kept for the per-stage cost (LineStats.stages): the last 65 s at 1 kHz.
+STAGE_RING = 1 << 16
+
 #: Poll the contact_force reader when no sample came for this long (s, wall).
 POLL_IDLE_S = 0.04
 #: Samples behind the percentiles in /diagnostics (the report at exit uses them all): a
@@ -176,6 +179,18 @@ class LineStats:
     #: waited for a core (preempted, or the machine stalled), not the model's cost.
     physics_cpu: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
 
+    #: Where a sample's cost goes (one contact point), over the last STAGE_RING samples:
+    #: callback entry -> line step starts (decode, checks, bookkeeping), line step ->
+    #: wire state published, wire state -> odometry published and the answer timed.
+    stages_n: int = 0
+    stages: np.ndarray = field(default_factory=lambda: np.full((STAGE_RING, 3), 0, np.int64))
+
+    def stages_us(self) -> dict:
+        """Percentiles of each stage of :attr:`stages` (us), by name."""
+        s = self.stages[:min(self.stages_n, STAGE_RING)]
+        return {name: percentiles_us(s[:, k])
+                for k, name in enumerate(('before_step', 'wire_out', 'odometry_out'))}
+
     def cost_us(self, last: int | None = None) -> dict:
         """Percentiles of a sample's cost, callback entry -> answers published (us)."""
         return percentiles_us(_recent(self.cost, self.costs, last))
@@ -238,6 +253,7 @@ class CatenaryNode(PantoNode):
         self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
         self._period_ns = int(round(1e9 / cfg.rate_hz))
         self._frozen = False
+        self._stage = None   # the last sample's stage times (_advance_to -> _answered)
         self._t0_wall = 0
         self.final = False
         self._create_io()
@@ -418,6 +434,12 @@ class CatenaryNode(PantoNode):
         if self.line.n > 0:  # the t0 answer settles the line (and freezes the heap)
             st.cost[st.costs % RING] = done - t_in
             st.costs += 1
+        if self._stage is not None:   # a line step of one contact point (_advance_to)
+            t_step, t_stepped, t_wire = self._stage
+            st.stages[st.stages_n % STAGE_RING] = (t_step - t_in, t_wire - t_stepped,
+                                                   done - t_wire)
+            st.stages_n += 1
+            self._stage = None
         if self.collector is not None:
             if not self._frozen:
                 if self.started:
@@ -641,16 +663,21 @@ class CatenaryNode(PantoNode):
                 line.advance_split(f, line.catenary.contact_stiffness)
             else:
                 line.advance(f)
-        self.stats.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
+        t_stepped = time.monotonic_ns()
+        self.stats.physics_done(t_stepped - t_phys, time.thread_time_ns() - c_phys)
         self.stats.samples += 1
-        self._publish(n)
+        t_wire = self._publish(n)
+        self._stage = (t_phys, t_stepped, t_wire)
 
-    def _publish(self, n: int) -> None:
+    def _publish(self, n: int) -> int:
         # The wire state first: it closes the loop; the odometry is off the critical path.
+        # Returns the time the wire state was out (monotonic ns).
         z, v = self.line.catenary.wire()
         self._publish_wire(n, z, v, self.force)
+        t_wire = time.monotonic_ns()
         self._odoms[0].publish(step_ns(n, self.cfg.rate_hz), float(self.line.position),
                                float(self.line.speed_now))
+        return t_wire
 
     def _publish_wire(self, n: int, z: float, v: float, f: float) -> None:
         if self.wired:   # the lower wire, then each wire slot with its share of f
@@ -734,7 +761,8 @@ class CatenaryNode(PantoNode):
                 'gaps': st.gaps, 'polled': st.polled, 'refused_nonfinite': st.bad,
                 'refused_unreadable': st.unreadable,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
-                'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc, 'gc_runs': st.gc_runs,
+                'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc,
+                'stages_us': st.stages_us(), 'gc_runs': st.gc_runs,
                 'gc_max_us': st.gc_max_ns / 1e3, 'max_lag_steps': st.max_lag,
                 'readers': {loss.topic: loss.as_dict() for loss in self.loss},
                 'interrupted': interrupted}, 'line report')

@@ -20,7 +20,7 @@ from panto_ros.physics.simulation import simulate
 from panto_ros.run.config import RunConfig
 from panto_ros.run.exits import Outcome
 from panto_ros.run.outcome import run
-from panto_ros.run.plan import plan_run
+from panto_ros.run.plan import LINE_REPORT, plan_run
 
 from .conftest import wait_until
 
@@ -140,6 +140,15 @@ def test_lockstep_equals_simulate(probe, tmp_path):
     loop = json.loads(plan.loop_report_path.read_text())
     assert loop['steps'] == plan.steps and loop['state'] == 'done'
     assert loop['retransmits'] == 0
+    # Each sample's cost is the sum of its stages and the line step (the same clock
+    # readings), so no stage's max exceeds the cost's, nor the cost's their sum.
+    line = json.loads((plan.bag / LINE_REPORT).read_text())
+    stages = line['stages_us']
+    assert set(stages) == {'before_step', 'wire_out', 'odometry_out'}
+    top = line['step_us']['max']
+    for st in stages.values():
+        assert 0 <= st['p50'] <= st['p99'] <= st['max'] <= top + 1e-3
+    assert top <= sum(st['max'] for st in stages.values()) + line['physics_us']['max'] + 1e-3
 
 
 @pytest.mark.slow
