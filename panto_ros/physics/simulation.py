@@ -51,9 +51,8 @@ class PantographSide:
 
     def advance(self, z_wire: float, v_wire: float, actuator: float = 0.0) -> float:
         """Advance one tick against the wire at the tick start; return the new force."""
-        self.x = self.stepper.step(self.t, self.x, z_wire, v_wire, actuator)
+        self.x, self.force = self.stepper.step_force(self.t, self.x, z_wire, v_wire, actuator)
         self.t += self.dt
-        self.force = self.stepper.contact_force(self.x, z_wire + v_wire * self.dt, v_wire)
         return self.force
 
     def head(self) -> tuple[float, float]:
@@ -179,7 +178,7 @@ class CatenarySide:
     def advance(self, force: float) -> tuple[float, float]:
         """Advance one tick under ``force``; return the wire state at the new time."""
         self.n += 1
-        self.catenary.step(self.dt, self.position, force)
+        self.catenary.step(self.dt, self.position_at(self.n), force)
         return self.catenary.wire()
 
     def start_multi(self, static_forces) -> list[tuple[float, float]]:
@@ -474,14 +473,17 @@ def _run_ticks(sides: list[PantographSide], line: CatenarySide, wires, n_steps: 
     """
     n_p = len(sides)
     outs, states, streams, block = rows.outs, rows.states, rows.streams, rows.block
+    if n_p == 1:
+        # One pantograph: the same steps without the lists and arrays of N contacts.
+        _one_loop(sides[0], line, wires[0], actuator, n_steps, outs[0],
+                  states[0] if states is not None else None, block,
+                  streams[0] if streams is not None else None)
+        return
     j = 0
     for i in range(n_steps):
         fa = actuator(sides[0].t) if actuator is not None else 0.0
         forces = [side.advance(zw, vw, fa) for side, (zw, vw) in zip(sides, wires)]
-        if n_p == 1:
-            wires = [line.advance(forces[0])]
-        else:
-            wires = line.advance_multi(forces)
+        wires = line.advance_multi(forces)
         t, xs = line.time, line.positions
         for k in range(n_p):
             zh, vh = sides[k].head()
@@ -584,6 +586,29 @@ def _simulate_wires(pantograph, catenary, contact, *, speed, distance, dt, subst
         time=e, position=e, force=e, head_z=e, head_v=e, wire_z=e, wire_v=e, speed=speed,
         dt=dt, initial_force=f0, evaluation_window=ev, streamed=stream.report(),
         final_time=line.time)
+
+
+def _one_loop(side: PantographSide, line: CatenarySide, wire, actuator, n_steps: int,
+              out: np.ndarray, states: np.ndarray | None, block: int, stream) -> None:
+    """Run ``simulate()``'s ticks for one pantograph (rows of ``out`` as its loop's)."""
+    advance, head, line_advance = side.advance, side.head, line.advance
+    position_at, dt = line.position_at, line.dt
+    zw, vw = wire
+    last = n_steps - 1
+    j = 0
+    for i in range(n_steps):
+        fa = actuator(side.t) if actuator is not None else 0.0
+        f = advance(zw, vw, fa)
+        zw, vw = line_advance(f)
+        zh, vh = head()
+        n = line.n
+        out[j] = (n * dt, position_at(n), f, zh, vh, zw, vw)
+        if states is not None:
+            states[i] = side.x
+        j += 1
+        if stream is not None and (j == block or i == last):
+            stream.add(out[:j, 0], out[:j, 1], out[:j, 2])
+            j = 0
 
 
 class NewmarkPantograph:

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.linalg import blas, lapack
 import scipy.sparse
 
-from panto_ros.physics.catenary import beam
+from panto_ros.physics.catenary import beam, kernels
 from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_sections
 from panto_ros.physics.catenary.deviation import InfeasibleDeviation
 from panto_ros.physics.params import ConfigError, ParamReader
@@ -43,6 +43,18 @@ except ImportError:  # pragma: no cover - other scipy layouts
 # k wide enough that what is cut off is below this fraction of its peak, i.e. far
 # below double rounding.
 RESPONSE_CUTOFF = 1e-30
+#: The predictor and Newmark update through the compiled kernels (kernels.py) when numba
+#: is there; False takes LAPACK and numpy (the same results up to round-off). Set False
+#: by the first factor when numba fails to import.
+USE_KERNELS = kernels.AVAILABLE
+
+
+def _kernels() -> bool:
+    """Load the kernels if ``USE_KERNELS``; whether the step takes them."""
+    global USE_KERNELS
+    if USE_KERNELS and not kernels.load():
+        USE_KERNELS = False
+    return USE_KERNELS
 
 
 def one_blas_thread():
@@ -95,6 +107,11 @@ class _Factor:
         # right-hand side (the share of it that K y2 / ck does not already hold).
         self.cx_parts = [(sl, c / self.ck) for sl, c in cat.cx_parts]
         self.a1 = a1
+        if _kernels():  # the kernels' form of the same (kernels.predict)
+            self.cx_full = np.zeros(cat.ndof)
+            for sl, c in self.cx_parts:
+                self.cx_full[sl] += c
+            self.fwd, self.bwd, self.rdiag = kernels.scaled_factor(self.chol)
         # Dropper responses and their mutual flexibility.
         nd = cat.n_droppers
         D = np.zeros((cat.ndof, nd))
@@ -102,6 +119,13 @@ class _Factor:
         D[cat.d_m, np.arange(nd)] = -1.0
         Gd = self.solve(D)
         self.GdT = np.ascontiguousarray(Gd.T)   # droppers x dofs: rows gather fast
+        # Each dropper's response decays along the line like a contact response: the
+        # dofs where it exceeds RESPONSE_CUTOFF of its peak, (first, end) per dropper,
+        # are all a slack dropper's correction needs to touch.
+        big = np.abs(self.GdT) > RESPONSE_CUTOFF * np.abs(self.GdT).max(axis=1, keepdims=True)
+        first = big.argmax(axis=1)
+        end = cat.ndof - big[:, ::-1].argmax(axis=1)
+        self.gd_span = list(zip(first.tolist(), end.tolist()))
         self.H = Gd[cat.d_c, :] - Gd[cat.d_m, :]
         self.k_eff = cat.k_dropper * (1.0 + a1 * be)
         self.blocks: dict[int, tuple] = {}
@@ -313,6 +337,7 @@ class FemCatenary(Catenary):
         # Cached contact responses kept per factor (0: all, as a moving window keeps
         # those of the spans its contact points keep crossing).
         self.block_limit = 64
+        self._ell = None   # M row by row for the kernels (kernels.ell_rows), when used
         self._static = None
         if deviation is not None and deviation.length_error:
             self._dropper_length_errors(deviation.dropper_length_errors(self.n_droppers),
@@ -755,6 +780,8 @@ class FemCatenary(Catenary):
         fac = self.factor(dt)
         for e in elements:
             fac.element_block(self, e)
+        if _kernels():
+            kernels.warm_up()
 
     def factor(self, dt: float) -> _Factor:
         """Return the factorised Newmark matrix for step ``dt`` (built once per size)."""
@@ -927,6 +954,13 @@ class FemCatenary(Catenary):
         """
         u, v = self.u, self.v
         y1 = self._y1
+        if USE_KERNELS:
+            if self._ell is None:
+                self._ell = kernels.ell_rows(self.Mcsr)
+            out = np.empty(self.ndof)
+            kernels.predict(u, v, self.a, fac.p_u, fac.p_v, *self._ell, fac.cx_full, fac.a1,
+                            fac.fwd, fac.bwd, fac.rdiag, fac.q_u, fac.q_v, y1, out)
+            return out
         np.multiply(u, fac.p_u, out=y1)
         daxpy(v, y1, a=fac.p_v)
         daxpy(self.a, y1)
@@ -953,13 +987,16 @@ class FemCatenary(Catenary):
 
     def _newmark_update(self, dt: float, u_new: np.ndarray) -> None:
         # a' = 4/dt^2 (u' - u) - 4/dt v - a,  v' = 2/dt (u' - u) - v, in place.
-        du = np.subtract(u_new, self.u, out=self._du)
         a, v = self.a, self.v
-        np.negative(a, out=a)
-        daxpy(du, a, a=4.0 / dt ** 2)
-        daxpy(v, a, a=-4.0 / dt)
-        np.negative(v, out=v)
-        daxpy(du, v, a=2.0 / dt)
+        if USE_KERNELS:
+            kernels.newmark(self.u, u_new, v, a, dt)
+        else:
+            du = np.subtract(u_new, self.u, out=self._du)
+            np.negative(a, out=a)
+            daxpy(du, a, a=4.0 / dt ** 2)
+            daxpy(v, a, a=-4.0 / dt)
+            np.negative(v, out=v)
+            daxpy(du, v, a=2.0 / dt)
         self.u = u_new
         # Dropper stretch (known from the solve on the fast path) and its rate.
         s_new = self._s_next
@@ -1006,13 +1043,24 @@ class FemCatenary(Catenary):
                 self._s_next = s_new
                 return u_lin, F
         self._s_next = None
-        S, r, F = active_set(self.slack, t0p, ke, s_lin, dgc, fac.H, ngc, w_free, kc, contact,
-                             self._f_given)
+        if contact is None and USE_KERNELS:   # a prescribed force: the compiled loop
+            F = self._f_given
+            S, r, settled = kernels.active_set_force(self.slack, t0p, ke, s_lin, dgc, fac.H,
+                                                     F)
+            if not settled:
+                raise RuntimeError('dropper/contact active set did not settle')
+        else:
+            S, r, F = active_set(self.slack, t0p, ke, s_lin, dgc, fac.H, ngc, w_free, kc,
+                                 contact, self._f_given)
         self.slack = S
         gc *= F
         u_lin[lo:hi] += gc
-        if S.size:
-            u_lin += r @ fac.GdT[S]
+        # Row by row over each response's reach: r @ GdT[S] copies |S| full rows first
+        # (30 us for 5 droppers) and adds 0 to every dof beyond them.
+        gdt, spans = fac.GdT, fac.gd_span
+        for i, ri in zip(S.tolist(), r.tolist()):
+            a, b = spans[i]
+            daxpy(gdt[i, a:b], u_lin[a:b], a=ri)
         return u_lin, F
 
     def step(self, dt: float, x_next: float, force: float) -> None:
