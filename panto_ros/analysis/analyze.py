@@ -677,11 +677,15 @@ def bag_verdict(reader, ana: ForceAnalysis, result: Result, use_odo: bool) -> di
     custom = (getattr(reader, 'metadata', None) or {}).get('custom_data') or {}
     if custom.get('write_error'):
         reasons.append(f'bag: the recorder stopped writing: {custom["write_error"]}')
+    rig = verdict.rig_outcome(bd.rig_statuses(reader))
+    # A rig run: what rig_bridge found doubtful (its last rig/status) degrades it, as
+    # panto run's verdict does from its report.
+    reasons += [f'rig_bridge: {r}' for r in (rig or {}).get('degraded_reasons') or []]
     out = verdict.judge(result.checks, result.report.samples, reasons)
     out['notes'] = notes + verdict.scheduling_note(loop, reasons)
     out['run_id'] = str((loop or {}).get('run_id') or custom.get('run_id') or '')
     # A rig run: a trip on rig/status outweighs every other verdict.
-    return verdict.apply_rig(out, verdict.rig_outcome(bd.rig_statuses(reader)))
+    return verdict.apply_rig(out, rig)
 
 
 def geometry_from_catenary(catenary) -> dict:

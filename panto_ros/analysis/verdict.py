@@ -211,9 +211,12 @@ def rig_outcome(statuses: list[Mapping[str, Any]] | None = None,
         park = PARKED
     else:
         park = PARK_NOT_STATED
+    # What the bridge rode or found doubtful (a stall, a model off: watch.py): its
+    # status keeps the list, its report the same list as degraded_reasons.
+    degraded = list((report or {}).get('degraded_reasons') or last.get('degraded') or [])
     return {'tripped': bool(trips), 'trip': trips[0] if trips else None,
             'trips': len(trips), 'phase': phase, 'parked': parked, 'actuator': actuator,
-            'park': park}
+            'park': park, 'degraded_reasons': degraded}
 
 
 def rig_text(rig: Mapping[str, Any]) -> str:

@@ -17,6 +17,7 @@ import dataclasses
 import gc
 import json
 import math
+import re
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -513,6 +514,24 @@ class RigBridge(LifecycleNode):
             self.degraded_reasons.append(reason)
         self.get_logger().warning(f'degraded: {reason}', throttle_duration_sec=1.0)
 
+    def _judge_models(self) -> dict | None:
+        """Degrade the run when a watched model is off beyond its bound (physics/rig/watch.py).
+
+        The watch's reasons replace their earlier wording (the amounts move as the fits
+        go on); a reason stays once given, as the run's samples before it are suspect.
+        """
+        core = self.core
+        if core is None or core.actuator_watch.fits == 0:
+            return None
+        rep = core.watch_report()
+        before = list(self.degraded_reasons)
+        for reason in rep['degraded_reasons']:
+            # Its wording up to the first figure names it.
+            self._degrade(reason, replaces=re.split(r'[-+\d]', reason, maxsplit=1)[0])
+        if self.degraded_reasons != before:
+            self._phase_changed(force=True)
+        return rep
+
     def _lockstep_complete(self) -> bool:
         """Lockstep: whether every hardware stream has its sample of the cell's stamp."""
         key = self.cell[0] if self.cell is not None else None
@@ -638,6 +657,7 @@ class RigBridge(LifecycleNode):
             core.sent(self.loop_n, f)
             if self.n_steps is not None and self.loop_n >= self.n_steps:
                 self.run_complete = True
+                self._judge_models()
                 if self.cfg.exit_when_parked:
                     self._exit_after_park = True
                 self._stop_loop()
@@ -1023,6 +1043,21 @@ class RigBridge(LifecycleNode):
             values['force_n'] = core.force
             values['follow_error_m'] = core.follow.error
             values['shaped_commands'] = core.shaper.limited
+            rep = self._judge_models()
+            if rep is not None:
+                act, pan = rep['actuator'], rep['pantograph']
+                values.update({'actuator_delay_ms': act['delay_ms'],
+                               'actuator_delay_configured_ms': act['configured_delay_ms'],
+                               'actuator_natural_hz': act['natural_hz'],
+                               'actuator_natural_configured_hz': act['configured_natural_hz'],
+                               'actuator_model_rms_error_mm': act['rms_error_mm'],
+                               'actuator_fits': act['fits']})
+                if pan is not None:
+                    values.update({'pantograph_model_rms_error_n': pan['rms_error_n'],
+                                   'pantograph_model_relative_error': pan['relative_error']})
+                if rep['degraded_reasons'] and level == OK:
+                    level = WARN
+                    text += '; degraded: ' + '; '.join(rep['degraded_reasons'])
             if core.trip is not None:
                 values['trip_code'] = core.trip.code
                 values['trip_reason'] = core.trip.reason
@@ -1071,11 +1106,13 @@ class RigBridge(LifecycleNode):
                 'gc_pauses': {f'gen{g}': {'count': c, 'longest_ms': m * 1e3}
                               for g, (c, m) in self.gc_pauses.items()},
                 'gc_collector': self.gc.as_dict(),
+                'model_watch': core.watch_report() if core else None,
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 
     def finish(self, interrupted: bool) -> None:
         """Publish the last status and diagnostics; write the report."""
+        self._judge_models()
         self._publish_status('exiting')
         self._publish_diagnostics()
         rep = self.report()

@@ -50,6 +50,7 @@ from panto_ros.physics.rig.supervision import (
     ParkCheck,
     offset_drift,
 )
+from panto_ros.physics.rig.watch import ActuatorWatch, PantographWatch
 
 #: m, a t0 wire this far from the segment is reached by a move before the loop closes
 REPOSITION_TOLERANCE = 2e-4
@@ -93,6 +94,10 @@ class BridgeCore:
                                         self.estimator.model)
         self.pantograph = panto
         self.compensator = Compensator(rig, dt, kind, line, panto)
+        # The models checked against the measurement while the loop runs (watch.py).
+        self.actuator_watch = ActuatorWatch(rig.actuator, dt)
+        self.pantograph_watch = PantographWatch(dt) if panto is not None else None
+        self._closed_at = None  # stamp of the sample the loop closed at (s)
         # Samples between the sample a command answers and the period it acts in: 0 in
         # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
         # has begun (the loop through the catenary takes about a millisecond).
@@ -195,6 +200,10 @@ class BridgeCore:
     def close_loop(self) -> None:
         """Close the loop (the line started under the t0 force): follow the wire from now on."""
         self.compensator.reset()
+        self.actuator_watch.reset()
+        self._closed_at = self.segment[0] if self.segment is not None else None
+        if self.pantograph_watch is not None:
+            self.pantograph_watch.reset()
         if self.pantograph is not None:
             # The pantograph model settles on the segment as the newest sample has it,
             # so the first command already predicts from the present force.
@@ -202,6 +211,12 @@ class BridgeCore:
             if self.segment is not None:
                 self.pantograph.observe(*self.segment, self.force)
         self.phase = 'running'
+
+    def watch_report(self) -> dict:
+        """Return the watched models' figures and why they degrade the run (watch.py)."""
+        from panto_ros.physics.rig.watch import report
+        now = self.segment[0] if self.segment is not None else None
+        return report(self.actuator_watch, self.pantograph_watch, self._closed_at, now)
 
     def deactivate(self, z_now: float) -> None:
         """Ramp out to park."""
@@ -317,8 +332,11 @@ class BridgeCore:
         f = self.estimator.force(reading, t, z, v, a)
         self.force = f
         self.segment = (ts, z, v)
-        if self.pantograph is not None and self.phase == 'running':
-            self.pantograph.observe(ts, z, v, f)
+        if self.phase == 'running':
+            self.actuator_watch.sample(ts, z)
+            if self.pantograph is not None:
+                self.pantograph.observe(ts, z, v, f)
+                self.pantograph_watch.sample(self.pantograph.error, f)
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}
@@ -384,6 +402,8 @@ class BridgeCore:
         self._command_at = at = max(at, self._command_at)
         self.estimator.commanded(at, u)
         self.follow.command(at, u)
+        if self.phase == 'running':
+            self.actuator_watch.command(at, u)
         return u
 
     def next_command(self, now: float | None = None) -> float | None:

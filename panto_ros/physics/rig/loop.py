@@ -132,7 +132,8 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     return RigRun(time=out[:, 0], position=out[:, 1], force=out[:, 2], true_force=out[:, 3],
                   wire_z=out[:, 4], segment_z=out[:, 5], command=out[:, 6], dt=dt,
                   evaluation_window=catenary.evaluation_window(), tare=core.estimator.tare,
-                  would_trip=would, saturated=virtual.actuator.saturated)
+                  would_trip=would, saturated=virtual.actuator.saturated,
+                  extra={'watch': core.watch_report()})
 
 
 def _model_of(pantograph, model, speed: float, kind: str):
@@ -229,7 +230,8 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     forces, wire = loop.run(zw, vw, steps)
     return {'force': forces, 'wire_z': wire, 't0_force': t0_sent,
             'tare': core.estimator.tare, 'handshakes': handshakes, 'phase': core.phase,
-            'trip': core.trip.as_dict() if core.trip else None}
+            'trip': core.trip.as_dict() if core.trip else None,
+            'watch': core.watch_report()}
 
 
 class _Lockstep:

@@ -1,0 +1,376 @@
+"""Watch the bridge's models while the loop runs: the actuator's and the pantograph's.
+
+The compensation inverts an actuator model (delay, natural frequency) and, with the
+``model`` predictor, predicts the force with a pantograph model. Either one off by a
+little moves the run's statistics with nothing tripping (a 1 ms delay error: s -18 %,
+issue 22), so both are checked against the measurement while the loop runs:
+
+- :class:`ActuatorWatch`: the commands sent and the measured segment over the last
+  ``window`` seconds; every ``every`` seconds a few Gauss-Newton steps fit the delay and
+  the natural frequency (the damping is held at the configured value) to that window,
+  starting from the previous fit, with the sampled model of :mod:`.identify` (an IIR
+  filter, whose coefficients come in closed form here: no matrix exponential). The
+  window's first ``SKIP`` seconds only settle the model's initial state.
+- :class:`PantographWatch`: the measured contact force minus the pantograph model's
+  (:class:`.compensation.PantographPredictor`'s ``error``), both low-passed at 20 Hz
+  as EN 50318 judges the force, as an rms against the force's standard deviation.
+
+:func:`verdict` turns the estimates into degraded reasons, with the amounts, beyond
+the bounds found by the sensitivity study of docs/rig.md ("Watching the models").
+Pure code: the caller passes sample stamps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# The bounds: the sensitivity study of docs/rig.md ("Watching the models",
+# bench/bench_watch.py: simple, 250 km/h, 'model' predictor, a 3 ms / 55 Hz rig).
+#: s, a delay error beyond this degrades the run: 0.1 ms moved s by 0.1 % at most,
+#: 0.15 ms already by 10-13 % (the bridge's actuator models resolve the delay to their
+#: quarter-sample sub-step, so an error past 0.125 ms acts as a whole 0.25 ms)
+DELAY_BOUND = 0.1e-3
+#: 1, a natural-frequency error (estimate against the configured) beyond this: 2 %
+#: moved the truth's s by 1.0 % and the reported s by 1.7 %, 3 % the reported by 2.6 %
+NATURAL_BOUND = 0.02
+#: 1, the pantograph model's force error (rms, 20 Hz) against the force's s beyond
+#: this: up to 69 % (head mass +30 %, head stiffness -30 %, frame damping x2 at once)
+#: s moved by 0.1 % at most; at 294 % (head mass -30 %) the loop chattered (s +81 %).
+#: Half of that 69 %, since issue 22's realtime rig went unstable on a combination
+#: that reads 66 % here.
+PANTOGRAPH_BOUND = 0.35
+#: s, the loop must have run this long before a model is judged (a full window)
+JUDGE_AFTER = 3.0
+#: the actuator is judged on the median of this many of its newest estimates
+JUDGED_FITS = 5
+#: Hz, the low-pass of the pantograph check (EN 50318's evaluation filter)
+FILTER_HZ = 20.0
+#: s, the start of each window that only settles the model's initial state
+SKIP = 0.05
+
+
+def taps(dt: float, delay: float, natural_hz: float, damping: float):
+    """Return (d, b1, b2, b3, tr, det): the sampled delay + second-order response.
+
+    The response to a command held over each sample (x_n applied from sample n on) is
+    ``y_n = b1 x_(n-d-1) + b2 x_(n-d-2) + b3 x_(n-d-3) + tr y_(n-1) - det y_(n-2)``:
+    the modified z-transform of :func:`.identify.response`, with the zero-order-hold
+    integrals in closed form for an underdamped response (no matrix exponential).
+    """
+    w = 2.0 * math.pi * natural_hz
+    zeta = damping
+    d = int(math.floor(delay / dt + 1e-9))
+    frac = delay / dt - d
+    if not (w > 0 and 0 < zeta < 1):
+        from panto_ros.physics.rig.identify import _gammas
+        phi, ga, gb = (m.tolist() for m in _gammas(w, zeta, dt, frac))
+    else:
+        wd = w * math.sqrt(1.0 - zeta * zeta)
+        sg = zeta * w
+
+        def phi_of(h):
+            e = math.exp(-sg * h)
+            c, s = math.cos(wd * h), math.sin(wd * h)
+            return ((e * (c + sg / wd * s), e * s / wd),
+                    (-w * w * e * s / wd, e * (c - sg / wd * s)))
+        phi = phi_of(dt)
+        pb = phi_of((1.0 - frac) * dt)
+        pf = phi_of(frac * dt)
+        # The held step's integral: Gamma(h) = (I - Phi(h)) [1, 0] (unit DC gain).
+        gb = (1.0 - pb[0][0], -pb[1][0])
+        gf = (1.0 - pf[0][0], -pf[1][0])
+        ga = (pb[0][0] * gf[0] + pb[0][1] * gf[1], pb[1][0] * gf[0] + pb[1][1] * gf[1])
+    tr = phi[0][0] + phi[1][1]
+    det = phi[0][0] * phi[1][1] - phi[0][1] * phi[1][0]
+    cb = phi[0][1] * gb[1] - phi[1][1] * gb[0]
+    ca = phi[0][1] * ga[1] - phi[1][1] * ga[0]
+    return d, gb[0], cb + ga[0], ca, tr, det
+
+
+def response(u: np.ndarray, dt: float, delay: float, natural_hz: float,
+             damping: float) -> np.ndarray:
+    """Return the sampled position response to the held command ``u`` (from rest at u[0])."""
+    from scipy.signal import lfilter
+    d, b1, b2, b3, tr, det = taps(dt, delay, natural_hz, damping)
+    b = np.zeros(d + 4)
+    b[d + 1:d + 4] = (b1, b2, b3)
+    u = np.asarray(u, dtype=float)
+    return u[0] + lfilter(b, [1.0, -tr, det], u - u[0])
+
+
+class _Filter:
+    """One sampled actuator model run sample by sample (see :func:`taps`)."""
+
+    __slots__ = ('d', 'b1', 'b2', 'b3', 'tr', 'det', 'y1', 'y2')
+
+    def __init__(self):
+        self.y1 = self.y2 = 0.0
+
+    def set(self, dt, delay, natural_hz, damping) -> None:
+        self.d, self.b1, self.b2, self.b3, self.tr, self.det = taps(dt, delay, natural_hz,
+                                                                    damping)
+
+    def step(self, h: list) -> float:
+        d = self.d
+        y = (self.b1 * h[-1 - d] + self.b2 * h[-2 - d] + self.b3 * h[-3 - d]
+             + self.tr * self.y1 - self.det * self.y2)
+        self.y2, self.y1 = self.y1, y
+        return y
+
+
+class ActuatorWatch:
+    """Online fit of the actuator's delay and natural frequency to the loop's record.
+
+    A recursive Gauss-Newton fit (a prediction-error method, Ljung, "System
+    Identification", 2nd ed., 1999, ch. 11): the sampled model at the present estimate
+    and at two small perturbations of it (delay, natural frequency) run on the commands
+    sent, sample by sample; their differences are the residual's sensitivities. Each
+    block of ``every`` seconds sums the normal equations of the residual (the model
+    minus the measured segment) and ends with one Gauss-Newton step of the estimate.
+    The damping is held at the configured value. Cost per sample: a few microseconds,
+    no batch (a fit over a stored window took 0.7 ms at once, a missed tick in
+    realtime).
+    """
+
+    #: Longest delay the fit can reach, in samples (the command history it keeps).
+    MAX_DELAY_SAMPLES = 100
+
+    def __init__(self, actuator, dt: float, *, every: float = 0.5):
+        self.model = actuator  # the configured ActuatorModel
+        self.dt = float(dt)
+        self.every = max(1, int(round(every / self.dt)))
+        self.skip = int(round(SKIP / self.dt))
+        self._f = [_Filter() for _ in range(4)]  # estimate, +delay, +natural, configured
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the record (the loop closes again); start from the configured model."""
+        m = self.model
+        self._cmds: list[tuple[float, float]] = []
+        self._prev_t = None
+        self._u0 = None
+        self._h: list[float] = []
+        self.delay = float(m.delay)
+        self.natural_hz = float(m.natural_hz)
+        self._f[3].set(self.dt, m.delay, m.natural_hz, m.damping)
+        for f in self._f:
+            f.y1 = f.y2 = 0.0
+        self._retune()
+        self.fits = 0
+        self.samples = 0
+        self._n = 0  # samples in the present block
+        self._sums = [0.0] * 9
+        self.rms_error = None  # m, the configured model's residual over the last block
+        self.rms_fit = None  # m, the estimate's residual over the last block
+        self.rms_motion = None  # m, the segment's motion about its mean over it
+        self.history: list[tuple[float, float, float]] = []  # (t, delay, natural_hz)
+
+    def _retune(self) -> None:
+        m, dt = self.model, self.dt
+        self._dtau = 0.05 * dt
+        self._dfn = 0.005 * m.natural_hz
+        self._f[0].set(dt, self.delay, self.natural_hz, m.damping)
+        self._f[1].set(dt, self.delay + self._dtau, self.natural_hz, m.damping)
+        self._f[2].set(dt, self.delay, self.natural_hz + self._dfn, m.damping)
+
+    def command(self, at: float, u: float) -> None:
+        """Note the command ``u`` in effect at the rig from time ``at``."""
+        self._cmds.append((at, u))
+
+    def sample(self, t: float, z: float) -> bool:
+        """Take the measured segment ``z`` at ``t``; return whether the estimate moved."""
+        tp, self._prev_t = self._prev_t, t
+        if tp is None:
+            return False
+        # The command in effect over the period that starts at the previous sample.
+        cmds = self._cmds
+        i = len(cmds) - 1
+        while i > 0 and cmds[i][0] > tp + 1e-9:
+            i -= 1
+        if i < 0 or cmds[i][0] > tp + 1e-9:
+            return False
+        if i > 0:
+            del cmds[:i]
+        h = self._h
+        if self._u0 is None:
+            # At rest on the first command: the history before it is that command.
+            self._u0 = cmds[0][1]
+            h.extend([0.0] * (self.MAX_DELAY_SAMPLES + 4))
+        h.append(cmds[0][1] - self._u0)
+        if len(h) > 2 * (self.MAX_DELAY_SAMPLES + 4):
+            del h[:self.MAX_DELAY_SAMPLES + 4]
+        f0, f1, f2, fc = self._f
+        y0 = f0.step(h)
+        y1 = f1.step(h)
+        y2 = f2.step(h)
+        yc = fc.step(h)
+        self.samples += 1
+        self._n += 1
+        if self._n <= self.skip:
+            return False  # the models' state settles after a new estimate
+        zz = z - self._u0
+        r = y0 - zz
+        j1 = (y1 - y0) / self._dtau
+        j2 = (y2 - y0) / self._dfn
+        s = self._sums
+        s[0] += j1 * j1
+        s[1] += j1 * j2
+        s[2] += j2 * j2
+        s[3] += j1 * r
+        s[4] += j2 * r
+        s[5] += r * r
+        s[6] += (yc - zz) * (yc - zz)
+        s[7] += zz
+        s[8] += zz * zz
+        if self._n < self.every:
+            return False
+        self._step(t)
+        return True
+
+    def _step(self, t: float) -> None:
+        """One Gauss-Newton step from the block's normal equations; start a new block."""
+        a11, a12, a22, g1, g2, rr, cc, sz, szz = self._sums
+        n = self._n - self.skip
+        self.rms_fit = math.sqrt(rr / n)
+        self.rms_error = math.sqrt(cc / n)
+        self.rms_motion = math.sqrt(max(0.0, szz / n - (sz / n) ** 2))
+        # Levenberg's damping keeps a poorly excited block (the segment at rest) still.
+        a11 *= 1.0 + 1e-3
+        a22 *= 1.0 + 1e-3
+        det = a11 * a22 - a12 * a12
+        if det > 0 and self.rms_motion > 1e-6:
+            m, dt = self.model, self.dt
+            s1 = -(a22 * g1 - a12 * g2) / det
+            s2 = -(a11 * g2 - a12 * g1) / det
+            s1 = max(-0.5 * dt, min(0.5 * dt, s1))
+            s2 = max(-0.1 * self.natural_hz, min(0.1 * self.natural_hz, s2))
+            self.delay = max(0.0, min((self.MAX_DELAY_SAMPLES - 1) * dt, self.delay + s1))
+            self.natural_hz = max(0.2 * m.natural_hz, min(5.0 * m.natural_hz,
+                                                          self.natural_hz + s2))
+            self._retune()
+        self.fits += 1
+        self.history.append((t, self.delay, self.natural_hz))
+        self._n = 0
+        self._sums = [0.0] * 9
+
+    def as_dict(self) -> dict:
+        """Return the estimate against the configured model (JSON-ready)."""
+        m = self.model
+        return {'fits': self.fits,
+                'delay_ms': self.delay * 1e3, 'configured_delay_ms': m.delay * 1e3,
+                'delay_error_ms': (self.delay - m.delay) * 1e3,
+                'natural_hz': self.natural_hz, 'configured_natural_hz': m.natural_hz,
+                'natural_error': self.natural_hz / m.natural_hz - 1.0,
+                'rms_error_mm': None if self.rms_error is None else self.rms_error * 1e3,
+                'rms_fit_mm': None if self.rms_fit is None else self.rms_fit * 1e3,
+                'rms_motion_mm': None if self.rms_motion is None else self.rms_motion * 1e3}
+
+
+class PantographWatch:
+    """The pantograph model's force error against the measured force, at 20 Hz."""
+
+    def __init__(self, dt: float, filter_hz: float = FILTER_HZ):
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * filter_hz * float(dt))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the record."""
+        self._e = None
+        self._f = None
+        self.samples = 0
+        self._se = self._sf = self._sff = 0.0
+
+    def sample(self, error: float, force: float) -> None:
+        """Take the model's error (measured minus predicted, N) and the measured force."""
+        a = self.alpha
+        if self._e is None:
+            self._e, self._f = error, force
+        else:
+            self._e += a * (error - self._e)
+            self._f += a * (force - self._f)
+        self.samples += 1
+        e, f = self._e, self._f
+        self._se += e * e
+        self._sf += f
+        self._sff += f * f
+
+    @property
+    def rms_error(self) -> float | None:
+        """N, rms of the model's low-passed force error."""
+        return math.sqrt(self._se / self.samples) if self.samples else None
+
+    @property
+    def force_std(self) -> float | None:
+        """N, standard deviation of the low-passed measured force (its s)."""
+        if not self.samples:
+            return None
+        m = self._sf / self.samples
+        return math.sqrt(max(0.0, self._sff / self.samples - m * m))
+
+    @property
+    def relative(self) -> float | None:
+        """The rms error against the force's s."""
+        s = self.force_std
+        return self.rms_error / s if s else None
+
+    def as_dict(self) -> dict:
+        """Return the figures (JSON-ready)."""
+        return {'samples': self.samples, 'rms_error_n': self.rms_error,
+                'force_s_n': self.force_std, 'relative_error': self.relative}
+
+
+def _median(values):
+    v = sorted(values)
+    n = len(v)
+    return None if not n else (v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2]))
+
+
+def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
+           closed_at: float | None, now: float | None) -> dict:
+    """Return the watch's figures and the degraded reasons, with the amounts (JSON).
+
+    ``closed_at`` and ``now``: the stamps of the samples the loop closed at and of the
+    newest (s). The actuator is judged on the median of its last JUDGED_FITS estimates
+    made JUDGE_AFTER or more after the loop closed (the first start from the configured
+    model and converge over a few seconds); the pantograph on its error over the loop.
+    """
+    act = actuator.as_dict()
+    running = 0.0 if closed_at is None or now is None else now - closed_at
+    judged = [(d, f) for t, d, f in actuator.history
+              if closed_at is not None and t - closed_at >= JUDGE_AFTER][-JUDGED_FITS:]
+    m = actuator.model
+    reasons = []
+    if judged:
+        delay = _median([d for d, _ in judged])
+        fn = _median([f for _, f in judged])
+        act.update(judged_fits=len(judged), median_delay_ms=delay * 1e3,
+                   median_natural_hz=fn)
+        err = delay - m.delay
+        if abs(err) > DELAY_BOUND:
+            reasons.append(
+                f'actuator model: the segment follows the commands with a delay of '
+                f'{delay * 1e3:.2f} ms, the rig config states {m.delay * 1e3:.2f} ms '
+                f'({err * 1e3:+.2f} ms; beyond {DELAY_BOUND * 1e3:g} ms the '
+                'compensation moves s by more than 2 %: identify the actuator again)')
+        rel = fn / m.natural_hz - 1.0
+        if abs(rel) > NATURAL_BOUND:
+            reasons.append(
+                f'actuator model: the segment follows with a natural frequency of '
+                f'{fn:.1f} Hz, the rig config states {m.natural_hz:g} Hz ({rel:+.1%}; '
+                f'beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
+                'identify the actuator again)')
+    pan = pantograph.as_dict() if pantograph is not None else None
+    if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
+            and pan['relative_error'] > PANTOGRAPH_BOUND:
+        reasons.append(
+            f"pantograph model: its force is off the measured one by "
+            f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
+            f"{pan['relative_error']:.1%} of the force's s ({pan['force_s_n']:.1f} N; "
+            f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %: '
+            'identify the pantograph, panto rig frf / fit)')
+    return {'actuator': act, 'pantograph': pan, 'running_s': running,
+            'bounds': {'delay_ms': DELAY_BOUND * 1e3, 'natural': NATURAL_BOUND,
+                       'pantograph': PANTOGRAPH_BOUND, 'judge_after_s': JUDGE_AFTER},
+            'degraded_reasons': reasons}
