@@ -27,14 +27,28 @@ from panto_ros.physics.rig import loop
 
 SPEED = 250.0 / 3.6
 TRUE = {'delay': 3e-3, 'natural_hz': 55.0, 'damping': 0.6}
-HEAD = 7.2
 ROWS = {
-    'delay': [('delay', d) for d in (-1.0, -0.5, -0.25, -0.1, 0.1, 0.25, 0.5, 1.0)],
-    'natural': [('natural', p) for p in (-20.0, -10.0, -5.0, -2.0, 2.0, 5.0, 10.0, 20.0)],
-    'pantograph': [('masses.1', p) for p in (-15.0, -5.0, 5.0, 15.0)]
-    + [('stiffness.1', p) for p in (-20.0, -10.0, 10.0)] + [('damping.0', 100.0)],
+    'delay': [('delay', d) for d in (-1.0, -0.5, -0.25, -0.15, -0.1, 0.1, 0.15, 0.25, 0.5,
+                                     1.0)],
+    'natural': [('natural', p) for p in (-20.0, -10.0, -5.0, -3.0, -2.0, 2.0, 3.0, 5.0, 10.0,
+                                         20.0)],
+    'pantograph': [('head mass', p) for p in (-30.0, -15.0, -5.0, 5.0, 15.0, 30.0)]
+    + [('head stiffness', p) for p in (-30.0, -20.0, -10.0, 10.0)]
+    + [('frame damping', 100.0), ('combined', 15.0), ('combined', 30.0)],
 }
-BASE = {'masses.1': 7.2, 'stiffness.1': 4200.0, 'damping.0': 90.0}
+#: The pantograph model's parameters (en50318_reference) and the combination of issue 22:
+#: head mass +, head stiffness -, frame damping x2.
+KEYS = {'head mass': ('masses.1', 7.2), 'head stiffness': ('stiffness.1', 4200.0),
+        'frame damping': ('damping.0', 90.0)}
+
+
+def overrides(kind: str, amount: float) -> dict:
+    """Return the pantograph model's overrides for a row."""
+    if kind == 'combined':
+        return {'masses.1': 7.2 * (1 + amount / 100), 'stiffness.1': 4200.0 * (1 - amount / 100),
+                'damping.0': 180.0}
+    key, base = KEYS[kind]
+    return {key: base * (1 + amount / 100)}
 
 
 def case(kind: str, amount: float) -> dict:
@@ -46,8 +60,7 @@ def case(kind: str, amount: float) -> dict:
     elif kind == 'natural':
         told = rig.with_actuator(natural_hz=TRUE['natural_hz'] * (1 + amount / 100))
     elif kind != 'exact':
-        model = load_pantograph('en50318_reference',
-                                {kind: BASE[kind] * (1 + amount / 100)})
+        model = load_pantograph('en50318_reference', overrides(kind, amount))
     t = time.perf_counter()
     run = loop.run_loop(load_pantograph('en50318_reference'), load_catenary('simple'), told,
                         speed=SPEED, predictor='model', line_copy=load_catenary('simple'),
@@ -110,8 +123,8 @@ def main():
                          speed=SPEED)
     rows = [('exact', 0.0)] + [r for k in args.rows.split(',') for r in ROWS[k]]
     out = []
-    print('| bridge told | truth s vs pure | reported s vs truth | est. delay error | '
-          'est. natural error | pantograph error / s | verdict |')
+    print('| bridge told | truth s vs pure | reported s vs truth | delay error seen | '
+          'natural error seen | pantograph error / s | verdict |')
     print('| --- | --- | --- | --- | --- | --- | --- |')
     for kind, amount in rows:
         r = case(kind, amount)
@@ -122,8 +135,11 @@ def main():
         p = r['watch'].get('pantograph') or {}
         unit = 'ms' if kind == 'delay' else '%'
         name = 'exact' if kind == 'exact' else f'{kind} {amount:+g} {unit}'
+        if kind == 'combined':
+            name = f'head mass +{amount:g} %, head stiffness -{amount:g} %, frame damping x2'
         rel = p.get('relative_error')
-        verdict = 'degraded' if r['watch'].get('degraded_reasons') else 'not degraded'
+        why = [x.split(':')[0] for x in r['watch'].get('degraded_reasons') or []]
+        verdict = ('degraded (' + ', '.join(sorted(set(why))) + ')') if why else 'not degraded'
         print(f'| {name} | {r["truth_s_pct"]:+.1f} % | {r["reported_s_pct"]:+.1f} % | '
               f'{a.get("delay_error_ms", float("nan")):+.2f} ms | '
               f'{100 * a.get("natural_error", float("nan")):+.1f} % | '

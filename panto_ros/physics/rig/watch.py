@@ -256,13 +256,17 @@ class ActuatorWatch:
         self._sums = [0.0] * 9
 
     def as_dict(self) -> dict:
-        """Return the estimate against the configured model (JSON-ready)."""
+        """Return the estimate against the configured model (JSON-ready).
+
+        The errors are the rig config's: configured minus estimated delay, configured
+        over estimated natural frequency, less one.
+        """
         m = self.model
         return {'fits': self.fits,
                 'delay_ms': self.delay * 1e3, 'configured_delay_ms': m.delay * 1e3,
-                'delay_error_ms': (self.delay - m.delay) * 1e3,
+                'delay_error_ms': (m.delay - self.delay) * 1e3,
                 'natural_hz': self.natural_hz, 'configured_natural_hz': m.natural_hz,
-                'natural_error': self.natural_hz / m.natural_hz - 1.0,
+                'natural_error': m.natural_hz / self.natural_hz - 1.0,
                 'rms_error_mm': None if self.rms_error is None else self.rms_error * 1e3,
                 'rms_fit_mm': None if self.rms_fit is None else self.rms_fit * 1e3,
                 'rms_motion_mm': None if self.rms_motion is None else self.rms_motion * 1e3}
@@ -347,25 +351,29 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
         fn = _median([f for _, f in judged])
         act.update(judged_fits=len(judged), median_delay_ms=delay * 1e3,
                    median_natural_hz=fn)
-        err = delay - m.delay
+        # The rig config's errors, as an identification's error is stated, judged as
+        # reported (0.01 ms, 0.1 %): a cell of the study at a bound is within it.
+        err = round((m.delay - delay) * 1e5) / 1e5
+        act.update(config_delay_error_ms=err * 1e3)
         if abs(err) > DELAY_BOUND:
             reasons.append(
                 f'actuator model: the segment follows the commands with a delay of '
-                f'{delay * 1e3:.2f} ms, the rig config states {m.delay * 1e3:.2f} ms '
-                f'({err * 1e3:+.2f} ms; beyond {DELAY_BOUND * 1e3:g} ms the '
+                f'{delay * 1e3:.2f} ms; the rig config states {m.delay * 1e3:.2f} ms, off '
+                f'by {err * 1e3:+.2f} ms (beyond {DELAY_BOUND * 1e3:g} ms the '
                 'compensation moves s by more than 2 %: identify the actuator again)')
-        rel = fn / m.natural_hz - 1.0
+        rel = round((m.natural_hz / fn - 1.0) * 1e3) / 1e3
+        act.update(config_natural_error=rel)
         if abs(rel) > NATURAL_BOUND:
             reasons.append(
                 f'actuator model: the segment follows with a natural frequency of '
-                f'{fn:.1f} Hz, the rig config states {m.natural_hz:g} Hz ({rel:+.1%}; '
-                f'beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
+                f'{fn:.1f} Hz; the rig config states {m.natural_hz:g} Hz, off by {rel:+.1%} '
+                f'(beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
                 'identify the actuator again)')
     pan = pantograph.as_dict() if pantograph is not None else None
     if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
             and pan['relative_error'] > PANTOGRAPH_BOUND:
         reasons.append(
-            f"pantograph model: its force is off the measured one by "
+            f'pantograph model: its force is off the measured one by '
             f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
             f"{pan['relative_error']:.1%} of the force's s ({pan['force_s_n']:.1f} N; "
             f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %: '

@@ -1,0 +1,54 @@
+"""A wrong actuator model degrades a rig run end to end: rig report, run verdict, the bag.
+
+``panto run --rig`` in lockstep over DDS; the bridge is told a 1 ms actuator and
+virtual_rig, through the run config's ``params``, simulates a 2 ms one (the two nodes
+read their rig configs apart).
+"""
+
+from __future__ import annotations
+
+import json
+
+import yaml
+
+from panto_ros import cli
+
+from .conftest import Output, panto
+from .test_rig_run import rig_yaml
+
+
+def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, capsys):
+    # 1 ms / 60 Hz, the taylor predictor; a quicker approach and settle (the loop closes
+    # 5 s after the start rather than 11).
+    told = rig_yaml(tmp_path, **{'ramps.approach_velocity': 0.2, 'ramps.settle_time': 0.2,
+                                 'ramps.settle_band': 10.0})
+    data = yaml.safe_load(open(told))
+    data['actuator']['delay'] = 0.002
+    true = tmp_path / 'true_rig.yaml'
+    true.write_text(yaml.safe_dump(data))
+    run_cfg = tmp_path / 'run.yaml'
+    run_cfg.write_text(yaml.safe_dump({'params': {'virtual_rig': {'rig': str(true)}}}))
+    bag = tmp_path / 'bag'
+    # 3.5 s: the watch judges its estimates from 3 s after the loop closed.
+    proc = panto('run', '--config', str(run_cfg), '--rig', told, '--mode', 'lockstep',
+                 '--catenary', 'simple', '--bag', str(bag), '--duration', '3.5')
+    out = Output(proc)
+    proc.wait(timeout=400)
+    out.join()
+    text = out.text()
+    assert proc.returncode == 4, text  # EXIT_DEGRADED
+    rep = json.loads((bag / 'rig_report.json').read_text())
+    assert rep['run_complete'] and not rep['tripped'], rep
+    act = rep['model_watch']['actuator']
+    assert abs(act['median_delay_ms'] - 2.0) < 0.05, act
+    assert abs(act['median_natural_hz'] - 60.0) < 0.6, act
+    why = [r for r in rep['degraded_reasons'] if r.startswith('actuator model:')]
+    assert len(why) == 1 and 'the rig config states 1.00 ms, off by -1.00 ms' in why[0], rep
+    quality = json.loads((bag / 'quality_report.json').read_text())
+    assert quality['verdict'] == 'degraded' and not quality['passed']
+    assert f'rig_bridge: {why[0]}' in quality['reasons'], quality['reasons']
+    # panto analyze of the bag reads it from the bridge's last rig/status.
+    cli.main(['analyze', str(bag), '--no-progress', '--json'])
+    doc = json.loads(capsys.readouterr().out)
+    assert doc['verdict'] == 'degraded' and doc['passed'] is False, doc
+    assert f'rig_bridge: {why[0]}' in doc['reasons'], doc['reasons']

@@ -1,0 +1,142 @@
+"""The model watch: the online actuator fit, the pantograph check and the degraded bounds.
+
+The bounds come from the sensitivity study of docs/rig.md ("Watching the models"); the
+batch tests below re-run its cells at and past each bound on the batch rig loop.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from panto_ros.config import load_catenary, load_pantograph, load_rig
+from panto_ros.physics.rig import identify, loop, watch
+
+SPEED = 250 / 3.6
+#: The actuator of the independent rig emulator of issue 22.
+TRUE = {'delay': 3e-3, 'natural_hz': 55.0, 'damping': 0.6}
+
+
+def true_rig():
+    return load_rig('virtual').with_actuator(**TRUE)
+
+
+@pytest.mark.parametrize('delay, natural_hz, damping', [
+    (0.0, 40.0, 0.7), (3e-3, 55.0, 0.6), (4.37e-3, 37.0, 0.3), (2.5e-3, 60.0, 1.3)])
+def test_closed_form_response_equals_identify(delay, natural_hz, damping):
+    u = identify.chirp(1e-3, 1.0, f1=80.0)
+    want = identify.response(u, 1e-3, delay, natural_hz, damping)
+    got = watch.response(u, 1e-3, delay, natural_hz, damping)
+    assert np.max(np.abs(got - want)) < 1e-9 * np.max(np.abs(want))
+
+
+def feed(w, u, y, dt):
+    """Give the watch the record as the bridge does: each sample, then its answer."""
+    for k in range(len(u)):
+        w.sample(k * dt, y[k])
+        w.command(k * dt, u[k])  # in effect from this sample on
+
+
+def test_the_fit_recovers_a_known_actuator_from_a_chirp(rig):
+    # Told 2 ms / 65 Hz; the actuator is 3.4 ms / 52 Hz (damping as told).
+    dt = 1e-3
+    told = rig.with_actuator(delay=2e-3, natural_hz=65.0, damping=0.6).actuator
+    u = np.concatenate([identify.chirp(dt, 4.0, f1=40.0)] * 2)
+    y = identify.response(u, dt, 3.4e-3, 52.0, 0.6)
+    w = watch.ActuatorWatch(told, dt)
+    feed(w, u, y, dt)
+    assert w.fits >= 14
+    assert w.delay == pytest.approx(3.4e-3, abs=0.01e-3)
+    assert w.natural_hz == pytest.approx(52.0, rel=0.002)
+    assert w.rms_fit < 1e-3 * w.rms_error
+
+
+def test_the_pantograph_check_reads_its_error_against_s():
+    # A 20 % error in phase with a 1 Hz force of s 10 N, plus noise the 20 Hz low-pass
+    # removes: 0.2 of s.
+    dt = 1e-3
+    t = np.arange(20000) * dt
+    rng = np.random.default_rng(1)
+    force = 120 + 10 * math.sqrt(2) * np.sin(2 * np.pi * t)
+    err = 0.2 * (force - 120) + rng.normal(0.0, 0.5, t.size)
+    p = watch.PantographWatch(dt)
+    for e, f in zip(err, force):
+        p.sample(e, f)
+    assert p.force_std == pytest.approx(10.0, rel=0.01)
+    assert p.relative == pytest.approx(0.2, abs=0.01)
+
+
+@pytest.fixture(scope='module')
+def reference_s():
+    return loop.reference(load_pantograph('en50318_reference'), load_catenary('simple'),
+                          speed=SPEED)['s']
+
+
+def batch(told, pantograph_model=None):
+    """Run the batch loop: simple, 250 km/h, 'model' predictor, the true rig of issue 22."""
+    run = loop.run_loop(load_pantograph('en50318_reference'), load_catenary('simple'), told,
+                        speed=SPEED, predictor='model', line_copy=load_catenary('simple'),
+                        true_rig=true_rig(), pantograph_model=pantograph_model)
+    truth, rep = run.quality('true_force').s, run.quality().s
+    return truth, rep, run.extra['watch']
+
+
+def pct(a, b):
+    return 100.0 * (a - b) / b
+
+
+def test_the_exact_rig_is_not_degraded(reference_s):
+    truth, rep, w = batch(true_rig())
+    assert abs(pct(truth, reference_s)) < 1.0 and abs(pct(rep, truth)) < 1.0
+    assert w['degraded_reasons'] == [], w
+    a = w['actuator']
+    assert abs(a['median_delay_ms'] - 3.0) < 0.01 and abs(a['median_natural_hz'] - 55) < 0.1
+    assert w['pantograph']['relative_error'] < 0.05
+
+
+def test_a_1_ms_wrong_actuator_is_degraded_with_the_amount(reference_s):
+    # The case of issue 22: told 2 ms / 65 Hz for the true 3 ms / 55 Hz; s is far off
+    # and nothing trips.
+    told = true_rig().with_actuator(delay=2e-3, natural_hz=65.0)
+    truth, rep, w = batch(told)
+    assert abs(pct(truth, reference_s)) > 5.0 and abs(pct(rep, truth)) > 5.0
+    a = w['actuator']
+    assert a['median_delay_ms'] == pytest.approx(3.0, abs=0.02)
+    assert a['median_natural_hz'] == pytest.approx(55.0, rel=0.005)
+    reasons = w['degraded_reasons']
+    assert any('delay of 3.00 ms; the rig config states 2.00 ms, off by -1.00 ms' in r
+               for r in reasons), reasons
+    assert any('natural frequency of 55.0 Hz; the rig config states 65 Hz, off by +18.2%'
+               in r for r in reasons), reasons
+
+
+def test_the_bounds_are_where_s_moves_by_2_percent(reference_s):
+    # The bounds of the sensitivity study, pinned: at each bound s moves by less than
+    # 2 % and the run is not degraded; just past the delay's, s moves by more than 5 %
+    # and the run is degraded.
+    assert watch.DELAY_BOUND == 0.1e-3
+    assert watch.NATURAL_BOUND == 0.02
+    assert watch.PANTOGRAPH_BOUND == 0.35
+    at_delay = true_rig().with_actuator(delay=TRUE['delay'] - 0.1e-3)
+    at_natural = true_rig().with_actuator(natural_hz=TRUE['natural_hz'] * 0.98)
+    for told in (at_delay, at_natural):
+        truth, rep, w = batch(told)
+        assert abs(pct(truth, reference_s)) < 2.0 and abs(pct(rep, truth)) < 2.0, told.actuator
+        assert w['degraded_reasons'] == [], w
+    past = true_rig().with_actuator(delay=TRUE['delay'] - 0.15e-3)
+    truth, rep, w = batch(past)
+    assert abs(pct(truth, reference_s)) > 5.0
+    assert any('off by -0.15 ms (beyond 0.1 ms' in r for r in w['degraded_reasons']), w
+
+
+def test_a_wrong_pantograph_model_is_judged_by_its_error():
+    # Head mass -15 %: within the bound (s does not move); frame damping x2: past it.
+    small = load_pantograph('en50318_reference', {'masses.1': 7.2 * 0.85})
+    _, _, w = batch(true_rig(), small)
+    assert 0.05 < w['pantograph']['relative_error'] < watch.PANTOGRAPH_BOUND
+    assert w['degraded_reasons'] == []
+    large = load_pantograph('en50318_reference', {'damping.0': 180.0})
+    _, _, w = batch(true_rig(), large)
+    assert w['pantograph']['relative_error'] > watch.PANTOGRAPH_BOUND
+    assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model: its force is '
+                                                             'off the measured one by')], w
