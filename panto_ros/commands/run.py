@@ -172,6 +172,9 @@ def print_rig(plan, rep: dict | None, out=sys.stdout) -> None:
     for trip in rep.get('trips') or []:
         print(f'rig TRIPPED ({trip.get("code")}) at t={trip.get("t", 0):.3f} s: '
               f'{trip.get("reason")}', file=out)
+    watched = _watched(rep.get('model_watch'))
+    if watched:
+        print(watched, file=out)
     from panto_ros.analysis import verdict
     rig = verdict.rig_outcome(report=rep)
     if rig and rig['tripped']:
@@ -180,6 +183,21 @@ def print_rig(plan, rep: dict | None, out=sys.stdout) -> None:
                verdict.PARK_NOT_STATED: 'rig park: not stated by the rig report'}[rig['park']],
               file=out)
     print(f'rig report: {plan.rig_report_path}', file=out)
+
+
+def _watched(watch: dict | None) -> str:
+    """Return one line on the bridge's models as the run measured them ('' before any fit)."""
+    act = (watch or {}).get('actuator') or {}
+    if not act.get('fits'):
+        return ''
+    text = (f"rig models: actuator delay {act['delay_ms']:.2f} ms (config "
+            f"{act['configured_delay_ms']:.2f}), natural frequency {act['natural_hz']:.1f} Hz "
+            f"(config {act['configured_natural_hz']:g})")
+    pan = watch.get('pantograph') or {}
+    if pan.get('relative_error') is not None:
+        text += (f"; pantograph model off by {pan['rms_error_n']:.2f} N rms, "
+                 f"{100 * pan['relative_error']:.0f} % of s")
+    return text
 
 
 def _us(v) -> str:

@@ -136,3 +136,19 @@ def test_analyze_an_untripped_rig_bag(tmp_path, capsys):
     doc = json.loads(out)
     assert doc['verdict'] != 'tripped' and doc['rig']['tripped'] is False
     assert 'tripped' not in doc
+
+
+def test_analyze_a_rig_bag_the_bridge_found_doubtful(tmp_path, capsys):
+    # rig_bridge's last rig/status lists what made the run doubtful (issue 22: a model
+    # off, physics/rig/watch.py); panto analyze says degraded with it, as panto run does.
+    why = ('actuator model: the segment follows the commands with a delay of 2.00 ms; the '
+           'rig config states 1.00 ms, off by -1.00 ms')
+    sts = statuses(trip=None)
+    sts[-1]['degraded'] = [why]
+    bag = write_rig_bag(tmp_path / 'bag', sts)
+    rc, out, err = analyze(capsys, bag, '--json')
+    doc = json.loads(out)
+    assert doc['verdict'] == 'degraded' and doc['passed'] is False, doc
+    assert doc['reasons'] == [f'rig_bridge: {why}'] and doc['rig']['degraded_reasons'] == [why]
+    calm = write_rig_bag(tmp_path / 'calm', statuses(trip=None))
+    assert json.loads(analyze(capsys, calm, '--json')[1])['reasons'] == []

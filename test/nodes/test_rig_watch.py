@@ -37,6 +37,7 @@ def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, ca
     out.join()
     text = out.text()
     assert proc.returncode == 4, text  # EXIT_DEGRADED
+    assert 'rig models: actuator delay 2.00 ms (config 1.00)' in text, text
     rep = json.loads((bag / 'rig_report.json').read_text())
     assert rep['run_complete'] and not rep['tripped'], rep
     act = rep['model_watch']['actuator']

@@ -167,6 +167,15 @@ class ActuatorWatch:
         self.rms_motion = None  # m, the segment's motion about its mean over it
         self.history: list[tuple[float, float, float]] = []  # (t, delay, natural_hz)
 
+    def _restart(self) -> None:
+        """Start the models again from rest after a long gap (keep the estimate)."""
+        self._u0 = None
+        self._h = []
+        for f in self._f:
+            f.y1 = f.y2 = 0.0
+        self._n = 0
+        self._sums = [0.0] * 9
+
     def _retune(self) -> None:
         m, dt = self.model, self.dt
         self._dtau = 0.05 * dt
@@ -179,33 +188,50 @@ class ActuatorWatch:
         """Note the command ``u`` in effect at the rig from time ``at``."""
         self._cmds.append((at, u))
 
-    def sample(self, t: float, z: float) -> bool:
-        """Take the measured segment ``z`` at ``t``; return whether the estimate moved."""
-        tp, self._prev_t = self._prev_t, t
-        if tp is None:
-            return False
-        # The command in effect over the period that starts at the previous sample.
+    def _in_effect(self, at: float) -> float | None:
+        """Return the command in effect at the rig at ``at`` (None: none sent by then)."""
         cmds = self._cmds
         i = len(cmds) - 1
-        while i > 0 and cmds[i][0] > tp + 1e-9:
+        while i > 0 and cmds[i][0] > at + 1e-9:
             i -= 1
-        if i < 0 or cmds[i][0] > tp + 1e-9:
-            return False
+        if i < 0 or cmds[i][0] > at + 1e-9:
+            return None
         if i > 0:
-            del cmds[:i]
+            del cmds[:i]  # the samples come in time order: older ones are done with
+        return cmds[0][1]
+
+    def sample(self, t: float, z: float) -> bool:
+        """Take the measured segment ``z`` at ``t``; return whether the estimate moved."""
+        tp = self._prev_t
+        if tp is not None and t < tp + 0.5 * self.dt:
+            return False  # a repeated sample: the model has taken its period already
+        self._prev_t = t
+        if tp is None:
+            return False
+        # The models run over every period since the previous sample, each under the
+        # command in effect from its start (a sample the rig skipped leaves the model
+        # running open loop, as it does anyway), and compare at this one.
+        periods = int(round((t - tp) / self.dt))
+        if periods > self.MAX_DELAY_SAMPLES:
+            self._restart()
+            return False
         h = self._h
-        if self._u0 is None:
-            # At rest on the first command: the history before it is that command.
-            self._u0 = cmds[0][1]
-            h.extend([0.0] * (self.MAX_DELAY_SAMPLES + 4))
-        h.append(cmds[0][1] - self._u0)
-        if len(h) > 2 * (self.MAX_DELAY_SAMPLES + 4):
-            del h[:self.MAX_DELAY_SAMPLES + 4]
         f0, f1, f2, fc = self._f
-        y0 = f0.step(h)
-        y1 = f1.step(h)
-        y2 = f2.step(h)
-        yc = fc.step(h)
+        for j in range(periods):
+            u = self._in_effect(tp + j * self.dt)
+            if u is None:
+                return False
+            if self._u0 is None:
+                # At rest on the first command: the history before it is that command.
+                self._u0 = u
+                h.extend([0.0] * (self.MAX_DELAY_SAMPLES + 4))
+            h.append(u - self._u0)
+            if len(h) > 2 * (self.MAX_DELAY_SAMPLES + 4):
+                del h[:self.MAX_DELAY_SAMPLES + 4]
+            y0 = f0.step(h)
+            y1 = f1.step(h)
+            y2 = f2.step(h)
+            yc = fc.step(h)
         self.samples += 1
         self._n += 1
         if self._n <= self.skip:

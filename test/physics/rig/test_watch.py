@@ -30,21 +30,36 @@ def test_closed_form_response_equals_identify(delay, natural_hz, damping):
     assert np.max(np.abs(got - want)) < 1e-9 * np.max(np.abs(want))
 
 
-def feed(w, u, y, dt):
-    """Give the watch the record as the bridge does: each sample, then its answer."""
+def feed(w, u, y, dt, gaps=False):
+    """Give the watch the record as the bridge does: each sample, then its answer.
+
+    ``gaps``: every 97th sample is lost (its command is held: the rig took none) and
+    every 89th comes twice, as a realtime bridge may see them.
+    """
+    held = u[0]
     for k in range(len(u)):
+        if gaps and k % 97 == 0:
+            u[k] = held
+            continue
         w.sample(k * dt, y[k])
+        if gaps and k % 89 == 0:
+            w.sample(k * dt, y[k])
         w.command(k * dt, u[k])  # in effect from this sample on
+        held = u[k]
 
 
-def test_the_fit_recovers_a_known_actuator_from_a_chirp(rig):
+@pytest.mark.parametrize('gaps', [False, True])
+def test_the_fit_recovers_a_known_actuator_from_a_chirp(rig, gaps):
     # Told 2 ms / 65 Hz; the actuator is 3.4 ms / 52 Hz (damping as told).
     dt = 1e-3
     told = rig.with_actuator(delay=2e-3, natural_hz=65.0, damping=0.6).actuator
     u = np.concatenate([identify.chirp(dt, 4.0, f1=40.0)] * 2)
+    if gaps:
+        for k in range(0, len(u), 97):
+            u[k] = u[k - 1] if k else u[0]  # a lost sample's command: the one before
     y = identify.response(u, dt, 3.4e-3, 52.0, 0.6)
     w = watch.ActuatorWatch(told, dt)
-    feed(w, u, y, dt)
+    feed(w, u, y, dt, gaps)
     assert w.fits >= 14
     assert w.delay == pytest.approx(3.4e-3, abs=0.01e-3)
     assert w.natural_hz == pytest.approx(52.0, rel=0.002)
