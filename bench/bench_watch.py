@@ -81,7 +81,8 @@ def cost() -> None:
     run = loop.run_loop(load_pantograph('en50318_reference'), load_catenary('simple'), rig,
                         speed=SPEED, predictor='model', line_copy=load_catenary('simple'))
     dt = run.dt
-    t, z, u, f = run.time, run.segment_z, run.command, run.force
+    # Python floats, as the bridge takes them (numpy scalars cost several times more).
+    t, z, u, f = (a.tolist() for a in (run.time, run.segment_z, run.command, run.force))
     w, p = ActuatorWatch(rig.actuator, dt), PantographWatch(dt)
     took, cpu, fits = [], [], []
     clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
@@ -110,6 +111,63 @@ def cost() -> None:
           f'{us.max():.0f} us, mean {us.mean():.1f} us')
 
 
+def bridge_cost() -> None:
+    """Print BridgeCore's per-sample cost (on_sample + on_wire) with and without the watch."""
+    import numpy as np
+
+    from panto_ros.physics.rig import bridge
+    took = []
+
+    class Timed(bridge.BridgeCore):
+        def on_sample(self, *a, **k):
+            t = time.perf_counter_ns()
+            out = super().on_sample(*a, **k)
+            took.append(time.perf_counter_ns() - t)
+            return out
+
+        def on_wire(self, *a, **k):
+            t = time.perf_counter_ns()
+            out = super().on_wire(*a, **k)
+            took[-1:] = [(took[-1] if took else 0) + time.perf_counter_ns() - t]
+            return out
+
+    rig = load_rig('virtual').with_actuator(**TRUE)
+    saved = loop.BridgeCore
+    loop.BridgeCore = Timed
+    try:
+        for watched in (True, False):
+            took.clear()
+            if not watched:
+                Timed.watch_report = lambda self: {}
+                Timed.actuator_watch = property(lambda self: _Off(),
+                                                lambda self, v: None)
+                Timed.pantograph_watch = property(lambda self: _Off(), lambda self, v: None)
+            loop.run_loop(load_pantograph('en50318_reference'), load_catenary('simple'), rig,
+                          speed=SPEED, predictor='model', line_copy=load_catenary('simple'))
+            us = np.array(took[-8000:]) / 1e3
+            print(f'BridgeCore per sample (on_sample + on_wire, model predictor, simple), '
+                  f'{"with" if watched else "without"} the watch: p50 '
+                  f'{np.percentile(us, 50):.0f} us, p99 {np.percentile(us, 99):.0f} us, mean '
+                  f'{us.mean():.0f} us')
+    finally:
+        loop.BridgeCore = saved
+
+
+class _Off:
+    """A watch that does nothing (the bridge's cost without it)."""
+
+    fits = 0
+
+    def reset(self):
+        pass
+
+    def sample(self, *args):
+        return False
+
+    def command(self, at, u):
+        pass
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--rows', default='delay,natural,pantograph')
@@ -118,6 +176,7 @@ def main():
     args = ap.parse_args()
     if args.cost:
         cost()
+        bridge_cost()
         return
     ref = loop.reference(load_pantograph('en50318_reference'), load_catenary('simple'),
                          speed=SPEED)

@@ -12,9 +12,17 @@ import json
 import yaml
 
 from panto_ros import cli
+from panto_ros.bag import BagReader
+from panto_ros.nodes.common import WARN
 
 from .conftest import Output, panto
 from .test_rig_run import rig_yaml
+
+
+def level(st) -> int:
+    """Return a diagnostic level as an int (rclpy gives bytes, the bag's decoder may not)."""
+    lv = getattr(st, 'level', st)
+    return ord(lv) if isinstance(lv, bytes) else int(lv)
 
 
 def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, capsys):
@@ -48,6 +56,20 @@ def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, ca
     quality = json.loads((bag / 'quality_report.json').read_text())
     assert quality['verdict'] == 'degraded' and not quality['passed']
     assert f'rig_bridge: {why[0]}' in quality['reasons'], quality['reasons']
+    # /diagnostics in the bag: the bridge's estimate against the configured model, and
+    # the WARN with the reason once it is judged.
+    with BagReader(bag) as r:
+        dec = r.decoder('/diagnostics')
+        mine = [st for _, _, _, data in r.messages(['/diagnostics'])
+                for st in dec(data).status if 'rig_bridge' in st.name]
+    values = [{kv.key: kv.value for kv in st.values} for st in mine]
+    fitted = [v for v in values if 'actuator_delay_ms' in v]
+    assert fitted, values[-1:]
+    assert abs(float(fitted[-1]['actuator_delay_ms']) - 2.0) < 0.05, fitted[-1]
+    assert float(fitted[-1]['actuator_delay_configured_ms']) == 1.0
+    warned = [st for st in mine if level(st) == level(WARN) and
+              'degraded: actuator model' in st.message and 'off by -1.00 ms' in st.message]
+    assert warned, [st.message for st in mine]
     # panto analyze of the bag reads it from the bridge's last rig/status.
     cli.main(['analyze', str(bag), '--no-progress', '--json'])
     doc = json.loads(capsys.readouterr().out)

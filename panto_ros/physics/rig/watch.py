@@ -161,7 +161,7 @@ class ActuatorWatch:
         self.fits = 0
         self.samples = 0
         self._n = 0  # samples in the present block
-        self._sums = [0.0] * 9
+        self._sums = (0.0,) * 9
         self.rms_error = None  # m, the configured model's residual over the last block
         self.rms_fit = None  # m, the estimate's residual over the last block
         self.rms_motion = None  # m, the segment's motion about its mean over it
@@ -174,7 +174,7 @@ class ActuatorWatch:
         for f in self._f:
             f.y1 = f.y2 = 0.0
         self._n = 0
-        self._sums = [0.0] * 9
+        self._sums = (0.0,) * 9
 
     def _retune(self) -> None:
         m, dt = self.model, self.dt
@@ -240,16 +240,10 @@ class ActuatorWatch:
         r = y0 - zz
         j1 = (y1 - y0) / self._dtau
         j2 = (y2 - y0) / self._dfn
-        s = self._sums
-        s[0] += j1 * j1
-        s[1] += j1 * j2
-        s[2] += j2 * j2
-        s[3] += j1 * r
-        s[4] += j2 * r
-        s[5] += r * r
-        s[6] += (yc - zz) * (yc - zz)
-        s[7] += zz
-        s[8] += zz * zz
+        rc = yc - zz
+        s0, s1, s2, s3, s4, s5, s6, s7, s8 = self._sums
+        self._sums = (s0 + j1 * j1, s1 + j1 * j2, s2 + j2 * j2, s3 + j1 * r, s4 + j2 * r,
+                      s5 + r * r, s6 + rc * rc, s7 + zz, s8 + zz * zz)
         if self._n < self.every:
             return False
         self._step(t)
@@ -279,7 +273,7 @@ class ActuatorWatch:
         self.fits += 1
         self.history.append((t, self.delay, self.natural_hz))
         self._n = 0
-        self._sums = [0.0] * 9
+        self._sums = (0.0,) * 9
 
     def as_dict(self) -> dict:
         """Return the estimate against the configured model (JSON-ready).
