@@ -2,20 +2,19 @@
 
 The compensation inverts an actuator model (delay, natural frequency) and, with the
 ``model`` predictor, predicts the force with a pantograph model. Either one off by a
-little moves the run's statistics with nothing tripping (a 1 ms delay error: s -18 %,
-issue 22), so both are checked against the measurement while the loop runs:
+little moves the run's statistics with nothing tripping (told 2 ms / 65 Hz for 3 ms /
+55 Hz: s -17 %, issue 22), so both are checked against the measurement while the loop runs:
 
-- :class:`ActuatorWatch`: the commands sent and the measured segment over the last
-  ``window`` seconds; every ``every`` seconds a few Gauss-Newton steps fit the delay and
-  the natural frequency (the damping is held at the configured value) to that window,
-  starting from the previous fit, with the sampled model of :mod:`.identify` (an IIR
-  filter, whose coefficients come in closed form here: no matrix exponential). The
-  window's first ``SKIP`` seconds only settle the model's initial state.
+- :class:`ActuatorWatch`: the sampled actuator model of :mod:`.identify` (an IIR
+  filter of the commands sent, its coefficients in closed form here) runs sample by
+  sample at the present estimate of delay and natural frequency; every ``every``
+  seconds one Gauss-Newton step against the measured segment moves the estimate (the
+  damping is held at the configured value). A few microseconds per sample.
 - :class:`PantographWatch`: the measured contact force minus the pantograph model's
   (:class:`.compensation.PantographPredictor`'s ``error``), both low-passed at 20 Hz
   as EN 50318 judges the force, as an rms against the force's standard deviation.
 
-:func:`verdict` turns the estimates into degraded reasons, with the amounts, beyond
+:func:`report` turns the estimates into degraded reasons, with the amounts, beyond
 the bounds found by the sensitivity study of docs/rig.md ("Watching the models").
 Pure code: the caller passes sample stamps.
 """
