@@ -334,6 +334,7 @@ RECORDER = ParamTable('recorder', (
           "their publishers on the recorder's side) before any latched topic is "
           'subscribed; panto run lists the loop streams, and the loop waits for the latched '
           "line/geometry's subscriptions. Empty: none."),
+    _diagnostics_period(),
     _run_id(),
 ))
 

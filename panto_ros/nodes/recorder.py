@@ -34,17 +34,23 @@ import json
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
 from panto_ros.nodes.common import (
+    DIAGNOSTICS_QOS,
+    OK,
+    WARN,
     PantoNode,
     PolledGroup,
     PolledLost,
     ReaderLoss,
     polled_only,
     run_node,
+    status,
+    status_name,
     take_all,
 )
 from panto_ros.nodes.params import RECORDER, declare, on_set
@@ -95,6 +101,9 @@ class Recorder(PantoNode):
         self._flush_timer = self.create_timer(cfg.flush_period_s, self._flush,
                                               clock=self._steady)
         self._poll_timer = self.create_timer(cfg.poll_period_s, self.poll, clock=self._steady)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
+                                             self._publish_diagnostics, clock=self._steady)
         self.add_on_set_parameters_callback(on_set(
             RECORDER, lambda: dataclasses.asdict(self.cfg), self._apply))
         what = ', '.join(self.only) if self.only else 'all topics'
@@ -115,6 +124,10 @@ class Recorder(PantoNode):
         elif name == 'poll_period_s':
             self.destroy_timer(self._poll_timer)
             self._poll_timer = self.create_timer(value, self.poll, clock=self._steady)
+        elif name == 'diagnostics_period_s':
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(value, self._publish_diagnostics,
+                                                 clock=self._steady)
 
     # -------------------------------------------------------------- discovery
     def _wanted(self, topic: str) -> bool:
@@ -261,6 +274,21 @@ class Recorder(PantoNode):
         self.get_logger().error(f'cannot write the bag: {exc}; recording stopped. What was '
                                 'written stays readable (panto analyze reads it, with the '
                                 'loss stated)')
+
+    def _publish_diagnostics(self) -> None:
+        """Messages recorded and each best-effort reader's counts (WARN once one missed)."""
+        if self._closed:
+            return
+        missed = [f'{t}: {loss.cause()}' for t, loss in self.loss.items() if loss.missed]
+        values = {'messages': sum(self.counts.values()), 'run_id': self.cfg.run_id}
+        for loss in self.loss.values():
+            values.update(loss.values())
+        level, text = (WARN, 'readers missed samples: ' + '; '.join(missed)) if missed \
+            else (OK, f'{values["messages"]} messages in {self.writer.folder}')
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [status(status_name(self, 'recording'), level, text, values)]
+        self.pub_diag.publish(msg)
 
     def _losses(self) -> None:
         """Keep each best-effort reader's counts in metadata.yaml (``reader_losses``)."""

@@ -74,7 +74,8 @@ def test_one_speed_range_and_safety_parameters_read_only():
         'pantograph_sim': {'retry_s', 'handshake_retry_s', 'diagnostics_period_s'},
         'catenary': {'diagnostics_period_s'},
         'quality_monitor': {'limit_profile', 'diagnostics_period_s', 'print_report'},
-        'recorder': {'discovery_period_s', 'poll_period_s'}, 'rig_bridge': set(),
+        'recorder': {'discovery_period_s', 'poll_period_s', 'diagnostics_period_s'},
+        'rig_bridge': set(),
         'virtual_rig': set()}
     for table in params.TABLES.values():
         assert list(table.config.__dataclass_fields__) == list(table.names)

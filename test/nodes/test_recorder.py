@@ -33,7 +33,7 @@ def ros():
 def start_recorder(bag, *params):
     args = [sys.executable, '-m', 'panto_ros.nodes.recorder', '--ros-args',
             '-p', f'bag:={bag}', '-p', 'discovery_period_s:=0.1', '-p', 'flush_period_s:=0.2',
-            '-p', "exclude:=['/rosout', '/parameter_events']"]
+            '-p', "exclude:=['/rosout', '/parameter_events', '/diagnostics']"]  # its own
     for p in params:
         args += ['-p', p]
     # The parent's full environment: the ROS wheels' LD_LIBRARY_PATH bootstrap needs it.
