@@ -1121,11 +1121,6 @@ def claim_domain(plan: RunPlan, environ: Mapping[str, str] | None = None) -> Dom
     return lock
 
 
-def _recorder_reasons(plan: RunPlan, loop: dict | None) -> list[str]:
-    """Reasons for the loop samples the bag lacks (``_run_losses``)."""
-    return _run_losses(plan, loop)[2]
-
-
 def _run_losses(plan: RunPlan, loop: dict | None) -> tuple[dict, dict | None, list[str]]:
     """Return every node's reader counts per stream, the bag's completeness and reasons.
 
