@@ -100,6 +100,9 @@ RIG_FINISHER = 'rig_bridge'
 DEFAULT_RUN_CONFIG = 'hil.yaml'
 #: The catenary's report in the bag folder (its readers' losses, per-sample cost).
 LINE_REPORT = 'line_report.json'
+#: The nodes' Fast DDS profile in realtime with discovery on this host only (in the
+#: config folder): a larger shared-memory segment and port.
+REALTIME_PROFILE = 'fastdds/realtime_localhost.xml'
 #: The processes in the loop's critical path, at SCHED_FIFO in realtime (a virtual rig's
 #: load cell arrived 35 ms late at normal scheduling, even on an idle machine).
 LOOP_NODES = ('pantograph_sim', 'catenary', 'virtual_rig', 'rig_bridge')
@@ -662,6 +665,11 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
             # and on a loaded machine they lost up to 8 % of the samples at normal
             # scheduling, none at SCHED_FIFO (bench_soak.py, load average 14-20).
             env['PANTO_RT_PRIORITY'] = str(listener_priority(cfg.realtime_priority))
+        if cfg.mode == 'realtime' and not cfg.network and \
+                'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
+            # Shared memory with room for a stalled listener (the file says why).
+            env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(model_config.config_dir()
+                                                        / REALTIME_PROFILE)
         ros_args = []
         if ns:
             ros_args = ['-r', f'__ns:={ns}']

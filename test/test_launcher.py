@@ -455,6 +455,34 @@ def test_realtime_listeners_run_below_the_loop_above_normal_processes(tmp_path):
         assert env['catenary'] == ('10' if mode == 'realtime' else None)
 
 
+def test_realtime_on_this_host_gives_every_node_the_shared_memory_profile(tmp_path,
+                                                                          monkeypatch):
+    import xml.etree.ElementTree as ET
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE', raising=False)
+    paths = {}
+    for mode, network, want in (('realtime', False, True), ('realtime', True, False),
+                                ('lockstep', False, False)):
+        cfg = RunConfig(mode=mode, duration=1.0, bag=str(tmp_path / f'{mode}{network}'),
+                        network=network)
+        plan = plan_run(cfg, tmp_path / f'p_{mode}{network}', line_length=600.0)
+        files = {s.env.get('FASTRTPS_DEFAULT_PROFILES_FILE') for s in plan.nodes}
+        assert len(files) == 1, files  # every node, or none
+        paths[mode, network] = files.pop()
+        assert (paths[mode, network] is not None) == want, (mode, network, paths)
+    # The file is a Fast DDS profile: a shared-memory transport, 4 MB, 4096 samples.
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(paths['realtime', False]).getroot()
+    shm = root.find('.//p:transport_descriptor', ns)
+    assert shm.find('p:type', ns).text == 'SHM'
+    assert int(shm.find('p:segment_size', ns).text) == 4 * 1024 * 1024
+    assert int(shm.find('p:port_queue_capacity', ns).text) == 4096
+    # A profile the user set is theirs: panto run keeps it.
+    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', '/etc/mine.xml')
+    plan = plan_run(RunConfig(duration=1.0, bag=str(tmp_path / 'mine')), tmp_path / 'pm',
+                    line_length=600.0)
+    assert all('FASTRTPS_DEFAULT_PROFILES_FILE' not in s.env for s in plan.nodes)
+
+
 def test_the_reports_of_two_pantographs_judge_the_run_on_both(tmp_path):
     """The trailing pantograph decides too, and its recorded losses are counted.
 
