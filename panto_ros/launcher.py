@@ -574,6 +574,7 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
         'recorder': {'bag': str(bag), 'overwrite': bool(cfg.overwrite)},
     }
     streams = ('contact_force', 'panhead/state', 'wire/excitation', 'train/odometry')
+    run_params['recorder']['hold_topics'] = ['/line/geometry']
     run_params['recorder']['start_topics'] = [
         t for t in ([f'/{s}' for s in streams] if n_p == 1 else
                     [f'/pantograph_{i}/{s}' for i in range(1, n_p + 1) for s in streams])

@@ -106,7 +106,7 @@ def test_plan_with_recorder_waits_for_it(tmp_path):
     assert plan.nodes[0].parameters == {
         'bag': str(tmp_path / 'b'), 'overwrite': False, 'run_id': plan.run_id,
         'start_topics': ['/contact_force', '/panhead/state', '/wire/excitation',
-                         '/train/odometry', '/clock']}
+                         '/train/odometry', '/clock'], 'hold_topics': ['/line/geometry']}
     # One run id for every node of the run, a new one for the next run.
     assert plan.run_id and {n.parameters['run_id'] for n in plan.nodes} == {plan.run_id}
     assert plan_run(cfg, tmp_path / 'q', line_length=600.0).run_id != plan.run_id

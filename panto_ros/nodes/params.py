@@ -332,9 +332,11 @@ RECORDER = ParamTable('recorder', (
     Param('flush_period_s', float, 1.0, 'Close the open chunk and refresh metadata.yaml '
           'this often (s).', range=(0.01, 3600.0)),
     Param('start_topics', list, [''], 'Topics to be recording (subscribed and matched to '
-          "their publishers on the recorder's side) before any latched topic is "
-          'subscribed; panto run lists the loop streams, and the loop waits for the latched '
-          "line/geometry's subscriptions. Empty: none."),
+          "their publishers on the recorder's side) before the hold_topics are "
+          'subscribed; panto run lists the loop streams. Empty: none.'),
+    Param('hold_topics', list, [''], 'Latched topics subscribed only once every start topic '
+          'is recorded; panto run: /line/geometry, whose subscriptions the loop waits for. '
+          'Empty: none.'),
     _diagnostics_period(),
     _run_id(),
 ))

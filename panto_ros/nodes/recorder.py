@@ -89,8 +89,9 @@ class Recorder(PantoNode):
         self.loss: dict[str, ReaderLoss] = {}
         self._lost: dict[str, PolledLost] = {}
         self._start = [self._expand(t) for t in cfg.start_topics if t]
-        self._started = not self._start
-        self._held: set[str] = set()  # latched topics held until the start topics match
+        self._hold = {self._expand(t) for t in cfg.hold_topics if t}
+        self._started = not (self._start and self._hold)
+        self._held: set[str] = set()  # hold topics seen, waiting for the start topics
         self._latched: set[str] = set()
         self.discover()
         # Housekeeping runs on the steady clock: with use_sim_time a stopped or slow
@@ -151,7 +152,7 @@ class Recorder(PantoNode):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue  # only subscribers so far: nothing to record yet
-            if not self._started and topic not in self._start and all(
+            if not self._started and topic in self._hold and all(
                     qos.from_rclpy(i.qos_profile)['durability'] == 'transient_local'
                     for i in infos):
                 self._held.add(topic)  # nothing is lost waiting: it is latched
@@ -165,7 +166,9 @@ class Recorder(PantoNode):
         ``start_topics`` (``panto run``: the loop's streams) must be subscribed and
         matched on the recorder's own side first: a writer counts a reader as matched
         before the reader has matched it, and the reader drops what comes meanwhile. The
-        loop starts on the latched line/geometry's subscriptions, so it waits for this.
+        loop starts on the latched line/geometry's subscriptions (``hold_topics``), so it
+        waits for this. Only those are held: a latched topic of a node that exits before
+        the recorder (a rig's status when the run never started) is recorded at once.
         """
         if self._started:
             return
@@ -175,8 +178,8 @@ class Recorder(PantoNode):
                 return
         self._started = True
         if self._start:
-            self.get_logger().info(f'recording {", ".join(self._start)}: subscribing the '
-                                   'latched topics (the loop may start)')
+            self.get_logger().info(f'recording {", ".join(self._start)}: subscribing '
+                                   f'{", ".join(sorted(self._hold))} (the loop may start)')
         self._latched = set(self._held)
         for topic, types in self.get_topic_names_and_types():
             if topic in self._held and len(types) == 1:
