@@ -389,6 +389,8 @@ class CatenaryNode(PantoNode):
                     throttle_duration_sec=1.0)
 
     def _lag(self, n: int) -> None:
+        if self.collector is None:
+            return  # lockstep: steps are not paced by the wall clock
         lag = (time.monotonic_ns() - self._t0_wall) // self._period_ns - n
         if lag > self.stats.max_lag:
             self.stats.max_lag = lag

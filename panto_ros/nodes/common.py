@@ -195,9 +195,9 @@ class ReaderLoss:
       sequence numbers cannot tell them apart.)
 
     ``max_backlog`` is the most samples one poll took (against ``depth``; with those
-    that arrived while it took them). A
-    reader whose take gives no message info (a callback of the EventsExecutor) counts
-    ``missed`` from the stamps instead (``stamp_gap``); the sequence counts stay None.
+    that arrived while it took them). A reader whose take gives no message info (a
+    callback of the EventsExecutor) counts ``missed`` from the stamps instead
+    (``stamp_gap``); the sequence counts stay None.
     """
 
     def __init__(self, topic: str, depth: int):
@@ -285,7 +285,7 @@ def lost_events(loss: ReaderLoss):
 
     For a subscription the executor serves. A polled one (``PolledGroup``) reads the
     event itself (``PolledLost``): in a wait set the event's condition stays triggered
-    while samples wait unread, and the executor spun at 60-80 % of a core between two
+    while samples wait unread, and the executor spun at 56-76 % of a core between two
     polls (measured), enough SCHED_FIFO time to make the kernel throttle every realtime
     thread for 50 ms each second.
     """
@@ -294,7 +294,11 @@ def lost_events(loss: ReaderLoss):
 
 
 class PolledLost:
-    """The message-lost status of a polled subscription, read when the node polls it."""
+    """The message-lost status of a polled subscription, read when the node polls it.
+
+    rclpy's EventHandler gives its status only to an executor that waited on it, so this
+    holds the event handle itself (what EventHandler wraps) and takes it directly.
+    """
 
     def __init__(self, sub, loss: ReaderLoss):
         from rclpy.event_handler import QoSSubscriptionEventType
