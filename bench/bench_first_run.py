@@ -6,10 +6,12 @@ directory, and for each prints the exit code, the verdict and its reasons, the
 catenary's bridged steps, and every stream's samples per node: taken, missed and where
 (the quality report's ``losses``: lost in transport, overwritten in a reader's history,
 sent before the reader listened) and whether the bag is complete. A cyclictest
-(bench_latency.py, ``--latency-s`` at SCHED_FIFO 20) runs right before each run, in
-the same minute: a run is on a quiet machine when its max is below ``--quiet-ms``
-(5 ms). The totals: passed and degraded runs (of all, and of the quiet ones), and the
-lost samples per node and stream.
+(bench_latency.py, ``--latency-s`` at SCHED_FIFO 20) runs right before and right after
+each run, in the same minute: a run is on a quiet machine when both maxima are below
+``--quiet-ms`` (5 ms); the loop's own largest wake-up lateness is printed beside them
+(a stall during the run that neither cyclictest saw shows there). The totals: passed
+and degraded runs (of all, and of the quiet ones), and the lost samples per node and
+stream.
 
 Each run holds /tmp/panto_realtime.lock with its cyclictest (released between runs,
 so other realtime work on the machine interleaves but never overlaps); ``--no-lock``
@@ -101,7 +103,7 @@ def show(k: int, res: dict, latency: str) -> None:
           f'bridged {line.get("gaps")}, catenary lag max {line.get("max_lag_steps")} steps; '
           f'overruns {loop.get("overruns")} of {loop.get("ticks")}, jitter max '
           f'{(j.get("max") or 0) / 1e3:.1f} ms')
-    print(f'  cyclictest: {latency}')
+    print(f'  cyclictest {latency}')
     for r in q.get('reasons') or []:
         print(f'  degraded: {r}')
     for node, streams in sorted((q.get('losses') or {}).items()):
@@ -143,8 +145,10 @@ def main():
         cwd.mkdir()
         with realtime_lock(not args.no_lock):
             started = time.strftime('%H:%M:%S')
-            max_ms, latency = cyclictest(args.latency_s)
+            before_ms, before = cyclictest(args.latency_s)
             res = one_run(panto, cwd, args.timeout)
+            after_ms, after = cyclictest(args.latency_s)
+        max_ms, latency = max(before_ms, after_ms), f'before {before}\n  after  {after}'
         q, line = res.get('quality') or {}, res.get('line') or {}
         verdict = q.get('verdict') or f'exit {res["exit"]}'
         verdicts[verdict] += 1
