@@ -10,7 +10,7 @@
   with this profile none were lost and nothing overran. rmw_fastrtps adds its own
   shared-memory and UDP transports after this one under LOCALHOST discovery (they carry
   discovery as before); with network discovery panto run does not use this file.
-  README, "QoS and transports".
+  docs/qos_transports.md.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>

@@ -66,6 +66,9 @@ from panto_ros.nodes.params import MODES, parse_wait_for  # noqa: F401 (re-expor
 from panto_ros.physics.params import ConfigError
 
 WIRE_JOINT = 'contact_wire'
+#: On a line with overlaps (two contact wires), wire/excitation also carries each wire
+#: slot under these names (NaN where that wire is absent); WIRE_JOINT is the lower one.
+WIRE_SLOT_JOINTS = ('contact_wire_1', 'contact_wire_2')
 #: Joint name of the rig's wire-segment actuator (rig hardware side, see rig_bridge).
 RIG_JOINT = 'wire_segment'
 
@@ -687,7 +690,7 @@ def _process_priority() -> None:
 
     Set before rclpy.init, it is inherited by every thread created afterwards: the
     middleware's receive threads and the executor, which carry the loop's samples. The
-    launcher sets it for pantograph_sim and catenary in realtime mode.
+    run plan (panto_ros.run.plan._node_env) sets it in realtime mode.
     """
     import os
     text = os.environ.get('PANTO_RT_PRIORITY', '')

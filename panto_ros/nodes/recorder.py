@@ -31,7 +31,9 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import json
+import signal
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -53,7 +55,14 @@ from panto_ros.nodes.common import (
     status_name,
     take_all,
 )
-from panto_ros.nodes.params import RECORDER, declare, on_set
+from panto_ros.nodes.params import (
+    HELD_RECORDED,
+    HELD_RELEASED,
+    RECORDER,
+    RELEASE_HELD_SIGNAL,
+    declare,
+    on_set,
+)
 
 #: Samples taken per topic and poll at most, so one busy topic cannot starve the others.
 DRAIN_LIMIT = 5000
@@ -93,6 +102,11 @@ class Recorder(PantoNode):
         self._started = not (self._start and self._hold)
         self._held: set[str] = set()  # hold topics seen, waiting for the start topics
         self._latched: set[str] = set()
+        #: panto run's RELEASE_HELD_SIGNAL came (the run stops before the loop started).
+        self._release = False
+        self._release_wait: tuple[float, list[str]] | None = None
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(getattr(signal, RELEASE_HELD_SIGNAL), self._on_release)
         self.discover()
         # Housekeeping runs on the steady clock: with use_sim_time a stopped or slow
         # simulation clock must not stop discovery or flushing.
@@ -178,8 +192,8 @@ class Recorder(PantoNode):
                 return
         self._started = True
         if self._start:
-            self.get_logger().info(f'recording {", ".join(self._start)}: subscribing '
-                                   f'{", ".join(sorted(self._hold))} (the loop may start)')
+            self.get_logger().info(f'recording {", ".join(self._start)}: {HELD_RELEASED}: '
+                                   f'{", ".join(sorted(self._hold))}')
         self._latched = set(self._held)
         for topic, types in self.get_topic_names_and_types():
             if topic in self._held and len(types) == 1:
@@ -228,14 +242,21 @@ class Recorder(PantoNode):
             return 0
         if not self._started:
             self._check_started()
+        if self._release:
+            self._release_held()
         batch = []
         # With use_sim_time a sample's log time is the node's clock when it is taken (as
         # rosbag2 stamps it in its callback): one reading serves the whole poll.
         sim_now = self.get_clock().now().nanoseconds if self._sim_time else None
         for topic, sub in list(self._subs.items()):
             self._take(topic, sub, batch, sim_now)
-        if not batch:
-            return 0
+        if batch:
+            self._write(batch)
+        if self._release_wait is not None:
+            self._check_released()
+        return len(batch)
+
+    def _write(self, batch: list) -> None:
         self.activity += 1
         batch.sort(key=lambda item: item[0])
         write = self.writer.write
@@ -244,7 +265,41 @@ class Recorder(PantoNode):
                 write(topic, data, recv, sent)
         except BagWriteError as exc:
             self._write_failed(exc)
-        return len(batch)
+
+    # -------------------------------------------------------------- release
+    def _on_release(self, signum, frame) -> None:
+        self._release = True  # a flag: the handler runs between two bytecodes
+
+    def _release_held(self, why: str = 'stopping before the start topics all matched'
+                      ) -> None:
+        """Subscribe the held latched topics now, while their publishers still run.
+
+        panto run asks for this (RELEASE_HELD_SIGNAL) before it stops a run whose loop
+        never started (rig hardware that never came): its nodes go before the
+        recorder, and their latched line geometry and rig status with them. ``finish``
+        does the same for the topics still held at the end. ``poll`` then waits for
+        their samples (``_check_released``, 1 s at most).
+        """
+        self._release = False
+        if self._release_wait is not None:
+            return  # one is being answered
+        held = sorted(self._held)
+        if held:
+            self.get_logger().warning(f'{why}: recording the held latched topics {held} '
+                                      'now')
+            self._start, self._started = [], False
+            self._check_started()
+        self._release_wait = (time.monotonic() + 1.0,
+                              [t for t in held if t in self._subs])
+
+    def _check_released(self) -> None:
+        """Say HELD_RECORDED once each released topic has its sample (1 s at most)."""
+        end, topics = self._release_wait
+        if time.monotonic() < end and any(self.counts.get(t, 0) == 0 for t in topics):
+            return
+        self._release_wait = None  # a later request is answered again
+        got = ', '.join(f'{t}: {self.counts.get(t, 0)}' for t in topics) or 'none held'
+        self.get_logger().info(f'{HELD_RECORDED}: {got}')
 
     def _take(self, topic: str, sub, batch: list, sim_now: int | None) -> None:
         loss = self.loss.get(topic)
@@ -343,15 +398,12 @@ class Recorder(PantoNode):
         are recorded now, so the bag keeps the line geometry of a run that failed.
         """
         if self._held:
-            self.get_logger().warning('the start topics never all matched: recording the '
-                                      f'held latched topics {sorted(self._held)} now')
-            self._start, self._started = [], False
-            self._check_started()
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end and any(
-                    self.counts.get(t, 0) == 0 for t in self._subs if t in self._latched):
-                self.poll()
-                time.sleep(0.01)
+            self._release_held('the start topics never all matched')
+        # Also a release panto run asked for and that is still waiting for its samples.
+        while self._release_wait is not None and not self._closed \
+                and not self.writer.failed:
+            self.poll()
+            time.sleep(0.01)
         self.poll()
         self.close()
 

@@ -123,11 +123,20 @@ def compute(force, position, *, time=None, filter_hz: float | None = None,
     dts[0] = 0.0 if t is not None else 1.0
     if t is None:
         dts = np.ones(n)
+    starts = int(off[0]) + int(np.count_nonzero(off[1:] & ~off[:-1]))
+    return _report(f, off, dxs, dts, starts, t is not None, filter_hz, window)
+
+
+def _report(f, off, dxs, dts, starts: int, timed: bool, filter_hz, window) -> QualityReport:
+    """Build the report of the evaluated samples.
+
+    ``f``: their force (filtered or not); ``off``: out of contact; ``dxs``, ``dts``: the
+    distance and time each covers; ``starts``: the losses of contact begun among them.
+    """
     distance = float(dxs.sum())
-    duration = float(dts.sum()) if t is not None else float(n)
+    n = f.size
     fm = float(f.mean())
     s = float(f.std(ddof=1)) if n > 1 else 0.0
-    starts = int(off[0]) + int(np.count_nonzero(off[1:] & ~off[:-1]))
     return QualityReport(
         fm=fm, s=s, min=float(f.min()), max=float(f.max()),
         stat_max=fm + 3 * s, stat_min=fm - 3 * s,
@@ -135,7 +144,7 @@ def compute(force, position, *, time=None, filter_hz: float | None = None,
         loss_of_contact_percent=100.0 * float(dts[off].sum() / dts.sum())
         if dts.sum() > 0 else 0.0,
         loss_events=starts, samples=n, distance=distance,
-        duration=duration if t is not None else float('nan'),
+        duration=float(dts.sum()) if timed else float('nan'),
         filter_hz=filter_hz, window=window)
 
 
@@ -233,10 +242,13 @@ class StreamingQuality:
         self._last_t = time
         self._last_off = off
 
-    def add_block(self, t, x, f_stat, f_raw=None) -> None:
+    def add_block(self, t, x, f_stat, f_raw=None, new_stretch: bool = False) -> None:
         """Add a block: times (s, or None), positions (m), force for the statistics (N).
 
         ``f_raw`` (default ``f_stat``) is the unfiltered force that decides off-line.
+        ``new_stretch``: the block does not follow the samples counted so far (a zone
+        re-entered, e.g. the next overlap): its first sample covers no distance or
+        time and starts a loss of contact if off, as :func:`compute_masked` counts.
         """
         x = np.asarray(x, dtype=float)
         f_stat = np.asarray(f_stat, dtype=float)
@@ -255,7 +267,7 @@ class StreamingQuality:
                 return
             x, f_stat, f_raw = x[sel], f_stat[sel], f_raw[sel]
             t = t[sel] if timed else None
-        first = self.n == 0
+        first = self.n == 0 or new_stretch
         dx = np.abs(np.diff(x, prepend=x[0] if first else self._last_x))
         if timed:
             dt = np.diff(t, prepend=t[0] if first or self._last_t is None else self._last_t)
@@ -405,3 +417,64 @@ def limit_checks(report: QualityReport, speed_kmh: float | None,
     else:
         raise ValueError(f'unknown limit profile {profile!r}; known: en50367, monorail')
     return checks
+
+
+def compute_masked(force, position, mask, *, time=None, filter_hz: float | None = None,
+                   fs: float | None = None, offline_threshold: float = 0.0,
+                   order: int = 4) -> QualityReport:
+    """Quality report over the samples where ``mask`` holds (e.g. the overlap spans).
+
+    As :func:`compute`, with the low-pass applied to the whole series first, and the
+    selected samples in several stretches: each stretch's first sample covers no
+    distance or time, and a loss of contact continuing across a gap counts again.
+    """
+    force = np.asarray(force, dtype=float)
+    position = np.asarray(position, dtype=float)
+    mask = np.asarray(mask, dtype=bool)
+    if not force.shape == position.shape == mask.shape or force.ndim != 1:
+        raise ValueError('force, position and mask must be 1-D arrays of the same length')
+    stats_force = force
+    if filter_hz is not None and force.size > 30:
+        if fs is None:
+            t = np.asarray(time, dtype=float)
+            fs = (t.size - 1) / (t[-1] - t[0])
+        stats_force = lowpass(force, fs, filter_hz, order)
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return _empty_report(filter_hz, None)
+    first = np.ones(idx.size, dtype=bool)
+    first[1:] = np.diff(idx) > 1
+    dx = np.zeros(force.size)
+    dx[1:] = np.abs(np.diff(position))
+    dxs = np.where(first, 0.0, dx[idx])
+    if time is not None:
+        t = np.asarray(time, dtype=float)
+        dtt = np.zeros(force.size)
+        dtt[1:] = np.diff(t)
+        dts = np.where(first, 0.0, dtt[idx])
+    else:
+        dts = np.where(first, 0.0, 1.0)
+    f = stats_force[idx]
+    off = force[idx] <= offline_threshold
+    starts = int(np.count_nonzero(off & (first | np.concatenate([[True], ~off[:-1]]))))
+    return _report(f, off, dxs, dts, starts, time is not None, filter_hz, None)
+
+
+def overlap_zones(force, position, overlaps, *, time=None, filter_hz: float | None = None,
+                  fs: float | None = None, window: tuple[float, float] | None = None
+                  ) -> dict[str, QualityReport]:
+    """Return the quality reports inside the overlaps and over the open spans.
+
+    ``overlaps``: [(start, end), ...] track positions (m); only samples inside
+    ``window`` (``window[0] <= x < window[1]``) count, as in :func:`compute`.
+    """
+    x = np.asarray(position, dtype=float)
+    inwin = np.ones(x.size, dtype=bool) if window is None else (
+        (x >= window[0]) & (x < window[1]))
+    inside = np.zeros(x.size, dtype=bool)
+    for a, b in overlaps:
+        inside |= (x >= a) & (x <= b)
+    out = {}
+    for name, m in (('overlap', inside & inwin), ('open', ~inside & inwin)):
+        out[name] = compute_masked(force, x, m, time=time, filter_hz=filter_hz, fs=fs)
+    return out

@@ -27,7 +27,9 @@ import time
 
 import pytest
 
-from panto_ros.launcher import Launcher, NodeSpec, RunConfig, plan_run
+from panto_ros.run.config import RunConfig
+from panto_ros.run.plan import NodeSpec, plan_run
+from panto_ros.run.processes import Launcher
 
 from .conftest import ROOT, wait_until
 
@@ -53,6 +55,7 @@ def _readme_command() -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance  # a venv install and a realtime run alone: 1-2 min
 def test_the_readme_command_passes_from_a_clean_clone(domain, tmp_path):
     if shutil.which('git') is None or not (ROOT / '.git').exists():
         pytest.skip('not a git work tree: nothing to clone')

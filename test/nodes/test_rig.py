@@ -158,8 +158,10 @@ def test_virtual_rig_loop_runs(domain, probe, procs, tmp_path):
     stalled_ms = max([*rep['max_supervise_gap_ms'].values(),
                       *rep['max_sample_age_ms'].values(), 0.0])
     if rep['tripped'] and stalled_ms > 20.0:
+        trip = rep['trips'][0]
         pytest.skip(f'this computer stalled the realtime rig loop for {stalled_ms:.0f} ms '
-                    f'and the envelope tripped ({rep["trips"][0]["reason"]})')
+                    f'and the envelope tripped ({trip["reason"]}; the bridge then: '
+                    f'{trip.get("context")})')
     assert bridge.returncode == 0, out.text() + vr_out.text()
     assert rep['run_complete'] and not rep['tripped'], rep
     assert rep['tare_n'] == pytest.approx(12.0 - 0.2 * 9.80665, abs=0.2)
@@ -176,9 +178,8 @@ def test_virtual_rig_loop_runs(domain, probe, procs, tmp_path):
 
 @pytest.mark.parametrize('variant', ['taylor', 'model+accelerometer'])
 def test_lockstep_virtual_rig_equals_batch(domain, probe, procs, tmp_path, variant):
-    from panto_ros.config import load_catenary, load_pantograph
+    from panto_ros.config import load_catenary, load_pantograph, load_rig
     from panto_ros.physics.rig import loop
-    from panto_ros.physics.rig.config import load_rig
     changes = {**QUICK, 'load_cell.noise_rms': 0.0}
     bridge_args, batch_args = [], {}
     if variant != 'taylor':

@@ -1,8 +1,9 @@
 """A rig started where rig users are; a trip ends each way with panto run's code.
 
-``ros2 run``, ``ros2 launch ... sim:=false`` and ``panto run --hardware external``; the
-records of a trip (printed report, rig_report.json, the bag's rig/status, panto
-analyze) agree.
+``ros2 launch ... sim:=false`` and ``panto run --hardware external``; the records of a
+trip (printed report, rig_report.json, the bag's rig/status, panto analyze) agree.
+``ros2 run``, ``ros2 lifecycle`` and ``ros2 param`` on the rig nodes, and a whole
+``ros2 launch`` with the virtual rig: test_ros2_tools.py.
 
 The ROS tools are the real ones (ros2cli and launch from shared/ros2-tools); these tests
 skip, saying so, where they are not installed. "External hardware" is virtual_rig
@@ -22,8 +23,13 @@ import sys
 import pytest
 import yaml
 
-from panto_ros import cli, launcher
+from panto_ros import cli
 from panto_ros.bag import BagReader
+from panto_ros.physics.params import ConfigError
+from panto_ros.run import exits
+from panto_ros.run.config import RunConfig, check_run_config
+from panto_ros.run.outcome import conclude
+from panto_ros.run.plan import RIG_FINISHER, plan_run
 
 from .conftest import ROOT, Output, panto, wait_until
 
@@ -60,33 +66,53 @@ def rig_yaml(tmp_path, **changes) -> str:
     return str(path)
 
 
-def ros2(tmp_path, *args, **kw) -> subprocess.Popen:
-    """Start the real ``ros2 ...`` in its own session (stdout+stderr piped)."""
+def _start(tmp_path, argv: list[str], **kw) -> subprocess.Popen:
+    """Start ``argv`` in its own session (stdout+stderr piped), this prefix on ament's path."""
     env = dict(os.environ)
     paths = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *paths])
     env['ROS_LOG_DIR'] = str(tmp_path / 'ros_log')
     env['PYTHONUNBUFFERED'] = '1'
-    return subprocess.Popen([_ros2(), *args], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
+    return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True, **kw)
+
+
+def ros2(tmp_path, *args, **kw) -> subprocess.Popen:
+    """Start the real ``ros2 ...``."""
+    return _start(tmp_path, [_ros2(), *args], **kw)
 
 
 def external_rig(tmp_path, rig: str, mode: str = 'lockstep') -> subprocess.Popen:
-    """Start the rig's "own drivers": virtual_rig by ``ros2 run``, outside the run."""
-    return ros2(tmp_path, 'run', 'panto_ros', 'virtual_rig', '--ros-args',
-                '--params-file', str(ROOT / 'config' / 'params' / 'virtual_rig.yaml'),
-                '-p', f'mode:={mode}', '-p', f'rig:={rig}', '-p', 'speed_kmh:=250.0',
-                '-p', 'pantograph:=en50318_reference')
+    """Start the rig's "own drivers": virtual_rig outside the run.
+
+    By ``ros2 run`` where ros2cli is installed, else by the executable it would run
+    (``<prefix>/lib/panto_ros/virtual_rig``, as installed by pip).
+    """
+    args = ['--ros-args',
+            '--params-file', str(ROOT / 'config' / 'params' / 'virtual_rig.yaml'),
+            '-p', f'mode:={mode}', '-p', f'rig:={rig}', '-p', 'speed_kmh:=250.0',
+            '-p', 'pantograph:=en50318_reference']
+    if _ros2() is not None:
+        return ros2(tmp_path, 'run', 'panto_ros', 'virtual_rig', *args)
+    exe = Path(sys.prefix) / 'lib' / 'panto_ros' / 'virtual_rig'
+    if not exe.is_file():
+        pytest.skip(f'no ros2 and no {exe}: install the package (pip install .)')
+    return _start(tmp_path, [str(exe), *args])
 
 
 def stop(proc: subprocess.Popen, timeout: float = 30) -> int:
     """SIGINT the process group, then SIGKILL if it does not end."""
+    def group(sig):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass  # the leader was reaped between poll and kill: the group is gone
     if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
+        group(signal.SIGINT)
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
+            group(signal.SIGKILL)
             proc.wait(10)
     return proc.returncode
 
@@ -133,36 +159,34 @@ def check_records_agree(bag: Path, capsys, code: str) -> dict:
 # --- the plan ----------------------------------------------------------------------------
 
 def test_plan_with_external_hardware(tmp_path):
-    cfg = launcher.RunConfig(rig='virtual', hardware='external', duration=2.0,
-                             bag=str(tmp_path / 'bag'))
-    plan = launcher.plan_run(cfg, tmp_path / 'params')
+    cfg = RunConfig(rig='virtual', hardware='external', duration=2.0,
+                    bag=str(tmp_path / 'bag'))
+    plan = plan_run(cfg, tmp_path / 'params')
     assert [s.name for s in plan.nodes] == ['recorder', 'quality_monitor', 'catenary',
                                            'rig_bridge']
     assert plan.hardware == 'external'
     assert plan.hardware_topics == ('/rig/load_cell', '/rig/actuator/state')
-    assert plan.finishers == (launcher.RIG_FINISHER,)
+    assert plan.finishers == (RIG_FINISHER,)
     assert any('--hardware external' in n for n in plan.notes)
-    virtual = launcher.plan_run(launcher.RunConfig(rig='virtual', duration=2.0,
-                                                   bag=str(tmp_path / 'b2')), tmp_path / 'p2')
+    virtual = plan_run(RunConfig(rig='virtual', duration=2.0, bag=str(tmp_path / 'b2')),
+                       tmp_path / 'p2')
     assert 'virtual_rig' in [s.name for s in virtual.nodes] and virtual.hardware == 'virtual'
-    with pytest.raises(launcher.ConfigError, match='needs --rig'):
-        launcher.plan_run(launcher.RunConfig(hardware='external', duration=1.0,
-                                             bag=str(tmp_path / 'b3')), tmp_path / 'p3')
-    with pytest.raises(launcher.ConfigError, match='hardware must be one of virtual, external'):
-        launcher.check_run_config(launcher.RunConfig(rig='virtual', hardware='simulated'))
-    with pytest.raises(launcher.ConfigError, match="node 'virtual_rig' is not part"):
-        launcher.plan_run(launcher.RunConfig(rig='virtual', hardware='external', duration=1.0,
-                                             bag=str(tmp_path / 'b4'),
-                                             params={'virtual_rig': {'seed': 3}}),
-                          tmp_path / 'p4')
+    with pytest.raises(ConfigError, match='needs --rig'):
+        plan_run(RunConfig(hardware='external', duration=1.0, bag=str(tmp_path / 'b3')),
+                 tmp_path / 'p3')
+    with pytest.raises(ConfigError, match='hardware must be one of virtual, external'):
+        check_run_config(RunConfig(rig='virtual', hardware='simulated'))
+    with pytest.raises(ConfigError, match="node 'virtual_rig' is not part"):
+        plan_run(RunConfig(rig='virtual', hardware='external', duration=1.0,
+                           bag=str(tmp_path / 'b4'), params={'virtual_rig': {'seed': 3}}),
+                 tmp_path / 'p4')
 
 
 def test_exit_codes_of_a_tripped_rig(tmp_path):
     """rig_bridge's 3 and 7 are panto run's (conclude), with their messages."""
-    plan = launcher.plan_run(launcher.RunConfig(rig='virtual', duration=1.0,
-                                                bag=str(tmp_path / 'bag'), record=False),
-                             tmp_path / 'params')
-    assert launcher.EXIT_NOT_PARKED == 7 and launcher.RIG_EXITS == {3: 3, 7: 7}
+    plan = plan_run(RunConfig(rig='virtual', duration=1.0, bag=str(tmp_path / 'bag'),
+                              record=False), tmp_path / 'params')
+    assert exits.EXIT_NOT_PARKED == 7 and exits.RIG_EXITS == {3: 3, 7: 7}
     plan.rig_report_path.parent.mkdir(parents=True)
     trip = {'code': 'stale', 'reason': 'load cell sample is 30.0 ms old', 't': 1.0}
     plan.rig_report_path.write_text(json.dumps({'trips': [trip], 'tripped': True}))
@@ -171,43 +195,17 @@ def test_exit_codes_of_a_tripped_rig(tmp_path):
             (7, 7, 'the rig tripped and NOT parked: actuator position unknown (stale: load '
                    'cell sample is 30.0 ms old)')):
         said = []
-        end = launcher.conclude(plan, launcher.Outcome.TRIPPED, 'rig_bridge', status,
-                                {'rig_bridge': status, 'catenary': 0}, said.append)
+        end = conclude(plan, exits.Outcome.TRIPPED, 'rig_bridge', status,
+                       {'rig_bridge': status, 'catenary': 0}, said.append)
         assert end.code == code and said == [text], said
         assert end.rig_report['trips'] == [trip]
-
-
-# --- ros2 run ----------------------------------------------------------------------------
-
-@needs_ros2
-def test_ros2_run_rig_bridge_starts_and_publishes_its_status(domain, probe, tmp_path):
-    from std_msgs.msg import String
-
-    from panto_ros.nodes.common import LATCHED_QOS
-    got = []
-    probe.node.create_subscription(String, 'rig/status', lambda m: got.append(m.data),
-                                   LATCHED_QOS)
-    proc = ros2(tmp_path, 'run', 'panto_ros', 'rig_bridge', '--ros-args',
-                '--params-file', str(ROOT / 'config' / 'params' / 'rig_bridge.yaml'),
-                '-p', f'rig:={rig_yaml(tmp_path)}', '-p', 'mode:=lockstep')
-    out = Output(proc)
-    try:
-        wait_until(lambda: got, 120, lambda: 'the latched rig/status:\n' + out.text(),
-                   proc=None)
-        status = json.loads(got[0])
-        assert status['phase'] == 'unconfigured' and status['lifecycle'] == 'unconfigured'
-        assert status['trip'] is None and 'node started' in status['message'], status
-        out.wait_for('waiting for configure', 30)
-    finally:
-        code = stop(proc)
-        out.join()
-    assert code == 0, out.text()
 
 
 # --- ros2 launch against external hardware ------------------------------------------------
 
 @needs_ros2
 @pytest.mark.slow
+@pytest.mark.acceptance  # ros2 launch in realtime, 30-60 s: out of CI's 15 minutes
 def test_launch_with_external_hardware_trips_with_panto_runs_code(domain, tmp_path, capsys):
     rig = rig_yaml(tmp_path)
     bag = tmp_path / 'bag'
@@ -230,7 +228,7 @@ def test_launch_with_external_hardware_trips_with_panto_runs_code(domain, tmp_pa
     text = out.text()
     # The launch started no virtual_rig: the test's own was the hardware.
     assert not any('[virtual_rig-' in ln for ln in out.lines), text
-    assert code == launcher.EXIT_TRIPPED, text  # 3, as panto run (test below)
+    assert code == exits.EXIT_TRIPPED, text  # 3, as panto run (test below)
     assert ('[panto_ros.launch] exit 3 (as panto run): the rig tripped (estop: e-stop '
             'requested on rig/estop)') in text
     assert 'rig TRIPPED (estop)' in text and 'verdict: TRIPPED' in text
@@ -258,7 +256,7 @@ def test_panto_run_estop_exits_3_and_its_records_agree(domain, probe, tmp_path, 
         stop(proc)
         out.join()
     text = out.text()
-    assert proc.returncode == launcher.EXIT_TRIPPED, text
+    assert proc.returncode == exits.EXIT_TRIPPED, text
     assert 'panto run: the rig tripped (estop: e-stop requested on rig/estop)' in text
     assert 'rig TRIPPED (estop)' in text and 'verdict: TRIPPED' in text
     check_records_agree(bag, capsys, 'estop')
@@ -308,7 +306,7 @@ def test_panto_run_without_hardware_waits_names_it_and_stops_on_sigint(domain, t
             proc.wait(10)
         out.join()
     text = out.text()
-    assert proc.returncode == launcher.EXIT_SIGINT, text
+    assert proc.returncode == exits.EXIT_SIGINT, text
     assert 'interrupted (SIGINT); nodes stopped' in text
     assert (bag / 'metadata.yaml').is_file(), text
     statuses = bag_statuses(bag)  # a valid bag: every message readable
@@ -320,6 +318,7 @@ def test_panto_run_without_hardware_waits_names_it_and_stops_on_sigint(domain, t
 
 @needs_ros2
 @pytest.mark.slow
+@pytest.mark.acceptance  # ros2 launch in realtime, ~26 s: out of CI's 15 minutes
 def test_launch_with_the_virtual_rig_interrupted_exits_130(domain, tmp_path):
     # sim:=true (the default) with rig:=FILE: the launch starts virtual_rig itself.
     bag = tmp_path / 'bag'
@@ -336,6 +335,6 @@ def test_launch_with_the_virtual_rig_interrupted_exits_130(domain, tmp_path):
         out.join()
     text = out.text()
     assert any('[virtual_rig-' in ln and 'process started' in ln for ln in out.lines), text
-    assert code == launcher.EXIT_SIGINT, text  # as panto run
+    assert code == exits.EXIT_SIGINT, text  # as panto run
     assert '[panto_ros.launch] exit 130 (as panto run): interrupted (SIGINT)' in text
     assert (bag / 'metadata.yaml').is_file() and bag_statuses(bag)

@@ -11,7 +11,8 @@ contact are an active-set correction with precomputed responses. Coupling: ``ste
 linear pantograph, monolithic). docs/en50318.md gives the model, the solver and the
 figures; :mod:`.window` runs this line over any length. The spans may differ in length
 and dropper layout (``layout``: a line of sections, ``line.sections``, or a window of
-one); the wires and their tensions are the same throughout (``SECTION_KEYS``).
+one); the wires and their tensions are the same throughout (``SECTION_KEYS``), unless
+the sections are tension sections joined by overlaps (``line.overlap``, :mod:`.overlap`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import scipy.sparse
 
 from panto_ros.physics.catenary import beam
 from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_sections
+from panto_ros.physics.catenary.deviation import InfeasibleDeviation
 from panto_ros.physics.params import ConfigError, ParamReader
 
 G = 9.81  # m/s^2
@@ -169,8 +171,9 @@ class _Factor:
 
 #: What the sections of an FE line may change: their spans and dropper layout. A change
 #: of wire, tension or support is a new tension section, which on a real line starts
-#: at an overlap span where two contact wires run side by side, each anchored; this
-#: plane model has one contact wire, so it cannot join two such sections.
+#: at an overlap span where two contact wires run side by side, each anchored: a line
+#: given ``line.overlap`` is such a chain (:mod:`.overlap`); without it the sections
+#: are parts of one tension section.
 SECTION_KEYS = ('n_spans', 'span', 'droppers.positions', 'where', 'name')
 
 
@@ -197,8 +200,8 @@ def _check_sections(base: dict, sections: list[tuple[str, dict]]) -> None:
                     f"{kw['where']}: {key!r} differs from the line's ({value!r} against "
                     f"{ref[key]!r}): the FE line's sections may differ only in their spans "
                     'and dropper positions; a change of wire, tension or support is a '
-                    'tension section boundary, an overlap span of two contact wires that '
-                    'this single-wire model does not represent')
+                    'tension section boundary, an overlap span of two contact wires (the '
+                    'FE line, model: fem, takes those as line.overlap)')
 
 
 def section_layout(sections: list[tuple[str, dict]]) -> tuple[list, list[dict]]:
@@ -248,7 +251,7 @@ class FemCatenary(Catenary):
                  absorber_strength=0.0, coarse_spans=(0, 0), coarse_element=2.2,
                  where: str = 'fem',
                  layout: list[tuple[float, list[float]]] | None = None,
-                 sections: list[dict] | None = None):
+                 sections: list[dict] | None = None, deviation=None):
         self.name = name
         self.n_spans = int(n_spans)
         self.span = float(span)
@@ -262,6 +265,10 @@ class FemCatenary(Catenary):
             layout = [(self.span, self.dropper_pos)] * self.n_spans
         self.span_lengths = np.array([float(L) for L, _ in layout])
         self.span_droppers = [np.asarray(pos, dtype=float) for _, pos in layout]
+        #: The line as built (:class:`.deviation.Deviation`), or None: the design.
+        self.deviation = deviation
+        if deviation is not None:
+            self.span_droppers = deviation.dropper_positions(self.span_droppers)
         self.n_spans = len(layout)
         self.span = float(self.span_lengths[0])
         self.dropper_pos = self.span_droppers[0]
@@ -307,6 +314,9 @@ class FemCatenary(Catenary):
         # those of the spans its contact points keep crossing).
         self.block_limit = 64
         self._static = None
+        if deviation is not None and deviation.length_error:
+            self._dropper_length_errors(deviation.dropper_length_errors(self.n_droppers),
+                                        where)
         self.reset(0.0, 0.0)
 
     # ------------------------------------------------------------------ building
@@ -489,6 +499,10 @@ class FemCatenary(Catenary):
         s = x - self.support_x[i]
         return -4.0 * self.presag * L * s * (L - s) / L ** 2
 
+    def messenger_support_heights(self) -> np.ndarray:
+        """Messenger heights at the supports (m): the system height above the contact wire."""
+        return np.full(self.support_nodes.size, self.system_height)
+
     def _wire_static(self, wire: dict, off: int, held: np.ndarray, heights: np.ndarray,
                      point_loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Solve one wire held at nodes ``held``; return (w, theta) and the reactions."""
@@ -523,6 +537,8 @@ class FemCatenary(Catenary):
         # Contact wire: held at design heights at droppers and supports.
         held = np.concatenate([self.support_nodes, self.dropper_nodes])
         heights = self.design_height(self.x[held])
+        if self.deviation is not None:  # the contact wire as built (deviation.py)
+            heights = heights + self.deviation.heights(self.x[held])
         loads = np.zeros(n)
         loads[self.dropper_nodes] -= (self.clamp_c + 0.5 * self.dropper_mass) * g
         loads[self.sprung_supports] -= self.m_arm * g
@@ -532,16 +548,20 @@ class FemCatenary(Catenary):
         t0 = rc[ns:]
         for i, t in enumerate(t0):
             if t <= 0:
-                raise ConfigError(f'{where}: the dropper at {self.dropper_x[i]:g} m would be in '
-                                  f'compression ({t:.1f} N) in the static shape: presag '
-                                  f'{self.presag:g} is not feasible')
+                why = (f'presag {self.presag:g}' if self.deviation is None else
+                       f'the geometry deviation ({self.deviation.where}, seed '
+                       f'{self.deviation.seed})')
+                error = ConfigError if self.deviation is None else InfeasibleDeviation
+                raise error(f'{where}: the dropper at {self.dropper_x[i]:g} m would be in '
+                            f'compression ({t:.1f} N) in the static shape: {why} is not '
+                            'feasible')
         self.T0 = t0
         # Messenger: carries the dropper tensions (plus its clamps) from its supports.
         loads = np.zeros(n)
         loads[self.dropper_nodes] -= t0 + (self.clamp_m + 0.5 * self.dropper_mass) * g
         loads[self.sprung_supports] -= self.m_sup * g
         um, rm = self._wire_static(self.mw, 2, self.support_nodes,
-                                   np.full(ns, self.system_height), loads)
+                                   self.messenger_support_heights(), loads)
         self.support_static_force = rm
         self.dropper_length = um[0::2][self.dropper_nodes] - uc[0::2][self.dropper_nodes]
         if np.any(self.dropper_length <= 0):
@@ -556,15 +576,68 @@ class FemCatenary(Catenary):
         z0[3::4] = um[1::2]
         self.z0 = z0
 
+    def _dropper_length_errors(self, delta: np.ndarray, where: str) -> None:
+        """Lengthen dropper i by ``delta[i]`` (m) and settle the line on its springs.
+
+        At the design positions a dropper longer by d pulls with k d less; the line, with
+        its droppers, steady arms and messenger supports as springs (the stiffness the
+        dynamics use), settles under that change to a new static shape and new dropper
+        tensions, about which the dynamics then run. (``arm_static_force`` and
+        ``support_static_force`` stay those of the held shape before the errors.)
+        """
+        k = self.k_dropper
+        self.T0 = self.T0 - k * delta
+        b = np.zeros(self.ndof)
+        b[self.d_c] -= k * delta
+        b[self.d_m] += k * delta
+        du = self._static_solve(b)
+        ds = du[self.d_c] - du[self.d_m]
+        t0 = self.T0 - k * ds
+        if np.any(t0 <= 0):
+            i = int(np.argmin(t0))
+            raise InfeasibleDeviation(
+                f'{where}: with the dropper-length errors of the geometry deviation '
+                f'({self.deviation.where}, seed {self.deviation.seed}) the dropper at '
+                f'{self.dropper_x[i]:g} m (its error {1e3 * delta[i]:+.1f} mm) would hang '
+                'slack at rest, which this model does not build')
+        self.T0 = t0
+        self.z0 = self.z0 + du
+        self.dropper_length = self.dropper_length - ds
+
     @classmethod
-    def from_params(cls, p: ParamReader, name: str = ''):
+    def from_params(cls, p: ParamReader, name: str = '', deviation=None):
         """Build from a config's ``parameters`` mapping.
 
-        With ``line: {repeat: true}`` (the spans repeated without end) or
-        ``window: {moving: true}`` the line is a :class:`.window.MovingWindowFem`.
         With ``line: {sections: [...]}`` the line is a sequence of sections that differ
         in their spans (``spans``: number and length; ``droppers.positions``); the
         wires, their tensions and everything else are the line's (see ``SECTION_KEYS``).
+        A line with ``line: {repeat: true}`` or ``window: {moving: true}`` is a
+        :class:`.window.MovingWindowFem`, which the loader (:mod:`panto_ros.config`)
+        builds from the same parameters (:meth:`read_line`); here it is an error.
+        """
+        if p.has('line') and isinstance(p.data['line'], dict) and 'overlap' in p.data['line']:
+            # Tension sections joined by overlaps (two contact wires): overlap.py.
+            if deviation is not None:
+                raise ConfigError(f'{p.where}: a geometry deviation ({deviation.where}) is '
+                                  'not applied to a line with overlaps (line.overlap) yet: '
+                                  'use a line of one tension section')
+            from panto_ros.physics.catenary.overlap import OverlapLine
+            return OverlapLine.from_params(p, name)
+        kw, section_kw, window, repeat = cls.read_line(p, name)
+        if repeat or window.get('moving'):
+            raise ConfigError(f'{p.where}: a moving window line (line.repeat or '
+                              'window.moving) is built by window.MovingWindowFem, not '
+                              'FemCatenary')
+        if section_kw is None:
+            return cls(**kw, deviation=deviation)
+        layout, info = section_layout(section_kw)
+        return cls(**kw, layout=layout, sections=info, deviation=deviation)
+
+    @classmethod
+    def read_line(cls, p: ParamReader, name: str = '') -> tuple:
+        """Read the line: (keywords, sections' (name, keywords) or None, window, repeat).
+
+        ``window`` holds the ``window:`` keys (empty without one), with ``moving``.
         """
         repeat, secs = read_sections(p)
         section_kw = None
@@ -574,7 +647,7 @@ class FemCatenary(Catenary):
                 kw = cls.read_params(sp, name)
                 sp.done()
                 section_kw.append((sec_name, kw))
-        window = None
+        window = {}
         if p.has('window'):
             w = p.section('window')
             window = {'moving': w.boolean('moving', False),
@@ -590,17 +663,7 @@ class FemCatenary(Catenary):
         kw = cls.read_params(p, name, total)
         if section_kw is not None:
             _check_sections(kw, section_kw)
-        moving = repeat or bool(window and window.pop('moving'))
-        if not moving:
-            if section_kw is None:
-                return cls(**kw)
-            layout, info = section_layout(section_kw)
-            return cls(**kw, layout=layout, sections=info)
-        from panto_ros.physics.catenary.window import MovingWindowFem
-        window = window or {}
-        window.pop('moving', None)
-        return MovingWindowFem(kw, repeat=repeat, name=name, where=kw['where'],
-                               sections=section_kw, **window)
+        return kw, section_kw, window, repeat
 
     @staticmethod
     def read_params(p: ParamReader, name: str = '', total_spans: int | None = None) -> dict:
