@@ -282,3 +282,80 @@ def test_sigint_under_load_leaves_a_consistent_bag(ros, tmp_path):
         assert r.topics()['/busy/force'][1] == len(stored) >= 2000
     check_with_rosbags_and_mcap(bag, {'/busy/force': stored})
     ros.destroy_publisher(pub)
+
+
+def test_a_recorder_that_takes_too_slowly_names_its_loss(ros, tmp_path):
+    # A history of 10 taken every 0.5 s against bursts of 400: the samples are
+    # overwritten in the reader. The counts reach /diagnostics (WARN naming the topic and
+    # the cause) and metadata.yaml, and every sample sent is accounted for.
+    import json
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import qos_profile_sensor_data
+
+    from panto_ros.nodes.common import DIAGNOSTICS_QOS, WARN
+    bag = tmp_path / 'slow'
+    pub = ros.create_publisher(WrenchStamped, '/slow/force', qos_profile_sensor_data)
+    seen = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == 'recorder: recording':
+                seen.update(level=st.level, message=st.message,
+                            values={kv.key: kv.value for kv in st.values})
+    sub = ros.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAGNOSTICS_QOS)
+    executor = SingleThreadedExecutor(context=ros.context)
+    executor.add_node(ros)
+    msg = WrenchStamped()
+    sent = 0
+
+    def send(n: int) -> None:
+        nonlocal sent
+        for _ in range(n):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(sent * 1_000_000,
+                                                                    1_000_000_000)
+            pub.publish(msg)
+            sent += 1
+
+    def taken() -> int:
+        executor.spin_once(timeout_sec=0.02)
+        return int(seen.get('values', {}).get('slow/force.taken', 0))
+
+    proc = start_recorder(bag, "topics:=['/slow/force']", 'queue_depth:=10',
+                          'poll_period_s:=0.5', 'diagnostics_period_s:=0.1')
+    try:
+        # One sample at a time until the recorder takes one: its reader has matched ours.
+        wait_until(lambda: send(1) or taken() >= 1, 30, lambda: f'a first take: {seen}',
+                   proc=proc)
+        first = taken()
+        for _ in range(3):
+            send(400)
+            wait_until(lambda target=first + 1: taken() >= target, 10,
+                       lambda: f'the burst taken: {seen}', proc=proc)
+            first = taken()
+        send(1)  # a last one taken after the last burst's gap
+        wait_until(lambda: int(seen['values'].get('slow/force.overwritten', 0)) >= 3 * 380
+                   and taken() + int(seen['values']['slow/force.missed'])
+                   + int(seen['values']['slow/force.before_start']) == sent, 10,
+                   lambda: f'the counts of {sent} samples in /diagnostics: {seen}', proc=proc)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+        executor.remove_node(ros)
+        ros.destroy_subscription(sub)
+        ros.destroy_publisher(pub)
+    assert proc.returncode == 0, out
+    v = seen['values']
+    assert seen['level'] == WARN, seen
+    assert seen['message'].startswith('readers missed samples: /slow/force: '
+                                      f'{v["slow/force.missed"]} overwritten in its reader '
+                                      '(keep-last depth 10, backlog up to '), seen
+    assert v['slow/force.depth'] == '10' and int(v['slow/force.max_backlog']) >= 10, v
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    losses = json.loads(info['custom_data']['reader_losses'])['/slow/force']
+    assert losses['taken'] + losses['missed'] + losses['before_start'] == sent, losses
+    assert losses['missed'] == losses['overwritten'] + losses['lost'], losses
+    assert losses['overwritten'] >= 3 * 380, losses  # at most 2 x 10 of each burst kept
+    assert losses['taken'] == recorded_counts(bag)['/slow/force'], losses
