@@ -9,8 +9,9 @@ sent before the reader listened) and whether the bag is complete. A cyclictest
 (bench_latency.py, ``--latency-s`` at SCHED_FIFO 20) runs right before and right after
 each run, in the same minute: a run is on a quiet machine when both maxima are below
 ``--quiet-ms`` (5 ms); the loop's own largest wake-up lateness is printed beside them
-(a stall during the run that neither cyclictest saw shows there). The totals: passed
-and degraded runs (of all, and of the quiet ones), and the lost samples per node and
+(a stall during the run that neither cyclictest saw shows there), and the load average
+at its end. The totals: passed and degraded runs (of all, and of the quiet ones), the
+range of the cyclictest maxima and of the load, and the lost samples per node and
 stream.
 
 Each run holds /tmp/panto_realtime.lock with its cyclictest (released between runs,
@@ -82,8 +83,9 @@ def one_run(panto: Path, cwd: Path, timeout: float) -> dict:
                           text=True, timeout=timeout)
     wall = time.monotonic() - t0
     bags = sorted(cwd.glob('panto_run_*'))
-    out = {'exit': proc.returncode, 'wall_s': wall, 'tail': proc.stdout[-2000:] +
-           proc.stderr[-2000:]}
+    # The 1-minute load average at the run's end: the machine is often shared.
+    out = {'exit': proc.returncode, 'wall_s': wall, 'load': os.getloadavg()[0],
+           'tail': proc.stdout[-2000:] + proc.stderr[-2000:]}
     if not bags:
         return out
     bag = bags[-1]
@@ -99,7 +101,8 @@ def show(k: int, res: dict, latency: str) -> None:
     """Print one run."""
     q, loop, line = res.get('quality') or {}, res.get('loop') or {}, res.get('line') or {}
     j = loop.get('jitter_us') or {}
-    print(f'run {k}: exit {res["exit"]}, verdict {q.get("verdict")}, {res["wall_s"]:.1f} s; '
+    print(f'run {k}: exit {res["exit"]}, verdict {q.get("verdict")}, {res["wall_s"]:.1f} s, '
+          f'load average {res["load"]:.2f}; '
           f'bridged {line.get("gaps")}, catenary lag max {line.get("max_lag_steps")} steps; '
           f'overruns {loop.get("overruns")} of {loop.get("ticks")}, jitter max '
           f'{(j.get("max") or 0) / 1e3:.1f} ms')
@@ -140,6 +143,7 @@ def main():
     lost = collections.Counter()
     verdicts = collections.Counter()
     quiet = collections.Counter()
+    maxima, loads = [], []
     for k in range(1, args.runs + 1):
         cwd = work / f'run_{k}'
         cwd.mkdir()
@@ -149,6 +153,8 @@ def main():
             res = one_run(panto, cwd, args.timeout)
             after_ms, after = cyclictest(args.latency_s)
         max_ms, latency = max(before_ms, after_ms), f'before {before}\n  after  {after}'
+        maxima.append(max_ms)
+        loads.append(res['load'])
         q, line = res.get('quality') or {}, res.get('line') or {}
         verdict = q.get('verdict') or f'exit {res["exit"]}'
         verdicts[verdict] += 1
@@ -167,6 +173,8 @@ def main():
             shutil.rmtree(res['bag'], ignore_errors=True)
     print(f'\n{args.runs} runs: ' + ', '.join(f'{v} {n}' for v, n in verdicts.most_common())
           + f'; exit 0 in {totals["exit 0"]}; {totals["bridged"]} steps bridged in all')
+    print(f'cyclictest max (the larger of before and after) {min(maxima):.1f}-'
+          f'{max(maxima):.1f} ms; load average {min(loads):.2f}-{max(loads):.2f}')
     for (where, verdict), n in sorted(quiet.items()):
         print(f'  {where} machine (cyclictest max {"<" if where == "quiet" else ">="} '
               f'{args.quiet_ms:g} ms): {n} {verdict}')
