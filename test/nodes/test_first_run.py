@@ -78,10 +78,13 @@ def test_the_readme_command_passes_from_a_clean_clone(domain, tmp_path):
     if proc.returncode != 0:
         stall = max(before, after, jitter_ms)
         if stall > STALL_MS:
+            path = bags[-1] / 'quality_report.json' if bags else None
+            reasons = json.loads(path.read_text()).get('reasons') if path and \
+                path.is_file() else None
             pytest.skip(f'the machine stalled: cyclictest max {before:.1f} ms before the '
                         f'run and {after:.1f} ms after, the loop woke up to '
                         f'{jitter_ms:.1f} ms late (> {STALL_MS:g} ms); exit '
-                        f'{proc.returncode}')
+                        f'{proc.returncode}, reasons {reasons}')
     assert proc.returncode == 0, (f'{before_line}\n{after_line}\nloop jitter max '
                                   f'{jitter_ms:.1f} ms\n{proc.stdout[-6000:]}'
                                   f'\n{proc.stderr[-3000:]}')
