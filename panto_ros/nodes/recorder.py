@@ -36,17 +36,23 @@ import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from panto_ros.bag import BagError, BagWriteError, BagWriter, msgdefs, qos
 from panto_ros.nodes.common import (
+    DIAGNOSTICS_QOS,
+    OK,
+    WARN,
     PantoNode,
     PolledGroup,
     PolledLost,
     ReaderLoss,
     polled_only,
     run_node,
+    status,
+    status_name,
     take_all,
 )
 from panto_ros.nodes.params import (
@@ -92,8 +98,9 @@ class Recorder(PantoNode):
         self.loss: dict[str, ReaderLoss] = {}
         self._lost: dict[str, PolledLost] = {}
         self._start = [self._expand(t) for t in cfg.start_topics if t]
-        self._started = not self._start
-        self._held: set[str] = set()  # latched topics held until the start topics match
+        self._hold = {self._expand(t) for t in cfg.hold_topics if t}
+        self._started = not (self._start and self._hold)
+        self._held: set[str] = set()  # hold topics seen, waiting for the start topics
         self._latched: set[str] = set()
         #: panto run's RELEASE_HELD_SIGNAL came (the run stops before the loop started).
         self._release = False
@@ -109,6 +116,9 @@ class Recorder(PantoNode):
         self._flush_timer = self.create_timer(cfg.flush_period_s, self._flush,
                                               clock=self._steady)
         self._poll_timer = self.create_timer(cfg.poll_period_s, self.poll, clock=self._steady)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._diag_timer = self.create_timer(cfg.diagnostics_period_s,
+                                             self._publish_diagnostics, clock=self._steady)
         self.add_on_set_parameters_callback(on_set(
             RECORDER, lambda: dataclasses.asdict(self.cfg), self._apply))
         what = ', '.join(self.only) if self.only else 'all topics'
@@ -129,6 +139,10 @@ class Recorder(PantoNode):
         elif name == 'poll_period_s':
             self.destroy_timer(self._poll_timer)
             self._poll_timer = self.create_timer(value, self.poll, clock=self._steady)
+        elif name == 'diagnostics_period_s':
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(value, self._publish_diagnostics,
+                                                 clock=self._steady)
 
     # -------------------------------------------------------------- discovery
     def _wanted(self, topic: str) -> bool:
@@ -152,7 +166,7 @@ class Recorder(PantoNode):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue  # only subscribers so far: nothing to record yet
-            if not self._started and topic not in self._start and all(
+            if not self._started and topic in self._hold and all(
                     qos.from_rclpy(i.qos_profile)['durability'] == 'transient_local'
                     for i in infos):
                 self._held.add(topic)  # nothing is lost waiting: it is latched
@@ -166,7 +180,9 @@ class Recorder(PantoNode):
         ``start_topics`` (``panto run``: the loop's streams) must be subscribed and
         matched on the recorder's own side first: a writer counts a reader as matched
         before the reader has matched it, and the reader drops what comes meanwhile. The
-        loop starts on the latched line/geometry's subscriptions, so it waits for this.
+        loop starts on the latched line/geometry's subscriptions (``hold_topics``), so it
+        waits for this. Only those are held: a latched topic of a node that exits before
+        the recorder (a rig's status when the run never started) is recorded at once.
         """
         if self._started:
             return
@@ -176,7 +192,8 @@ class Recorder(PantoNode):
                 return
         self._started = True
         if self._start:
-            self.get_logger().info(f'recording {", ".join(self._start)}: {HELD_RELEASED}')
+            self.get_logger().info(f'recording {", ".join(self._start)}: {HELD_RELEASED}: '
+                                   f'{", ".join(sorted(self._hold))}')
         self._latched = set(self._held)
         for topic, types in self.get_topic_names_and_types():
             if topic in self._held and len(types) == 1:
@@ -315,6 +332,21 @@ class Recorder(PantoNode):
         self.get_logger().error(f'cannot write the bag: {exc}; recording stopped. What was '
                                 'written stays readable (panto analyze reads it, with the '
                                 'loss stated)')
+
+    def _publish_diagnostics(self) -> None:
+        """Messages recorded and each best-effort reader's counts (WARN once one missed)."""
+        if self._closed:
+            return
+        missed = [f'{t}: {loss.cause()}' for t, loss in self.loss.items() if loss.missed]
+        values = {'messages': sum(self.counts.values()), 'run_id': self.cfg.run_id}
+        for loss in self.loss.values():
+            values.update(loss.values())
+        level, text = (WARN, 'readers missed samples: ' + '; '.join(missed)) if missed \
+            else (OK, f'{values["messages"]} messages in {self.writer.folder}')
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [status(status_name(self, 'recording'), level, text, values)]
+        self.pub_diag.publish(msg)
 
     def _losses(self) -> None:
         """Keep each best-effort reader's counts in metadata.yaml (``reader_losses``)."""

@@ -46,6 +46,9 @@ RIG_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'catenary', ('quality_monitor', '
 RIG_FINISHER = 'rig_bridge'
 #: The catenary's report in the bag folder (its readers' losses, per-sample cost).
 LINE_REPORT = 'line_report.json'
+#: The nodes' Fast DDS profile in realtime with discovery on this host only (in the
+#: config folder): a larger shared-memory segment and port (docs/qos_transports.md).
+REALTIME_PROFILE = 'fastdds/realtime_localhost.xml'
 #: The processes in the loop's critical path, at SCHED_FIFO in realtime (a virtual rig's
 #: load cell arrived 35 ms late at normal scheduling, even on an idle machine).
 LOOP_NODES = ('pantograph_sim', 'catenary', 'virtual_rig', 'rig_bridge')
@@ -503,7 +506,10 @@ def _loop_parameters(cfg: RunConfig, lead: RunConfig, duration: float, bag: Path
             'report_path': str(bag / 'quality_report.json'), 'print_report': False,
         },
         'recorder': {'bag': str(bag), 'overwrite': bool(cfg.overwrite),
-                     'start_topics': waits.recorder_start(rig=False)},
+                     'start_topics': waits.recorder_start(rig=False),
+                     # Only the geometry, whose subscriptions the loop's start counts,
+                     # waits for the start topics: other latched topics go in at once.
+                     'hold_topics': ['/line/geometry']},
     }
     if cfg.pantographs > 1:
         run_params['catenary'].update(pantographs=cfg.pantographs, spacing=cfg.spacing)
@@ -647,7 +653,7 @@ def _node_spec(cfg: RunConfig, inst: _Instance, merged: dict, shipped: Path, wor
 
 
 def _node_env(cfg: RunConfig, node: str, disc_env: dict) -> dict:
-    """Return what a node's environment adds: discovery range, SCHED_FIFO priority."""
+    """Return what a node's environment adds: discovery range, priority, DDS profile."""
     env = dict(disc_env)
     if cfg.mode == 'realtime' and node in LOOP_NODES and cfg.realtime_priority > 0:
         # The whole process (DDS receive threads, executor) at SCHED_FIFO; the tick
@@ -659,6 +665,11 @@ def _node_env(cfg: RunConfig, node: str, disc_env: dict) -> dict:
         # and on a loaded machine they lost up to 8 % of the samples at normal
         # scheduling, none at SCHED_FIFO (bench_soak.py, load average 14-20).
         env['PANTO_RT_PRIORITY'] = str(listener_priority(cfg.realtime_priority))
+    if cfg.mode == 'realtime' and not cfg.network and \
+            'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
+        # Shared memory with room for a stalled listener (the file says why).
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(model_config.config_dir()
+                                                    / REALTIME_PROFILE)
     return env
 
 
