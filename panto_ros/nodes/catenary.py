@@ -651,20 +651,30 @@ class CatenaryNode(PantoNode):
         return True
 
     def _advance_to(self, n: int, t: int, f: float) -> None:
-        """Advance the line to step ``n`` under ``f`` (holding it over a gap); answer."""
+        """Advance the line to step ``n``, the last step under ``f``; answer.
+
+        Over a gap (the samples of the steps before ``n`` were lost or never sent) the
+        line holds the last force it had, as a zero-order hold does: the new sample is of
+        step ``n`` alone. Held over the gap instead, a new sample that a stalled rig sent
+        with an inertia error (438 N measured against a true 200 N, after 40 missed
+        samples) pushed the wire for 40 ms and set the HIL loop bouncing (true landings
+        of 602 N before contact_chatter tripped).
+        """
         line = self.line
         self.stats.gaps += n - line.n - 1
         self._lag(n)
         self.loss[0].took(None, t)
         if n > line.n + 1:
             self.loss[0].stamp_gap(n - line.n - 1)
+        held = self.force if math.isfinite(self.force) else f
         self.force = f
         t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
         while line.n < n:
+            fn = f if line.n == n - 1 else held
             if self.wired:
-                line.advance_split(f, line.catenary.contact_stiffness)
+                line.advance_split(fn, line.catenary.contact_stiffness)
             else:
-                line.advance(f)
+                line.advance(fn)
         t_stepped = time.monotonic_ns()
         self.stats.physics_done(t_stepped - t_phys, time.thread_time_ns() - c_phys)
         self.stats.samples += 1

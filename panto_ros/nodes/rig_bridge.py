@@ -181,6 +181,7 @@ class RigBridge(LifecycleNode):
         self._handshake = False
         self._handshake_at = 0.0
         self.loop_n = None   # line step of the last contact_force sent
+        self._force_sent = 0.0  # N, the last contact_force sent (held over a gap)
         self.closed_steps = 0  # closed-loop steps of the last run
         self._wire_step = 0  # line step of the last wire state used
         self.run_complete = False
@@ -203,6 +204,7 @@ class RigBridge(LifecycleNode):
         # What the bridge rode (or not): its own stalls, hardware bursts, skipped steps.
         self.stalls: list[dict] = []
         self.bursts: list[dict] = []
+        self.silences: list[dict] = []  # outside the loop: the rig sent nothing a while
         self.skipped_steps = 0
         self.repeated_samples = 0
         self.superseded_wires = 0  # realtime: wire states a newer one made unneeded
@@ -457,6 +459,7 @@ class RigBridge(LifecycleNode):
         prev, self._prev_cell = self._prev_cell, (stamp, arrived, cpu)
         if prev is None:
             return
+        self._watch_silence(prev[0], stamp)
         wall = arrived - prev[1]
         if self._bunch and self.bursts[-1]['samples'] < self._bunch_max \
                 and arrived - stamp / 1e9 - self._bunch_base > 0.5 * self.dt:
@@ -484,6 +487,26 @@ class RigBridge(LifecycleNode):
         self.core.follow.started = False  # the rig's commands were late: check afresh
         self.bursts.append({'samples': 1, 'length_ms': late * 1e3, 'phase': self.core.phase,
                             't_s': stamp / 1e9})
+
+    def _watch_silence(self, prev: int, stamp: int) -> None:
+        """Note a silence of the rig outside the loop: its stamps jump by more than 5 periods.
+
+        In the loop the skipped line steps say it; before it (the approach, the settle) a
+        rig whose driver stalled while its time ran on leaves only this gap, which the
+        bridge rode holding its command (or the stale limit tripped).
+        """
+        core = self.core
+        gap = (stamp - prev) / 1e9
+        if gap <= BACKLOG_PERIODS * self.dt or core is None \
+                or core.phase in ('unconfigured', 'running', 'tripped'):
+            return
+        self.silences.append({'t_s': stamp / 1e9, 'length_ms': gap * 1e3,
+                              'phase': core.phase})
+        worst = max(x['length_ms'] for x in self.silences)
+        self._degrade(f'the rig sent no sample for {worst:.1f} ms at the longest, '
+                      f'{len(self.silences)} time(s) outside the loop (its stamps jumped; '
+                      f'first in the {self.silences[0]["phase"]}); ridden inside the envelope',
+                      replaces='the rig sent no sample for')
 
     def _burst_reason(self) -> None:
         # Three samples or more held back and sent together: one late sample alone is a
@@ -616,6 +639,7 @@ class RigBridge(LifecycleNode):
             self._handshake = True
             self._handshake_at = now
             f0 = core.t0_force
+            self._force_sent = f0
             self._publish_force(0, f0)
             core.sent(0, f0)
             self.get_logger().info(f'at contact: t0 force {f0:.2f} N (mean over the settle '
@@ -644,8 +668,10 @@ class RigBridge(LifecycleNode):
                 if n <= self.loop_n:
                     self.repeated_samples += 1
                     return
-                for m in range(self.loop_n + 1, n):  # missed samples: the force held
-                    core.sent(m, f)
+                for m in range(self.loop_n + 1, n):
+                    # Missed samples: the catenary holds the last force it had over them
+                    # (its _advance_to), and so does the shadow line.
+                    core.sent(m, self._force_sent)
                 if n > self.loop_n + 1:
                     self.skipped_steps += n - self.loop_n - 1
                     self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
@@ -653,6 +679,7 @@ class RigBridge(LifecycleNode):
                                   replaces='line steps had no load-cell sample')
             self.loop_n = n
             self.closed_steps = self.loop_n
+            self._force_sent = f
             self._publish_force(self.loop_n, f)
             core.sent(self.loop_n, f)
             if self.n_steps is not None and self.loop_n >= self.n_steps:
@@ -1103,7 +1130,7 @@ class RigBridge(LifecycleNode):
                 'offset_drift_n': core.offset_drift if core else None,
                 'offset_drift': self._drift_note,
                 'shaped_commands': core.shaper.limited if core else 0,
-                'stalls': self.stalls, 'bursts': self.bursts,
+                'stalls': self.stalls, 'bursts': self.bursts, 'silences': self.silences,
                 'backlog_samples': self.backlog_samples,
                 'skipped_steps': self.skipped_steps,
                 'repeated_samples': self.repeated_samples,

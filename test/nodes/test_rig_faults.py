@@ -419,6 +419,9 @@ def test_fault_is_safe_and_reported(domain, probe, tmp_path, clean, name):
     elif name == 'approach_freeze':
         before = [s['phase'] for s in r['statuses'] if s['wall_time'] <= r['fault_wall']]
         assert before and before[-1] == 'approach', (before[-3:], fault)
+        # The silence itself, with its length (150 ms of stamps skipped), degrades the run.
+        assert any(x['phase'] == 'approach' and 140.0 <= x['length_ms'] <= 170.0
+                   for x in rep.get('silences') or []), rep.get('silences')
     if r['exit'] == EXIT_DEGRADED:
         assert r['quality'].get('reasons'), r['quality']
 
