@@ -340,3 +340,29 @@ class PantographPredictor:
         # grow without end).
         act._delayed(float(t) + 0.5 * act.h - act.model.delay)
         return out
+
+
+def heavy_head(pantograph, margin: float):
+    """Return the pantograph model with its panhead ``margin`` times heavier (1: as is).
+
+    The ``model`` predictor is robust to a pantograph off its model in every lumped
+    parameter but one: measured on the simple line at 250 km/h (5 ms / 40 Hz rig), a
+    panhead 10 % heavier than the model makes the loop oscillate at about 24 Hz and trip,
+    while one 30 % lighter leaves s within 0.1 %, and the stiffnesses, dampings and the
+    frame mass off by 30 % move s by less than 0.2 % (docs/rig.md, "A pantograph that
+    is not its model"). The model's panhead taken heavier by a margin keeps the real one
+    on the safe side: with 1.25, every head mass from 0.7 to 1.3 times the model's, and
+    the issue's case (head mass +15 %, head stiffness -20 %, frame damping x2) keep s
+    within 0.2 %. The returned model is a copy; ``pantograph`` is left as it is.
+    """
+    margin = float(margin)
+    if margin == 1.0:
+        return pantograph
+    from panto_ros.physics.rig.plant import perturbed_pantograph
+    names = getattr(pantograph, 'dof_names', None)
+    try:
+        out = perturbed_pantograph(pantograph, {f'masses.{len(names or ()) - 1}': margin})
+    except ValueError as exc:
+        raise ValueError(f'compensation.head_mass_margin {margin:g} needs a lumped '
+                         f'pantograph model: {exc}') from None
+    return out

@@ -93,6 +93,9 @@ class RigConfig:
     # An accelerometer on the segment (rig/segment/imu): the inertia correction uses
     # its reading instead of the actuator model's estimate.
     accelerometer: bool = False
+    # model predictor: the panhead mass of the bridge's pantograph model is taken this
+    # many times heavier (compensation.heavy_head: robust to a pantograph off its model).
+    head_mass_margin: float = 1.0
 
     def with_actuator(self, **changes) -> 'RigConfig':
         """Return a copy with some actuator values changed (fidelity studies)."""
@@ -165,7 +168,8 @@ def _compensation(k: ParamReader) -> dict:
     out = dict(predictor=k.string('predictor', choices=PREDICTORS),
                rolloff_hz=k.number('rolloff', positive=True),
                horizon_extra=k.number('horizon_extra', 0.0, nonneg=True, maximum=0.05),
-               force_trend=k.number('force_trend', 0.0, nonneg=True, maximum=1.0))
+               force_trend=k.number('force_trend', 0.0, nonneg=True, maximum=1.0),
+               head_mass_margin=k.number('head_mass_margin', 1.0, minimum=1.0, maximum=3.0))
     k.done()
     return out
 

@@ -299,3 +299,34 @@ class _Lockstep:
             wire[n - 1] = zw
             u = core.on_wire(zw, vw, n, n)
         return forces, wire
+
+
+def wrong_rig_run(model, true_pantograph, catenary, rig: RigConfig, *, speed: float,
+                  true_rig: RigConfig | None = None, distance: float | None = None,
+                  seed: int = 0, dt: float = 1e-3) -> dict:
+    """One 'model'-predictor run on a rig that is not what the bridge is told (issue 22).
+
+    The bridge is told ``rig`` and the pantograph ``model``; the virtual rig simulates
+    ``true_rig`` (default ``rig``) and ``true_pantograph``. ``catenary`` is a fresh line
+    model: the run, its shadow copy and the pure simulation of ``true_pantograph`` (the
+    reference) each take a copy. Default distance: to 20 m past the evaluation window.
+    Returns the truth (the panhead-segment force) against the pure simulation
+    (``truth``: Fm, s, max, min errors in %), the reported force (what the bridge sends,
+    the monitor judges) against the truth (``reported``: the same, %), both summaries
+    and the first envelope violation (``would_trip``, None if none).
+    """
+    import copy
+    if distance is None:
+        window = catenary.evaluation_window()
+        distance = window[1] + 20.0 if window else None
+    ref = reference(copy.deepcopy(true_pantograph), copy.deepcopy(catenary), speed=speed,
+                    dt=dt, distance=distance)
+    run = run_loop(copy.deepcopy(true_pantograph), copy.deepcopy(catenary), rig, speed=speed,
+                   dt=dt, predictor='model', seed=seed, distance=distance,
+                   line_copy=copy.deepcopy(catenary), pantograph_model=copy.deepcopy(model),
+                   true_rig=true_rig)
+    truth = summary(run.quality('true_force'))
+    reported = summary(run.quality())
+    return {'pure': ref, 'truth_summary': truth, 'reported_summary': reported,
+            'truth': errors_pct(truth, ref), 'reported': errors_pct(reported, truth),
+            'would_trip': run.would_trip, 'saturated_substeps': run.saturated}

@@ -31,6 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+import numpy as np
+
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.pantograph.base import Pantograph
 from panto_ros.physics.rig.actuator import Actuator, LoadCell
@@ -127,6 +129,89 @@ class VirtualRig:
         self.n += 1
         self.t = act.t
         return self.sample()
+
+
+# --- a pantograph other than the one the bridge is told ------------------------------
+
+#: The lumped parameters :func:`perturbed_pantograph` scales, per stage (body).
+PERTURBED = ('masses', 'stiffness', 'damping')
+
+
+def perturbed_pantograph(pantograph, factors: dict):
+    """Return a copy of a lumped pantograph with some of its parameters scaled.
+
+    ``factors`` maps ``'<parameter>.<stage>'`` to a factor (> 0): parameter one of
+    :data:`PERTURBED`, stage a body name of the model (``head``, ``frame``,
+    ``upper_frame``...), its index from 0 (the lowest body) or ``'*'`` for every body;
+    e.g. ``{'masses.head': 1.15, 'stiffness.head': 0.8, 'damping.frame': 2.0}``. The
+    element of stage i joins body i to the one below it (the roof for body 0), so
+    ``stiffness.head`` is the head suspension. A zero parameter stays zero. The static
+    force, the stroke ends and gravity are kept: this is the pantograph on the rig off
+    from its model, not another pantograph.
+    """
+    from panto_ros.physics.pantograph.lumped import LumpedPantograph
+    if not isinstance(pantograph, LumpedPantograph):
+        raise ValueError(f'perturbed_pantograph takes a lumped pantograph (masses, springs '
+                         f'and dampers), got {type(pantograph).__name__} '
+                         f'{getattr(pantograph, "name", "")!r}')
+    values = {k: np.array(getattr(pantograph, k), dtype=float) for k in PERTURBED}
+    names = list(pantograph.dof_names)
+    for key, factor in factors.items():
+        what, sep, stage = str(key).partition('.')
+        if not sep or what not in PERTURBED:
+            raise ValueError(f'perturbation {key!r}: expected "<parameter>.<stage>" with '
+                             f'parameter one of {", ".join(PERTURBED)}')
+        factor = float(factor)
+        if not (math.isfinite(factor) and factor > 0.0):
+            raise ValueError(f'perturbation {key!r}: the factor must be > 0, got {factor!r}')
+        if stage == '*':
+            idx = list(range(len(names)))
+        elif stage in names:
+            idx = [names.index(stage)]
+        elif stage.isdigit() and int(stage) < len(names):
+            idx = [int(stage)]
+        else:
+            raise ValueError(f'perturbation {key!r}: stage {stage!r} is not a body of '
+                             f'{pantograph.name!r} ({", ".join(names)}, an index or *)')
+        values[what][idx] *= factor
+    out = LumpedPantograph(values['masses'], values['stiffness'], values['damping'],
+                           pantograph.static_force, actuated_body=pantograph.actuated_body,
+                           gravity=pantograph.gravity, name=pantograph.name,
+                           body_names=tuple(names), stroke_end=pantograph.stroke_end)
+    return out
+
+
+def stage_factors(pantograph, head: tuple[float, float, float] = (1.0, 1.0, 1.0),
+                  frame: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> dict:
+    """Factors of :func:`perturbed_pantograph` for the top and lowest bodies of a chain.
+
+    ``head`` and ``frame`` are (mass, stiffness, damping) factors of the top body (the
+    panhead) and of the lowest (the frame); factors of 1 are left out, so an unchanged
+    pantograph gives {}. On a one-body chain both name the same body.
+    """
+    n = len(getattr(pantograph, 'dof_names', ())) or 1
+    out = {}
+    for stage, values in ((str(n - 1), head), ('0', frame)):
+        for what, f in zip(PERTURBED, values):
+            if float(f) != 1.0:
+                key = f'{what}.{stage}'
+                out[key] = out.get(key, 1.0) * float(f)
+    return out
+
+
+def wrong_rig(rig: RigConfig, *, delay: float | None = None, natural_hz: float | None = None,
+              damping: float | None = None, segment_mass: float | None = None) -> RigConfig:
+    """Return the rig config with the actuator and segment values given (None: kept).
+
+    The rig a virtual rig simulates when it is not the one the bridge is told: a wrong
+    identification of the actuator, or a heavier segment than the data sheet's.
+    """
+    changes = {k: float(v) for k, v in (('delay', delay), ('natural_hz', natural_hz),
+                                        ('damping', damping)) if v is not None}
+    out = rig.with_actuator(**changes) if changes else rig
+    if segment_mass is not None:
+        out = out.with_values(segment_mass=float(segment_mass))
+    return out
 
 
 # --- faults --------------------------------------------------------------------------
