@@ -404,6 +404,15 @@ def _fault_ok(values) -> str | None:
                        values['fault_from'])
 
 
+def _config_or(low: float | None, what: str) -> Callable[[float], str | None]:
+    """Return the validator of an override whose -1 means "the rig config's value"."""
+    def check(value) -> str | None:
+        if value == -1.0 or (value >= low if low is not None else value > 0.0):
+            return None
+        return f"expects -1 (the rig config's) or {what}, got {value!r}"
+    return check
+
+
 VIRTUAL_RIG = ParamTable('virtual_rig', (
     _mode(),
     Param('rig', str, 'virtual', 'Rig config: shipped name (config/rigs) or YAML path.'),
@@ -445,6 +454,25 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('frame_id', str, 'rig_load_cell', 'header.frame_id of the load cell.'),
+    # The wrong rig (issue 22): what the rig simulates may differ from what the bridge is
+    # told (its pantograph model, the rig config's actuator and segment).
+    *(Param(f'{stage}_{what}_factor', float, 1.0, f'Factor on the {word} of the '
+            f"pantograph's {where} (1: as its config says): the pantograph on the rig off "
+            'from its model.', range=(0.1, 10.0))
+      for stage, where in (('head', 'top body (the panhead)'),
+                           ('frame', 'lowest body (the frame)'))
+      for what, word in (('mass', 'mass'), ('stiffness', 'spring to the body below'),
+                         ('damping', 'damper to the body below'))),
+    Param('actuator_delay_s', float, -1.0, "The simulated actuator's delay (s; -1: the rig "
+          "config's), when it is not the one the bridge is told.", range=(-1.0, 0.1),
+          validator=_config_or(0.0, 'a delay >= 0 s')),
+    Param('actuator_natural_hz', float, -1.0, "The simulated actuator's natural frequency "
+          "(Hz; -1: the rig config's).", range=(-1.0, 10000.0),
+          validator=_config_or(None, 'a frequency > 0 Hz')),
+    Param('actuator_damping', float, -1.0, "The simulated actuator's damping ratio (-1: the "
+          "rig config's).", range=(-1.0, 10.0), validator=_config_or(None, 'a ratio > 0')),
+    Param('segment_mass_kg', float, -1.0, "The simulated wire segment's mass (kg; -1: the "
+          "rig config's).", range=(-1.0, 100.0), validator=_config_or(None, 'a mass > 0 kg')),
 ), checks=(_fault_ok,))
 
 

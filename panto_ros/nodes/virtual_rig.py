@@ -51,7 +51,7 @@ from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
-from panto_ros.config import load_pantograph, load_rig
+from panto_ros.config import ConfigError, load_pantograph, load_rig
 from panto_ros.nodes.common import (
     COMMAND_QOS,
     DIAGNOSTICS_QOS,
@@ -76,6 +76,9 @@ from panto_ros.physics.rig.plant import (
     G,
     Truth,
     VirtualRig,
+    perturbed_pantograph,
+    stage_factors,
+    wrong_rig,
 )
 
 
@@ -89,8 +92,19 @@ class VirtualRigNode(PantoNode):
         self.rate = cfg.rate_hz
         self.dt = 1.0 / self.rate
         self.priority = cfg.realtime_priority
-        self.rig_config = load_rig(cfg.rig)
+        #: The rig config as the bridge is told it; ``rig_config`` is the rig simulated.
+        self.told = load_rig(cfg.rig)
+        self.rig_config = wrong_rig(self.told, **self._overrides(cfg))
         pantograph = load_pantograph(cfg.pantograph)
+        self.factors = stage_factors(
+            pantograph, (cfg.head_mass_factor, cfg.head_stiffness_factor,
+                         cfg.head_damping_factor),
+            (cfg.frame_mass_factor, cfg.frame_stiffness_factor, cfg.frame_damping_factor))
+        if self.factors:
+            try:
+                pantograph = perturbed_pantograph(pantograph, self.factors)
+            except ValueError as exc:
+                raise ConfigError(f'virtual_rig: pantograph {cfg.pantograph!r}: {exc}') from None
         if cfg.speed_kmh > 0:
             pantograph.set_speed(cfg.speed_kmh / 3.6)
         self.rig = VirtualRig(pantograph, self.rig_config, self.dt, substeps=cfg.substeps,
@@ -155,6 +169,8 @@ class VirtualRigNode(PantoNode):
             f'{self.rig_config.park * 1e3:.0f} mm'
             + ("; the rig's time runs on" if cfg.time_runs_on and self.mode == 'realtime'
                else ''))
+        for line in self._wrong_rig_lines(pantograph):
+            self.get_logger().warning(line)
         if self.fault.kind:
             f = self.fault
             value = f', value {f.value:g}' if f.value else ''
@@ -162,6 +178,39 @@ class VirtualRigNode(PantoNode):
                 f'fault {f.kind!r} ({self.injector.report()["description"]}) from '
                 f'{f.at_s:g} s after the {"rig start" if f.since == "start" else "first contact"}'
                 f'{value}')
+
+    @staticmethod
+    def _overrides(cfg) -> dict:
+        """Return the actuator and segment values replacing the rig config's (-1: kept)."""
+        pairs = (('delay', cfg.actuator_delay_s), ('natural_hz', cfg.actuator_natural_hz),
+                 ('damping', cfg.actuator_damping), ('segment_mass', cfg.segment_mass_kg))
+        return {k: v for k, v in pairs if v != -1.0}
+
+    def _wrong_rig_lines(self, pantograph) -> list[str]:
+        """Say how the simulated rig differs from what its configs say (none: [])."""
+        out = []
+        told, sim = self.told, self.rig_config
+        diffs = [f'{name} {a:g} -> {b:g} {unit}' for name, a, b, unit in (
+            ('delay', told.actuator.delay * 1e3, sim.actuator.delay * 1e3, 'ms'),
+            ('natural frequency', told.actuator.natural_hz, sim.actuator.natural_hz, 'Hz'),
+            ('damping', told.actuator.damping, sim.actuator.damping, ''),
+            ('segment mass', told.segment_mass, sim.segment_mass, 'kg')) if a != b]
+        if diffs:
+            out.append(f'the simulated rig is not the rig config {told.name!r}: '
+                       + ', '.join(diffs))
+        if self.factors:
+            out.append(f'the simulated pantograph is {pantograph.name!r} off from its config '
+                       f'{self.cfg.pantograph!r}: '
+                       + ', '.join(f'{k} x{v:g}' for k, v in self.factors.items()))
+        return out
+
+    def wrong_rig(self) -> dict:
+        """Return what the simulated rig is, against the configs it was given."""
+        a = self.rig_config.actuator
+        return {'rig_config': self.told.name, 'pantograph_config': self.cfg.pantograph,
+                'actuator_delay_s': a.delay, 'actuator_natural_hz': a.natural_hz,
+                'actuator_damping': a.damping, 'segment_mass_kg': self.rig_config.segment_mass,
+                'overrides': self._overrides(self.cfg), 'pantograph_factors': self.factors}
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.activity += 1
@@ -299,6 +348,7 @@ class VirtualRigNode(PantoNode):
         limits = self.rig_config.limits
         force_max = truth['max_contact_force_n']
         return {'node': 'virtual_rig', 'run_id': self.cfg.run_id, 'rig': self.rig_config.name,
+                'simulated': self.wrong_rig(),
                 'mode': self.mode, 'rate_hz': self.rate, 'time_runs_on': self.cfg.time_runs_on,
                 'steps': self.steps, 'commands': self.commands, 'refused': self.refused,
                 'slips': self.slips, 'missed_ticks': self.missed,
