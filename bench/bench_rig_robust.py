@@ -2,7 +2,7 @@
 
 The acceptance grid of issue 22, one factor at a time around the fidelity case (bridge
 told 5 ms / 40 Hz / damping 0.7, 2 kg segment, 0.5 N rms noise; en50318_reference;
-250 km/h; the 'model' predictor with the shipped rig's head_mass_margin): the true
+250 km/h; the 'model' predictor with the shipped rig's head_from_force): the true
 actuator delay off by -1 / +1 ms, its natural frequency off by -20 / +20 %, the
 pantograph on the rig off by -30 / -15 / +15 / +30 % (the panhead mass alone, the one
 parameter the loop is sensitive to, and every mass, stiffness and damping together,
@@ -15,7 +15,7 @@ issue's targets computed here (no product verdict exists yet: the bench's own
 the truth; pantograph +/-15 % stable and s within 5 %; +/-30 % stable; an actuator off
 s within 5 % (else FAIL: the product has no degraded verdict to give instead).
 
-    python bench/bench_rig_robust.py [--quick] [--lines simple,en50318_modal_window] [--margin 1]
+    python bench/bench_rig_robust.py [--quick] [--lines simple,en50318_modal_window] [--open-loop]
 
 --quick: the simple line only. The full grid (both lines) takes about 16 x 3 s on
 simple and 16 x 40 s on the modal window here (shared machine, 2 workers).
@@ -71,10 +71,10 @@ def verdict(kind: str, out: dict) -> str:
 
 
 def one(job):
-    line, margin, (name, kind, factors, true_changes, told_changes) = job
+    line, open_loop, (name, kind, factors, true_changes, told_changes) = job
     base = loop.fidelity_case_rig(load_rig('virtual'), 0.005, 40.0)
-    if margin is not None:
-        base = base.with_values(head_mass_margin=margin)
+    if open_loop:
+        base = base.with_values(head_from_force=False)
     told = wrong_rig(base, **told_changes)
     true = wrong_rig(told, **true_changes)
     t = time.perf_counter()
@@ -92,18 +92,19 @@ def main() -> None:
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--cells', default='',
                     help='only the cells whose name contains one of these (comma-separated)')
-    ap.add_argument('--margin', type=float, default=None,
-                    help="head_mass_margin instead of the rig's (1: none, the bare model)")
+    ap.add_argument('--open-loop', action='store_true',
+                    help="the model's panhead not pinned to the measured force "
+                    '(head_from_force false: the scheme before issue 22)')
     args = ap.parse_args()
     lines = ['simple'] if args.quick else args.lines.split(',')
     rig = load_rig('virtual')
-    margin = rig.head_mass_margin if args.margin is None else args.margin
-    print(f'rig {rig.name!r}, head_mass_margin {margin:g}; pantograph '
+    pinned = rig.head_from_force and not args.open_loop
+    print(f'rig {rig.name!r}, head_from_force {str(pinned).lower()}; pantograph '
           f'{PANTOGRAPH}; 250 km/h; told 5 ms / 40 Hz / 0.7, 2 kg')
     t0 = time.perf_counter()
     keep = [c for c in args.cells.split(',') if c]
     cells = [c for c in CELLS if not keep or any(k in c[0] for k in keep)]
-    jobs = [(line, args.margin, cell) for line in lines for cell in cells]
+    jobs = [(line, args.open_loop, cell) for line in lines for cell in cells]
     with cf.ProcessPoolExecutor(max_workers=args.workers) as ex:
         results = list(ex.map(one, jobs))
     print(f'| line | cell | truth Fm % | s % | max % | min % | reported s % | envelope | '

@@ -22,10 +22,11 @@ source: >-
   the noise rms, so noise alone never reads as contact) for more than 100 ms. Stale
   samples: 20 ms (20 samples at 1 kHz). Compensation: the 'model' predictor (a Smith
   predictor: the pantograph model that panto run gives the bridge, the pantograph the
-  virtual rig simulates, predicts the force over the delay; no tuned value) with its panhead mass taken
-  1.25 times heavier (head_mass_margin, issue 22: a panhead heavier than the model by
-  10 % makes the loop oscillate, a lighter one by 30 % does not; 1.25 keeps every head
-  mass from 0.7 to 1.3 times the config's stable, s within 0.2 %). The
+  virtual rig simulates, predicts the force over the delay; no tuned value), its panhead put each sample
+  where the measured force says the real one is (head_from_force, issue 22: with
+  the open-loop model a panhead 10 % heavier than the model makes the loop
+  oscillate on the simple line; with it, every head mass from 0.7 to 1.3 times the
+  config's holds, see docs/rig.md). The
   'line' predictor's force_trend 0.5 stays for comparison (chosen from a trial of 0,
   0.5 and 1 at 5 ms on the modal window; 0 leaves s 49 % high, 1 makes the loop
   unstable; it also lets the segment chatter above 20 Hz and trip the velocity limit:
@@ -62,7 +63,7 @@ compensation:
   rolloff: 200.0            # Hz
   horizon_extra: 0.0        # s
   force_trend: 0.5
-  head_mass_margin: 1.25    # the model's panhead taken 25 % heavier (issue 22, docs/rig.md)
+  head_from_force: true     # the model's panhead where the measured force puts it (issue 22)
 ramps:
   park: 0.15                # m
   approach_velocity: 0.05   # m/s

@@ -40,7 +40,6 @@ from panto_ros.physics.rig.compensation import (
     ForceEstimator,
     LinePredictor,
     PantographPredictor,
-    heavy_head,
 )
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Envelope, Move, Trip
@@ -90,8 +89,8 @@ class BridgeCore:
             if pantograph is None:
                 raise ValueError("predictor 'model' needs the pantograph model")
             from panto_ros.physics.contact import PenaltyContact
-            panto = PantographPredictor(heavy_head(pantograph, rig.head_mass_margin),
-                                        contact or PenaltyContact(), dt, self.estimator.model)
+            panto = PantographPredictor(pantograph, contact or PenaltyContact(), dt,
+                                        self.estimator.model, pin_head=rig.head_from_force)
         self.pantograph = panto
         self.compensator = Compensator(rig, dt, kind, line, panto)
         # Samples between the sample a command answers and the period it acts in: 0 in

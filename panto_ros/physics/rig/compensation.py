@@ -52,6 +52,11 @@ import math
 
 from panto_ros.physics.rig.config import RigConfig
 
+#: Gain of the pinned observer on the panhead velocity the measured force implies (its
+#: change per sample over the contact stiffness): 0.3 measured best of 0, 0.3 and 1 on
+#: the issue's combined case (s +9.0, +0.6, +0.7 %; 1 costs the exact model max +1 %).
+PIN_VELOCITY = 0.3
+
 
 class ForceEstimator:
     """Tare, inertia correction and filter alignment of the load-cell reading."""
@@ -281,14 +286,31 @@ class PantographPredictor:
     Each sample it advances one period against the measured segment (an open-loop
     observer of the panhead: the model is passive and damped, so its state follows
     the real one as far as the model is right) and notes its error, the measured
-    contact force minus its own. :meth:`forces` then predicts the contact force over
-    the horizon: the actuator model, started from the measured segment state, moves
-    under the commands already sent, and a copy of the pantograph model follows that
-    segment; the error is added, held.
+    contact force minus its own. With ``pin_head`` (the rig config's
+    ``compensation.head_from_force``) the observer is closed on the measured force: the
+    model's panhead is put where that force says the real one is. Measured on the
+    simple line (5 ms / 40 Hz, 250 km/h): open-loop, a real panhead 10 % heavier than
+    the model makes the loop oscillate at 24 Hz and trip (the held error misses the
+    inertia of the mass the model lacks, and the model's head drifts from the real
+    one); pinned, head masses from 0.7 to 1.3 times the model's keep s within 0.4 %
+    (docs/rig.md, "A pantograph that is not its model").
+
+    :meth:`forces` then predicts the contact force over the horizon: the actuator
+    model, started from the measured segment state, moves under the commands already
+    sent, and a copy of the pantograph model follows that segment; the error is added,
+    held.
     """
 
-    def __init__(self, pantograph, contact, dt: float, actuator, substeps: int = 4):
+    def __init__(self, pantograph, contact, dt: float, actuator, substeps: int = 4,
+                 pin_head: bool = False):
+        from panto_ros.physics.pantograph.lumped import LumpedPantograph
         from panto_ros.physics.simulation import PantographSide
+        if pin_head and not isinstance(pantograph, LumpedPantograph):
+            raise ValueError('compensation.head_from_force needs a lumped pantograph model '
+                             f'(masses, springs and dampers), got {type(pantograph).__name__} '
+                             f'{getattr(pantograph, "name", "")!r}')
+        self.pin_head = bool(pin_head)
+        self._head = None
         self.side = PantographSide(pantograph, contact, dt, substeps)
         self.dt = float(dt)
         self.actuator = actuator  # the estimator's actuator model (its command history)
@@ -299,6 +321,7 @@ class PantographPredictor:
         """Forget the observer (it settles again at the next sample)."""
         self.now = None
         self.error = 0.0
+        self._head = None
 
     def observe(self, t: float, z: float, v: float, force: float) -> None:
         """Take one sample: measured segment (z, v) at ``t`` and contact force (N)."""
@@ -310,6 +333,19 @@ class PantographPredictor:
         self.now = (float(t), float(z), float(v))
         # Unfiltered: a low-pass on the error (tried at 5 and 20 Hz) did not make an
         # underestimated head mass stable and cost accuracy with the exact model.
+        if self.pin_head and force > 0.0:
+            # Closed-loop observer: the contact is the model's (penalty, stiffness k),
+            # so the measured force says where the real panhead is, z + F / k. Put the
+            # model's there: its state then follows the real one whatever the model's
+            # masses, and only the horizon runs open-loop on them.
+            x = side.x.copy()
+            n = side.pantograph.n
+            head = float(z) + float(force) / side.contact.stiffness
+            x[n - 1] = head
+            if self._head is not None:
+                x[2 * n - 1] += PIN_VELOCITY * ((head - self._head) / self.dt - x[2 * n - 1])
+            self._head = head
+            side.x = x
         self.error = float(force) - side.stepper.contact_force(side.x, z, v)
 
     def forces(self, steps: int) -> list[float]:
@@ -341,28 +377,3 @@ class PantographPredictor:
         act._delayed(float(t) + 0.5 * act.h - act.model.delay)
         return out
 
-
-def heavy_head(pantograph, margin: float):
-    """Return the pantograph model with its panhead ``margin`` times heavier (1: as is).
-
-    The ``model`` predictor is robust to a pantograph off its model in every lumped
-    parameter but one: measured on the simple line at 250 km/h (5 ms / 40 Hz rig), a
-    panhead 10 % heavier than the model makes the loop oscillate at about 24 Hz and trip,
-    while one 30 % lighter leaves s within 0.1 %, and the stiffnesses, dampings and the
-    frame mass off by 30 % move s by less than 0.2 % (docs/rig.md, "A pantograph that
-    is not its model"). The model's panhead taken heavier by a margin keeps the real one
-    on the safe side: with 1.25, every head mass from 0.7 to 1.3 times the model's, and
-    the issue's case (head mass +15 %, head stiffness -20 %, frame damping x2) keep s
-    within 0.2 %. The returned model is a copy; ``pantograph`` is left as it is.
-    """
-    margin = float(margin)
-    if margin == 1.0:
-        return pantograph
-    from panto_ros.physics.rig.plant import perturbed_pantograph
-    names = getattr(pantograph, 'dof_names', None)
-    try:
-        out = perturbed_pantograph(pantograph, {f'masses.{len(names or ()) - 1}': margin})
-    except ValueError as exc:
-        raise ValueError(f'compensation.head_mass_margin {margin:g} needs a lumped '
-                         f'pantograph model: {exc}') from None
-    return out

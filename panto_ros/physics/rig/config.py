@@ -93,9 +93,9 @@ class RigConfig:
     # An accelerometer on the segment (rig/segment/imu): the inertia correction uses
     # its reading instead of the actuator model's estimate.
     accelerometer: bool = False
-    # model predictor: the panhead mass of the bridge's pantograph model is taken this
-    # many times heavier (compensation.heavy_head: robust to a pantograph off its model).
-    head_mass_margin: float = 1.0
+    # model predictor: the model's panhead is put where the measured force says the
+    # real one is (compensation.PantographPredictor; robust to a pantograph off its model).
+    head_from_force: bool = False
 
     def with_actuator(self, **changes) -> 'RigConfig':
         """Return a copy with some actuator values changed (fidelity studies)."""
@@ -169,7 +169,7 @@ def _compensation(k: ParamReader) -> dict:
                rolloff_hz=k.number('rolloff', positive=True),
                horizon_extra=k.number('horizon_extra', 0.0, nonneg=True, maximum=0.05),
                force_trend=k.number('force_trend', 0.0, nonneg=True, maximum=1.0),
-               head_mass_margin=k.number('head_mass_margin', 1.0, minimum=1.0, maximum=3.0))
+               head_from_force=k.boolean('head_from_force', False))
     k.done()
     return out
 

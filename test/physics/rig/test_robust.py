@@ -5,7 +5,6 @@ import pytest
 
 from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.physics.rig import loop
-from panto_ros.physics.rig.compensation import heavy_head
 from panto_ros.physics.rig.plant import perturbed_pantograph, stage_factors, wrong_rig
 
 V = 250 / 3.6
@@ -44,14 +43,14 @@ def test_stage_factors_and_wrong_rig(rig):
     assert wrong_rig(rig) is rig
 
 
-def test_heavy_head_is_a_heavier_copy(rig):
-    pan = load_pantograph(PAN)
-    assert rig.head_mass_margin == 1.25  # the shipped rig's
-    out = heavy_head(pan, 1.25)
-    np.testing.assert_allclose(out.masses, [15.0, 7.2 * 1.25])
-    assert heavy_head(pan, 1.0) is pan and pan.masses[1] == 7.2
-    with pytest.raises(ValueError, match='head_mass_margin'):
-        heavy_head(load_pantograph('ec160_lagrange'), 1.25)
+def test_head_from_force_needs_a_lumped_model(rig):
+    from panto_ros.physics.contact import PenaltyContact
+    from panto_ros.physics.rig.actuator import Actuator
+    from panto_ros.physics.rig.compensation import PantographPredictor
+    assert rig.head_from_force  # the shipped rig's
+    with pytest.raises(ValueError, match='head_from_force'):
+        PantographPredictor(load_pantograph('ec160_lagrange'), PenaltyContact(), 1e-3,
+                            Actuator(rig.actuator, 2.5e-4), pin_head=True)
 
 
 def _case(rig, factors, **kw):
@@ -61,22 +60,22 @@ def _case(rig, factors, **kw):
                               .with_values(**kw), speed=V)
 
 
-def test_the_issue_case_holds_with_the_margin_and_trips_without(rig):
+def test_the_issue_case_holds_with_the_head_from_force_and_trips_without(rig):
     # Bridge told the config's pantograph; on the rig: head mass +15 %, head stiffness
-    # -20 %, frame damping x2. Measured (5 ms / 40 Hz, simple, 250 km/h): without the
-    # margin s +190 % and a contact_chatter trip at 3.8 s; with 1.25, s +0.02 %.
+    # -20 %, frame damping x2. Measured (5 ms / 40 Hz, simple, 250 km/h): with the
+    # open-loop model s +190 % and a contact_chatter trip at 3.8 s.
     out = _case(rig, ISSUE_CASE)
     assert out['would_trip'] is None, out['would_trip']
     assert abs(out['truth']['s']) < 5.0 and abs(out['truth']['fm']) < 0.5, out['truth']
     assert abs(out['reported']['s']) < 2.0, out['reported']
-    bare = _case(rig, ISSUE_CASE, head_mass_margin=1.0)
+    bare = _case(rig, ISSUE_CASE, head_from_force=False)
     assert bare['would_trip'] is not None and abs(bare['truth']['s']) > 20.0, bare['truth']
 
 
 @pytest.mark.parametrize('factor', [0.7, 1.3])
 def test_a_panhead_off_by_thirty_percent_stays_stable(rig, factor):
     # The loop's one sensitive parameter, at both ends of the +/-30 % row (measured:
-    # s +0.13 % at 0.7, +0.05 % at 1.3; without the margin 1.3 trips at 1.8 s).
+    # s -0.09 % at 0.7, +0.33 % at 1.3; with the open-loop model 1.3 trips at 1.8 s).
     out = _case(rig, {'masses.head': factor})
     assert out['would_trip'] is None, out['would_trip']
     assert abs(out['truth']['s']) < 5.0, out['truth']
