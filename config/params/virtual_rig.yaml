@@ -21,6 +21,18 @@ virtual_rig:
     fault_at_s: 0.0             # s of rig time, from fault_from, to the fault's onset
     fault_from: start           # start (the rig's start) | contact (first panhead contact)
     fault_value: 0.0            # offset_drift: N/s; burst, stall: s
+    # The wrong rig (issue 22): the simulated pantograph's top (head) and lowest (frame)
+    # stage scaled, and the actuator and segment instead of the rig config's (-1: its).
+    head_mass_factor: 1.0
+    head_stiffness_factor: 1.0
+    head_damping_factor: 1.0
+    frame_mass_factor: 1.0
+    frame_stiffness_factor: 1.0
+    frame_damping_factor: 1.0
+    actuator_delay_s: -1.0      # s
+    actuator_natural_hz: -1.0   # Hz
+    actuator_damping: -1.0
+    segment_mass_kg: -1.0       # kg
     publish_truth: true         # rig/truth: true segment z, v, contact force (effort)
     report_path: ''             # JSON at exit: the truth and the fault as played
     run_id: ''

@@ -79,3 +79,16 @@ def test_a_panhead_off_by_thirty_percent_stays_stable(rig, factor):
     out = _case(rig, {'masses.head': factor})
     assert out['would_trip'] is None, out['would_trip']
     assert abs(out['truth']['s']) < 5.0, out['truth']
+
+
+def test_wrong_rig_parameters_are_checked():
+    from panto_ros.nodes import params
+    ok = {'actuator_delay_s': 0.003, 'actuator_natural_hz': 400.0, 'segment_mass_kg': 3.0,
+          'head_mass_factor': 1.15, 'actuator_damping': -1.0}
+    assert params.validate('virtual_rig', ok) == []
+    for name, value in (('actuator_delay_s', -0.5), ('actuator_natural_hz', 0.0),
+                        ('segment_mass_kg', -0.2), ('head_mass_factor', 0.0),
+                        ('frame_damping_factor', 11.0)):
+        errors = params.validate('virtual_rig', {name: value})
+        assert len(errors) == 1 and name in errors[0], (name, errors)
+    assert all(params.VIRTUAL_RIG[n].read_only for n in ok)
