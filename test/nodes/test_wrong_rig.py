@@ -41,7 +41,11 @@ def test_lockstep_wrong_rig_equals_batch(domain, probe, procs, tmp_path, variant
     # The Smith predictor: on a wrong actuator the Taylor scheme rings (force s.d. 35 N)
     # and grows the last-bit differences between the node's stamps and the batch's
     # summed sub-steps to newtons within 300 samples.
-    quick = {**QUICK, 'load_cell.noise_rms': 0.0, 'compensation.predictor': 'model'}
+    # The open-loop pantograph observer: the pinned one (head_from_force) on this wrong
+    # rig grows the same last-bit differences from 1e-12 N to 19 N within 300 samples
+    # (measured); its lockstep equality with the exact rig is test_rig.py's.
+    quick = {**QUICK, 'load_cell.noise_rms': 0.0, 'compensation.predictor': 'model',
+             'compensation.head_from_force': False}
     model = ['catenary:=simple', 'speed_kmh:=250.0', 'pantograph:=en50318_reference']
     sim_file = rig_file(tmp_path, 'sim', **quick)
     told_file = rig_file(tmp_path, 'told', **{**quick, **told_changes})
