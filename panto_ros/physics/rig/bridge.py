@@ -91,7 +91,7 @@ class BridgeCore:
                 raise ValueError("predictor 'model' needs the pantograph model")
             from panto_ros.physics.contact import PenaltyContact
             panto = PantographPredictor(pantograph, contact or PenaltyContact(), dt,
-                                        self.estimator.model)
+                                        self.estimator.model, pin_head=rig.head_from_force)
         self.pantograph = panto
         self.compensator = Compensator(rig, dt, kind, line, panto)
         # The models checked against the measurement while the loop runs (watch.py).

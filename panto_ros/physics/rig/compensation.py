@@ -52,6 +52,11 @@ import math
 
 from panto_ros.physics.rig.config import RigConfig
 
+#: Gain of the pinned observer on the panhead velocity the measured force implies (its
+#: change per sample over the contact stiffness): 0.3 measured best of 0, 0.3 and 1 on
+#: the issue's combined case (s +9.0, +0.6, +0.7 %; 1 costs the exact model max +1 %).
+PIN_VELOCITY = 0.3
+
 
 class ForceEstimator:
     """Tare, inertia correction and filter alignment of the load-cell reading."""
@@ -311,14 +316,31 @@ class PantographPredictor:
     Each sample it advances one period against the measured segment (an open-loop
     observer of the panhead: the model is passive and damped, so its state follows
     the real one as far as the model is right) and notes its error, the measured
-    contact force minus its own. :meth:`forces` then predicts the contact force over
-    the horizon: the actuator model, started from the measured segment state, moves
-    under the commands already sent, and a copy of the pantograph model follows that
-    segment; the error is added, held.
+    contact force minus its own. With ``pin_head`` (the rig config's
+    ``compensation.head_from_force``) the observer is closed on the measured force: the
+    model's panhead is put where that force says the real one is. Measured on the
+    simple line (5 ms / 40 Hz, 250 km/h): open-loop, a real panhead 10 % heavier than
+    the model makes the loop oscillate at 24 Hz and trip (the held error misses the
+    inertia of the mass the model lacks, and the model's head drifts from the real
+    one); pinned, head masses from 0.7 to 1.3 times the model's keep s within 0.4 %
+    (docs/rig.md, "A pantograph that is not its model").
+
+    :meth:`forces` then predicts the contact force over the horizon: the actuator
+    model, started from the measured segment state, moves under the commands already
+    sent, and a copy of the pantograph model follows that segment; the error is added,
+    held.
     """
 
-    def __init__(self, pantograph, contact, dt: float, actuator, substeps: int = 4):
+    def __init__(self, pantograph, contact, dt: float, actuator, substeps: int = 4,
+                 pin_head: bool = False):
+        from panto_ros.physics.pantograph.lumped import LumpedPantograph
         from panto_ros.physics.simulation import PantographSide
+        if pin_head and not isinstance(pantograph, LumpedPantograph):
+            raise ValueError('compensation.head_from_force needs a lumped pantograph model '
+                             f'(masses, springs and dampers), got {type(pantograph).__name__} '
+                             f'{getattr(pantograph, "name", "")!r}')
+        self.pin_head = bool(pin_head)
+        self._head = None
         self.side = PantographSide(pantograph, contact, dt, substeps)
         self.dt = float(dt)
         self.actuator = actuator  # the estimator's actuator model (its command history)
@@ -329,6 +351,7 @@ class PantographPredictor:
         """Forget the observer (it settles again at the next sample)."""
         self.now = None
         self.error = 0.0
+        self._head = None
 
     def observe(self, t: float, z: float, v: float, force: float) -> None:
         """Take one sample: measured segment (z, v) at ``t`` and contact force (N)."""
@@ -340,6 +363,19 @@ class PantographPredictor:
         self.now = (float(t), float(z), float(v))
         # Unfiltered: a low-pass on the error (tried at 5 and 20 Hz) did not make an
         # underestimated head mass stable and cost accuracy with the exact model.
+        if self.pin_head and force > 0.0:
+            # Closed-loop observer: the contact is the model's (penalty, stiffness k),
+            # so the measured force says where the real panhead is, z + F / k. Put the
+            # model's there: its state then follows the real one whatever the model's
+            # masses, and only the horizon runs open-loop on them.
+            x = side.x.copy()
+            n = side.pantograph.n
+            head = float(z) + float(force) / side.contact.stiffness
+            x[n - 1] = head
+            if self._head is not None:
+                x[2 * n - 1] += PIN_VELOCITY * ((head - self._head) / self.dt - x[2 * n - 1])
+            self._head = head
+            side.x = x
         self.error = float(force) - side.stepper.contact_force(side.x, z, v)
 
     def forces(self, steps: int) -> list[float]:
@@ -370,3 +406,4 @@ class PantographPredictor:
         # grow without end).
         act._delayed(float(t) + 0.5 * act.h - act.model.delay)
         return out
+
