@@ -349,7 +349,11 @@ class BridgeCore:
             self.actuator_watch.sample(ts, z)
             if self.pantograph is not None:
                 self.pantograph.observe(ts, z, v, f)
-                self.pantograph_watch.sample(self.pantograph.error, f)
+                if self.pantograph.horizon_error is not None:
+                    # Its prediction over the horizon against the force measured then:
+                    # the error the compensation acts on (a pinned observer's own error
+                    # is nought by construction).
+                    self.pantograph_watch.sample(self.pantograph.horizon_error, f)
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}

@@ -48,6 +48,7 @@ amplify noise without bound). The predictors:
 
 from __future__ import annotations
 
+import collections
 import math
 
 from panto_ros.physics.rig.config import RigConfig
@@ -346,11 +347,18 @@ class PantographPredictor:
         self.actuator = actuator  # the estimator's actuator model (its command history)
         self.now = None  # measured segment (t, z, v) at the newest sample
         self.error = 0.0
+        #: N, the measured force minus what :meth:`forces` predicted for this sample one
+        #: horizon ago (None until a prediction comes due): the model's error as the
+        #: compensation sees it (the observer's own ``error`` is nought once pinned).
+        self.horizon_error = None
+        self._due = collections.deque()  # (t, predicted force) of the horizon's end
 
     def reset(self) -> None:
         """Forget the observer (it settles again at the next sample)."""
         self.now = None
         self.error = 0.0
+        self.horizon_error = None
+        self._due.clear()
         self._head = None
 
     def observe(self, t: float, z: float, v: float, force: float) -> None:
@@ -361,6 +369,11 @@ class PantographPredictor:
         else:
             side.advance(*self.now[1:])
         self.now = (float(t), float(z), float(v))
+        due, self.horizon_error = self._due, None
+        while due and due[0][0] < t - 0.5 * self.dt:
+            due.popleft()  # its sample never came
+        if due and due[0][0] <= t + 0.5 * self.dt:
+            self.horizon_error = float(force) - due.popleft()[1]
         # Unfiltered: a low-pass on the error (tried at 5 and 20 Hz) did not make an
         # underestimated head mass stable and cost accuracy with the exact model.
         if self.pin_head and force > 0.0:
@@ -401,6 +414,7 @@ class PantographPredictor:
         side.x, side.t, side.force = x, t_side, f_side
         (act.t, act.z, act.v, act.a, act.u_applied, act._times, act._values,
          act.saturated) = saved
+        self._due.append((float(t) + steps * self.dt, out[-1]))
         # Commands older than the delay before now never act again: drop them (with a
         # measured acceleration nothing else steps this model, so its history would
         # grow without end).

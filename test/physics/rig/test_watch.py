@@ -106,7 +106,9 @@ def test_the_exact_rig_is_not_degraded(reference_s):
     assert w['degraded_reasons'] == [], w
     a = w['actuator']
     assert abs(a['median_delay_ms'] - 3.0) < 0.01 and abs(a['median_natural_hz'] - 55) < 0.1
-    assert w['pantograph']['relative_error'] < 0.05
+    # The exact model's horizon error is the load cell's noise and the horizon's own
+    # prediction error: 0.72 N rms at 20 Hz, 5.7 % of s (12.4 N).
+    assert w['pantograph']['relative_error'] < 0.08
 
 
 def test_a_1_ms_wrong_actuator_is_degraded_with_the_amount(reference_s):
@@ -144,14 +146,22 @@ def test_the_bounds_are_where_s_moves_by_2_percent(reference_s):
     assert any('off by -0.15 ms (beyond 0.1 ms' in r for r in w['degraded_reasons']), w
 
 
-def test_a_wrong_pantograph_model_is_judged_by_its_error():
-    # Head mass -15 %: within the bound (s does not move); frame damping x2: past it.
-    small = load_pantograph('en50318_reference', {'masses.1': 7.2 * 0.85})
-    _, _, w = batch(true_rig(), small)
-    assert 0.05 < w['pantograph']['relative_error'] < watch.PANTOGRAPH_BOUND
-    assert w['degraded_reasons'] == []
-    large = load_pantograph('en50318_reference', {'damping.0': 180.0})
-    _, _, w = batch(true_rig(), large)
+def test_a_wrong_pantograph_model_is_judged_by_its_error(reference_s):
+    # The watch judges the model's prediction over the horizon against the force measured
+    # then. With the shipped pinned observer (compensation.head_from_force) a model head
+    # half or twice the real one's leaves s within 0.5 % and that error at 6-7 % of s,
+    # within the bound (measured +0.0 / +0.1 %, 7.0 / 6.1 %).
+    for head in (3.6, 14.4):
+        truth, _, w = batch(true_rig(), load_pantograph('en50318_reference',
+                                                        {'masses.1': head}))
+        assert abs(pct(truth, reference_s)) < 0.5, head
+        assert 0.02 < w['pantograph']['relative_error'] < watch.PANTOGRAPH_BOUND, (head, w)
+        assert w['degraded_reasons'] == [], w
+    # Open-loop (the observer not pinned), the half-mass head moves s by +84 % and its
+    # error is 139 % of s: degraded, with the amount.
+    truth, _, w = batch(true_rig().with_values(head_from_force=False),
+                        load_pantograph('en50318_reference', {'masses.1': 3.6}))
+    assert pct(truth, reference_s) > 5.0
     assert w['pantograph']['relative_error'] > watch.PANTOGRAPH_BOUND
     assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model: its force is '
                                                              'off the measured one by')], w
