@@ -451,6 +451,17 @@ def test_realtime_listeners_run_below_the_loop_above_normal_processes(tmp_path):
         assert env['catenary'] == ('10' if mode == 'realtime' else None)
 
 
+def test_beside_a_rig_the_listeners_run_at_normal_scheduling(tmp_path):
+    # The rig's loop alone comes near the kernel's RT throttling on 2 cores: the
+    # listeners leave it the SCHED_FIFO budget (plan._node_env says what was measured).
+    cfg = RunConfig(mode='realtime', duration=1.0, bag=str(tmp_path / 'b'), rig='virtual',
+                    realtime_priority=10)
+    plan = plan_run(cfg, tmp_path / 'p', line_length=600.0)
+    env = {s.name: s.env.get('PANTO_RT_PRIORITY') for s in plan.nodes}
+    assert env['quality_monitor'] is None and env['recorder'] is None, env
+    assert env['rig_bridge'] == env['virtual_rig'] == env['catenary'] == '10', env
+
+
 def test_realtime_on_this_host_gives_every_node_the_shared_memory_profile(tmp_path,
                                                                           monkeypatch):
     import xml.etree.ElementTree as ET

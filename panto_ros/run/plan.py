@@ -659,11 +659,17 @@ def _node_env(cfg: RunConfig, node: str, disc_env: dict) -> dict:
         # The whole process (DDS receive threads, executor) at SCHED_FIFO; the tick
         # thread one above (pantograph_sim's realtime_priority parameter).
         env['PANTO_RT_PRIORITY'] = str(cfg.realtime_priority)
-    elif cfg.mode == 'realtime' and cfg.realtime_priority > 1:
+    elif cfg.mode == 'realtime' and cfg.realtime_priority > 1 and not cfg.rig:
         # The listeners (monitor, recorder) below the loop but above every normal
         # process: their best-effort readers drop what they cannot take in time,
         # and on a loaded machine they lost up to 8 % of the samples at normal
         # scheduling, none at SCHED_FIFO (bench_soak.py, load average 14-20).
+        # Not beside a rig: its loop (bridge 78 % of a core, virtual rig 35 %, catenary
+        # 19 %) and the listeners (49 %) came to 181 % of this 2-core machine's CPU at
+        # SCHED_FIFO, within reach of the kernel's RT throttling (95 % a CPU), which then
+        # stopped every SCHED_FIFO thread for up to 72 ms: 8 bridge stalls and a stale
+        # trip in a 25 s run. With the listeners at normal scheduling: 0 and 1 stall
+        # (21 ms) in two runs, no trip, no loop sample lost (docs/rig.md).
         env['PANTO_RT_PRIORITY'] = str(listener_priority(cfg.realtime_priority))
     if cfg.mode == 'realtime' and not cfg.network and \
             'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ:
