@@ -53,6 +53,7 @@ def _streams(bag, n_p):
     return out, topics
 
 
+@pytest.mark.acceptance  # 20-30 s; CI runs two pantographs through the launch file
 def test_two_pantographs_lockstep_equals_batch(domain, tmp_path):
     speed_kmh, spacing, duration = 250.0, 200.0, 1.0
     cfg = RunConfig(mode='lockstep', catenary='en50318_reference', pantographs=2,

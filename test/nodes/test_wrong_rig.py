@@ -32,7 +32,9 @@ VARIANTS = {
 }
 
 
-@pytest.mark.parametrize('variant', list(VARIANTS))
+# The fast rig in CI is test_rig_command's lockstep run; this one is an acceptance run
+# (CI stays under 15 minutes).
+@pytest.mark.parametrize('variant', ['wrong', pytest.param('fast', marks=pytest.mark.acceptance)])
 def test_lockstep_wrong_rig_equals_batch(domain, probe, procs, tmp_path, variant):  # noqa: F811
     from panto_ros.config import load_catenary, load_pantograph, load_rig
     from panto_ros.physics.rig import loop

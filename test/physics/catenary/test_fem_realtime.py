@@ -77,6 +77,7 @@ def test_reference_case_within_5_percent_of_the_full_model():
         assert rep.s == pytest.approx(ref['s'], rel=0.05)
 
 
+@pytest.mark.acceptance  # 30 s of CPU: left out of CI, which stays under 15 minutes
 def test_two_pantographs_on_the_modal_window_match_the_fe_pair():
     # The study en50318_pair_300 (two reference pantographs 200 m apart at 300 km/h,
     # evaluated over 420-1380 m, 20 Hz) on the endless modal window against the figures
