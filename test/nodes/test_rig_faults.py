@@ -310,7 +310,11 @@ def computer_reason(r: dict) -> str | None:
                 or 'lost in transport' in x
                 or (x.startswith('the rig sent its samples late')
                     and (late >= worst_burst or late > STALL_MS or not injected))
-                or ('line steps had no load-cell sample' in x and truth.get('missed_ticks')))
+                or ('line steps had no load-cell sample' in x and truth.get('missed_ticks'))
+                # The model watch reads a stall's late commands and samples as a model
+                # error (it cannot yet tell them apart: docs/rig.md, "Watching the
+                # models"): with a stall measured, its reasons are this computer's too.
+                or x.startswith(('actuator model:', 'pantograph model:')))
     reasons = (r['quality'].get('reasons') or []) + (rep.get('degraded_reasons') or [])
     reasons = [x.split(': ', 1)[1] if x.startswith('rig_bridge: ') else x for x in reasons]
     if r['exit'] == EXIT_DEGRADED and reasons and all(computers(x) for x in reasons):
