@@ -32,9 +32,10 @@ VARIANTS = {
 }
 
 
-# The fast rig in CI is test_rig_command's lockstep run; this one is an acceptance run
-# (CI stays under 15 minutes).
-@pytest.mark.parametrize('variant', ['wrong', pytest.param('fast', marks=pytest.mark.acceptance)])
+# Acceptance runs (CI stays under 15 minutes): in CI the wrong rig over DDS is
+# test_rig_watch's (virtual_rig told another actuator), the fast rig test_rig_command's.
+@pytest.mark.acceptance
+@pytest.mark.parametrize('variant', list(VARIANTS))
 def test_lockstep_wrong_rig_equals_batch(domain, probe, procs, tmp_path, variant):  # noqa: F811
     from panto_ros.config import load_catenary, load_pantograph, load_rig
     from panto_ros.physics.rig import loop
