@@ -28,6 +28,26 @@ from panto_ros.physics.params import ConfigError, ParamReader
 G = 9.80665  # m/s^2, standard gravity
 
 
+
+def chain_matrices(masses, stiffness, damping):
+    """Mass, damping and stiffness matrices of a chain of masses, springs and dampers.
+
+    Spring and damper i join mass i to mass i - 1 (the first ones to the fixed base).
+    """
+    n = len(masses)
+    M = np.diag(np.asarray(masses, dtype=float))
+    C = np.zeros((n, n))
+    K = np.zeros((n, n))
+    for i in range(n):
+        for mat, val in ((K, stiffness[i]), (C, damping[i])):
+            mat[i, i] += val
+            if i > 0:
+                mat[i - 1, i - 1] += val
+                mat[i, i - 1] -= val
+                mat[i - 1, i] -= val
+    return M, C, K
+
+
 class LumpedPantograph(Pantograph):
     """A chain of masses, springs and viscous dampers with a static uplift force."""
 
@@ -93,18 +113,7 @@ class LumpedPantograph(Pantograph):
                    name=name, body_names=names, stroke_end=stroke)
 
     def _assemble(self):
-        n = self.n
-        M = np.diag(self.masses)
-        C = np.zeros((n, n))
-        K = np.zeros((n, n))
-        for i in range(n):
-            for mat, val in ((K, self.stiffness[i]), (C, self.damping[i])):
-                mat[i, i] += val
-                if i > 0:
-                    mat[i - 1, i - 1] += val
-                    mat[i, i - 1] -= val
-                    mat[i - 1, i] -= val
-        return M, C, K
+        return chain_matrices(self.masses, self.stiffness, self.damping)
 
     @property
     def n_state(self) -> int:

@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from panto_ros.physics.pantograph.lumped import chain_matrices
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Envelope
 
@@ -452,22 +453,6 @@ def run_virtual(pantograph, rig: RigConfig, plan: SinePlan, *, dt: float = 1e-3,
 
 
 # --- the fit -------------------------------------------------------------------------
-
-def chain_matrices(masses, stiffness, damping):
-    """Mass, damping and stiffness matrices of a chain (as :class:`LumpedPantograph`)."""
-    n = len(masses)
-    M = np.diag(np.asarray(masses, dtype=float))
-    C = np.zeros((n, n))
-    K = np.zeros((n, n))
-    for i in range(n):
-        for mat, val in ((K, stiffness[i]), (C, damping[i])):
-            mat[i, i] += val
-            if i > 0:
-                mat[i - 1, i - 1] += val
-                mat[i, i - 1] -= val
-                mat[i - 1, i] -= val
-    return M, C, K
-
 
 def segment_stiffness(masses, stiffness, damping, freqs, contact_stiffness: float,
                       contact_damping: float = 0.0) -> np.ndarray:
