@@ -259,7 +259,29 @@ def computer_stalls(r: dict) -> list[str]:
     late = truth.get('max_late_ms') or 0.0
     if late > STALL_MS:
         out.append(f'virtual_rig woke {late:.0f} ms late')
+    burst = uninjected_burst_ms(r)
+    if burst > STALL_MS:
+        out.append(f"the rig's samples came {burst:.0f} ms late, together")
     return out
+
+
+def uninjected_burst_ms(r: dict) -> float:
+    """Return the longest burst the bridge measured when virtual_rig injected none (ms).
+
+    virtual_rig runs on this computer: samples it sent late and together without an
+    injected burst or stall were held by this computer (its tick, or the DDS threads of
+    either process, not scheduled).
+    """
+    if (r['truth'].get('fault') or {}).get('fault') in ('burst', 'stall'):
+        return 0.0
+    return max([b['length_ms'] for b in r['rig'].get('bursts') or []] + [0.0])
+
+
+def longest_stall_ms(r: dict) -> float:
+    """Return the longest stall of this computer measured by the bridge or the rig (ms)."""
+    rep, truth = r['rig'], r['truth']
+    return max([*(rep.get('max_supervise_gap_ms') or {}).values(),
+                truth.get('max_late_ms') or 0.0, uninjected_burst_ms(r)])
 
 
 def computer_reason(r: dict) -> str | None:
@@ -291,8 +313,11 @@ def computer_reason(r: dict) -> str | None:
             # test/physics/rig/chatter_run.txt): the trip is the envelope doing its job.
             return f'the loop oscillated after the stall: {trip["reason"]}'
         stale = rep.get('limits', {}).get('stale_s', 0.0) * 1e3
-        if trip['code'] == 'stale' and (truth.get('max_late_ms') or 0.0) > stale:
-            return f'stale trip while virtual_rig was not scheduled ({trip["reason"]})'
+        if trip['code'] == 'stale' and longest_stall_ms(r) > stale:
+            # Any measured stall longer than the limit explains it: virtual_rig not
+            # scheduled, the bridge not scheduled, or the samples held together.
+            return (f'stale trip after a {longest_stall_ms(r):.0f} ms stall of this '
+                    f'computer ({trip["reason"]})')
         return None
     # Degraded by the stalls alone: the bridge's own, the contact_force samples the
     # stalled bridge sent too late for the catenary (which bridged them), the samples
@@ -444,3 +469,30 @@ def test_fault_parameters_are_checked_before_start(tmp_path):
                     tmp_path / 'params')
     assert plan.node('virtual_rig').parameters['report_path'] == \
         str(tmp_path / 'bag' / 'rig_truth.json')
+
+
+def _stale_run(gap_ms: float, late_ms: float, burst_ms: float, fault: str | None) -> dict:
+    trip = {'code': 'stale', 'reason': 'no load-cell sample for 202 ms', 'wall_time': 5.0}
+    return {'exit': EXIT_TRIPPED, 'fault_wall': None, 'quality': {},
+            'rig': {'trips': [trip], 'limits': {'stale_s': 0.2},
+                    'max_supervise_gap_ms': {'loop': gap_ms},
+                    'bursts': [{'samples': 40, 'length_ms': burst_ms}]},
+            'truth': {'max_late_ms': late_ms, 'fault': {'fault': fault}}}
+
+
+@pytest.mark.parametrize('gap, late, burst, fault, mine', [
+    # The clean run of a CI that failed: rig 180 ms late, bridge 130 ms, a 335 ms burst.
+    (130.0, 180.0, 335.0, None, True),
+    (5.0, 250.0, 0.0, None, True),
+    (210.0, 5.0, 0.0, None, True),
+    # Below the limit, no stall explains a stale trip: the bridge's.
+    (130.0, 180.0, 150.0, None, False),
+    # An injected burst is the rig's fault, not this computer's stall.
+    (5.0, 5.0, 335.0, 'burst', False),
+])
+def test_a_stale_trip_is_this_computers_when_any_measured_stall_exceeds_the_limit(
+        gap, late, burst, fault, mine):
+    why = computer_reason(_stale_run(gap, late, burst, fault))
+    assert (why is not None) == mine, why
+    if mine:
+        assert f'{max(gap, late, burst if fault is None else 0.0):.0f} ms stall' in why
