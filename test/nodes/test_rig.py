@@ -33,6 +33,7 @@ from panto_ros.nodes.common import COMMAND_QOS, LATCHED_QOS, LOCKSTEP_QOS
 from panto_ros.physics.rig.supervision import SHAPE_MARGIN
 
 from .conftest import ROOT, Output, wait_until
+from .test_rig_run import QUICK_RAMPS
 
 V = 250 / 3.6
 
@@ -52,7 +53,8 @@ def rig_file(tmp_path: Path, name: str = 'rig', **changes) -> str:
 #: stale limit is 0.2 s because the test machine is shared (a 20 ms limit trips on a
 #: scheduling hiccup there).
 QUICK = {'actuator.delay': 0.001, 'actuator.natural_frequency': 60.0,
-         'compensation.predictor': 'taylor', 'ramps.tare_samples': 100, 'limits.stale': 0.2}
+         'compensation.predictor': 'taylor', 'ramps.tare_samples': 100, 'limits.stale': 0.2,
+         **{f'ramps.{k}': v for k, v in QUICK_RAMPS.items()}}
 
 
 def node(name: str, *params: str) -> subprocess.Popen:
@@ -273,7 +275,8 @@ def fake_bridge(domain, probe, procs, tmp_path):
     """rig_bridge configured against the fake rig, waiting in ``inactive``."""
     # No segment mass: the fake's actuator is ideal (position = command), which no
     # second-order actuator model matches, so an inertia estimate would read forces.
-    path = rig_file(tmp_path, 'fake', **QUICK, **{'segment.mass': 0.0})
+    # Parked at the shipped 150 mm: the positions injected below are around it.
+    path = rig_file(tmp_path, 'fake', **{**QUICK, 'segment.mass': 0.0, 'ramps.park': 0.15})
     rig = yaml.safe_load(Path(path).read_text())
     status = Recorder(probe, String, 'rig/status', LATCHED_QOS)
     fake = FakeRig(probe, rig)

@@ -21,7 +21,6 @@ import subprocess
 import sys
 
 import pytest
-import yaml
 
 from panto_ros import cli
 from panto_ros.bag import BagReader
@@ -32,6 +31,7 @@ from panto_ros.run.outcome import conclude
 from panto_ros.run.plan import RIG_FINISHER, plan_run
 
 from .conftest import ROOT, Output, panto, wait_until
+from .test_rig_run import rig_yaml
 
 
 def _ros2() -> str | None:
@@ -50,20 +50,6 @@ def _missing_tools() -> str | None:
 
 
 needs_ros2 = pytest.mark.skipif(_missing_tools() is not None, reason=_missing_tools() or '')
-
-
-def rig_yaml(tmp_path, **changes) -> str:
-    """Write a rig config that closes its loop quickly in lockstep (as test_rig_run's)."""
-    data = yaml.safe_load((ROOT / 'config' / 'rigs' / 'virtual.yaml').read_text())
-    data['actuator'].update(delay=0.001, natural_frequency=60.0)
-    data['compensation']['predictor'] = 'taylor'
-    data['ramps']['tare_samples'] = 100
-    for key, value in changes.items():
-        section, _, k = key.partition('.')
-        data[section][k] = value
-    path = tmp_path / 'rig.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
 
 
 def _start(tmp_path, argv: list[str], **kw) -> subprocess.Popen:
