@@ -90,5 +90,6 @@ limits:
   park_timeout: 2.0         # s, ... within this after the command reached it
   offset_drift: 0.02        # 1, load-cell drift at park beyond this share of the t0 force
   bridge_stall: 0.2         # s, the bridge running nothing this long trips
-  chatter_count: 3          # contact losses (each ended by a landing) ...
+  chatter_count: 3          # contact losses (each ended by a landing) ... (2 trips faithful
+                            # runs: docs/rig.md, "Why three contact losses")
   chatter_window: 0.25      # s, ... within this: contact_chatter (the loop oscillates)
