@@ -9,11 +9,12 @@ parameter the loop is sensitive to, and every mass, stiffness and damping togeth
 masses one way and springs and dampers the other), the issue's combined case, and
 segments of 0.5 and 3 kg (known to the bridge). For each cell: truth (the panhead-
 segment force) against the pure simulation of the true pantograph (Fm, s, max, min %),
-the reported force against the truth (s %), the envelope, and a verdict from the
-issue's targets computed here (no product verdict exists yet: the bench's own
-``verdict``): exact knowledge s within 2 %, max within 5 %, reported s within 2 % of
-the truth; pantograph +/-15 % stable and s within 5 %; +/-30 % stable; an actuator off
-s within 5 % (else FAIL: the product has no degraded verdict to give instead).
+the reported force against the truth (s %), the envelope, the product's verdict
+(tripped by the envelope, degraded by the model watch with its reasons, or passed) and
+the issue's target judged on both: exact knowledge s within 2 %, max within 5 %,
+reported s within 2 % of the truth, and not degraded (a false alarm fails); pantograph
++/-15 % stable and s within 5 %; +/-30 % stable; an actuator off s within 5 % or the
+run degraded; and no cell passed while the truth's Fm or s is off by more than 5 %.
 
     python bench/bench_rig_robust.py [--quick] [--lines simple,en50318_modal_window] [--open-loop]
 
@@ -55,18 +56,36 @@ CELLS += [('issue case', 'pantograph 15 %',
 CELLS += [(f'segment {m:g} kg', 'exact', {}, {}, {'segment_mass': m}) for m in (0.5, 3.0)]
 
 
+def product_verdict(out: dict) -> str:
+    """Return what the product says of the run: tripped, degraded (the watch) or passed."""
+    if out['would_trip'] is not None:
+        return 'tripped'
+    return 'degraded' if out['watch']['degraded_reasons'] else 'passed'
+
+
 def verdict(kind: str, out: dict) -> str:
-    """Return the issue's target for the cell's kind, judged on its measured figures."""
+    """Return the issue's target for the cell's kind, judged on its measured figures.
+
+    The product's own verdict (``product_verdict``) counts where the issue lets it: an
+    actuator identified with an error meets its row within 5 % OR degraded with the
+    reason, and no cell may pass while the truth's Fm or s is off by more than 5 %.
+    """
     tr, rep, trip = out['truth'], out['reported'], out['would_trip']
     stable = trip is None
+    said = product_verdict(out)
+    off = max(abs(tr['fm']), abs(tr['s'])) > 5
+    if said == 'passed' and off:
+        return 'FAIL (passed, truth off)'
     if kind == 'exact':
         ok = stable and abs(tr['s']) < 2 and abs(tr['max']) < 5 and abs(rep['s']) < 2
+        if ok and said != 'passed':
+            return 'FAIL (false alarm)'
     elif kind == 'pantograph 15 %':
         ok = stable and abs(tr['s']) < 5
     elif kind == 'pantograph 30 %':
         ok = stable
-    else:  # an actuator identified with an error: within 5 % (no degraded verdict yet)
-        ok = stable and abs(tr['s']) < 5
+    else:  # an actuator identified with an error: within 5 %, or degraded with the reason
+        ok = stable and (abs(tr['s']) < 5 or said == 'degraded')
     return 'pass' if ok else 'FAIL'
 
 
@@ -108,16 +127,20 @@ def main() -> None:
     with cf.ProcessPoolExecutor(max_workers=args.workers) as ex:
         results = list(ex.map(one, jobs))
     print(f'| line | cell | truth Fm % | s % | max % | min % | reported s % | envelope | '
-          f'verdict | wall s |\n|{" --- |" * 10}')
+          f'product | target | wall s |\n|{" --- |" * 11}')
     failed = 0
     for line, name, kind, out in results:
         tr, rep, trip = out['truth'], out['reported'], out['would_trip']
         v = verdict(kind, out)
-        failed += v != 'pass'
+        failed += not v.startswith('pass')
         env = f'{trip["code"]} at {trip["t"]:.2f} s' if trip else 'ok'
         print(f'| {line} | {name} | {tr["fm"]:+.2f} | {tr["s"]:+.2f} | {tr["max"]:+.2f} | '
-              f'{tr["min"]:+.2f} | {rep["s"]:+.2f} | {env} | {v} | {out["wall_s"]:.0f} |')
+              f'{tr["min"]:+.2f} | {rep["s"]:+.2f} | {env} | {product_verdict(out)} | {v} | '
+              f'{out["wall_s"]:.0f} |')
     print(f'{len(results)} cells, {failed} failed, {time.perf_counter() - t0:.0f} s')
+    for line, name, _kind, out in results:
+        for reason in out['watch']['degraded_reasons']:
+            print(f'  {line} / {name}: {reason[:150]}')
 
 
 if __name__ == '__main__':

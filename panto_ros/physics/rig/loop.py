@@ -317,7 +317,8 @@ def wrong_rig_run(model, true_pantograph, catenary, rig: RigConfig, *, speed: fl
     Returns the truth (the panhead-segment force) against the pure simulation
     (``truth``: Fm, s, max, min errors in %), the reported force (what the bridge sends,
     the monitor judges) against the truth (``reported``: the same, %), both summaries
-    and the first envelope violation (``would_trip``, None if none).
+    and the first envelope violation (``would_trip``, None if none), and the model
+    watch's report (``watch``: its figures and degraded reasons).
     """
     import copy
     if distance is None:
@@ -333,4 +334,5 @@ def wrong_rig_run(model, true_pantograph, catenary, rig: RigConfig, *, speed: fl
     reported = summary(run.quality())
     return {'pure': ref, 'truth_summary': truth, 'reported_summary': reported,
             'truth': errors_pct(truth, ref), 'reported': errors_pct(reported, truth),
-            'would_trip': run.would_trip, 'saturated_substeps': run.saturated}
+            'would_trip': run.would_trip, 'saturated_substeps': run.saturated,
+            'watch': run.extra['watch']}
