@@ -65,6 +65,7 @@ from panto_ros.physics.rig.bridge import BridgeCore
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Trip
 from panto_ros.physics.rig.plant import G
+from panto_ros.physics.rig.supervision import RigClock
 
 #: Exit code of rig_bridge after a trip (once parked, as measured).
 EXIT_TRIPPED = 3
@@ -221,7 +222,7 @@ class RigBridge(LifecycleNode):
         self._gaps: deque = deque(maxlen=400)  # (clock, gap) of the supervisor, 2 s or so
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
         self._prev_cell = None  # (stamp ns, arrival, CPU time) of the previous load cell
-        self._rig_offset = None  # s, rig time minus this node's clock, from on-time samples
+        self.rig_clock = RigClock(0.5)  # the rig's time on this clock, from the freshest samples
         self.backlog_samples = 0  # samples taken too late to command (outside the loop)
         self._bunch = 0  # in a burst: the samples sent with its first
         self._bunch_base = 0.0
@@ -439,13 +440,12 @@ class RigBridge(LifecycleNode):
         """Return the rig's time now, to date a command sent now.
 
         A backlog taken after this node stalled is handled when it is taken, so its
-        samples look fresh: the rig's offset from this node's clock, measured on the
-        samples that came on time, says how old they are.
+        samples look fresh: the rig's clock, from the freshest samples (RigClock), says
+        how old they are.
         """
         t = self._hw_clock(now)
-        if self._rig_offset is not None:
-            t = max(t, now + self._rig_offset)
-        return t
+        rig = self.rig_clock.now(now)
+        return t if rig is None else max(t, rig)
 
     def _watch_bursts(self, stamp: int, arrived: float) -> None:
         """Note bursts: samples a period apart in rig time that come together, late.
@@ -456,6 +456,7 @@ class RigBridge(LifecycleNode):
         EventsExecutor gives no DDS source timestamps.)
         """
         cpu = time.thread_time()
+        self.rig_clock.sample(stamp / 1e9, arrived)
         prev, self._prev_cell = self._prev_cell, (stamp, arrived, cpu)
         if prev is None:
             return
@@ -470,8 +471,6 @@ class RigBridge(LifecycleNode):
             return
         self._bunch = 0
         late = wall - (stamp - prev[0]) / 1e9
-        if late < 2.0 * self.dt:
-            self._rig_offset = stamp / 1e9 - arrived
         if late < 4.0 * self.dt or self.core is None \
                 or self.core.phase in ('unconfigured', 'taring'):
             return

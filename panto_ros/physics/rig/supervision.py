@@ -13,6 +13,8 @@ the hardware against what the bridge asked of it:
   rises with the expected sign while the segment descends; a negative or implausible
   force refuses to close the loop (``load_cell_implausible``);
 - :class:`ParkCheck`: a park counts only when the measured state confirms it in time;
+- :class:`RigClock`: the rig's clock against the caller's, from the freshest samples,
+  so the samples of a backlog are known for old when they are taken;
 - :func:`offset_drift`: the load cell read again at park against its tare.
 
 Pure code (no ROS, no clock of its own): the caller passes sample stamps and its
@@ -21,6 +23,7 @@ monotonic time.
 
 from __future__ import annotations
 
+from collections import deque
 import math
 
 from panto_ros.physics.rig.actuator import Actuator
@@ -270,6 +273,44 @@ class ParkCheck:
         if now - self.asked_at > self.timeout:
             self.failed = True
         return self.failed
+
+
+class RigClock:
+    """The rig's time against the caller's clock: the freshest samples' offset.
+
+    A sample stamped ``stamp`` on the rig's clock and taken at ``taken`` on the caller's
+    gives ``stamp - taken``, the offset less its transport and wait. The freshest
+    sample has the largest, so the offset is the largest over the last ``window``
+    seconds (the minimum-delay filter of clock synchronisation). A backlog taken after
+    the caller stalled cannot lower it, however regular its samples look among
+    themselves (each a period after the last in stamps, taken together): judged
+    sample to sample, 170 such samples set the offset to their own lag and looked
+    fresh, and the approach they commanded caught up a 170 ms stall, pressing the
+    pantograph at 5 times the approach's speed (326 N). A rig whose clock jumps back
+    (its time paused) is followed within ``window``.
+    """
+
+    def __init__(self, window: float = 1.0):
+        self.window = float(window)
+        self._best: deque = deque()  # (taken, offset), offsets decreasing
+
+    def sample(self, stamp: float, taken: float) -> None:
+        """Take a sample stamped ``stamp`` (rig s) and taken at ``taken`` (caller s)."""
+        offset = float(stamp) - float(taken)
+        while self._best and self._best[-1][1] <= offset:
+            self._best.pop()
+        self._best.append((float(taken), offset))
+        while self._best[0][0] < taken - self.window:
+            self._best.popleft()
+
+    @property
+    def offset(self) -> float | None:
+        """Return rig time minus the caller's clock (s), or None before any sample."""
+        return self._best[0][1] if self._best else None
+
+    def now(self, taken: float) -> float | None:
+        """Return the rig's time at the caller's ``taken`` (s), or None."""
+        return None if not self._best else float(taken) + self._best[0][1]
 
 
 def offset_drift(readings, tare: float) -> float:

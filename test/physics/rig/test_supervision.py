@@ -16,6 +16,7 @@ from panto_ros.physics.rig.supervision import (
     CommandShaper,
     FollowMonitor,
     ParkCheck,
+    RigClock,
 )
 
 DT = 1e-3
@@ -306,3 +307,39 @@ def test_a_command_sent_late_is_dated_when_sent(rig):
     core.clock, core.rig_now = 1.21, 1.1
     core.next_command(1.21)
     assert core.follow.model._times[-1] == pytest.approx(1.2)
+
+
+def test_a_backlog_taken_after_a_stall_is_known_for_old():
+    # On time: stamps 1 ms apart, taken 0.3 ms after (+-0.2 ms jitter). Then the caller
+    # stalls 170 ms and takes the 170 samples sent meanwhile 0.1 ms apart.
+    rng = np.random.default_rng(0)
+    clock = RigClock(0.5)
+    offset = 100.0  # rig time minus the caller's clock
+    for k in range(2000):
+        clock.sample(k * DT, k * DT - offset + 3e-4 + rng.uniform(-2e-4, 2e-4))
+    assert clock.offset == pytest.approx(offset - 1e-4, abs=2e-5)
+    resumed = 2000 * DT - offset + 0.170
+    ages = []
+    for i in range(170):
+        stamp, taken = (2000 + i) * DT, resumed + i * 1e-4
+        clock.sample(stamp, taken)
+        ages.append(clock.now(taken) - stamp)
+    # Each is as old as it is (less the 0.1 ms transport of the freshest), not fresh:
+    # judged sample to sample, every one after the first looked on time.
+    expected = [0.170 + i * 1e-4 - i * DT - 1e-4 for i in range(170)]
+    assert np.allclose(ages, expected, atol=3e-4)
+    assert min(ages[:160]) > 0.005  # older than the bridge's backlog bound (5 periods)
+
+
+def test_the_rig_clock_follows_a_rig_whose_time_paused_within_its_window():
+    clock = RigClock(0.5)
+    for k in range(1000):
+        clock.sample(k * DT, k * DT + 3e-4)
+    # The rig's time paused 150 ms: its stamps now run 150 ms behind the caller's clock.
+    for k in range(1000, 1100):
+        clock.sample(k * DT, k * DT + 0.150 + 3e-4)
+    assert clock.offset == pytest.approx(-3e-4, abs=1e-9)  # within the window: the old
+    for k in range(1100, 1400):
+        clock.sample(k * DT, k * DT + 0.150 + 3e-4)
+    assert clock.offset == pytest.approx(-0.1503, abs=1e-9)
+    assert RigClock().now(1.0) is None
