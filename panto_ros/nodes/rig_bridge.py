@@ -211,6 +211,7 @@ class RigBridge(LifecycleNode):
         self.superseded_wires = 0  # realtime: wire states a newer one made unneeded
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
+        self._ran_at = self._created  # when a callback of this node last ran (_ran)
         self._cpu_at = time.thread_time()
         # The collector's pauses, by generation: a stall this node's own CPU time calls
         # busy may be one of them.
@@ -428,9 +429,24 @@ class RigBridge(LifecycleNode):
                 best = t if best is None else max(best, t)
         return now if best is None else best
 
+    def _ran(self, now: float) -> None:
+        """Note that a callback of this node runs at ``now``.
+
+        Nothing of this node ran for longer than the stale limit: it was stalled, and
+        the samples that waited in its readers meanwhile are aged from now on, in
+        whichever callback runs first. Left to the supervisor, a load-cell sample taken
+        before it paired with the actuator state from before the stall and tripped
+        stale (a 133 ms SIGSTOP on the approach: 'actuator state sample is 130.4 ms
+        old', 1 of 2 runs).
+        """
+        if self.mode == 'realtime' and now - self._ran_at > self.rig_config.limits.stale_s:
+            self._resumed_at = now
+        self._ran_at = now
+
     def _on_cell(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
+        self._ran(self.cell[2])
         if self.mode == 'realtime':
             self._watch_bursts(self.cell[0], self.cell[2])
         if self.mode == 'realtime' or self._lockstep_complete():
@@ -580,6 +596,7 @@ class RigBridge(LifecycleNode):
                                       'and velocity: ignored', throttle_duration_sec=1.0)
             return
         now = time.monotonic()
+        self._ran(now)
         self.state = (stamp_ns(msg.header.stamp), float(z), float(v), now)
         self.states.append(self.state)
         if self.mode == 'lockstep' and self._lockstep_complete():
@@ -889,6 +906,7 @@ class RigBridge(LifecycleNode):
         # supervisor is due every SUPERVISE_S.
         gap = now - self._supervised_at
         self._supervised_at = now
+        self._ran(now)
         self.gc.collect()
         self._last_gap = gap
         self._gaps.append((now, gap))
