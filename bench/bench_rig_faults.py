@@ -4,7 +4,8 @@ The acceptance table of issue 21. For each fault, one realtime ``panto run --rig
 on the simple line at 250 km/h with ``virtual_rig`` playing the fault (its ``fault``
 parameters, set in the run config's ``params: virtual_rig:``) about ``--fault-after`` s
 after the loop closes; the e-stop is a call of ``rig/estop`` (std_srvs/Trigger) at that
-time of the line instead. The fault's onset is counted from the panhead's first contact
+time of the line instead, and the bridge_stop rows stop rig_bridge itself (SIGSTOP,
+130 ms) on the approach or in the loop. The fault's onset is counted from the panhead's first contact
 (``fault_from: contact``) plus the contact-to-loop-closed time of the clean run, which
 runs first, so it lands in the closed loop whatever the start-up took; the table gives
 where it landed. Printed per fault: the trip (code, reason) and the time from the onset
@@ -68,7 +69,14 @@ FAULTS = {
     # the shipped 20 ms stale limit, a stale trip from a bridge that held its command.
     'approach_freeze': ({'fault': 'freeze', 'fault_value': 0.15, 'time_runs_on': True,
                          'fault_from': 'approach', 'fault_at_s': 0.2}, (3,), 'stale'),
+    # rig_bridge itself stopped (SIGSTOP) 130 ms, under bridge_stall (200 ms): the rig
+    # holds its last command, the bridge rides it and degrades the run with its length.
+    # On the approach 1 s after it began (about the first contact), or in the loop.
+    'bridge_stop_approach': ({}, (4,), None),
+    'bridge_stop_loop': ({}, (4,), None),
 }
+#: The bridge's SIGSTOP (s) of the bridge_stop rows.
+BRIDGE_STOP_S = 0.130
 
 
 @contextlib.contextmanager
@@ -142,6 +150,83 @@ class EStop:
         rclpy.try_shutdown(context=self.context)
 
 
+class BridgeStop:
+    """SIGSTOP the rig_bridge under ``proc`` for ``BRIDGE_STOP_S`` once, at a phase.
+
+    'approach': ``after`` s after rig/status first says approach; 'loop': once the line
+    has run ``after`` s (contact_force stamps). ``stopped_at`` (wall) and ``length_s``
+    (measured) say when and how long.
+    """
+
+    def __init__(self, phase: str, after: float):
+        from geometry_msgs.msg import WrenchStamped
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import qos_profile_sensor_data
+        from std_msgs.msg import String
+
+        from panto_ros.nodes.common import LATCHED_QOS
+        self.phase, self.after = phase, after
+        self.proc = None
+        self.stopped_at = self.length_s = None
+        self._due = None
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        self.node = Node('bench_bridge_stop', context=self.context)
+        if phase == 'loop':
+            self.node.create_subscription(WrenchStamped, 'contact_force', self._on_force,
+                                          qos_profile_sensor_data)
+        else:
+            self.node.create_subscription(String, 'rig/status', self._on_status, LATCHED_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.01)
+            if self._due is not None and self.stopped_at is None and time.time() >= self._due:
+                self._sigstop()
+
+    def _on_force(self, msg):
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self._due is None and t >= self.after:
+            self._due = time.time()
+
+    def _on_status(self, msg):
+        if self._due is None and json.loads(msg.data).get('phase') == 'approach':
+            self._due = time.time() + self.after
+
+    def _sigstop(self):
+        import signal
+
+        import psutil
+        self.stopped_at = time.time()
+        if self.proc is None:
+            return
+        pids = [c.pid for c in psutil.Process(self.proc.pid).children(recursive=True)
+                if any('rig_bridge' in x for x in c.cmdline()) and c.name() != 'timeout']
+        t0 = time.monotonic()
+        for pid in pids:
+            os.kill(pid, signal.SIGSTOP)
+        time.sleep(BRIDGE_STOP_S)
+        for pid in pids:
+            os.kill(pid, signal.SIGCONT)
+        self.length_s = time.monotonic() - t0 if pids else None
+
+    def close(self):
+        """Stop spinning and shut the context down."""
+        import rclpy
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
 def statuses(bag: Path) -> list[dict]:
     """Return rig/status as recorded in the bag (JSON dicts)."""
     from panto_ros.bag import BagReader
@@ -180,13 +265,22 @@ def run_one(name: str, args, onset: float, workdir: Path, tag: str) -> dict:
     with flock(args.lock):
         lat = latency(args.latency_s)
         estop = EStop(args.fault_after) if name == 'estop' else None
+        stop = None
+        if name.startswith('bridge_stop_'):
+            phase = name.rsplit('_', 1)[1]
+            stop = BridgeStop(phase, 1.0 if phase == 'approach' else args.fault_after)
         t_start = time.time()
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True,
-                                  timeout=args.duration + args.slack + 60)
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True)
+            if stop is not None:
+                stop.proc = proc
+            out, err = proc.communicate(timeout=args.duration + args.slack + 60)
+            proc.stdout, proc.stderr = out, err
         finally:
-            if estop is not None:
-                estop.close()
+            for helper in (estop, stop):
+                if helper is not None:
+                    helper.close()
         wall = time.time() - t_start
     rig = read_json(bag / 'rig_report.json')
     truth = read_json(bag / 'rig_truth.json')
@@ -196,6 +290,8 @@ def run_one(name: str, args, onset: float, workdir: Path, tag: str) -> dict:
     began = fault.get('began_wall_time')
     if estop is not None:
         began = estop.called_at
+    if stop is not None:
+        began = stop.stopped_at
     trips = rig.get('trips') or []
     trip = trips[0] if trips else {}
     return {'name': name, 'tag': tag, 'exit': proc.returncode, 'wall_s': wall, 'latency': lat,
@@ -203,6 +299,7 @@ def run_one(name: str, args, onset: float, workdir: Path, tag: str) -> dict:
             'virtual_rig': vr, 'rig_report': rig, 'truth': truth, 'loop_closed_wall': closed,
             'fault_wall': began, 'trip': trip,
             'estop_answer': estop.answer if estop is not None else None,
+            'bridge_stop_ms': stop.length_s * 1e3 if stop and stop.length_s else None,
             'tail': proc.stdout.strip().splitlines()[-12:] + proc.stderr.strip().splitlines()[-5:]}
 
 
@@ -223,7 +320,7 @@ def verdict(row: dict) -> tuple[str, bool]:
     code = row['exit']
     fmax = truth.get('max_contact_force_n')
     speed = truth.get('max_segment_speed_after_onset_mps') or 0.0
-    if row['name'] in ('none', 'estop'):
+    if row['name'] in ('none', 'estop') or row['name'].startswith('bridge_stop_'):
         speed = truth.get('max_segment_speed_mps') or 0.0
     z = truth.get('final_segment_z_m')
     f_end = truth.get('final_contact_force_n')
@@ -390,6 +487,8 @@ def print_rows(rows: list[dict]) -> None:
                   f'(rig time{rel})' + (f'; over the limit {over} time(s), the longest '
                                         f'{truth["over_force_limit_longest_s"] * 1e3:.0f} ms'
                                         if over else ''))
+        if r.get('bridge_stop_ms'):
+            print(f'  rig_bridge stopped (SIGSTOP) {r["bridge_stop_ms"]:.0f} ms')
         if r['estop_answer']:
             print(f'  e-stop answered in {r["estop_answer"][0] * 1e3:.0f} ms: '
                   f'{r["estop_answer"][1]}')
