@@ -11,6 +11,7 @@ each sample: "The catenary node"); parameters: ``params.CATENARY``.
 
 from __future__ import annotations
 
+from collections import deque
 import dataclasses
 from dataclasses import dataclass, field
 import gc
@@ -70,6 +71,13 @@ POLL_IDLE_S = 0.04
 #: percentile over the whole ring, in the thread that answers the samples, grows with
 #: the run (up to 2^20 samples).
 DIAG_SAMPLES = 2000
+
+
+#: Samples of one pantograph kept for steps the line has not reached (several
+#: pantographs: the line steps once all of them are in). A pantograph further ahead than
+#: this (another one silent for as long) has its oldest kept sample taken as its force
+#: at the line's step.
+AHEAD_MAX = 256
 
 
 #: Metres of an endless line shown by ``line/markers`` from the start position.
@@ -339,7 +347,10 @@ class CatenaryNode(PantoNode):
                 event_callbacks=lost_events(self.loss[i])))
         self.sub_force = self.subs[0]
         self.pub_wire, self.pub_odom = self.pub_wires[0], self.pub_odoms[0]
-        self.forces = [float('nan')] * self.n_p  # the newest force of each pantograph
+        # Each pantograph's force at the line's step (its newest sample for that step or
+        # an earlier one), and its samples for later steps, (step, force) in order.
+        self.forces = [float('nan')] * self.n_p
+        self.ahead = [deque() for _ in range(self.n_p)]
         self.latest = [-1] * self.n_p  # the newest step each pantograph sent
         self.t0_forces = [None] * self.n_p
         self.pending_multi = [None] * self.n_p  # t0 samples held until the conditions
@@ -468,18 +479,36 @@ class CatenaryNode(PantoNode):
             return False
         line = self.line
         self.latest[i] = n
-        self.forces[i] = f
+        ahead = self.ahead[i]
+        if ahead and ahead[-1][0] == n:
+            ahead[-1] = (n, f)   # a re-send of a step the line has not reached
+        else:
+            ahead.append((n, f))
+        if len(ahead) > AHEAD_MAX:
+            self.forces[i] = ahead.popleft()[1]
         target = min(self.latest)
         if target <= line.n:
             return False  # waiting for the other pantographs' samples of this step
         self.stats.gaps += target - line.n - 1
         t_phys, c_phys = time.monotonic_ns(), time.thread_time_ns()
         while line.n < target:
+            self._forces_at(line.n + 1)
             line.advance_multi(self.forces)
         self.stats.physics_done(time.monotonic_ns() - t_phys, time.thread_time_ns() - c_phys)
         self.stats.samples += 1
         self._publish_all(target)
         return True
+
+    def _forces_at(self, k: int) -> None:
+        """Set each pantograph's force for line step ``k``: its newest sample up to ``k``.
+
+        As with one pantograph (``_advance_to``), over a pantograph's missed steps its last
+        force is held, and a sample drives its own step and the later ones only: not the
+        steps before it, whether they were missed or wait for another pantograph's sample.
+        """
+        for i, ahead in enumerate(self.ahead):
+            while ahead and ahead[0][0] <= k:
+                self.forces[i] = ahead.popleft()[1]
 
     def _answer_multi_t0(self, i: int, msg: bytes, f: float) -> bool:
         """Collect pantograph i's t0 force; once all are in, start the line and answer."""
