@@ -13,7 +13,9 @@ on the same topics (Ctrl-C then ends it); with ``rig:=FILE`` everything but
 virtual_rig: rig_bridge waits for the rig's own hardware topics, as ``panto run --rig
 FILE --hardware external``. Once every node has exited the report and panto run's exit
 code (``panto_ros.run.outcome.conclude``) are printed, and ``ros2 launch`` exits with that code
-(panto_ros.launch_exit: launch alone can only exit 1).
+(panto_ros.launch_exit: launch alone can only exit 1). Ctrl-C: 130, whatever the order
+in which launch sees the nodes' exits (``_LaunchRun._ending``); a trip 3 or 7; 0 with
+``sim:=false`` and no rig, or when the run had reached its end before.
 
 Example: ``ros2 launch panto_ros panto_ros.launch.py mode:=lockstep duration:=5.0
 bag:=/tmp/run1``. ``ros2 launch panto_ros panto_ros.launch.py --show-args`` lists the
@@ -40,6 +42,7 @@ from panto_ros.physics.params import ConfigError
 from panto_ros.run.config import LAUNCH_ARGUMENTS
 from panto_ros.run.exits import RIG_EXITS, Outcome
 from panto_ros.run.outcome import conclude as conclude_run
+from panto_ros.run.outcome import read_json
 from panto_ros.run.plan import RIG_FINISHER, plan_from_launch_arguments
 
 #: Set in the nodes' environment unless the user set them (as ``panto run`` does).
@@ -129,10 +132,13 @@ class _LaunchRun:
 
     def _exit(self, name, code, context):
         self.exited[name] = code
-        # A node's own exit, unless launch is already stopping every node (Ctrl-C: the
-        # nodes get the terminal's SIGINT too, maybe before launch's Shutdown).
+        # A node's own exit, unless launch is already stopping it or every node. On Ctrl-C
+        # the nodes get the terminal's SIGINT too, and launch may handle a node's exit
+        # before its own Shutdown: _ending sorts those out once every node has exited.
         own = name not in self.stopping and not self.shutdown and not context.is_shutdown
-        if own:
+        if own or (name == RIG_FINISHER and code in RIG_EXITS):
+            # (rig_bridge exits 3 or 7 only once a trip's park has ended, never because
+            # it was stopped: its trip is the run's end whichever exit launch saw first.)
             self.own_exits.append((name, code))
         if all(n in self.exited for n in self.nodes):
             return self._conclude()
@@ -149,20 +155,51 @@ class _LaunchRun:
         return actions
 
     def _ending(self):
-        """Return how the run ended: (outcome, node, its exit code, signal)."""
-        # The exit that ended the run: the first that was not a finisher's normal end.
-        ends = [e for e in self.own_exits if not (self._ends_run(*e) and e[1] == 0)] or \
-            self.own_exits
-        name, code = ends[0] if ends else (None, None)
-        if name is None:
-            interrupted = any(getattr(e, 'due_to_sigint', False) for e in self.shutdown)
-            # With no finisher (sim:=false without a rig) Ctrl-C is the end of the run.
-            if interrupted and self.finishers:
-                return Outcome.INTERRUPTED, None, None, signal.SIGINT
-            return Outcome.FINISHED, None, None, None
-        if self._ends_run(name, code):
-            return (Outcome.FINISHED if code == 0 else Outcome.TRIPPED), name, code, None
-        return Outcome.DIED, name, code, None
+        """Return how the run ended: (outcome, node, its exit code, signal).
+
+        On Ctrl-C every node takes the terminal's SIGINT as launch does, and launch may
+        handle a node's exit before its own Shutdown (seen first, a monitor's exit 0
+        looked like a death, exit 1, and pantograph_sim's like the end of the run, exit 0).
+        So the end does not follow the order of the exits:
+
+        - the first own exit (handled before launch stopped that node or every node)
+          with a non-zero code decides: rig_bridge's 3 or 7 a trip (TRIPPED, whatever
+          the order: it exits so only once a trip's park has ended), any other a death.
+          When launch's first Shutdown was the Ctrl-C's, only a trip counts (another
+          failure is said as a node that failed on stop);
+        - an exit 0 is never a death: it is a finisher's end when its report says it
+          ran to its end (``interrupted`` false), else a stop by a signal;
+        - so the run is FINISHED if every finisher ran to its end (with no finisher,
+          ``sim:=false`` without a rig, Ctrl-C is the normal end), else INTERRUPTED:
+          exit 130 (``panto run``'s code for Ctrl-C).
+        """
+        ctrl_c = bool(self.shutdown) and getattr(self.shutdown[0], 'due_to_sigint', False)
+        ends = [(n, c) for n, c in self.own_exits if c != 0 and (
+            not ctrl_c or (n == RIG_FINISHER and c in RIG_EXITS))]
+        if ends:
+            name, code = ends[0]
+            if self._ends_run(name, code):
+                return Outcome.TRIPPED, name, code, None
+            return Outcome.DIED, name, code, None
+        ran = [n for n in sorted(self.finishers) if self._ran_to_end(n, ctrl_c)]
+        if len(ran) == len(self.finishers):
+            return Outcome.FINISHED, (ran[0] if ran else None), (0 if ran else None), None
+        sigint = any(getattr(e, 'due_to_sigint', False) for e in self.shutdown)
+        return Outcome.INTERRUPTED, None, None, signal.SIGINT if sigint else None
+
+    def _ran_to_end(self, name: str, ctrl_c: bool) -> bool:
+        """Whether finisher ``name`` exited 0 at the end of its run, not on a signal.
+
+        Its report says so (``interrupted``); without one, whether launch handled its
+        exit as its own (no Ctrl-C: then the order is not in doubt).
+        """
+        if self.exited.get(name) != 0:
+            return False
+        path = self.plan.node(name).parameters.get('report_path')
+        report = read_json(Path(path)) if path else None
+        if isinstance(report, dict) and 'interrupted' in report:
+            return report['interrupted'] is False
+        return not ctrl_c and (name, 0) in self.own_exits
 
     def _conclude(self):
         """End as panto run does: the reports, the exit code (conclude_run), printed."""
