@@ -5,9 +5,10 @@ on the simple line at 250 km/h with ``virtual_rig`` playing the fault (its ``fau
 parameters, set in the run config's ``params: virtual_rig:``) about ``--fault-after`` s
 after the loop closes; the e-stop is a call of ``rig/estop`` (std_srvs/Trigger) at that
 time of the line instead, and the bridge_stop rows stop rig_bridge itself (SIGSTOP,
-130 ms) on the approach or in the loop. The fault's onset is counted from the panhead's first contact
-(``fault_from: contact``) plus the contact-to-loop-closed time of the clean run, which
-runs first, so it lands in the closed loop whatever the start-up took; the table gives
+130 ms) on the approach or in the loop. The fault's onset is counted from the
+panhead's first contact (``fault_from: contact``) plus the contact-to-loop-closed time
+of the clean run, which runs first, so it lands in the closed loop whatever the
+start-up took; the table gives
 where it landed. Printed per fault: the trip (code, reason) and the time from the onset
 to it (wall), whether the bridge measured the park, the true segment position at the
 end and the largest true contact force against the force limit (from virtual_rig's
