@@ -763,6 +763,10 @@ class _MemoryTrace:
         print('\n'.join(lines), file=sys.stderr, flush=True)
 
 
+#: A stop signal this long after the first ends a winding-down node at once (run_node).
+REPEAT_S = 1.0
+
+
 def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool = False) -> int:
     """Run a node until it is done or signalled; always destroy it and shut down.
 
@@ -771,14 +775,20 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
     handlers shut the context down first), and they stay handled after it returns: a
     second Ctrl-C while the process exits (a recorder closing its bag) is ignored.
     ``drain_on_stop`` serves the callbacks already queued before finishing, so a
-    monitor loses none of the last samples.
+    monitor loses none of the last samples. A node with a ``wind_down()`` (rig_bridge,
+    virtual_rig) goes on spinning after the first signal while it returns True: a rig
+    parks before its bridge exits. A signal more than REPEAT_S after the first (Ctrl-C
+    again, launch's SIGTERM) ends it at once; one sooner is the same request (``ros2
+    launch`` forwards the terminal's SIGINT, which its nodes took already).
     """
     stop = threading.Event()
+    signals = []
     _process_priority()
     rclpy.init(args=sys.argv if args is None else args,
                signal_handler_options=SignalHandlerOptions.NO)
 
     def on_signal(signum, frame):
+        signals.append(time.monotonic())
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -800,7 +810,11 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
         executor = make_executor(node)
         executor.add_node(node)
         trace = _MemoryTrace.from_environment(node.get_name())
-        while rclpy.ok() and not stop.is_set() and not node.done:
+        wind_down = getattr(node, 'wind_down', None)
+        while rclpy.ok() and not node.done:
+            again = signals and signals[-1] - signals[0] > REPEAT_S
+            if stop.is_set() and (wind_down is None or again or not wind_down()):
+                break
             executor.spin_once(timeout_sec=0.1)
             node.idle()
             if trace is not None:

@@ -191,6 +191,7 @@ class RigBridge(LifecycleNode):
         self.refusals: list[str] = []
         self.trips: list[dict] = []
         self._exit_after_park = False
+        self._stop_deadline = None  # after SIGINT/SIGTERM: the park's deadline (wind_down)
         self._last_phase = None
         self._last_cmd_at = time.monotonic()
         self._sample_cmd_at = -math.inf  # the last command a hardware sample asked for
@@ -388,6 +389,49 @@ class RigBridge(LifecycleNode):
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         """Park, then exit."""
+        self._park_then_exit()
+        return TransitionCallbackReturn.SUCCESS
+
+    def wind_down(self) -> bool:
+        """Return whether to go on after SIGINT or SIGTERM (run_node): park first.
+
+        A stop request is a shutdown: the segment ramps out to park and the bridge exits
+        once the measured state confirms it (exit 0; after a trip, the trip's code), or
+        with EXIT_NOT_PARKED when it does not within the ramp's time and
+        ``park_timeout``. Stopped at once, it left the segment pressing the pantograph
+        wherever the signal came. A second signal ends it at once, the actuator where it
+        is (``ros2 launch`` sends SIGTERM 5 s after SIGINT: a park from the loop, 2.6 s
+        at the shipped 0.05 m/s, fits).
+        """
+        core = self.core
+        now = time.monotonic()
+        if self._stop_deadline is None:
+            self._stop_deadline = now
+            if core is None or core.phase == 'unconfigured':
+                return False
+            rig = self.rig_config
+            travel = abs(core.command - rig.park) / min(rig.approach_velocity,
+                                                        rig.park_velocity) + rig.hold_time
+            # Lockstep runs on the rig's answers, slower than its time on a busy machine.
+            pace = 1.0 if self.mode == 'realtime' else 5.0
+            self._stop_deadline = now + pace * travel + rig.limits.park_timeout + 1.0
+            self.get_logger().warning(
+                f'stop requested in phase {core.phase}: parking first (within '
+                f'{self._stop_deadline - now:.1f} s; a second Ctrl-C exits at once, the '
+                'actuator where it is)')
+            self._park_then_exit()
+        if self.done:
+            return False
+        if now > self._stop_deadline:
+            if core is not None and not core.parked_measured:
+                self.exit_code = EXIT_NOT_PARKED
+                self.get_logger().error(
+                    'NOT PARKED at the stop: the measured state did not confirm the park in '
+                    'time; the actuator position is UNKNOWN: secure the rig by hand')
+            return False
+        return True
+
+    def _park_then_exit(self) -> None:
         self._stop_loop()
         if self.core is not None and self.core.phase not in ('tripped', 'inactive',
                                                              'taring', 'unconfigured'):
@@ -398,7 +442,6 @@ class RigBridge(LifecycleNode):
         if self.core is None:
             self.done = True
         self._phase_changed()
-        return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state) -> TransitionCallbackReturn:
         """Park on any error in a transition."""

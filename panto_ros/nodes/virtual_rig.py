@@ -119,6 +119,8 @@ class VirtualRigNode(PantoNode):
         self.fault = Fault(cfg.fault, cfg.fault_at_s, cfg.fault_value, cfg.fault_from)
         self.injector = FaultInjector(self.fault)
         self.truth = Truth(self.rig_config.limits.force_max)
+        self._stop_at = None  # monotonic time of the stop request (wind_down)
+        self._parked_at = None  # since when the segment is at rest at park (wind_down)
         self._frozen = None  # the command a stalled driver holds (the 'freeze' fault)
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
@@ -374,6 +376,35 @@ class VirtualRigNode(PantoNode):
                 'park_m': self.rig_config.park, 'force_limit_n': limits.force_max,
                 'velocity_limit_mps': limits.velocity,
                 'force_within_limit': force_max is None or force_max <= limits.force_max}
+
+    #: After a stop request, the rig runs on at most this long for its bridge to park it.
+    WIND_DOWN_S = 12.0
+
+    def wind_down(self) -> bool:
+        """Return whether to go on after SIGINT or SIGTERM (run_node): until parked.
+
+        Hardware stays powered when its computer's processes stop: ``ros2 launch`` stops
+        every node at once, and a rig that vanished with them would leave the bridge's
+        park unmeasured. Runs on while the segment is not at rest at park and its
+        contact force zero, then as long as its bridge reads the load cell again there
+        (twice ``tare_samples`` periods and 0.5 s, as the bridge waits), at most
+        WIND_DOWN_S in all.
+        """
+        now = time.monotonic()
+        if self._stop_at is None:
+            self._stop_at = now
+        if now - self._stop_at >= self.WIND_DOWN_S:
+            return False
+        last = self.truth.last
+        rig = self.rig_config
+        at_park = last is None or (abs(last.z - rig.park) <= rig.limits.park_tolerance
+                                   and abs(last.v) < 1e-3 and last.contact_force <= 0.0)
+        if not at_park:
+            self._parked_at = None
+            return True
+        if self._parked_at is None:
+            self._parked_at = now
+        return now - self._parked_at < 2.0 * rig.tare_samples / self.rate + 0.5
 
     def finish(self, interrupted: bool) -> None:
         """Stop the tick thread; log the truth and write the report."""

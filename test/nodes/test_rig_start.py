@@ -21,6 +21,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 from panto_ros import cli
 from panto_ros.bag import BagReader
@@ -249,6 +250,33 @@ def test_panto_run_estop_exits_3_and_its_records_agree(domain, probe, tmp_path, 
 
 
 @pytest.mark.slow
+def test_panto_run_interrupted_in_the_loop_parks_first_and_exits_130(domain, tmp_path):
+    # Ctrl-C of panto run: rig_bridge is stopped first and parks before it exits (stopped
+    # at once, it left the segment pressing the pantograph where the signal came).
+    bag = tmp_path / 'bag'
+    proc = panto('run', '--rig', rig_yaml(tmp_path), '--mode', 'lockstep', '--catenary',
+                 'simple', '--duration', '60', '--bag', str(bag))
+    out = Output(proc)
+    try:
+        out.wait_for('loop closed', 240)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=120)
+    finally:
+        stop(proc)
+        out.join()
+    text = out.text()
+    assert proc.returncode == exits.EXIT_SIGINT, text
+    assert 'stop requested in phase running: parking first' in text, text
+    rep = json.loads((bag / 'rig_report.json').read_text())
+    truth = json.loads((bag / 'rig_truth.json').read_text())['truth']
+    assert rep['interrupted'] and not rep['tripped'] and rep['exit_code'] == 0, rep
+    assert rep['parked'], rep  # measured
+    park = yaml.safe_load(open(rig_yaml(tmp_path)))['ramps']['park']
+    assert truth['final_segment_z_m'] == pytest.approx(park, abs=1e-3)
+    assert truth['final_contact_force_n'] == 0.0
+
+
+@pytest.mark.slow
 def test_panto_run_with_external_hardware_completes(domain, tmp_path):
     rig = rig_yaml(tmp_path)
     bag = tmp_path / 'bag'
@@ -324,3 +352,10 @@ def test_launch_with_the_virtual_rig_interrupted_exits_130(domain, tmp_path):
     assert code == exits.EXIT_SIGINT, text  # as panto run
     assert '[panto_ros.launch] exit 130 (as panto run): interrupted (SIGINT)' in text
     assert (bag / 'metadata.yaml').is_file() and bag_statuses(bag)
+    # Every node took the Ctrl-C at once: virtual_rig, as hardware would, ran on until
+    # the bridge had parked it, measured.
+    rep = json.loads((bag / 'rig_report.json').read_text())
+    truth = json.loads((bag / 'rig_truth.json').read_text())['truth']
+    assert rep['parked'] and rep['exit_code'] == 0, rep
+    park = yaml.safe_load(open(rig_yaml(tmp_path)))['ramps']['park']
+    assert truth['final_segment_z_m'] == pytest.approx(park, abs=1e-3), truth
