@@ -330,3 +330,22 @@ def load_raw(kind: str, name_or_path) -> dict:
 
 __all__ = ['ConfigError', 'available', 'config_dir', 'load_catenary', 'load_deviation',
            'load_pantograph', 'load_raw', 'load_rig', 'read_yaml', 'resolve', 'share_dir']
+
+
+#: First lines of a ``panto rig frf`` measurement file (the batch path's and rig_bridge's).
+FRF_HEADER = ('# Written by `panto rig frf`: the response at the segment, force on the '
+              "pantograph\n# up (panto frf's sign), complex values as re and im; fit it "
+              'with `panto rig fit`.\n')
+
+
+def write_frf_measurement(path: str | os.PathLike, data: dict) -> None:
+    """Write a stepped-sine measurement (``FrfMeasurement.as_dict()``) as YAML, atomically.
+
+    A file there means a complete test: a partial one is never left under its name.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=99)
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(FRF_HEADER + text, encoding='utf-8')
+    os.replace(tmp, path)

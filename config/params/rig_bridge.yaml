@@ -25,3 +25,11 @@ rig_bridge:
     diagnostics_period_s: 1.0
     report_path: ''
     frame_id: panhead
+    task: loop                  # loop | frf (the pantograph's stepped sine, no catenary)
+    frf_path: ''                # frf: measurement written at exit (complete, parked)
+    frf_z0: 0.0                 # frf: static contact height of the segment (m)
+    frf_fmin: 0.3               # frf: lowest frequency (Hz)
+    frf_fmax: 20.0              # frf: highest frequency (Hz)
+    frf_points: 15              # frf: log-spaced frequencies
+    frf_max_amplitude: 0.02     # frf: largest segment amplitude (m)
+    frf_force_share: 0.25       # frf: largest force amplitude / static force

@@ -11,7 +11,9 @@
   write the command and state topics as a rosbag2 bag (what ``identify`` reads).
 - ``panto rig frf OUT.yaml``: the pantograph's frequency response measured through the
   segment (stepped sine about a static contact point; apparent mass and receptance),
-  on the batch virtual rig with ``--pantograph`` pressing on it.
+  on the batch virtual rig with ``--pantograph`` pressing on it; with ``--hardware
+  virtual`` (virtual_rig) or ``external`` (the rig's own drivers) over the hardware
+  topics by rig_bridge's frf task, supervised as in ``panto run --rig``.
 - ``panto rig fit MEASUREMENT.yaml -o PANTOGRAPH.yaml``: a 2- or 3-mass lumped model
   fitted to that measurement, written as a pantograph config (the bridge's
   ``pantograph`` parameter takes its path).
@@ -95,6 +97,29 @@ def add_arguments(parser) -> None:
                    help='the rig the virtual rig simulates when it is not --rig (an '
                         'actuator identified with some error; default: --rig)')
     r.add_argument('--seed', type=int, default=0, help='load-cell noise seed')
+    r.add_argument('--hardware', choices=('batch', 'virtual', 'external'), default='batch',
+                   help="'batch' (default): the virtual rig in this process; 'virtual': "
+                        "virtual_rig and rig_bridge's frf task over the hardware topics; "
+                        "'external': rig_bridge alone, the rig's own drivers publish "
+                        'rig/load_cell and rig/actuator/state (as panto run --hardware '
+                        'external); exit 3 on a trip, 7 if then not parked')
+    r.add_argument('--mode', choices=('realtime', 'lockstep'), default='realtime',
+                   help='with --hardware virtual|external: realtime (default) or lockstep '
+                        '(the rig answers each command: deterministic)')
+    r.add_argument('--rate', type=float, default=1000.0, metavar='HZ',
+                   help='sample rate of the bridge (and virtual_rig), Hz (default 1000)')
+    r.add_argument('--bag', default=None, metavar='DIR',
+                   help='with the nodes: bag folder of the hardware topics and the rig '
+                        'report (default: OUT without .yaml, then _bag)')
+    r.add_argument('--no-record', dest='record', action='store_false',
+                   help='with the nodes: no recorder (the rig report still goes to --bag)')
+    r.add_argument('--timeout', type=float, default=None, metavar='S',
+                   help='with the nodes: wall-clock limit (default: from the plan)')
+    r.add_argument('--network', action='store_true',
+                   help='with the nodes: DDS discovery beyond this host')
+    r.add_argument('--allow-degraded', action='store_true',
+                   help='exit 0 when the rig report is degraded (the file says so)')
+    r.add_argument('--quiet', action='store_true', help="do not echo the nodes' log lines")
     r.add_argument('--overwrite', action='store_true')
     r.add_argument('--json', action='store_true', help='print one JSON object')
     r.set_defaults(_rig=run_frf)
@@ -475,20 +500,120 @@ def measure_frf(rig_name: str = 'virtual', pantograph: str = 'en50318_reference'
 
 def run_frf(args) -> int:
     """``panto rig frf OUT.yaml``."""
+    if args.hardware != 'batch':
+        return run_frf_nodes(args)
     _writable(args.out, args.overwrite)
     meas = measure_frf(args.rig, args.pantograph, args.z0, args.fmin, args.fmax, args.points,
                        args.max_amplitude_mm / 1e3, args.force_share, args.seed,
                        args.true_rig)
-    _dump_yaml(args.out, meas.as_dict(),
-               '# Written by `panto rig frf`: the response at the segment, force on the '
-               "pantograph\n# up (panto frf's sign), complex values as re and im; fit it "
-               'with `panto rig fit`.\n')
+    from panto_ros.config import write_frf_measurement
+    write_frf_measurement(args.out, meas.as_dict())
     if args.json:
         print(json.dumps(_clean(meas.as_dict()), indent=2, sort_keys=True))
         return 0
     print(f'rig frf: {meas.info["virtual_pantograph"]} on the virtual rig {meas.info["rig"]} '
           f'at z0 = {meas.z0:g} m: static force {meas.static_force:.2f} N; '
           f'{meas.freqs.size} frequencies in {meas.duration:.1f} s of rig time')
+    _print_table(meas)
+    print(f'wrote {args.out}; fit it with: panto rig fit {args.out} -o PANTOGRAPH.yaml')
+    return 0
+
+
+def frf_request(args):
+    """Return the nodes' frf run asked by the options (:class:`run.plan.FrfRequest`)."""
+    from pathlib import Path
+
+    from panto_ros.run.plan import FrfRequest
+    if args.true_rig:
+        raise ConfigError("--true-rig is the batch path's (--hardware batch): virtual_rig "
+                          'takes a wrong actuator from its own parameters (docs/rig.md, '
+                          '"virtual_rig as the wrong rig")')
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ConfigError(f'--timeout must be a finite number > 0, got {args.timeout!r}')
+    lo, hi, n = pid_defaults()
+    return FrfRequest(out=Path(args.out), rig=args.rig, hardware=args.hardware,
+                      mode=args.mode, rate_hz=args.rate, pantograph=args.pantograph,
+                      z0=args.z0, fmin=args.fmin or lo, fmax=args.fmax or hi,
+                      points=args.points or n, max_amplitude=args.max_amplitude_mm / 1e3,
+                      force_share=args.force_share, seed=args.seed,
+                      bag=Path(args.bag) if args.bag else None, record=args.record,
+                      overwrite=args.overwrite, network=args.network)
+
+
+def run_frf_nodes(args) -> int:
+    """``panto rig frf OUT.yaml --hardware virtual|external``: rig_bridge's frf task.
+
+    Exit codes as ``panto run --rig``: 0 the measurement written, 3 tripped (parked), 7
+    not parked, 4 degraded (the file written, its ``info`` says why) unless
+    ``--allow-degraded``, 1 a node died, the run timed out or no file was written, 2 a
+    configuration error, 6 the domain busy, 130 / 143 interrupted.
+    """
+    from pathlib import Path
+    import shutil
+    import sys
+    import tempfile
+
+    from panto_ros.commands.run import print_rig
+    from panto_ros.config import read_yaml
+    from panto_ros.physics.rig import pantograph_id as pid
+    from panto_ros.run import domain, exits, outcome
+    from panto_ros.run.plan import plan_frf
+    req = frf_request(args)
+    workdir = Path(tempfile.mkdtemp(prefix='panto_rig_frf_'))
+    try:
+        plan = plan_frf(req, workdir)
+        where = 'virtual_rig' if req.hardware == 'virtual' else 'the rig hardware (external)'
+        print(f'panto rig frf: {plan.mode}, rig_bridge frf task on {where} at '
+              f'{req.rate_hz:g} Hz; bag {plan.bag if req.record else "(not recorded)"}',
+              flush=True)
+        for note in [plan.discovery, *plan.notes]:
+            print(f'panto rig frf: {note}', flush=True)
+
+        def echo(line: str) -> None:
+            if not args.quiet or '[ERROR]' in line or '[WARN]' in line or 'Traceback' in line:
+                print(line, flush=True)
+
+        try:
+            result = outcome.run(plan, timeout=args.timeout, echo=echo, allow_degraded=True)
+        except domain.DomainBusy as exc:
+            print(f'panto rig frf: error: {exc}', file=sys.stderr, flush=True)
+            return exits.EXIT_DOMAIN_BUSY
+        rep = result.rig_report or {}
+        print_rig(plan, result.rig_report)
+        frf = rep.get('frf') or {}
+        code = result.exit_code
+        if code == exits.EXIT_OK and not frf.get('written'):
+            why = frf.get('not_written_because') or 'see the rig report'
+            print(f'panto rig frf: no measurement written: {why}', file=sys.stderr)
+            code = exits.EXIT_FAILED
+        if code != exits.EXIT_OK:
+            if not frf.get('written'):
+                print(f'panto rig frf: no measurement (exit {code}): '
+                      f'{frf.get("not_written_because") or "the run did not end cleanly"}',
+                      file=sys.stderr)
+            return code
+        meas = pid.FrfMeasurement.from_dict(read_yaml(req.out), str(req.out))
+        if args.json:
+            print(json.dumps(_clean(meas.as_dict()), indent=2, sort_keys=True))
+        else:
+            print(f'rig frf: rig_bridge ({plan.mode}) on {where}, rig {rep.get("rig")}, at '
+                  f'z0 = {meas.z0:g} m: static force {meas.static_force:.2f} N; '
+                  f'{meas.freqs.size} frequencies in {meas.duration:.1f} s of rig time; '
+                  f'parked at {1e3 * rep.get("park_measured_m"):.1f} mm (measured)')
+            _print_table(meas)
+            print(f'wrote {req.out}; fit it with: panto rig fit {req.out} -o PANTOGRAPH.yaml')
+        degraded = rep.get('degraded_reasons') or []
+        if degraded and not args.allow_degraded:
+            print('panto rig frf: degraded, exit 4 (--allow-degraded to accept it): '
+                  + '; '.join(degraded), file=sys.stderr)
+            return exits.EXIT_DEGRADED
+        return exits.EXIT_OK
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _print_table(meas) -> None:
+    """Print the measurement per frequency: motion, force, apparent mass, receptance."""
     print(f'  {"Hz":>8} {"|z| mm":>8} {"|F| N":>8} {"|m_app| kg":>11} {"phase deg":>10}'
           f' {"|H| mm/N":>9}  settled')
     for k, f in enumerate(meas.freqs):
@@ -496,8 +621,6 @@ def run_frf(args) -> int:
         print(f'  {f:8.3f} {abs(meas.z[k]) * 1e3:8.3f} {abs(meas.force[k]):8.3f} '
               f'{abs(app):11.3f} {math.degrees(np.angle(app)):10.2f} '
               f'{abs(meas.receptance[k]) * 1e3:9.4f}  {"yes" if meas.settled[k] else "no"}')
-    print(f'wrote {args.out}; fit it with: panto rig fit {args.out} -o PANTOGRAPH.yaml')
-    return 0
 
 
 def fit_measurement(path: str, masses: int = 2, contact_stiffness: float | None = None,

@@ -352,6 +352,7 @@ RECORDER = ParamTable('recorder', (
 ))
 
 RIG_PREDICTORS = ('', 'none', 'taylor', 'line', 'model')
+RIG_TASKS = ('loop', 'frf')
 
 #: rig_bridge. The envelope is not in this table: it comes from the rig config and is
 #: declared as read-only ``limits.<name>`` parameters (``limit_rows``) when the node
@@ -394,6 +395,22 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),
     Param('frame_id', str, 'panhead', 'header.frame_id of contact_force.'),
+    Param('task', str, 'loop', "'loop': close the loop with the catenary; 'frf': no "
+          "catenary, the pantograph's stepped-sine frequency response through the segment "
+          '(panto rig frf), then park.', choices=RIG_TASKS),
+    Param('frf_path', str, '', 'frf task: the measurement file (YAML, what panto rig fit '
+          'reads) written at exit when the test completed and the park was measured; '
+          'empty: none.'),
+    Param('frf_z0', float, 0.0, 'frf task: static contact height of the segment (m).',
+          range=(-10.0, 10.0)),
+    Param('frf_fmin', float, 0.3, 'frf task: lowest frequency (Hz).', range=(1e-3, 1e3)),
+    Param('frf_fmax', float, 20.0, 'frf task: highest frequency (Hz).', range=(1e-3, 1e3)),
+    Param('frf_points', int, 15, 'frf task: log-spaced frequencies (3 at least: panto rig '
+          "fit's file).", range=(3, 1000)),
+    Param('frf_max_amplitude', float, 0.02, 'frf task: largest segment amplitude (m).',
+          range=(1e-5, 1.0)),
+    Param('frf_force_share', float, 0.25, 'frf task: largest force amplitude over the '
+          'static force.', range=(1e-3, 0.79)),
 ))
 
 def _fault_name_ok(value) -> str | None:

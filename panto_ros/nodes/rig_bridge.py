@@ -7,7 +7,9 @@ remapping; signs, units and frames: RIG_CONTRACT below. The physics is
 :class:`panto_ros.physics.rig.bridge.BridgeCore`, the object the batch rig loop uses, so a
 lockstep run equals ``physics.rig.loop``. The limits are read-only at run time; a trip or
 ``rig/estop`` parks the segment on this node's clock. Lifecycle, envelope, trips and
-modes: docs/rig.md, "The rig_bridge node".
+modes: docs/rig.md, "The rig_bridge node". The ``frf`` task (``task: frf``) closes no
+loop: it brings the segment to contact, runs the pantograph's stepped sine (``panto rig
+frf``) under the same supervision, parks and writes the measurement (``frf_path``).
 """
 
 from __future__ import annotations
@@ -108,6 +110,7 @@ class RigBridge(LifecycleNode):
         self.activity = 0
         self.cfg = cfg = declare(self, RIG_BRIDGE)
         self.mode = cfg.mode
+        self.task = cfg.task
         self.rate = cfg.rate_hz
         self.dt = 1.0 / self.rate
         self.rig_name = cfg.rig
@@ -137,6 +140,11 @@ class RigBridge(LifecycleNode):
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
         self._autostart = 'configure' if cfg.autostart else None
         self.conditions = parse_wait_for(cfg.wait_for)
+        if self.task == 'frf':
+            # Nothing subscribes contact_force in the frf task (no catenary): the default
+            # condition on it would hold autostart for ever.
+            self.conditions = [c for c in self.conditions
+                               if c[0].lstrip('/') != 'contact_force']
 
     def _create_streams(self) -> None:
         """Create the catenary-side and hardware-side topics and the services."""
@@ -190,6 +198,8 @@ class RigBridge(LifecycleNode):
         self.refusals: list[str] = []
         self.trips: list[dict] = []
         self._exit_after_park = False
+        self._frf_noted = False
+        self._frf_written = False
         self._last_phase = None
         self._last_cmd_at = time.monotonic()
         self._sample_cmd_at = -math.inf  # the last command a hardware sample asked for
@@ -301,8 +311,14 @@ class RigBridge(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         cfg = self.cfg
         kind = cfg.predictor or rig.predictor
+        plan = None
         try:
-            catenary, pantograph = self._models(kind)
+            if self.task == 'frf':
+                # No line and no pantograph model: the frf task predicts nothing.
+                kind, catenary, pantograph = 'none', None, None
+                plan = self._frf_plan(rig)
+            else:
+                catenary, pantograph = self._models(kind)
         except ConfigError as exc:
             self._refuse(f'configure refused: {exc}')
             return TransitionCallbackReturn.FAILURE
@@ -312,7 +328,8 @@ class RigBridge(LifecycleNode):
                                command_lag=1 if self.mode == 'realtime' else 0,
                                pantograph=pantograph,
                                contact=PenaltyContact(cfg.contact_stiffness),
-                               clocked=self.mode == 'realtime')
+                               clocked=self.mode == 'realtime', frf=plan)
+        self._frf_noted = False
         self.core.configure(self.state[1] if self.state is not None else None)
         self.loop_n = None
         self._handshake = False
@@ -328,6 +345,20 @@ class RigBridge(LifecycleNode):
                                f'({rig.park * 1e3:.0f} mm)')
         self._phase_changed()
         return TransitionCallbackReturn.SUCCESS
+
+    def _frf_plan(self, rig: RigConfig):
+        """Return the stepped sine's plan from the frf_* parameters; ConfigError naming one."""
+        from panto_ros.physics.rig import pantograph_id as pid
+        cfg = self.cfg
+        try:
+            plan = pid.default_plan(cfg.frf_z0, cfg.frf_fmin, cfg.frf_fmax, cfg.frf_points,
+                                    max_amplitude=cfg.frf_max_amplitude,
+                                    force_share=cfg.frf_force_share)
+            plan.check(rig)
+        except ValueError as exc:
+            raise ConfigError(f'frf task (frf_z0, frf_fmin, frf_fmax, frf_points, '
+                              f'frf_max_amplitude, frf_force_share): {exc}') from None
+        return plan
 
     def _models(self, kind: str):
         """Load the shadow line and the pantograph model the predictor ``kind`` needs."""
@@ -364,6 +395,11 @@ class RigBridge(LifecycleNode):
             self._refuse('activate refused: no actuator state received')
             return TransitionCallbackReturn.FAILURE
         core.activate(self.state[1])
+        if self.task == 'frf':
+            p = core.frf
+            self.get_logger().info(
+                f'frf task: {len(p.freqs)} frequencies {p.freqs[0]:g}-{p.freqs[-1]:g} Hz '
+                f'about z0 = {p.z0 * 1e3:.1f} mm, once settled in contact there')
         self.get_logger().info(
             f'activating: segment {self.state[1] * 1e3:.1f} mm -> contact at '
             f'{core.contact_target * 1e3:.1f} mm at {self.rig_config.approach_velocity:g} m/s')
@@ -627,7 +663,13 @@ class RigBridge(LifecycleNode):
         if core.phase == 'tripped' and not was_tripped:
             self._on_trip()
             return
-        if core.phase == 'ready' and core.repositioned:
+        if core.frf_result is not None and not self._frf_noted:
+            self._frf_done()
+        if core.phase == 'frf' and self.mode == 'lockstep':
+            # One command answers each sample (as the catenary's answers pace the loop),
+            # so the test runs as fast as the hardware answers, deterministically.
+            self._send(core.next_command())
+        elif core.phase == 'ready' and core.repositioned:
             core.close_loop()
             self.loop_n = 0
             self._close_key = key
@@ -691,6 +733,18 @@ class RigBridge(LifecycleNode):
                 core.deactivate(core.command)
                 self.get_logger().info(f'{self.n_steps} steps done: ramping out to park')
         self._phase_changed()
+
+    def _frf_done(self) -> None:
+        """Note the end of the stepped sine (the core ramps out); exit once parked."""
+        self._frf_noted = True
+        self.run_complete = True
+        meas = self.core.frf_result
+        self.get_logger().info(
+            f'frf done: {meas.freqs.size} frequencies in {meas.duration:.1f} s, static '
+            f'force {meas.static_force:.2f} N ({int(meas.settled.sum())} settled); '
+            'ramping out to park')
+        if self.cfg.exit_when_parked:
+            self._exit_after_park = True
 
     def _on_wire(self, msg: JointState) -> None:
         self.activity += 1
@@ -859,7 +913,9 @@ class RigBridge(LifecycleNode):
     def _tick(self) -> None:
         """Command the ramps and holds, one command per sample period."""
         core = self.core
-        if core is None or core.phase in ('running', 'unconfigured') or self._handshake:
+        if core is None or core.phase in ('running', 'unconfigured', 'frf') or self._handshake:
+            # The frf's commands answer its samples (_process): blind, it holds, as the
+            # approach does, and the stale limit judges.
             return
         now = time.monotonic()
         core.clock = now
@@ -903,7 +959,8 @@ class RigBridge(LifecycleNode):
         if core is None:
             return
         limit = self.rig_config.limits.stale_s
-        moving = phase in ('approach', 'settle', 'ready', 'running', 'ramp_out', 'tripped')
+        moving = phase in ('approach', 'settle', 'ready', 'running', 'frf', 'ramp_out',
+                           'tripped')
         if gap > limit and self.mode == 'realtime':
             # The samples that came meanwhile wait in the reader: age them from now on.
             self._resumed_at = now
@@ -1102,7 +1159,8 @@ class RigBridge(LifecycleNode):
     def report(self) -> dict:
         """Return what the run did: phase, trips, tare, counts, limits."""
         core = self.core
-        return {'rig': self.rig_config.name, 'mode': self.mode,
+        return {'rig': self.rig_config.name, 'mode': self.mode, 'task': self.task,
+                'frf': self._frf_report(),
                 'phase': core.phase if core else 'unconfigured',
                 'lifecycle': self._lifecycle_label(),
                 'tripped': bool(self.trips), 'trips': self.trips,
@@ -1142,8 +1200,67 @@ class RigBridge(LifecycleNode):
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 
+    def _frf_sound(self) -> str | None:
+        """Return why the frf measurement must not be written, or None when it may be."""
+        core = self.core
+        if core is None:
+            return 'rig_bridge was not configured (no tare, no test)'
+        if core.frf is None:
+            return 'not the frf task'
+        if core.trip is not None:
+            return f'tripped ({core.trip.code}): {core.trip.reason}'
+        if core.frf_result is None:
+            return f'the stepped sine did not finish (phase {core.phase})'
+        if not core.parked_measured:
+            return ('the park was not confirmed by the measured state' if core.park_failed
+                    else 'the segment was not parked (measured) yet')
+        return None
+
+    def _frf_report(self) -> dict | None:
+        """Return the frf task's part of the report (None in the loop task)."""
+        core = self.core
+        if self.task != 'frf':
+            return None
+        why = self._frf_sound()
+        out = {'complete': why is None, 'not_written_because': why,
+               'path': self.cfg.frf_path or None, 'written': self._frf_written}
+        meas = core.frf_result if core is not None else None
+        if meas is not None:
+            out.update({'frequencies_hz': [float(f) for f in meas.freqs],
+                        'settled': [bool(x) for x in meas.settled],
+                        'static_force_n': meas.static_force, 'duration_s': meas.duration,
+                        'samples': meas.samples})
+        elif core is not None and core.sine is not None:
+            out['steps_measured'] = len(core.sine._out)
+        return out
+
+    def _write_frf(self) -> None:
+        """Write the measurement when the test is sound; else say why there is none."""
+        why = self._frf_sound()
+        path = self.cfg.frf_path
+        if why is not None:
+            self.get_logger().error(f'frf: no measurement written: {why}')
+            return
+        if not path:
+            return
+        from panto_ros.config import write_frf_measurement
+        meas = self.core.frf_result
+        meas.info.update({'rig': self.rig_config.name, 'path': f'rig_bridge, frf task, '
+                          f'{self.mode}', 'degraded_reasons': list(self.degraded_reasons),
+                          'park_measured_m': self.core.park_check.confirmed[0],
+                          'offset_drift_n': self.core.offset_drift})
+        try:
+            write_frf_measurement(path, meas.as_dict())
+        except OSError as exc:
+            self.get_logger().error(f'frf: cannot write {path}: {exc}')
+            return
+        self._frf_written = True
+        self.get_logger().info(f'frf: wrote {path}')
+
     def finish(self, interrupted: bool) -> None:
         """Publish the last status and diagnostics; write the report."""
+        if self.task == 'frf':
+            self._write_frf()
         self._judge_models()
         self._publish_status('exiting')
         self._publish_diagnostics()

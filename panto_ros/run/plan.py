@@ -686,3 +686,140 @@ def plan_from_launch_arguments(values: Mapping[str, str], workdir: Path) -> RunP
     as ``panto run``, with errors naming the launch argument.
     """
     return plan_run(config_from_launch_arguments(values), workdir)
+
+
+#: ``panto rig frf`` over the nodes: the rig and the bridge's frf task, no line.
+FRF_START_ORDER = ('recorder', 'virtual_rig', 'rig_bridge')
+FRF_STOP_ORDER = ('rig_bridge', 'virtual_rig', 'recorder')
+
+
+@dataclass
+class FrfRequest:
+    """What ``panto rig frf --hardware virtual|external`` runs (the nodes' frf task)."""
+
+    out: Path                          # the measurement file the bridge writes
+    rig: str = 'virtual'
+    hardware: str = 'virtual'          # 'virtual': virtual_rig runs; 'external': not
+    mode: str = 'realtime'
+    rate_hz: float = 1000.0
+    pantograph: str = 'en50318_reference'  # the one virtual_rig simulates
+    z0: float = 0.0
+    fmin: float = 0.3
+    fmax: float = 20.0
+    points: int = 15
+    max_amplitude: float = 0.02
+    force_share: float = 0.25
+    seed: int = 0
+    bag: Path | None = None            # default: OUT's name with _bag
+    record: bool = True
+    overwrite: bool = False
+    network: bool = False
+    start_timeout: float = 120.0
+    params: dict = field(default_factory=dict)  # extra ROS parameters per node
+
+
+def frf_rig_time(plan, rig) -> float:
+    """Return an upper bound (s) of the rig time of a stepped sine with its ramps.
+
+    Every step dwelling ``max_dwell`` after its settling part, the first twice (its
+    probe), the amplitude halved six times at most; tare, approach, ramp out and the
+    drift reading at park.
+    """
+    steps = sum(max(plan.settle_cycles / f, plan.settle_min) + plan.max_dwell
+                + max(plan.measure_cycles / f, plan.measure_min) for f in plan.freqs)
+    first = plan.freqs[0]
+    steps += 7 * (max(plan.settle_cycles / first, plan.settle_min) + plan.max_dwell)
+    travel = abs(rig.park - plan.z0)
+    ramps = travel / rig.approach_velocity + travel / rig.park_velocity + rig.hold_time
+    return plan.hold + steps + ramps + 10.0 * rig.settle_time + 2.0 * rig.tare_samples / 1e3
+
+
+def plan_frf(req: FrfRequest, workdir: Path, *, params_dir: Path | None = None) -> RunPlan:
+    """Plan ``panto rig frf`` over the nodes; every configuration error is raised here.
+
+    Recorder, virtual_rig (``hardware`` virtual; else the rig's own drivers) and
+    rig_bridge's frf task. The bridge ends the run: it exits once parked (0), or after a
+    trip (3 parked, 7 not); it writes ``req.out`` only when the test completed and the
+    park was measured, and its report (``rig_report.json``) in the bag folder either way.
+    """
+    from panto_ros.config import load_rig
+    from panto_ros.physics.rig import pantograph_id as pid
+    if req.hardware not in ('virtual', 'external'):
+        raise ConfigError(f"--hardware must be 'virtual' or 'external', got {req.hardware!r}")
+    check_value('mode', req.mode, '--mode')
+    check_value('rate_hz', req.rate_hz, '--rate')
+    rig = load_rig(req.rig)
+    if req.hardware == 'virtual':
+        model_config.load_pantograph(req.pantograph)
+    try:
+        sine = pid.default_plan(req.z0, req.fmin, req.fmax, req.points,
+                                max_amplitude=req.max_amplitude, force_share=req.force_share)
+        sine.check(rig)
+    except ValueError as exc:
+        raise ConfigError(f'rig frf: {exc}') from None
+    out = Path(req.out).absolute()
+    if out.exists() and not req.overwrite:
+        raise ConfigError(f'{out} exists; pass --overwrite to replace it')
+    bag = Path(req.bag) if req.bag else out.with_name(out.stem + '_bag')
+    bag = bag.absolute()
+    if bag.exists() and not req.overwrite:
+        raise ConfigError(f'{bag} exists; choose another --bag or pass --overwrite')
+    if req.record and importlib.util.find_spec(NODE_MODULES['recorder']) is None:
+        raise ConfigError('the recorder node (panto_ros.nodes.recorder) is not installed; '
+                          'run with --no-record')
+    params_dir = model_config.config_dir() / 'params' if params_dir is None else params_dir
+    recorded = (lambda t: True) if req.record else (lambda t: False)
+    waits = _Waits(1, req.mode, recorded)
+    run_id = new_run_id()
+    rig_report = bag / 'rig_report.json'
+    run_params = {
+        'recorder': {'bag': str(bag), 'overwrite': bool(req.overwrite), 'run_id': run_id},
+        'virtual_rig': {'mode': req.mode, 'rig': req.rig, 'pantograph': req.pantograph,
+                        'rate_hz': req.rate_hz, 'seed': req.seed, 'run_id': run_id,
+                        'report_path': str(bag / 'rig_truth.json')},
+        'rig_bridge': {
+            'mode': req.mode, 'rig': req.rig, 'rate_hz': req.rate_hz, 'task': 'frf',
+            'frf_path': str(out), 'frf_z0': req.z0, 'frf_fmin': req.fmin,
+            'frf_fmax': req.fmax, 'frf_points': req.points,
+            'frf_max_amplitude': req.max_amplitude, 'frf_force_share': req.force_share,
+            'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
+            # The rig's controller (virtual_rig) and the recorder take the commands.
+            'wait_for': [waits.count('rig/status', 0), waits.count('rig/actuator/command', 1)],
+            'report_path': str(rig_report)},
+    }
+    for node, extra in req.params.items():
+        if node not in run_params:
+            raise ConfigError(f'params: node {node!r} is not part of this run '
+                              f'({", ".join(sorted(run_params))})')
+        run_params[node].update(extra)
+    order = [n for n in FRF_START_ORDER if (n != 'recorder' or req.record)
+             and (n != 'virtual_rig' or req.hardware == 'virtual')]
+    instances = [_Instance(n, n, '', run_params[n]) for n in order]
+    shipped = {n: params_dir / f'{n}.yaml' for n in NODE_MODULES}
+    merged = _checked_parameters(instances, shipped)
+    cfg = RunConfig(mode=req.mode, rate_hz=req.rate_hz, rig=req.rig, hardware=req.hardware,
+                    network=req.network, record=req.record)
+    disc_env, discovery = discovery_env(req.network)
+    workdir.mkdir(parents=True, exist_ok=True)
+    nodes = [_node_spec(cfg, inst, merged[inst.name], shipped[inst.node], workdir, disc_env)
+             for inst in instances]
+    notes = [f'{len(sine.freqs)} frequencies {sine.freqs[0]:g}-{sine.freqs[-1]:g} Hz about '
+             f'z0 = {sine.z0 * 1e3:g} mm on rig {rig.name!r}; rig_bridge writes {out} once '
+             'the test is complete and the segment parked (measured)']
+    if req.hardware == 'external':
+        notes.append('--hardware external: no virtual_rig; rig_bridge waits for the rig '
+                     "hardware's topics")
+    if req.mode == 'realtime':
+        note = rt_throttling_note(rt_throttling())
+        if note is not None:
+            notes.append(note)
+    duration = frf_rig_time(sine, rig)
+    return RunPlan(nodes=nodes, bag=bag, steps=0, duration=duration, mode=req.mode,
+                   line_length=0.0, report_path=bag / 'quality_report.json',
+                   loop_report_path=bag / 'loop_report.json', record=req.record,
+                   start_timeout=req.start_timeout, discovery=discovery, notes=notes,
+                   finishers=(RIG_FINISHER,), stop_order=FRF_STOP_ORDER, run_id=run_id,
+                   network=bool(req.network), rig_report_path=rig_report,
+                   hardware=req.hardware,
+                   hardware_topics=HARDWARE_TOPICS + (('/rig/segment/imu',)
+                                                      if rig.accelerometer else ()))

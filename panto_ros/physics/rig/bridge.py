@@ -22,6 +22,13 @@ except ``running``, where one command answers each wire state):
 - ``ramp_out``: from the present position back to park; then ``inactive``;
 - ``tripped``: hold ``hold_time``, then to park at ``park_velocity``; stays tripped.
 
+With ``frf`` (a :class:`.pantograph_id.SinePlan`, the ``frf`` task of rig_bridge) the
+loop never closes: the approach goes to ``frf.z0``, and once settled the phase is
+``frf``: the stepped sine of :class:`.pantograph_id.SteppedSine` (one command per
+hardware sample) on this core's force estimate, envelope (contact checks included)
+and slew limits; when it is done (:attr:`frf_result`) the segment ramps out to park.
+A stop of the test (the force leaving the band of sure contact) trips ``frf_stopped``.
+
 Every command passes the slew limits of :class:`.supervision.CommandShaper`; the
 measured segment is checked against the commands (``not_following``), the load cell
 on the approach (``load_cell_implausible``), and a park counts only once the measured
@@ -56,7 +63,7 @@ from panto_ros.physics.rig.watch import ActuatorWatch, PantographWatch
 REPOSITION_TOLERANCE = 2e-4
 
 PHASES = ('unconfigured', 'taring', 'inactive', 'approach', 'settle', 'ready', 'running',
-          'ramp_out', 'tripped')
+          'frf', 'ramp_out', 'tripped')
 
 
 class BridgeCore:
@@ -66,8 +73,14 @@ class BridgeCore:
                  catenary=None, speed: float = 0.0, x0: float = 0.0,
                  contact_target: float = 0.0, command_lag: int = 0,
                  speed_ramp: float | None = None, pantograph=None, contact=None,
-                 clocked: bool = False):
+                 clocked: bool = False, frf=None):
         self.rig = rig
+        self.frf = frf  # the stepped sine's plan (the frf task), or None: the loop
+        self.sine = None  # the stepped sine running (phase frf)
+        self.frf_result = None  # its FrfMeasurement, once done
+        if frf is not None:
+            frf.check(rig)
+            contact_target = frf.z0
         self.clocked = bool(clocked)
         self.clock: float | None = None  # the caller's clock (s), set before each call
         # The rig's time now as the caller estimates it (s; a clocked bridge's), set
@@ -367,10 +380,13 @@ class BridgeCore:
         if prev is None or ts > prev[0]:
             self._prev_state = (ts, z, v)
         trip = self.envelope.check(t, z=z, v=v, a=a_env, force=f, ages=ages,
-                                   contact_checks=self.phase == 'running', extra=extra,
-                                   dz_dt=dz_dt)
+                                   contact_checks=self.phase in ('running', 'frf'),
+                                   extra=extra, dz_dt=dz_dt)
         if trip is not None and self.phase != 'tripped':
             self.trip_now(trip, self.command)
+        if self.phase == 'frf':
+            self._frf_sample(t, z, f)
+            return f
         if self.phase in ('approach', 'settle'):
             why = self.approach_check.sample(
                 z, f, record=self.phase == 'approach' and not self.repositioned)
@@ -395,7 +411,31 @@ class BridgeCore:
                     self._refuse_loop(why, t, self.t0_force)
                     return f
                 self.phase = 'ready'
+                if self.frf is not None:
+                    self._start_frf(t, z, f)
         return f
+
+    def _start_frf(self, t: float, z: float, f: float) -> None:
+        """Settled at ``frf.z0``: start the stepped sine from this sample, at rest."""
+        from panto_ros.physics.rig.pantograph_id import SteppedSine
+        self.sine = SteppedSine(self.rig, self.frf, self.dt, self.estimator.tare,
+                                own_checks=False)
+        self.phase = 'frf'
+        self._frf_sample(t, z, f)
+
+    def _frf_sample(self, t: float, z: float, f: float) -> None:
+        """Hand the stepped sine one sample; a stop trips, the end ramps out to park."""
+        from panto_ros.physics.rig.pantograph_id import FrfAborted
+        try:
+            self.sine.take(t, z, f)
+        except FrfAborted as exc:
+            self.trip_now(Trip('frf_stopped', f'the stepped sine stopped: {exc}', t, f),
+                          self.command)
+            return
+        if self.sine.done:
+            self.frf_result = self.sine.measurement({'tare_n': self.estimator.tare,
+                                                     't0_force_n': self.t0_force})
+            self.deactivate(self.command)
 
     def _refuse_loop(self, why: str, t: float, force: float) -> None:
         self.refusal = why
@@ -434,6 +474,8 @@ class BridgeCore:
         """
         if self.phase == 'taring' and self.move is not None and not self.move.done:
             self._commanded(self._advance(now))
+        elif self.phase == 'frf':
+            self._commanded(self.sine.command())
         elif self.phase in ('approach', 'ramp_out', 'tripped') and self.move is not None:
             self._commanded(self._advance(now))
             if self.move.done:

@@ -334,3 +334,47 @@ def wrong_rig_run(model, true_pantograph, catenary, rig: RigConfig, *, speed: fl
     return {'pure': ref, 'truth_summary': truth, 'reported_summary': reported,
             'truth': errors_pct(truth, ref), 'reported': errors_pct(reported, truth),
             'would_trip': run.would_trip, 'saturated_substeps': run.saturated}
+
+
+def frf_session(pantograph, rig: RigConfig, plan, *, dt: float = 1e-3, substeps: int = 4,
+                seed: int = 0, idle: int = 10, contact: PenaltyContact | None = None,
+                true_rig: RigConfig | None = None, max_samples: int | None = None,
+                fault=None) -> dict:
+    """Run rig_bridge's ``frf`` task as the nodes run it in lockstep, without DDS.
+
+    configure (tare at park) -> ``idle`` samples inactive -> activate (approach to
+    ``plan.z0``, settle) -> the stepped sine (:class:`.pantograph_id.SteppedSine` in
+    :class:`BridgeCore`, one command per sample) -> ramp out to park, confirmed by the
+    measured state, and the load cell read again there. ``fault``: called with the
+    sample and the sample count, returns the sample the bridge gets (a test's way to
+    play a faulty rig). Returns the measurement (None after a trip), the trip, whether
+    the park was measured, the samples and the core.
+    """
+    contact = contact or PenaltyContact()
+    virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
+                         contact=contact)
+    core = BridgeCore(rig, dt, predictor='none', frf=plan)
+    core.configure()
+    s = virtual.reset(rig.park)
+    s = virtual.step(core.next_command(), core.command_velocity)
+    limit = max_samples or int(10 * (sum(4.0 / f + 2.0 * plan.max_dwell for f in plan.freqs)
+                                     + 60.0) / dt)
+    inactive = n = 0
+    while n < limit:
+        n += 1
+        if fault is not None:
+            s = fault(s, n)
+        core.clock = n * dt
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        if core.phase == 'inactive' and not core.ending:
+            inactive += 1
+            if inactive == idle:
+                core.activate(s.z)
+        core.supervise(n * dt)
+        if core.ending and core.phase in ('inactive', 'tripped') and core.parked and (
+                core.park_failed or (core.parked_measured and core.drift_done)):
+            break
+        s = virtual.step(core.next_command(), core.command_velocity)
+    return {'measurement': core.frf_result, 'trip': core.trip.as_dict() if core.trip else None,
+            'parked': core.parked_measured, 'park_failed': core.park_failed,
+            'phase': core.phase, 'samples': n, 'core': core, 'tare': core.estimator.tare}

@@ -223,17 +223,21 @@ class SteppedSine:
     """
 
     def __init__(self, rig: RigConfig, plan: SinePlan, dt: float, tare: float,
-                 substeps: int = 4):
+                 substeps: int = 4, own_checks: bool = True):
         from panto_ros.physics.rig.compensation import ForceEstimator
         plan.check(rig)
         self.rig, self.plan, self.dt, self.tare = rig, plan, float(dt), float(tare)
-        # The bridge's inertia correction: the held command makes the segment's
-        # acceleration jump every period, and the cell's low-pass of that saw-tooth,
-        # sampled, reads as a force in phase with the velocity (0.3 N of a 0.75 N
-        # response at 0.4 Hz here); the actuator model run between samples removes it.
-        self.estimator = ForceEstimator(rig, dt, substeps)
-        self.estimator.tare = self.tare
-        self.envelope = Envelope(rig.limits)
+        self.estimator = self.envelope = None
+        if own_checks:
+            # The bridge's inertia correction: the held command makes the segment's
+            # acceleration jump every period, and the cell's low-pass of that saw-tooth,
+            # sampled, reads as a force in phase with the velocity (0.3 N of a 0.75 N
+            # response at 0.4 Hz here); the actuator model run between samples removes it.
+            # Without own_checks the caller (BridgeCore) estimates the force, checks the
+            # envelope and shapes the commands, and hands the force to :meth:`take`.
+            self.estimator = ForceEstimator(rig, dt, substeps)
+            self.estimator.tare = self.tare
+            self.envelope = Envelope(rig.limits)
         self._t = self._z = self._v = None
         self.n = 0
         self._hold_n = max(1, int(round(plan.hold / dt)))
@@ -298,7 +302,7 @@ class SteppedSine:
         return self._sent(p.z0 + amp / gain * math.sin(self._phase))
 
     def _sent(self, u: float) -> float:
-        if self._t is not None:
+        if self._t is not None and self.estimator is not None:
             self.estimator.commanded(self._t, u)
         return u
 
@@ -320,7 +324,6 @@ class SteppedSine:
         """
         if self.done:
             return
-        self.n += 1
         force = self.estimator.force(load_cell, t, z, v, a)
         # The bridge's envelope on every sample (acceleration from the velocities where
         # there is no accelerometer, as the bridge's), contact loss included.
@@ -334,6 +337,16 @@ class SteppedSine:
                                    extra={'load-cell reading': load_cell}, dz_dt=dz_dt)
         if trip is not None:
             raise FrfAborted(f'envelope: {trip.reason} (at t = {t:.3f} s)')
+        self.take(t, z, force)
+
+    def take(self, t: float, z: float, force: float) -> None:
+        """Take one sample's segment height and contact-force estimate (checked already).
+
+        Raises FrfAborted when the force leaves the band of sure contact.
+        """
+        if self.done:
+            return
+        self.n += 1
         if self._k < 0:
             self._hold.append(force)
             if len(self._hold) >= self._hold_n:
