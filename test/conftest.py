@@ -48,7 +48,7 @@ SHARED_DDS = (
     'test/nodes/test_catenary_gap.py',
     'test/test_launch_file.py', 'test/analysis/test_recorded_bag.py',
     'test/nodes/test_rig.py::test_lockstep_virtual_rig_equals_batch',
-    'test/nodes/test_wrong_rig.py',
+    'test/nodes/test_wrong_rig.py', 'test/nodes/test_rig_frf.py',
     'test/nodes/test_rig.py::test_each_limit_trips_and_parks',
     'test/nodes/test_rig.py::test_wrong_order_transitions_are_refused',
     'test/nodes/test_hil_run.py::test_panto_run_lockstep_bag',

@@ -81,3 +81,42 @@ def test_fit_refuses_a_chain_with_more_bodies_than_the_response_shows(tmp_path, 
     err = capsys.readouterr().err
     assert 'degenerate' in err and 'Hz, above twice' in err and '--masses 2' in err
     assert not out.exists()
+
+
+# --- over the nodes: the plan (nothing started) ----------------------------------------
+
+def test_frf_over_external_hardware_plans_the_bridge_alone(tmp_path):
+    from panto_ros.run.plan import FrfRequest, plan_frf
+    out = tmp_path / 'm.yaml'
+    plan = plan_frf(FrfRequest(out=out, hardware='external', mode='realtime', fmin=1.0,
+                               fmax=10.0, points=5), tmp_path / 'work')
+    assert [n.name for n in plan.nodes] == ['recorder', 'rig_bridge']
+    assert plan.hardware == 'external'
+    assert plan.hardware_topics == ('/rig/load_cell', '/rig/actuator/state')
+    assert plan.finishers == ('rig_bridge',) and plan.stop_order[0] == 'rig_bridge'
+    bridge = plan.node('rig_bridge').parameters
+    assert bridge['task'] == 'frf' and bridge['frf_path'] == str(out)
+    assert (bridge['frf_fmin'], bridge['frf_fmax'], bridge['frf_points']) == (1.0, 10.0, 5)
+    assert bridge['exit_on_trip'] and bridge['exit_when_parked'] and bridge['autostart']
+    # The rig's controller and the recorder take the commands before the bridge tares.
+    assert 'rig/actuator/command>=2' in bridge['wait_for']
+    assert plan.bag == tmp_path / 'm_bag'
+    assert plan.rig_report_path == tmp_path / 'm_bag' / 'rig_report.json'
+    virtual = plan_frf(FrfRequest(out=out, hardware='virtual', record=False),
+                       tmp_path / 'work2')
+    assert [n.name for n in virtual.nodes] == ['virtual_rig', 'rig_bridge']
+    assert 'rig/actuator/command>=1' in virtual.node('rig_bridge').parameters['wait_for']
+
+
+def test_frf_over_the_nodes_refuses_bad_options_before_starting(tmp_path, capsys):
+    out = tmp_path / 'm.yaml'
+    args = ['rig', 'frf', str(out), '--hardware', 'external']
+    assert main([*args, '--true-rig', 'virtual']) == 2
+    assert "--true-rig is the batch path's" in capsys.readouterr().err
+    assert main([*args, '--points', '2']) == 2
+    assert "'frf_points'" in capsys.readouterr().err
+    assert main([*args, '--z0', '0.12']) == 2
+    assert 'panhead stop' in capsys.readouterr().err
+    out.write_text('x')
+    assert main(args) == 2
+    assert '--overwrite' in capsys.readouterr().err
