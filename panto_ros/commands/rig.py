@@ -593,6 +593,12 @@ def run_frf_nodes(args) -> int:
                       file=sys.stderr)
             return code
         meas = pid.FrfMeasurement.from_dict(read_yaml(req.out), str(req.out))
+        if req.hardware == 'virtual':
+            # What virtual_rig simulated (the bridge cannot know): panto rig fit compares
+            # its natural frequencies with the fitted ones.
+            from panto_ros.config import write_frf_measurement
+            meas.info.update({'virtual_pantograph': str(req.pantograph), 'seed': req.seed})
+            write_frf_measurement(req.out, meas.as_dict())
         if args.json:
             print(json.dumps(_clean(meas.as_dict()), indent=2, sort_keys=True))
         else:

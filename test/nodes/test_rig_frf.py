@@ -95,3 +95,40 @@ def test_a_stop_of_the_sine_trips_parks_and_writes_nothing(domain, probe, procs,
     assert not out_file.exists()
     assert not rep['frf']['complete'] and not rep['frf']['written']
     assert rep['frf']['not_written_because'].startswith('tripped (frf_stopped)')
+
+
+@pytest.mark.acceptance
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_panto_rig_frf_over_virtual_rig_recovers_the_natural_frequencies(domain, tmp_path,
+                                                                         capsys, mode):
+    # The README's procedure on the shipped virtual rig (0.5 N noise, the default band,
+    # 1 kHz): panto rig frf --hardware virtual, then panto rig fit. About 110 s of wall
+    # time each. Measured (2026-12-24): lockstep -0.67 / +0.04 % (residual 0.77 %),
+    # realtime -1.17 / -0.47 % (2.9 %: virtual_rig applies an answer that came within
+    # its period from the sample it answers, a period before the bridge dates it; the
+    # batch run with that dating gives the same 3.5 %).
+    from panto_ros.cli import main
+    from panto_ros.config import load_pantograph
+    from panto_ros.physics.modes import modal_analysis
+    out, fitted = tmp_path / 'm.yaml', tmp_path / 'on_rig.yaml'
+    code = main(['rig', 'frf', str(out), '--hardware', 'virtual', '--mode', mode,
+                 '--rig', 'virtual', '--quiet'])
+    rep = json.loads((tmp_path / 'm_bag' / 'rig_report.json').read_text())
+    if mode == 'realtime' and code != 0 and rep['stalls']:
+        # A stall degrades (exit 4, the file written and saying so) or trips (no file):
+        # never a measurement that claims a clean run.
+        worst = max(s['length_ms'] for s in rep['stalls'])
+        assert code == 4 or (code == 3 and rep['parked'] and not out.exists()), rep
+        pytest.skip(f'this computer stalled the realtime bridge {len(rep["stalls"])} '
+                    f'time(s), up to {worst:.0f} ms (exit {code}: '
+                    f'{rep["trips"] or rep["degraded_reasons"]})')
+    assert code == 0, capsys.readouterr()
+    assert rep['parked'] and not rep['tripped'] and rep['frf']['written'], rep
+    capsys.readouterr()
+    assert main(['rig', 'fit', str(out), '-o', str(fitted), '--json']) == 0
+    fit = json.loads(capsys.readouterr().out)
+    truth = modal_analysis(load_pantograph('en50318_reference'))[0]
+    assert fit['virtual_pantograph_natural_frequencies_hz'] == pytest.approx(list(truth))
+    assert max(abs(e) for e in fit['natural_frequency_errors_pct']) < 2.0, fit
+    assert fit['residual']['rms_log_magnitude'] < 0.05, fit['residual']
+    load_pantograph(str(fitted))  # what the bridge's pantograph parameter then takes
