@@ -168,7 +168,13 @@ def print_rig(plan, rep: dict | None, out=sys.stdout) -> None:
     tare = rep.get('tare_n')
     print(f'rig: {rep.get("rig")}, tare {tare:.2f} N, ' if tare is not None else
           f'rig: {rep.get("rig")}, ', end='', file=out)
-    print(f'{rep.get("loop_steps") or 0} closed-loop steps, phase {rep.get("phase")}', file=out)
+    if rep.get('task') == 'frf':
+        frf = rep.get('frf') or {}
+        done = 'complete' if frf.get('complete') else 'not complete'
+        print(f'frf task {done}, phase {rep.get("phase")}', file=out)
+    else:
+        print(f'{rep.get("loop_steps") or 0} closed-loop steps, phase {rep.get("phase")}',
+              file=out)
     for trip in rep.get('trips') or []:
         print(f'rig TRIPPED ({trip.get("code")}) at t={trip.get("t", 0):.3f} s: '
               f'{trip.get("reason")}', file=out)

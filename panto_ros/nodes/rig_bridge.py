@@ -1118,6 +1118,12 @@ class RigBridge(LifecycleNode):
             level, text = ERROR, f'TRIPPED ({core.trip.code}): {core.trip.reason}'
         elif core.phase in ('running',):
             level, text = OK, f'running, line step {self.loop_n}'
+        elif core.phase == 'frf' and core.sine is not None:
+            sine = core.sine
+            step = max(sine._k, -1)
+            level, text = OK, ('frf: static force at z0' if step < 0 else
+                               f'frf: step {step + 1} of {len(core.frf.freqs)}, '
+                               f'{core.frf.freqs[step]:.3g} Hz')
         else:
             level, text = OK, core.phase
         values = dict(self.rig_config.limits_dict())
