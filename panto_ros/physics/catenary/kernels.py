@@ -205,8 +205,123 @@ def _active_set_force(S, t0p, ke, s_lin, dgc, H, F):
     return S, r, False
 
 
+def _stretch(PhiD, a, out):
+    """Set ``out`` = PhiD a (the droppers' stretches of modal coordinates ``a``).
+
+    Compiled with reassociation allowed, so the sums vectorise (as BLAS's do): this
+    product (54 x 617 for the EN 50318 window) is most of a modal step's cost.
+    """
+    nd, n = PhiD.shape
+    for d in range(nd):
+        x = 0.0
+        for m in range(n):
+            x += PhiD[d, m] * a[m]
+        out[d] = x
+
+
+def _modal_steps(q, qd, qdd, slack, xs, off, pos, forces, dt, x_nodes, Phi, z0n, inv, b1,
+                 b2, PhiD, G, H, t0p, ke):
+    """Step a closed modal window (realtime.py) ``xs.size`` times under prescribed forces.
+
+    The arithmetic of ``ModalWindowCatenary.step`` without open ends, one step per
+    contact position ``xs[k]`` (m along the line; ``off``, the window's start; ``pos``,
+    the position before the first step) under ``forces[k]``, from the modal state
+    ``q``, ``qd``, ``qdd`` and the slack set ``slack`` (left as they are).
+    ``x_nodes`` are the window mesh's node positions, ``Phi`` its modes (dofs x modes),
+    ``z0n`` the static shape, ``PhiD`` the droppers' stretch per mode (droppers x
+    modes) and ``G`` each dof's unit load's (dofs x droppers, the step's
+    ``PhiD (inv Phi[dof])``: the contact load's stretches from 4 of its rows instead of
+    a product over the modes). Returns the state after the last step (q, qd, qdd, slack
+    set), the wire height and rate after each step, and whether every active set
+    settled (if not, what follows the step that did not is not computed).
+    """
+    q = q.copy()
+    qd = qd.copy()
+    qdd = qdd.copy()
+    out_z = np.empty(xs.size)
+    out_v = np.empty(xs.size)
+    n = q.size
+    nd = t0p.size
+    nn = x_nodes.size
+    q_lin = np.empty(n)
+    gc = np.empty(n)
+    phi = np.empty(n)
+    dphi = np.empty(n)
+    s_lin = np.empty(nd)
+    dgc = np.empty(nd)
+    c2, c4, c1 = 4.0 / dt ** 2, 4.0 / dt, 2.0 / dt
+    S = slack
+    for k in range(xs.size):
+        x = xs[k] - off
+        speed = (xs[k] - pos) / dt
+        pos = xs[k]
+        lo, hi = 0, nn          # bisect_right(x_nodes, x) - 1, kept on an element
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if x < x_nodes[mid]:
+                hi = mid
+            else:
+                lo = mid + 1
+        e = min(max(lo - 1, 0), nn - 2)
+        xa = x_nodes[e]
+        h = x_nodes[e + 1] - xa
+        xi = (x - xa) / h
+        xi2 = xi * xi
+        xi3 = xi2 * xi
+        n1, n2 = 1.0 - 3 * xi2 + 2 * xi3, h * (xi - 2 * xi2 + xi3)
+        n3, n4 = 3 * xi2 - 2 * xi3, h * (xi3 - xi2)
+        d1, d2 = (-6 * xi + 6 * xi2) / h, 1.0 - 4 * xi + 3 * xi2
+        d3, d4 = (6 * xi - 6 * xi2) / h, 3 * xi2 - 2 * xi
+        r0 = 4 * e
+        z0 = n1 * z0n[r0] + n2 * z0n[r0 + 1] + n3 * z0n[r0 + 4] + n4 * z0n[r0 + 5]
+        dz0 = d1 * z0n[r0] + d2 * z0n[r0 + 1] + d3 * z0n[r0 + 4] + d4 * z0n[r0 + 5]
+        for m in range(n):
+            p0, p1, p4, p5 = Phi[r0, m], Phi[r0 + 1, m], Phi[r0 + 4, m], Phi[r0 + 5, m]
+            phi[m] = n1 * p0 + n2 * p1 + n3 * p4 + n4 * p5
+            dphi[m] = d1 * p0 + d2 * p1 + d3 * p4 + d4 * p5
+            q_lin[m] = b1[m] * q[m] + b2[m] * qd[m] + inv[m] * qdd[m]
+            gc[m] = phi[m] * inv[m]
+        _stretch(PhiD, q_lin, s_lin)
+        for d in range(nd):
+            dgc[d] = n1 * G[r0, d] + n2 * G[r0 + 1, d] + n3 * G[r0 + 4, d] + n4 * G[r0 + 5, d]
+        F = forces[k]
+        taut = S.size == 0
+        if taut:
+            for d in range(nd):
+                if t0p[d] - ke * (s_lin[d] + dgc[d] * F) < 0.0:
+                    taut = False
+                    break
+        if taut:
+            S = S[:0]
+            for m in range(n):
+                q_lin[m] += gc[m] * F
+        else:
+            S, r, settled = _active_set_force(S, t0p, ke, s_lin, dgc, H, F)
+            if not settled:
+                return q, qd, qdd, S, out_z, out_v, False
+            for m in range(n):
+                q_lin[m] += gc[m] * F
+            for m in range(n):
+                corr = 0.0
+                for i in range(S.size):
+                    corr += r[i] * PhiD[S[i], m]
+                q_lin[m] += corr * inv[m]
+        zw, pv, pz = 0.0, 0.0, 0.0
+        for m in range(n):      # Newmark (average acceleration), then the wire there
+            qn = q_lin[m]
+            dq = qn - q[m]
+            qdd[m] = (c2 * dq - c4 * qd[m]) - qdd[m]
+            qd[m] = c1 * dq - qd[m]
+            q[m] = qn
+            zw += phi[m] * qn
+            pv += phi[m] * qd[m]
+            pz += dphi[m] * qn
+        out_z[k] = z0 + zw
+        out_v[k] = pv + speed * (dz0 + pz)
+    return q, qd, qdd, S, out_z, out_v, True
+
 #: The compiled kernels, set by :func:`load`.
-predict = newmark = active_set_force = None
+predict = newmark = active_set_force = modal_steps = None
 
 
 def load() -> bool:
@@ -214,7 +329,8 @@ def load() -> bool:
 
     Returns False, and sets ``AVAILABLE`` False, where numba is missing or fails to import.
     """
-    global AVAILABLE, predict, newmark, active_set_force, _solve_small
+    global AVAILABLE, predict, newmark, active_set_force, modal_steps, _solve_small, \
+        _active_set_force, _stretch
     if predict is not None:
         return True
     if not AVAILABLE:
@@ -227,7 +343,10 @@ def load() -> bool:
     jit = numba.njit(cache=True, nogil=True)
     _solve_small = jit(_solve_small)   # called by active_set_force, so compiled too
     newmark = jit(_newmark)
-    active_set_force = jit(_active_set_force)
+    active_set_force = _active_set_force = jit(_active_set_force)  # modal_steps calls it
+    _stretch = numba.njit(cache=True, nogil=True, fastmath={'reassoc', 'contract'})(_stretch)
+    modal_steps = numba.njit(cache=True, nogil=True, fastmath={'reassoc', 'contract'})(
+        _modal_steps)
     predict = jit(_predict)
     return True
 
@@ -243,3 +362,7 @@ def warm_up() -> None:
             np.zeros((n, 5)), np.ones(n), 0.0, 0.0, np.empty(n), np.empty(n))
     newmark(z, z.copy(), z.copy(), z.copy(), 1e-3)
     active_set_force(np.zeros(0, dtype=np.int64), np.ones(n), 1.0, z, z, np.eye(n), 0.0)
+    x = np.arange(3.0)
+    modal_steps(z, z, z, np.zeros(0, dtype=np.int64), x[1:2], 0.0, 0.0, x[:1], 1e-3, x,
+                np.zeros((12, n)), np.zeros(12), z, z, z, np.zeros((2, n)), np.zeros((12, 2)),
+                np.eye(2), np.ones(2), 1.0)

@@ -464,6 +464,117 @@ class ModalWindowCatenary(SpanLayout, Catenary):
         self._wz = z0 + float(phi @ q_new)
         self._wv = float(phi @ self.qd) + speed * (dz0 + float(dphi @ q_new))
 
+    def steps_ahead(self, dt: float, xs, forces) -> tuple[np.ndarray, np.ndarray] | None:
+        """Return the wire (heights, rates) after steps to ``xs[k]`` under ``forces[k]``.
+
+        What ``len(xs)`` calls of :meth:`step` would return (to round-off: 1e-15
+        relative), with the line's own state left as it is: the rig bridge's shadow
+        line predicts over the actuator's delay with it each sample, where the steps in
+        Python cost 70 us each (issue 22). One compiled loop (kernels.modal_steps) per
+        window position, the shifts between as :meth:`_shift` makes them. None where
+        the loop does not apply (no numba, open ends, several contact points, a step
+        size not prepared by :meth:`prepare_steps`); the caller then steps a copy.
+        """
+        out = self._compiled_steps(dt, xs, forces)
+        return None if out is None else out[:2]
+
+    def step_compiled(self, dt: float, x_next: float, force: float) -> bool:
+        """Take :meth:`step` through the compiled loop; False (nothing done) where it cannot.
+
+        The same step to round-off; for the rig bridge's shadow line (the catenary node
+        keeps :meth:`step`).
+        """
+        out = self._compiled_steps(dt, (float(x_next),), (float(force),))
+        if out is None:
+            return False
+        zs, vs, q, qd, qdd, slack, k0, key = out
+        if key != self._key:
+            self._use(self._comps[key])
+            self._x2 = np.empty((2, self.n_modes))
+        if k0 != self.k0:
+            self.shifts += k0 - self.k0
+            self.k0 = k0
+            self.offset = self._x0(k0)
+        self.q, self.qd, self.qdd, self.slack = q, qd, qdd, slack
+        self.pos = float(x_next)
+        self.last_force = float(force)
+        self._wz, self._wv = float(zs[0]), float(vs[0])
+        return True
+
+    def prepare_steps(self, dt: float) -> bool:
+        """Make :meth:`steps_ahead` and :meth:`step_compiled` ready for ``dt``; whether they run.
+
+        Compiles the loop (or loads it from numba's cache) and builds, for each window
+        composition, the step's factors and the droppers' stretch per unit load at each
+        dof (1.2 MB and about 30 ms for the EN 50318 window), so that no step does.
+        """
+        from panto_ros.physics.catenary import fem, kernels
+        if self.U is not None or not fem._kernels():
+            return False
+        kernels.warm_up()
+        self.prepare(dt)
+        with one_blas_thread():
+            for c in self._comps.values():
+                steps = c.setdefault('_steps', {})
+                if dt not in steps:
+                    inv, b1, b2, H, _ = c['_factors'][dt]
+                    fe = c['fe']
+                    G = np.ascontiguousarray((c['Phi'] * inv) @ c['PhiD'].T)
+                    steps[dt] = (fe.x, c['Phi'], fe.z0, inv, b1, b2, c['PhiD'], G, H, fe.T0,
+                                 fe.k_dropper)
+        self._steps_ready = True
+        return True
+
+    def _compiled_steps(self, dt: float, xs, forces):
+        """Return the steps of :meth:`steps_ahead`: wire, end state, window start and key."""
+        from panto_ros.physics.catenary.kernels import modal_steps as run
+        if self._multi is not None or not getattr(self, '_steps_ready', False):
+            return None
+        n = len(xs)
+        k0, key, pos = self.k0, self._key, self.pos
+        if not n:
+            return np.empty(0), np.empty(0), self.q, self.qd, self.qdd, self.slack, k0, key
+        if not 0.0 <= xs[0] <= xs[-1] <= self.length + 1e-9:
+            raise ValueError(f'contact point {xs[-1]:g} m is outside the line '
+                             f'[0, {self.length:g}]')
+        xs = np.asarray(xs, dtype=float)
+        forces = np.asarray(forces, dtype=float)
+        q, qd, qdd, slack = self.q, self.qd, self.qdd, self.slack
+        last = self._window_start(xs[-1])
+        if last == k0:   # no shift: one run (nearly every sample)
+            pack = self._comps[key].get('_steps', {}).get(dt)
+            if pack is None:
+                return None   # not prepared (prepare_steps)
+            q, qd, qdd, slack, zs, vs, ok = run(q, qd, qdd, slack, xs, self.offset, pos,
+                                                forces, dt, *pack)
+            return (zs, vs, q, qd, qdd, slack, k0, key) if ok else None
+        starts = [self._window_start(x) for x in xs.tolist()]
+        zs, vs = np.empty(n), np.empty(n)
+        i = 0
+        while i < n:
+            if starts[i] != k0:
+                if starts[i] < k0:
+                    raise ValueError('the modal window only moves forward along the line')
+                while k0 < starts[i]:
+                    nkey = self._key_at(k0 + 1)
+                    state = self._ops[key, nkey] @ np.column_stack([q, qd, qdd])
+                    q, qd, qdd = (np.ascontiguousarray(state[:, j]) for j in range(3))
+                    key, k0 = nkey, k0 + 1
+                slack = np.zeros(0, dtype=np.int64)
+            j = i + 1
+            while j < n and starts[j] == k0:
+                j += 1
+            pack = self._comps[key].get('_steps', {}).get(dt)
+            if pack is None:
+                return None
+            q, qd, qdd, slack, zs[i:j], vs[i:j], ok = run(
+                q, qd, qdd, slack, xs[i:j], self._x0(k0), pos, forces[i:j], dt, *pack)
+            if not ok:
+                return None   # an active set that did not settle: step() says so
+            pos = xs[j - 1]
+            i = j
+        return zs, vs, q, qd, qdd, slack, k0, key
+
     def _slack_correction(self, q_new: np.ndarray, S: np.ndarray, r: np.ndarray, inv,
                           wood) -> None:
         """Add to ``q_new``, in place, the modal response to the slack droppers ``S``.

@@ -51,6 +51,8 @@ from __future__ import annotations
 import collections
 import math
 
+import numpy as np
+
 from panto_ros.physics.rig.config import RigConfig
 
 #: Gain of the pinned observer on the panhead velocity the measured force implies (its
@@ -241,7 +243,10 @@ class LinePredictor:
 
     The catenary model must keep its state in attributes it reassigns (never mutates
     in place) at each step, so a shallow copy of ``vars()`` is a snapshot: true of the
-    ``simple`` and ``modal_window`` models (tested against a full run).
+    ``simple`` and ``modal_window`` models (tested against a full run). A model with
+    compiled steps (the modal window's ``prepare_steps``, ``steps_ahead`` and
+    ``step_compiled``: 7 us a step where Python takes 70) takes them, for the shadow's
+    own step and the horizon; the results agree to round-off (issue 22, part 5).
     """
 
     def __init__(self, catenary, speed: float, dt: float, x0: float = 0.0,
@@ -249,6 +254,9 @@ class LinePredictor:
         from panto_ros.physics.simulation import CatenarySide
         self.side = CatenarySide(catenary, speed, dt, x0, ramp=ramp)
         self.dt = float(dt)
+        if getattr(catenary, 'prepare_steps', None) is not None:
+            # The line's compiled steps (the modal window's), ready now, not in the loop.
+            catenary.prepare_steps(self.dt)
         self.trend = float(force_trend)
         self.force = 0.0
         self.slope = 0.0
@@ -267,7 +275,13 @@ class LinePredictor:
         """Advance the shadow line by one step under ``force``, the force the bridge sent."""
         self.slope = float(force) - self.force
         self.force = float(force)
-        out = self.side.advance(force)
+        side = self.side
+        step = getattr(side.catenary, 'step_compiled', None)
+        if step is not None and step(self.dt, side.position_at(side.n + 1), force):
+            side.n += 1   # CatenarySide.advance, through the line's compiled step
+            out = side.catenary.wire()
+        else:
+            out = side.advance(force)
         self.history[self.side.n] = out
         self.history.pop(self.side.n - 64, None)
         return out
@@ -284,22 +298,35 @@ class LinePredictor:
         side = self.side
         cat = side.catenary
         z0, v0 = self.history.get(side.n if step is None else step, cat.wire())
-        saved = dict(vars(cat))
-        n_saved = side.n
+        n0 = side.n
         steps = max(1, int(math.ceil(horizon / self.dt - 1e-9)))
-        zs, vs = [z0], [v0]
+        xs, fs = [], []
+        end = cat.length - self.dt * side.speed - 1e-9
+        x = side.position_at(n0)
         # One step past the horizon for the acceleration there.
         for k in range(steps + 1):
-            if side.position >= cat.length - self.dt * side.speed - 1e-9:
+            if x >= end:
                 break
             fk = forces[min(k, len(forces) - 1)] if forces is not None else \
                 self.force + self.trend * (k + 1) * self.slope
-            zk, vk = side.advance(max(fk, 0.0))
-            zs.append(zk)
-            vs.append(vk)
-        vars(cat).clear()
-        vars(cat).update(saved)
-        side.n = n_saved
+            x = side.position_at(n0 + k + 1)
+            xs.append(x)
+            fs.append(max(fk, 0.0))
+        ahead = getattr(cat, 'steps_ahead', None)
+        fast = ahead(self.dt, xs, fs) if ahead is not None else None
+        if fast is not None:
+            # The line's compiled steps on a copy of its state (the modal window).
+            zs, vs = [z0, *fast[0].tolist()], [v0, *fast[1].tolist()]
+        else:
+            zs, vs = [z0], [v0]
+            saved = dict(vars(cat))
+            for fk in fs:
+                zk, vk = side.advance(fk)
+                zs.append(zk)
+                vs.append(vk)
+            vars(cat).clear()
+            vars(cat).update(saved)
+            side.n = n0
         k = min(int(horizon / self.dt), len(zs) - 2) if len(zs) > 1 else 0
         if len(zs) < 2:
             return z, v, 0.0
@@ -352,6 +379,12 @@ class PantographPredictor:
         #: compensation sees it (the observer's own ``error`` is nought once pinned).
         self.horizon_error = None
         self._due = collections.deque()  # (t, predicted force) of the horizon's end
+        # The horizon in one compiled loop (rig/kernels.py) for a lumped model on its
+        # exact update; compiled (or loaded from numba's cache) here, not in the loop.
+        from panto_ros.physics.integrate import LinearStepper
+        from panto_ros.physics.rig import kernels
+        self._kernel = (isinstance(pantograph, LumpedPantograph)
+                        and type(self.side.stepper) is LinearStepper and kernels.warm_up())
 
     def reset(self) -> None:
         """Forget the observer (it settles again at the next sample)."""
@@ -393,16 +426,29 @@ class PantographPredictor:
 
     def forces(self, steps: int) -> list[float]:
         """Predicted contact forces at the ends of the next ``steps`` periods (N)."""
-        side = self.side
         if self.now is None:
             raise RuntimeError('PantographPredictor.forces before the first observe()')
         t, z, v = self.now
         act = self.actuator
+        sub = max(1, int(round(self.dt / act.h)))
+        out = self._compiled(steps, sub) if self._kernel else None
+        if out is None:
+            out = self._stepped(steps, sub)
+        self._due.append((float(t) + steps * self.dt, out[-1]))
+        # Commands older than the delay before now never act again: drop them (with a
+        # measured acceleration nothing else steps this model, so its history would
+        # grow without end).
+        act._delayed(float(t) + 0.5 * act.h - act.model.delay)
+        return out
+
+    def _stepped(self, steps: int, sub: int) -> list[float]:
+        """Return :meth:`forces` stepped in Python on the models, put back as they were."""
+        side, act = self.side, self.actuator
+        t, z, v = self.now
         saved = (act.t, act.z, act.v, act.a, act.u_applied, list(act._times),
                  list(act._values), act.saturated)
         x, t_side, f_side = side.x, side.t, side.force
         act.t, act.z, act.v = float(t), float(z), float(v)
-        sub = max(1, int(round(self.dt / act.h)))
         out = []
         zs, vs = float(z), float(v)
         for _ in range(steps):
@@ -414,10 +460,31 @@ class PantographPredictor:
         side.x, side.t, side.force = x, t_side, f_side
         (act.t, act.z, act.v, act.a, act.u_applied, act._times, act._values,
          act.saturated) = saved
-        self._due.append((float(t) + steps * self.dt, out[-1]))
-        # Commands older than the delay before now never act again: drop them (with a
-        # measured acceleration nothing else steps this model, so its history would
-        # grow without end).
-        act._delayed(float(t) + 0.5 * act.h - act.model.delay)
         return out
+
+    def _compiled(self, steps: int, sub: int) -> list[float] | None:
+        """Return :meth:`forces` from the compiled loop (rig/kernels.py), or None.
+
+        None where it does not apply: interpolated commands, or a period that leaves
+        the pantograph's exact linear update (the Python steps resolve it).
+        """
+        from panto_ros.physics.rig import kernels
+        act, side = self.actuator, self.side
+        values = act._values
+        if any(val.__class__ is not float for val in values):
+            return None
+        t, z, v = self.now
+        m = act.model
+        st = side.stepper
+        se = getattr(side.pantograph, 'stroke_end', None)
+        lo, hi = m.stroke
+        out = np.empty(steps)
+        done = kernels.panto_horizon(
+            float(t), float(z), float(v), np.array(act._times), np.array(values), act.h,
+            sub, m.delay, act._p00, act._p01, act._p10, act._p11, act._g0, act._g1,
+            m.velocity_limit, lo, hi, side.x, st._phi_contact, st._phi_free,
+            side.pantograph._ih, side.pantograph._iv, -math.inf if se is None else se[0],
+            math.inf if se is None else se[1], side.contact.stiffness, side.contact.damping,
+            self.dt, self.error, out)
+        return out.tolist() if done == steps else None
 

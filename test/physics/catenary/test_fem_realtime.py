@@ -1,10 +1,15 @@
 """Real-time modal-window catenary: modes, window moves, agreement with the full model."""
 
+import copy
+import math
+
 import numpy as np
 import pytest
 
 from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.physics.catenary import kernels
 from panto_ros.physics.params import ConfigError
+from panto_ros.physics.rig.compensation import LinePredictor
 from panto_ros.physics.simulation import simulate
 
 SMALL = {'spans.number': 5, 'evaluation_spans': [2, 3], 'window.spans': 3,
@@ -102,3 +107,41 @@ def test_a_window_that_cannot_grow_names_the_spans_it_needs():
     cat = load_catenary('en50318_modal_window')
     with pytest.raises(ValueError, match='window.spans >= 11'):
         cat.reset_multi([480.0, 80.0], [120.0, 120.0])
+
+
+class Stepped(LinePredictor):
+    """The shadow line stepped in Python (what the compiled steps replace)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        cat = self.side.catenary
+        cat.steps_ahead = lambda *a: None
+        cat.step_compiled = lambda *a: False
+
+
+@pytest.mark.skipif(not kernels.AVAILABLE, reason='numba is not installed')
+def test_compiled_line_prediction_equals_the_stepped_one(small):
+    # The rig bridge's shadow line (issue 22, part 5). From 1 m before the window's
+    # shift, under a force swinging 20-380 N (droppers go slack): the prediction over a
+    # 7.5 ms horizon and the shadow's own steps, compiled and in Python, sample by sample.
+    cat = small
+    slow = Stepped(copy.deepcopy(cat), 250 / 3.6, 1e-3, x0=119.0)
+    fast = LinePredictor(cat, 250 / 3.6, 1e-3, x0=119.0)
+    fast.start(120.0)
+    slow.start(120.0)
+    slack = 0
+    worst = np.zeros(3)
+    for n in range(80):
+        f = 200.0 + 180.0 * math.sin(n / 6.0)
+        a, b = fast.sent(f), slow.sent(f)
+        assert a == pytest.approx(b, rel=1e-12, abs=1e-12)
+        forces = [f + 5.0 * k for k in range(9)]
+        pa = fast.predict(0.0075, *a, forces=forces)
+        pb = slow.predict(0.0075, *b, forces=forces)
+        worst = np.maximum(worst, np.abs(np.subtract(pa, pb)))
+        slack += cat.slack.size > 0
+    assert cat.shifts == 1 and slack > 5, (cat.shifts, slack)
+    # m, m/s, m/s^2: round-off (the wire is 5.3 m up, moving 0.3 m/s).
+    assert np.all(worst < [1e-12, 1e-10, 1e-7]), worst
+    assert vars(cat).keys() == vars(slow.side.catenary).keys() - {'steps_ahead',
+                                                                  'step_compiled'}
