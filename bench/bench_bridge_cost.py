@@ -178,11 +178,14 @@ def main() -> None:
                                              f'{np.percentile(v, 99):.0f} us'
                                              for k, v in out['parts'].items() if v.size))
             if args.stepped:
-                ref = runs[True]['force']
-                diff = np.abs(runs[False]['force'] - ref)
-                print(f'    contact_force, compiled against stepped: max difference '
-                      f'{diff.max():.2e} N ({diff.max() / np.abs(ref).max():.1e} of the '
-                      'largest)')
+                # Up to a trip: an unstable loop (the line predictor here) grows round-off
+                # without bound, and after it the runs park.
+                n = min(runs[True]['us'].size, runs[False]['us'].size)
+                ref = runs[True]['force'][:n]
+                diff = np.abs(runs[False]['force'][:n] - ref)
+                print(f'    contact_force over those {n} samples, compiled against stepped: '
+                      f'max difference {diff.max():.2e} N ({diff.max() / np.abs(ref).max():.1e}'
+                      ' of the largest)')
             if prof is not None:
                 pstats.Stats(prof).sort_stats('tottime').print_stats(25)
 
