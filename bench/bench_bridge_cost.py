@@ -7,7 +7,9 @@ on BridgeCore are timed together, as the ``rig_bridge`` node makes them per samp
 ``on_sample`` (force estimate, pantograph observer, watches, envelope), ``sent`` (the
 shadow line's step) and ``on_wire`` (the prediction over the horizon and the command).
 Prints p50, p99, max and mean (us) per line and predictor, and p99 over the target.
-The collector is frozen after setup and left on, as in the node (loops.freeze_heap);
+The collector is frozen after setup and runs as in a realtime node: automatic
+collection off, the due young generation collected between samples
+(loops.freeze_heap, loops.YoungCollector, which rig_bridge calls from its timer);
 the process runs at SCHED_FIFO ``--priority`` (20, bench_latency's), as a realtime
 bridge does (PANTO_RT_PRIORITY). A tripped run's samples count up to the trip.
 Not a test; times things, so run it under the lock with bench_latency beside it:
@@ -47,7 +49,10 @@ def timed_core(took: list, profile=None, parts=None):
 
     ``parts``: a dict of lists that gets each call's own time (on_sample, sent, on_wire).
     """
+    from panto_ros.nodes.loops import YoungCollector
     clock = time.perf_counter_ns
+    collector = YoungCollector()
+    collector.start()
     parts = {} if parts is None else parts
     for name in ('on_sample', 'sent', 'on_wire'):
         parts.setdefault(name, [])
@@ -56,6 +61,7 @@ def timed_core(took: list, profile=None, parts=None):
         _open = False
 
         def on_sample(self, *a, **k):
+            collector.collect()   # the node's supervision timer, between samples
             self._open = self.phase == 'running'
             if profile is not None and self._open:
                 profile.enable()
@@ -123,6 +129,7 @@ def measure(line: str, predictor: str, steps: int, catenaries: dict, profile=Non
                          line_copy=copy.deepcopy(cat), command_lag=1)
     finally:
         loop.BridgeCore, ModalWindowCatenary.prepare_steps, PantographPredictor._compiled = saved
+        gc.enable()
         gc.unfreeze()
     us = np.array(took) / 1e3
     return {'us': us, 'force': r['force'], 'trip': r['trip'],
