@@ -234,7 +234,7 @@ class RigBridge(LifecycleNode):
         self._gaps: deque = deque(maxlen=400)  # (clock, gap) of the supervisor, 2 s or so
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
         self._prev_cell = None  # (stamp ns, arrival, CPU time) of the previous load cell
-        self.rig_clock = RigClock(0.5)  # the rig's time on this clock, from the freshest samples
+        self.rig_clock = RigClock()  # the rig's time on this clock, from the freshest samples
         self.backlog_samples = 0  # samples taken too late to command (outside the loop)
         self._bunch = 0  # in a burst: the samples sent with its first
         self._bunch_base = 0.0

@@ -248,7 +248,9 @@ class FakeRig:
         self.z = z
 
     def _run(self):
+        # On absolute deadlines, as hardware ticks: its stamps keep pace with the clock.
         k = 0
+        start = time.monotonic()
         while not self._stop.is_set():
             k += 1
             stamp = self.node.get_clock().now().to_msg()
@@ -263,7 +265,7 @@ class FakeRig:
             c.header.stamp = stamp
             c.wrench.force.z = inj.get('reading', self.reading)
             self.pub_cell.publish(c)
-            time.sleep(1.0 / self.rate)
+            time.sleep(max(0.0, start + k / self.rate - time.monotonic()))
 
     def close(self):
         self._stop.set()

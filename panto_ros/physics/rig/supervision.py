@@ -23,7 +23,6 @@ monotonic time.
 
 from __future__ import annotations
 
-from collections import deque
 import math
 
 from panto_ros.physics.rig.actuator import Actuator
@@ -280,37 +279,44 @@ class RigClock:
 
     A sample stamped ``stamp`` on the rig's clock and taken at ``taken`` on the caller's
     gives ``stamp - taken``, the offset less its transport and wait. The freshest
-    sample has the largest, so the offset is the largest over the last ``window``
-    seconds (the minimum-delay filter of clock synchronisation). A backlog taken after
-    the caller stalled cannot lower it, however regular its samples look among
-    themselves (each a period after the last in stamps, taken together): judged
-    sample to sample, 170 such samples set the offset to their own lag and looked
-    fresh, and the approach they commanded caught up a 170 ms stall, pressing the
-    pantograph at 5 times the approach's speed (326 N). A rig whose clock jumps back
-    (its time paused) is followed within ``window``.
+    sample has the largest, so the offset is a peak hold of it (the minimum-delay filter
+    of clock synchronisation) that leaks at ``slew`` seconds per second: a rig whose
+    stamps run up to that much slower than the caller's clock (a tick count at a
+    nominal period, a virtual rig in a loaded Python thread) is followed, and one whose
+    time jumped back (paused) within the jump over ``slew``. A backlog taken after the
+    caller stalled cannot raise it, however regular its samples look among themselves
+    (each a period after the last in stamps, taken together): judged sample to sample,
+    170 such samples set the offset to their own lag and looked fresh, and the approach
+    they commanded caught up a 170 ms stall, pressing the pantograph at 5 times the
+    approach's speed (326 N). They look as old as they are, less ``slew`` times the
+    stall (a fifth, at the default).
     """
 
-    def __init__(self, window: float = 1.0):
-        self.window = float(window)
-        self._best: deque = deque()  # (taken, offset), offsets decreasing
+    def __init__(self, slew: float = 0.2):
+        self.slew = float(slew)
+        self._offset = None
+        self._taken = None
 
     def sample(self, stamp: float, taken: float) -> None:
         """Take a sample stamped ``stamp`` (rig s) and taken at ``taken`` (caller s)."""
-        offset = float(stamp) - float(taken)
-        while self._best and self._best[-1][1] <= offset:
-            self._best.pop()
-        self._best.append((float(taken), offset))
-        while self._best[0][0] < taken - self.window:
-            self._best.popleft()
+        fresh = float(stamp) - float(taken)
+        if self._offset is None:
+            self._offset = fresh
+        else:
+            held = self._offset - self.slew * max(0.0, float(taken) - self._taken)
+            self._offset = max(fresh, held)
+        self._taken = float(taken)
 
     @property
     def offset(self) -> float | None:
-        """Return rig time minus the caller's clock (s), or None before any sample."""
-        return self._best[0][1] if self._best else None
+        """Return rig time minus the caller's clock (s) at the newest sample, or None."""
+        return self._offset
 
     def now(self, taken: float) -> float | None:
-        """Return the rig's time at the caller's ``taken`` (s), or None."""
-        return None if not self._best else float(taken) + self._best[0][1]
+        """Return the rig's time at the caller's ``taken`` (s), or None before a sample."""
+        if self._offset is None:
+            return None
+        return float(taken) + self._offset - self.slew * max(0.0, float(taken) - self._taken)
 
 
 def offset_drift(readings, tare: float) -> float:

@@ -313,33 +313,46 @@ def test_a_backlog_taken_after_a_stall_is_known_for_old():
     # On time: stamps 1 ms apart, taken 0.3 ms after (+-0.2 ms jitter). Then the caller
     # stalls 170 ms and takes the 170 samples sent meanwhile 0.1 ms apart.
     rng = np.random.default_rng(0)
-    clock = RigClock(0.5)
+    clock = RigClock()
     offset = 100.0  # rig time minus the caller's clock
     for k in range(2000):
         clock.sample(k * DT, k * DT - offset + 3e-4 + rng.uniform(-2e-4, 2e-4))
-    assert clock.offset == pytest.approx(offset - 1e-4, abs=2e-5)
+    assert clock.offset == pytest.approx(offset - 1e-4, abs=2e-4)  # the freshest
     resumed = 2000 * DT - offset + 0.170
     ages = []
     for i in range(170):
         stamp, taken = (2000 + i) * DT, resumed + i * 1e-4
         clock.sample(stamp, taken)
         ages.append(clock.now(taken) - stamp)
-    # Each is as old as it is (less the 0.1 ms transport of the freshest), not fresh:
-    # judged sample to sample, every one after the first looked on time.
-    expected = [0.170 + i * 1e-4 - i * DT - 1e-4 for i in range(170)]
-    assert np.allclose(ages, expected, atol=3e-4)
-    assert min(ages[:160]) > 0.005  # older than the bridge's backlog bound (5 periods)
+    # Each looks as old as it is, less a fifth of the time since the last fresh one
+    # (the clock's slew), so all but the tail sent in the stall's last fifth or so are
+    # known for old; judged sample to sample, every one after the first looked fresh.
+    true_age = np.array([0.170 + i * 1e-4 - i * DT for i in range(170)])
+    since = 0.1707 + np.arange(170) * 1e-4
+    ages = np.array(ages)
+    assert np.all(ages <= true_age + 1e-9)
+    old = true_age - 0.2 * since > 0.0055
+    assert old.sum() == 142 and old[:142].all()  # of 170
+    assert np.allclose(ages[old], (true_age - 1e-4 - 0.2 * since)[old], atol=5e-4)
+    assert np.all(ages[old] > 0.005)  # older than the bridge's backlog bound (5 periods)
 
 
-def test_the_rig_clock_follows_a_rig_whose_time_paused_within_its_window():
-    clock = RigClock(0.5)
+def test_the_rig_clock_follows_a_slow_rig_and_one_whose_time_paused():
+    # A rig whose stamps run 10 % slower than the caller's clock: its samples stay fresh.
+    clock = RigClock()
+    for k in range(3000):
+        taken = k * DT * 1.1 + 3e-4
+        clock.sample(k * DT, taken)
+        assert clock.now(taken) - k * DT < 1e-3
+    # Its time paused 150 ms: followed within 150 ms / slew = 0.75 s.
+    clock = RigClock()
     for k in range(1000):
         clock.sample(k * DT, k * DT + 3e-4)
-    # The rig's time paused 150 ms: its stamps now run 150 ms behind the caller's clock.
-    for k in range(1000, 1100):
-        clock.sample(k * DT, k * DT + 0.150 + 3e-4)
-    assert clock.offset == pytest.approx(-3e-4, abs=1e-9)  # within the window: the old
-    for k in range(1100, 1400):
-        clock.sample(k * DT, k * DT + 0.150 + 3e-4)
-    assert clock.offset == pytest.approx(-0.1503, abs=1e-9)
+    ages = []
+    for k in range(1000, 2000):
+        taken = k * DT + 0.150 + 3e-4
+        clock.sample(k * DT, taken)
+        ages.append(clock.now(taken) - k * DT)
+    assert ages[0] == pytest.approx(0.8 * 0.150, abs=1e-3)  # less the slew over the gap
+    assert max(ages[760:]) < 1e-3
     assert RigClock().now(1.0) is None
