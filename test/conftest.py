@@ -61,6 +61,21 @@ QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/tes
 
 
 @pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
+def pytest_sessionstart(session):
+    """Compile the numba kernels once, in the main process, before any test runs.
+
+    A fresh install compiles them on first use (10-14 s here), cached on disk: left to
+    the first test that steps a line or configures a rig bridge, that time would fall
+    inside a node's start or a lockstep timeout. The workers then load the cache.
+    """
+    if os.environ.get('PYTEST_XDIST_WORKER'):
+        return
+    from panto_ros.physics.catenary import kernels
+    from panto_ros.physics.rig import kernels as rig_kernels
+    kernels.warm_up()
+    rig_kernels.warm_up()
+
+
 def pytest_collection_modifyitems(config, items):
     """Group the ``SERIAL`` tests and put the wall-clock node tests last.
 
