@@ -58,12 +58,8 @@ import math
 import numpy as np
 
 from panto_ros.physics.catenary.base import Catenary, LineGeometry, read_sections
-from panto_ros.physics.catenary.fem import (
-    FemCatenary,
-    _check_sections,
-    active_set,
-    one_blas_thread,
-)
+from panto_ros.physics.catenary.fem import FemCatenary, active_set, one_blas_thread
+from panto_ros.physics.catenary.fem_assembly import _check_sections
 from panto_ros.physics.catenary.window import SpanLayout
 from panto_ros.physics.params import ConfigError, ParamReader
 

@@ -59,7 +59,8 @@ import numpy as np
 import scipy.sparse
 
 from panto_ros.physics.catenary.base import Catenary, LineGeometry
-from panto_ros.physics.catenary.fem import FemCatenary, section_layout
+from panto_ros.physics.catenary.fem import FemCatenary
+from panto_ros.physics.catenary.fem_assembly import section_layout
 from panto_ros.physics.params import ConfigError, ParamReader
 
 #: Windows whose factors and contact responses stay in memory (the most recently used).
