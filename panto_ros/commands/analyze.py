@@ -1,22 +1,13 @@
 """``panto analyze BAG``: current-collection quality and report figures from a bag.
 
-Reads a rosbag2 bag folder or a bare ``.mcap`` (panto_ros's recorder, ``ros2 bag``,
-rosbags or any rosbag2-compatible writer) in one streaming pass, so memory does not
-grow with the bag: the contact force (geometry_msgs/WrenchStamped, force.z) is placed
-on the track with the odometry (nav_msgs/Odometry, pose.position.x) or a given
-``--speed``, filtered (zero-phase, block-wise with overlap) and reduced to the physics
-core's indices with the limit checks. ``--plot DIR`` writes the report figures.
-
-Every CRC of the bag is checked while it is read. Damaged chunks are skipped and the
-report states what was lost (chunk, byte offset, time range, messages); the analysis
-covers the intact chunks. It also warns when the data show more than one run in the bag.
-A rig run's bag (rig_bridge's latched ``rig/status``) whose bridge tripped gets the
-verdict 'tripped', with the trip's code and reason and whether the park was measured.
-Exit status: 0 (also with a warned loss), 1 a limit check failed with
-``--fail-on-limits``, 2 bad input or an unreadable bag, 3 data lost (damaged regions)
-with ``--strict``, 4 the rig tripped (its park measured or not stated), 7 the rig
-tripped and did NOT park: the actuator position is unknown (panto run's code for it).
-A trip is reported before a damaged bag or a failed limit.
+Reads a rosbag2 bag folder or a bare ``.mcap`` in one streaming pass (memory does not
+grow with the bag): the contact force (WrenchStamped, force.z) is placed on the track
+with the odometry or a given ``--speed``, filtered and reduced to the physics core's
+indices with the limit checks; ``--plot DIR`` writes the report figures. Damaged chunks
+are skipped and the loss reported (docs/bags.md); a rig run's bag whose bridge tripped
+gets the verdict 'tripped'. Exit status (the README's command table): 0; 1 a failed
+limit with ``--fail-on-limits``; 2 bad input; 3 data lost with ``--strict``; 4 the rig
+tripped; 7 it tripped and did NOT park. A trip is reported before the rest.
 """
 
 from __future__ import annotations
@@ -179,31 +170,9 @@ def run(args) -> int:
         return 2
     results = []
     for index, prefix in which:
-        topics = Topics(force=_under(prefix, args.force_topic, 'contact_force'),
-                        odometry=_under(prefix, args.odometry_topic, 'train/odometry'),
-                        head=_under(prefix, args.panhead_topic, 'panhead/state'),
-                        geometry=args.geometry_topic)
-        # disable=None: drawn only on a terminal, so logs and pipes stay clean
-        bar = tqdm(desc='analyze' if index is None else f'analyze pantograph {index}',
-                   unit='msg', unit_scale=True, file=sys.stderr,
-                   disable=True if args.no_progress else None)
-
-        def set_total(n, bar=bar):
-            bar.total = n
-            bar.refresh()
-
-        try:
-            with bar:
-                result = analyze_bag(args.bag, opts, topics, catenary=catenary,
-                                     progress=bar.update, total=set_total)
-        except BagError as exc:
-            print(f'panto analyze: error: {exc}', file=sys.stderr)
+        result = _analyze_pantograph(args, opts, catenary, index, prefix)
+        if result is None:
             return 2
-        except ValueError as exc:
-            print(f'panto analyze: error: {args.bag}: {exc}', file=sys.stderr)
-            return 2
-        for note in result.info.get('warnings', []):
-            print(f'panto analyze: warning: {note}', file=sys.stderr)
         if args.plot:
             from panto_ros.analysis import plots
             out_dir = args.plot if len(which) == 1 else f'{args.plot}/pantograph_{index}'
@@ -211,6 +180,43 @@ def run(args) -> int:
             result.info['plots'] = written
             print('wrote ' + ', '.join(written), file=sys.stderr)
         results.append((index, result))
+    _print_results(args, results)
+    return _exit_code(args, results)
+
+
+def _analyze_pantograph(args, opts: Options, catenary, index, prefix: str):
+    """Analyse one pantograph's topics (``prefix``); None after printing a bad bag's error."""
+    from panto_ros.bag import BagError
+    topics = Topics(force=_under(prefix, args.force_topic, 'contact_force'),
+                    odometry=_under(prefix, args.odometry_topic, 'train/odometry'),
+                    head=_under(prefix, args.panhead_topic, 'panhead/state'),
+                    geometry=args.geometry_topic)
+    # disable=None: drawn only on a terminal, so logs and pipes stay clean
+    bar = tqdm(desc='analyze' if index is None else f'analyze pantograph {index}',
+               unit='msg', unit_scale=True, file=sys.stderr,
+               disable=True if args.no_progress else None)
+
+    def set_total(n, bar=bar):
+        bar.total = n
+        bar.refresh()
+
+    try:
+        with bar:
+            result = analyze_bag(args.bag, opts, topics, catenary=catenary,
+                                 progress=bar.update, total=set_total)
+    except BagError as exc:
+        print(f'panto analyze: error: {exc}', file=sys.stderr)
+        return None
+    except ValueError as exc:
+        print(f'panto analyze: error: {args.bag}: {exc}', file=sys.stderr)
+        return None
+    for note in result.info.get('warnings', []):
+        print(f'panto analyze: warning: {note}', file=sys.stderr)
+    return result
+
+
+def _print_results(args, results: list) -> None:
+    """Print the report of each pantograph (and the run's verdict), or their JSON."""
     if args.json:
         if len(results) == 1:
             print(json.dumps(_finite(results[0][1].as_dict()), indent=2,
@@ -228,7 +234,10 @@ def run(args) -> int:
             print(format_report(r))
         run = verdict.combine([r.info for _, r in results])
         print(f'run verdict: {run["verdict"].upper()} ({run["run_notes"][-1]})')
-    code = 0
+
+
+def _exit_code(args, results: list) -> int:
+    """Return the exit status: a trip first, then a damaged bag, then a failed limit."""
     rigs = [r.info['rig'] for _, r in results if (r.info.get('rig') or {}).get('tripped')]
     if rigs:
         worst = next((g for g in rigs if g.get('park') == verdict.NOT_PARKED), rigs[0])
@@ -240,8 +249,8 @@ def run(args) -> int:
               f'{EXIT_DAMAGED}', file=sys.stderr)
         return EXIT_DAMAGED
     if args.fail_on_limits and not all(c['passed'] for _, r in results for c in r.checks):
-        code = 1
-    return code
+        return 1
+    return 0
 
 
 def _under(prefix: str, given: str, default: str) -> str:
