@@ -740,6 +740,12 @@ def simulate_monolithic(cat, pantograph: Pantograph, *, speed: float, dt: float,
     kc = contact_stiffness or cat.contact_stiffness
     cat.contact_stiffness = kc
     panto = NewmarkPantograph(pantograph, dt, kc)
+    _monolithic_rest(cat, panto, x0)
+    return _monolithic_steps(cat, panto, speed, dt, x0, x1)
+
+
+def _monolithic_rest(cat, panto: NewmarkPantograph, x0: float) -> None:
+    """Put line and pantograph in their joint static equilibrium at ``x0``."""
     f = panto.static_force(0.0)
     for _ in range(20):
         cat.reset(x0, f)
@@ -750,6 +756,11 @@ def simulate_monolithic(cat, pantograph: Pantograph, *, speed: float, dt: float,
         f = f_new
     cat.reset(x0, f)
     panto.settle(cat.wire()[0])
+
+
+def _monolithic_steps(cat, panto: NewmarkPantograph, speed: float, dt: float, x0: float,
+                      x1: float) -> dict:
+    """Step line and pantograph together from ``x0`` to ``x1``; the histories."""
     n = int(round((x1 - x0) / (speed * dt)))
     out = np.empty((n, 5))
     windowed = hasattr(cat, 'support_uplift_at')

@@ -1,52 +1,13 @@
 """Finite-element catenary of any length: a window of spans that moves with the pantographs.
 
-The line is a section of identical spans (the EN 50318 line's), either as configured
-(finite, anchored at both ends) or repeated without end (``line.repeat``). Only a
-window of spans around the contact points is modelled, with :class:`.fem.FemCatenary`
-on a mesh of the window; where the window's end is not the line's anchor it is open:
-the support's springs, the wires' wave impedances sqrt(T rho) as end dashpots and a
-mass-proportional damping layer over the outer ``absorber_spans`` + ``tail_spans``
-spans, the outer ``tail_spans`` meshed coarsely (``tail_element``, 2.2 m), so the waves
-leave the window with small reflection (the absorbing-boundary idea of the TU Wien
-real-time catenary: Aschauer, Schirrer & Jakubek, "Realtime-capable FE-based railway
-catenary emulation", 2016-2017, which uses moving coordinates; here the window jumps
-by whole spans instead, so the meshes, the matrices and their factors never change).
-
-Why the tail: measured against fixed lines long enough that nothing comes back
-(docs/en50318.md, section 10), the reflection came from the open ends, the front
-mostly, in the 1-8.5 Hz passbands of the contact wire loaded by the messenger's span
-resonances: a short layer lets those waves through almost undamped and the end
-dashpot, whose impedance differs from that band's Bloch impedance, reflects them
-(22 % of s pointwise at 250 km/h with 4 layer spans); a stronger short layer reflects
-from its own gradient. A long, strong layer with a gentle gradient absorbs them, and
-on a mesh that resolves only that band (6 elements per wavelength at 8.5 Hz) it costs
-120 dofs per span instead of 480 (3.1 % at 250 km/h, 2.2 % at 300, 4.9 % at 200 km/h;
-the statistics within 0.03 %).
-
-Moving the window by whole spans keeps the state of the spans kept exactly: the span
-geometry is periodic, so the shift is a relabelling of the degrees of freedom
-(displacement, velocity and acceleration from the static shape, the droppers' slack
-set); the span entering ahead starts at rest in its static shape (starting it with the
-fixed line's own state instead changes nothing: the truncation is not what reflects).
-The spans crossing between the fine mesh and a tail at a shift are interpolated with
-the elements' Hermite functions (``carry_matrix``, built when the run is prepared).
-test/physics/catenary/test_window.py checks the reflection at 250 km/h against a fixed
-line; bench/bench_fem.py --window gives the full comparison.
-
-A line of sections (``line.sections``, the spans of each section differing in length
-and dropper layout, at the same wires and tensions: see ``fem.SECTION_KEYS``) is a
-sequence of spans, repeated as a whole when the line repeats. The window then holds
-the spans of the sequence it lies over, and a shift takes the next spans of the
-sequence ahead: each window start has its own mesh (one per distinct run of spans,
-built once, so at most one per span of the sequence), and the shift is still a
-relabelling, as the spans kept are the same spans with the same mesh and static shape
-(a span's static shape depends on its own supports and droppers only). The damping
-layer of each end covers that end's layer spans, whatever their length.
-The windows' meshes are kept (about 1.4 MB each for the EN 50318 window), their
-factors and contact responses (about 16 MB) only for the ``FACTORS_KEPT`` windows used
-last: a line with more distinct windows factorises again when the window moves into
-one whose factor was dropped (about 0.1 s), so it suits batch and lockstep runs; a
-realtime tick at such a shift overruns.
+The line is a section of identical spans (or a sequence of sections, ``line.sections``),
+as configured (finite, anchored at both ends) or repeated without end (``line.repeat``).
+Only a window of spans around the contact points is modelled, with
+:class:`.fem.FemCatenary` on the window's mesh; an end that is not the line's anchor is
+open (end springs, wave-impedance dashpots and a damping layer over ``absorber_spans`` +
+``tail_spans`` spans, the tail meshed coarsely), so the waves leave with small
+reflection. The window jumps by whole spans, a relabelling of the degrees of freedom,
+so meshes and factors never change. docs/en50318.md, section 10, gives why and how far.
 """
 
 from __future__ import annotations
@@ -180,6 +141,24 @@ def carry_matrix(old: FemCatenary, new: FemCatenary, shift: int) -> scipy.sparse
     return P
 
 
+def _check_window(behind, ahead, absorber_spans, tail_spans, tail_element,
+                  where: str) -> tuple[int, int]:
+    """Raise on a bad ``window:`` value; return the tail spans (rear, front)."""
+    if behind < 1 or ahead < 1:
+        raise ConfigError(f'{where}: window.behind and window.ahead must be >= 1, got '
+                          f'{behind} and {ahead}')
+    if absorber_spans < 0:
+        raise ConfigError(f'{where}: window.absorber_spans must be >= 0, '
+                          f'got {absorber_spans}')
+    tails = tuple(int(t) for t in np.broadcast_to(np.asarray(tail_spans, dtype=int), 2))
+    if min(tails) < 0:
+        raise ConfigError(f'{where}: window.tail_spans must be >= 0, got {tail_spans}')
+    if not tail_element > 0:
+        raise ConfigError(f'{where}: window.tail_element must be > 0 m, '
+                          f'got {tail_element}')
+    return tails
+
+
 class MovingWindowFem(SpanLayout, Catenary):
     """The FE line of :mod:`.fem` on a window of spans that follows the contact points.
 
@@ -201,18 +180,7 @@ class MovingWindowFem(SpanLayout, Catenary):
                  tail_spans: int | tuple[int, int] = 6, tail_element: float = 2.2,
                  repeat: bool = False, name: str = '', where: str = 'fem',
                  sections: list[tuple[str, dict]] | None = None):
-        if behind < 1 or ahead < 1:
-            raise ConfigError(f'{where}: window.behind and window.ahead must be >= 1, got '
-                              f'{behind} and {ahead}')
-        if absorber_spans < 0:
-            raise ConfigError(f'{where}: window.absorber_spans must be >= 0, '
-                              f'got {absorber_spans}')
-        tails = tuple(int(t) for t in np.broadcast_to(np.asarray(tail_spans, dtype=int), 2))
-        if min(tails) < 0:
-            raise ConfigError(f'{where}: window.tail_spans must be >= 0, got {tail_spans}')
-        if not tail_element > 0:
-            raise ConfigError(f'{where}: window.tail_element must be > 0 m, '
-                              f'got {tail_element}')
+        tails = _check_window(behind, ahead, absorber_spans, tail_spans, tail_element, where)
         self.name = name
         self.where = where
         self.kw = dict(line_kwargs)
@@ -229,21 +197,7 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.tail_element = float(tail_element)
         #: Spans of each open end's damping layer (fine absorber spans and coarse tail).
         self.layer_spans = tuple(self.absorber_spans + t for t in tails)
-        cw = self.kw['contact_wire']
-        c = math.sqrt(cw['tension'] / cw['mass'])
-        # Quadratic ramp to alpha_max over the layer: a wave crossing it and back keeps
-        # exp(-alpha_max L / (3 c)) of its amplitude (in the line's frame). Without a
-        # tail alpha_max = 0.62 c / L (81 % back, the dashpot takes the rest); with one,
-        # the layer keeps that 4-span layer's largest gradient and absorbs more (27 %
-        # back over 10 spans), since the dashpot reflects the 1-8.5 Hz band
-        # (docs/en50318.md, 10).
-        self._c = c
-        self._strength = None if absorber_strength is None else float(absorber_strength)
-        La = self.layer_spans[1] * self.span
-        #: The front layer's alpha_max (1/s).
-        self.absorber_strength = (self._strength if self._strength is not None
-                                  else (self._default_strength(La, tails[1]) if La > 0
-                                        else 0.0))
+        self._set_layer_strength(absorber_strength)
         self._eval = self.kw.get('evaluation_spans')
         self.contact_stiffness = float(self.kw.get('contact_stiffness', 50_000.0))
         self.coupling = self.kw.get('coupling', 'force')
@@ -266,6 +220,24 @@ class MovingWindowFem(SpanLayout, Catenary):
         window.pop('moving', None)
         return cls(kw, repeat=repeat, name=name, where=kw['where'], sections=section_kw,
                    **window)
+
+    def _set_layer_strength(self, absorber_strength: float | None) -> None:
+        """Set the front layer's alpha_max: ``absorber_strength``, or the default."""
+        cw = self.kw['contact_wire']
+        c = math.sqrt(cw['tension'] / cw['mass'])
+        # Quadratic ramp to alpha_max over the layer: a wave crossing it and back keeps
+        # exp(-alpha_max L / (3 c)) of its amplitude (in the line's frame). Without a
+        # tail alpha_max = 0.62 c / L (81 % back, the dashpot takes the rest); with one,
+        # the layer keeps that 4-span layer's largest gradient and absorbs more (27 %
+        # back over 10 spans), since the dashpot reflects the 1-8.5 Hz band
+        # (docs/en50318.md, 10).
+        self._c = c
+        self._strength = None if absorber_strength is None else float(absorber_strength)
+        La = self.layer_spans[1] * self.span
+        #: The front layer's alpha_max (1/s).
+        self.absorber_strength = (self._strength if self._strength is not None
+                                  else (self._default_strength(La, self.tail_spans[1])
+                                        if La > 0 else 0.0))
 
     def _default_strength(self, La: float, tail: int) -> float:
         """Layer strength alpha_max (1/s) of a layer ``La`` metres long."""
