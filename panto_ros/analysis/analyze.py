@@ -522,6 +522,39 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
                     ) -> Result:
     """Run :func:`analyze_bag` on an open reader."""
     from panto_ros.analysis import bagdata as bd
+    topics, want, use_odo, has_head = _bag_topics(reader, options, topics)
+    geometry = bd.line_geometry(reader, topics.geometry)
+    geometry_source = 'bag' if geometry else None
+    if geometry is None and catenary is not None:
+        geometry = geometry_from_catenary(catenary)
+        geometry_source = 'catenary config'
+    n_total = reader.topics()[topics.force][1]
+    if total:
+        total(n_total)
+    if n_total == 0:
+        raise bd.BagError(f'{reader.path}: topic {topics.force!r} has no messages')
+    ana = ForceAnalysis(options, geometry)
+    runs = RunCheck()
+    clock = _stream_bag(reader, want, topics, ana, runs, progress)
+    result = ana.finish()
+    run_check, checked, notes = _bag_notes(reader, topics, runs, clock, notes)
+    result.info.update({
+        'bag': str(path), 'topics': {
+            'force': topics.force, 'odometry': topics.odometry if use_odo else None,
+            'panhead': topics.head if has_head else None,
+            'geometry': geometry_source},
+        'time_source': clock.describe(), 'recovered': reader.recovered,
+        'integrity': checked, 'runs': run_check, 'warnings': notes})
+    result.info.update(bag_verdict(reader, ana, result, use_odo))
+    return result
+
+
+def _bag_topics(reader, options, topics: Topics) -> tuple[Topics, dict, bool, bool]:
+    """Find the topics to read as recorded; (names, type per topic, odometry?, panhead?).
+
+    The odometry is needed unless a speed is given; the panhead only for the figures.
+    """
+    from panto_ros.analysis import bagdata as bd
     names = Topics(force=bd.require(reader, topics.force, bd.WRENCH),
                    odometry=topics.odometry, head=topics.head, geometry=topics.geometry)
     listing = reader.topics()
@@ -532,11 +565,6 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
         if listing[names.odometry][1] == 0:
             raise bd.BagError(f'{reader.path}: topic {names.odometry!r} has no messages; '
                               f'give --speed')
-    geometry = bd.line_geometry(reader, topics.geometry)
-    geometry_source = 'bag' if geometry else None
-    if geometry is None and catenary is not None:
-        geometry = geometry_from_catenary(catenary)
-        geometry_source = 'catenary config'
     want = {names.force: bd.WRENCH}
     if use_odo:
         want[names.odometry] = bd.ODOMETRY
@@ -546,15 +574,15 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
     if has_head:
         names.head = head
         want[head] = bd.JOINT_STATE
-    topics = names
-    n_total = listing[topics.force][1]
-    if total:
-        total(n_total)
-    if n_total == 0:
-        raise bd.BagError(f'{reader.path}: topic {topics.force!r} has no messages')
-    ana = ForceAnalysis(options, geometry)
+    return names, want, use_odo, has_head
+
+
+def _stream_bag(reader, want: dict, topics: Topics, ana: ForceAnalysis, runs: RunCheck,
+                progress):
+    """Feed the bag's messages to ``ana`` and ``runs`` in time order; return the clock."""
+    from panto_ros.analysis import bagdata as bd
     clock = bd.Clock()
-    runs = RunCheck()
+
     def take(topic, t, cols):
         if topic == topics.force:
             runs.add(cols['stamp'], cols.get('frame_id', ''))
@@ -571,7 +599,12 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
             take(topic, t, block)
     for topic, t, block in clock.flush():
         take(topic, t, block)
-    result = ana.finish()
+    return clock
+
+
+def _bag_notes(reader, topics: Topics, runs: RunCheck, clock, notes: list[str]):
+    """Judge the bag's runs and integrity; return (run check, integrity, notes)."""
+    from panto_ros.analysis import bagdata as bd
     geo_count, run_ids = bd.geometry_run_ids(reader, topics.geometry)
     run_check = runs.report(geo_count, run_ids, topics.force,
                             bd.resolve_topic(reader, topics.geometry) or topics.geometry,
@@ -588,15 +621,7 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
                      f'messages in {checked["damaged_chunks"]} damaged chunks '
                      f'(force: {checked["force_messages_lost"]}); the report covers '
                      f'the intact chunks only')
-    result.info.update({
-        'bag': str(path), 'topics': {
-            'force': topics.force, 'odometry': topics.odometry if use_odo else None,
-            'panhead': topics.head if has_head else None,
-            'geometry': geometry_source},
-        'time_source': clock.describe(), 'recovered': reader.recovered,
-        'integrity': checked, 'runs': run_check, 'warnings': notes})
-    result.info.update(bag_verdict(reader, ana, result, use_odo))
-    return result
+    return run_check, checked, notes
 
 
 DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'

@@ -1,28 +1,12 @@
 """``panto replay BAG``: publish a recorded bag with its original timing and /clock.
 
-Like ``ros2 bag play`` (rosbag2 jazzy, ``rosbag2_transport/player.cpp``) for what this
-project needs: every recorded message is published as the raw CDR bytes that were
-recorded (rclpy's ``Publisher.publish`` sends ``bytes`` as a serialized message), in
-log-time order, spaced by the recorded receive times divided by ``--rate``.
-
-``/clock`` (rosgraph_msgs/Clock) lets nodes with ``use_sim_time`` run on the recorded
-time line. By default a bag that holds ``/clock`` (a lockstep run: the simulation time)
-has it replayed as recorded; any other bag gets a synthesized ``/clock`` carrying the
-bag time (the recorded receive times), published before each message whose time is
-ahead of the last clock and at ``--clock-hz`` while waiting in gaps. ``--clock`` forces
-the synthesized clock (the recorded ``/clock`` is then not replayed); ``--no-clock``
-publishes nothing on ``/clock``. Each ``--loop`` pass starts the clock again at the start
-of the bag, as ``ros2 bag play --loop`` does.
-
-Publishers offer the QoS the recorded publishers offered when they all agree on it
-(rosbag2's ``adapt_offer_to_recorded_offers``), else reliable / volatile; history is
-keep-last with a deep queue.
-
-Damaged bags: every CRC is checked while the bag is read; a damaged chunk is skipped with
-a warning that names it (chunk, byte offset, time range, messages lost) and the intact
-chunks are played. ``--strict`` first checks every chunk and refuses to play a damaged
-bag (exit 3). Exit status: 0 played, 2 bad option or unreadable bag, 3 damaged bag with
-``--strict``, 130 interrupted.
+Like ``ros2 bag play`` for what this project needs: every recorded message is published
+as its recorded CDR bytes, in log-time order, spaced by the recorded receive times
+divided by ``--rate``, with the QoS the recorded publishers offered. ``/clock`` is the
+recorded one (a lockstep run) or one synthesized from the bag time; ``--clock`` and
+``--no-clock`` choose. Damaged chunks are skipped with a warning; ``--strict`` refuses a
+damaged bag. docs/bags.md, "Replaying a bag", gives the details. Exit status: 0 played,
+2 bad option or unreadable bag, 3 damaged bag with ``--strict``, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -165,29 +149,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    try:
-        reader = BagReader(args.bag)
-        topics = list(args.topics) if args.topics else list(reader.topics())
-        for t in topics:
-            reader.topic_type(t)  # BagError listing the bag's topics if absent
-        if args.strict and reader.verify():
-            lost = reader.messages_lost
-            print(f'panto replay: --strict: {args.bag} is damaged '
-                  f'({len(reader.damage)} regions, '
-                  f'{"an unknown number of" if lost is None else lost} messages lost); '
-                  f'not playing it', file=sys.stderr)
-            reader.close()
-            return EXIT_DAMAGED
-    except BagError as exc:
-        print(f'panto replay: {exc}', file=sys.stderr)
-        return 2
-    recorded_clock = '/clock' in reader.topics()
-    synthesize = args.clock if args.clock is not None else not recorded_clock
-    if '/clock' in topics and (args.clock is not None):
-        topics.remove('/clock')  # --clock: ours replaces it; --no-clock: none at all
-    elif recorded_clock and args.clock is None and args.topics:
-        if '/clock' not in topics:
-            topics.append('/clock')  # keep the recorded time line with a topic selection
+    opened = _open_bag(args)
+    if isinstance(opened, int):
+        return opened
+    reader, topics = opened
+    synthesize = _clock_topics(args, reader, topics)
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -198,32 +164,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         node = rclpy.create_node('panto_replay')
         player = Player(node, reader, topics, synthesize)
-        if args.wait_for_subscribers > 0 and not player.wait_for_subscribers(
-                args.wait_for_subscribers, args.wait_timeout):
-            node.get_logger().warn(
-                f'fewer than {args.wait_for_subscribers} subscribers after '
-                f'{args.wait_timeout} s; playing anyway')
-        if args.delay > 0:
-            time.sleep(args.delay)
-        period = 1.0 / args.clock_hz if args.clock_hz > 0 else 0.01
-        passes = 0
-        while True:
-            player.play_once(args.rate, period)
-            passes += 1
-            if not args.loop:
-                break
-        if not player.flush():
-            node.get_logger().warn('some reliable subscribers did not acknowledge every '
-                                   'message within 5 s')
-        print(f'panto replay: published {player.published} messages from {args.bag} '
-              f'({passes} pass{"es" if passes > 1 else ""})', file=sys.stderr)
-        damage = reader.damage
-        if damage:
-            lost = reader.messages_lost
-            print(f'panto replay: warning: {args.bag} is damaged: skipped '
-                  f'{sum(1 for d in damage if d.region == "chunk")} damaged chunks, '
-                  f'{"an unknown number of" if lost is None else lost} messages lost',
-                  file=sys.stderr)
+        _play(args, node, player)
     except (KeyboardInterrupt, ExternalShutdownException):
         rc = 130
     except BagError as exc:
@@ -242,3 +183,66 @@ def _run(args: argparse.Namespace) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return rc
+
+
+def _open_bag(args: argparse.Namespace):
+    """Open the bag and check the topics asked for; (reader, topics), or an exit status."""
+    try:
+        reader = BagReader(args.bag)
+        topics = list(args.topics) if args.topics else list(reader.topics())
+        for t in topics:
+            reader.topic_type(t)  # BagError listing the bag's topics if absent
+        if args.strict and reader.verify():
+            lost = reader.messages_lost
+            print(f'panto replay: --strict: {args.bag} is damaged '
+                  f'({len(reader.damage)} regions, '
+                  f'{"an unknown number of" if lost is None else lost} messages lost); '
+                  f'not playing it', file=sys.stderr)
+            reader.close()
+            return EXIT_DAMAGED
+    except BagError as exc:
+        print(f'panto replay: {exc}', file=sys.stderr)
+        return 2
+    return reader, topics
+
+
+def _clock_topics(args: argparse.Namespace, reader: BagReader, topics: list[str]) -> bool:
+    """Settle /clock among ``topics`` (in place); whether to synthesize it."""
+    recorded_clock = '/clock' in reader.topics()
+    synthesize = args.clock if args.clock is not None else not recorded_clock
+    if '/clock' in topics and (args.clock is not None):
+        topics.remove('/clock')  # --clock: ours replaces it; --no-clock: none at all
+    elif recorded_clock and args.clock is None and args.topics:
+        if '/clock' not in topics:
+            topics.append('/clock')  # keep the recorded time line with a topic selection
+    return synthesize
+
+
+def _play(args: argparse.Namespace, node, player: Player) -> None:
+    """Wait for subscribers, play the bag (``--loop``: again and again) and report."""
+    if args.wait_for_subscribers > 0 and not player.wait_for_subscribers(
+            args.wait_for_subscribers, args.wait_timeout):
+        node.get_logger().warn(
+            f'fewer than {args.wait_for_subscribers} subscribers after '
+            f'{args.wait_timeout} s; playing anyway')
+    if args.delay > 0:
+        time.sleep(args.delay)
+    period = 1.0 / args.clock_hz if args.clock_hz > 0 else 0.01
+    passes = 0
+    while True:
+        player.play_once(args.rate, period)
+        passes += 1
+        if not args.loop:
+            break
+    if not player.flush():
+        node.get_logger().warn('some reliable subscribers did not acknowledge every '
+                               'message within 5 s')
+    print(f'panto replay: published {player.published} messages from {args.bag} '
+          f'({passes} pass{"es" if passes > 1 else ""})', file=sys.stderr)
+    damage = player.reader.damage
+    if damage:
+        lost = player.reader.messages_lost
+        print(f'panto replay: warning: {args.bag} is damaged: skipped '
+              f'{sum(1 for d in damage if d.region == "chunk")} damaged chunks, '
+              f'{"an unknown number of" if lost is None else lost} messages lost',
+              file=sys.stderr)
