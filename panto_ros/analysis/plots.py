@@ -111,6 +111,14 @@ def write_all(data: dict, folder: str | os.PathLike, title: str = '') -> list[st
                           data['window'], 'panhead displacement (mm)',
                           f'{title} panhead displacement', scale=1e3, path=path)
         written.append(str(path))
+    written.append(_histogram(plt, data, folder / 'force_histogram.png', title, filt))
+    written.append(_spectrum(plt, data, folder / 'force_spectrum.png', title))
+    return written
+
+
+def _histogram(plt, data: dict, path: Path, title: str, filt: str) -> str:
+    """Write the force distribution in the window, Fm, s and the extremes marked."""
+    rep = data['report']
     edges, counts = data['hist']
     fig, ax = plt.subplots(figsize=(7, 4.5))
     if counts.size:
@@ -128,10 +136,13 @@ def write_all(data: dict, folder: str | os.PathLike, title: str = '') -> list[st
     ax.set_title(f'{title} force distribution in the evaluation window ({filt})', fontsize=10)
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    path = folder / 'force_histogram.png'
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    written.append(str(path))
+    return str(path)
+
+
+def _spectrum(plt, data: dict, path: Path, title: str) -> str:
+    """Write the Welch spectrum of the raw force, its dominant frequency named."""
     freqs, psd = data['spectrum']
     fig, ax = plt.subplots(figsize=(7, 4.5))
     f_dom = data['f_dom']
@@ -150,11 +161,9 @@ def write_all(data: dict, folder: str | os.PathLike, title: str = '') -> list[st
                  fontsize=10)
     ax.grid(True, which='both', alpha=0.3)
     fig.tight_layout()
-    path = folder / 'force_spectrum.png'
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    written.append(str(path))
-    return written
+    return str(path)
 
 
 def require_matplotlib(option: str) -> None:

@@ -1,36 +1,12 @@
 """Parameter studies on the batch simulator: one parameter over a list of values.
 
 A study names a pantograph and a catenary config, a train speed, and the parameter to
-vary: ``pantograph.<key>`` or ``catenary.<key>`` with the dotted override keys of
-:mod:`panto_ros.config` (``pantograph.masses.1``, ``catenary.k0``), ``speed``
-(km/h), or ``seed``: the seed of the study's geometry deviation (``deviation:``, a
-file of config/deviations), a Monte Carlo study of the line as built. A seed study also
-runs the ideal line (no deviation) and gives the spread of each figure over the seeds
-against it (:func:`spread`). Every point is built before any run starts, so an
-unknown parameter or a value the model rejects is an error naming it, and nothing
-half-runs.
-
-The runs are independent and deterministic: they go to a process pool on this machine
-(BLAS pinned to one thread in each worker, since the per-step solves are tiny) or to a
-Dask distributed scheduler (``cluster=ADDRESS``). Both call the same worker function on
-the same inputs, so the tables agree to the last bit.
-
-Study file (YAML)::
-
-    pantograph: monorail          # shipped name or path
-    catenary: monorail_rail
-    speed: 40                     # km/h (unless the parameter is speed)
-    distance: null                # m; null: the whole line
-    parameter: pantograph.masses.1
-    values: [1, 3, 5, 7]          # or range: [1, 7, 4] (start, stop, count)
-    filter: 20                    # Hz low-pass for the statistics; null: none
-    window: default               # the line's evaluation window; null; or [a, b] m
-    profile: monorail             # limit checks: en50367 or monorail
-    set: {pantograph.masses.0: 10}  # fixed overrides for every run (optional)
-    deviation: psd_5mm            # the line as built (optional; FE line)
-    seed: 3                       # its seed, unless the parameter is seed
-    dt: 0.001                     # s (optional)
-    substeps: 4                   # (optional)
+vary: ``pantograph.<key>`` or ``catenary.<key>`` (the dotted override keys of
+:mod:`panto_ros.config`), ``speed`` (km/h), or ``seed``: the seed of the study's
+geometry deviation, a Monte Carlo study of the line as built, run against the ideal
+line (:func:`spread`). Every point is built before any run starts, so a bad parameter or
+value is an error naming it and nothing half-runs. The runs go to a process pool or a
+Dask scheduler, with the same results to the last bit. The study file: docs/studies.md.
 """
 
 from __future__ import annotations
@@ -176,7 +152,7 @@ def parse_window(value) -> Any:
 
 
 def load_study(path: str | os.PathLike) -> Study:
-    """Read a study file (see the module docstring); errors name the file and key."""
+    """Read a study file (docs/studies.md); errors name the file and key."""
     path = Path(path)
     if not path.is_file():
         shipped = config.config_dir() / 'studies' / f'{path}.yaml'
@@ -296,6 +272,22 @@ def _typed(raw_cfg: dict, key: str, value: float):
 def plan(study: Study) -> list[RunSpec]:
     """Build and check every point of ``study``; raise before anything runs."""
     from panto_ros.physics.simulation import simulate  # noqa: F401 - import errors early
+    target, key = _check_study(study)
+    raw = {'pantograph': config.load_raw('pantographs', study.pantograph),
+           'catenary': config.load_raw('catenaries', study.catenary)}
+    fixed = _fixed_overrides(study, raw)
+    if target != SPEED and study.speed is None:
+        raise ConfigError('a train speed (km/h) is needed when the parameter is not speed')
+    specs = [_plan_point(study, i, value, target, key, raw, fixed)
+             for i, value in enumerate(study.values)]
+    if target == SEED and all(s.infeasible for s in specs):
+        raise ConfigError(f'no seed of {study.deviation} gives a line the FE model can build '
+                          f'(the first: {specs[0].infeasible})')
+    return specs
+
+
+def _check_study(study: Study) -> tuple[str, str]:
+    """Check the study's own settings; return the swept parameter's (target, key)."""
     if study.profile not in ('en50367', 'monorail'):
         raise ConfigError(f'limit profile {study.profile!r}: known en50367, monorail')
     if study.filter_hz is not None and not 0 < study.filter_hz < 0.5 / study.dt:
@@ -313,8 +305,11 @@ def plan(study: Study) -> list[RunSpec]:
         raise ConfigError("the parameter is 'seed': a fixed 'seed' as well is ambiguous")
     if study.seed is not None and study.deviation is None:
         raise ConfigError("'seed' draws a geometry deviation: give a 'deviation' too")
-    raw = {'pantograph': config.load_raw('pantographs', study.pantograph),
-           'catenary': config.load_raw('catenaries', study.catenary)}
+    return target, key
+
+
+def _fixed_overrides(study: Study, raw: dict) -> dict:
+    """Return the study's ``set`` values as overrides per target, integers kept."""
     fixed = {'pantograph': {}, 'catenary': {}}
     for name, value in study.fixed.items():
         t, k = _split_target(str(name))
@@ -322,55 +317,62 @@ def plan(study: Study) -> list[RunSpec]:
             raise ConfigError(f"{t!r} is set with its own option, not in 'set'")
         # --set gives numbers as floats: keep integer parameters integers
         fixed[t][k] = _typed(raw[t], k, value) if isinstance(value, float) else value
-    if target != SPEED and study.speed is None:
-        raise ConfigError('a train speed (km/h) is needed when the parameter is not speed')
-    specs = []
-    for i, value in enumerate(study.values):
-        if not math.isfinite(value):
-            raise ConfigError(f'sweep value {value!r} is not finite')
-        over = {'pantograph': dict(fixed['pantograph']), 'catenary': dict(fixed['catenary'])}
-        speed = study.speed
-        seed = study.seed
-        if target == SPEED:
-            speed = value
-        elif target == SEED:
-            if value != int(value) or value < 0:
-                raise ConfigError(f'seed {value!r}: seeds are whole numbers >= 0')
-            seed = int(value)
-        else:
-            over[target][key] = _typed(raw[target], key, value)
-        if speed is None or not speed > 0:
-            raise ConfigError(f'train speed must be > 0 km/h, got {speed!r}')
-        what = f'{study.parameter} = {value:g}'
-        infeasible = None
-        try:
-            config.load_pantograph(study.pantograph, over['pantograph'])
-            line = config.load_catenary(study.catenary, over['catenary'],
-                                        **_deviation_kw(study.deviation, seed))
-        except InfeasibleDeviation as exc:
-            if target != SEED:
-                raise ConfigError(f'sweep point {what}: {exc}') from None
-            infeasible = str(exc)   # a property of this draw: counted, not run
-            line = config.load_catenary(study.catenary, over['catenary'])
-        except (ConfigError, ValueError) as exc:
+    return fixed
+
+
+def _plan_point(study: Study, i: int, value, target: str, key: str, raw: dict,
+                fixed: dict) -> RunSpec:
+    """Build and check point ``i`` (the parameter at ``value``) of ``study``."""
+    if not math.isfinite(value):
+        raise ConfigError(f'sweep value {value!r} is not finite')
+    over = {'pantograph': dict(fixed['pantograph']), 'catenary': dict(fixed['catenary'])}
+    speed = study.speed
+    seed = study.seed
+    if target == SPEED:
+        speed = value
+    elif target == SEED:
+        if value != int(value) or value < 0:
+            raise ConfigError(f'seed {value!r}: seeds are whole numbers >= 0')
+        seed = int(value)
+    else:
+        over[target][key] = _typed(raw[target], key, value)
+    if speed is None or not speed > 0:
+        raise ConfigError(f'train speed must be > 0 km/h, got {speed!r}')
+    what = f'{study.parameter} = {value:g}'
+    line, infeasible = _point_line(study, what, over, seed, target)
+    if study.distance is not None:
+        if not study.distance > 0:
+            raise ConfigError(f'distance must be > 0 m, got {study.distance!r}')
+        if study.distance > line.length + 1e-9:
+            raise ConfigError(f'sweep point {what}: the line is {line.length:g} m long; '
+                              f'cannot run {study.distance:g} m')
+    return RunSpec(
+        index=i, value=float(value), pantograph=study.pantograph,
+        catenary=study.catenary, pantograph_overrides=over['pantograph'],
+        catenary_overrides=over['catenary'], speed_kmh=float(speed),
+        distance=study.distance, filter_hz=study.filter_hz, window=study.window,
+        profile=study.profile, dt=study.dt, substeps=study.substeps,
+        deviation=study.deviation, seed=seed, infeasible=infeasible)
+
+
+def _point_line(study: Study, what: str, over: dict, seed, target: str):
+    """Load a point's models; return (its line, why its deviation is infeasible or None).
+
+    An infeasible draw of a seed sweep is a property of that draw: counted, not run.
+    """
+    infeasible = None
+    try:
+        config.load_pantograph(study.pantograph, over['pantograph'])
+        line = config.load_catenary(study.catenary, over['catenary'],
+                                    **_deviation_kw(study.deviation, seed))
+    except InfeasibleDeviation as exc:
+        if target != SEED:
             raise ConfigError(f'sweep point {what}: {exc}') from None
-        if study.distance is not None:
-            if not study.distance > 0:
-                raise ConfigError(f'distance must be > 0 m, got {study.distance!r}')
-            if study.distance > line.length + 1e-9:
-                raise ConfigError(f'sweep point {what}: the line is {line.length:g} m long; '
-                                  f'cannot run {study.distance:g} m')
-        specs.append(RunSpec(
-            index=i, value=float(value), pantograph=study.pantograph,
-            catenary=study.catenary, pantograph_overrides=over['pantograph'],
-            catenary_overrides=over['catenary'], speed_kmh=float(speed),
-            distance=study.distance, filter_hz=study.filter_hz, window=study.window,
-            profile=study.profile, dt=study.dt, substeps=study.substeps,
-            deviation=study.deviation, seed=seed, infeasible=infeasible))
-    if target == SEED and all(s.infeasible for s in specs):
-        raise ConfigError(f'no seed of {study.deviation} gives a line the FE model can build '
-                          f'(the first: {specs[0].infeasible})')
-    return specs
+        infeasible = str(exc)
+        line = config.load_catenary(study.catenary, over['catenary'])
+    except (ConfigError, ValueError) as exc:
+        raise ConfigError(f'sweep point {what}: {exc}') from None
+    return line, infeasible
 
 
 def _deviation_kw(deviation, seed) -> dict:
@@ -603,44 +605,9 @@ def plot(rows: list[dict], path: str | os.PathLike, study: Study,
                              dtype=float)
     mk = 'o' if study.parameter == SEED else 'o-'
     fig, axes = plt.subplots(5, 1, figsize=(7, 11), sharex=True)
-    empty = [r['value'] for r in rows if r.get('status') == NO_DATA]
-    for a in axes:
-        for v in empty:
-            a.axvline(v, color='0.6', ls=':', lw=1.0)
-    for v in empty:
-        axes[0].annotate(NO_DATA, (v, 0.5), xycoords=('data', 'axes fraction'), rotation=90,
-                         ha='right', va='center', fontsize=8, color='0.4')
-    ax = axes[0]
-    ax.plot(x, get('fm'), mk, label='Fm')
-    if study.profile == 'en50367':
-        v = np.array([r['speed_kmh'] for r in rows])
-        if study.parameter == SPEED:
-            vv = np.linspace(x.min(), x.max(), 200)
-            ax.plot(vv, 0.00097 * vv ** 2 + 70, 'r--', label='EN 50367 max')
-            ax.plot(vv, 0.00047 * vv ** 2 + 60, 'r:', label='EN 50367 min')
-        else:
-            ax.plot(x, get('fm_limit_high'), 'r--', label=f'EN 50367 max ({v[0]:g} km/h)')
-            ax.plot(x, get('fm_limit_low'), 'r:', label=f'EN 50367 min ({v[0]:g} km/h)')
-    else:
-        ax.axhspan(49.0, 69.0, color='g', alpha=0.1, label='optimum 59 +/- 10 N')
-    ax.set_ylabel('Fm (N)')
-    ax.legend(fontsize=8)
-    axes[1].plot(x, get('s'), mk)
-    if study.profile == 'en50367':
-        axes[1].plot(x, 0.3 * get('fm'), 'r--', label='0.3 Fm')
-        axes[1].legend(fontsize=8)
-    axes[1].set_ylabel('s (N)')
-    axes[2].plot(x, get('min'), mk, label='min')
-    axes[2].plot(x, get('stat_min'), 's--', label='Fm - 3 s')
-    axes[3].plot(x, get('max'), mk, label='max')
-    axes[3].plot(x, get('stat_max'), 's--', label='Fm + 3 s')
-    if study.profile == 'monorail':
-        axes[2].axhline(44.0, color='r', ls='--', label='44 N')
-        axes[3].axhline(79.0, color='r', ls='--', label='79 N')
-    axes[2].set_ylabel('min (N)')
-    axes[3].set_ylabel('max (N)')
-    axes[2].legend(fontsize=8)
-    axes[3].legend(fontsize=8)
+    _mark_no_data(axes, rows)
+    _plot_mean(axes[0], x, get, mk, study, rows)
+    _plot_spread(axes[1:4], x, get, mk, study)
     axes[4].plot(x, 100 * get('offline_rate'), mk)
     axes[4].set_ylabel('off-line rate (%)')
     axes[4].set_xlabel(axis_label(study.parameter))
@@ -659,6 +626,56 @@ def plot(rows: list[dict], path: str | os.PathLike, study: Study,
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _mark_no_data(axes, rows: list[dict]) -> None:
+    """Mark the points that gave no data with a dotted line on every panel."""
+    empty = [r['value'] for r in rows if r.get('status') == NO_DATA]
+    for a in axes:
+        for v in empty:
+            a.axvline(v, color='0.6', ls=':', lw=1.0)
+    for v in empty:
+        axes[0].annotate(NO_DATA, (v, 0.5), xycoords=('data', 'axes fraction'), rotation=90,
+                         ha='right', va='center', fontsize=8, color='0.4')
+
+
+def _plot_mean(ax, x, get, mk: str, study: Study, rows: list[dict]) -> None:
+    """Plot Fm with the profile's limits (EN 50367's band, or the monorail optimum)."""
+    ax.plot(x, get('fm'), mk, label='Fm')
+    if study.profile == 'en50367':
+        v = np.array([r['speed_kmh'] for r in rows])
+        if study.parameter == SPEED:
+            vv = np.linspace(x.min(), x.max(), 200)
+            ax.plot(vv, 0.00097 * vv ** 2 + 70, 'r--', label='EN 50367 max')
+            ax.plot(vv, 0.00047 * vv ** 2 + 60, 'r:', label='EN 50367 min')
+        else:
+            ax.plot(x, get('fm_limit_high'), 'r--', label=f'EN 50367 max ({v[0]:g} km/h)')
+            ax.plot(x, get('fm_limit_low'), 'r:', label=f'EN 50367 min ({v[0]:g} km/h)')
+    else:
+        ax.axhspan(49.0, 69.0, color='g', alpha=0.1, label='optimum 59 +/- 10 N')
+    ax.set_ylabel('Fm (N)')
+    ax.legend(fontsize=8)
+
+
+def _plot_spread(axes, x, get, mk: str, study: Study) -> None:
+    """Plot s, min and max (with Fm -/+ 3 s) on three panels, with the profile's limits."""
+    ax_s, ax_min, ax_max = axes
+    ax_s.plot(x, get('s'), mk)
+    if study.profile == 'en50367':
+        ax_s.plot(x, 0.3 * get('fm'), 'r--', label='0.3 Fm')
+        ax_s.legend(fontsize=8)
+    ax_s.set_ylabel('s (N)')
+    ax_min.plot(x, get('min'), mk, label='min')
+    ax_min.plot(x, get('stat_min'), 's--', label='Fm - 3 s')
+    ax_max.plot(x, get('max'), mk, label='max')
+    ax_max.plot(x, get('stat_max'), 's--', label='Fm + 3 s')
+    if study.profile == 'monorail':
+        ax_min.axhline(44.0, color='r', ls='--', label='44 N')
+        ax_max.axhline(79.0, color='r', ls='--', label='79 N')
+    ax_min.set_ylabel('min (N)')
+    ax_max.set_ylabel('max (N)')
+    ax_min.legend(fontsize=8)
+    ax_max.legend(fontsize=8)
 
 
 def format_table(rows: list[dict], parameter: str) -> str:
