@@ -353,11 +353,24 @@ class FrameKinematics:
         Keys: phi1..3 with dphi*, ddphi*; r1..3, g (points as (x, y) tuples) with
         dr*, ddr*, dg, ddg.
         """
-        geo = self.geo
         phi1, phi2, phi3, bx, by, px, py = self._positions(theta, self.branch)
-        c1, s1 = math.cos(phi1), math.sin(phi1)
-        c2, s2 = math.cos(phi2), math.sin(phi2)
-        c3, s3 = math.cos(phi3), math.sin(phi3)
+        trig = (math.cos(phi1), math.sin(phi1), math.cos(phi2), math.sin(phi2),
+                math.cos(phi3), math.sin(phi3))
+        out, a3b = self._points(phi1, phi2, phi3, bx, by, px, py, trig)
+        if order < 1:
+            return out
+        w = (px - bx, py - by)   # the vector B -> D
+        rates, loop = self._rates(trig, a3b, w)
+        out.update(rates)
+        if order < 2:
+            return out
+        out.update(self._accelerations(trig, a3b, w, loop))
+        return out
+
+    def _points(self, phi1, phi2, phi3, bx, by, px, py, trig) -> tuple[dict, tuple]:
+        """Return the bodies' positions and A3 rho_B (the panhead's pivot vector)."""
+        geo = self.geo
+        c1, s1, c2, s2, c3, s3 = trig
         # body-fixed vectors turned into the inertial frame
         # r1 = A1 (-l1/2, 0); r2 = C0 + A2 (-l2/2, 0); r3 = B - A3 rho_B; g = r3 + A3 (l5, 0)
         h1 = 0.5 * geo.l1
@@ -370,14 +383,21 @@ class FrameKinematics:
         g = (r3[0] + geo.l5 * c3, r3[1] + geo.l5 * s3)
         out = {'phi1': phi1, 'phi2': phi2, 'phi3': phi3, 'r1': r1, 'r2': r2, 'r3': r3,
                'g': g, 'B': (bx, by), 'D': (px, py)}
-        if order < 1:
-            return out
+        return out, (a3bx, a3by)
+
+    def _rates(self, trig, a3b, w) -> tuple[dict, tuple]:
+        """Return the first derivatives and the loop's 2 x 2 system with its rates."""
+        geo = self.geo
+        c1, s1, c2, s2, c3, s3 = trig
+        a3bx, a3by = a3b
+        h1 = 0.5 * geo.l1
+        h2 = 0.5 * geo.l2
         # first derivatives: phi1' = -1
         w1 = -1.0
         # B' = -l1 u'(phi1) phi1' with u' = (-s, c)
         bdx, bdy = geo.l1 * s1 * w1, -geo.l1 * c1 * w1
         # loop: D = C0 - l2 u(phi2) = B + w, w = A3 e (vector B -> D)
-        wx, wy = px - bx, py - by
+        wx, wy = w
         # -l2 u'(phi2) phi2' - perp(w) phi3' = B'
         a11, a21 = geo.l2 * s2, -geo.l2 * c2     # column of phi2'
         a12, a22 = wy, -wx                        # column of phi3' (-perp(w) = (wy, -wx))
@@ -390,11 +410,21 @@ class FrameKinematics:
         dr3 = (bdx + a3by * w3, bdy - a3bx * w3)
         ga_x, ga_y = geo.l5 * c3, geo.l5 * s3
         dg = (dr3[0] - ga_y * w3, dr3[1] + ga_x * w3)
-        out.update(dphi1=w1, dphi2=w2, dphi3=w3, dr1=dr1, dr2=dr2, dr3=dr3, dg=dg,
-                   dB=(bdx, bdy))
-        if order < 2:
-            return out
-        # second derivatives (phi1'' = 0): B'' = l1 u(phi1) phi1'^2
+        rates = dict(dphi1=w1, dphi2=w2, dphi3=w3, dr1=dr1, dr2=dr2, dr3=dr3, dg=dg,
+                     dB=(bdx, bdy))
+        return rates, (w1, w2, w3, a11, a12, a21, a22, det)
+
+    def _accelerations(self, trig, a3b, w, loop) -> dict:
+        """Return the second derivatives (phi1'' = 0) from the loop's system."""
+        geo = self.geo
+        c1, s1, c2, s2, c3, s3 = trig
+        a3bx, a3by = a3b
+        wx, wy = w
+        w1, w2, w3, a11, a12, a21, a22, det = loop
+        h1 = 0.5 * geo.l1
+        h2 = 0.5 * geo.l2
+        ga_x, ga_y = geo.l5 * c3, geo.l5 * s3
+        # B'' = l1 u(phi1) phi1'^2
         bddx, bddy = geo.l1 * c1 * w1 * w1, geo.l1 * s1 * w1 * w1
         # -l2 u' phi2'' - perp(w) phi3'' = B'' - w phi3'^2 - l2 u(phi2) phi2'^2
         rx = bddx - wx * w3 * w3 - geo.l2 * c2 * w2 * w2
@@ -407,9 +437,8 @@ class FrameKinematics:
         # r3 = B - A3 rho_B: r3'' = B'' - perp(A3 rho_B) phi3'' + A3 rho_B phi3'^2
         ddr3 = (bddx + a3by * z3 + a3bx * w3 * w3, bddy - a3bx * z3 + a3by * w3 * w3)
         ddg = (ddr3[0] - ga_y * z3 - ga_x * w3 * w3, ddr3[1] + ga_x * z3 - ga_y * w3 * w3)
-        out.update(ddphi1=0.0, ddphi2=z2, ddphi3=z3, ddr1=ddr1, ddr2=ddr2, ddr3=ddr3,
-                   ddg=ddg)
-        return out
+        return dict(ddphi1=0.0, ddphi2=z2, ddphi3=z3, ddr1=ddr1, ddr2=ddr2, ddr3=ddr3,
+                    ddg=ddg)
 
 
 class DynamicConstraints:
