@@ -67,38 +67,53 @@ def run(args) -> int:
         if not args.json:
             print(f'# {case.name}: {case.description}', file=sys.stderr, flush=True)
         rows.extend(validation.run_case(case))
-    if args.update_golden:
-        old = {}
-        try:
-            old = golden.load(args.update_golden)
-        except (OSError, ValueError, KeyError):
-            pass  # a new file: default tolerances
-        try:
-            golden.write(args.update_golden, rows, old)
-        except (OSError, ValueError) as exc:
-            print(f'panto validate: --update-golden {args.update_golden}: {exc}',
-                  file=sys.stderr)
-            return 2
-        print(f'# pinned {len(rows)} rows in {args.update_golden}', file=sys.stderr)
+    if args.update_golden and not _pin(args.update_golden, rows):
+        return 2
     if pinned is not None:
-        moved = golden.compare(rows, pinned, complete=not args.cases)
-        for r in rows:
-            if r.case in moved:
-                r.status = 'failed'
-                r.note = (f'{r.note}; ' if r.note else '') + f'golden: {moved[r.case]}'
-        for name in moved.keys() - {r.case for r in rows}:
-            rows.append(validation.Row(name, '', None, '', 'failed',
-                                       f'golden: {moved[name]}'))
-    if args.json:
-        print(json.dumps([r.as_dict() for r in rows], indent=2))
-    else:
-        w = max([len(r.case) for r in rows] + [4])
-        print(f'{"case":{w}}  {"reference":>14}  {"computed":>14}  {"tolerance":>10}  status')
-        for r in rows:
-            print(f'{r.case:{w}}  {_fmt(r.reference):>14}  {_fmt(r.computed):>14}  '
-                  f'{r.tolerance:>10}  {r.status}' + (f'  ({r.note})' if r.note else ''))
-        counts = {s: sum(r.status == s for r in rows) for s in
-                  ('reproduced', 'deviation', 'failed')}
-        print(f'{counts["reproduced"]} reproduced, {counts["deviation"]} deviation(s), '
-              f'{counts["failed"]} failed')
+        _judge_against_pins(rows, pinned, complete=not args.cases)
+    _print_rows(rows, args.json)
     return 1 if any(r.status == 'failed' for r in rows) else 0
+
+
+def _pin(path: str, rows: list) -> bool:
+    """Write ``rows`` as the new pins in ``path`` (its tolerances kept); False on error."""
+    old = {}
+    try:
+        old = golden.load(path)
+    except (OSError, ValueError, KeyError):
+        pass  # a new file: default tolerances
+    try:
+        golden.write(path, rows, old)
+    except (OSError, ValueError) as exc:
+        print(f'panto validate: --update-golden {path}: {exc}', file=sys.stderr)
+        return False
+    print(f'# pinned {len(rows)} rows in {path}', file=sys.stderr)
+    return True
+
+
+def _judge_against_pins(rows: list, pinned, complete: bool) -> None:
+    """Fail every row whose value moved from its pin, and every pinned row missing."""
+    moved = golden.compare(rows, pinned, complete=complete)
+    for r in rows:
+        if r.case in moved:
+            r.status = 'failed'
+            r.note = (f'{r.note}; ' if r.note else '') + f'golden: {moved[r.case]}'
+    for name in moved.keys() - {r.case for r in rows}:
+        rows.append(validation.Row(name, '', None, '', 'failed',
+                                   f'golden: {moved[name]}'))
+
+
+def _print_rows(rows: list, as_json: bool) -> None:
+    """Print the rows as JSON or as a table with the counts per status."""
+    if as_json:
+        print(json.dumps([r.as_dict() for r in rows], indent=2))
+        return
+    w = max([len(r.case) for r in rows] + [4])
+    print(f'{"case":{w}}  {"reference":>14}  {"computed":>14}  {"tolerance":>10}  status')
+    for r in rows:
+        print(f'{r.case:{w}}  {_fmt(r.reference):>14}  {_fmt(r.computed):>14}  '
+              f'{r.tolerance:>10}  {r.status}' + (f'  ({r.note})' if r.note else ''))
+    counts = {s: sum(r.status == s for r in rows) for s in
+              ('reproduced', 'deviation', 'failed')}
+    print(f'{counts["reproduced"]} reproduced, {counts["deviation"]} deviation(s), '
+          f'{counts["failed"]} failed')
