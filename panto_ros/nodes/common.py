@@ -8,35 +8,9 @@ commands are reliable; the line geometry is latched. ``run_node`` is the one mai
 every node (signals, executor, clean shutdown); ``take_pending`` the safety net for a
 lost executor wake-up.
 
-Rig hardware side (rig_bridge <-> a ros2_control rig or virtual_rig), relative names,
-remapped onto the rig's controllers:
-
-- ``rig/load_cell``, geometry_msgs/WrenchStamped, as force_torque_sensor_broadcaster
-  publishes it: ``force.z`` (N) is the force the wire segment puts on the load cell,
-  positive up (the panhead pushing the segment up reads positive), in the load cell's
-  frame (z up); it includes the segment's weight and inertia and the cell's offset
-  (rig_bridge tares and corrects them). Other components are ignored.
-- ``rig/actuator/state``, sensor_msgs/JointState, as joint_state_broadcaster publishes
-  it: the joint ``RIG_JOINT`` (rig_bridge's ``joint`` parameter; found by name among
-  any others): position (m) is the segment height as a displacement from the nominal
-  contact-wire height, z up (the coordinate of ``wire/excitation``), velocity (m/s).
-- ``rig/actuator/command``, std_msgs/Float64MultiArray, as forward_command_controller
-  takes it: ``data[0]`` (m) is the segment height command, same coordinate. With
-  ``actuator: {command_interface: position_velocity}`` in the rig config also
-  ``data[1]`` (m/s): the pair is a trajectory point, the segment's position and
-  velocity one period on, which the hardware interpolates to at its own rate (a rig
-  that reads only data[0] holds it: it still works, half a period early).
-- ``rig/segment/imu`` (only with ``segment: {accelerometer: true}`` in the rig config),
-  sensor_msgs/Imu, as imu_sensor_broadcaster publishes it: ``linear_acceleration.z``
-  (m/s^2) is an accelerometer on the segment, z up, reading specific force (REP 145:
-  +9.81 at rest; rig_bridge subtracts g); other fields are ignored. Published before
-  the load-cell sample of the same stamp.
-- ``rig/status``, std_msgs/String (JSON, latched): rig_bridge's lifecycle state,
-  phase, trip (code, reason, time, value, limit) and refusals; ``rig/estop``,
-  std_srvs/Trigger, trips the bridge from outside.
-
-Stamps on the hardware side are the rig's own time; the bridge uses the arrival time
-for staleness and stamps ``contact_force`` with the line's simulated time.
+The rig hardware side (rig_bridge <-> a ros2_control rig or virtual_rig: rig/load_cell,
+rig/actuator/state and command, rig/segment/imu, rig/status, rig/estop) is described in
+docs/hil_protocol.md, "The rig hardware side".
 """
 
 from __future__ import annotations
@@ -786,32 +760,11 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
     node = None
     code = 0
     try:
-        try:
-            node = factory()
-        except (ConfigError, ParameterException, ValueError,
-                *getattr(factory, 'start_errors', ())) as exc:
-            # A bad model config or parameter file: say which, exit 2 (no traceback).
-            # An error may carry its own exit code and label (the recorder's write
-            # failure: EXIT_WRITE_FAILED).
-            label = getattr(exc, 'label', 'configuration')
-            print(f'[ERROR] {label}: {exc}', file=sys.stderr, flush=True)
-            return getattr(exc, 'exit_code', 2)
-        node.stop_event = stop
-        executor = make_executor(node)
-        executor.add_node(node)
-        trace = _MemoryTrace.from_environment(node.get_name())
-        while rclpy.ok() and not stop.is_set() and not node.done:
-            executor.spin_once(timeout_sec=0.1)
-            node.idle()
-            if trace is not None:
-                trace.poll()
-        if trace is not None:
-            trace.report()
-        if drain_on_stop and rclpy.ok():
-            drain(executor, node)
-        if rclpy.ok():
-            node.finish(interrupted=stop.is_set())
-        code = node.exit_code
+        node = _build_node(factory)
+        if isinstance(node, int):
+            code, node = node, None
+            return code
+        code = _spin(node, stop, drain_on_stop)
     except KeyboardInterrupt:
         if node is not None and rclpy.ok():
             node.finish(interrupted=True)
@@ -821,11 +774,51 @@ def run_node(factory: Callable[[], PantoNode], args=None, *, drain_on_stop: bool
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        # rclpy's shutdown leaves SIGINT at its default action, which would kill the
-        # exiting process on a late second Ctrl-C: ignore it from here on. SIG_IGN, not
-        # a Python handler: interpreter finalisation resets Python handlers to the
-        # default action (and so a late signal killed a closing recorder under load),
-        # but it leaves an ignored signal ignored.
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        _ignore_late_signals()
     return code
+
+
+def _build_node(factory: Callable[[], PantoNode]) -> PantoNode | int:
+    """Return the node, or the exit status after naming what was wrong with its config."""
+    try:
+        return factory()
+    except (ConfigError, ParameterException, ValueError,
+            *getattr(factory, 'start_errors', ())) as exc:
+        # A bad model config or parameter file: say which, exit 2 (no traceback).
+        # An error may carry its own exit code and label (the recorder's write
+        # failure: EXIT_WRITE_FAILED).
+        label = getattr(exc, 'label', 'configuration')
+        print(f'[ERROR] {label}: {exc}', file=sys.stderr, flush=True)
+        return getattr(exc, 'exit_code', 2)
+
+
+def _spin(node: PantoNode, stop: threading.Event, drain_on_stop: bool) -> int:
+    """Spin ``node`` until it is done or ``stop`` is set, let it finish; its exit status."""
+    node.stop_event = stop
+    executor = make_executor(node)
+    executor.add_node(node)
+    trace = _MemoryTrace.from_environment(node.get_name())
+    while rclpy.ok() and not stop.is_set() and not node.done:
+        executor.spin_once(timeout_sec=0.1)
+        node.idle()
+        if trace is not None:
+            trace.poll()
+    if trace is not None:
+        trace.report()
+    if drain_on_stop and rclpy.ok():
+        drain(executor, node)
+    if rclpy.ok():
+        node.finish(interrupted=stop.is_set())
+    return node.exit_code
+
+
+def _ignore_late_signals() -> None:
+    """Ignore SIGINT and SIGTERM from here on: the process is exiting.
+
+    rclpy's shutdown leaves SIGINT at its default action, which would kill the exiting
+    process on a late second Ctrl-C. SIG_IGN, not a Python handler: interpreter
+    finalisation resets Python handlers to the default action (and so a late signal
+    killed a closing recorder under load), but it leaves an ignored signal ignored.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)

@@ -1,39 +1,12 @@
 """quality_monitor: current-collection quality of the running loop, as it happens.
 
-Subscribes ``contact_force`` and ``train/odometry`` (topics and QoS: see
-docs/hil_protocol.md) and ``line/geometry`` (latched: span and evaluation window).
-A contact-force sample is paired with the odometry of the same stamp, which gives its
-track position; the pairs feed, in stamp order, the streaming indices of
-panto_ros.physics.quality (EN 50317/50318 statistics, 002 section 2):
-
-- ``whole``: StreamingQuality over every paired sample of the run;
-- ``evaluation``: StreamingQuality over the line's evaluation window (what
-  ``panto simulate`` reports by default), when the line has one;
-- ``sliding``: SlidingQuality over the last ``window_length`` metres (0: one span).
-
-The t0 sample, the static force before the train moves, has no odometry (the line
-publishes odometry from t_1) and so is not a sample of the run, as in ``simulate()``.
-Statistics are unfiltered (a streaming monitor has no zero-phase filter).
-
-The two 1 kHz streams are polled, not waited on (as the recorder's): every
-``poll_period_s`` (5 ms) the monitor takes each topic's queued samples in order.
-
-Every ``diagnostics_period_s`` (1 s) a DiagnosticArray goes to /diagnostics; its level
-comes from ``limit_checks`` of the evaluated (else whole-run) report: OK when every
-check passes, WARN when one fails, STALE before the first sample. At shutdown the
-monitor serves the samples still queued, prints the report and writes it as JSON to
-``report_path`` (``panto run`` puts it in the bag folder as quality_report.json).
-
-The verdict of the final report is ``panto analyze``'s: the ``analysis`` section is
-panto_ros.analysis.analyze.ForceAnalysis fed with the monitor's samples (every unique
-contact_force stamp, t0 included, placed on the track by the odometry), with the same
-window (the line's evaluation window), filter (``filter_hz``, analyze's default 20 Hz)
-and limit checks, so the live report and ``panto analyze`` of the bag agree. The
-verdict (panto_ros.analysis.verdict) is ``degraded``, and ``passed`` false, when the
-loop figures pantograph_sim and the catenary publish on /diagnostics (the monitor
-keeps their last, final values), the monitor's own sample counts against the steps,
-or the graph (foreign publishers) say the samples cannot be trusted; the reasons are
-listed in ``reasons``.
+Pairs each ``contact_force`` sample with the ``train/odometry`` of its stamp (both
+polled, taken raw and decoded a batch at a time) and feeds the pairs, in stamp order, to
+the streaming indices of panto_ros.physics.quality over the whole run, the line's
+evaluation window and a sliding window. Every ``diagnostics_period_s`` a
+DiagnosticArray goes to /diagnostics (OK, WARN on a failed limit check, STALE before the
+first sample); at shutdown it writes the report, whose verdict is ``panto analyze``'s on
+the same samples. docs/hil_protocol.md, "The quality monitor", gives the details.
 """
 
 from __future__ import annotations
@@ -97,8 +70,29 @@ class QualityMonitor(PantoNode):
         qos = listener_qos(cfg.mode)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
                                               DIAGNOSTICS_QOS)
+        self._init_state()
+        self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped',
+                                       'train/odometry': 'nav_msgs/msg/Odometry',
+                                       'line/geometry': 'std_msgs/msg/String'})
+        self.diag_timer = self.create_timer(cfg.diagnostics_period_s,
+                                            self._publish_diagnostics)
+        # Subscriptions last: once they match, the loop may start (its start conditions
+        # count them), so nothing slow may come after them.
+        self._subscribe_streams(qos)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                 DIAGNOSTICS_QOS)
+        # The latched line/geometry is subscribed once both readers have matched their
+        # publishers (``listening``): the loop's start conditions count the geometry's
+        # subscriptions, so t0 waits for a monitor that hears both streams.
+        self.sub_geometry = None
+        self._listen()
+        self.get_logger().info(f'monitoring contact_force and train/odometry ({cfg.mode}), '
+                               f'limits {cfg.limit_profile}')
+
+    def _init_state(self) -> None:
+        """Set the monitor's state: no geometry, no samples, nothing counted yet."""
         self.geometry = None
-        self.whole = StreamingQuality(None, cfg.offline_threshold)
+        self.whole = StreamingQuality(None, self.cfg.offline_threshold)
         self.evaluation = None
         self.sliding = None
         self.forces = {}
@@ -110,7 +104,7 @@ class QualityMonitor(PantoNode):
         self.nonfinite = 0
         self.undecodable = 0  # raw samples neither decoder could read
         self.first_stamp = None
-        # The analyze-equivalent pass (see the module docstring) and its inputs.
+        # The analyze-equivalent pass (docs/hil_protocol.md) and its inputs.
         self.last_force = -1
         self.last_odometry = -1
         self.force_count = 0  # unique contact_force stamps (t0 included)
@@ -121,13 +115,9 @@ class QualityMonitor(PantoNode):
         self._analysis = None
         self.peers: dict[str, dict[str, str]] = {}
         self._pinned_force = self._pinned_odometry = False
-        self.graph = GraphWatch(self, {'contact_force': 'geometry_msgs/msg/WrenchStamped',
-                                       'train/odometry': 'nav_msgs/msg/Odometry',
-                                       'line/geometry': 'std_msgs/msg/String'})
-        self.diag_timer = self.create_timer(cfg.diagnostics_period_s,
-                                            self._publish_diagnostics)
-        # Subscriptions last: once they match, the loop may start (its start conditions
-        # count them), so nothing slow may come after them.
+
+    def _subscribe_streams(self, qos) -> None:
+        """Subscribe the two 1 kHz streams, polled and raw, and start polling them."""
         # The two 1 kHz streams are polled (as the recorder's): a wake-up per sample cost
         # the monitor about a third of a core in the 1 kHz loop, on the loop's cores.
         # They are taken raw and decoded a batch at a time (panto_ros.bag.decode): a
@@ -144,16 +134,7 @@ class QualityMonitor(PantoNode):
             self._polled.append((sub, handle, self.loss[topic],
                                  PolledLost(sub, self.loss[topic])))
         self._poll_timer = self.create_timer(
-            cfg.poll_period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
-                                 DIAGNOSTICS_QOS)
-        # The latched line/geometry is subscribed once both readers have matched their
-        # publishers (``listening``): the loop's start conditions count the geometry's
-        # subscriptions, so t0 waits for a monitor that hears both streams.
-        self.sub_geometry = None
-        self._listen()
-        self.get_logger().info(f'monitoring contact_force and train/odometry ({cfg.mode}), '
-                               f'limits {cfg.limit_profile}')
+            self.cfg.poll_period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _listen(self) -> None:
         """Subscribe line/geometry once both stream readers have matched a publisher.
