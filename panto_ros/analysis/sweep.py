@@ -446,15 +446,7 @@ def run_point(spec: RunSpec) -> dict:
     """Simulate one point and return its table row (the worker function)."""
     pin_blas()
     if spec.infeasible:
-        row = {'index': spec.index, 'value': spec.value, 'speed_kmh': spec.speed_kmh,
-               'loss_events': None, 'samples': 0, 'fm_limit_low': None,
-               'fm_limit_high': None, 'checks_passed': False, 'failed_checks': INFEASIBLE,
-               'status': INFEASIBLE,
-               'checks': [{'name': INFEASIBLE, 'passed': False,
-                           'description': spec.infeasible}]}
-        row.update({k: None for k in FIGURES})
-        return row
-    from panto_ros.analysis import stream
+        return _infeasible_row(spec)
     from panto_ros.physics import quality
     from panto_ros.physics.simulation import simulate
     panto = config.load_pantograph(spec.pantograph, spec.pantograph_overrides)
@@ -469,15 +461,49 @@ def run_point(spec: RunSpec) -> dict:
            'loss_events': report.loss_events, 'samples': report.samples,
            'fm_limit_low': lo, 'fm_limit_high': hi}
     if report.samples == 0:
-        # nothing to judge (e.g. a run shorter than the line's evaluation window): no
-        # figures, and no check passes
-        where = 'the whole run' if window is None else f'{window[0]:g}-{window[1]:g} m'
-        run_m = float(result.position[-1] - result.position[0]) if result.position.size else 0.0
-        why = f'no sample in the evaluation window ({where}) of a {run_m:.1f} m run'
-        row.update({k: None for k in FIGURES})
-        row.update(checks_passed=False, failed_checks=NO_DATA, status=NO_DATA,
-                   checks=[{'name': NO_DATA, 'passed': False, 'description': why}])
-        return row
+        return _no_data_row(row, result, window)
+    _add_figures(row, spec, report, result, window)
+    if result.wire_forces is not None:   # a line with overlaps: the indices in them
+        x = result.position
+        zones = quality.overlap_zones(result.force, x,
+                                      line.overlaps(float(x.min()), float(x.max())),
+                                      time=result.time, filter_hz=spec.filter_hz,
+                                      fs=1.0 / spec.dt, window=window)
+        for zone, rep in zones.items():
+            row.update({f'{zone}_{k}': getattr(rep, k) for k in ZONE_FIGURES})
+    return row
+
+
+def _infeasible_row(spec: RunSpec) -> dict:
+    """Return the row of a draw the FE model cannot build: no figures, its reason."""
+    row = {'index': spec.index, 'value': spec.value, 'speed_kmh': spec.speed_kmh,
+           'loss_events': None, 'samples': 0, 'fm_limit_low': None,
+           'fm_limit_high': None, 'checks_passed': False, 'failed_checks': INFEASIBLE,
+           'status': INFEASIBLE,
+           'checks': [{'name': INFEASIBLE, 'passed': False,
+                       'description': spec.infeasible}]}
+    row.update({k: None for k in FIGURES})
+    return row
+
+
+def _no_data_row(row: dict, result, window) -> dict:
+    """Complete the row of a run with no sample to judge: no figures, no check passes.
+
+    E.g. a run shorter than the line's evaluation window.
+    """
+    where = 'the whole run' if window is None else f'{window[0]:g}-{window[1]:g} m'
+    run_m = float(result.position[-1] - result.position[0]) if result.position.size else 0.0
+    why = f'no sample in the evaluation window ({where}) of a {run_m:.1f} m run'
+    row.update({k: None for k in FIGURES})
+    row.update(checks_passed=False, failed_checks=NO_DATA, status=NO_DATA,
+               checks=[{'name': NO_DATA, 'passed': False, 'description': why}])
+    return row
+
+
+def _add_figures(row: dict, spec: RunSpec, report, result, window) -> None:
+    """Add the run's figures, its dominant frequency and its limit checks to ``row``."""
+    from panto_ros.analysis import stream
+    from panto_ros.physics import quality
     checks = quality.limit_checks(report, spec.speed_kmh, spec.profile)
     force = result.force
     if window is not None:
@@ -493,15 +519,6 @@ def run_point(spec: RunSpec) -> dict:
                 'checks_passed': all(c['passed'] for c in checks),
                 'failed_checks': ' '.join(c['name'] for c in checks if not c['passed']),
                 'checks': checks, 'status': 'ok'})
-    if result.wire_forces is not None:   # a line with overlaps: the indices in them
-        x = result.position
-        zones = quality.overlap_zones(result.force, x,
-                                      line.overlaps(float(x.min()), float(x.max())),
-                                      time=result.time, filter_hz=spec.filter_hz,
-                                      fs=1.0 / spec.dt, window=window)
-        for zone, rep in zones.items():
-            row.update({f'{zone}_{k}': getattr(rep, k) for k in ZONE_FIGURES})
-    return row
 
 
 def run(specs: list[RunSpec], *, jobs: int | None = None, cluster: str | None = None,

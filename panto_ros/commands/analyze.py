@@ -83,23 +83,9 @@ def _fmt(v, unit='', digits=2):
     return f'{v:.{digits}f}{unit}'
 
 
-def format_report(result) -> str:
-    """Human-readable report."""
-    r = result.report
-    info = result.info
-    w = r.window
-    lines = [f'bag: {info["bag"]}']
-    t = info['topics']
-    lines.append(f'  force {t["force"]} ({info["samples_total"]} samples, '
-                 f'{_fmt(info["sample_rate_hz"], " Hz", 1)}); position from '
-                 f'{t["odometry"] or "the given speed"}; line geometry: '
-                 f'{t["geometry"] or "none"}')
-    lines.append(f'  window: {f"{w[0]:g} - {w[1]:g} m" if w else "whole record"} '
-                 f'({info["window_source"]}); filter: {info["filter"]}')
-    lines.append(f'  speed {_fmt(info["speed_kmh"], " km/h", 1)}; {r.samples} samples over '
-                 f'{_fmt(r.distance, " m", 1)}, {_fmt(r.duration, " s", 2)}')
-    lines.append('')
-    lines.append(f'  Fm                 {_fmt(r.fm, " N")}')
+def _figure_lines(r, info: dict) -> list[str]:
+    """Return the report's figures: the indices, the spectrum, gaps, overlap zones."""
+    lines = ['', f'  Fm                 {_fmt(r.fm, " N")}']
     lines.append(f'  s                  {_fmt(r.s, " N")}')
     lines.append(f'  max / min          {_fmt(r.max, " N")} / {_fmt(r.min, " N")}')
     lines.append(f'  Fm + 3s / Fm - 3s  {_fmt(r.stat_max, " N")} / {_fmt(r.stat_min, " N")}')
@@ -116,16 +102,19 @@ def format_report(result) -> str:
                      f'{_fmt(z["max"], " N")}, min {_fmt(z["min"], " N")}, loss of contact '
                      f'{_fmt(z["loss_of_contact_percent"], " %", 3)} ({z["loss_events"]} '
                      f'events, {z["samples"]} samples)')
-    lines.append('')
-    lines.append('  limit checks:')
-    for c in result.checks:
+    return lines
+
+
+def _check_lines(checks: list[dict], integ: dict | None) -> list[str]:
+    """Return the report's limit checks and the bag's integrity."""
+    lines = ['', '  limit checks:']
+    for c in checks:
         lim = c['limit']
         lim = f'[{lim[0]:g}, {lim[1]:g}]' if isinstance(lim, list) else _fmt(lim)
         lines.append(f'    {"pass" if c["passed"] else "FAIL"}  {c["description"]}: '
                      f'{_fmt(c["value"])} (limit {lim})')
-    if not result.checks:
+    if not checks:
         lines.append('    none (no samples in the window)')
-    integ = info.get('integrity')
     if integ is not None:
         if integ['intact']:
             lines.append('  integrity: no damage found by the CRC and framing checks')
@@ -136,6 +125,26 @@ def format_report(result) -> str:
                          f'{"an unknown number of" if lost is None else lost} messages lost '
                          f'({integ["damaged_chunks"]} chunks skipped; force messages lost: '
                          f'{"unknown" if force is None else force})')
+    return lines
+
+
+def format_report(result) -> str:
+    """Human-readable report."""
+    r = result.report
+    info = result.info
+    w = r.window
+    lines = [f'bag: {info["bag"]}']
+    t = info['topics']
+    lines.append(f'  force {t["force"]} ({info["samples_total"]} samples, '
+                 f'{_fmt(info["sample_rate_hz"], " Hz", 1)}); position from '
+                 f'{t["odometry"] or "the given speed"}; line geometry: '
+                 f'{t["geometry"] or "none"}')
+    lines.append(f'  window: {f"{w[0]:g} - {w[1]:g} m" if w else "whole record"} '
+                 f'({info["window_source"]}); filter: {info["filter"]}')
+    lines.append(f'  speed {_fmt(info["speed_kmh"], " km/h", 1)}; {r.samples} samples over '
+                 f'{_fmt(r.distance, " m", 1)}, {_fmt(r.duration, " s", 2)}')
+    lines += _figure_lines(r, info)
+    lines += _check_lines(result.checks, info.get('integrity'))
     runs = info.get('runs')
     if runs is not None and runs['more_than_one_run']:
         lines.append('  runs: MORE THAN ONE RUN in this bag: ' + '; '.join(runs['reasons']))
