@@ -370,17 +370,39 @@ class ForceAnalysis:
         rep = self.acc.report(self.opt.filter_hz if self.n_force >= 31 else None)
         speed = speed_kmh_for_checks
         if speed is None:
-            if self.opt.speed_kmh is not None:
-                speed = self.opt.speed_kmh
-            elif rep.duration and rep.duration > 0 and math.isfinite(rep.duration):
-                speed = 3.6 * rep.distance / rep.duration
-            elif self._speed_n:
-                speed = 3.6 * self._speed_sum / self._speed_n
+            speed = self._run_speed(rep)
         checks = quality.limit_checks(rep, speed, self.opt.profile)
         rep.checks = checks
         freqs, psd = self.spectrum.result() if self.spectrum else (np.zeros(0), np.zeros(0))
         f_dom = stream.dominant_frequency(freqs, psd)
-        info = {
+        info = self._info(speed, freqs, f_dom)
+        plot_data = {}
+        if self.opt.plots:
+            edges, counts = self.hist.result()
+            plot_data = {
+                'force': self.env_raw.arrays(), 'force_filtered': self.env_filt.arrays(),
+                'head': self.env_head.arrays(), 'zoom_force': self.zoom_force.arrays(),
+                'zoom_head': self.zoom_head.arrays(),
+                'zoom_range': (self.zoom_force.start, self.zoom_force.end),
+                'hist': (edges, counts), 'spectrum': (freqs, psd), 'f_dom': f_dom,
+                'window': self.window, 'geometry': self.geometry,
+                'filter_hz': self.opt.filter_hz, 'report': rep,
+            }
+        return Result(rep, checks, info, plot_data)
+
+    def _run_speed(self, rep) -> float | None:
+        """Return the speed the checks use (km/h): given, else over the run, else mean."""
+        if self.opt.speed_kmh is not None:
+            return self.opt.speed_kmh
+        if rep.duration and rep.duration > 0 and math.isfinite(rep.duration):
+            return 3.6 * rep.distance / rep.duration
+        if self._speed_n:
+            return 3.6 * self._speed_sum / self._speed_n
+        return None
+
+    def _info(self, speed, freqs: np.ndarray, f_dom: float) -> dict:
+        """Return the report's ``info``: the record, the spectrum, filter, zones, window."""
+        return {
             'speed_kmh': speed,
             'speed_source': 'given' if self.opt.speed_kmh is not None else 'odometry',
             'samples_total': self.n_force,
@@ -404,19 +426,6 @@ class ForceAnalysis:
                               and self.window else
                               'whole record' if self.window is None else 'given'),
         }
-        plot_data = {}
-        if self.opt.plots:
-            edges, counts = self.hist.result()
-            plot_data = {
-                'force': self.env_raw.arrays(), 'force_filtered': self.env_filt.arrays(),
-                'head': self.env_head.arrays(), 'zoom_force': self.zoom_force.arrays(),
-                'zoom_head': self.zoom_head.arrays(),
-                'zoom_range': (self.zoom_force.start, self.zoom_force.end),
-                'hist': (edges, counts), 'spectrum': (freqs, psd), 'f_dom': f_dom,
-                'window': self.window, 'geometry': self.geometry,
-                'filter_hz': self.opt.filter_hz, 'report': rep,
-            }
-        return Result(rep, checks, info, plot_data)
 
 
 # ---------------------------------------------------------------------- bags

@@ -469,36 +469,15 @@ class QualityMonitor(PantoNode):
         ``final`` adds the analyze-equivalent ``analysis`` and the verdict on it.
         """
         if final and self.geometry is None and self.queue:
-            # No line geometry ever came: report the whole run without windows. Only at
-            # the end: a periodic report taken before a late geometry arrived (a frozen
-            # catenary, a slow discovery) must not decide that it never will.
-            self.geometry = {}
-            self.sliding = SlidingQuality(self.cfg.window_length or 1.0)
-            for sample in self.queue:
-                self._add(*sample)
-            self.queue = []
+            self._without_geometry()
         speed_kmh = self.speed * 3.6 if math.isfinite(self.speed) else None
-        whole = self.whole.report()
         out = {'limit_profile': self.cfg.limit_profile, 'speed_kmh': speed_kmh,
                'catenary': (self.geometry or {}).get('catenary'),
                'unpaired_samples': self.unpaired, 'nonfinite_samples': self.nonfinite,
                'undecodable_samples': self.undecodable,
                'first_stamp_s': self.first_stamp / 1e9 if self.first_stamp else None,
                'last_stamp_s': self.last_stamp / 1e9 if self.last_stamp >= 0 else None}
-        whole.checks = limit_checks(whole, speed_kmh, self.cfg.limit_profile)
-        out['whole'] = whole.as_dict()
-        if self.evaluation is not None:
-            ev = self.evaluation.report()
-            ev.checks = limit_checks(ev, speed_kmh, self.cfg.limit_profile)
-            out['evaluation'] = ev.as_dict()
-        else:
-            out['evaluation'] = None
-        if self.sliding is not None:
-            fm, s, lo, hi = self.sliding.stats()
-            out['sliding'] = {'length': self.sliding.length, 'samples': self.sliding.n,
-                              'fm': fm, 's': s, 'min': lo, 'max': hi}
-        else:
-            out['sliding'] = None
+        out.update(self._indices(speed_kmh))
         main = out['evaluation'] or out['whole']
         reasons, notes = self.degradation()
         out['readers'] = {t: loss.as_dict() for t, loss in self.loss.items()}
@@ -515,6 +494,38 @@ class QualityMonitor(PantoNode):
         else:
             judged = main
         out.update(verdict.judge(judged.get('checks'), judged.get('samples', 0), reasons))
+        return out
+
+    def _without_geometry(self) -> None:
+        """Take the queued samples as a run without windows: no line geometry came.
+
+        Only at the end: a periodic report taken before a late geometry arrived (a
+        frozen catenary, a slow discovery) must not decide that it never will.
+        """
+        self.geometry = {}
+        self.sliding = SlidingQuality(self.cfg.window_length or 1.0)
+        for sample in self.queue:
+            self._add(*sample)
+        self.queue = []
+
+    def _indices(self, speed_kmh: float | None) -> dict:
+        """Return the whole run's, the evaluation window's and the sliding indices."""
+        out = {}
+        whole = self.whole.report()
+        whole.checks = limit_checks(whole, speed_kmh, self.cfg.limit_profile)
+        out['whole'] = whole.as_dict()
+        if self.evaluation is not None:
+            ev = self.evaluation.report()
+            ev.checks = limit_checks(ev, speed_kmh, self.cfg.limit_profile)
+            out['evaluation'] = ev.as_dict()
+        else:
+            out['evaluation'] = None
+        if self.sliding is not None:
+            fm, s, lo, hi = self.sliding.stats()
+            out['sliding'] = {'length': self.sliding.length, 'samples': self.sliding.n,
+                              'fm': fm, 's': s, 'min': lo, 'max': hi}
+        else:
+            out['sliding'] = None
         return out
 
     def _publish_diagnostics(self) -> None:
