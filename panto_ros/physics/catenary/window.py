@@ -428,25 +428,7 @@ class MovingWindowFem(SpanLayout, Catenary):
         u, v, a = m.u, m.v, m.a
         s, sd, slack = m._s, m._sd, m.slack
         new.adopt(m)
-        nd = new.ndof
-        if m.coarse_spans == (0, 0) and new.coarse_spans == (0, 0):
-            keep = min(m.ndof - d, nd)
-            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
-                out = np.zeros(nd)
-                out[:keep] = src[d:d + keep]
-                out[new.fixed] = 0.0
-                setattr(new, name, out)
-        else:
-            # A coarse tail moves with the window: the spans crossing between it and the
-            # fine mesh are interpolated (the matrix is built once per pair of windows).
-            key = (id(m), id(new), shift)
-            P = self._carry.get(key)
-            if P is None:
-                P = self._carry[key] = carry_matrix(m, new, shift)
-            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
-                out = P @ src
-                out[new.fixed] = 0.0
-                setattr(new, name, out)
+        self._carry_motion(m, new, shift, d, (u, v, a))
         # The dropper stretch of the entering span is that of its static shape (zero).
         kd = min(m.n_droppers - dd, new.n_droppers)
         for src, name in ((s, '_s'), (sd, '_sd')):
@@ -461,6 +443,33 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.k0 = k_new
         self.offset = offset
         self.shifts += shift
+
+    def _carry_motion(self, m: FemCatenary, new: FemCatenary, shift: int, d: int,
+                      motion) -> None:
+        """Give ``new`` the kept spans' (u, v, a) of ``m``, from its dof ``d`` on.
+
+        The spans entering ahead start at rest in their static shape (zero).
+        """
+        nd = new.ndof
+        u, v, a = motion
+        if m.coarse_spans == (0, 0) and new.coarse_spans == (0, 0):
+            keep = min(m.ndof - d, nd)
+            for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
+                out = np.zeros(nd)
+                out[:keep] = src[d:d + keep]
+                out[new.fixed] = 0.0
+                setattr(new, name, out)
+            return
+        # A coarse tail moves with the window: the spans crossing between it and the
+        # fine mesh are interpolated (the matrix is built once per pair of windows).
+        key = (id(m), id(new), shift)
+        P = self._carry.get(key)
+        if P is None:
+            P = self._carry[key] = carry_matrix(m, new, shift)
+        for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
+            out = P @ src
+            out[new.fixed] = 0.0
+            setattr(new, name, out)
 
     def wire(self) -> tuple[float, float]:
         """Wire height (m) and rate along the path (m/s) at the (first) contact point."""
