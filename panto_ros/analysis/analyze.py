@@ -370,17 +370,39 @@ class ForceAnalysis:
         rep = self.acc.report(self.opt.filter_hz if self.n_force >= 31 else None)
         speed = speed_kmh_for_checks
         if speed is None:
-            if self.opt.speed_kmh is not None:
-                speed = self.opt.speed_kmh
-            elif rep.duration and rep.duration > 0 and math.isfinite(rep.duration):
-                speed = 3.6 * rep.distance / rep.duration
-            elif self._speed_n:
-                speed = 3.6 * self._speed_sum / self._speed_n
+            speed = self._run_speed(rep)
         checks = quality.limit_checks(rep, speed, self.opt.profile)
         rep.checks = checks
         freqs, psd = self.spectrum.result() if self.spectrum else (np.zeros(0), np.zeros(0))
         f_dom = stream.dominant_frequency(freqs, psd)
-        info = {
+        info = self._info(speed, freqs, f_dom)
+        plot_data = {}
+        if self.opt.plots:
+            edges, counts = self.hist.result()
+            plot_data = {
+                'force': self.env_raw.arrays(), 'force_filtered': self.env_filt.arrays(),
+                'head': self.env_head.arrays(), 'zoom_force': self.zoom_force.arrays(),
+                'zoom_head': self.zoom_head.arrays(),
+                'zoom_range': (self.zoom_force.start, self.zoom_force.end),
+                'hist': (edges, counts), 'spectrum': (freqs, psd), 'f_dom': f_dom,
+                'window': self.window, 'geometry': self.geometry,
+                'filter_hz': self.opt.filter_hz, 'report': rep,
+            }
+        return Result(rep, checks, info, plot_data)
+
+    def _run_speed(self, rep) -> float | None:
+        """Return the speed the checks use (km/h): given, else over the run, else mean."""
+        if self.opt.speed_kmh is not None:
+            return self.opt.speed_kmh
+        if rep.duration and rep.duration > 0 and math.isfinite(rep.duration):
+            return 3.6 * rep.distance / rep.duration
+        if self._speed_n:
+            return 3.6 * self._speed_sum / self._speed_n
+        return None
+
+    def _info(self, speed, freqs: np.ndarray, f_dom: float) -> dict:
+        """Return the report's ``info``: the record, the spectrum, filter, zones, window."""
+        return {
             'speed_kmh': speed,
             'speed_source': 'given' if self.opt.speed_kmh is not None else 'odometry',
             'samples_total': self.n_force,
@@ -404,19 +426,6 @@ class ForceAnalysis:
                               and self.window else
                               'whole record' if self.window is None else 'given'),
         }
-        plot_data = {}
-        if self.opt.plots:
-            edges, counts = self.hist.result()
-            plot_data = {
-                'force': self.env_raw.arrays(), 'force_filtered': self.env_filt.arrays(),
-                'head': self.env_head.arrays(), 'zoom_force': self.zoom_force.arrays(),
-                'zoom_head': self.zoom_head.arrays(),
-                'zoom_range': (self.zoom_force.start, self.zoom_force.end),
-                'hist': (edges, counts), 'spectrum': (freqs, psd), 'f_dom': f_dom,
-                'window': self.window, 'geometry': self.geometry,
-                'filter_hz': self.opt.filter_hz, 'report': rep,
-            }
-        return Result(rep, checks, info, plot_data)
 
 
 # ---------------------------------------------------------------------- bags
@@ -522,6 +531,39 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
                     ) -> Result:
     """Run :func:`analyze_bag` on an open reader."""
     from panto_ros.analysis import bagdata as bd
+    topics, want, use_odo, has_head = _bag_topics(reader, options, topics)
+    geometry = bd.line_geometry(reader, topics.geometry)
+    geometry_source = 'bag' if geometry else None
+    if geometry is None and catenary is not None:
+        geometry = geometry_from_catenary(catenary)
+        geometry_source = 'catenary config'
+    n_total = reader.topics()[topics.force][1]
+    if total:
+        total(n_total)
+    if n_total == 0:
+        raise bd.BagError(f'{reader.path}: topic {topics.force!r} has no messages')
+    ana = ForceAnalysis(options, geometry)
+    runs = RunCheck()
+    clock = _stream_bag(reader, want, topics, ana, runs, progress)
+    result = ana.finish()
+    run_check, checked, notes = _bag_notes(reader, topics, runs, clock, notes)
+    result.info.update({
+        'bag': str(path), 'topics': {
+            'force': topics.force, 'odometry': topics.odometry if use_odo else None,
+            'panhead': topics.head if has_head else None,
+            'geometry': geometry_source},
+        'time_source': clock.describe(), 'recovered': reader.recovered,
+        'integrity': checked, 'runs': run_check, 'warnings': notes})
+    result.info.update(bag_verdict(reader, ana, result, use_odo))
+    return result
+
+
+def _bag_topics(reader, options, topics: Topics) -> tuple[Topics, dict, bool, bool]:
+    """Find the topics to read as recorded; (names, type per topic, odometry?, panhead?).
+
+    The odometry is needed unless a speed is given; the panhead only for the figures.
+    """
+    from panto_ros.analysis import bagdata as bd
     names = Topics(force=bd.require(reader, topics.force, bd.WRENCH),
                    odometry=topics.odometry, head=topics.head, geometry=topics.geometry)
     listing = reader.topics()
@@ -532,11 +574,6 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
         if listing[names.odometry][1] == 0:
             raise bd.BagError(f'{reader.path}: topic {names.odometry!r} has no messages; '
                               f'give --speed')
-    geometry = bd.line_geometry(reader, topics.geometry)
-    geometry_source = 'bag' if geometry else None
-    if geometry is None and catenary is not None:
-        geometry = geometry_from_catenary(catenary)
-        geometry_source = 'catenary config'
     want = {names.force: bd.WRENCH}
     if use_odo:
         want[names.odometry] = bd.ODOMETRY
@@ -546,15 +583,15 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
     if has_head:
         names.head = head
         want[head] = bd.JOINT_STATE
-    topics = names
-    n_total = listing[topics.force][1]
-    if total:
-        total(n_total)
-    if n_total == 0:
-        raise bd.BagError(f'{reader.path}: topic {topics.force!r} has no messages')
-    ana = ForceAnalysis(options, geometry)
+    return names, want, use_odo, has_head
+
+
+def _stream_bag(reader, want: dict, topics: Topics, ana: ForceAnalysis, runs: RunCheck,
+                progress):
+    """Feed the bag's messages to ``ana`` and ``runs`` in time order; return the clock."""
+    from panto_ros.analysis import bagdata as bd
     clock = bd.Clock()
-    runs = RunCheck()
+
     def take(topic, t, cols):
         if topic == topics.force:
             runs.add(cols['stamp'], cols.get('frame_id', ''))
@@ -571,7 +608,12 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
             take(topic, t, block)
     for topic, t, block in clock.flush():
         take(topic, t, block)
-    result = ana.finish()
+    return clock
+
+
+def _bag_notes(reader, topics: Topics, runs: RunCheck, clock, notes: list[str]):
+    """Judge the bag's runs and integrity; return (run check, integrity, notes)."""
+    from panto_ros.analysis import bagdata as bd
     geo_count, run_ids = bd.geometry_run_ids(reader, topics.geometry)
     run_check = runs.report(geo_count, run_ids, topics.force,
                             bd.resolve_topic(reader, topics.geometry) or topics.geometry,
@@ -588,15 +630,7 @@ def _analyze_reader(reader, path, notes, options, topics, catenary, progress, to
                      f'messages in {checked["damaged_chunks"]} damaged chunks '
                      f'(force: {checked["force_messages_lost"]}); the report covers '
                      f'the intact chunks only')
-    result.info.update({
-        'bag': str(path), 'topics': {
-            'force': topics.force, 'odometry': topics.odometry if use_odo else None,
-            'panhead': topics.head if has_head else None,
-            'geometry': geometry_source},
-        'time_source': clock.describe(), 'recovered': reader.recovered,
-        'integrity': checked, 'runs': run_check, 'warnings': notes})
-    result.info.update(bag_verdict(reader, ana, result, use_odo))
-    return result
+    return run_check, checked, notes
 
 
 DIAGNOSTICS = 'diagnostic_msgs/msg/DiagnosticArray'

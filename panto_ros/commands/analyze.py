@@ -1,22 +1,13 @@
 """``panto analyze BAG``: current-collection quality and report figures from a bag.
 
-Reads a rosbag2 bag folder or a bare ``.mcap`` (panto_ros's recorder, ``ros2 bag``,
-rosbags or any rosbag2-compatible writer) in one streaming pass, so memory does not
-grow with the bag: the contact force (geometry_msgs/WrenchStamped, force.z) is placed
-on the track with the odometry (nav_msgs/Odometry, pose.position.x) or a given
-``--speed``, filtered (zero-phase, block-wise with overlap) and reduced to the physics
-core's indices with the limit checks. ``--plot DIR`` writes the report figures.
-
-Every CRC of the bag is checked while it is read. Damaged chunks are skipped and the
-report states what was lost (chunk, byte offset, time range, messages); the analysis
-covers the intact chunks. It also warns when the data show more than one run in the bag.
-A rig run's bag (rig_bridge's latched ``rig/status``) whose bridge tripped gets the
-verdict 'tripped', with the trip's code and reason and whether the park was measured.
-Exit status: 0 (also with a warned loss), 1 a limit check failed with
-``--fail-on-limits``, 2 bad input or an unreadable bag, 3 data lost (damaged regions)
-with ``--strict``, 4 the rig tripped (its park measured or not stated), 7 the rig
-tripped and did NOT park: the actuator position is unknown (panto run's code for it).
-A trip is reported before a damaged bag or a failed limit.
+Reads a rosbag2 bag folder or a bare ``.mcap`` in one streaming pass (memory does not
+grow with the bag): the contact force (WrenchStamped, force.z) is placed on the track
+with the odometry or a given ``--speed``, filtered and reduced to the physics core's
+indices with the limit checks; ``--plot DIR`` writes the report figures. Damaged chunks
+are skipped and the loss reported (docs/bags.md); a rig run's bag whose bridge tripped
+gets the verdict 'tripped'. Exit status (the README's command table): 0; 1 a failed
+limit with ``--fail-on-limits``; 2 bad input; 3 data lost with ``--strict``; 4 the rig
+tripped; 7 it tripped and did NOT park. A trip is reported before the rest.
 """
 
 from __future__ import annotations
@@ -92,23 +83,9 @@ def _fmt(v, unit='', digits=2):
     return f'{v:.{digits}f}{unit}'
 
 
-def format_report(result) -> str:
-    """Human-readable report."""
-    r = result.report
-    info = result.info
-    w = r.window
-    lines = [f'bag: {info["bag"]}']
-    t = info['topics']
-    lines.append(f'  force {t["force"]} ({info["samples_total"]} samples, '
-                 f'{_fmt(info["sample_rate_hz"], " Hz", 1)}); position from '
-                 f'{t["odometry"] or "the given speed"}; line geometry: '
-                 f'{t["geometry"] or "none"}')
-    lines.append(f'  window: {f"{w[0]:g} - {w[1]:g} m" if w else "whole record"} '
-                 f'({info["window_source"]}); filter: {info["filter"]}')
-    lines.append(f'  speed {_fmt(info["speed_kmh"], " km/h", 1)}; {r.samples} samples over '
-                 f'{_fmt(r.distance, " m", 1)}, {_fmt(r.duration, " s", 2)}')
-    lines.append('')
-    lines.append(f'  Fm                 {_fmt(r.fm, " N")}')
+def _figure_lines(r, info: dict) -> list[str]:
+    """Return the report's figures: the indices, the spectrum, gaps, overlap zones."""
+    lines = ['', f'  Fm                 {_fmt(r.fm, " N")}']
     lines.append(f'  s                  {_fmt(r.s, " N")}')
     lines.append(f'  max / min          {_fmt(r.max, " N")} / {_fmt(r.min, " N")}')
     lines.append(f'  Fm + 3s / Fm - 3s  {_fmt(r.stat_max, " N")} / {_fmt(r.stat_min, " N")}')
@@ -125,16 +102,19 @@ def format_report(result) -> str:
                      f'{_fmt(z["max"], " N")}, min {_fmt(z["min"], " N")}, loss of contact '
                      f'{_fmt(z["loss_of_contact_percent"], " %", 3)} ({z["loss_events"]} '
                      f'events, {z["samples"]} samples)')
-    lines.append('')
-    lines.append('  limit checks:')
-    for c in result.checks:
+    return lines
+
+
+def _check_lines(checks: list[dict], integ: dict | None) -> list[str]:
+    """Return the report's limit checks and the bag's integrity."""
+    lines = ['', '  limit checks:']
+    for c in checks:
         lim = c['limit']
         lim = f'[{lim[0]:g}, {lim[1]:g}]' if isinstance(lim, list) else _fmt(lim)
         lines.append(f'    {"pass" if c["passed"] else "FAIL"}  {c["description"]}: '
                      f'{_fmt(c["value"])} (limit {lim})')
-    if not result.checks:
+    if not checks:
         lines.append('    none (no samples in the window)')
-    integ = info.get('integrity')
     if integ is not None:
         if integ['intact']:
             lines.append('  integrity: no damage found by the CRC and framing checks')
@@ -145,6 +125,26 @@ def format_report(result) -> str:
                          f'{"an unknown number of" if lost is None else lost} messages lost '
                          f'({integ["damaged_chunks"]} chunks skipped; force messages lost: '
                          f'{"unknown" if force is None else force})')
+    return lines
+
+
+def format_report(result) -> str:
+    """Human-readable report."""
+    r = result.report
+    info = result.info
+    w = r.window
+    lines = [f'bag: {info["bag"]}']
+    t = info['topics']
+    lines.append(f'  force {t["force"]} ({info["samples_total"]} samples, '
+                 f'{_fmt(info["sample_rate_hz"], " Hz", 1)}); position from '
+                 f'{t["odometry"] or "the given speed"}; line geometry: '
+                 f'{t["geometry"] or "none"}')
+    lines.append(f'  window: {f"{w[0]:g} - {w[1]:g} m" if w else "whole record"} '
+                 f'({info["window_source"]}); filter: {info["filter"]}')
+    lines.append(f'  speed {_fmt(info["speed_kmh"], " km/h", 1)}; {r.samples} samples over '
+                 f'{_fmt(r.distance, " m", 1)}, {_fmt(r.duration, " s", 2)}')
+    lines += _figure_lines(r, info)
+    lines += _check_lines(result.checks, info.get('integrity'))
     runs = info.get('runs')
     if runs is not None and runs['more_than_one_run']:
         lines.append('  runs: MORE THAN ONE RUN in this bag: ' + '; '.join(runs['reasons']))
@@ -179,31 +179,9 @@ def run(args) -> int:
         return 2
     results = []
     for index, prefix in which:
-        topics = Topics(force=_under(prefix, args.force_topic, 'contact_force'),
-                        odometry=_under(prefix, args.odometry_topic, 'train/odometry'),
-                        head=_under(prefix, args.panhead_topic, 'panhead/state'),
-                        geometry=args.geometry_topic)
-        # disable=None: drawn only on a terminal, so logs and pipes stay clean
-        bar = tqdm(desc='analyze' if index is None else f'analyze pantograph {index}',
-                   unit='msg', unit_scale=True, file=sys.stderr,
-                   disable=True if args.no_progress else None)
-
-        def set_total(n, bar=bar):
-            bar.total = n
-            bar.refresh()
-
-        try:
-            with bar:
-                result = analyze_bag(args.bag, opts, topics, catenary=catenary,
-                                     progress=bar.update, total=set_total)
-        except BagError as exc:
-            print(f'panto analyze: error: {exc}', file=sys.stderr)
+        result = _analyze_pantograph(args, opts, catenary, index, prefix)
+        if result is None:
             return 2
-        except ValueError as exc:
-            print(f'panto analyze: error: {args.bag}: {exc}', file=sys.stderr)
-            return 2
-        for note in result.info.get('warnings', []):
-            print(f'panto analyze: warning: {note}', file=sys.stderr)
         if args.plot:
             from panto_ros.analysis import plots
             out_dir = args.plot if len(which) == 1 else f'{args.plot}/pantograph_{index}'
@@ -211,6 +189,43 @@ def run(args) -> int:
             result.info['plots'] = written
             print('wrote ' + ', '.join(written), file=sys.stderr)
         results.append((index, result))
+    _print_results(args, results)
+    return _exit_code(args, results)
+
+
+def _analyze_pantograph(args, opts: Options, catenary, index, prefix: str):
+    """Analyse one pantograph's topics (``prefix``); None after printing a bad bag's error."""
+    from panto_ros.bag import BagError
+    topics = Topics(force=_under(prefix, args.force_topic, 'contact_force'),
+                    odometry=_under(prefix, args.odometry_topic, 'train/odometry'),
+                    head=_under(prefix, args.panhead_topic, 'panhead/state'),
+                    geometry=args.geometry_topic)
+    # disable=None: drawn only on a terminal, so logs and pipes stay clean
+    bar = tqdm(desc='analyze' if index is None else f'analyze pantograph {index}',
+               unit='msg', unit_scale=True, file=sys.stderr,
+               disable=True if args.no_progress else None)
+
+    def set_total(n, bar=bar):
+        bar.total = n
+        bar.refresh()
+
+    try:
+        with bar:
+            result = analyze_bag(args.bag, opts, topics, catenary=catenary,
+                                 progress=bar.update, total=set_total)
+    except BagError as exc:
+        print(f'panto analyze: error: {exc}', file=sys.stderr)
+        return None
+    except ValueError as exc:
+        print(f'panto analyze: error: {args.bag}: {exc}', file=sys.stderr)
+        return None
+    for note in result.info.get('warnings', []):
+        print(f'panto analyze: warning: {note}', file=sys.stderr)
+    return result
+
+
+def _print_results(args, results: list) -> None:
+    """Print the report of each pantograph (and the run's verdict), or their JSON."""
     if args.json:
         if len(results) == 1:
             print(json.dumps(_finite(results[0][1].as_dict()), indent=2,
@@ -228,7 +243,10 @@ def run(args) -> int:
             print(format_report(r))
         run = verdict.combine([r.info for _, r in results])
         print(f'run verdict: {run["verdict"].upper()} ({run["run_notes"][-1]})')
-    code = 0
+
+
+def _exit_code(args, results: list) -> int:
+    """Return the exit status: a trip first, then a damaged bag, then a failed limit."""
     rigs = [r.info['rig'] for _, r in results if (r.info.get('rig') or {}).get('tripped')]
     if rigs:
         worst = next((g for g in rigs if g.get('park') == verdict.NOT_PARKED), rigs[0])
@@ -240,8 +258,8 @@ def run(args) -> int:
               f'{EXIT_DAMAGED}', file=sys.stderr)
         return EXIT_DAMAGED
     if args.fail_on_limits and not all(c['passed'] for _, r in results for c in r.checks):
-        code = 1
-    return code
+        return 1
+    return 0
 
 
 def _under(prefix: str, given: str, default: str) -> str:
