@@ -40,6 +40,11 @@ def add_arguments(parser) -> None:
     """Add the ``rig`` subcommands."""
     sub = parser.add_subparsers(dest='rig_command', metavar='ACTION')
     sub.required = True
+    for add in (_add_fidelity, _add_identify, _add_excite, _add_frf, _add_fit):
+        add(sub)
+
+
+def _add_fidelity(sub) -> None:
     f = sub.add_parser('fidelity', help='virtual-rig loop against the pure simulation')
     f.add_argument('--delay-ms', type=float, default=5.0, help='actuator delay (default 5)')
     f.add_argument('--natural-hz', type=float, default=40.0,
@@ -53,6 +58,9 @@ def add_arguments(parser) -> None:
     f.add_argument('--seed', type=int, default=0, help='load-cell noise seed')
     f.add_argument('--json', action='store_true', help='print one JSON object')
     f.set_defaults(_rig=run_fidelity)
+
+
+def _add_identify(sub) -> None:
     i = sub.add_parser('identify', help='actuator delay and dynamics from a bag')
     i.add_argument('bag', help='rosbag2 folder or .mcap with the command and the state')
     i.add_argument('--command-topic', default=COMMAND_TOPIC,
@@ -64,6 +72,9 @@ def add_arguments(parser) -> None:
     i.add_argument('--max-delay-ms', type=float, default=50.0)
     i.add_argument('--json', action='store_true', help='print one JSON object')
     i.set_defaults(_rig=run_identify)
+
+
+def _add_excite(sub) -> None:
     e = sub.add_parser('excite', help="record the virtual rig's actuator in a bag")
     e.add_argument('bag', help='bag folder to write')
     e.add_argument('--rig', default='virtual', help='rig config (default virtual)')
@@ -75,6 +86,9 @@ def add_arguments(parser) -> None:
     e.add_argument('--damping', type=float, default=None)
     e.add_argument('--overwrite', action='store_true')
     e.set_defaults(_rig=run_excite)
+
+
+def _add_frf(sub) -> None:
     r = sub.add_parser('frf', help="the pantograph's frequency response through the segment")
     r.add_argument('out', help='measurement file to write (YAML)')
     r.add_argument('--rig', default='virtual', help='rig config: name or path (default '
@@ -123,6 +137,9 @@ def add_arguments(parser) -> None:
     r.add_argument('--overwrite', action='store_true')
     r.add_argument('--json', action='store_true', help='print one JSON object')
     r.set_defaults(_rig=run_frf)
+
+
+def _add_fit(sub) -> None:
     t = sub.add_parser('fit', help='a lumped pantograph model fitted to a `rig frf` file')
     t.add_argument('measurement', help='file written by `panto rig frf`')
     t.add_argument('-o', '--out', required=True, help='pantograph config to write (YAML)')

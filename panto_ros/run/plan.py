@@ -742,6 +742,36 @@ def plan_frf(req: FrfRequest, workdir: Path, *, params_dir: Path | None = None) 
     trip (3 parked, 7 not); it writes ``req.out`` only when the test completed and the
     park was measured, and its report (``rig_report.json``) in the bag folder either way.
     """
+    rig, sine, out, bag = _frf_checked(req)
+    params_dir = model_config.config_dir() / 'params' if params_dir is None else params_dir
+    run_id = new_run_id()
+    rig_report = bag / 'rig_report.json'
+    run_params = _frf_parameters(req, out, bag, run_id, rig_report)
+    order = [n for n in FRF_START_ORDER if (n != 'recorder' or req.record)
+             and (n != 'virtual_rig' or req.hardware == 'virtual')]
+    instances = [_Instance(n, n, '', run_params[n]) for n in order]
+    shipped = {n: params_dir / f'{n}.yaml' for n in NODE_MODULES}
+    merged = _checked_parameters(instances, shipped)
+    cfg = RunConfig(mode=req.mode, rate_hz=req.rate_hz, rig=req.rig, hardware=req.hardware,
+                    network=req.network, record=req.record)
+    disc_env, discovery = discovery_env(req.network)
+    workdir.mkdir(parents=True, exist_ok=True)
+    nodes = [_node_spec(cfg, inst, merged[inst.name], shipped[inst.node], workdir, disc_env)
+             for inst in instances]
+    return RunPlan(nodes=nodes, bag=bag, steps=0, duration=frf_rig_time(sine, rig),
+                   mode=req.mode, line_length=0.0, report_path=bag / 'quality_report.json',
+                   loop_report_path=bag / 'loop_report.json', record=req.record,
+                   start_timeout=req.start_timeout, discovery=discovery,
+                   notes=_frf_notes(req, rig, sine, out),
+                   finishers=(RIG_FINISHER,), stop_order=FRF_STOP_ORDER, run_id=run_id,
+                   network=bool(req.network), rig_report_path=rig_report,
+                   hardware=req.hardware,
+                   hardware_topics=HARDWARE_TOPICS + (('/rig/segment/imu',)
+                                                      if rig.accelerometer else ()))
+
+
+def _frf_checked(req: FrfRequest):
+    """Return the rig, the stepped sine, the output file and the bag folder, checked."""
     from panto_ros.config import load_rig
     from panto_ros.physics.rig import pantograph_id as pid
     if req.hardware not in ('virtual', 'external'):
@@ -767,11 +797,14 @@ def plan_frf(req: FrfRequest, workdir: Path, *, params_dir: Path | None = None) 
     if req.record and importlib.util.find_spec(NODE_MODULES['recorder']) is None:
         raise ConfigError('the recorder node (panto_ros.nodes.recorder) is not installed; '
                           'run with --no-record')
-    params_dir = model_config.config_dir() / 'params' if params_dir is None else params_dir
+    return rig, sine, out, bag
+
+
+def _frf_parameters(req: FrfRequest, out: Path, bag: Path, run_id: str,
+                    rig_report: Path) -> dict:
+    """Return each node's run parameters, the request's ``params`` merged in."""
     recorded = (lambda t: True) if req.record else (lambda t: False)
     waits = _Waits(1, req.mode, recorded)
-    run_id = new_run_id()
-    rig_report = bag / 'rig_report.json'
     run_params = {
         'recorder': {'bag': str(bag), 'overwrite': bool(req.overwrite), 'run_id': run_id},
         'virtual_rig': {'mode': req.mode, 'rig': req.rig, 'pantograph': req.pantograph,
@@ -792,17 +825,10 @@ def plan_frf(req: FrfRequest, workdir: Path, *, params_dir: Path | None = None) 
             raise ConfigError(f'params: node {node!r} is not part of this run '
                               f'({", ".join(sorted(run_params))})')
         run_params[node].update(extra)
-    order = [n for n in FRF_START_ORDER if (n != 'recorder' or req.record)
-             and (n != 'virtual_rig' or req.hardware == 'virtual')]
-    instances = [_Instance(n, n, '', run_params[n]) for n in order]
-    shipped = {n: params_dir / f'{n}.yaml' for n in NODE_MODULES}
-    merged = _checked_parameters(instances, shipped)
-    cfg = RunConfig(mode=req.mode, rate_hz=req.rate_hz, rig=req.rig, hardware=req.hardware,
-                    network=req.network, record=req.record)
-    disc_env, discovery = discovery_env(req.network)
-    workdir.mkdir(parents=True, exist_ok=True)
-    nodes = [_node_spec(cfg, inst, merged[inst.name], shipped[inst.node], workdir, disc_env)
-             for inst in instances]
+    return run_params
+
+
+def _frf_notes(req: FrfRequest, rig, sine, out: Path) -> list[str]:
     notes = [f'{len(sine.freqs)} frequencies {sine.freqs[0]:g}-{sine.freqs[-1]:g} Hz about '
              f'z0 = {sine.z0 * 1e3:g} mm on rig {rig.name!r}; rig_bridge writes {out} once '
              'the test is complete and the segment parked (measured)']
@@ -813,13 +839,4 @@ def plan_frf(req: FrfRequest, workdir: Path, *, params_dir: Path | None = None) 
         note = rt_throttling_note(rt_throttling())
         if note is not None:
             notes.append(note)
-    duration = frf_rig_time(sine, rig)
-    return RunPlan(nodes=nodes, bag=bag, steps=0, duration=duration, mode=req.mode,
-                   line_length=0.0, report_path=bag / 'quality_report.json',
-                   loop_report_path=bag / 'loop_report.json', record=req.record,
-                   start_timeout=req.start_timeout, discovery=discovery, notes=notes,
-                   finishers=(RIG_FINISHER,), stop_order=FRF_STOP_ORDER, run_id=run_id,
-                   network=bool(req.network), rig_report_path=rig_report,
-                   hardware=req.hardware,
-                   hardware_topics=HARDWARE_TOPICS + (('/rig/segment/imu',)
-                                                      if rig.accelerometer else ()))
+    return notes

@@ -90,22 +90,9 @@ class BridgeCore:
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
         kind = predictor or rig.predictor
-        line = None
-        if kind in ('line', 'model'):
-            if catenary is None:
-                raise ValueError(f'predictor {kind!r} needs the catenary model')
-            # The shadow line moves the train as the catenary node does (speed_ramp_m).
-            ramp = rig.speed_ramp if speed_ramp is None else speed_ramp
-            line = LinePredictor(catenary, speed, dt, x0, rig.force_trend, ramp)
-        self.line = line
-        panto = None
-        if kind == 'model':
-            if pantograph is None:
-                raise ValueError("predictor 'model' needs the pantograph model")
-            from panto_ros.physics.contact import PenaltyContact
-            panto = PantographPredictor(pantograph, contact or PenaltyContact(), dt,
-                                        self.estimator.model, pin_head=rig.head_from_force)
-        self.pantograph = panto
+        self.line, self.pantograph = self._predictors(kind, catenary, speed, x0, speed_ramp,
+                                                      pantograph, contact)
+        line, panto = self.line, self.pantograph
         self.compensator = Compensator(rig, dt, kind, line, panto)
         # The models checked against the measurement while the loop runs (watch.py).
         self.actuator_watch = ActuatorWatch(rig.actuator, dt)
@@ -152,6 +139,24 @@ class BridgeCore:
         self.last = None  # newest (t, reading, z, v, a)
         self.segment = None  # newest measured segment (t of its state, z, v), out of taring
         self._prev_state = None
+
+    def _predictors(self, kind, catenary, speed, x0, speed_ramp, pantograph, contact):
+        """Return the shadow line and the pantograph model the predictor ``kind`` needs."""
+        rig, dt = self.rig, self.dt
+        line = panto = None
+        if kind in ('line', 'model'):
+            if catenary is None:
+                raise ValueError(f'predictor {kind!r} needs the catenary model')
+            # The shadow line moves the train as the catenary node does (speed_ramp_m).
+            ramp = rig.speed_ramp if speed_ramp is None else speed_ramp
+            line = LinePredictor(catenary, speed, dt, x0, rig.force_trend, ramp)
+        if kind == 'model':
+            if pantograph is None:
+                raise ValueError("predictor 'model' needs the pantograph model")
+            from panto_ros.physics.contact import PenaltyContact
+            panto = PantographPredictor(pantograph, contact or PenaltyContact(), dt,
+                                        self.estimator.model, pin_head=rig.head_from_force)
+        return line, panto
 
     # --- transitions (the lifecycle node calls these) -----------------------------------
     def configure(self, z_now: float | None = None) -> None:
