@@ -197,6 +197,8 @@ def _watched(watch: dict | None) -> str:
     if pan.get('relative_error') is not None:
         text += (f"; pantograph model off by {pan['rms_error_n']:.2f} N rms, "
                  f"{100 * pan['relative_error']:.0f} % of s")
+    for note in watch.get('notes') or []:
+        text += f'\nrig models, note: {note}'
     return text
 
 

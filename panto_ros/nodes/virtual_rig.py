@@ -16,14 +16,16 @@ hardware side"):
   with an accelerometer in the rig config also ``rig/segment/imu`` (sensor_msgs/Imu,
   linear_acceleration.z: the segment's specific force, m/s^2), before the load cell.
 
-Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines with the
-newest command (what hardware does). While its process is not scheduled, by default a
-backlog of more than ``max_lag_ticks`` is dropped, so the rig's time pauses; with
-``time_runs_on`` its time runs on as a real rig's does: the plant is integrated over
-the missed ticks on the last command and only the newest sample goes out, which is
-what a ros2_control loop does after an overrun (controller_manager skips the missed
-cycles: no read, no broadcast for them; the next cycle reads the hardware as it is
-now). ``lockstep`` advances one period per command received and answers it, so a
+Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines; at each
+tick the driver reads the newest command that had arrived by its deadline, which acts
+from that tick's time on (as a ros2_control cycle writes it), never before it arrived.
+While its process is not scheduled, by default a backlog of more than
+``max_lag_ticks`` is dropped, so the rig's time pauses; with ``time_runs_on`` its time
+runs on as a real rig's does: the plant is integrated over the missed ticks on the
+last command and only the newest sample goes out, which is what a ros2_control loop
+does after an overrun (controller_manager skips the missed cycles: no read, no
+broadcast for them; the next cycle reads the hardware as it is now). ``lockstep``
+advances one period per command received and answers it, so a
 lockstep loop is deterministic and equals the batch rig loop. The rig starts parked:
 segment at the rig config's park height, the pantograph raised against its stop below
 it.
@@ -43,6 +45,7 @@ long it stayed over the force limit, the segment's final position).
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import threading
@@ -105,7 +108,7 @@ class VirtualRigNode(PantoNode):
         self.fault = Fault(cfg.fault, cfg.fault_at_s, cfg.fault_value, cfg.fault_from)
         self.injector = FaultInjector(self.fault)
         self.truth = Truth(self.rig_config.limits.force_max)
-        self._frozen = None  # the command a stalled driver holds (the 'freeze' fault)
+        self._frozen = None  # the newest command a stalled driver did not read ('freeze')
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
         qos = stream_qos(self.mode)
@@ -136,6 +139,10 @@ class VirtualRigNode(PantoNode):
         self._cell = WrenchStamped()
         self._cell.header.frame_id = cfg.frame_id
         self.command = (self.rig_config.park, None)  # (position, velocity or None)
+        # Realtime: the commands as they arrived, (monotonic ns, command), and the one
+        # the driver read at its last tick, which acts over the period being integrated.
+        self._inbox = collections.deque(maxlen=64)
+        self._in_force = self.command
         self.commands = 0
         self.refused = 0
         self.steps = 0
@@ -187,24 +194,42 @@ class VirtualRigNode(PantoNode):
         self.command = (float(msg.data[0]), float(msg.data[1]) if len(msg.data) > 1 else None)
         if self.mode == 'lockstep':
             self._step()
+        else:
+            self._inbox.append((time.monotonic_ns(), self.command))
 
-    def _step(self, publish: bool = True) -> None:
+    def _newest_by(self, deadline: int | None):
+        """Return the newest command that had arrived by ``deadline`` (monotonic ns).
+
+        None: no new one since the last read (the driver keeps the one in force).
+        """
+        inbox = self._inbox
+        got = None
+        while inbox and (deadline is None or inbox[0][0] <= deadline):
+            got = inbox.popleft()[1]
+        return got
+
+    def _step(self, publish: bool = True, deadline: int | None = None) -> None:
         """Advance the plant one period; publish what the (faulty) rig sends of it.
 
         ``publish`` False: a tick the rig's driver missed (its time ran on), integrated
-        but not sent. The truth goes out either way.
+        but not sent. The truth goes out either way. ``deadline`` (realtime): the
+        tick's, monotonic ns; the period integrated now, the one ending at it, runs on
+        the command read at the previous tick, and the command read now (the newest
+        that had arrived by the deadline) acts from this tick's time on. A command
+        applied from the start of the period it is integrated over would act up to a
+        period before it arrived (issue 22: the bridge answered a sample 0.7 ms after
+        the rig sent it and 91 % of its commands acted from that sample's time, 1 ms
+        before the bridge, rightly, dated them).
         """
         injector = self.injector
         with self._lock:
             self.rig.stuck = injector.stuck
-            if injector.holds_command(self.rig.t + self.dt):
-                # A stalled driver (the 'freeze' fault) passes on no new command.
-                if self._frozen is None:
-                    self._frozen = self.command
-                u = self._frozen
-            else:
-                u, self._frozen = self.command, None
-            s = self.rig.step(*u)
+            if self.mode == 'lockstep':
+                # Lockstep: the command answering a sample acts from it (the batch loop).
+                self._read(self.rig.t + self.dt, None)
+            s = self.rig.step(*self._in_force)
+            if self.mode != 'lockstep':
+                self._read(self.rig.t + self.dt, deadline)
             self.steps += 1
             out = injector.process(s) if publish else ()
             self.truth.add(s, injector.began is not None)
@@ -223,6 +248,21 @@ class VirtualRigNode(PantoNode):
             tr.velocity = [s.v, s.head_v]
             tr.effort = [s.contact_force, s.contact_force]
             self.pub_truth.publish(tr)
+
+    def _read(self, period_end: float, deadline: int | None) -> None:
+        """Read a command, as the driver does, for the period ending at ``period_end``."""
+        newest = self._newest_by(deadline) if self.mode != 'lockstep' else self.command
+        if self.injector.holds_command(period_end):
+            # A stalled driver (the 'freeze' fault) passes on no new command; it takes
+            # the newest when it resumes.
+            if newest is not None:
+                self._frozen = newest
+            return
+        if self._frozen is not None:
+            newest = newest if newest is not None else self._frozen
+            self._frozen = None
+        if newest is not None:
+            self._in_force = newest
 
     def _publish(self, o) -> None:
         s = o.sample
@@ -271,14 +311,14 @@ class VirtualRigNode(PantoNode):
                 # Woken after later deadlines too: those ticks happened on the hardware
                 # (its time runs on, on the last command) but nobody read them.
                 behind = int(late // period)
-                for _ in range(behind):
-                    self._step(publish=False)
+                for i in range(behind):
+                    self._step(publish=False, deadline=deadline + int(round(i * period)))
                 k += behind
                 self.missed += behind
-                self._step()
+                self._step(deadline=t0 + int(round(k * period)))
                 self._collect(deadline + int(period))
                 continue
-            self._step()
+            self._step(deadline=deadline)
             self._collect(deadline + int(period))
             late = time.monotonic_ns() - deadline
             if late > self.cfg.max_lag_ticks * period:

@@ -42,8 +42,8 @@ NATURAL_BOUND = 0.02
 PANTOGRAPH_BOUND = 0.35
 #: s, the loop must have run this long before a model is judged (a full window)
 JUDGE_AFTER = 3.0
-#: the actuator is judged on the median of this many of its newest estimates
-JUDGED_FITS = 5
+#: the fits' scatter is measured over at least this many of the newest estimates
+SCATTER_FITS = 3
 #: Hz, the low-pass of the pantograph check (EN 50318's evaluation filter)
 FILTER_HZ = 20.0
 #: s, the start of each window that only settles the model's initial state
@@ -350,44 +350,84 @@ def _median(values):
     return None if not n else (v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2]))
 
 
+def _scatter(values) -> float:
+    """Return the spread of ``values``: 1.4826 median absolute deviations (a robust s)."""
+    m = _median(values)
+    return 1.4826 * _median([abs(v - m) for v in values]) if len(values) > 1 else 0.0
+
+
+def _judge(reasons: list, notes: list, err: float, scatter: float, bound: float,
+           wrong: str, unchecked: str) -> None:
+    """Degrade past the bound by more than the fits' scatter; note an unchecked model.
+
+    The model is shown wrong when its error exceeds the bound by more than the fits'
+    own scatter, and shown right when the error and the scatter together stay inside
+    it. In between it could not be checked to the precision the bound needs: a note
+    with the amounts, not a degraded run.
+    """
+    if abs(err) > bound + scatter:
+        reasons.append(wrong)
+    elif abs(err) + scatter > bound:
+        notes.append(unchecked)
+
+
 def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
            closed_at: float | None, now: float | None) -> dict:
-    """Return the watch's figures and the degraded reasons, with the amounts (JSON).
+    """Return the watch's figures, the degraded reasons and the notes, with the amounts.
 
     ``closed_at`` and ``now``: the stamps of the samples the loop closed at and of the
-    newest (s). The actuator is judged on the median of its last JUDGED_FITS estimates
-    made JUDGE_AFTER or more after the loop closed (the first start from the configured
-    model and converge over a few seconds); the pantograph on its error over the loop.
+    newest (s). The actuator is judged on the median of its estimates made JUDGE_AFTER
+    or more after the loop closed (the first start from the configured model and
+    converge over a few seconds), against the bound widened by the scatter of those
+    fits (of the newest SCATTER_FITS while fewer are judged): on virtual_rig in batch
+    the fits are exact, while in realtime the commands that miss the rig's next tick
+    (9 % of them in issue 22's run) scatter them by 0.15 ms and 3 % from block to
+    block, more than the bounds, on an actuator exactly as configured. The pantograph
+    is judged on its error over the loop. The result is JSON-ready.
     """
     act = actuator.as_dict()
     running = 0.0 if closed_at is None or now is None else now - closed_at
-    judged = [(d, f) for t, d, f in actuator.history
-              if closed_at is not None and t - closed_at >= JUDGE_AFTER][-JUDGED_FITS:]
+    history = actuator.history
+    judged = [(d, f) for t, d, f in history
+              if closed_at is not None and t - closed_at >= JUDGE_AFTER]
     m = actuator.model
-    reasons = []
+    reasons, notes = [], []
     if judged:
         delay = _median([d for d, _ in judged])
         fn = _median([f for _, f in judged])
-        act.update(judged_fits=len(judged), median_delay_ms=delay * 1e3,
-                   median_natural_hz=fn)
+        spread = judged if len(judged) >= SCATTER_FITS else [
+            (d, f) for _, d, f in history[-SCATTER_FITS:]]
         # The rig config's errors, as an identification's error is stated, judged as
         # reported (0.01 ms, 0.1 %): a cell of the study at a bound is within it.
         err = round((m.delay - delay) * 1e5) / 1e5
-        act.update(config_delay_error_ms=err * 1e3)
-        if abs(err) > DELAY_BOUND:
-            reasons.append(
-                f'actuator model: the segment follows the commands with a delay of '
-                f'{delay * 1e3:.2f} ms; the rig config states {m.delay * 1e3:.2f} ms, off '
-                f'by {err * 1e3:+.2f} ms (beyond {DELAY_BOUND * 1e3:g} ms the '
-                'compensation moves s by more than 2 %: identify the actuator again)')
+        u_d = round(_scatter([d for d, _ in spread]) * 1e5) / 1e5
         rel = round((m.natural_hz / fn - 1.0) * 1e3) / 1e3
-        act.update(config_natural_error=rel)
-        if abs(rel) > NATURAL_BOUND:
-            reasons.append(
-                f'actuator model: the segment follows with a natural frequency of '
-                f'{fn:.1f} Hz; the rig config states {m.natural_hz:g} Hz, off by {rel:+.1%} '
-                f'(beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
-                'identify the actuator again)')
+        u_f = round(_scatter([f for _, f in spread]) / fn * 1e3) / 1e3
+        act.update(judged_fits=len(judged), median_delay_ms=delay * 1e3,
+                   median_natural_hz=fn, config_delay_error_ms=err * 1e3,
+                   delay_scatter_ms=u_d * 1e3, config_natural_error=rel,
+                   natural_scatter=u_f)
+        scat_d = f'; its {len(spread)} fits scatter by {u_d * 1e3:.2f} ms' if u_d else ''
+        scat_f = f'; its {len(spread)} fits scatter by {u_f:.1%}' if u_f else ''
+        _judge(reasons, notes, err, u_d, DELAY_BOUND,
+               f'actuator model: the segment follows the commands with a delay of '
+               f'{delay * 1e3:.2f} ms; the rig config states {m.delay * 1e3:.2f} ms, off '
+               f'by {err * 1e3:+.2f} ms (beyond {DELAY_BOUND * 1e3:g} ms the '
+               f'compensation moves s by more than 2 %: identify the actuator again){scat_d}',
+               f'actuator model: the delay could not be checked to the '
+               f'{DELAY_BOUND * 1e3:g} ms its bound needs: the segment follows with '
+               f'{delay * 1e3:.2f} ms, the rig config states {m.delay * 1e3:.2f} ms (off by '
+               f'{err * 1e3:+.2f} ms), and the {len(spread)} fits scatter by '
+               f'{u_d * 1e3:.2f} ms; not degraded')
+        _judge(reasons, notes, rel, u_f, NATURAL_BOUND,
+               f'actuator model: the segment follows with a natural frequency of '
+               f'{fn:.1f} Hz; the rig config states {m.natural_hz:g} Hz, off by {rel:+.1%} '
+               f'(beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
+               f'identify the actuator again){scat_f}',
+               f'actuator model: the natural frequency could not be checked to the '
+               f'{NATURAL_BOUND:.0%} its bound needs: the segment follows with {fn:.1f} Hz, '
+               f'the rig config states {m.natural_hz:g} Hz (off by {rel:+.1%}), and the '
+               f'{len(spread)} fits scatter by {u_f:.1%}; not degraded')
     pan = pantograph.as_dict() if pantograph is not None else None
     if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
             and pan['relative_error'] > PANTOGRAPH_BOUND:
@@ -400,4 +440,4 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
     return {'actuator': act, 'pantograph': pan, 'running_s': running,
             'bounds': {'delay_ms': DELAY_BOUND * 1e3, 'natural': NATURAL_BOUND,
                        'pantograph': PANTOGRAPH_BOUND, 'judge_after_s': JUDGE_AFTER},
-            'degraded_reasons': reasons}
+            'degraded_reasons': reasons, 'notes': notes}

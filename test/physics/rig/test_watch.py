@@ -155,3 +155,40 @@ def test_a_wrong_pantograph_model_is_judged_by_its_error():
     assert w['pantograph']['relative_error'] > watch.PANTOGRAPH_BOUND
     assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model: its force is '
                                                              'off the measured one by')], w
+
+
+def scattered(told, delays_ms, naturals_hz):
+    """Return the report of a watch with the given fits (0.5 s apart, 3 s on from closing)."""
+    w = watch.ActuatorWatch(told.actuator, 1e-3)
+    w.history = [(3.0 + 0.5 * i, d * 1e-3, f)
+                 for i, (d, f) in enumerate(zip(delays_ms, naturals_hz))]
+    w.fits = len(w.history)
+    return watch.report(w, None, 0.0, w.history[-1][0])
+
+
+def test_scattered_fits_widen_the_bounds_into_a_note():
+    # Issue 22's realtime run, after virtual_rig's fix: the exact rig (5 ms / 40 Hz),
+    # the fits scattering by about 0.15 ms and 3 % as the late commands come and go.
+    rig = load_rig('virtual')
+    rng = np.random.default_rng(3)
+    delays = 4.95 + 0.15 * rng.standard_normal(41)
+    naturals = 39.1 * (1.0 + 0.035 * rng.standard_normal(41))
+    w = scattered(rig, delays, naturals)
+    a = w['actuator']
+    assert w['degraded_reasons'] == [], w
+    assert a['judged_fits'] == 41
+    assert a['delay_scatter_ms'] == pytest.approx(0.15, abs=0.05)
+    assert a['natural_scatter'] == pytest.approx(0.035, abs=0.012)
+    assert len(w['notes']) == 2, w['notes']
+    assert w['notes'][0].startswith('actuator model: the delay could not be checked to the '
+                                    '0.1 ms its bound needs')
+    assert 'natural frequency could not be checked to the 2%' in w['notes'][1]
+    # The same scatter about a 1 ms error: past the bound by far more than the scatter.
+    w = scattered(rig, delays - 1.0, naturals)
+    assert any('off by +1.08 ms' in r and 'its 41 fits scatter by 0.14 ms' in r
+               for r in w['degraded_reasons']), w
+    # Exact fits (batch): no scatter, no note, no degrade; the bound alone judges.
+    w = scattered(rig, [5.0] * 5, [40.0] * 5)
+    assert w['degraded_reasons'] == [] and w['notes'] == []
+    w = scattered(rig, [5.15] * 5, [40.0] * 5)
+    assert len(w['degraded_reasons']) == 1 and w['notes'] == []
