@@ -723,6 +723,8 @@ class RigBridge(LifecycleNode):
                     break
             if self._wire_step < m <= self.loop_n:
                 self._wire_step = m
+                # The rig's time as this command leaves, for the watch (BridgeCore).
+                core.rig_now = self._rig_time(time.monotonic())
                 self._send(core.on_wire(z, v, m, self.loop_n))
 
     def _on_estop(self, request, response):

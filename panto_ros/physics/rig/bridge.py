@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections import deque
 import dataclasses
+import math
 
 from panto_ros.physics.rig.compensation import (
     Compensator,
@@ -74,6 +75,7 @@ class BridgeCore:
         # before each call: it dates the commands sent late.
         self.rig_now: float | None = None
         self._command_at = -float('inf')  # the newest command's date (s)
+        self._watch_at = -float('inf')  # the newest command's date for the watch (s)
         self.dt = float(dt)
         self.estimator = ForceEstimator(rig, dt)
         kind = predictor or rig.predictor
@@ -180,7 +182,7 @@ class BridgeCore:
         self.shaper.reset(z)
         self.follow.started = False
         self.command = float(z)
-        self._command_at = -float('inf')
+        self._command_at = self._watch_at = -float('inf')
 
     def on_t0_wire(self, z: float, v: float) -> bool:
         """Take the line's wire at t0; return whether the loop closes now.
@@ -420,6 +422,15 @@ class BridgeCore:
         if self.phase == 'running' and vel is None:
             # The watch's model holds each command (watch.py); a position-velocity
             # reference ramps between them, which it does not model (see watch_report).
+            if self.clocked and self.rig_now is not None:
+                # The rig takes a command at its first tick after it arrived. One sent
+                # later than the period after its sample (this bridge stalled, or was
+                # busy) acts later than that dating, which the compensation keeps; the
+                # watch dates it at the tick after it was sent, or it reads the loop's
+                # lateness as the actuator's (a realtime run with 20-74 ms stalls read
+                # the exact 5 ms / 40 Hz rig as 3.5 ms / 27 Hz).
+                at = max(at, math.ceil(self.rig_now / self.dt - 1e-6) * self.dt)
+            self._watch_at = at = max(at, self._watch_at)
             self.actuator_watch.command(at, u)
         return u
 
