@@ -93,7 +93,7 @@ class BridgeCore:
                 raise ValueError("predictor 'model' needs the pantograph model")
             from panto_ros.physics.contact import PenaltyContact
             panto = PantographPredictor(pantograph, contact or PenaltyContact(), dt,
-                                        self.estimator.model)
+                                        self.estimator.model, pin_head=rig.head_from_force)
         self.pantograph = panto
         self.compensator = Compensator(rig, dt, kind, line, panto)
         # The models checked against the measurement while the loop runs (watch.py).
@@ -351,7 +351,11 @@ class BridgeCore:
             self.actuator_watch.sample(ts, z)
             if self.pantograph is not None:
                 self.pantograph.observe(ts, z, v, f)
-                self.pantograph_watch.sample(self.pantograph.error, f)
+                if self.pantograph.horizon_error is not None:
+                    # Its prediction over the horizon against the force measured then:
+                    # the error the compensation acts on (a pinned observer's own error
+                    # is nought by construction).
+                    self.pantograph_watch.sample(self.pantograph.horizon_error, f)
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}

@@ -108,6 +108,9 @@ class RigConfig:
     # cell's own conditioning low-pass, as matched amplifier channels or an
     # acceleration-compensated load cell give it: the bridge takes it as it is).
     accelerometer_filter: str = 'raw'
+    # model predictor: the model's panhead is put where the measured force says the
+    # real one is (compensation.PantographPredictor; robust to a pantograph off its model).
+    head_from_force: bool = False
 
     def with_actuator(self, **changes) -> 'RigConfig':
         """Return a copy with some actuator values changed (fidelity studies)."""
@@ -184,7 +187,8 @@ def _compensation(k: ParamReader) -> dict:
     out = dict(predictor=k.string('predictor', choices=PREDICTORS),
                rolloff_hz=k.number('rolloff', positive=True),
                horizon_extra=k.number('horizon_extra', 0.0, nonneg=True, maximum=0.05),
-               force_trend=k.number('force_trend', 0.0, nonneg=True, maximum=1.0))
+               force_trend=k.number('force_trend', 0.0, nonneg=True, maximum=1.0),
+               head_from_force=k.boolean('head_from_force', False))
     k.done()
     return out
 

@@ -381,9 +381,10 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
     converge over a few seconds), against the bound widened by the scatter of those
     fits (of the newest SCATTER_FITS while fewer are judged): on virtual_rig in batch
     the fits are exact, while in realtime the commands that miss the rig's next tick
-    (9 % of them in issue 22's run) scatter them by 0.15 ms and 3 % from block to
-    block, more than the bounds, on an actuator exactly as configured. The pantograph
-    is judged on its error over the loop. The result is JSON-ready.
+    (a third of them on a 2-core host at load 2-3, issue 22) scatter them by 0.15-0.6
+    ms and 3-12 % from block to block, more than the bounds, on an actuator exactly
+    as configured. The pantograph is judged on its error over the loop. The result is
+    JSON-ready.
     """
     act = actuator.as_dict()
     running = 0.0 if closed_at is None or now is None else now - closed_at
