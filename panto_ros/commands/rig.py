@@ -58,7 +58,8 @@ def add_arguments(parser) -> None:
     i.add_argument('--state-topic', default=STATE_TOPIC,
                    help=f'sensor_msgs/JointState topic (default {STATE_TOPIC})')
     i.add_argument('--joint', default=None,
-                   help='joint name in the state (default: the only one)')
+                   help='joint name in the state (default: the only one besides a '
+                        'command echo)')
     i.add_argument('--max-delay-ms', type=float, default=50.0)
     i.add_argument('--json', action='store_true', help='print one JSON object')
     i.set_defaults(_rig=run_identify)
@@ -292,10 +293,13 @@ def read_record(bag: str, command_topic: str = COMMAND_TOPIC,
         state = read_joint_state(reader, state_topic)
         names = list(state.get('name') or [])
         if joint is None:
-            if len(names) != 1:
+            # A command echo (the joint '<joint>/command') is not a joint of its own.
+            from panto_ros.nodes.common import ECHO_SUFFIX
+            own = [n for n in names if not n.endswith(ECHO_SUFFIX)]
+            if len(names) > 1 and len(own) != 1:
                 raise ConfigError(f'{bag}: {state_topic} has joints {names}; name one with '
                                   '--joint')
-            col = 0
+            col = names.index(own[0]) if len(names) > 1 else 0
         elif joint in names:
             col = names.index(joint)
         else:

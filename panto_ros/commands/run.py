@@ -193,10 +193,21 @@ def _watched(watch: dict | None) -> str:
     text = (f"rig models: actuator delay {act['delay_ms']:.2f} ms (config "
             f"{act['configured_delay_ms']:.2f}), natural frequency {act['natural_hz']:.1f} Hz "
             f"(config {act['configured_natural_hz']:g})")
+    if act.get('median_delay_ms') is not None:
+        text += (f"; judged on the median {act['median_delay_ms']:.2f} ms, "
+                 f"{act['median_natural_hz']:.1f} Hz")
+    text += {'echo': " (timed by the rig's command echo)",
+             'sends': ' (timed by the sends)'}.get(act.get('command_timing'), '')
     pan = watch.get('pantograph') or {}
     if pan.get('relative_error') is not None:
         text += (f"; pantograph model off by {pan['rms_error_n']:.2f} N rms, "
                  f"{100 * pan['relative_error']:.0f} % of s")
+    lat = watch.get('command_latency')
+    if lat and lat.get('late_fraction') is not None:
+        text += (f"\nrig commands: {lat['late_fraction']:.1%} of {lat['commands']} late "
+                 f"(missed the rig's tick they were meant for; {lat['superseded']} never "
+                 f"applied), latency p50 {lat['p50_ticks']} / p99 {lat['p99_ticks']} / max "
+                 f"{lat['max_ticks']} ticks (in time: {lat['on_time_ticks']})")
     for note in watch.get('notes') or []:
         text += f'\nrig models, note: {note}'
     return text

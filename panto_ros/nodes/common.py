@@ -20,6 +20,14 @@ remapped onto the rig's controllers:
   it: the joint ``RIG_JOINT`` (rig_bridge's ``joint`` parameter; found by name among
   any others): position (m) is the segment height as a displacement from the nominal
   contact-wire height, z up (the coordinate of ``wire/excitation``), velocity (m/s).
+  Optional, in the same message: the joint ``<joint>/command`` (:func:`echo_joint`),
+  the command echo: position (m) is the position command the hardware applied over
+  the period this state ends (the one its previous cycle wrote), velocity (m/s) that
+  command's velocity with a position-velocity interface (else 0). Many ros2_control
+  hardware interfaces export their command as a state interface; broadcast under
+  this name it tells the bridge which tick took each command (the command's
+  latency, and the actuator watch's exact timing). Without it the bridge dates the
+  commands by their sends.
 - ``rig/actuator/command``, std_msgs/Float64MultiArray, as forward_command_controller
   takes it: ``data[0]`` (m) is the segment height command, same coordinate. With
   ``actuator: {command_interface: position_velocity}`` in the rig config also
@@ -75,6 +83,13 @@ WIRE_JOINT = 'contact_wire'
 WIRE_SLOT_JOINTS = ('contact_wire_1', 'contact_wire_2')
 #: Joint name of the rig's wire-segment actuator (rig hardware side, see rig_bridge).
 RIG_JOINT = 'wire_segment'
+#: Suffix of the command echo's joint in rig/actuator/state (:func:`echo_joint`).
+ECHO_SUFFIX = '/command'
+
+
+def echo_joint(joint: str) -> str:
+    """Return the name of ``joint``'s command echo in rig/actuator/state."""
+    return joint + ECHO_SUFFIX
 
 #: Reliable keep-last queue for the streams in lockstep. The loop itself has one sample
 #: in flight, but listeners outside it (monitor, recorder, tools) may fall behind the

@@ -449,6 +449,11 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
     Param('fault_from', str, 'start', "What fault_at_s counts from: the rig's start, the "
           "segment's first move down from its start height (the approach), or the "
           "panhead's first contact with the segment.", choices=FAULT_FROM),
+    Param('echo_command', bool, True, 'Echo in rig/actuator/state, as the joint '
+          "'<joint>/command', the command the rig applied over the period each sample "
+          'ends (position; velocity: the velocity command of a position-velocity '
+          "interface, else 0), as a ros2_control hardware interface exports its command "
+          'as a state interface; false: the state has the segment joint only.'),
     Param('publish_truth', bool, True, 'Publish rig/truth (sensor_msgs/JointState, every '
           'sample): what no sensor reports, the true segment height, velocity and contact '
           'force (effort) and the panhead height and velocity.'),

@@ -39,6 +39,7 @@ from panto_ros.nodes.common import (
     WARN,
     WIRE_JOINT,
     conditions_met,
+    echo_joint,
     run_node,
     stamp_ns,
     status,
@@ -117,6 +118,9 @@ class RigBridge(LifecycleNode):
             self.declare_parameter(row.name, row.default, descriptor(row))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.joint = cfg.joint
+        self.echo_joint = echo_joint(self.joint)
+        self._state_names = None  # the state's joint names, and the columns of the
+        self._state_cols = (0, None)  # joint and of its command echo (None: no echo)
         # Build the physics once now, so configure (which rebuilds it) does not spend its
         # first import of scipy holding the executor.
         BridgeCore(self.rig_config, self.dt, predictor='taylor')
@@ -544,7 +548,7 @@ class RigBridge(LifecycleNode):
         go on); a reason stays once given, as the run's samples before it are suspect.
         """
         core = self.core
-        if core is None or core.actuator_watch.fits == 0:
+        if core is None or (core.actuator_watch.fits == 0 and not core.echo):
             return None
         rep = core.watch_report()
         before = list(self.degraded_reasons)
@@ -570,11 +574,21 @@ class RigBridge(LifecycleNode):
         if self.mode == 'lockstep' and self._lockstep_complete():
             self._process()
 
+    def _state_columns(self, names) -> tuple:
+        """Return the columns of the joint and of its command echo (None: no echo)."""
+        if names != self._state_names:
+            names = list(names)
+            echo = names.index(self.echo_joint) if self.echo_joint in names else None
+            self._state_cols = (names.index(self.joint) if names else 0, echo)
+            self._state_names = names
+        return self._state_cols
+
     def _on_state(self, msg: JointState) -> None:
         self.activity += 1
         try:
-            i = list(msg.name).index(self.joint) if msg.name else 0
+            i, e = self._state_columns(msg.name)
             z, v = msg.position[i], msg.velocity[i]
+            u = msg.position[e] if e is not None else None
         except (ValueError, IndexError):
             self.bad_samples += 1
             self.get_logger().warning(f'rig/actuator/state without a {self.joint!r} position '
@@ -583,6 +597,9 @@ class RigBridge(LifecycleNode):
         now = time.monotonic()
         self.state = (stamp_ns(msg.header.stamp), float(z), float(v), now)
         self.states.append(self.state)
+        if u is not None and self.core is not None:
+            # The rig's echo of the command it applied: the watch's timing (BridgeCore).
+            self.core.echoed(self.state[0] / 1e9, float(z), float(u))
         if self.mode == 'lockstep' and self._lockstep_complete():
             self._process()
         elif self.mode == 'realtime' and self.core is not None:
@@ -1085,7 +1102,16 @@ class RigBridge(LifecycleNode):
                                'actuator_natural_hz': act['natural_hz'],
                                'actuator_natural_configured_hz': act['configured_natural_hz'],
                                'actuator_model_rms_error_mm': act['rms_error_mm'],
-                               'actuator_fits': act['fits']})
+                               'actuator_fits': act['fits'],
+                               'command_timing': act['command_timing']})
+                lat = rep['command_latency']
+                if lat is not None:
+                    # From the rig's command echo: how late the loop's commands acted.
+                    values.update({'command_late_fraction': lat['late_fraction'],
+                                   'command_latency_p50_ms': lat['p50_ms'],
+                                   'command_latency_p99_ms': lat['p99_ms'],
+                                   'command_latency_max_ms': lat['max_ms'],
+                                   'commands_superseded': lat['superseded']})
                 if pan is not None:
                     values.update({'pantograph_model_rms_error_n': pan['rms_error_n'],
                                    'pantograph_model_relative_error': pan['relative_error']})
@@ -1104,6 +1130,7 @@ class RigBridge(LifecycleNode):
     def report(self) -> dict:
         """Return what the run did: phase, trips, tare, counts, limits."""
         core = self.core
+        watch = core.watch_report() if core else None
         return {'rig': self.rig_config.name, 'mode': self.mode,
                 'phase': core.phase if core else 'unconfigured',
                 'lifecycle': self._lifecycle_label(),
@@ -1140,7 +1167,8 @@ class RigBridge(LifecycleNode):
                 'gc_pauses': {f'gen{g}': {'count': c, 'longest_ms': m * 1e3}
                               for g, (c, m) in self.gc_pauses.items()},
                 'gc_collector': self.gc.as_dict(),
-                'model_watch': core.watch_report() if core else None,
+                'model_watch': watch,
+                'command_latency': watch['command_latency'] if watch else None,
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 

@@ -9,8 +9,11 @@ hardware side"):
 - subscribes ``rig/actuator/command`` (std_msgs/Float64MultiArray, data[0] = segment
   height command in m, as forward_command_controller takes it; data[1], if sent, its
   velocity in m/s: a trajectory point the actuator interpolates to over the period);
-- publishes ``rig/actuator/state`` (sensor_msgs/JointState, one joint, position m and
-  velocity m/s, as joint_state_broadcaster does) and ``rig/load_cell``
+- publishes ``rig/actuator/state`` (sensor_msgs/JointState, the joint ``joint``,
+  position m and velocity m/s, as joint_state_broadcaster does; with ``echo_command``,
+  the default, also the joint ``<joint>/command``: the command applied over the period
+  the sample ends, as a hardware interface that exports its command as a state
+  interface broadcasts it) and ``rig/load_cell``
   (geometry_msgs/WrenchStamped, force.z in N, as force_torque_sensor_broadcaster does),
   both stamped with the rig's sample time (s since it started) and in that order;
   with an accelerometer in the rig config also ``rig/segment/imu`` (sensor_msgs/Imu,
@@ -63,6 +66,7 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     PantoNode,
+    echo_joint,
     run_node,
     status,
     status_name,
@@ -149,7 +153,11 @@ class VirtualRigNode(PantoNode):
                                                 self._on_command, COMMAND_QOS)
         self._state = JointState()
         self._state.header.frame_id = 'rig_base'
-        self._state.name = [cfg.joint]
+        self._state.name = [cfg.joint, echo_joint(cfg.joint)] if cfg.echo_command \
+            else [cfg.joint]
+        # sample index -> the command applied over the period it ends (the echo), kept
+        # until the sample goes out (a burst fault withholds samples for a while)
+        self._applied: dict[int, tuple] = {}
         self._cell = WrenchStamped()
         self._cell.header.frame_id = cfg.frame_id
         self.command = (self.rig_config.park, None)  # (position, velocity or None)
@@ -276,7 +284,11 @@ class VirtualRigNode(PantoNode):
             if self.mode == 'lockstep':
                 # Lockstep: the command answering a sample acts from it (the batch loop).
                 self._read(self.rig.t + self.dt, None)
-            s = self.rig.step(*self._in_force)
+            applied = self._in_force
+            s = self.rig.step(*applied)
+            if self.cfg.echo_command:
+                self._applied[s.n] = applied
+                self._applied.pop(s.n - 8192, None)
             if self.mode != 'lockstep':
                 self._read(self.rig.t + self.dt, deadline)
             self.steps += 1
@@ -319,8 +331,13 @@ class VirtualRigNode(PantoNode):
         if o.state:
             st = self._state
             st.header.stamp = stamp
-            st.position = [s.z]
-            st.velocity = [s.v]
+            if self.cfg.echo_command:
+                u, uv = self._applied.get(s.n, (math.nan, None))
+                st.position = [s.z, u]
+                st.velocity = [s.v, 0.0 if uv is None else uv]
+            else:
+                st.position = [s.z]
+                st.velocity = [s.v]
             self.pub_state.publish(st)
         if self.pub_imu is not None and o.imu:
             imu = self._imu

@@ -242,7 +242,9 @@ def clean(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv('ROS_DOMAIN_ID', str(next_domain()))
         mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        r = run_fault(folder, rig_yaml(folder), {})
+        # Without the command echo: the path of a rig that exports none (the fault runs
+        # and test_rig_watch have it).
+        r = run_fault(folder, rig_yaml(folder), {'echo_command': False})
     contact = r['truth']['fault'].get('first_contact_wall_time')
     r['close_after_contact'] = (r['closed_wall'] - contact) if contact and r['closed_wall'] \
         else None
@@ -374,6 +376,9 @@ def test_clean_run_exits_0(clean):
     check_safe(clean, 'none')
     check_outcome(clean, 'none', {0}, None)
     assert clean['rig']['run_complete'] and clean['truth']['fault']['began_s'] is None
+    # No echo: the watch times the commands by their sends, and no latency is measured.
+    assert clean['rig']['model_watch']['actuator']['command_timing'] == 'sends'
+    assert clean['rig']['command_latency'] is None
 
 
 #: The faults CI runs; the others are acceptance runs (``pytest -m acceptance``; about

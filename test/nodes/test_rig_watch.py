@@ -2,7 +2,9 @@
 
 ``panto run --rig`` in lockstep over DDS; the bridge is told a 1 ms actuator and
 virtual_rig, through the run config's ``params``, simulates a 2 ms one (the two nodes
-read their rig configs apart).
+read their rig configs apart). virtual_rig echoes the command it applied (the joint
+'wire_segment/command' of rig/actuator/state), which times the watch: in lockstep every
+command acts from the sample it answers (latency 0 ticks, none late).
 """
 
 from __future__ import annotations
@@ -49,6 +51,11 @@ def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, ca
     rep = json.loads((bag / 'rig_report.json').read_text())
     assert rep['run_complete'] and not rep['tripped'], rep
     act = rep['model_watch']['actuator']
+    assert act['command_timing'] == 'echo', act
+    lat = rep['command_latency']
+    assert lat['commands'] > 3000 and lat['late'] == 0 and lat['superseded'] == 0, lat
+    assert lat['p50_ticks'] == lat['max_ticks'] == 0 and lat['unmatched_echoes'] <= 1, lat
+    assert 'rig commands: 0.0% of' in text and "(timed by the rig's command echo)" in text
     assert abs(act['median_delay_ms'] - 2.0) < 0.05, act
     assert abs(act['median_natural_hz'] - 60.0) < 0.6, act
     why = [r for r in rep['degraded_reasons'] if r.startswith('actuator model:')]
@@ -67,6 +74,8 @@ def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, ca
     assert fitted, values[-1:]
     assert abs(float(fitted[-1]['actuator_delay_ms']) - 2.0) < 0.05, fitted[-1]
     assert float(fitted[-1]['actuator_delay_configured_ms']) == 1.0
+    assert fitted[-1]['command_timing'] == 'echo', fitted[-1]
+    assert float(fitted[-1]['command_latency_max_ms']) == 0.0, fitted[-1]
     warned = [st for st in mine if level(st) == level(WARN) and
               'degraded: actuator model' in st.message and 'off by -1.00 ms' in st.message]
     assert warned, [st.message for st in mine]

@@ -51,7 +51,7 @@ from panto_ros.physics.rig.supervision import (
     ParkCheck,
     offset_drift,
 )
-from panto_ros.physics.rig.watch import ActuatorWatch, PantographWatch
+from panto_ros.physics.rig.watch import ActuatorWatch, CommandLatency, PantographWatch
 
 #: m, a t0 wire this far from the segment is reached by a move before the loop closes
 REPOSITION_TOLERANCE = 2e-4
@@ -104,6 +104,12 @@ class BridgeCore:
         # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
         # has begun (the loop through the catenary takes about a millisecond).
         self.command_lag = int(command_lag)
+        # The rig's echo of the command it applied (common.py: the joint
+        # '<joint>/command' in rig/actuator/state): seen at all (``echo_seen``), and the
+        # watch's timing while the loop runs (``echo``, fixed when it closes).
+        self.echo_seen = False
+        self.echo = False
+        self.command_latency = CommandLatency(dt, self.command_lag)
         self.compensator.horizon += self.command_lag * self.dt
         if rig.actuator.command_interface == 'position_velocity':
             # An interpolated command reaches its point a period after it is sent: half a
@@ -211,6 +217,8 @@ class BridgeCore:
         """Close the loop (the line started under the t0 force): follow the wire from now on."""
         self.compensator.reset()
         self.actuator_watch.reset()
+        self.command_latency.reset()
+        self.echo = self.echo_seen
         self._closed_at = self.segment[0] if self.segment is not None else None
         if self.pantograph_watch is not None:
             self.pantograph_watch.reset()
@@ -226,7 +234,9 @@ class BridgeCore:
         """Return the watched models' figures and why they degrade the run (watch.py)."""
         from panto_ros.physics.rig.watch import report
         now = self.segment[0] if self.segment is not None else None
-        out = report(self.actuator_watch, self.pantograph_watch, self._closed_at, now)
+        out = report(self.actuator_watch, self.pantograph_watch, self._closed_at, now,
+                     latency=self.command_latency if self.echo else None,
+                     sends_timed=self.clocked and not self.echo)
         if self.command_velocity is not None:
             out['actuator']['not_watched'] = (
                 'position-velocity commands: the watch models held commands, not the '
@@ -348,7 +358,8 @@ class BridgeCore:
         self.force = f
         self.segment = (ts, z, v)
         if self.phase == 'running':
-            self.actuator_watch.sample(ts, z)
+            if not self.echo:
+                self.actuator_watch.sample(ts, z)
             if self.pantograph is not None:
                 self.pantograph.observe(ts, z, v, f)
                 if self.pantograph.horizon_error is not None:
@@ -423,7 +434,9 @@ class BridgeCore:
         self.command_velocity = vel
         self.estimator.commanded(at, u, vel)
         self.follow.command(at, u, vel)
-        if self.phase == 'running' and vel is None:
+        if self.phase == 'running':
+            self.command_latency.sent(t, u)
+        if self.phase == 'running' and vel is None and not self.echo:
             # The watch's model holds each command (watch.py); a position-velocity
             # reference ramps between them, which it does not model (see watch_report).
             if self.clocked and self.rig_now is not None:
@@ -437,6 +450,24 @@ class BridgeCore:
             self._watch_at = at = max(at, self._watch_at)
             self.actuator_watch.command(at, u)
         return u
+
+    def echoed(self, t: float, z: float, u: float) -> None:
+        """Take a state stamped ``t`` (segment ``z``) with the rig's command echo ``u``.
+
+        ``u`` is the command the rig applied over the period this state ends (from
+        ``t - dt`` on). While the loop runs on an echoing rig, the actuator watch runs
+        on these commands and states (the exact timing, whatever the lateness of the
+        sends) and the command latency is measured.
+        """
+        self.echo_seen = True
+        if self.phase != 'running' or not self.echo or not math.isfinite(u):
+            return
+        if self._closed_at is not None and t <= self._closed_at:
+            return
+        if self.command_velocity is None:
+            self.actuator_watch.command(t - self.dt, u)
+            self.actuator_watch.sample(t, z)
+        self.command_latency.echo(t, u)
 
     def next_command(self, now: float | None = None) -> float | None:
         """Return the command for this sample outside ``running`` (None: send nothing).

@@ -21,6 +21,7 @@ Pure code: the caller passes sample stamps.
 
 from __future__ import annotations
 
+from collections import deque
 import math
 
 import numpy as np
@@ -40,6 +41,16 @@ NATURAL_BOUND = 0.02
 #: Half of that 69 %, since issue 22's realtime rig went unstable on a combination
 #: that reads 66 % here.
 PANTOGRAPH_BOUND = 0.35
+#: 1, the share of the loop's commands that missed the rig's tick they were meant for
+#: (the command echo's count, CommandLatency) beyond this degrades the run: the batch
+#: loop with a share p of the commands a tick late (bench/bench_command_lateness.py,
+#: the virtual rig, simple, 250 km/h) moved the reported s against the truth by +0.5 /
+#: +0.9 / +1.5 / +3.0 % at p = 10 / 20 / 35 / 50 % (the truth against the pure
+#: simulation by -0.2 to -1.0 %); late in runs of 10 ticks, +0.4 / +0.9 / +1.5 / +2.0 %
+#: at 8 / 21 / 34 / 52 %. The bound is where the reported s moves by 2 %.
+LATE_BOUND = 0.4
+#: the late share is judged over at least this many commands (a second of the loop)
+LATE_MIN_COMMANDS = 1000
 #: s, the loop must have run this long before a model is judged (a full window)
 JUDGE_AFTER = 3.0
 #: the fits' scatter is measured over at least this many of the newest estimates
@@ -291,6 +302,101 @@ class ActuatorWatch:
                 'rms_motion_mm': None if self.rms_motion is None else self.rms_motion * 1e3}
 
 
+class CommandLatency:
+    """How late the loop's commands acted at the rig, from its command echo.
+
+    The rig echoes with each state the command it applied over the period that state
+    ends (common.py, the rig hardware side: the joint ``<joint>/command``); a command
+    sent to answer sample k and applied over the period from tick j on has a latency
+    of ``j - k`` ticks: ``lag`` (the bridge's ``command_lag``: 1 in realtime, the
+    rig's next tick) when in time. The echo is matched to the sends by its value
+    (the float sent, bit for bit); sends it skips were superseded (a newer command
+    arrived before the tick they missed) and count as late. Pure code: the caller
+    passes the stamps (s).
+    """
+
+    #: Sends kept waiting for their echo (a bound: older ones are lost).
+    PENDING = 256
+
+    def __init__(self, dt: float, lag: int):
+        self.dt = float(dt)
+        self.lag = int(lag)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the record (the loop closes again)."""
+        self._pending: deque = deque()
+        self._last = None
+        self.hist: dict[int, int] = {}  # latency in ticks -> commands applied so late
+        self.applied = 0
+        self.superseded = 0
+        self.unmatched = 0  # echoes of no command sent in the loop (before it, or lost)
+        self.lost = 0  # sends no echo ever showed within PENDING sends
+
+    def sent(self, t_sample: float, u: float) -> None:
+        """Note the command ``u`` sent to answer the sample stamped ``t_sample``."""
+        p = self._pending
+        p.append((int(round(t_sample / self.dt)), u))
+        if len(p) > self.PENDING:
+            p.popleft()
+            self.lost += 1
+
+    def echo(self, t: float, u: float) -> None:
+        """Take the echo of the state stamped ``t``: ``u`` was applied from t - dt on."""
+        if u == self._last:
+            return  # the command held over another period
+        self._last = u
+        p = self._pending
+        i = next((i for i, (_, sent) in enumerate(p) if sent == u), None)
+        if i is None:
+            self.unmatched += 1
+            return
+        for _ in range(i):
+            p.popleft()
+        self.superseded += i
+        k, _ = p.popleft()
+        lat = int(round(t / self.dt)) - 1 - k
+        self.hist[lat] = self.hist.get(lat, 0) + 1
+        self.applied += 1
+
+    def _quantile(self, q: float) -> int | None:
+        n = self.applied
+        if not n:
+            return None
+        seen = 0
+        for lat in sorted(self.hist):
+            seen += self.hist[lat]
+            if seen >= q * n:
+                return lat
+        return max(self.hist)
+
+    @property
+    def late(self) -> int:
+        """Commands that missed the tick they were meant for (applied later, or never)."""
+        return self.superseded + sum(n for lat, n in self.hist.items() if lat > self.lag)
+
+    @property
+    def late_fraction(self) -> float | None:
+        """The share of the commands judged (applied or superseded) that were late."""
+        total = self.applied + self.superseded
+        return self.late / total if total else None
+
+    def as_dict(self) -> dict:
+        """Return the figures (JSON-ready): ticks, and ms at the rig's period."""
+        p50, p99 = self._quantile(0.5), self._quantile(0.99)
+        mx = max(self.hist) if self.hist else None
+
+        def ms(x):
+            return None if x is None else x * self.dt * 1e3
+        return {'commands': self.applied + self.superseded, 'applied': self.applied,
+                'superseded': self.superseded, 'unmatched_echoes': self.unmatched,
+                'lost': self.lost, 'on_time_ticks': self.lag, 'late': self.late,
+                'late_fraction': self.late_fraction,
+                'p50_ticks': p50, 'p99_ticks': p99, 'max_ticks': mx,
+                'p50_ms': ms(p50), 'p99_ms': ms(p99), 'max_ms': ms(mx),
+                'ticks': {str(k): v for k, v in sorted(self.hist.items())}}
+
+
 class PantographWatch:
     """The pantograph model's force error against the measured force, at 20 Hz."""
 
@@ -372,7 +478,8 @@ def _judge(reasons: list, notes: list, err: float, scatter: float, bound: float,
 
 
 def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
-           closed_at: float | None, now: float | None) -> dict:
+           closed_at: float | None, now: float | None, *,
+           latency: CommandLatency | None = None, sends_timed: bool = False) -> dict:
     """Return the watch's figures, the degraded reasons and the notes, with the amounts.
 
     ``closed_at`` and ``now``: the stamps of the samples the loop closed at and of the
@@ -385,6 +492,13 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
     ms and 3-12 % from block to block, more than the bounds, on an actuator exactly
     as configured. The pantograph is judged on its error over the loop. The result is
     JSON-ready.
+
+    ``latency``: the commands' latency from the rig's command echo, whose commands
+    the actuator watch then ran on (exact timing: ``command_timing`` 'echo'); beyond
+    LATE_BOUND late commands degrade the run, as this computer's lateness. Without it
+    the timing is the sends' (``command_timing`` 'sends'); ``sends_timed``: a
+    realtime bridge's, whose commands may miss the rig's tick unseen, which a note
+    says with the fits' scatter as the timing's uncertainty.
     """
     act = actuator.as_dict()
     running = 0.0 if closed_at is None or now is None else now - closed_at
@@ -393,6 +507,7 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
               if closed_at is not None and t - closed_at >= JUDGE_AFTER]
     m = actuator.model
     reasons, notes = [], []
+    act['command_timing'] = 'echo' if latency is not None else 'sends'
     if judged:
         delay = _median([d for d, _ in judged])
         fn = _median([f for _, f in judged])
@@ -429,6 +544,23 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
                f'{NATURAL_BOUND:.0%} its bound needs: the segment follows with {fn:.1f} Hz, '
                f'the rig config states {m.natural_hz:g} Hz (off by {rel:+.1%}), and the '
                f'{len(spread)} fits scatter by {u_f:.1%}; not degraded')
+        if sends_timed:
+            notes.append(
+                "actuator model: the commands' timing is from their sends (the rig "
+                "echoes no applied command): a command that missed the rig's next tick "
+                "reads as the actuator's delay; the fits scatter by "
+                f'{u_d * 1e3:.2f} ms and {u_f:.1%}, the uncertainty of that timing')
+    lat = latency.as_dict() if latency is not None else None
+    if lat is not None and running >= JUDGE_AFTER and lat['commands'] >= LATE_MIN_COMMANDS \
+            and lat['late_fraction'] > LATE_BOUND:
+        reasons.append(
+            f"commands late: {lat['late_fraction']:.1%} of the loop's {lat['commands']} "
+            f"commands missed the rig's tick they were meant for ({lat['superseded']} "
+            f"never applied; latency p50 {lat['p50_ticks']}, p99 {lat['p99_ticks']}, max "
+            f"{lat['max_ticks']} ticks, in time {lat['on_time_ticks']}): beyond "
+            f'{LATE_BOUND:.0%} the lateness moves s by more than 2 %. The rig echoed the '
+            'commands it applied, so the actuator model is judged apart: this computer '
+            'answered the rig too late (its load or stalls)')
     pan = pantograph.as_dict() if pantograph is not None else None
     if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
             and pan['relative_error'] > PANTOGRAPH_BOUND:
@@ -439,6 +571,8 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
             f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %: '
             'identify the pantograph, panto rig frf / fit)')
     return {'actuator': act, 'pantograph': pan, 'running_s': running,
+            'command_latency': lat,
             'bounds': {'delay_ms': DELAY_BOUND * 1e3, 'natural': NATURAL_BOUND,
-                       'pantograph': PANTOGRAPH_BOUND, 'judge_after_s': JUDGE_AFTER},
+                       'pantograph': PANTOGRAPH_BOUND, 'late': LATE_BOUND,
+                       'judge_after_s': JUDGE_AFTER},
             'degraded_reasons': reasons, 'notes': notes}

@@ -202,3 +202,103 @@ def test_scattered_fits_widen_the_bounds_into_a_note():
     assert w['degraded_reasons'] == [] and w['notes'] == []
     w = scattered(rig, [5.15] * 5, [40.0] * 5)
     assert len(w['degraded_reasons']) == 1 and w['notes'] == []
+
+
+def late_loop(told, p_late, echo, seconds=8.0, seed=5):
+    """Run the bridge (``taylor``, realtime's ``command_lag`` 1) on the exact virtual rig.
+
+    A command answers each sample and is meant for the rig's next tick; a share
+    ``p_late`` of them (random) arrives a tick later: the rig holds the one before,
+    or takes the next if it came in time (virtual_rig's newest-by-the-deadline). With
+    ``echo`` the bridge takes each state's command echo (the command applied over the
+    period it ends), as rig_bridge does from the joint '<joint>/command'. The wire
+    moves with a 1.5 and a 7 Hz term, which the fit needs. Returns the watch report.
+    """
+    from panto_ros.physics.rig.bridge import BridgeCore
+    from panto_ros.physics.rig.plant import VirtualRig
+    rig = load_rig('virtual')
+    dt = 1e-3
+    rng = np.random.default_rng(seed)
+    virtual = VirtualRig(load_pantograph('en50318_reference'), rig, dt, seed=seed)
+    core = BridgeCore(told, dt, predictor='taylor', command_lag=1)
+    core.configure()
+    s = virtual.reset(rig.park)
+    while core.phase == 'taring':
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        s = virtual.step(core.next_command())
+    s = virtual.reset(0.0)
+    core.place(s.z)
+    core.phase = 'ready'
+    if echo:
+        core.echoed(s.t, s.z, s.z)
+    core.on_sample(s.t, s.load_cell, s.z, s.v)
+    core.close_loop()
+    inbox, applied = [], s.z
+    for i in range(int(round(seconds / dt))):
+        t = i * dt
+        w = 2 * math.pi
+        zw = 0.01 * math.sin(w * 1.5 * t) + 0.002 * math.sin(w * 7 * t)
+        vw = 0.01 * w * 1.5 * math.cos(w * 1.5 * t) + 0.002 * w * 7 * math.cos(w * 7 * t)
+        u = core.on_wire(zw, vw, i, i)
+        inbox.append((i + 1 + int(rng.random() < p_late), i, u))
+        arrived = [c for c in inbox if c[0] <= i]
+        if arrived:
+            newest = max(arrived, key=lambda c: c[1])
+            applied = newest[2]
+            inbox = [c for c in inbox if c[1] > newest[1]]
+        s = virtual.step(applied)
+        if echo:
+            core.echoed(s.t, s.z, applied)
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        core.phase = 'running'  # watched only: a wire this simple may touch a limit
+    return core.watch_report()
+
+
+def test_the_echo_times_late_commands_exactly():
+    # The exact rig with a third of the commands a tick late, at random (a realtime run
+    # on this host: 33-44 %). Timed by the echo the watch reads the rig as it is;
+    # timed by the sends it reads the lateness as a slower actuator and degrades.
+    rig = load_rig('virtual')
+    w = late_loop(rig, 0.35, echo=True)
+    a, lat = w['actuator'], w['command_latency']
+    assert a['command_timing'] == 'echo'
+    assert a['median_delay_ms'] == pytest.approx(5.0, abs=0.01), a
+    assert a['median_natural_hz'] == pytest.approx(40.0, rel=0.002), a
+    assert w['degraded_reasons'] == [] and w['notes'] == [], w
+    assert lat['late_fraction'] == pytest.approx(0.35, abs=0.03), lat
+    # A late command is superseded when the next came in time (8000 p (1 - p) = 1820),
+    # else it acts a tick late (8000 p^2 = 980).
+    assert lat['p50_ticks'] == 1 and lat['max_ticks'] == 2, lat
+    assert lat['superseded'] == pytest.approx(1820, rel=0.08), lat
+    assert lat['ticks']['2'] == pytest.approx(980, rel=0.1), lat
+    assert lat['unmatched_echoes'] <= 1, lat
+    w = late_loop(rig, 0.35, echo=False)
+    a = w['actuator']
+    assert a['command_timing'] == 'sends' and w['command_latency'] is None
+    # Measured: 5.09 ms, 38.2 Hz (off by +4.8 %): a false alarm on the actuator model.
+    assert a['median_delay_ms'] > 5.05 and a['median_natural_hz'] < 39.0, a
+    assert any(r.startswith('actuator model') for r in w['degraded_reasons']), w
+
+
+def test_a_1_ms_wrong_actuator_is_degraded_with_the_echo():
+    # Told 4 ms for the 5 ms rig: the echo's exact timing leaves the error as it is.
+    told = load_rig('virtual').with_actuator(delay=4e-3)
+    w = late_loop(told, 0.35, echo=True)
+    a = w['actuator']
+    assert a['median_delay_ms'] == pytest.approx(5.0, abs=0.02), a  # measured 4.99 ms
+    assert a['config_delay_error_ms'] == pytest.approx(-1.0, abs=0.02), a
+    assert any(r.startswith('actuator model: the segment follows the commands with a delay '
+                            'of 4.99 ms; the rig config states 4.00 ms, off by -0.99 ms')
+               for r in w['degraded_reasons']), w
+    assert not any(r.startswith('commands late') for r in w['degraded_reasons']), w
+
+
+def test_late_commands_past_the_bound_degrade_as_the_computers():
+    # Past LATE_BOUND (the batch loop: 50 % late moved the reported s by +3 %) the run
+    # is degraded for the lateness, which the reason puts on the computer; the
+    # actuator model, timed by the echo, is not blamed.
+    assert watch.LATE_BOUND == 0.4
+    w = late_loop(load_rig('virtual'), 0.55, echo=True, seconds=5.0)
+    reasons = w['degraded_reasons']
+    assert len(reasons) == 1, reasons
+    assert reasons[0].startswith('commands late: 5') and 'this computer answered' in reasons[0]
