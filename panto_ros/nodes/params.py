@@ -459,6 +459,9 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
           'force (effort) and the panhead height and velocity.'),
     Param('report_path', str, '', 'Report (JSON) written at exit: the true contact force '
           'and segment position, and the fault as played; empty: none.'),
+    Param('truth_record_path', str, '', 'Written at exit (numpy .npy, one row per sample: '
+          'index, true contact force N, true segment height m): the whole truth, which a '
+          'loaded recorder may not keep (bench/bench_rig_truth.py); empty: none.'),
     _run_id(),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),

@@ -43,7 +43,8 @@ joint ``joint`` with the true segment position, velocity and, as effort, the tru
 contact force between panhead and segment (N, pressing positive); joint ``panhead``
 with the panhead height and velocity (the same force as effort). ``report_path`` gets
 at exit the fault as played and the true figures (largest contact force and when, how
-long it stayed over the force limit, the segment's final position).
+long it stayed over the force limit, the segment's final position);
+``truth_record_path`` the whole true force and segment, sample by sample.
 """
 
 from __future__ import annotations
@@ -129,6 +130,7 @@ class VirtualRigNode(PantoNode):
         self._frozen = None  # the newest command a stalled driver did not read ('freeze')
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
+        self._record = [] if cfg.truth_record_path else None  # (n, true force, true z)
         qos = stream_qos(self.mode)
         self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
         self.pub_cell = self.create_publisher(WrenchStamped, 'rig/load_cell', qos)
@@ -294,6 +296,8 @@ class VirtualRigNode(PantoNode):
             self.steps += 1
             out = injector.process(s) if publish else ()
             self.truth.add(s, injector.began is not None)
+            if self._record is not None:
+                self._record.append((s.n, s.contact_force, s.z))
             if len(self._wall) < 2:
                 # Wall times, so a fault lines up with the other nodes' logs and trips.
                 if injector.began is not None:
@@ -454,6 +458,10 @@ class VirtualRigNode(PantoNode):
                 f'{t["over_force_limit_longest_s"] * 1e3:.0f} ms')
         if self.cfg.report_path:
             write_report(self, self.cfg.report_path, rep, 'virtual_rig report')
+        if self._record is not None:
+            import numpy as np
+            with self._lock:
+                np.save(self.cfg.truth_record_path, np.array(self._record, dtype=float))
 
 
 def main(args=None) -> int:
