@@ -146,7 +146,8 @@ def main() -> None:
         tr_raw = {'fm': float(r.fm), 's': float(r.s), 'max': float(r.max), 'min': float(r.min)}
         re = {k: float(ev[k]) for k in ('fm', 's', 'max', 'min')}
         how = "unfiltered, quality_monitor's (the bag lost samples)"
-        vs = errors_pct(re, tr_raw)
+        # (the truth's unfiltered min is 0 at a contact loss: no relative error there)
+        vs = {k: 100.0 * (re[k] - v) / v if v else float('nan') for k, v in tr_raw.items()}
     out = {'close_sample': close, 'steps': n_steps, 'pure': p, 'truth': tr, 'reported': re,
            'reported_from': how, 'truth_vs_pure': errors_pct(tr, p), 'reported_vs_truth': vs}
     if args.json:

@@ -390,6 +390,10 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
     Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
           'wall time is stale (safety: read-only).', range=(0.01, 600.0)),
     Param('joint', str, 'wire_segment', 'Joint of the segment actuator in the state.'),
+    Param('command_lag', int, -1, 'Rig ticks after the sample it answers that a loop '
+          "command acts from, as the compensation assumes: -1, the mode's (realtime 1, "
+          "the rig's next tick; lockstep 0). The command echo measures it (rig report, "
+          'command_latency).', range=(-1, 10)),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),

@@ -3,7 +3,8 @@
 Catenary side: exactly the contract of pantograph_sim (``contact_force`` out,
 ``wire/excitation`` in). Hardware side: ros2_control's conventions (``rig/load_cell``,
 ``rig/actuator/state``, ``rig/actuator/command``), so a ros2_control rig connects by
-remapping; signs, units and frames: RIG_CONTRACT below. The physics is
+remapping; signs, units and frames: the rig hardware side in panto_ros.nodes.common
+(with the optional command echo). The physics is
 :class:`panto_ros.physics.rig.bridge.BridgeCore`, the object the batch rig loop uses, so a
 lockstep run equals ``physics.rig.loop``. The limits are read-only at run time; a trip or
 ``rig/estop`` parks the segment on this node's clock. Lifecycle, envelope, trips and
@@ -313,7 +314,8 @@ class RigBridge(LifecycleNode):
         self.rig_config = rig
         self.core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
                                speed=cfg.speed_kmh / 3.6, x0=cfg.start_position,
-                               command_lag=1 if self.mode == 'realtime' else 0,
+                               command_lag=(cfg.command_lag if cfg.command_lag >= 0
+                                            else 1 if self.mode == 'realtime' else 0),
                                pantograph=pantograph,
                                contact=PenaltyContact(cfg.contact_stiffness),
                                clocked=self.mode == 'realtime')

@@ -560,7 +560,11 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
             f"{lat['max_ticks']} ticks, in time {lat['on_time_ticks']}): beyond "
             f'{LATE_BOUND:.0%} the lateness moves s by more than 2 %. The rig echoed the '
             'commands it applied, so the actuator model is judged apart: this computer '
-            'answered the rig too late (its load or stalls)')
+            'answered the rig too late (its load or stalls)'
+            + (f"; most act {lat['p50_ticks']} ticks after their sample: rig_bridge's "
+               f"command_lag {lat['p50_ticks']} makes the compensation count on it"
+               if lat['p50_ticks'] is not None and lat['p50_ticks'] > lat['on_time_ticks']
+               else ''))
     late = bool(reasons) and reasons[-1].startswith('commands late')
     pan = pantograph.as_dict() if pantograph is not None else None
     if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
