@@ -368,11 +368,13 @@ def float64_multi_array(values) -> bytes:
 
 def excite_bag(folder, rig, *, signal: str = 'chirp', amplitude: float = 0.003,
                duration: float = 4.0, dt: float = 1e-3, substeps: int = 4,
-               overwrite: bool = False) -> dict:
+               overwrite: bool = False, echo: bool = False) -> dict:
     """Drive the virtual rig's actuator with a chirp or steps; write the bag.
 
     The command for period k is logged at t_k and the state at t_k is what the
-    actuator reached before that command (log time = stamp = simulated time).
+    actuator reached before that command (log time = stamp = simulated time). ``echo``:
+    the state also has the command echo (the joint '<joint>/command': the command
+    applied over the period it ends), as virtual_rig publishes it.
     """
     from panto_ros.bag import BagWriter
     from panto_ros.bag.cdr import joint_state
@@ -394,7 +396,13 @@ def excite_bag(folder, rig, *, signal: str = 'chirp', amplitude: float = 0.003,
         for _ in range(substeps):
             act.substep()
     stamps = np.round(np.arange(n) * dt * 1e9).astype(np.int64)
-    rows = joint_state(stamps, [JOINT], z, v, frame_id='rig_base')
+    if echo:
+        from panto_ros.nodes.common import echo_joint
+        applied = np.concatenate([[base], u[:-1]])
+        rows = joint_state(stamps, [JOINT, echo_joint(JOINT)], np.column_stack([z, applied]),
+                           np.column_stack([v, np.zeros(n)]), frame_id='rig_base')
+    else:
+        rows = joint_state(stamps, [JOINT], z, v, frame_id='rig_base')
     with BagWriter(folder, overwrite=overwrite) as w:
         w.add_topic(STATE_TOPIC, 'sensor_msgs/msg/JointState')
         w.add_topic(COMMAND_TOPIC, 'std_msgs/msg/Float64MultiArray')

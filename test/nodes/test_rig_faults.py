@@ -374,11 +374,11 @@ def where(r: dict) -> str:
 @pytest.mark.slow
 def test_clean_run_exits_0(clean):
     check_safe(clean, 'none')
-    check_outcome(clean, 'none', {0}, None)
-    assert clean['rig']['run_complete'] and clean['truth']['fault']['began_s'] is None
     # No echo: the watch times the commands by their sends, and no latency is measured.
     assert clean['rig']['model_watch']['actuator']['command_timing'] == 'sends'
     assert clean['rig']['command_latency'] is None
+    check_outcome(clean, 'none', {0}, None)
+    assert clean['rig']['run_complete'] and clean['truth']['fault']['began_s'] is None
 
 
 #: The faults CI runs; the others are acceptance runs (``pytest -m acceptance``; about

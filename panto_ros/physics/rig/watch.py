@@ -569,16 +569,19 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
     pan = pantograph.as_dict() if pantograph is not None else None
     if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
             and pan['relative_error'] > PANTOGRAPH_BOUND:
-        # Its prediction spans the horizon the compensation assumes; commands acting a
-        # tick later than that move the force it is judged against.
-        reasons.append(
-            f'pantograph model: its force is off the measured one by '
-            f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
-            f"{pan['relative_error']:.1%} of the force's s ({pan['force_s_n']:.1f} N; "
-            f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %: '
-            'identify the pantograph, panto rig frf / fit)'
-            + ('; the late commands (above) move this error too: judge the model again '
-               'on a run whose commands are in time' if late else ''))
+        text = (f'pantograph model: its force is off the measured one by '
+                f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
+                f"{pan['relative_error']:.1%} of the force's s ({pan['force_s_n']:.1f} N; "
+                f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %')
+        if late:
+            # Its prediction spans the horizon the compensation assumes: commands acting
+            # a tick later move the force it is judged against (the exact model read
+            # 36-41 % of s in realtime with 91-100 % of the commands late, 6-7 % when
+            # the compensation counted on their latency). The run is degraded already.
+            notes.append(text + '); not judged: the late commands (degraded above) move '
+                         'this error as much as a wrong model would')
+        else:
+            reasons.append(text + ': identify the pantograph, panto rig frf / fit)')
     return {'actuator': act, 'pantograph': pan, 'running_s': running,
             'command_latency': lat,
             'bounds': {'delay_ms': DELAY_BOUND * 1e3, 'natural': NATURAL_BOUND,

@@ -33,9 +33,12 @@ def test_identify_virtual_actuator(delay, fn, zeta, signal):
     assert fit.damping == pytest.approx(zeta, abs=0.01)
 
 
-def test_identify_from_a_virtual_rig_bag(tmp_path, rig):
+@pytest.mark.parametrize('echo', [False, True])
+def test_identify_from_a_virtual_rig_bag(tmp_path, rig, echo):
+    # With the command echo (the joint 'wire_segment/command') the segment is still the
+    # one joint of its own: no --joint needed.
     rig = rig.with_actuator(delay=0.0035, natural_hz=55.0, damping=0.6)
-    excite_bag(tmp_path / 'bag', rig, signal='chirp', duration=3.0)
+    excite_bag(tmp_path / 'bag', rig, signal='chirp', duration=3.0, echo=echo)
     u, y, dt = read_record(str(tmp_path / 'bag'))
     assert dt == pytest.approx(1e-3)
     fit = ident.identify(u, y, dt, max_delay=0.02)

@@ -302,3 +302,37 @@ def test_late_commands_past_the_bound_degrade_as_the_computers():
     reasons = w['degraded_reasons']
     assert len(reasons) == 1, reasons
     assert reasons[0].startswith('commands late: 5') and 'this computer answered' in reasons[0]
+
+
+def test_late_commands_leave_the_pantograph_model_unjudged():
+    # In realtime with nearly every command a tick late the exact pantograph model read
+    # 36-41 % of s (past its 35 % bound), 6-7 % once the compensation counted on the
+    # latency: the lateness degrades the run, the model gets a note, not the blame.
+    dt = 1e-3
+    rig = load_rig('virtual')
+    act = watch.ActuatorWatch(rig.actuator, dt)
+    pan = watch.PantographWatch(dt)
+    t = np.arange(5000) * dt
+    for e, f in zip(0.4 * 10 * np.sin(2 * np.pi * t), 120 + 10 * np.sin(2 * np.pi * t)):
+        pan.sample(e, f)
+    assert pan.relative > watch.PANTOGRAPH_BOUND
+    lat = watch.CommandLatency(dt, 1)
+    for k in range(2000):
+        lat.sent(k * dt, float(k))
+        lat.echo((k + 3) * dt, float(k))  # acts from k + 2: a tick late
+    assert lat.late_fraction == 1.0 and lat.as_dict()['p50_ticks'] == 2
+    w = watch.report(act, pan, 0.0, 5.0, latency=lat)
+    assert len(w['degraded_reasons']) == 1, w
+    assert w['degraded_reasons'][0].startswith('commands late: 100.0%')
+    assert "rig_bridge's command_lag 2 makes the compensation count on it" \
+        in w['degraded_reasons'][0]
+    assert any(n.startswith('pantograph model: its force is off') and 'not judged' in n
+               for n in w['notes']), w['notes']
+    # In time, the same error degrades the run as the model's.
+    lat = watch.CommandLatency(dt, 1)
+    for k in range(2000):
+        lat.sent(k * dt, float(k))
+        lat.echo((k + 2) * dt, float(k))
+    w = watch.report(act, pan, 0.0, 5.0, latency=lat)
+    assert lat.late_fraction == 0.0
+    assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model')], w
