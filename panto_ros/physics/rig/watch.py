@@ -343,10 +343,14 @@ class CommandLatency:
 
     def echo(self, t: float, u: float) -> None:
         """Take the echo of the state stamped ``t``: ``u`` was applied from t - dt on."""
-        if u == self._last:
-            return  # the command held over another period
-        self._last = u
         p = self._pending
+        if u == self._last:
+            # Held over another period, or the same value sent again and applied: the
+            # same either way (a lockstep run whose line starts at rest sends some).
+            if p and p[0][1] == u:
+                self._applied_at(p.popleft()[0], t)
+            return
+        self._last = u
         i = next((i for i, (_, sent) in enumerate(p) if sent == u), None)
         if i is None:
             self.unmatched += 1
@@ -354,7 +358,9 @@ class CommandLatency:
         for _ in range(i):
             p.popleft()
         self.superseded += i
-        k, _ = p.popleft()
+        self._applied_at(p.popleft()[0], t)
+
+    def _applied_at(self, k: int, t: float) -> None:
         lat = int(round(t / self.dt)) - 1 - k
         self.hist[lat] = self.hist.get(lat, 0) + 1
         self.applied += 1

@@ -336,3 +336,11 @@ def test_late_commands_leave_the_pantograph_model_unjudged():
     w = watch.report(act, pan, 0.0, 5.0, latency=lat)
     assert lat.late_fraction == 0.0
     assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model')], w
+
+
+def test_the_same_command_sent_twice_is_applied_not_superseded():
+    lat = watch.CommandLatency(1e-3, 0)
+    for k, u in enumerate([1.0, 2.0, 2.0, 2.0, 3.0]):
+        lat.sent(k * 1e-3, u)
+        lat.echo((k + 1) * 1e-3, u)
+    assert lat.applied == 5 and lat.superseded == 0 and lat.late == 0, lat.as_dict()
