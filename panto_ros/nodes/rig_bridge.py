@@ -8,7 +8,9 @@ remapping; signs, units and frames: the rig hardware side in panto_ros.nodes.com
 :class:`panto_ros.physics.rig.bridge.BridgeCore`, the object the batch rig loop uses, so a
 lockstep run equals ``physics.rig.loop``. The limits are read-only at run time; a trip or
 ``rig/estop`` parks the segment on this node's clock. Lifecycle, envelope, trips and
-modes: docs/rig.md, "The rig_bridge node".
+modes: docs/rig.md, "The rig_bridge node". The ``frf`` task (``task: frf``) closes no
+loop: it brings the segment to contact, runs the pantograph's stepped sine (``panto rig
+frf``) under the same supervision, parks and writes the measurement (``frf_path``).
 """
 
 from __future__ import annotations
@@ -67,6 +69,7 @@ from panto_ros.physics.rig.bridge import BridgeCore
 from panto_ros.physics.rig.config import RigConfig
 from panto_ros.physics.rig.envelope import Trip
 from panto_ros.physics.rig.plant import G
+from panto_ros.physics.rig.supervision import RigClock
 
 #: Exit code of rig_bridge after a trip (once parked, as measured).
 EXIT_TRIPPED = 3
@@ -110,6 +113,7 @@ class RigBridge(LifecycleNode):
         self.activity = 0
         self.cfg = cfg = declare(self, RIG_BRIDGE)
         self.mode = cfg.mode
+        self.task = cfg.task
         self.rate = cfg.rate_hz
         self.dt = 1.0 / self.rate
         self.rig_name = cfg.rig
@@ -142,6 +146,11 @@ class RigBridge(LifecycleNode):
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
         self._autostart = 'configure' if cfg.autostart else None
         self.conditions = parse_wait_for(cfg.wait_for)
+        if self.task == 'frf':
+            # Nothing subscribes contact_force in the frf task (no catenary): the default
+            # condition on it would hold autostart for ever.
+            self.conditions = [c for c in self.conditions
+                               if c[0].lstrip('/') != 'contact_force']
 
     def _create_streams(self) -> None:
         """Create the catenary-side and hardware-side topics and the services."""
@@ -195,6 +204,9 @@ class RigBridge(LifecycleNode):
         self.refusals: list[str] = []
         self.trips: list[dict] = []
         self._exit_after_park = False
+        self._stop_deadline = None  # after SIGINT/SIGTERM: the park's deadline (wind_down)
+        self._frf_noted = False
+        self._frf_written = False
         self._last_phase = None
         self._last_cmd_at = time.monotonic()
         self._sample_cmd_at = -math.inf  # the last command a hardware sample asked for
@@ -215,6 +227,7 @@ class RigBridge(LifecycleNode):
         self.superseded_wires = 0  # realtime: wire states a newer one made unneeded
         self.degraded_reasons: list[str] = []
         self._resumed_at = self._created
+        self._ran_at = self._created  # when a callback of this node last ran (_ran)
         self._cpu_at = time.thread_time()
         # The collector's pauses, by generation: a stall this node's own CPU time calls
         # busy may be one of them.
@@ -226,7 +239,7 @@ class RigBridge(LifecycleNode):
         self._gaps: deque = deque(maxlen=400)  # (clock, gap) of the supervisor, 2 s or so
         self._close_key = None  # cell stamp (ns) at which the loop closed: line step 0
         self._prev_cell = None  # (stamp ns, arrival, CPU time) of the previous load cell
-        self._rig_offset = None  # s, rig time minus this node's clock, from on-time samples
+        self.rig_clock = RigClock(0.5)  # the rig's time on this clock, from the freshest samples
         self.backlog_samples = 0  # samples taken too late to command (outside the loop)
         self._bunch = 0  # in a burst: the samples sent with its first
         self._bunch_base = 0.0
@@ -306,8 +319,14 @@ class RigBridge(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         cfg = self.cfg
         kind = cfg.predictor or rig.predictor
+        plan = None
         try:
-            catenary, pantograph = self._models(kind)
+            if self.task == 'frf':
+                # No line and no pantograph model: the frf task predicts nothing.
+                kind, catenary, pantograph = 'none', None, None
+                plan = self._frf_plan(rig)
+            else:
+                catenary, pantograph = self._models(kind)
         except ConfigError as exc:
             self._refuse(f'configure refused: {exc}')
             return TransitionCallbackReturn.FAILURE
@@ -318,7 +337,8 @@ class RigBridge(LifecycleNode):
                                             else 1 if self.mode == 'realtime' else 0),
                                pantograph=pantograph,
                                contact=PenaltyContact(cfg.contact_stiffness),
-                               clocked=self.mode == 'realtime')
+                               clocked=self.mode == 'realtime', frf=plan)
+        self._frf_noted = False
         self.core.configure(self.state[1] if self.state is not None else None)
         self.loop_n = None
         self._handshake = False
@@ -334,6 +354,20 @@ class RigBridge(LifecycleNode):
                                f'({rig.park * 1e3:.0f} mm)')
         self._phase_changed()
         return TransitionCallbackReturn.SUCCESS
+
+    def _frf_plan(self, rig: RigConfig):
+        """Return the stepped sine's plan from the frf_* parameters; ConfigError naming one."""
+        from panto_ros.physics.rig import pantograph_id as pid
+        cfg = self.cfg
+        try:
+            plan = pid.default_plan(cfg.frf_z0, cfg.frf_fmin, cfg.frf_fmax, cfg.frf_points,
+                                    max_amplitude=cfg.frf_max_amplitude,
+                                    force_share=cfg.frf_force_share)
+            plan.check(rig)
+        except ValueError as exc:
+            raise ConfigError(f'frf task (frf_z0, frf_fmin, frf_fmax, frf_points, '
+                              f'frf_max_amplitude, frf_force_share): {exc}') from None
+        return plan
 
     def _models(self, kind: str):
         """Load the shadow line and the pantograph model the predictor ``kind`` needs."""
@@ -370,6 +404,11 @@ class RigBridge(LifecycleNode):
             self._refuse('activate refused: no actuator state received')
             return TransitionCallbackReturn.FAILURE
         core.activate(self.state[1])
+        if self.task == 'frf':
+            p = core.frf
+            self.get_logger().info(
+                f'frf task: {len(p.freqs)} frequencies {p.freqs[0]:g}-{p.freqs[-1]:g} Hz '
+                f'about z0 = {p.z0 * 1e3:.1f} mm, once settled in contact there')
         self.get_logger().info(
             f'activating: segment {self.state[1] * 1e3:.1f} mm -> contact at '
             f'{core.contact_target * 1e3:.1f} mm at {self.rig_config.approach_velocity:g} m/s')
@@ -392,6 +431,49 @@ class RigBridge(LifecycleNode):
 
     def on_shutdown(self, state) -> TransitionCallbackReturn:
         """Park, then exit."""
+        self._park_then_exit()
+        return TransitionCallbackReturn.SUCCESS
+
+    def wind_down(self) -> bool:
+        """Return whether to go on after SIGINT or SIGTERM (run_node): park first.
+
+        A stop request is a shutdown: the segment ramps out to park and the bridge exits
+        once the measured state confirms it (exit 0; after a trip, the trip's code), or
+        with EXIT_NOT_PARKED when it does not within the ramp's time and
+        ``park_timeout``. Stopped at once, it left the segment pressing the pantograph
+        wherever the signal came. A second signal ends it at once, the actuator where it
+        is (``ros2 launch`` sends SIGTERM 5 s after SIGINT: a park from the loop, 2.6 s
+        at the shipped 0.05 m/s, fits).
+        """
+        core = self.core
+        now = time.monotonic()
+        if self._stop_deadline is None:
+            self._stop_deadline = now
+            if core is None or core.phase == 'unconfigured':
+                return False
+            rig = self.rig_config
+            travel = abs(core.command - rig.park) / min(rig.approach_velocity,
+                                                        rig.park_velocity) + rig.hold_time
+            # Lockstep runs on the rig's answers, slower than its time on a busy machine.
+            pace = 1.0 if self.mode == 'realtime' else 5.0
+            self._stop_deadline = now + pace * travel + rig.limits.park_timeout + 1.0
+            self.get_logger().warning(
+                f'stop requested in phase {core.phase}: parking first (within '
+                f'{self._stop_deadline - now:.1f} s; a second Ctrl-C exits at once, the '
+                'actuator where it is)')
+            self._park_then_exit()
+        if self.done:
+            return False
+        if now > self._stop_deadline:
+            if core is not None and not core.parked_measured:
+                self.exit_code = EXIT_NOT_PARKED
+                self.get_logger().error(
+                    'NOT PARKED at the stop: the measured state did not confirm the park in '
+                    'time; the actuator position is UNKNOWN: secure the rig by hand')
+            return False
+        return True
+
+    def _park_then_exit(self) -> None:
         self._stop_loop()
         if self.core is not None and self.core.phase not in ('tripped', 'inactive',
                                                              'taring', 'unconfigured'):
@@ -402,7 +484,6 @@ class RigBridge(LifecycleNode):
         if self.core is None:
             self.done = True
         self._phase_changed()
-        return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state) -> TransitionCallbackReturn:
         """Park on any error in a transition."""
@@ -433,9 +514,24 @@ class RigBridge(LifecycleNode):
                 best = t if best is None else max(best, t)
         return now if best is None else best
 
+    def _ran(self, now: float) -> None:
+        """Note that a callback of this node runs at ``now``.
+
+        Nothing of this node ran for longer than the stale limit: it was stalled, and
+        the samples that waited in its readers meanwhile are aged from now on, in
+        whichever callback runs first. Left to the supervisor, a load-cell sample taken
+        before it paired with the actuator state from before the stall and tripped
+        stale (a 133 ms SIGSTOP on the approach: 'actuator state sample is 130.4 ms
+        old', 1 of 2 runs).
+        """
+        if self.mode == 'realtime' and now - self._ran_at > self.rig_config.limits.stale_s:
+            self._resumed_at = now
+        self._ran_at = now
+
     def _on_cell(self, msg: WrenchStamped) -> None:
         self.activity += 1
         self.cell = (stamp_ns(msg.header.stamp), msg.wrench.force.z, time.monotonic())
+        self._ran(self.cell[2])
         if self.mode == 'realtime':
             self._watch_bursts(self.cell[0], self.cell[2])
         if self.mode == 'realtime' or self._lockstep_complete():
@@ -445,13 +541,12 @@ class RigBridge(LifecycleNode):
         """Return the rig's time now, to date a command sent now.
 
         A backlog taken after this node stalled is handled when it is taken, so its
-        samples look fresh: the rig's offset from this node's clock, measured on the
-        samples that came on time, says how old they are.
+        samples look fresh: the rig's clock, from the freshest samples (RigClock), says
+        how old they are.
         """
         t = self._hw_clock(now)
-        if self._rig_offset is not None:
-            t = max(t, now + self._rig_offset)
-        return t
+        rig = self.rig_clock.now(now)
+        return t if rig is None else max(t, rig)
 
     def _watch_bursts(self, stamp: int, arrived: float) -> None:
         """Note bursts: samples a period apart in rig time that come together, late.
@@ -462,6 +557,7 @@ class RigBridge(LifecycleNode):
         EventsExecutor gives no DDS source timestamps.)
         """
         cpu = time.thread_time()
+        self.rig_clock.sample(stamp / 1e9, arrived)
         prev, self._prev_cell = self._prev_cell, (stamp, arrived, cpu)
         if prev is None:
             return
@@ -476,8 +572,6 @@ class RigBridge(LifecycleNode):
             return
         self._bunch = 0
         late = wall - (stamp - prev[0]) / 1e9
-        if late < 2.0 * self.dt:
-            self._rig_offset = stamp / 1e9 - arrived
         if late < 4.0 * self.dt or self.core is None \
                 or self.core.phase in ('unconfigured', 'taring'):
             return
@@ -597,6 +691,7 @@ class RigBridge(LifecycleNode):
                                       'and velocity: ignored', throttle_duration_sec=1.0)
             return
         now = time.monotonic()
+        self._ran(now)
         self.state = (stamp_ns(msg.header.stamp), float(z), float(v), now)
         self.states.append(self.state)
         if u is not None and self.core is not None:
@@ -646,7 +741,13 @@ class RigBridge(LifecycleNode):
         if core.phase == 'tripped' and not was_tripped:
             self._on_trip()
             return
-        if core.phase == 'ready' and core.repositioned:
+        if core.frf_result is not None and not self._frf_noted:
+            self._frf_done()
+        if core.phase == 'frf' and self.mode == 'lockstep':
+            # One command answers each sample (as the catenary's answers pace the loop),
+            # so the test runs as fast as the hardware answers, deterministically.
+            self._send(core.next_command())
+        elif core.phase == 'ready' and core.repositioned:
             core.close_loop()
             self.loop_n = 0
             self._close_key = key
@@ -710,6 +811,18 @@ class RigBridge(LifecycleNode):
                 core.deactivate(core.command)
                 self.get_logger().info(f'{self.n_steps} steps done: ramping out to park')
         self._phase_changed()
+
+    def _frf_done(self) -> None:
+        """Note the end of the stepped sine (the core ramps out); exit once parked."""
+        self._frf_noted = True
+        self.run_complete = True
+        meas = self.core.frf_result
+        self.get_logger().info(
+            f'frf done: {meas.freqs.size} frequencies in {meas.duration:.1f} s, static '
+            f'force {meas.static_force:.2f} N ({int(meas.settled.sum())} settled); '
+            'ramping out to park')
+        if self.cfg.exit_when_parked:
+            self._exit_after_park = True
 
     def _on_wire(self, msg: JointState) -> None:
         self.activity += 1
@@ -880,7 +993,9 @@ class RigBridge(LifecycleNode):
     def _tick(self) -> None:
         """Command the ramps and holds, one command per sample period."""
         core = self.core
-        if core is None or core.phase in ('running', 'unconfigured') or self._handshake:
+        if core is None or core.phase in ('running', 'unconfigured', 'frf') or self._handshake:
+            # The frf's commands answer its samples (_process): blind, it holds, as the
+            # approach does, and the stale limit judges.
             return
         now = time.monotonic()
         core.clock = now
@@ -911,6 +1026,7 @@ class RigBridge(LifecycleNode):
         # supervisor is due every SUPERVISE_S.
         gap = now - self._supervised_at
         self._supervised_at = now
+        self._ran(now)
         self.gc.collect()
         self._last_gap = gap
         self._gaps.append((now, gap))
@@ -924,7 +1040,8 @@ class RigBridge(LifecycleNode):
         if core is None:
             return
         limit = self.rig_config.limits.stale_s
-        moving = phase in ('approach', 'settle', 'ready', 'running', 'ramp_out', 'tripped')
+        moving = phase in ('approach', 'settle', 'ready', 'running', 'frf', 'ramp_out',
+                           'tripped')
         if gap > limit and self.mode == 'realtime':
             # The samples that came meanwhile wait in the reader: age them from now on.
             self._resumed_at = now
@@ -1082,6 +1199,12 @@ class RigBridge(LifecycleNode):
             level, text = ERROR, f'TRIPPED ({core.trip.code}): {core.trip.reason}'
         elif core.phase in ('running',):
             level, text = OK, f'running, line step {self.loop_n}'
+        elif core.phase == 'frf' and core.sine is not None:
+            sine = core.sine
+            step = max(sine._k, -1)
+            level, text = OK, ('frf: static force at z0' if step < 0 else
+                               f'frf: step {step + 1} of {len(core.frf.freqs)}, '
+                               f'{core.frf.freqs[step]:.3g} Hz')
         else:
             level, text = OK, core.phase
         values = dict(self.rig_config.limits_dict())
@@ -1133,7 +1256,8 @@ class RigBridge(LifecycleNode):
         """Return what the run did: phase, trips, tare, counts, limits."""
         core = self.core
         watch = core.watch_report() if core else None
-        return {'rig': self.rig_config.name, 'mode': self.mode,
+        return {'rig': self.rig_config.name, 'mode': self.mode, 'task': self.task,
+                'frf': self._frf_report(),
                 'phase': core.phase if core else 'unconfigured',
                 'lifecycle': self._lifecycle_label(),
                 'tripped': bool(self.trips), 'trips': self.trips,
@@ -1174,8 +1298,67 @@ class RigBridge(LifecycleNode):
                 'degraded': bool(self.degraded_reasons),
                 'degraded_reasons': list(self.degraded_reasons)}
 
+    def _frf_sound(self) -> str | None:
+        """Return why the frf measurement must not be written, or None when it may be."""
+        core = self.core
+        if core is None:
+            return 'rig_bridge was not configured (no tare, no test)'
+        if core.frf is None:
+            return 'not the frf task'
+        if core.trip is not None:
+            return f'tripped ({core.trip.code}): {core.trip.reason}'
+        if core.frf_result is None:
+            return f'the stepped sine did not finish (phase {core.phase})'
+        if not core.parked_measured:
+            return ('the park was not confirmed by the measured state' if core.park_failed
+                    else 'the segment was not parked (measured) yet')
+        return None
+
+    def _frf_report(self) -> dict | None:
+        """Return the frf task's part of the report (None in the loop task)."""
+        core = self.core
+        if self.task != 'frf':
+            return None
+        why = self._frf_sound()
+        out = {'complete': why is None, 'not_written_because': why,
+               'path': self.cfg.frf_path or None, 'written': self._frf_written}
+        meas = core.frf_result if core is not None else None
+        if meas is not None:
+            out.update({'frequencies_hz': [float(f) for f in meas.freqs],
+                        'settled': [bool(x) for x in meas.settled],
+                        'static_force_n': meas.static_force, 'duration_s': meas.duration,
+                        'samples': meas.samples})
+        elif core is not None and core.sine is not None:
+            out['steps_measured'] = len(core.sine._out)
+        return out
+
+    def _write_frf(self) -> None:
+        """Write the measurement when the test is sound; else say why there is none."""
+        why = self._frf_sound()
+        path = self.cfg.frf_path
+        if why is not None:
+            self.get_logger().error(f'frf: no measurement written: {why}')
+            return
+        if not path:
+            return
+        from panto_ros.config import write_frf_measurement
+        meas = self.core.frf_result
+        meas.info.update({'rig': self.rig_config.name, 'path': f'rig_bridge, frf task, '
+                          f'{self.mode}', 'degraded_reasons': list(self.degraded_reasons),
+                          'park_measured_m': self.core.park_check.confirmed[0],
+                          'offset_drift_n': self.core.offset_drift})
+        try:
+            write_frf_measurement(path, meas.as_dict())
+        except OSError as exc:
+            self.get_logger().error(f'frf: cannot write {path}: {exc}')
+            return
+        self._frf_written = True
+        self.get_logger().info(f'frf: wrote {path}')
+
     def finish(self, interrupted: bool) -> None:
         """Publish the last status and diagnostics; write the report."""
+        if self.task == 'frf':
+            self._write_frf()
         self._judge_models()
         self._publish_status('exiting')
         self._publish_diagnostics()
