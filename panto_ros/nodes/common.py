@@ -49,6 +49,13 @@ WIRE_JOINT = 'contact_wire'
 WIRE_SLOT_JOINTS = ('contact_wire_1', 'contact_wire_2')
 #: Joint name of the rig's wire-segment actuator (rig hardware side, see rig_bridge).
 RIG_JOINT = 'wire_segment'
+#: Suffix of the command echo's joint in rig/actuator/state (:func:`echo_joint`).
+ECHO_SUFFIX = '/command'
+
+
+def echo_joint(joint: str) -> str:
+    """Return the name of ``joint``'s command echo in rig/actuator/state."""
+    return joint + ECHO_SUFFIX
 
 #: Reliable keep-last queue for the streams in lockstep. The loop itself has one sample
 #: in flight, but listeners outside it (monitor, recorder, tools) may fall behind the

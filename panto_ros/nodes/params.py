@@ -391,6 +391,10 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
     Param('lockstep_timeout_s', float, 5.0, 'Lockstep: a hardware answer overdue by this '
           'wall time is stale (safety: read-only).', range=(0.01, 600.0)),
     Param('joint', str, 'wire_segment', 'Joint of the segment actuator in the state.'),
+    Param('command_lag', int, -1, 'Rig ticks after the sample it answers that a loop '
+          "command acts from, as the compensation assumes: -1, the mode's (realtime 1, "
+          "the rig's next tick; lockstep 0). The command echo measures it (rig report, "
+          'command_latency).', range=(-1, 10)),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),
@@ -466,11 +470,19 @@ VIRTUAL_RIG = ParamTable('virtual_rig', (
     Param('fault_from', str, 'start', "What fault_at_s counts from: the rig's start, the "
           "segment's first move down from its start height (the approach), or the "
           "panhead's first contact with the segment.", choices=FAULT_FROM),
+    Param('echo_command', bool, True, 'Echo in rig/actuator/state, as the joint '
+          "'<joint>/command', the command the rig applied over the period each sample "
+          'ends (position; velocity: the velocity command of a position-velocity '
+          "interface, else 0), as a ros2_control hardware interface exports its command "
+          'as a state interface; false: the state has the segment joint only.'),
     Param('publish_truth', bool, True, 'Publish rig/truth (sensor_msgs/JointState, every '
           'sample): what no sensor reports, the true segment height, velocity and contact '
           'force (effort) and the panhead height and velocity.'),
     Param('report_path', str, '', 'Report (JSON) written at exit: the true contact force '
           'and segment position, and the fault as played; empty: none.'),
+    Param('truth_record_path', str, '', 'Written at exit (numpy .npy, one row per sample: '
+          'index, true contact force N, true segment height m): the whole truth, which a '
+          'loaded recorder may not keep (bench/bench_rig_truth.py); empty: none.'),
     _run_id(),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),

@@ -9,21 +9,26 @@ hardware side"):
 - subscribes ``rig/actuator/command`` (std_msgs/Float64MultiArray, data[0] = segment
   height command in m, as forward_command_controller takes it; data[1], if sent, its
   velocity in m/s: a trajectory point the actuator interpolates to over the period);
-- publishes ``rig/actuator/state`` (sensor_msgs/JointState, one joint, position m and
-  velocity m/s, as joint_state_broadcaster does) and ``rig/load_cell``
+- publishes ``rig/actuator/state`` (sensor_msgs/JointState, the joint ``joint``,
+  position m and velocity m/s, as joint_state_broadcaster does; with ``echo_command``,
+  the default, also the joint ``<joint>/command``: the command applied over the period
+  the sample ends, as a hardware interface that exports its command as a state
+  interface broadcasts it) and ``rig/load_cell``
   (geometry_msgs/WrenchStamped, force.z in N, as force_torque_sensor_broadcaster does),
   both stamped with the rig's sample time (s since it started) and in that order;
   with an accelerometer in the rig config also ``rig/segment/imu`` (sensor_msgs/Imu,
   linear_acceleration.z: the segment's specific force, m/s^2), before the load cell.
 
-Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines with the
-newest command (what hardware does). While its process is not scheduled, by default a
-backlog of more than ``max_lag_ticks`` is dropped, so the rig's time pauses; with
-``time_runs_on`` its time runs on as a real rig's does: the plant is integrated over
-the missed ticks on the last command and only the newest sample goes out, which is
-what a ros2_control loop does after an overrun (controller_manager skips the missed
-cycles: no read, no broadcast for them; the next cycle reads the hardware as it is
-now). ``lockstep`` advances one period per command received and answers it, so a
+Modes: ``realtime`` ticks at ``rate_hz`` on absolute monotonic deadlines; at each
+tick the driver reads the newest command that had arrived by its deadline, which acts
+from that tick's time on (as a ros2_control cycle writes it), never before it arrived.
+While its process is not scheduled, by default a backlog of more than
+``max_lag_ticks`` is dropped, so the rig's time pauses; with ``time_runs_on`` its time
+runs on as a real rig's does: the plant is integrated over the missed ticks on the
+last command and only the newest sample goes out, which is what a ros2_control loop
+does after an overrun (controller_manager skips the missed cycles: no read, no
+broadcast for them; the next cycle reads the hardware as it is now). ``lockstep``
+advances one period per command received and answers it, so a
 lockstep loop is deterministic and equals the batch rig loop. The rig starts parked:
 segment at the rig config's park height, the pantograph raised against its stop below
 it.
@@ -38,11 +43,13 @@ joint ``joint`` with the true segment position, velocity and, as effort, the tru
 contact force between panhead and segment (N, pressing positive); joint ``panhead``
 with the panhead height and velocity (the same force as effort). ``report_path`` gets
 at exit the fault as played and the true figures (largest contact force and when, how
-long it stayed over the force limit, the segment's final position).
+long it stayed over the force limit, the segment's final position);
+``truth_record_path`` the whole true force and segment, sample by sample.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import threading
@@ -60,6 +67,7 @@ from panto_ros.nodes.common import (
     OK,
     WARN,
     PantoNode,
+    echo_joint,
     run_node,
     status,
     status_name,
@@ -124,6 +132,7 @@ class VirtualRigNode(PantoNode):
         self._frozen = None  # the command a stalled driver holds (the 'freeze' fault)
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
+        self._record = [] if cfg.truth_record_path else None  # (n, true force, true z)
         qos = stream_qos(self.mode)
         self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
         self.pub_cell = self.create_publisher(WrenchStamped, 'rig/load_cell', qos)
@@ -148,10 +157,18 @@ class VirtualRigNode(PantoNode):
                                                 self._on_command, COMMAND_QOS)
         self._state = JointState()
         self._state.header.frame_id = 'rig_base'
-        self._state.name = [cfg.joint]
+        self._state.name = [cfg.joint, echo_joint(cfg.joint)] if cfg.echo_command \
+            else [cfg.joint]
+        # sample index -> the command applied over the period it ends (the echo), kept
+        # until the sample goes out (a burst fault withholds samples for a while)
+        self._applied: dict[int, tuple] = {}
         self._cell = WrenchStamped()
         self._cell.header.frame_id = cfg.frame_id
         self.command = (self.rig_config.park, None)  # (position, velocity or None)
+        # Realtime: the commands as they arrived, (monotonic ns, command), and the one
+        # the driver read at its last tick, which acts over the period being integrated.
+        self._inbox = collections.deque(maxlen=64)
+        self._in_force = self.command
         self.commands = 0
         self.refused = 0
         self.steps = 0
@@ -238,27 +255,51 @@ class VirtualRigNode(PantoNode):
         self.command = (float(msg.data[0]), float(msg.data[1]) if len(msg.data) > 1 else None)
         if self.mode == 'lockstep':
             self._step()
+        else:
+            self._inbox.append((time.monotonic_ns(), self.command))
 
-    def _step(self, publish: bool = True) -> None:
+    def _newest_by(self, deadline: int | None):
+        """Return the newest command that had arrived by ``deadline`` (monotonic ns).
+
+        None: no new one since the last read (the driver keeps the one in force).
+        """
+        inbox = self._inbox
+        got = None
+        while inbox and (deadline is None or inbox[0][0] <= deadline):
+            got = inbox.popleft()[1]
+        return got
+
+    def _step(self, publish: bool = True, deadline: int | None = None) -> None:
         """Advance the plant one period; publish what the (faulty) rig sends of it.
 
         ``publish`` False: a tick the rig's driver missed (its time ran on), integrated
-        but not sent. The truth goes out either way.
+        but not sent. The truth goes out either way. ``deadline`` (realtime): the
+        tick's, monotonic ns; the period integrated now, the one ending at it, runs on
+        the command read at the previous tick, and the command read now (the newest
+        that had arrived by the deadline) acts from this tick's time on. A command
+        applied from the start of the period it is integrated over would act up to a
+        period before it arrived (issue 22: the bridge answered a sample 0.7 ms after
+        the rig sent it and 91 % of its commands acted from that sample's time, 1 ms
+        before the bridge, rightly, dated them).
         """
         injector = self.injector
         with self._lock:
             self.rig.stuck = injector.stuck
-            if injector.holds_command(self.rig.t + self.dt):
-                # A stalled driver (the 'freeze' fault) passes on no new command.
-                if self._frozen is None:
-                    self._frozen = self.command
-                u = self._frozen
-            else:
-                u, self._frozen = self.command, None
-            s = self.rig.step(*u)
+            if self.mode == 'lockstep':
+                # Lockstep: the command answering a sample acts from it (the batch loop).
+                self._read(self.rig.t + self.dt, None)
+            applied = self._in_force
+            s = self.rig.step(*applied)
+            if self.cfg.echo_command:
+                self._applied[s.n] = applied
+                self._applied.pop(s.n - 8192, None)
+            if self.mode != 'lockstep':
+                self._read(self.rig.t + self.dt, deadline)
             self.steps += 1
             out = injector.process(s) if publish else ()
             self.truth.add(s, injector.began is not None)
+            if self._record is not None:
+                self._record.append((s.n, s.contact_force, s.z))
             if len(self._wall) < 2:
                 # Wall times, so a fault lines up with the other nodes' logs and trips.
                 if injector.began is not None:
@@ -275,14 +316,34 @@ class VirtualRigNode(PantoNode):
             tr.effort = [s.contact_force, s.contact_force]
             self.pub_truth.publish(tr)
 
+    def _read(self, period_end: float, deadline: int | None) -> None:
+        """Read a command, as the driver does, for the period ending at ``period_end``."""
+        newest = self._newest_by(deadline) if self.mode != 'lockstep' else self.command
+        if self.injector.holds_command(period_end):
+            # A stalled driver (the 'freeze' fault) passes on no new command; it takes
+            # the newest when it resumes.
+            if newest is not None:
+                self._frozen = newest
+            return
+        if self._frozen is not None:
+            newest = newest if newest is not None else self._frozen
+            self._frozen = None
+        if newest is not None:
+            self._in_force = newest
+
     def _publish(self, o) -> None:
         s = o.sample
         stamp = to_stamp(step_ns(s.n, self.rate))
         if o.state:
             st = self._state
             st.header.stamp = stamp
-            st.position = [s.z]
-            st.velocity = [s.v]
+            if self.cfg.echo_command:
+                u, uv = self._applied.get(s.n, (math.nan, None))
+                st.position = [s.z, u]
+                st.velocity = [s.v, 0.0 if uv is None else uv]
+            else:
+                st.position = [s.z]
+                st.velocity = [s.v]
             self.pub_state.publish(st)
         if self.pub_imu is not None and o.imu:
             imu = self._imu
@@ -322,14 +383,14 @@ class VirtualRigNode(PantoNode):
                 # Woken after later deadlines too: those ticks happened on the hardware
                 # (its time runs on, on the last command) but nobody read them.
                 behind = int(late // period)
-                for _ in range(behind):
-                    self._step(publish=False)
+                for i in range(behind):
+                    self._step(publish=False, deadline=deadline + int(round(i * period)))
                 k += behind
                 self.missed += behind
-                self._step()
+                self._step(deadline=t0 + int(round(k * period)))
                 self._collect(deadline + int(period))
                 continue
-            self._step()
+            self._step(deadline=deadline)
             self._collect(deadline + int(period))
             late = time.monotonic_ns() - deadline
             if late > self.cfg.max_lag_ticks * period:
@@ -428,6 +489,10 @@ class VirtualRigNode(PantoNode):
                 f'{t["over_force_limit_longest_s"] * 1e3:.0f} ms')
         if self.cfg.report_path:
             write_report(self, self.cfg.report_path, rep, 'virtual_rig report')
+        if self._record is not None:
+            import numpy as np
+            with self._lock:
+                np.save(self.cfg.truth_record_path, np.array(self._record, dtype=float))
 
 
 def main(args=None) -> int:

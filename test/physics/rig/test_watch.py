@@ -165,3 +165,182 @@ def test_a_wrong_pantograph_model_is_judged_by_its_error(reference_s):
     assert w['pantograph']['relative_error'] > watch.PANTOGRAPH_BOUND
     assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model: its force is '
                                                              'off the measured one by')], w
+
+
+def scattered(told, delays_ms, naturals_hz):
+    """Return the report of a watch with the given fits (0.5 s apart, 3 s on from closing)."""
+    w = watch.ActuatorWatch(told.actuator, 1e-3)
+    w.history = [(3.0 + 0.5 * i, d * 1e-3, f)
+                 for i, (d, f) in enumerate(zip(delays_ms, naturals_hz))]
+    w.fits = len(w.history)
+    return watch.report(w, None, 0.0, w.history[-1][0])
+
+
+def test_scattered_fits_widen_the_bounds_into_a_note():
+    # Issue 22's realtime run, after virtual_rig's fix: the exact rig (5 ms / 40 Hz),
+    # the fits scattering by about 0.15 ms and 3 % as the late commands come and go.
+    rig = load_rig('virtual')
+    rng = np.random.default_rng(3)
+    delays = 4.95 + 0.15 * rng.standard_normal(41)
+    naturals = 39.1 * (1.0 + 0.035 * rng.standard_normal(41))
+    w = scattered(rig, delays, naturals)
+    a = w['actuator']
+    assert w['degraded_reasons'] == [], w
+    assert a['judged_fits'] == 41
+    assert a['delay_scatter_ms'] == pytest.approx(0.15, abs=0.05)
+    assert a['natural_scatter'] == pytest.approx(0.035, abs=0.012)
+    assert len(w['notes']) == 2, w['notes']
+    assert w['notes'][0].startswith('actuator model: the delay could not be checked to the '
+                                    '0.1 ms its bound needs')
+    assert 'natural frequency could not be checked to the 2%' in w['notes'][1]
+    # The same scatter about a 1 ms error: past the bound by far more than the scatter.
+    w = scattered(rig, delays - 1.0, naturals)
+    assert any('off by +1.08 ms' in r and 'its 41 fits scatter by 0.14 ms' in r
+               for r in w['degraded_reasons']), w
+    # Exact fits (batch): no scatter, no note, no degrade; the bound alone judges.
+    w = scattered(rig, [5.0] * 5, [40.0] * 5)
+    assert w['degraded_reasons'] == [] and w['notes'] == []
+    w = scattered(rig, [5.15] * 5, [40.0] * 5)
+    assert len(w['degraded_reasons']) == 1 and w['notes'] == []
+
+
+def late_loop(told, p_late, echo, seconds=8.0, seed=5):
+    """Run the bridge (``taylor``, realtime's ``command_lag`` 1) on the exact virtual rig.
+
+    A command answers each sample and is meant for the rig's next tick; a share
+    ``p_late`` of them (random) arrives a tick later: the rig holds the one before,
+    or takes the next if it came in time (virtual_rig's newest-by-the-deadline). With
+    ``echo`` the bridge takes each state's command echo (the command applied over the
+    period it ends), as rig_bridge does from the joint '<joint>/command'. The wire
+    moves with a 1.5 and a 7 Hz term, which the fit needs. Returns the watch report.
+    """
+    from panto_ros.physics.rig.bridge import BridgeCore
+    from panto_ros.physics.rig.plant import VirtualRig
+    rig = load_rig('virtual')
+    dt = 1e-3
+    rng = np.random.default_rng(seed)
+    virtual = VirtualRig(load_pantograph('en50318_reference'), rig, dt, seed=seed)
+    core = BridgeCore(told, dt, predictor='taylor', command_lag=1)
+    core.configure()
+    s = virtual.reset(rig.park)
+    while core.phase == 'taring':
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        s = virtual.step(core.next_command())
+    s = virtual.reset(0.0)
+    core.place(s.z)
+    core.phase = 'ready'
+    if echo:
+        core.echoed(s.t, s.z, s.z)
+    core.on_sample(s.t, s.load_cell, s.z, s.v)
+    core.close_loop()
+    inbox, applied = [], s.z
+    for i in range(int(round(seconds / dt))):
+        t = i * dt
+        w = 2 * math.pi
+        zw = 0.01 * math.sin(w * 1.5 * t) + 0.002 * math.sin(w * 7 * t)
+        vw = 0.01 * w * 1.5 * math.cos(w * 1.5 * t) + 0.002 * w * 7 * math.cos(w * 7 * t)
+        u = core.on_wire(zw, vw, i, i)
+        inbox.append((i + 1 + int(rng.random() < p_late), i, u))
+        arrived = [c for c in inbox if c[0] <= i]
+        if arrived:
+            newest = max(arrived, key=lambda c: c[1])
+            applied = newest[2]
+            inbox = [c for c in inbox if c[1] > newest[1]]
+        s = virtual.step(applied)
+        if echo:
+            core.echoed(s.t, s.z, applied)
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        core.phase = 'running'  # watched only: a wire this simple may touch a limit
+    return core.watch_report()
+
+
+def test_the_echo_times_late_commands_exactly():
+    # The exact rig with a third of the commands a tick late, at random (a realtime run
+    # on this host: 33-44 %). Timed by the echo the watch reads the rig as it is;
+    # timed by the sends it reads the lateness as a slower actuator and degrades.
+    rig = load_rig('virtual')
+    w = late_loop(rig, 0.35, echo=True)
+    a, lat = w['actuator'], w['command_latency']
+    assert a['command_timing'] == 'echo'
+    assert a['median_delay_ms'] == pytest.approx(5.0, abs=0.01), a
+    assert a['median_natural_hz'] == pytest.approx(40.0, rel=0.002), a
+    assert w['degraded_reasons'] == [] and w['notes'] == [], w
+    assert lat['late_fraction'] == pytest.approx(0.35, abs=0.03), lat
+    # A late command is superseded when the next came in time (8000 p (1 - p) = 1820),
+    # else it acts a tick late (8000 p^2 = 980).
+    assert lat['p50_ticks'] == 1 and lat['max_ticks'] == 2, lat
+    assert lat['superseded'] == pytest.approx(1820, rel=0.08), lat
+    assert lat['ticks']['2'] == pytest.approx(980, rel=0.1), lat
+    assert lat['unmatched_echoes'] <= 1, lat
+    w = late_loop(rig, 0.35, echo=False)
+    a = w['actuator']
+    assert a['command_timing'] == 'sends' and w['command_latency'] is None
+    # Measured: 5.09 ms, 38.2 Hz (off by +4.8 %): a false alarm on the actuator model.
+    assert a['median_delay_ms'] > 5.05 and a['median_natural_hz'] < 39.0, a
+    assert any(r.startswith('actuator model') for r in w['degraded_reasons']), w
+
+
+def test_a_1_ms_wrong_actuator_is_degraded_with_the_echo():
+    # Told 4 ms for the 5 ms rig: the echo's exact timing leaves the error as it is.
+    told = load_rig('virtual').with_actuator(delay=4e-3)
+    w = late_loop(told, 0.35, echo=True)
+    a = w['actuator']
+    assert a['median_delay_ms'] == pytest.approx(5.0, abs=0.02), a  # measured 4.99 ms
+    assert a['config_delay_error_ms'] == pytest.approx(-1.0, abs=0.02), a
+    assert any(r.startswith('actuator model: the segment follows the commands with a delay '
+                            'of 4.99 ms; the rig config states 4.00 ms, off by -0.99 ms')
+               for r in w['degraded_reasons']), w
+    assert not any(r.startswith('commands late') for r in w['degraded_reasons']), w
+
+
+def test_late_commands_past_the_bound_degrade_as_the_computers():
+    # Past LATE_BOUND (the batch loop: 50 % late moved the reported s by +3 %) the run
+    # is degraded for the lateness, which the reason puts on the computer; the
+    # actuator model, timed by the echo, is not blamed.
+    assert watch.LATE_BOUND == 0.4
+    w = late_loop(load_rig('virtual'), 0.55, echo=True, seconds=5.0)
+    reasons = w['degraded_reasons']
+    assert len(reasons) == 1, reasons
+    assert reasons[0].startswith('commands late: 5') and 'this computer answered' in reasons[0]
+
+
+def test_late_commands_leave_the_pantograph_model_unjudged():
+    # In realtime with nearly every command a tick late the exact pantograph model read
+    # 36-41 % of s (past its 35 % bound), 6-7 % once the compensation counted on the
+    # latency: the lateness degrades the run, the model gets a note, not the blame.
+    dt = 1e-3
+    rig = load_rig('virtual')
+    act = watch.ActuatorWatch(rig.actuator, dt)
+    pan = watch.PantographWatch(dt)
+    t = np.arange(5000) * dt
+    for e, f in zip(0.4 * 10 * np.sin(2 * np.pi * t), 120 + 10 * np.sin(2 * np.pi * t)):
+        pan.sample(e, f)
+    assert pan.relative > watch.PANTOGRAPH_BOUND
+    lat = watch.CommandLatency(dt, 1)
+    for k in range(2000):
+        lat.sent(k * dt, float(k))
+        lat.echo((k + 3) * dt, float(k))  # acts from k + 2: a tick late
+    assert lat.late_fraction == 1.0 and lat.as_dict()['p50_ticks'] == 2
+    w = watch.report(act, pan, 0.0, 5.0, latency=lat)
+    assert len(w['degraded_reasons']) == 1, w
+    assert w['degraded_reasons'][0].startswith('commands late: 100.0%')
+    assert "rig_bridge's command_lag 2 makes the compensation count on it" \
+        in w['degraded_reasons'][0]
+    assert any(n.startswith('pantograph model: its force is off') and 'not judged' in n
+               for n in w['notes']), w['notes']
+    # In time, the same error degrades the run as the model's.
+    lat = watch.CommandLatency(dt, 1)
+    for k in range(2000):
+        lat.sent(k * dt, float(k))
+        lat.echo((k + 2) * dt, float(k))
+    w = watch.report(act, pan, 0.0, 5.0, latency=lat)
+    assert lat.late_fraction == 0.0
+    assert [r for r in w['degraded_reasons'] if r.startswith('pantograph model')], w
+
+
+def test_the_same_command_sent_twice_is_applied_not_superseded():
+    lat = watch.CommandLatency(1e-3, 0)
+    for k, u in enumerate([1.0, 2.0, 2.0, 2.0, 3.0]):
+        lat.sent(k * 1e-3, u)
+        lat.echo((k + 1) * 1e-3, u)
+    assert lat.applied == 5 and lat.superseded == 0 and lat.late == 0, lat.as_dict()
