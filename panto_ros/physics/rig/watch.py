@@ -508,89 +508,109 @@ def report(actuator: ActuatorWatch, pantograph: PantographWatch | None,
     """
     act = actuator.as_dict()
     running = 0.0 if closed_at is None or now is None else now - closed_at
-    history = actuator.history
-    judged = [(d, f) for t, d, f in history
-              if closed_at is not None and t - closed_at >= JUDGE_AFTER]
-    m = actuator.model
     reasons, notes = [], []
     act['command_timing'] = 'echo' if latency is not None else 'sends'
-    if judged:
-        delay = _median([d for d, _ in judged])
-        fn = _median([f for _, f in judged])
-        spread = judged if len(judged) >= SCATTER_FITS else [
-            (d, f) for _, d, f in history[-SCATTER_FITS:]]
-        # The rig config's errors, as an identification's error is stated, judged as
-        # reported (0.01 ms, 0.1 %): a cell of the study at a bound is within it.
-        err = round((m.delay - delay) * 1e5) / 1e5
-        u_d = round(_scatter([d for d, _ in spread]) * 1e5) / 1e5
-        rel = round((m.natural_hz / fn - 1.0) * 1e3) / 1e3
-        u_f = round(_scatter([f for _, f in spread]) / fn * 1e3) / 1e3
-        act.update(judged_fits=len(judged), median_delay_ms=delay * 1e3,
-                   median_natural_hz=fn, config_delay_error_ms=err * 1e3,
-                   delay_scatter_ms=u_d * 1e3, config_natural_error=rel,
-                   natural_scatter=u_f)
-        scat_d = f'; its {len(spread)} fits scatter by {u_d * 1e3:.2f} ms' if u_d else ''
-        scat_f = f'; its {len(spread)} fits scatter by {u_f:.1%}' if u_f else ''
-        _judge(reasons, notes, err, u_d, DELAY_BOUND,
-               f'actuator model: the segment follows the commands with a delay of '
-               f'{delay * 1e3:.2f} ms; the rig config states {m.delay * 1e3:.2f} ms, off '
-               f'by {err * 1e3:+.2f} ms (beyond {DELAY_BOUND * 1e3:g} ms the '
-               f'compensation moves s by more than 2 %: identify the actuator again){scat_d}',
-               f'actuator model: the delay could not be checked to the '
-               f'{DELAY_BOUND * 1e3:g} ms its bound needs: the segment follows with '
-               f'{delay * 1e3:.2f} ms, the rig config states {m.delay * 1e3:.2f} ms (off by '
-               f'{err * 1e3:+.2f} ms), and the {len(spread)} fits scatter by '
-               f'{u_d * 1e3:.2f} ms; not degraded')
-        _judge(reasons, notes, rel, u_f, NATURAL_BOUND,
-               f'actuator model: the segment follows with a natural frequency of '
-               f'{fn:.1f} Hz; the rig config states {m.natural_hz:g} Hz, off by {rel:+.1%} '
-               f'(beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
-               f'identify the actuator again){scat_f}',
-               f'actuator model: the natural frequency could not be checked to the '
-               f'{NATURAL_BOUND:.0%} its bound needs: the segment follows with {fn:.1f} Hz, '
-               f'the rig config states {m.natural_hz:g} Hz (off by {rel:+.1%}), and the '
-               f'{len(spread)} fits scatter by {u_f:.1%}; not degraded')
-        if sends_timed:
-            notes.append(
-                "actuator model: the commands' timing is from their sends (the rig "
-                "echoes no applied command): a command that missed the rig's next tick "
-                "reads as the actuator's delay; the fits scatter by "
-                f'{u_d * 1e3:.2f} ms and {u_f:.1%}, the uncertainty of that timing')
+    _judge_actuator(actuator, closed_at, act, reasons, notes, sends_timed)
     lat = latency.as_dict() if latency is not None else None
-    if lat is not None and running >= JUDGE_AFTER and lat['commands'] >= LATE_MIN_COMMANDS \
-            and lat['late_fraction'] > LATE_BOUND:
-        reasons.append(
-            f"commands late: {lat['late_fraction']:.1%} of the loop's {lat['commands']} "
-            f"commands missed the rig's tick they were meant for ({lat['superseded']} "
-            f"never applied; latency p50 {lat['p50_ticks']}, p99 {lat['p99_ticks']}, max "
-            f"{lat['max_ticks']} ticks, in time {lat['on_time_ticks']}): beyond "
-            f'{LATE_BOUND:.0%} the lateness moves s by more than 2 %. The rig echoed the '
-            'commands it applied, so the actuator model is judged apart: this computer '
-            'answered the rig too late (its load or stalls)'
-            + (f"; most act {lat['p50_ticks']} ticks after their sample: rig_bridge's "
-               f"command_lag {lat['p50_ticks']} makes the compensation count on it"
-               if lat['p50_ticks'] is not None and lat['p50_ticks'] > lat['on_time_ticks']
-               else ''))
-    late = bool(reasons) and reasons[-1].startswith('commands late')
+    late = _judge_lateness(lat, running, reasons)
     pan = pantograph.as_dict() if pantograph is not None else None
-    if pan is not None and running >= JUDGE_AFTER and pan['relative_error'] is not None \
-            and pan['relative_error'] > PANTOGRAPH_BOUND:
-        text = (f'pantograph model: its force is off the measured one by '
-                f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
-                f"{pan['relative_error']:.1%} of the force's s ({pan['force_s_n']:.1f} N; "
-                f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %')
-        if late:
-            # Its prediction spans the horizon the compensation assumes: commands acting
-            # a tick later move the force it is judged against (the exact model read
-            # 36-41 % of s in realtime with 91-100 % of the commands late, 6-7 % when
-            # the compensation counted on their latency). The run is degraded already.
-            notes.append(text + '); not judged: the late commands (degraded above) move '
-                         'this error as much as a wrong model would')
-        else:
-            reasons.append(text + ': identify the pantograph, panto rig frf / fit)')
+    _judge_pantograph(pan, running, late, reasons, notes)
     return {'actuator': act, 'pantograph': pan, 'running_s': running,
             'command_latency': lat,
             'bounds': {'delay_ms': DELAY_BOUND * 1e3, 'natural': NATURAL_BOUND,
                        'pantograph': PANTOGRAPH_BOUND, 'late': LATE_BOUND,
                        'judge_after_s': JUDGE_AFTER},
             'degraded_reasons': reasons, 'notes': notes}
+
+
+def _judge_actuator(actuator: ActuatorWatch, closed_at: float | None, act: dict,
+                    reasons: list, notes: list, sends_timed: bool) -> None:
+    """Judge the actuator's median fits against the rig config (see :func:`report`)."""
+    history = actuator.history
+    judged = [(d, f) for t, d, f in history
+              if closed_at is not None and t - closed_at >= JUDGE_AFTER]
+    if not judged:
+        return
+    m = actuator.model
+    delay = _median([d for d, _ in judged])
+    fn = _median([f for _, f in judged])
+    spread = judged if len(judged) >= SCATTER_FITS else [
+        (d, f) for _, d, f in history[-SCATTER_FITS:]]
+    # The rig config's errors, as an identification's error is stated, judged as
+    # reported (0.01 ms, 0.1 %): a cell of the study at a bound is within it.
+    err = round((m.delay - delay) * 1e5) / 1e5
+    u_d = round(_scatter([d for d, _ in spread]) * 1e5) / 1e5
+    rel = round((m.natural_hz / fn - 1.0) * 1e3) / 1e3
+    u_f = round(_scatter([f for _, f in spread]) / fn * 1e3) / 1e3
+    act.update(judged_fits=len(judged), median_delay_ms=delay * 1e3,
+               median_natural_hz=fn, config_delay_error_ms=err * 1e3,
+               delay_scatter_ms=u_d * 1e3, config_natural_error=rel,
+               natural_scatter=u_f)
+    scat_d = f'; its {len(spread)} fits scatter by {u_d * 1e3:.2f} ms' if u_d else ''
+    scat_f = f'; its {len(spread)} fits scatter by {u_f:.1%}' if u_f else ''
+    _judge(reasons, notes, err, u_d, DELAY_BOUND,
+           f'actuator model: the segment follows the commands with a delay of '
+           f'{delay * 1e3:.2f} ms; the rig config states {m.delay * 1e3:.2f} ms, off '
+           f'by {err * 1e3:+.2f} ms (beyond {DELAY_BOUND * 1e3:g} ms the '
+           f'compensation moves s by more than 2 %: identify the actuator again){scat_d}',
+           f'actuator model: the delay could not be checked to the '
+           f'{DELAY_BOUND * 1e3:g} ms its bound needs: the segment follows with '
+           f'{delay * 1e3:.2f} ms, the rig config states {m.delay * 1e3:.2f} ms (off by '
+           f'{err * 1e3:+.2f} ms), and the {len(spread)} fits scatter by '
+           f'{u_d * 1e3:.2f} ms; not degraded')
+    _judge(reasons, notes, rel, u_f, NATURAL_BOUND,
+           f'actuator model: the segment follows with a natural frequency of '
+           f'{fn:.1f} Hz; the rig config states {m.natural_hz:g} Hz, off by {rel:+.1%} '
+           f'(beyond {NATURAL_BOUND:.0%} the compensation moves s by more than 2 %: '
+           f'identify the actuator again){scat_f}',
+           f'actuator model: the natural frequency could not be checked to the '
+           f'{NATURAL_BOUND:.0%} its bound needs: the segment follows with {fn:.1f} Hz, '
+           f'the rig config states {m.natural_hz:g} Hz (off by {rel:+.1%}), and the '
+           f'{len(spread)} fits scatter by {u_f:.1%}; not degraded')
+    if sends_timed:
+        notes.append(
+            "actuator model: the commands' timing is from their sends (the rig "
+            "echoes no applied command): a command that missed the rig's next tick "
+            "reads as the actuator's delay; the fits scatter by "
+            f'{u_d * 1e3:.2f} ms and {u_f:.1%}, the uncertainty of that timing')
+
+
+def _judge_lateness(lat: dict | None, running: float, reasons: list) -> bool:
+    """Degrade past LATE_BOUND late commands (the echo's latency); return whether."""
+    if lat is None or running < JUDGE_AFTER or lat['commands'] < LATE_MIN_COMMANDS \
+            or lat['late_fraction'] <= LATE_BOUND:
+        return False
+    reasons.append(
+        f"commands late: {lat['late_fraction']:.1%} of the loop's {lat['commands']} "
+        f"commands missed the rig's tick they were meant for ({lat['superseded']} "
+        f"never applied; latency p50 {lat['p50_ticks']}, p99 {lat['p99_ticks']}, max "
+        f"{lat['max_ticks']} ticks, in time {lat['on_time_ticks']}): beyond "
+        f'{LATE_BOUND:.0%} the lateness moves s by more than 2 %. The rig echoed the '
+        'commands it applied, so the actuator model is judged apart: this computer '
+        'answered the rig too late (its load or stalls)'
+        + (f"; most act {lat['p50_ticks']} ticks after their sample: rig_bridge's "
+           f"command_lag {lat['p50_ticks']} makes the compensation count on it"
+           if lat['p50_ticks'] is not None and lat['p50_ticks'] > lat['on_time_ticks']
+           else ''))
+    return True
+
+
+def _judge_pantograph(pan: dict | None, running: float, late: bool, reasons: list,
+                      notes: list) -> None:
+    """Degrade past PANTOGRAPH_BOUND of the force's s, unless the commands were late."""
+    if pan is None or running < JUDGE_AFTER or pan['relative_error'] is None \
+            or pan['relative_error'] <= PANTOGRAPH_BOUND:
+        return
+    text = (f'pantograph model: its force is off the measured one by '
+            f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
+            f"{pan['relative_error']:.1%} of the force's s ({pan['force_s_n']:.1f} N; "
+            f'beyond {PANTOGRAPH_BOUND:.0%} the prediction moves s by more than 2 %')
+    if late:
+        # Its prediction spans the horizon the compensation assumes: commands acting
+        # a tick later move the force it is judged against (the exact model read
+        # 36-41 % of s in realtime with 91-100 % of the commands late, 6-7 % when
+        # the compensation counted on their latency). The run is degraded already.
+        notes.append(text + '); not judged: the late commands (degraded above) move '
+                     'this error as much as a wrong model would')
+    else:
+        reasons.append(text + ': identify the pantograph, panto rig frf / fit)')
