@@ -14,12 +14,8 @@ MAX_LINES = 80
 
 #: Functions still over MAX_LINES, each at most its length here. Split one and remove it
 #: (a listed function at or under MAX_LINES fails, so the list shrinks); none may be added.
-#: The first four are in the rig files another change was reshaping when this test came
-#: in (issue 20); each is a candidate for its own split.
+#: fit_lumped: the least-squares fit of a lumped chain, a candidate for its own split.
 ALLOWED = {
-    'panto_ros/nodes/rig_bridge.py::RigBridge._process': 99,
-    'panto_ros/nodes/virtual_rig.py::VirtualRigNode.__init__': 94,
-    'panto_ros/physics/rig/bridge.py::BridgeCore.on_sample': 87,
     'panto_ros/physics/rig/pantograph_id.py::fit_lumped': 85,
     # A numba kernel: one compiled loop over the horizon's steps, whose locals stay in
     # registers; split into calls, each would pass and return the modal state (issue 22,

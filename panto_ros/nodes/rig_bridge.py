@@ -719,22 +719,7 @@ class RigBridge(LifecycleNode):
         self._answered = True
         now = time.monotonic()
         core.clock = now
-        ages = None
-        state = self.state
-        if self.mode == 'realtime':
-            # The state of this cell's stamp (or the newest before it): a backlog taken
-            # after a stall pairs each reading with its own state, not the newest.
-            for cand in reversed(self.states):
-                if cand[0] <= key:
-                    state = cand
-                    break
-            ages = {'load cell': now - max(self.cell[2], self._resumed_at),
-                    'actuator state': now - max(self.state[3], self._resumed_at)}
-        a = None
-        if self.accelerometer and self.accel is not None:
-            a = self.accel[1]
-            if ages is not None:
-                ages['accelerometer'] = now - self.accel[2]
+        state, ages, a = self._paired(key, now)
         was_tripped = core.phase == 'tripped'
         f = core.on_sample(key / 1e9, self.cell[1], state[1], state[2], a=a,
                            ages=ages, t_state=state[0] / 1e9, now=now)
@@ -765,52 +750,83 @@ class RigBridge(LifecycleNode):
             self.get_logger().info(f'at contact: t0 force {f0:.2f} N (mean over the settle '
                                    'time); starting the line')
         elif self.mode == 'realtime' and core.phase not in ('running', 'unconfigured'):
-            # Only commands outside the loop are dated by the rig's time (BridgeCore).
-            core.rig_now = self._rig_time(now)
-            if core.rig_now - key / 1e9 > BACKLOG_PERIODS * self.dt:
-                # A sample of a backlog (this node stalled). The rig takes only the
-                # newest command, and commands answering each old sample, a fraction of
-                # a millisecond apart, would catch the move up at several times the
-                # slew limits per rig period (seen: -448 m/s^2 after a 130 ms stall).
-                # The timer commands meanwhile, one per period, on the rig's clock.
-                self.backlog_samples += 1
-            else:
-                # One command per hardware sample, so a move advances with the rig's
-                # own ticks (a free-running timer would jitter it and shake the panhead).
-                u = core.next_command(self._hw_clock(now))
-                if u is not None:
-                    self._send(u)
+            self._command_outside_the_loop(key, now)
         elif core.phase == 'running' and self.loop_n is not None:
-            n = self.loop_n + 1
-            if self.mode == 'realtime' and self._close_key is not None:
-                # The line advances by the samples' stamps, not by their arrival.
-                n = step_of(key - self._close_key, self.rate)
-                if n <= self.loop_n:
-                    self.repeated_samples += 1
-                    return
-                for m in range(self.loop_n + 1, n):
-                    # Missed samples: the catenary holds the last force it had over them
-                    # (its _advance_to), and so does the shadow line.
-                    core.sent(m, self._force_sent)
-                if n > self.loop_n + 1:
-                    self.skipped_steps += n - self.loop_n - 1
-                    self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
-                                  '(the hardware skipped them or they were lost)',
-                                  replaces='line steps had no load-cell sample')
-            self.loop_n = n
-            self.closed_steps = self.loop_n
-            self._force_sent = f
-            self._publish_force(self.loop_n, f)
-            core.sent(self.loop_n, f)
-            if self.n_steps is not None and self.loop_n >= self.n_steps:
-                self.run_complete = True
-                self._judge_models()
-                if self.cfg.exit_when_parked:
-                    self._exit_after_park = True
-                self._stop_loop()
-                core.deactivate(core.command)
-                self.get_logger().info(f'{self.n_steps} steps done: ramping out to park')
+            if not self._loop_step(key, f):
+                return
         self._phase_changed()
+
+    def _paired(self, key: int, now: float):
+        """Return the state for the load-cell sample ``key``, the samples' ages, the accel."""
+        ages = None
+        state = self.state
+        if self.mode == 'realtime':
+            # The state of this cell's stamp (or the newest before it): a backlog taken
+            # after a stall pairs each reading with its own state, not the newest.
+            for cand in reversed(self.states):
+                if cand[0] <= key:
+                    state = cand
+                    break
+            ages = {'load cell': now - max(self.cell[2], self._resumed_at),
+                    'actuator state': now - max(self.state[3], self._resumed_at)}
+        a = None
+        if self.accelerometer and self.accel is not None:
+            a = self.accel[1]
+            if ages is not None:
+                ages['accelerometer'] = now - self.accel[2]
+        return state, ages, a
+
+    def _command_outside_the_loop(self, key: int, now: float) -> None:
+        core = self.core
+        # Only commands outside the loop are dated by the rig's time (BridgeCore).
+        core.rig_now = self._rig_time(now)
+        if core.rig_now - key / 1e9 > BACKLOG_PERIODS * self.dt:
+            # A sample of a backlog (this node stalled). The rig takes only the
+            # newest command, and commands answering each old sample, a fraction of
+            # a millisecond apart, would catch the move up at several times the
+            # slew limits per rig period (seen: -448 m/s^2 after a 130 ms stall).
+            # The timer commands meanwhile, one per period, on the rig's clock.
+            self.backlog_samples += 1
+        else:
+            # One command per hardware sample, so a move advances with the rig's
+            # own ticks (a free-running timer would jitter it and shake the panhead).
+            u = core.next_command(self._hw_clock(now))
+            if u is not None:
+                self._send(u)
+
+    def _loop_step(self, key: int, f: float) -> bool:
+        """Send the line the force of the sample ``key``; False for a repeated sample."""
+        core = self.core
+        n = self.loop_n + 1
+        if self.mode == 'realtime' and self._close_key is not None:
+            # The line advances by the samples' stamps, not by their arrival.
+            n = step_of(key - self._close_key, self.rate)
+            if n <= self.loop_n:
+                self.repeated_samples += 1
+                return False
+            for m in range(self.loop_n + 1, n):
+                # Missed samples: the catenary holds the last force it had over them
+                # (its _advance_to), and so does the shadow line.
+                core.sent(m, self._force_sent)
+            if n > self.loop_n + 1:
+                self.skipped_steps += n - self.loop_n - 1
+                self._degrade(f'{self.skipped_steps} line steps had no load-cell sample '
+                              '(the hardware skipped them or they were lost)',
+                              replaces='line steps had no load-cell sample')
+        self.loop_n = n
+        self.closed_steps = self.loop_n
+        self._force_sent = f
+        self._publish_force(self.loop_n, f)
+        core.sent(self.loop_n, f)
+        if self.n_steps is not None and self.loop_n >= self.n_steps:
+            self.run_complete = True
+            self._judge_models()
+            if self.cfg.exit_when_parked:
+                self._exit_after_park = True
+            self._stop_loop()
+            core.deactivate(core.command)
+            self.get_logger().info(f'{self.n_steps} steps done: ramping out to park')
+        return True
 
     def _frf_done(self) -> None:
         """Note the end of the stepped sine (the core ramps out); exit once parked."""

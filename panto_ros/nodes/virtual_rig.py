@@ -109,18 +109,7 @@ class VirtualRigNode(PantoNode):
         #: The rig config as the bridge is told it; ``rig_config`` is the rig simulated.
         self.told = load_rig(cfg.rig)
         self.rig_config = wrong_rig(self.told, **self._overrides(cfg))
-        pantograph = load_pantograph(cfg.pantograph)
-        self.factors = stage_factors(
-            pantograph, (cfg.head_mass_factor, cfg.head_stiffness_factor,
-                         cfg.head_damping_factor),
-            (cfg.frame_mass_factor, cfg.frame_stiffness_factor, cfg.frame_damping_factor))
-        if self.factors:
-            try:
-                pantograph = perturbed_pantograph(pantograph, self.factors)
-            except ValueError as exc:
-                raise ConfigError(f'virtual_rig: pantograph {cfg.pantograph!r}: {exc}') from None
-        if cfg.speed_kmh > 0:
-            pantograph.set_speed(cfg.speed_kmh / 3.6)
+        pantograph = self._pantograph(cfg)
         self.rig = VirtualRig(pantograph, self.rig_config, self.dt, substeps=cfg.substeps,
                               seed=cfg.seed, contact=PenaltyContact(cfg.contact_stiffness),
                               gravity=cfg.gravity)
@@ -133,28 +122,7 @@ class VirtualRigNode(PantoNode):
         self._wall = {}  # wall time (time.time) of the first contact and the fault's onset
         self.truth.add(self.rig.reset(self.rig_config.park))
         self._record = [] if cfg.truth_record_path else None  # (n, true force, true z)
-        qos = stream_qos(self.mode)
-        self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
-        self.pub_cell = self.create_publisher(WrenchStamped, 'rig/load_cell', qos)
-        self.pub_imu = None
-        if self.rig_config.accelerometer:
-            self.pub_imu = self.create_publisher(Imu, 'rig/segment/imu', qos)
-            self._imu = Imu()
-            self._imu.header.frame_id = cfg.joint
-            # Only the vertical acceleration is measured (REP 145: -1 marks a field
-            # not provided).
-            self._imu.orientation_covariance[0] = -1.0
-            self._imu.angular_velocity_covariance[0] = -1.0
-        self.pub_truth = None
-        if cfg.publish_truth:
-            self.pub_truth = self.create_publisher(JointState, 'rig/truth', qos)
-            self._truth = JointState()
-            self._truth.header.frame_id = 'rig_base'
-            self._truth.name = [cfg.joint, 'panhead']
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                              DIAGNOSTICS_QOS)
-        self.sub_cmd = self.create_subscription(Float64MultiArray, 'rig/actuator/command',
-                                                self._on_command, COMMAND_QOS)
+        self._create_streams(cfg)
         self._state = JointState()
         self._state.header.frame_id = 'rig_base'
         self._state.name = [cfg.joint, echo_joint(cfg.joint)] if cfg.echo_command \
@@ -204,6 +172,47 @@ class VirtualRigNode(PantoNode):
                 f'fault {f.kind!r} ({self.injector.report()["description"]}) from '
                 f'{f.at_s:g} s after the {SINCE_WORDS[f.since]}'
                 f'{value}')
+
+    def _pantograph(self, cfg):
+        """Return the pantograph on the rig: the config's, perturbed by the factors."""
+        pantograph = load_pantograph(cfg.pantograph)
+        self.factors = stage_factors(
+            pantograph, (cfg.head_mass_factor, cfg.head_stiffness_factor,
+                         cfg.head_damping_factor),
+            (cfg.frame_mass_factor, cfg.frame_stiffness_factor, cfg.frame_damping_factor))
+        if self.factors:
+            try:
+                pantograph = perturbed_pantograph(pantograph, self.factors)
+            except ValueError as exc:
+                raise ConfigError(f'virtual_rig: pantograph {cfg.pantograph!r}: {exc}') from None
+        if cfg.speed_kmh > 0:
+            pantograph.set_speed(cfg.speed_kmh / 3.6)
+        return pantograph
+
+    def _create_streams(self, cfg) -> None:
+        """Create the hardware's publishers (state, load cell, IMU, truth), its command input."""
+        qos = stream_qos(self.mode)
+        self.pub_state = self.create_publisher(JointState, 'rig/actuator/state', qos)
+        self.pub_cell = self.create_publisher(WrenchStamped, 'rig/load_cell', qos)
+        self.pub_imu = None
+        if self.rig_config.accelerometer:
+            self.pub_imu = self.create_publisher(Imu, 'rig/segment/imu', qos)
+            self._imu = Imu()
+            self._imu.header.frame_id = cfg.joint
+            # Only the vertical acceleration is measured (REP 145: -1 marks a field
+            # not provided).
+            self._imu.orientation_covariance[0] = -1.0
+            self._imu.angular_velocity_covariance[0] = -1.0
+        self.pub_truth = None
+        if cfg.publish_truth:
+            self.pub_truth = self.create_publisher(JointState, 'rig/truth', qos)
+            self._truth = JointState()
+            self._truth.header.frame_id = 'rig_base'
+            self._truth.name = [cfg.joint, 'panhead']
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                              DIAGNOSTICS_QOS)
+        self.sub_cmd = self.create_subscription(Float64MultiArray, 'rig/actuator/command',
+                                                self._on_command, COMMAND_QOS)
 
     @staticmethod
     def _overrides(cfg) -> dict:

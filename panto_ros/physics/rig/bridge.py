@@ -352,39 +352,14 @@ class BridgeCore:
         ts = t if t_state is None else t_state
         self.last = (t, reading, z, v, a)
         self.observe_state(ts, z, v, now, now)
-        if self.ending and self.park_check.confirmed is not None \
-                and self.offset_drift is None and self._readings_done:
-            # Parked, measured: read the load cell again for its drift since the tare.
-            if self.drift_readings is None:
-                self.drift_readings = []
-            self.drift_readings.append(reading)
-            if len(self.drift_readings) >= self.rig.tare_samples:
-                self.offset_drift = offset_drift(self.drift_readings, self.estimator.tare)
+        self._read_drift(reading)
         if self.phase == 'taring':
-            self._prev_state = (ts, z, v)
-            if self.move is not None and not self.move.done:
-                return 0.0  # still moving to park: no tare yet
-            self._readings.append(reading)
-            if len(self._readings) >= self.rig.tare_samples:
-                self.estimator.set_tare(self._readings)
-                self._readings_done = True
-                self.phase = 'inactive'
-            self.estimator.acceleration(t, z, v, a)
-            self.force = 0.0
-            return self.force
+            return self._tare_sample(t, reading, ts, z, v, a)
         f = self.estimator.force(reading, t, z, v, a)
         self.force = f
         self.segment = (ts, z, v)
         if self.phase == 'running':
-            if not self.echo:
-                self.actuator_watch.sample(ts, z)
-            if self.pantograph is not None:
-                self.pantograph.observe(ts, z, v, f)
-                if self.pantograph.horizon_error is not None:
-                    # Its prediction over the horizon against the force measured then:
-                    # the error the compensation acts on (a pinned observer's own error
-                    # is nought by construction).
-                    self.pantograph_watch.sample(self.pantograph.horizon_error, f)
+            self._watch_sample(ts, z, v, f)
         if self.phase in ('unconfigured',):
             return f
         extra = {'load-cell reading': reading}
@@ -432,6 +407,43 @@ class BridgeCore:
                 if self.frf is not None:
                     self._start_frf(t, z, f)
         return f
+
+    def _read_drift(self, reading: float) -> None:
+        if self.ending and self.park_check.confirmed is not None \
+                and self.offset_drift is None and self._readings_done:
+            # Parked, measured: read the load cell again for its drift since the tare.
+            if self.drift_readings is None:
+                self.drift_readings = []
+            self.drift_readings.append(reading)
+            if len(self.drift_readings) >= self.rig.tare_samples:
+                self.offset_drift = offset_drift(self.drift_readings, self.estimator.tare)
+
+    def _tare_sample(self, t: float, reading: float, ts: float, z: float, v: float,
+                     a: float | None) -> float:
+        """Take a reading toward the tare at park (phase taring); the force is 0 then."""
+        self._prev_state = (ts, z, v)
+        if self.move is not None and not self.move.done:
+            return 0.0  # still moving to park: no tare yet
+        self._readings.append(reading)
+        if len(self._readings) >= self.rig.tare_samples:
+            self.estimator.set_tare(self._readings)
+            self._readings_done = True
+            self.phase = 'inactive'
+        self.estimator.acceleration(t, z, v, a)
+        self.force = 0.0
+        return self.force
+
+    def _watch_sample(self, ts: float, z: float, v: float, f: float) -> None:
+        """Feed the model watch the measured segment and force (the loop closed)."""
+        if not self.echo:
+            self.actuator_watch.sample(ts, z)
+        if self.pantograph is not None:
+            self.pantograph.observe(ts, z, v, f)
+            if self.pantograph.horizon_error is not None:
+                # Its prediction over the horizon against the force measured then:
+                # the error the compensation acts on (a pinned observer's own error
+                # is nought by construction).
+                self.pantograph_watch.sample(self.pantograph.horizon_error, f)
 
     def _start_frf(self, t: float, z: float, f: float) -> None:
         """Settled at ``frf.z0``: start the stepped sine from this sample, at rest."""
