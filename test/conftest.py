@@ -60,7 +60,6 @@ SHARED_DDS = (
 QUICK = ('test/bag/', 'test/analysis/', 'test/test_config.py', 'test/physics/test_quality.py')
 
 
-@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
 def pytest_sessionstart(session):
     """Compile the numba kernels once, in the main process, before any test runs.
 
@@ -76,6 +75,7 @@ def pytest_sessionstart(session):
     rig_kernels.warm_up()
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
 def pytest_collection_modifyitems(config, items):
     """Group the ``SERIAL`` tests and put the wall-clock node tests last.
 

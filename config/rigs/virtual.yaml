@@ -89,7 +89,8 @@ limits:
   park_tolerance: 0.002     # m, parked when measured this close to park ...
   park_timeout: 2.0         # s, ... within this after the command reached it
   offset_drift: 0.02        # 1, load-cell drift at park beyond this share of the t0 force
-  bridge_stall: 0.2         # s, the bridge running nothing this long trips
+  bridge_stall: 0.1         # s, the bridge running nothing this long trips (its catch-up
+                            # after 150-180 ms in the loop pressed 219-318 N: docs/rig.md)
   chatter_count: 3          # contact losses (each ended by a landing) ... (2 trips faithful
                             # runs: docs/rig.md, "Why three contact losses")
   chatter_window: 0.25      # s, ... within this: contact_chatter (the loop oscillates)

@@ -463,8 +463,8 @@ class VirtualRigNode(PantoNode):
         now = time.monotonic()
         if self._stop_at is None:
             self._stop_at = now
-        if now - self._stop_at >= self.WIND_DOWN_S:
-            return False
+        if now - self._stop_at >= self.WIND_DOWN_S or self.sub_cmd.get_publisher_count() == 0:
+            return False  # no bridge left to park the segment (panto run stops it first)
         last = self.truth.last
         rig = self.rig_config
         at_park = last is None or (abs(last.z - rig.park) <= rig.limits.park_tolerance

@@ -73,7 +73,7 @@ class Limits:
     park_timeout: float = 2.0     # s, after the command reached park, else: not parked
     offset_drift: float = 0.02    # 1, load-cell drift at park beyond this share of the
     #                               static force degrades the run
-    bridge_stall: float = 0.2     # s, the bridge itself running nothing this long trips
+    bridge_stall: float = 0.1     # s, the bridge itself running nothing this long trips
     chatter_count: int = 3        # contact losses, each ended by a landing, ...
     chatter_window: float = 0.25  # s, ... within this window trip contact_chatter
 
