@@ -129,6 +129,12 @@ class RigBridge(LifecycleNode):
         # Build the physics once now, so configure (which rebuilds it) does not spend its
         # first import of scipy holding the executor.
         BridgeCore(self.rig_config, self.dt, predictor='taylor')
+        # And the compiled predictors (numba's import and cache, about 1 s): in configure
+        # they held the executor 920 ms, and the rig's samples were dropped meanwhile.
+        from panto_ros.physics.catenary import kernels
+        from panto_ros.physics.rig import kernels as rig_kernels
+        kernels.warm_up()
+        rig_kernels.warm_up()
         self.n_steps = int(round(cfg.duration_s * self.rate)) if cfg.duration_s > 0 else None
 
         self._create_streams()

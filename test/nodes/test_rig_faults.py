@@ -338,15 +338,27 @@ def computer_reason(r: dict) -> str | None:
                 or (x.startswith('the rig sent its samples late')
                     and (late >= worst_burst or late > STALL_MS or not injected))
                 or ('line steps had no load-cell sample' in x and truth.get('missed_ticks'))
+                # A silence outside the loop no longer than a stall of the bridge measured:
+                # the samples were dropped while it did not take them.
+                or (x.startswith('the rig sent no sample for') and _silence_ms(x) <= gap)
                 # The model watch reads a stall's late commands and samples as a model
                 # error (it cannot yet tell them apart: docs/rig.md, "Watching the
                 # models"): with a stall measured, its reasons are this computer's too.
                 or x.startswith(('actuator model:', 'pantograph model:')))
+    gap = max([*(rep.get('max_supervise_gap_ms') or {}).values(), 0.0])
     reasons = (r['quality'].get('reasons') or []) + (rep.get('degraded_reasons') or [])
     reasons = [x.split(': ', 1)[1] if x.startswith('rig_bridge: ') else x for x in reasons]
     if r['exit'] == EXIT_DEGRADED and reasons and all(computers(x) for x in reasons):
         return '; '.join(dict.fromkeys(reasons))
     return None
+
+
+def _silence_ms(reason: str) -> float:
+    """Return the length of a 'the rig sent no sample for N ms' reason (ms)."""
+    try:
+        return float(reason.split('the rig sent no sample for ', 1)[1].split(' ms', 1)[0])
+    except (IndexError, ValueError):
+        return float('inf')
 
 
 def check_safe(r: dict, name: str) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import yaml
 
 from panto_ros import cli
@@ -27,6 +28,9 @@ def level(st) -> int:
     return ord(lv) if isinstance(lv, bytes) else int(lv)
 
 
+# A lockstep run over DDS, 26 s: out of CI's 15 minutes. CI pins the same verdict in
+# batch (test/physics/rig/test_watch.py: a 1 ms wrong model degraded, with the echo too).
+@pytest.mark.acceptance
 def test_a_1_ms_wrong_actuator_degrades_the_run_and_the_bag(domain, tmp_path, capsys):
     # 1 ms / 60 Hz, the taylor predictor; a quicker approach and settle (the loop closes
     # 5 s after the start rather than 11).

@@ -407,6 +407,7 @@ class PantographWatch:
     """The pantograph model's force error against the measured force, at 20 Hz."""
 
     def __init__(self, dt: float, filter_hz: float = FILTER_HZ):
+        self.dt = float(dt)
         self.alpha = 1.0 - math.exp(-2.0 * math.pi * filter_hz * float(dt))
         self.reset()
 
@@ -452,7 +453,8 @@ class PantographWatch:
 
     def as_dict(self) -> dict:
         """Return the figures (JSON-ready)."""
-        return {'samples': self.samples, 'rms_error_n': self.rms_error,
+        return {'samples': self.samples, 'seconds': self.samples * self.dt,
+                'rms_error_n': self.rms_error,
                 'force_s_n': self.force_std, 'relative_error': self.relative}
 
 
@@ -598,8 +600,10 @@ def _judge_lateness(lat: dict | None, running: float, reasons: list) -> bool:
 def _judge_pantograph(pan: dict | None, running: float, late: bool, reasons: list,
                       notes: list) -> None:
     """Degrade past PANTOGRAPH_BOUND of the force's s, unless the commands were late."""
-    if pan is None or running < JUDGE_AFTER or pan['relative_error'] is None \
-            or pan['relative_error'] <= PANTOGRAPH_BOUND:
+    # Judged on JUDGE_AFTER of loop at least: the ramp out and the park after a short
+    # loop run on the clock, not on the error (a 0.5 s loop, s 0.6 N, read 37.7 %).
+    if pan is None or running < JUDGE_AFTER or pan['seconds'] < JUDGE_AFTER \
+            or pan['relative_error'] is None or pan['relative_error'] <= PANTOGRAPH_BOUND:
         return
     text = (f'pantograph model: its force is off the measured one by '
             f"{pan['rms_error_n']:.2f} N rms at {FILTER_HZ:g} Hz, "
