@@ -102,45 +102,29 @@ def latency(seconds: float) -> str:
     return lines[0] if lines else f'bench_latency failed ({r.returncode})'
 
 
-class EStop:
-    """Call rig/estop once the line has run ``after`` s (contact_force stamps)."""
+class _Probe:
+    """A node of its own context, spun in a thread: the bench's hand on the running rig."""
 
-    def __init__(self, after: float):
-        from geometry_msgs.msg import WrenchStamped
+    def __init__(self, name: str):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from rclpy.qos import qos_profile_sensor_data
-        from std_srvs.srv import Trigger
-        self.after = after
-        self.called_at = None
-        self.answer = None
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
-        self.node = Node('bench_estop', context=self.context)
-        self.client = self.node.create_client(Trigger, 'rig/estop')
-        self.request = Trigger.Request()
-        self.node.create_subscription(WrenchStamped, 'contact_force', self._on_force,
-                                      qos_profile_sensor_data)
+        self.node = Node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
 
     def _spin(self):
         while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.01)
+            self.poll()
 
-    def _on_force(self, msg):
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        if self.called_at is None and t >= self.after and self.client.service_is_ready():
-            self.called_at = time.time()
-            self.client.call_async(self.request).add_done_callback(self._answered)
-
-    def _answered(self, future):
-        self.answer = (time.time() - self.called_at, future.result().message)
+    def poll(self):
+        """Run after each spin (nothing here)."""
 
     def close(self):
         """Stop spinning and shut the context down."""
@@ -151,7 +135,34 @@ class EStop:
         rclpy.try_shutdown(context=self.context)
 
 
-class BridgeStop:
+class EStop(_Probe):
+    """Call rig/estop once the line has run ``after`` s (contact_force stamps)."""
+
+    def __init__(self, after: float):
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.qos import qos_profile_sensor_data
+        from std_srvs.srv import Trigger
+        super().__init__('bench_estop')
+        self.after = after
+        self.called_at = None
+        self.answer = None
+        self.client = self.node.create_client(Trigger, 'rig/estop')
+        self.request = Trigger.Request()
+        self.node.create_subscription(WrenchStamped, 'contact_force', self._on_force,
+                                      qos_profile_sensor_data)
+        self._thread.start()
+
+    def _on_force(self, msg):
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self.called_at is None and t >= self.after and self.client.service_is_ready():
+            self.called_at = time.time()
+            self.client.call_async(self.request).add_done_callback(self._answered)
+
+    def _answered(self, future):
+        self.answer = (time.time() - self.called_at, future.result().message)
+
+
+class BridgeStop(_Probe):
     """SIGSTOP the rig_bridge under ``proc`` for ``BRIDGE_STOP_S`` once, at a phase.
 
     'approach': ``after`` s after rig/status first says approach; 'loop': once the line
@@ -161,37 +172,26 @@ class BridgeStop:
 
     def __init__(self, phase: str, after: float):
         from geometry_msgs.msg import WrenchStamped
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
         from rclpy.qos import qos_profile_sensor_data
         from std_msgs.msg import String
 
         from panto_ros.nodes.common import LATCHED_QOS
+        super().__init__('bench_bridge_stop')
         self.phase, self.after = phase, after
         self.proc = None
         self.stopped_at = self.length_s = None
         self._due = None
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
-        self.node = Node('bench_bridge_stop', context=self.context)
         if phase == 'loop':
             self.node.create_subscription(WrenchStamped, 'contact_force', self._on_force,
                                           qos_profile_sensor_data)
         else:
             self.node.create_subscription(String, 'rig/status', self._on_status, LATCHED_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
-    def _spin(self):
-        while not self._stop.is_set() and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.01)
-            if self._due is not None and self.stopped_at is None and time.time() >= self._due:
-                self._sigstop()
+    def poll(self):
+        """Stop the bridge once due (in the spin thread, so the stop is timed there)."""
+        if self._due is not None and self.stopped_at is None and time.time() >= self._due:
+            self._sigstop()
 
     def _on_force(self, msg):
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -218,14 +218,6 @@ class BridgeStop:
         for pid in pids:
             os.kill(pid, signal.SIGCONT)
         self.length_s = time.monotonic() - t0 if pids else None
-
-    def close(self):
-        """Stop spinning and shut the context down."""
-        import rclpy
-        self._stop.set()
-        self._thread.join(timeout=2)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def statuses(bag: Path) -> list[dict]:
