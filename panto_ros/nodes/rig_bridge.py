@@ -129,12 +129,6 @@ class RigBridge(LifecycleNode):
         # Build the physics once now, so configure (which rebuilds it) does not spend its
         # first import of scipy holding the executor.
         BridgeCore(self.rig_config, self.dt, predictor='taylor')
-        # And the compiled predictors (numba's import and cache, about 1 s): in configure
-        # they held the executor 920 ms, and the rig's samples were dropped meanwhile.
-        from panto_ros.physics.catenary import kernels
-        from panto_ros.physics.rig import kernels as rig_kernels
-        kernels.warm_up()
-        rig_kernels.warm_up()
         self.n_steps = int(round(cfg.duration_s * self.rate)) if cfg.duration_s > 0 else None
 
         self._create_streams()
@@ -147,6 +141,14 @@ class RigBridge(LifecycleNode):
         self.create_timer(SUPERVISE_S, self._supervise)
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics)
         self._publish_status('node started: unconfigured')
+        # The compiled predictors now (numba's import and cache, about 1 s), once the
+        # status is out: in configure they held the executor 920 ms and the rig's
+        # samples were dropped; before the status, a Ctrl-C then left no rig/status.
+        from panto_ros.physics.catenary import kernels
+        from panto_ros.physics.rig import kernels as rig_kernels
+        kernels.warm_up()
+        rig_kernels.warm_up()
+        self._supervised_at = self._ran_at = time.monotonic()  # not a stall of the loop
         self.get_logger().info(
             f'{self.mode} at {self.rate:g} Hz, rig {self.rig_config.name!r}; envelope '
             f'{json.dumps(self.rig_config.limits_dict())}; waiting for configure')
