@@ -395,6 +395,9 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
           "command acts from, as the compensation assumes: -1, the mode's (realtime 1, "
           "the rig's next tick; lockstep 0). The command echo measures it (rig report, "
           'command_latency).', range=(-1, 10)),
+    Param('adapt_command_lag', bool, True, 'While the loop runs on a rig that echoes its '
+          'commands, count on the lag they are measured to act with (the median of each '
+          "second's, up to 3 ticks) instead of command_lag; each change in the rig report."),
     Param('diagnostics_period_s', float, 1.0, 'Diagnostics period (s, wall).',
           range=DIAGNOSTICS_PERIOD_RANGE),
     Param('report_path', str, '', 'Report (JSON) written at exit; empty: none.'),

@@ -345,7 +345,8 @@ class RigBridge(LifecycleNode):
                                             else 1 if self.mode == 'realtime' else 0),
                                pantograph=pantograph,
                                contact=PenaltyContact(cfg.contact_stiffness),
-                               clocked=self.mode == 'realtime', frf=plan)
+                               clocked=self.mode == 'realtime', frf=plan,
+                               adapt_lag=cfg.adapt_command_lag)
         self._frf_noted = False
         self.core.configure(self.state[1] if self.state is not None else None)
         self.loop_n = None

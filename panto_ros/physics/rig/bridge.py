@@ -58,10 +58,14 @@ from panto_ros.physics.rig.supervision import (
     ParkCheck,
     offset_drift,
 )
-from panto_ros.physics.rig.watch import ActuatorWatch, CommandLatency, PantographWatch
+from panto_ros.physics.rig.watch import (ActuatorWatch, CommandLatency, LAG_MAX,
+                                         PantographWatch)
 
 #: m, a t0 wire this far from the segment is reached by a move before the loop closes
 REPOSITION_TOLERANCE = 2e-4
+#: Commands (one second at 1 kHz) over which the echo's median latency is taken before
+#: the compensation may count on another command lag (``adapt_lag``).
+LAG_BLOCK = 1000
 
 PHASES = ('unconfigured', 'taring', 'inactive', 'approach', 'settle', 'ready', 'running',
           'frf', 'ramp_out', 'tripped')
@@ -74,7 +78,7 @@ class BridgeCore:
                  catenary=None, speed: float = 0.0, x0: float = 0.0,
                  contact_target: float = 0.0, command_lag: int = 0,
                  speed_ramp: float | None = None, pantograph=None, contact=None,
-                 clocked: bool = False, frf=None):
+                 clocked: bool = False, frf=None, adapt_lag: bool = False):
         self.rig = rig
         self.frf = frf  # the stepped sine's plan (the frf task), or None: the loop
         self.sine = None  # the stepped sine running (phase frf)
@@ -104,12 +108,18 @@ class BridgeCore:
         # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
         # has begun (the loop through the catenary takes about a millisecond).
         self.command_lag = int(command_lag)
+        # ``adapt_lag``: on a rig that echoes its commands, the lag the compensation
+        # counts on follows the measured one (the median latency of each LAG_BLOCK
+        # commands), so a loaded computer whose answers reach the rig a tick later than
+        # assumed is compensated for it instead of reading s off by some per cent
+        # (docs/rig.md, "The command echo"). Each change is kept in ``lag_changes``.
+        self.adapt_lag = bool(adapt_lag)
         # The rig's echo of the command it applied (common.py: the joint
         # '<joint>/command' in rig/actuator/state): seen at all (``echo_seen``), and the
         # watch's timing while the loop runs (``echo``, fixed when it closes).
         self.echo_seen = False
         self.echo = False
-        self.command_latency = CommandLatency(dt, self.command_lag)
+        self.command_latency = CommandLatency(dt, self.command_lag, adapting=self.adapt_lag)
         self.compensator.horizon += self.command_lag * self.dt
         if rig.actuator.command_interface == 'position_velocity':
             # An interpolated command reaches its point a period after it is sent: half a
@@ -525,6 +535,17 @@ class BridgeCore:
             self.actuator_watch.command(t - self.dt, u)
             self.actuator_watch.sample(t, z)
         self.command_latency.echo(t, u)
+        if self.adapt_lag:
+            self._adapt_lag(t)
+
+    def _adapt_lag(self, t: float) -> None:
+        """Count on the commands' measured median lag once a block of them has acted."""
+        lag = self.command_latency.block_median(LAG_BLOCK)
+        if lag is None or lag == self.command_lag or not 0 <= lag <= LAG_MAX:
+            return
+        self.compensator.horizon += (lag - self.command_lag) * self.dt
+        self.command_lag = lag
+        self.command_latency.adopt(lag, t)
 
     def next_command(self, now: float | None = None) -> float | None:
         """Return the command for this sample outside ``running`` (None: send nothing).

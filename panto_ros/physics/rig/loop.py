@@ -205,7 +205,9 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
             dt: float = 1e-3, predictor: str | None = None, substeps: int = 4, seed: int = 0,
             idle: int = 10, x0: float = 0.0, contact: PenaltyContact | None = None,
             line_copy=None, command_lag: int = 0, pantograph_model=None,
-            measured_acceleration: bool = False, true_rig: RigConfig | None = None) -> dict:
+            measured_acceleration: bool = False, true_rig: RigConfig | None = None,
+            true_command_lag: int | None = None, echo: bool = False,
+            adapt_lag: bool = False) -> dict:
     """Run the whole procedure as the nodes run it in lockstep, without DDS.
 
     configure (tare at park) -> ``idle`` samples inactive -> activate (approach,
@@ -216,39 +218,49 @@ def session(pantograph, catenary, rig: RigConfig, *, speed: float, steps: int,
     ``measured_acceleration``: the bridge takes the segment acceleration from an
     accelerometer (the rig config's ``segment.accelerometer``) instead of estimating it.
     ``true_rig``: the rig simulated when it is not the one the bridge is told (``rig``).
+    ``true_command_lag``: the samples after which a command acts at the rig when not
+    ``command_lag``, the bridge's; ``echo``: the rig echoes the command it applied, and
+    ``adapt_lag``: the bridge then counts on the measured lag (BridgeCore).
     """
     contact = contact or PenaltyContact()
     pantograph.set_speed(speed)
     virtual = VirtualRig(pantograph, true_rig or rig, dt, substeps=substeps, seed=seed,
                          contact=contact)
     core = BridgeCore(rig, dt, predictor=predictor, catenary=line_copy, speed=speed, x0=x0,
-                      command_lag=command_lag, contact=contact,
+                      command_lag=command_lag, contact=contact, adapt_lag=adapt_lag,
                       pantograph=_model_of(pantograph, pantograph_model, speed,
                                            predictor or rig.predictor))
     line = CatenarySide(catenary, speed, dt, x0, ramp=rig.speed_ramp)
-    loop = _Lockstep(core, virtual, line, [(rig.park, core.command_velocity)] * command_lag,
-                     measured_acceleration)
+    lag = command_lag if true_command_lag is None else true_command_lag
+    loop = _Lockstep(core, virtual, line, [(rig.park, core.command_velocity)] * lag,
+                     measured_acceleration, echo)
     zw, vw, t0_sent, handshakes = loop.close(rig.park, idle)
     forces, wire = loop.run(zw, vw, steps)
     return {'force': forces, 'wire_z': wire, 't0_force': t0_sent,
             'tare': core.estimator.tare, 'handshakes': handshakes, 'phase': core.phase,
             'trip': core.trip.as_dict() if core.trip else None,
-            'watch': core.watch_report()}
+            'watch': core.watch_report(), 'command_lag': core.command_lag}
 
 
 class _Lockstep:
     """The bridge, the virtual rig and the line, called as the nodes call them in lockstep."""
 
     def __init__(self, core: BridgeCore, virtual: VirtualRig, line: CatenarySide,
-                 queue: list, measured_acceleration: bool):
+                 queue: list, measured_acceleration: bool, echo: bool = False):
         self.core, self.virtual, self.line = core, virtual, line
         self.queue = queue  # the commands on their way to the rig (``command_lag``)
         self.measured_acceleration = measured_acceleration
+        self.echo = echo
 
     def rig_step(self, u: float):
         """Advance the rig one period under the command sent ``command_lag`` samples ago."""
         self.queue.append((u, self.core.command_velocity))
-        return self.virtual.step(*self.queue.pop(0))
+        applied = self.queue.pop(0)
+        s = self.virtual.step(*applied)
+        if self.echo and applied[0] is not None:
+            # The state's echo, taken before its sample as rig_bridge takes them.
+            self.core.echoed(s.t, s.z, applied[0])
+        return s
 
     def on_sample(self, s) -> float:
         """Hand the bridge the rig's sample (the accelerometer's reading if it has one)."""

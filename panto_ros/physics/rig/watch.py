@@ -49,6 +49,9 @@ PANTOGRAPH_BOUND = 0.35
 #: simulation by -0.2 to -1.0 %); late in runs of 10 ticks, +0.4 / +0.9 / +1.5 / +2.0 %
 #: at 8 / 21 / 34 / 52 %. The bound is where the reported s moves by 2 %.
 LATE_BOUND = 0.4
+#: The largest command lag (ticks) the bridge adopts from the echo (adapt_lag): a
+#: computer answering later than that is too slow for the loop, and its lateness judged.
+LAG_MAX = 3
 #: the late share is judged over at least this many commands (a second of the loop)
 LATE_MIN_COMMANDS = 1000
 #: s, the loop must have run this long before a model is judged (a full window)
@@ -318,16 +321,24 @@ class CommandLatency:
     #: Sends kept waiting for their echo (a bound: older ones are lost).
     PENDING = 256
 
-    def __init__(self, dt: float, lag: int):
+    def __init__(self, dt: float, lag: int, adapting: bool = False):
         self.dt = float(dt)
         self.lag = int(lag)
+        self.adapting = bool(adapting)  # the bridge adopts the measured lag (adopt)
         self.reset()
+
+    def adopt(self, lag: int, t: float) -> None:
+        """Note that the compensation counts on ``lag`` ticks from ``t`` on: the new on-time."""
+        self.changes.append({'t_s': float(t), 'from_ticks': self.lag, 'to_ticks': int(lag)})
+        self.lag = int(lag)
 
     def reset(self) -> None:
         """Forget the record (the loop closes again)."""
         self._pending: deque = deque()
         self._last = None
         self.hist: dict[int, int] = {}  # latency in ticks -> commands applied so late
+        self._block: dict[int, int] = {}  # the same since the last block_median
+        self.changes: list[dict] = []  # the lags adopted (adopt)
         self.applied = 0
         self.superseded = 0
         self.unmatched = 0  # echoes of no command sent in the loop (before it, or lost)
@@ -363,18 +374,22 @@ class CommandLatency:
     def _applied_at(self, k: int, t: float) -> None:
         lat = int(round(t / self.dt)) - 1 - k
         self.hist[lat] = self.hist.get(lat, 0) + 1
+        self._block[lat] = self._block.get(lat, 0) + 1
         self.applied += 1
 
-    def _quantile(self, q: float) -> int | None:
-        n = self.applied
-        if not n:
+    def block_median(self, n: int) -> int | None:
+        """Return the median latency (ticks) of the commands applied since the last block.
+
+        None until ``n`` commands were applied since then; the block then starts anew.
+        """
+        block = self._block
+        if sum(block.values()) < n:
             return None
-        seen = 0
-        for lat in sorted(self.hist):
-            seen += self.hist[lat]
-            if seen >= q * n:
-                return lat
-        return max(self.hist)
+        self._block = {}
+        return _quantile(block, 0.5)
+
+    def _quantile(self, q: float) -> int | None:
+        return _quantile(self.hist, q)
 
     @property
     def late(self) -> int:
@@ -400,7 +415,21 @@ class CommandLatency:
                 'late_fraction': self.late_fraction,
                 'p50_ticks': p50, 'p99_ticks': p99, 'max_ticks': mx,
                 'p50_ms': ms(p50), 'p99_ms': ms(p99), 'max_ms': ms(mx),
-                'ticks': {str(k): v for k, v in sorted(self.hist.items())}}
+                'ticks': {str(k): v for k, v in sorted(self.hist.items())},
+                'adapting': self.adapting, 'lag_changes': list(self.changes)}
+
+
+def _quantile(hist: dict[int, int], q: float) -> int | None:
+    """Return the ``q`` quantile of a histogram {ticks: commands} (None: empty)."""
+    n = sum(hist.values())
+    if not n:
+        return None
+    seen = 0
+    for lat in sorted(hist):
+        seen += hist[lat]
+        if seen >= q * n:
+            return lat
+    return max(hist)
 
 
 class PantographWatch:
@@ -590,11 +619,21 @@ def _judge_lateness(lat: dict | None, running: float, reasons: list) -> bool:
         f'{LATE_BOUND:.0%} the lateness moves s by more than 2 %. The rig echoed the '
         'commands it applied, so the actuator model is judged apart: this computer '
         'answered the rig too late (its load or stalls)'
-        + (f"; most act {lat['p50_ticks']} ticks after their sample: rig_bridge's "
-           f"command_lag {lat['p50_ticks']} makes the compensation count on it"
-           if lat['p50_ticks'] is not None and lat['p50_ticks'] > lat['on_time_ticks']
-           else ''))
+        + _lag_hint(lat))
     return True
+
+
+def _lag_hint(lat: dict) -> str:
+    """Say what makes the compensation count on the lag most commands had."""
+    p50 = lat['p50_ticks']
+    if p50 is None or p50 <= lat['on_time_ticks']:
+        return ''
+    if lat.get('adapting'):
+        return (f'; most act {p50} ticks after their sample, more than the {LAG_MAX} '
+                'the compensation follows by itself (adapt_command_lag): this computer is '
+                'too slow for the loop')
+    return (f"; most act {p50} ticks after their sample: rig_bridge's command_lag {p50} "
+            'makes the compensation count on it (adapt_command_lag: by itself)')
 
 
 def _judge_pantograph(pan: dict | None, running: float, late: bool, reasons: list,

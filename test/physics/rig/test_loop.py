@@ -115,6 +115,30 @@ def test_model_predictor_starts_from_the_present_force(rig):
     assert np.max(np.abs(r['force'][:12] - r['t0_force'])) < 6.0, r['force'][:12]
 
 
+def test_the_bridge_counts_on_the_lag_the_echo_measures(rig):
+    # Every command acts two ticks after its sample where the bridge counts on one (a
+    # loaded realtime host: 91-100 % of them did). Counted on, the loop is the one
+    # whose bridge was told 2; left at 1, the model predictor's horizon is a
+    # millisecond short and s grows by about 40 % (measured 18.41 N against 13.06 N).
+    def s_of(**kw):
+        r = loop.session(load_pantograph('en50318_reference'), load_catenary('simple'), rig,
+                         speed=V, steps=6000, line_copy=load_catenary('simple'), **kw)
+        assert r['trip'] is None
+        return r, r['force'][3000:]
+    told, f_told = s_of(command_lag=2)
+    adapted, f_adapted = s_of(command_lag=1, true_command_lag=2, echo=True, adapt_lag=True)
+    lat = adapted['watch']['command_latency']
+    assert adapted['command_lag'] == 2
+    assert [(c['from_ticks'], c['to_ticks']) for c in lat['lag_changes']] == [(1, 2)]
+    assert lat['adapting'] and lat['on_time_ticks'] == 2 and lat['late_fraction'] == 0.0
+    assert adapted['watch']['degraded_reasons'] == []
+    np.testing.assert_allclose(f_adapted, f_told, atol=1e-4)
+    fixed, f_fixed = s_of(command_lag=1, true_command_lag=2, echo=True)
+    assert fixed['command_lag'] == 1 and fixed['watch']['command_latency']['lag_changes'] == []
+    assert f_fixed.std() > 1.3 * f_told.std()
+    assert fixed['watch']['degraded_reasons'][0].startswith('commands late: 100.0%')
+
+
 def test_session_goes_through_the_whole_procedure(rig):
     fast = rig.with_values(tare_samples=20, predictor='taylor',
                            load_cell=rig.load_cell.__class__(12.0, 0.0, 500.0)

@@ -204,7 +204,7 @@ def test_scattered_fits_widen_the_bounds_into_a_note():
     assert len(w['degraded_reasons']) == 1 and w['notes'] == []
 
 
-def late_loop(told, p_late, echo, seconds=8.0, seed=5):
+def late_loop(told, p_late, echo, seconds=8.0, seed=5, adapt=False):
     """Run the bridge (``taylor``, realtime's ``command_lag`` 1) on the exact virtual rig.
 
     A command answers each sample and is meant for the rig's next tick; a share
@@ -220,7 +220,7 @@ def late_loop(told, p_late, echo, seconds=8.0, seed=5):
     dt = 1e-3
     rng = np.random.default_rng(seed)
     virtual = VirtualRig(load_pantograph('en50318_reference'), rig, dt, seed=seed)
-    core = BridgeCore(told, dt, predictor='taylor', command_lag=1)
+    core = BridgeCore(told, dt, predictor='taylor', command_lag=1, adapt_lag=adapt)
     core.configure()
     s = virtual.reset(rig.park)
     while core.phase == 'taring':
@@ -302,6 +302,37 @@ def test_late_commands_past_the_bound_degrade_as_the_computers():
     reasons = w['degraded_reasons']
     assert len(reasons) == 1, reasons
     assert reasons[0].startswith('commands late: 5') and 'this computer answered' in reasons[0]
+
+
+def test_the_lag_adopted_is_the_median_of_each_second():
+    # Every command a tick late: after the first second's 1000 the bridge counts on 2
+    # ticks, once, and the lateness is judged against that; with a third late at
+    # random the median stays 1 and nothing changes. A median past LAG_MAX is not
+    # followed (the computer is too slow for the loop) and stays judged late.
+    w = late_loop(load_rig('virtual'), 1.0, echo=True, seconds=5.0, adapt=True)
+    lat = w['command_latency']
+    assert [(c['from_ticks'], c['to_ticks']) for c in lat['lag_changes']] == [(1, 2)], lat
+    assert lat['lag_changes'][0]['t_s'] == pytest.approx(1.0, abs=0.01)
+    assert lat['on_time_ticks'] == 2 and lat['late_fraction'] == 0.0, lat
+    assert not [r for r in w['degraded_reasons'] if r.startswith('commands late')], w
+    lat = late_loop(load_rig('virtual'), 0.35, echo=True, seconds=5.0,
+                    adapt=True)['command_latency']
+    assert lat['lag_changes'] == [] and lat['on_time_ticks'] == 1, lat
+    assert watch.LAG_MAX == 3
+    lat = watch.CommandLatency(1e-3, 1, adapting=True)
+    for k in range(1000):
+        lat.sent(k * 1e-3, float(k))
+        lat.echo((k + 6) * 1e-3, float(k))  # acts from k + 5
+    assert lat.block_median(1000) == 5 and lat.block_median(1000) is None
+    from panto_ros.physics.rig.bridge import BridgeCore
+    core = BridgeCore(load_rig('virtual'), 1e-3, predictor='taylor', command_lag=1,
+                      adapt_lag=True)
+    horizon = core.compensator.horizon
+    for k in range(1000):
+        core.command_latency.sent(k * 1e-3, float(k))
+        core.command_latency.echo((k + 6) * 1e-3, float(k))
+    core._adapt_lag(1.0)
+    assert core.command_lag == 1 and core.compensator.horizon == horizon
 
 
 def test_late_commands_leave_the_pantograph_model_unjudged():
