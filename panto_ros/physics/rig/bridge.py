@@ -58,8 +58,7 @@ from panto_ros.physics.rig.supervision import (
     ParkCheck,
     offset_drift,
 )
-from panto_ros.physics.rig.watch import (ActuatorWatch, CommandLatency, LAG_MAX,
-                                         PantographWatch)
+from panto_ros.physics.rig.watch import LAG_MAX, ActuatorWatch, CommandLatency, PantographWatch
 
 #: m, a t0 wire this far from the segment is reached by a move before the loop closes
 REPOSITION_TOLERANCE = 2e-4
