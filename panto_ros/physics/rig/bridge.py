@@ -107,12 +107,7 @@ class BridgeCore:
         # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
         # has begun (the loop through the catenary takes about a millisecond).
         self.command_lag = int(command_lag)
-        # ``adapt_lag``: on a rig that echoes its commands, the lag the compensation
-        # counts on follows the measured one (the median latency of each LAG_BLOCK
-        # commands), so a loaded computer whose answers reach the rig a tick later than
-        # assumed is compensated for it instead of reading s off by some per cent
-        # (docs/rig.md, "The command echo"). Each change is kept in ``lag_changes``.
-        self.adapt_lag = bool(adapt_lag)
+        self.adapt_lag = bool(adapt_lag)  # count on the echo's measured lag (_adapt_lag)
         # The rig's echo of the command it applied (common.py: the joint
         # '<joint>/command' in rig/actuator/state): seen at all (``echo_seen``), and the
         # watch's timing while the loop runs (``echo``, fixed when it closes).
@@ -538,7 +533,12 @@ class BridgeCore:
             self._adapt_lag(t)
 
     def _adapt_lag(self, t: float) -> None:
-        """Count on the commands' measured median lag once a block of them has acted."""
+        """Count on the commands' measured median lag once a block of them has acted.
+
+        On a rig that echoes its commands, a loaded computer whose answers reach the rig
+        a tick later than assumed is then compensated for it, instead of its s reading
+        off by some per cent (docs/rig.md, "The lag counted on follows the echo").
+        """
         lag = self.command_latency.block_median(LAG_BLOCK)
         if lag is None or lag == self.command_lag or not 0 <= lag <= LAG_MAX:
             return
