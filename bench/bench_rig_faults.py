@@ -70,11 +70,13 @@ FAULTS = {
     # the shipped 20 ms stale limit, a stale trip from a bridge that held its command.
     'approach_freeze': ({'fault': 'freeze', 'fault_value': 0.15, 'time_runs_on': True,
                          'fault_from': 'approach', 'fault_at_s': 0.2}, (3,), 'stale'),
-    # rig_bridge itself stopped (SIGSTOP) 130 ms, under bridge_stall (200 ms): the rig
-    # holds its last command, the bridge rides it and degrades the run with its length.
-    # On the approach 1 s after it began (about the first contact), or in the loop.
-    'bridge_stop_approach': ({}, (4,), None),
-    'bridge_stop_loop': ({}, (4,), None),
+    # rig_bridge itself stopped (SIGSTOP) 130 ms, past the shipped bridge_stall (100 ms
+    # since 2026-12-24: the catch-up after a longer stall in the loop pressed the
+    # pantograph at 219-318 N): the rig held its last command meanwhile; the bridge
+    # trips as it resumes, and parks. On the approach 1 s after it began (about the
+    # first contact), or in the loop.
+    'bridge_stop_approach': ({}, (3,), 'bridge_stall'),
+    'bridge_stop_loop': ({}, (3,), 'bridge_stall'),
 }
 #: The bridge's SIGSTOP (s) of the bridge_stop rows.
 BRIDGE_STOP_S = 0.130
