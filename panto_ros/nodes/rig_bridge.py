@@ -580,7 +580,13 @@ class RigBridge(LifecycleNode):
                 self._burst_reason()
             return
         self._bunch = 0
+        # Late against the sample before, and against the freshest samples' offset (the
+        # rig's clock): the sample before may itself have been taken late (the executor
+        # busy with another callback), which hid a millisecond or more of a 5 ms burst
+        # from the first measure (1 of 5 runs of bench_rig_faults' burst, 2026-12-24).
         late = wall - (stamp - prev[0]) / 1e9
+        if self.rig_clock.offset is not None:
+            late = max(late, self.rig_clock.offset - (stamp / 1e9 - arrived))
         if late < 4.0 * self.dt or self.core is None \
                 or self.core.phase in ('unconfigured', 'taring'):
             return
