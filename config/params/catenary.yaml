@@ -4,6 +4,8 @@ catenary:
     mode: realtime          # realtime | lockstep, as pantograph_sim (read-only)
     catenary: simple        # model config: shipped name or path (read-only)
     line_overrides: ['']    # e.g. ['line.repeat=true'] for the spans repeated without end
+    deviation: ''           # geometry deviation (config/deviations name or path; FE line)
+    seed: -1                # seed of the deviation's random parts; -1: the file's seed:
     speed_kmh: 250.0
     start_position: 0.0     # m along the line at t0 (pantograph 1)
     pantographs: 1          # above 1: pantograph_i/... topics, one contact point each

@@ -10,6 +10,8 @@ rig_bridge:
     predictor: ''               # '' (the rig config's) | none | taylor | line | model
     catenary: ''                # the catenary node's config (line and model predictors)
     line_overrides: ['']        # the catenary node's line_overrides (the same line)
+    deviation: ''               # the catenary node's deviation (the same line as built)
+    seed: -1                    # the catenary node's seed (-1: the deviation file's)
     pantograph: ''              # model predictor: the pantograph on the rig (config or
                                 # identified model)
     contact_stiffness: 50000.0  # model predictor: contact stiffness of that model (N/m)

@@ -57,7 +57,7 @@ from panto_ros.nodes.common import (
     write_report,
 )
 from panto_ros.nodes.loops import RING, SlackCollector, _recent, percentiles_us
-from panto_ros.nodes.params import CATENARY, declare, on_set, parse_overrides
+from panto_ros.nodes.params import CATENARY, declare, deviation_of, on_set, parse_overrides
 from panto_ros.nodes.raw import Writer, decode_or_deserialize, header_stamp, wrench_force
 from panto_ros.physics.catenary.base import geometry_around
 from panto_ros.physics.simulation import CatenarySide
@@ -228,7 +228,8 @@ class CatenaryNode(PantoNode):
     def __init__(self):
         super().__init__('catenary')
         self.cfg = cfg = declare(self, CATENARY)
-        catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None)
+        catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None,
+                                 **deviation_of(cfg))
         #: A line with overlaps: wire/excitation carries each wire; the contact force
         #: received is their sum, split again by the wires sent (CatenarySide.advance_split).
         self.wired = getattr(catenary, 'wire_slots', 1) > 1
@@ -279,6 +280,9 @@ class CatenaryNode(PantoNode):
                   if geo.period is not None else f'{catenary.length:g} m')
         if geo.sections:
             extent = f'{len(geo.sections)} sections, ' + extent
+        built = getattr(catenary, 'deviation', None)
+        if built is not None:
+            extent += f', as built: {built.name}, seed {built.seed}'
         self.get_logger().info(
             f'{cfg.mode}: line {catenary.name!r} ({extent}, {type(catenary).__name__}) at '
             f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')

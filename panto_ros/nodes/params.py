@@ -199,6 +199,31 @@ def _diagnostics_period() -> Param:
                  range=DIAGNOSTICS_PERIOD_RANGE, read_only=False)
 
 
+#: The seed of a geometry deviation: -1 takes the deviation file's own ``seed:``.
+SEED_RANGE = (-1, 2 ** 31 - 1)
+
+
+def _deviation_rows(line: str) -> tuple[Param, Param]:
+    """Return the ``deviation`` and ``seed`` rows: the line as built (config.load_catenary)."""
+    return (
+        Param('deviation', str, '', f'Geometry deviation of {line} as built (finite FE line '
+              'only): shipped name (config/deviations) or YAML path; empty: as designed.'),
+        Param('seed', int, -1, "Seed of the deviation's random parts; -1: the deviation "
+              "file's own seed:.", range=SEED_RANGE))
+
+
+def deviation_of(cfg) -> dict[str, Any]:
+    """Return ``load_catenary``'s deviation arguments from a node's ``deviation`` and ``seed``."""
+    return {'deviation': cfg.deviation or None, 'seed': cfg.seed if cfg.seed >= 0 else None}
+
+
+def _seed_needs_deviation(values) -> str | None:
+    if values['seed'] >= 0 and not values['deviation']:
+        return (f'seed={values["seed"]} draws a geometry deviation: give the deviation '
+                'parameter too')
+    return None
+
+
 def _run_id() -> Param:
     return Param('run_id', str, '', 'Id of the run this node belongs to (panto run '
                  'generates one); written into its reports and the line geometry.')
@@ -269,6 +294,7 @@ CATENARY = ParamTable('catenary', (
     Param('line_overrides', list, [''], 'Model config overrides "key=value" (YAML value), '
           'e.g. "line.repeat=true" (the spans repeated without end) or "window.moving=true" '
           '(the FE line as a moving window).', validator=_overrides_ok),
+    *_deviation_rows('the line'),
     Param('speed_kmh', float, 250.0, 'Train speed (km/h).', range=SPEED_KMH_RANGE),
     Param('start_position', float, 0.0, 'Contact point position at t0 (m along the line); '
           "with several pantographs, pantograph 1's (the leading one).", range=(0.0, 1e6)),
@@ -292,7 +318,7 @@ CATENARY = ParamTable('catenary', (
     Param('report_path', str, '', 'Line report (JSON: per-sample cost, counters) written '
           'at exit; empty: none.'),
     _run_id(),
-))
+), checks=(_seed_needs_deviation,))
 
 QUALITY_MONITOR = ParamTable('quality_monitor', (
     _mode(),
@@ -368,6 +394,7 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
           "shadow line (the catenary node's)."),
     Param('line_overrides', list, [''], "The catenary node's line_overrides (the shadow line "
           'must be the same line).', validator=_overrides_ok),
+    *_deviation_rows("the shadow line: the catenary node's"),
     Param('pantograph', str, '', "Pantograph model of the 'model' predictor: the config of "
           'the pantograph on the rig (or its identified model), name or YAML path.'),
     Param('contact_stiffness', float, DEFAULT_STIFFNESS, "Contact stiffness of the 'model' "
@@ -415,7 +442,7 @@ RIG_BRIDGE = ParamTable('rig_bridge', (
           range=(1e-5, 1.0)),
     Param('frf_force_share', float, 0.25, 'frf task: largest force amplitude over the '
           'static force.', range=(1e-3, 0.79)),
-))
+), checks=(_seed_needs_deviation,))
 
 def _fault_name_ok(value) -> str | None:
     if value and value not in FAULTS:

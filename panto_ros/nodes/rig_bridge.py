@@ -59,6 +59,7 @@ from panto_ros.nodes.params import (
     RIG_BRIDGE,
     declare,
     descriptor,
+    deviation_of,
     limit_rows,
     parse_overrides,
     parse_wait_for,
@@ -386,7 +387,8 @@ class RigBridge(LifecycleNode):
                 raise ConfigError(f'predictor {kind!r} needs the catenary parameter (the '
                                   'catenary config the catenary node runs)')
             from panto_ros.config import load_catenary
-            catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None)
+            catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None,
+                                     **deviation_of(cfg))
         if kind == 'model':
             if not cfg.pantograph:
                 raise ConfigError("predictor 'model' needs the pantograph parameter (the "
