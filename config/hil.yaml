@@ -3,6 +3,9 @@
 # line wins. Node parameters not listed here come from config/params/<node>.yaml.
 pantograph: en50318_reference   # config/pantographs/<name>.yaml, or a path
 catenary: simple                # config/catenaries/<name>.yaml, or a path
+deviation: null                 # config/deviations/<name>.yaml or a path: the FE line
+                                # as built (docs/lines.md, "Geometry deviation")
+seed: null                      # seed of the deviation (null: the file's seed:)
 speed_kmh: 250.0                # train speed
 mode: realtime                  # realtime | lockstep
 rate_hz: 1000.0                 # loop rate of pantograph_sim and catenary

@@ -57,6 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='do not start the recorder (reports still go to --bag)')
     parser.add_argument('--pantograph', metavar='NAME', help='pantograph config name or path')
     parser.add_argument('--catenary', metavar='NAME', help='catenary config name or path')
+    parser.add_argument('--deviation', metavar='FILE',
+                        help='geometry deviation of the line as built: shipped name '
+                             '(config/deviations, e.g. psd_5mm) or YAML path; finite FE line '
+                             'only, stepped whole (no moving window, no repeated spans)')
+    parser.add_argument('--seed', type=int, metavar='N',
+                        help="seed of the deviation's random parts (overrides its seed:)")
     parser.add_argument('--rig', metavar='NAME',
                         help='run the virtual rig (rig config: config/rigs name or path, e.g. '
                              'virtual) and rig_bridge in place of pantograph_sim; exit 3 '
@@ -93,7 +99,7 @@ OPTIONS = {
     'catenary': '--catenary', 'speed_kmh': '--speed', 'rate_hz': '--rate',
     'start_timeout': '--start-timeout', 'record': '--no-record', 'network': '--network',
     'overwrite': '--overwrite', 'pantographs': '--pantographs', 'spacing': '--spacing',
-    'rig': '--rig', 'hardware': '--hardware',
+    'rig': '--rig', 'hardware': '--hardware', 'deviation': '--deviation', 'seed': '--seed',
 }
 _ARGS = {'speed_kmh': 'speed', 'rate_hz': 'rate'}
 

@@ -50,6 +50,8 @@ def _limits(node: str, param: str, **extra) -> dict:
 FIELDS.update({
     'pantograph': (str, {}),
     'catenary': (str, {}),
+    'deviation': (str, {}),
+    'seed': (int, {'minimum': 0, 'maximum': node_params.SEED_RANGE[1]}),
     # A run needs a moving train: 0 (the node's "model default") is refused here.
     'speed_kmh': (float, {'positive': True, 'maximum': SPEED_KMH_MAX}),
     'mode': (str, {'choices': MODES}),
@@ -74,7 +76,7 @@ FIELDS.update({
     'rig': (str, {}),
     'hardware': (str, {'choices': HARDWARE}),
 })
-_OPTIONAL = ('duration', 'bag', 'rig')
+_OPTIONAL = ('duration', 'bag', 'rig', 'deviation', 'seed')
 
 
 @dataclass
@@ -83,6 +85,8 @@ class RunConfig:
 
     pantograph: str = 'en50318_reference'
     catenary: str = 'simple'
+    deviation: str | None = None  # geometry deviation file: the FE line as built
+    seed: int | None = None  # its seed (None: the deviation file's own seed:)
     speed_kmh: float = 250.0
     mode: str = 'realtime'
     rate_hz: float = 1000.0
@@ -217,6 +221,9 @@ LAUNCH_ARGUMENTS = {
     'mode': 'realtime or lockstep',
     'pantograph': 'pantograph config name or path',
     'catenary': 'catenary config name or path',
+    'deviation': 'geometry deviation file (config/deviations name or path): the FE line as '
+                 'built',
+    'seed': "seed of the deviation's random parts (default: the file's seed:)",
     'speed_kmh': 'train speed (km/h)',
     'rate_hz': 'loop rate (Hz)',
     'duration': 'simulated seconds (default: the rest of the line)',

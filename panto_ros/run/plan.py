@@ -167,15 +167,34 @@ def line_overrides(cfg: RunConfig, line_length: float) -> tuple[list[str], float
       (``window.moving``): a bounded window of spans around the train, the cost that
       fits the 1 kHz tick (issue 10); a line with overlaps (``line.overlap``) not: it
       steps the one or two tension sections under the panhead.
+    - A line with a geometry deviation (``deviation``) is the finite FE line as built:
+      stepped whole in realtime too, and a run past its end is refused (repeated spans
+      would be the ideal line's).
     Overrides the run config already gives the catenary (``params.catenary``) win.
     """
     given = cfg.params.get('catenary', {}).get('line_overrides') or []
     given_keys = {e.partition('=')[0].strip() for e in given if e.strip()}
     out, notes = [], []
     speed = cfg.speed_kmh / 3.6
-    if (math.isfinite(line_length) and cfg.duration is not None
-            and cfg.start_position + cfg.duration * speed > line_length + 1e-9
-            and 'line.repeat' not in given_keys):
+    past_end = (math.isfinite(line_length) and cfg.duration is not None
+                and cfg.start_position + cfg.duration * speed > line_length + 1e-9)
+    if cfg.deviation is not None:
+        if past_end:
+            room = line_length - cfg.start_position
+            most = math.floor(room / (speed / cfg.rate_hz) + 1e-9) / cfg.rate_hz
+            raise ConfigError(
+                f'duration {cfg.duration:g} s at {cfg.speed_kmh:g} km/h would run '
+                f'{cfg.duration * speed:.1f} m, past the end of the {line_length:g} m line '
+                f'{cfg.catenary!r} ({room:.1f} m from {cfg.start_position:g} m): with the '
+                f'geometry deviation {cfg.deviation!r} it is the finite FE line as built, '
+                'whose spans are not repeated (line.repeat would run the ideal line); at '
+                f'most {max(most, 0.0):.3f} s')
+        notes.append(f'line {cfg.catenary!r} as built (deviation {cfg.deviation!r}, seed '
+                     f'{"of the file" if cfg.seed is None else cfg.seed}): the finite FE '
+                     'line, stepped whole' + (' in realtime mode (no moving window)'
+                                             if cfg.mode == 'realtime' else ''))
+        return out, line_length, notes
+    if past_end and 'line.repeat' not in given_keys:
         out.append('line.repeat=true')
         notes.append(f'{cfg.duration * speed:.0f} m is past the end of the {line_length:g} m '
                      f'line {cfg.catenary!r}: its spans repeated without end (line.repeat)')
@@ -430,12 +449,15 @@ def _plan_line(cfg: RunConfig, line_length: float | None
     model_config.load_pantograph(cfg.pantograph)
     n_p = cfg.pantographs
     line = None
+    deviation = _check_deviation(cfg)
     if line_length is None:
         # The line as the catenary node will load it: with the overrides the run config
-        # gives it (line.repeat=true there makes a long duration legitimate).
+        # gives it (line.repeat=true there makes a long duration legitimate) and the
+        # deviation (the lines that take none refuse it by name).
         given = cfg.params.get('catenary', {}).get('line_overrides') or []
         line = model_config.load_catenary(cfg.catenary,
-                                          node_params.parse_overrides(given) or None)
+                                          node_params.parse_overrides(given) or None,
+                                          **deviation)
         line_length = line.length
         if getattr(line, 'wire_slots', 1) > 1 and (cfg.rig or n_p > 1):
             raise ConfigError(f'{cfg.catenary}: a line with overlaps (two contact wires under '
@@ -452,6 +474,33 @@ def _plan_line(cfg: RunConfig, line_length: float | None
                                + (n_p - 1) * cfg.spacing)
     overrides, line_length, notes = line_overrides(lead, line_length)
     return lead, line, line_length, overrides, notes
+
+
+def _check_deviation(cfg: RunConfig) -> dict:
+    """Return ``load_catenary``'s deviation arguments; refuse what no deviated run can take.
+
+    A seed without a deviation, a deviation file that does not load (named), and a
+    deviation or seed given as a node parameter (``params``): the run's own keys are
+    the ones the plan checks the line with and gives both nodes that load it.
+    """
+    for node in ('catenary', 'rig_bridge'):
+        given = sorted(set(cfg.params.get(node, {})) & {'deviation', 'seed'})
+        if given:
+            raise ConfigError(f'params: {node}: {", ".join(given)}: the geometry deviation '
+                              "is the run's own (deviation:, seed: or --deviation, --seed), "
+                              'which the plan checks the line with and gives every node '
+                              'that loads it')
+    if cfg.deviation is None:
+        if cfg.seed is not None:
+            raise ConfigError(f'--seed {cfg.seed} (seed: {cfg.seed}) draws a geometry '
+                              'deviation: give --deviation FILE (deviation: FILE) too')
+        return {}
+    try:
+        model_config.load_deviation(cfg.deviation, cfg.seed)
+    except ConfigError as exc:
+        raise ConfigError(f'--deviation {cfg.deviation} (deviation: {cfg.deviation}): '
+                          f'{exc}') from None
+    return {'deviation': cfg.deviation, 'seed': cfg.seed}
 
 
 def _check_overlap_contact(merged: dict, line) -> None:
@@ -515,6 +564,9 @@ def _loop_parameters(cfg: RunConfig, lead: RunConfig, duration: float, bag: Path
         run_params['catenary'].update(pantographs=cfg.pantographs, spacing=cfg.spacing)
     if overrides:
         run_params['catenary']['line_overrides'] = overrides
+    if cfg.deviation is not None:
+        run_params['catenary'].update(deviation=cfg.deviation,
+                                      seed=-1 if cfg.seed is None else cfg.seed)
     for values in run_params.values():
         values['run_id'] = run_id
     if cfg.mode == 'realtime':
@@ -561,6 +613,9 @@ def _plan_rig(cfg: RunConfig, run_params: dict[str, dict], duration: float, bag:
         'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
         'wait_for': waits.bridge(), 'report_path': str(bag / 'rig_report.json'),
     }
+    # The shadow line is the catenary node's line, as built too.
+    run_params['rig_bridge'].update({k: run_params['catenary'][k] for k in ('deviation', 'seed')
+                                     if k in run_params['catenary']})
     return start_order, hardware_topics
 
 
