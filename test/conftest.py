@@ -45,7 +45,7 @@ SHARED_DDS = (
     'test/nodes/test_two_pantographs.py', 'test/commands/test_replay.py',
     'test/nodes/test_rig_run.py', 'test/nodes/test_raw.py', 'test/nodes/test_recorder.py',
     'test/nodes/test_take_pending.py', 'test/nodes/test_monitor_poll.py',
-    'test/nodes/test_catenary_gap.py',
+    'test/nodes/test_catenary_gap.py', 'test/nodes/test_deviation_lockstep.py',
     'test/test_launch_file.py', 'test/analysis/test_recorded_bag.py',
     'test/nodes/test_rig.py::test_lockstep_virtual_rig_equals_batch',
     'test/nodes/test_wrong_rig.py', 'test/nodes/test_rig_frf.py',

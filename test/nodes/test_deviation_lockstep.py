@@ -1,0 +1,70 @@
+"""A line as built (a geometry deviation) over real DDS in lockstep equals the batch.
+
+``panto run --deviation psd_5mm --seed 3`` on the EN 50318 FE line: the plan gives the
+catenary node the deviation and seed, the node loads the line as built
+(``load_catenary(..., deviation=..., seed=...)``) and steps it whole; every contact
+force equals ``simulate`` on the same deviated line, and differs from the ideal line's.
+"""
+
+import numpy as np
+
+from panto_ros.config import load_catenary, load_pantograph
+from panto_ros.nodes.common import LOCKSTEP_QOS, stamp_ns
+from panto_ros.physics.simulation import simulate
+from panto_ros.run.config import RunConfig
+from panto_ros.run.exits import Outcome
+from panto_ros.run.outcome import run
+from panto_ros.run.plan import plan_run
+
+from .conftest import wait_until
+
+LINE, DEVIATION, SEED = 'en50318_reference', 'psd_5mm', 3
+
+
+def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    rec = {'force': [], 'wire': []}
+    n = probe.node
+    n.create_subscription(WrenchStamped, 'contact_force', lambda m: rec['force'].append(
+        (stamp_ns(m.header.stamp), m.wrench.force.z)), LOCKSTEP_QOS)
+    n.create_subscription(JointState, 'wire/excitation', lambda m: rec['wire'].append(
+        (stamp_ns(m.header.stamp), m.position[0])), LOCKSTEP_QOS)
+    speed_kmh = 250.0
+    cfg = RunConfig(pantograph='en50318_reference', catenary=LINE, deviation=DEVIATION,
+                    seed=SEED, speed_kmh=speed_kmh, mode='lockstep', duration=1.0,
+                    record=False, bag=str(tmp_path / 'bag'), start_timeout=60.0)
+    # The probe listens to contact_force and wire/excitation: count it there.
+    cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3']},
+                  'catenary': {'wait_for': ['train/odometry>=1', 'wire/excitation>=2',
+                                            '/line/geometry>=1']}}
+    plan = plan_run(cfg, tmp_path / 'params')
+    cat = plan.node('catenary').parameters
+    assert (cat['deviation'], cat['seed']) == (DEVIATION, SEED)
+    assert 'line_overrides' not in cat
+    out = run(plan, timeout=180, echo=None, log=None, handle_signals=False)
+    assert out.outcome is Outcome.FINISHED, (out.outcome, out.node, out.codes, out.tails)
+    assert all(c == 0 for c in out.codes.values()), (out.codes, out.tails)
+    steps = plan.steps
+    wait_until(lambda: len(rec['force']) >= steps + 1 and len(rec['wire']) >= steps + 1, 60,
+               lambda: f'every sample at the probe ({steps} steps; got '
+               f'{ {k: len(v) for k, v in rec.items()} })')
+    assert [t for t, _ in rec['force']] == [round(i * 1e6) for i in range(steps + 1)]
+    assert [t for t, _ in rec['wire']] == [round(i * 1e6) for i in range(steps + 1)]
+
+    speed, dt = speed_kmh / 3.6, 1e-3
+    pantograph = load_pantograph('en50318_reference')
+    built = simulate(pantograph, load_catenary(LINE, deviation=DEVIATION, seed=SEED),
+                     speed=speed, distance=steps * speed * dt, dt=dt)
+    assert built.force.size == steps
+    force = np.array([f for _, f in rec['force'][1:]])
+    # The bounds of test_lockstep.py's _check: the batch's code in the node processes.
+    assert abs(rec['force'][0][1] - built.initial_force) <= 1e-9
+    assert np.max(np.abs(force - built.force)) <= 1e-9
+    wire = np.array([z for _, z in rec['wire'][1:]])
+    assert np.max(np.abs(wire - built.wire_z)) <= 1e-10
+    # Not the ideal line: the deviation reached the node (measured: 27 N apart here).
+    ideal = simulate(load_pantograph('en50318_reference'), load_catenary(LINE), speed=speed,
+                     distance=steps * speed * dt, dt=dt)
+    assert np.max(np.abs(force - ideal.force)) > 5.0
+    assert np.max(np.abs(wire - ideal.wire_z)) > 1e-3
