@@ -1,9 +1,9 @@
 """``panto run --deviation FILE --seed N``: the plan of a line as built, without DDS.
 
 A geometry deviation needs the finite FE line: the plan steps it whole in both modes
-(no moving window, no repeated spans) and gives the catenary node and rig_bridge's
-shadow line the same deviation and seed. What no deviated run can take is refused
-before any node starts (exit 2, naming the culprit, nothing written).
+(no moving window, no repeated spans) and gives the catenary node the deviation and
+seed. What no deviated run can take (a rig among it) is refused before any node starts
+(exit 2, naming the culprit, nothing written).
 """
 
 import pytest
@@ -36,6 +36,11 @@ DEVIATED = ['--catenary', 'en50318_reference', '--deviation', 'psd_5mm', '--seed
      "'en50318_reference' (600.0 m from 0 m): with the geometry deviation 'psd_5mm' it is "
      'the finite FE line as built, whose spans are not repeated'),
     ([*DEVIATED, '--duration', '20', '--mode', 'lockstep'], 'at most 8.640 s'),
+    # rig_bridge's shadow copy of the FE line is corrupted by its own predictions
+    # (compensation.LinePredictor, a shallow snapshot): plan._check_rig_deviation.
+    ([*DEVIATED, '--duration', '2', '--rig', 'virtual'], '--rig virtual with --deviation '
+     "psd_5mm (rig:, deviation:): refused. A line as built is the finite FE line, and "
+     "rig_bridge's shadow copy of it"),
     (['--catenary', 'en50318_reference', '--deviation', 'psd_5mm', '--seed', '-1'],
      '--seed must be in [0, 2.14748e+09], got -1'),
 ])
@@ -81,17 +86,6 @@ def test_the_line_as_built_is_stepped_whole_in_both_modes(tmp_path, mode):
     assert whole.steps == 8640
 
 
-def test_the_rig_bridge_shadow_line_is_the_same_line_as_built(tmp_path):
-    cfg = RunConfig(catenary='en50318_reference', deviation='psd_5mm', seed=3, duration=2.0,
-                    rig='virtual', bag=str(tmp_path / 'b'))
-    plan = plan_run(cfg, tmp_path / 'p')
-    cat, bridge = plan.node('catenary').parameters, plan.node('rig_bridge').parameters
-    for key in ('catenary', 'deviation', 'seed'):
-        assert bridge[key] == cat[key], key
-    assert bridge.get('line_overrides') == [''] and 'line_overrides' not in cat
-    assert node_params.validate('rig_bridge', bridge) == []
-
-
 def test_launch_arguments_take_the_deviation(tmp_path):
     values = {name: '' for name in run_config.LAUNCH_ARGUMENTS}
     values.update(mode='lockstep', duration='2', bag=str(tmp_path / 'b'), record='false',
@@ -124,3 +118,27 @@ def test_node_tables_refuse_a_seed_without_a_deviation():
         assert node_params.validate(node, {'deviation': 'psd_5mm', 'seed': 3}) == []
         assert node_params.validate(node, {'deviation': 'psd_5mm'}) == []
         assert node_params.validate(node, {'seed': -2})
+
+
+def test_why_a_rig_is_refused_the_shadow_fe_line_is_not_restored():
+    """The reason for the refusal (plan._check_rig_deviation); lift it once this fails.
+
+    A shadow line that predicts between its steps must step as one that does not: true
+    on ``simple``; on the FE line the prediction's shallow snapshot leaves the state
+    arrays it updated in place changed.
+    """
+    from panto_ros.config import load_catenary
+    from panto_ros.physics.rig.compensation import LinePredictor
+    speed, apart = 250 / 3.6, {}
+    for name, kw in (('simple', {}), ('en50318_reference', {'deviation': 'psd_5mm',
+                                                              'seed': 3})):
+        a, b = (LinePredictor(load_catenary(name, **kw), speed, 1e-3) for _ in range(2))
+        a.start(120.0)
+        b.start(120.0)
+        apart[name] = 0.0
+        for k in range(50):
+            force = 120.0 + 10.0 * (k % 7 - 3)
+            a.predict(0.02, *a.side.catenary.wire())
+            apart[name] = max(apart[name], abs(a.sent(force)[0] - b.sent(force)[0]))
+    assert apart['simple'] == 0.0
+    assert apart['en50318_reference'] > 1e-3, apart

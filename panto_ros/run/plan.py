@@ -592,6 +592,7 @@ def _plan_rig(cfg: RunConfig, run_params: dict[str, dict], duration: float, bag:
         start_order = tuple(n for n in RIG_START_ORDER if n != 'virtual_rig')
         notes.append('--hardware external: no virtual_rig; rig_bridge waits for the rig '
                      "hardware's topics")
+    _check_rig_deviation(cfg)
     rig_config = load_rig(cfg.rig)
     hardware_topics = HARDWARE_TOPICS + (
         ('/rig/segment/imu',) if rig_config.accelerometer else ())
@@ -613,10 +614,27 @@ def _plan_rig(cfg: RunConfig, run_params: dict[str, dict], duration: float, bag:
         'autostart': True, 'exit_on_trip': True, 'exit_when_parked': True,
         'wait_for': waits.bridge(), 'report_path': str(bag / 'rig_report.json'),
     }
-    # The shadow line is the catenary node's line, as built too.
-    run_params['rig_bridge'].update({k: run_params['catenary'][k] for k in ('deviation', 'seed')
-                                     if k in run_params['catenary']})
     return start_order, hardware_topics
+
+
+def _check_rig_deviation(cfg: RunConfig) -> None:
+    """Refuse a line as built (``deviation``) under a rig.
+
+    A deviation needs the finite FE line, and rig_bridge's shadow copy of it (the
+    ``line`` and ``model`` predictors, compensation.LinePredictor) is corrupted by its
+    own predictions there: they restore a shallow snapshot of the line's attributes,
+    and the FE line updates its state arrays in place (measured: the shadow's wire
+    diverges within 200 steps; it stays exact on ``simple`` and the modal window). The
+    predictors that step no line (``none``, ``taylor``) tripped contact_chatter on the
+    virtual rig in lockstep, on the ideal lines too. The bridge takes ``deviation`` and
+    ``seed`` (its shadow line must be the catenary node's), for when that is fixed.
+    """
+    if cfg.deviation is not None:
+        raise ConfigError(
+            f'--rig {cfg.rig} with --deviation {cfg.deviation} (rig:, deviation:): refused. '
+            "A line as built is the finite FE line, and rig_bridge's shadow copy of it (the "
+            "'line' and 'model' predictors) is corrupted by its own predictions on that line; "
+            'run the deviation without --rig')
 
 
 def _apply_given(cfg: RunConfig, run_params: dict[str, dict], overrides: list[str]) -> None:
