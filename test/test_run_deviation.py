@@ -118,27 +118,3 @@ def test_node_tables_refuse_a_seed_without_a_deviation():
         assert node_params.validate(node, {'deviation': 'psd_5mm', 'seed': 3}) == []
         assert node_params.validate(node, {'deviation': 'psd_5mm'}) == []
         assert node_params.validate(node, {'seed': -2})
-
-
-def test_why_a_rig_is_refused_the_shadow_fe_line_is_not_restored():
-    """The reason for the refusal (plan._check_rig_deviation); lift it once this fails.
-
-    A shadow line that predicts between its steps must step as one that does not: true
-    on ``simple``; on the FE line the prediction's shallow snapshot leaves the state
-    arrays it updated in place changed.
-    """
-    from panto_ros.config import load_catenary
-    from panto_ros.physics.rig.compensation import LinePredictor
-    speed, apart = 250 / 3.6, {}
-    for name, kw in (('simple', {}), ('en50318_reference', {'deviation': 'psd_5mm',
-                                                              'seed': 3})):
-        a, b = (LinePredictor(load_catenary(name, **kw), speed, 1e-3) for _ in range(2))
-        a.start(120.0)
-        b.start(120.0)
-        apart[name] = 0.0
-        for k in range(50):
-            force = 120.0 + 10.0 * (k % 7 - 3)
-            a.predict(0.02, *a.side.catenary.wire())
-            apart[name] = max(apart[name], abs(a.sent(force)[0] - b.sent(force)[0]))
-    assert apart['simple'] == 0.0
-    assert apart['en50318_reference'] > 1e-3, apart

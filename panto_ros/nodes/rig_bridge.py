@@ -390,6 +390,10 @@ class RigBridge(LifecycleNode):
             from panto_ros.config import load_catenary
             catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None,
                                      **deviation_of(cfg))
+            if not getattr(catenary, 'SHALLOW_SNAPSHOT', False):
+                from panto_ros.physics.rig.compensation import shadow_line_refusal
+                raise ConfigError(f'catenary {cfg.catenary!r}: '
+                                  f'{shadow_line_refusal(catenary)}')
         if kind == 'model':
             if not cfg.pantograph:
                 raise ConfigError("predictor 'model' needs the pantograph parameter (the "

@@ -414,6 +414,8 @@ def plan_run(cfg: RunConfig, workdir: Path, *, line_length: float | None = None,
     shipped = {n: params_dir / f'{n}.yaml' for n in NODE_MODULES}
     merged = _checked_parameters(instances, shipped)
     _check_overlap_contact(merged, line)
+    if cfg.rig:
+        _check_shadow_line(cfg, merged['rig_bridge'])
     disc_env, discovery = discovery_env(cfg.network)
     workdir.mkdir(parents=True, exist_ok=True)
     nodes = [_node_spec(cfg, inst, merged[inst.name], shipped[inst.node], workdir, disc_env)
@@ -615,6 +617,32 @@ def _plan_rig(cfg: RunConfig, run_params: dict[str, dict], duration: float, bag:
         'wait_for': waits.bridge(), 'report_path': str(bag / 'rig_report.json'),
     }
     return start_order, hardware_topics
+
+
+def _check_shadow_line(cfg: RunConfig, bridge: dict) -> None:
+    """Refuse a rig run whose predictor steps a shadow line it cannot restore (the FE line).
+
+    The model named is enough: every FE line (``fem``: the finite line, its moving
+    window, the overlaps) updates its state in place (compensation.shadow_line_refusal).
+    """
+    from panto_ros.config import load_rig
+    from panto_ros.physics.catenary import MODELS
+    predictor = bridge.get('predictor') or load_rig(cfg.rig).predictor
+    name = bridge.get('catenary') or cfg.catenary
+    if predictor not in ('line', 'model'):
+        return
+    model = (model_config.load_raw('catenaries', name) or {}).get('model')
+    module, cls = MODELS.get(model, (None, None))
+    if module is None:
+        return  # an unknown model is the loader's error, raised with the line
+    if not getattr(getattr(importlib.import_module(module), cls), 'SHALLOW_SNAPSHOT', False):
+        raise ConfigError(
+            f"--rig {cfg.rig} on catenary {name!r} (model {model!r}) with rig_bridge's "
+            f"{predictor!r} predictor: refused. That predictor steps a shadow copy of the "
+            'line and restores it after each prediction, which this model, updating its '
+            'state in place, does not allow (a lockstep rig run on the FE line read s 263 N '
+            'and max 1489 N). Run the rig on the simple line or on en50318_modal_window, '
+            "the FE line's real-time reduction")
 
 
 def _check_rig_deviation(cfg: RunConfig) -> None:

@@ -178,6 +178,11 @@ def geometry_around(geo: LineGeometry, x: float, before: float,
 class Catenary(abc.ABC):
     """A contact-line model advanced in lockstep with the pantograph."""
 
+    #: The model keeps its whole state in attributes it reassigns at each step (never
+    #: updates in place), so a shallow copy of ``vars()`` is a snapshot: the rig
+    #: bridge's shadow line (compensation.LinePredictor) predicts on it and restores it.
+    SHALLOW_SNAPSHOT = False
+
     name: str = ''
     #: Whether the line takes several contact points (reset_multi/step_multi/wires).
     multi_contact: bool = False

@@ -90,6 +90,8 @@ class ModalWindowCatenary(SpanLayout, Catenary):
     of modes per distinct window composition (``n_compositions``), all built here.
     """
 
+    SHALLOW_SNAPSHOT = True  # its state is reassigned at each step (tested)
+
     #: Several pantographs: the window starts ``behind`` spans behind the rearmost
     #: contact and reaches a span past the leading one; ``reset_multi`` grows a window
     #: that is too short (its modes computed again).

@@ -54,6 +54,8 @@ from panto_ros.physics.params import ConfigError, ParamReader
 class SimpleCatenary(Catenary):
     """Span-periodic point stiffness with string wave damping and presag."""
 
+    SHALLOW_SNAPSHOT = True  # its state is reassigned at each step (tested)
+
     multi_contact = True
 
     def __init__(self, *, span: float, n_spans: int, k0: float, variation: float,

@@ -53,6 +53,7 @@ import math
 
 import numpy as np
 
+from panto_ros.physics.params import ConfigError
 from panto_ros.physics.rig.config import RigConfig
 
 #: Gain of the pinned observer on the panhead velocity the measured force implies (its
@@ -238,6 +239,16 @@ class Compensator:
         return zp + (2.0 * self.zeta / w) * vp + self._ap / (w * w)
 
 
+def shadow_line_refusal(catenary) -> str:
+    """Say why the ``line`` and ``model`` predictors cannot run on ``catenary``."""
+    return (f"the 'line' and 'model' predictors need a shadow line they can predict on and "
+            f'restore: {type(catenary).__name__} '
+            f'{getattr(catenary, "name", "")!r} updates its state in place, so its '
+            "predictions would corrupt the shadow's state (a lockstep rig run on the FE line "
+            'read s 263 N and max 1489 N). Run the rig on the simple line or on '
+            "en50318_modal_window, the FE line's real-time reduction")
+
+
 class LinePredictor:
     """Shadow copy of the catenary, advanced by the forces the bridge sends.
 
@@ -252,6 +263,8 @@ class LinePredictor:
     def __init__(self, catenary, speed: float, dt: float, x0: float = 0.0,
                  force_trend: float = 0.0, ramp: float = 0.0):
         from panto_ros.physics.simulation import CatenarySide
+        if not getattr(catenary, 'SHALLOW_SNAPSHOT', False):
+            raise ConfigError(shadow_line_refusal(catenary))
         self.side = CatenarySide(catenary, speed, dt, x0, ramp=ramp)
         self.dt = float(dt)
         if getattr(catenary, 'prepare_steps', None) is not None:
