@@ -120,3 +120,28 @@ class Output:
 
     def join(self, timeout=5):
         self._thread.join(timeout)
+
+
+#: Node parameters of a lockstep run whose probe reads contact_force and
+#: wire/excitation: the probe counts among the readers the nodes wait for.
+PROBE_WAITS = {'pantograph_sim': {'wait_for': ['contact_force>=3']},
+               'catenary': {'wait_for': ['train/odometry>=1', 'wire/excitation>=2',
+                                         '/line/geometry>=1']}}
+
+
+def run_to_the_probe(plan, rec: dict) -> None:
+    """Run a lockstep ``plan`` to its end; wait until the probe has every step's sample.
+
+    ``rec`` holds the probe's ``force`` and ``wire`` records, each ``(stamp_ns, ...)``;
+    both must carry the t0 sample and one per step, stamped at 1 ms.
+    """
+    from panto_ros.run.exits import Outcome
+    from panto_ros.run.outcome import run
+    out = run(plan, timeout=180, echo=None, log=None, handle_signals=False)
+    assert out.outcome is Outcome.FINISHED, (out.outcome, out.node, out.codes, out.tails)
+    assert all(c == 0 for c in out.codes.values()), (out.codes, out.tails)
+    steps = plan.steps
+    wait_until(lambda: len(rec['force']) >= steps + 1 and len(rec['wire']) >= steps + 1, 60,
+               lambda: f'every sample at the probe ({steps} steps; got '
+               f'{ {k: len(v) for k, v in rec.items()} })')
+    assert [t for t, *_ in rec['force']] == [round(i * 1e6) for i in range(steps + 1)]

@@ -6,17 +6,17 @@ catenary node the deviation and seed, the node loads the line as built
 force equals ``simulate`` on the same deviated line, and differs from the ideal line's.
 """
 
+import copy
+
 import numpy as np
 
 from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.nodes.common import LOCKSTEP_QOS, stamp_ns
 from panto_ros.physics.simulation import simulate
 from panto_ros.run.config import RunConfig
-from panto_ros.run.exits import Outcome
-from panto_ros.run.outcome import run
 from panto_ros.run.plan import plan_run
 
-from .conftest import wait_until
+from .conftest import PROBE_WAITS, run_to_the_probe
 
 LINE, DEVIATION, SEED = 'en50318_reference', 'psd_5mm', 3
 
@@ -35,21 +35,13 @@ def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
                     seed=SEED, speed_kmh=speed_kmh, mode='lockstep', duration=1.0,
                     record=False, bag=str(tmp_path / 'bag'), start_timeout=60.0)
     # The probe listens to contact_force and wire/excitation: count it there.
-    cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3']},
-                  'catenary': {'wait_for': ['train/odometry>=1', 'wire/excitation>=2',
-                                            '/line/geometry>=1']}}
+    cfg.params = copy.deepcopy(PROBE_WAITS)
     plan = plan_run(cfg, tmp_path / 'params')
     cat = plan.node('catenary').parameters
     assert (cat['deviation'], cat['seed']) == (DEVIATION, SEED)
     assert 'line_overrides' not in cat
-    out = run(plan, timeout=180, echo=None, log=None, handle_signals=False)
-    assert out.outcome is Outcome.FINISHED, (out.outcome, out.node, out.codes, out.tails)
-    assert all(c == 0 for c in out.codes.values()), (out.codes, out.tails)
+    run_to_the_probe(plan, rec)
     steps = plan.steps
-    wait_until(lambda: len(rec['force']) >= steps + 1 and len(rec['wire']) >= steps + 1, 60,
-               lambda: f'every sample at the probe ({steps} steps; got '
-               f'{ {k: len(v) for k, v in rec.items()} })')
-    assert [t for t, _ in rec['force']] == [round(i * 1e6) for i in range(steps + 1)]
     assert [t for t, _ in rec['wire']] == [round(i * 1e6) for i in range(steps + 1)]
 
     speed, dt = speed_kmh / 3.6, 1e-3

@@ -4,6 +4,7 @@ wire/excitation carries both contact wires (WIRE_SLOT_JOINTS), pantograph_sim pr
 on each and publishes the sum, the catenary splits it again (overlap.split_force).
 """
 
+import copy
 import json
 
 import numpy as np
@@ -14,11 +15,9 @@ from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.nodes.common import LOCKSTEP_QOS, WIRE_JOINT, WIRE_SLOT_JOINTS, stamp_ns
 from panto_ros.physics.simulation import simulate
 from panto_ros.run.config import RunConfig
-from panto_ros.run.exits import Outcome
-from panto_ros.run.outcome import run
 from panto_ros.run.plan import plan_run
 
-from .conftest import wait_until
+from .conftest import PROBE_WAITS, run_to_the_probe
 
 
 def small_overlap_line(path):
@@ -50,18 +49,10 @@ def test_lockstep_over_an_overlap_equals_simulate(probe, tmp_path):
                     mode='lockstep', duration=2.0, record=False, start_position=x0,
                     bag=str(tmp_path / 'bag'), start_timeout=60.0)
     # The probe listens to contact_force and wire/excitation: count it there.
-    cfg.params = {'pantograph_sim': {'wait_for': ['contact_force>=3']},
-                  'catenary': {'wait_for': ['train/odometry>=1', 'wire/excitation>=2',
-                                            '/line/geometry>=1']}}
+    cfg.params = copy.deepcopy(PROBE_WAITS)
     plan = plan_run(cfg, tmp_path / 'params')
-    out = run(plan, timeout=180, echo=None, log=None, handle_signals=False)
-    assert out.outcome is Outcome.FINISHED, (out.outcome, out.node, out.codes, out.tails)
-    assert all(c == 0 for c in out.codes.values()), (out.codes, out.tails)
+    run_to_the_probe(plan, rec)
     steps = plan.steps
-    wait_until(lambda: len(rec['force']) >= steps + 1 and len(rec['wire']) >= steps + 1, 60,
-               lambda: f'every sample at the probe ({steps} steps; got '
-               f'{ {k: len(v) for k, v in rec.items()} })')
-    assert [t for t, _ in rec['force']] == [round(i * 1e6) for i in range(steps + 1)]
     assert all(w[1] == [WIRE_JOINT, *WIRE_SLOT_JOINTS] for w in rec['wire'])
 
     speed = speed_kmh / 3.6
