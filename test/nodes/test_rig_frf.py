@@ -114,13 +114,21 @@ def test_panto_rig_frf_over_virtual_rig_recovers_the_natural_frequencies(domain,
     code = main(['rig', 'frf', str(out), '--hardware', 'virtual', '--mode', mode,
                  '--rig', 'virtual', '--quiet'])
     rep = json.loads((tmp_path / 'm_bag' / 'rig_report.json').read_text())
-    if mode == 'realtime' and code != 0 and rep['stalls']:
+    # virtual_rig plays no fault here: samples that came late and together are this
+    # computer's stall of virtual_rig (a 9 ms one degraded 3 of 3 attempts in a loaded
+    # acceptance run, 2026-12-24), as a stall of the bridge is its stall of the bridge.
+    bursts = [b for b in rep['bursts'] if b['samples'] >= 3]
+    if mode == 'realtime' and code != 0 and (rep['stalls'] or bursts):
         # A stall degrades (exit 4, the file written and saying so) or trips (no file):
         # never a measurement that claims a clean run.
-        worst = max(s['length_ms'] for s in rep['stalls'])
         assert code == 4 or (code == 3 and rep['parked'] and not out.exists()), rep
-        pytest.skip(f'this computer stalled the realtime bridge {len(rep["stalls"])} '
-                    f'time(s), up to {worst:.0f} ms (exit {code}: '
+        stalled = [f'the realtime bridge {len(rep["stalls"])} time(s), up to '
+                   f'{max(s["length_ms"] for s in rep["stalls"]):.0f} ms'] if rep['stalls'] \
+            else []
+        if bursts:
+            stalled.append(f'virtual_rig {len(bursts)} time(s), its samples up to '
+                           f'{max(b["length_ms"] for b in bursts):.0f} ms late')
+        pytest.skip(f'this computer stalled {" and ".join(stalled)} (exit {code}: '
                     f'{rep["trips"] or rep["degraded_reasons"]})')
     assert code == 0, capsys.readouterr()
     assert rep['parked'] and not rep['tripped'] and rep['frf']['written'], rep
