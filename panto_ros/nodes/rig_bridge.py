@@ -336,18 +336,20 @@ class RigBridge(LifecycleNode):
                 plan = self._frf_plan(rig)
             else:
                 catenary, pantograph = self._models(kind)
+            # A shadow line the predictor cannot restore is refused here too (LinePredictor).
+            core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
+                              speed=cfg.speed_kmh / 3.6, x0=cfg.start_position,
+                              command_lag=(cfg.command_lag if cfg.command_lag >= 0
+                                           else 1 if self.mode == 'realtime' else 0),
+                              pantograph=pantograph,
+                              contact=PenaltyContact(cfg.contact_stiffness),
+                              clocked=self.mode == 'realtime', frf=plan,
+                              adapt_lag=cfg.adapt_command_lag)
         except ConfigError as exc:
             self._refuse(f'configure refused: {exc}')
             return TransitionCallbackReturn.FAILURE
         self.rig_config = rig
-        self.core = BridgeCore(rig, self.dt, predictor=kind, catenary=catenary,
-                               speed=cfg.speed_kmh / 3.6, x0=cfg.start_position,
-                               command_lag=(cfg.command_lag if cfg.command_lag >= 0
-                                            else 1 if self.mode == 'realtime' else 0),
-                               pantograph=pantograph,
-                               contact=PenaltyContact(cfg.contact_stiffness),
-                               clocked=self.mode == 'realtime', frf=plan,
-                               adapt_lag=cfg.adapt_command_lag)
+        self.core = core
         self._frf_noted = False
         self.core.configure(self.state[1] if self.state is not None else None)
         self.loop_n = None
@@ -390,10 +392,6 @@ class RigBridge(LifecycleNode):
             from panto_ros.config import load_catenary
             catenary = load_catenary(cfg.catenary, parse_overrides(cfg.line_overrides) or None,
                                      **deviation_of(cfg))
-            if not getattr(catenary, 'SHALLOW_SNAPSHOT', False):
-                from panto_ros.physics.rig.compensation import shadow_line_refusal
-                raise ConfigError(f'catenary {cfg.catenary!r}: '
-                                  f'{shadow_line_refusal(catenary)}')
         if kind == 'model':
             if not cfg.pantograph:
                 raise ConfigError("predictor 'model' needs the pantograph parameter (the "

@@ -622,11 +622,12 @@ def _plan_rig(cfg: RunConfig, run_params: dict[str, dict], duration: float, bag:
 def _check_shadow_line(cfg: RunConfig, bridge: dict) -> None:
     """Refuse a rig run whose predictor steps a shadow line it cannot restore (the FE line).
 
-    The model named is enough: every FE line (``fem``: the finite line, its moving
-    window, the overlaps) updates its state in place (compensation.shadow_line_refusal).
+    The model's class is enough (compensation.check_shadow_line): every FE line
+    (``fem``: the finite line, its moving window, the overlaps) updates its state in place.
     """
     from panto_ros.config import load_rig
     from panto_ros.physics.catenary import MODELS
+    from panto_ros.physics.rig.compensation import check_shadow_line
     predictor = bridge.get('predictor') or load_rig(cfg.rig).predictor
     name = bridge.get('catenary') or cfg.catenary
     if predictor not in ('line', 'model'):
@@ -635,14 +636,11 @@ def _check_shadow_line(cfg: RunConfig, bridge: dict) -> None:
     module, cls = MODELS.get(model, (None, None))
     if module is None:
         return  # an unknown model is the loader's error, raised with the line
-    if not getattr(getattr(importlib.import_module(module), cls), 'SHALLOW_SNAPSHOT', False):
-        raise ConfigError(
-            f"--rig {cfg.rig} on catenary {name!r} (model {model!r}) with rig_bridge's "
-            f"{predictor!r} predictor: refused. That predictor steps a shadow copy of the "
-            'line and restores it after each prediction, which this model, updating its '
-            'state in place, does not allow (a lockstep rig run on the FE line read s 263 N '
-            'and max 1489 N). Run the rig on the simple line or on en50318_modal_window, '
-            "the FE line's real-time reduction")
+    try:
+        check_shadow_line(getattr(importlib.import_module(module), cls), name)
+    except ConfigError as exc:
+        raise ConfigError(f"--rig {cfg.rig} on catenary {name!r} (model {model!r}) with "
+                          f"rig_bridge's {predictor!r} predictor: refused. {exc}") from None
 
 
 def _check_rig_deviation(cfg: RunConfig) -> None:

@@ -107,13 +107,13 @@ class BridgeCore:
         # lockstep; 1 in realtime, where the answer reaches the rig after its next tick
         # has begun (the loop through the catenary takes about a millisecond).
         self.command_lag = int(command_lag)
-        self.adapt_lag = bool(adapt_lag)  # count on the echo's measured lag (_adapt_lag)
         # The rig's echo of the command it applied (common.py: the joint
         # '<joint>/command' in rig/actuator/state): seen at all (``echo_seen``), and the
         # watch's timing while the loop runs (``echo``, fixed when it closes).
         self.echo_seen = False
         self.echo = False
-        self.command_latency = CommandLatency(dt, self.command_lag, adapting=self.adapt_lag)
+        # ``adapt_lag``: count on the lag the echo measures (_adapt_lag).
+        self.command_latency = CommandLatency(dt, self.command_lag, adapting=adapt_lag)
         self.compensator.horizon += self.command_lag * self.dt
         if rig.actuator.command_interface == 'position_velocity':
             # An interpolated command reaches its point a period after it is sent: half a
@@ -529,7 +529,7 @@ class BridgeCore:
             self.actuator_watch.command(t - self.dt, u)
             self.actuator_watch.sample(t, z)
         self.command_latency.echo(t, u)
-        if self.adapt_lag:
+        if self.command_latency.adapting:
             self._adapt_lag(t)
 
     def _adapt_lag(self, t: float) -> None:

@@ -239,11 +239,17 @@ class Compensator:
         return zp + (2.0 * self.zeta / w) * vp + self._ap / (w * w)
 
 
-def shadow_line_refusal(catenary) -> str:
-    """Say why the ``line`` and ``model`` predictors cannot run on ``catenary``."""
-    return (f"the 'line' and 'model' predictors need a shadow line they can predict on and "
-            f'restore: {type(catenary).__name__} '
-            f'{getattr(catenary, "name", "")!r} updates its state in place, so its '
+def check_shadow_line(model: type, name: str = '') -> None:
+    """Refuse a catenary model the ``line`` and ``model`` predictors cannot step ahead.
+
+    They step a shadow copy of the line over the horizon and restore it from a shallow
+    copy of its attributes: a snapshot only for a model whose ``SHALLOW_SNAPSHOT`` says
+    it reassigns its state at each step. Raises ConfigError saying why.
+    """
+    if not getattr(model, 'SHALLOW_SNAPSHOT', False):
+        raise ConfigError(
+            "the 'line' and 'model' predictors need a shadow line they can predict on and "
+            f'restore: {model.__name__} {name!r} updates its state in place, so its '
             "predictions would corrupt the shadow's state (a lockstep rig run on the FE line "
             'read s 263 N and max 1489 N). Run the rig on the simple line or on '
             "en50318_modal_window, the FE line's real-time reduction")
@@ -263,8 +269,7 @@ class LinePredictor:
     def __init__(self, catenary, speed: float, dt: float, x0: float = 0.0,
                  force_trend: float = 0.0, ramp: float = 0.0):
         from panto_ros.physics.simulation import CatenarySide
-        if not getattr(catenary, 'SHALLOW_SNAPSHOT', False):
-            raise ConfigError(shadow_line_refusal(catenary))
+        check_shadow_line(type(catenary), getattr(catenary, 'name', ''))
         self.side = CatenarySide(catenary, speed, dt, x0, ramp=ramp)
         self.dt = float(dt)
         if getattr(catenary, 'prepare_steps', None) is not None:
