@@ -35,6 +35,7 @@ import time
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
+from bench_latency import set_fifo  # noqa: E402 (this folder: run as a script)
 import numpy as np  # noqa: E402
 
 from panto_ros.config import load_catenary, load_pantograph, load_rig  # noqa: E402
@@ -155,13 +156,7 @@ def main() -> None:
     rig = load_rig('virtual')
     for line in args.lines.split(','):
         cats[line] = load_catenary(line)   # (seconds for the modal window's modes)
-    how = 'normal scheduling'
-    if args.priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
-            how = f'SCHED_FIFO {args.priority}'
-        except OSError as exc:
-            how = f'normal scheduling (SCHED_FIFO refused: {exc})'
+    how = set_fifo(args.priority)  # as bench_latency runs
     print(f'rig {rig.name!r} (shipped predictor {rig.predictor!r}), en50318_reference at '
           f'{SPEED * 3.6:g} km/h, command_lag 1, {args.steps} closed-loop samples a run, '
           f'{how}; target p99 < {TARGET_US:g} us')

@@ -25,10 +25,16 @@ import numpy as np
 from panto_ros.config import load_catenary, load_pantograph, load_rig
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.rig.bridge import BridgeCore
-from panto_ros.physics.rig.loop import RigRun, errors_pct, reference, summary
+from panto_ros.physics.rig.loop import (
+    RigRun,
+    errors_pct,
+    newest_arrived,
+    reference,
+    summary,
+    tare_and_close,
+)
 from panto_ros.physics.rig.plant import VirtualRig
 from panto_ros.physics.rig.watch import ActuatorWatch, CommandLatency, report
-from panto_ros.physics.simulation import CatenarySide, PantographSide
 
 
 def late_run(pantograph, catenary, rig, *, speed: float, p: float, seconds: float,
@@ -49,22 +55,8 @@ def late_run(pantograph, catenary, rig, *, speed: float, p: float, seconds: floa
                       command_lag=lag)
     echo_watch = ActuatorWatch(rig.actuator, dt)
     latency = CommandLatency(dt, lag)
-    core.configure()  # the tare, parked (as run_loop)
-    s = virtual.reset(rig.park)
-    while core.phase == 'taring':
-        core.on_sample(s.t, s.load_cell, s.z, s.v)
-        s = virtual.step(core.next_command(), core.command_velocity)
-    line = CatenarySide(catenary, speed, dt, 0.0)
-    f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
-    zw, vw = line.start(f0)
-    s = virtual.reset(zw)
-    core.place(s.z)
-    core.estimator.reset()
-    core.phase = 'ready'
-    f = core.on_sample(s.t, s.load_cell, s.z, s.v)
-    core.sent(0, f)
-    zw, vw = line.start(f)
-    core.close_loop()
+    s, line, zw, vw = tare_and_close(core, virtual, pantograph, catenary, rig, contact,
+                                     speed=speed, dt=dt)  # as run_loop
     n_steps = int(round(min(seconds, (catenary.length - 1.0) / speed) / dt))
     out = np.empty((n_steps, 7))
     inbox = []  # (arrival tick, answered sample, command)
@@ -80,11 +72,8 @@ def late_run(pantograph, catenary, rig, *, speed: float, p: float, seconds: floa
             late_state = rng.random() < p / max(1e-12, (1.0 - p)) / burst
         inbox.append((i + lag + (1 if late_state else 0), i, u))
         # The period from tick i runs on the newest command that had arrived by it.
-        arrived = [c for c in inbox if c[0] <= i]
-        if arrived:
-            newest = max(arrived, key=lambda c: c[1])
-            applied = newest[2]
-            inbox = [c for c in inbox if c[1] > newest[1]]
+        u_read, inbox = newest_arrived(inbox, i)
+        applied = applied if u_read is None else u_read
         s = virtual.step(applied)
         echo_watch.command(s.t - dt, applied)
         echo_watch.sample(s.t, s.z)

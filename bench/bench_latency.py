@@ -26,6 +26,17 @@ class _Timespec(ctypes.Structure):
     _fields_ = [('tv_sec', ctypes.c_long), ('tv_nsec', ctypes.c_long)]
 
 
+def set_fifo(priority: int) -> str:
+    """Run this process at SCHED_FIFO ``priority`` (0: leave it); say how it runs."""
+    if priority <= 0:
+        return 'normal scheduling'
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f'normal scheduling (SCHED_FIFO refused: {exc})'
+    return f'SCHED_FIFO {priority}'
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--priority', type=int, default=20)
@@ -33,13 +44,7 @@ def main():
     ap.add_argument('--period-us', type=float, default=1000.0)
     ap.add_argument('--gap-ms', type=float, default=5.0)
     args = ap.parse_args()
-    how = 'normal scheduling'
-    if args.priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.priority))
-            how = f'SCHED_FIFO {args.priority}'
-        except OSError as exc:
-            how = f'normal scheduling (SCHED_FIFO refused: {exc})'
+    how = set_fifo(args.priority)
     libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
     sleep = libc.clock_nanosleep
     period = int(args.period_us * 1e3)

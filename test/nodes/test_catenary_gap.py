@@ -68,12 +68,7 @@ def test_a_gap_holds_the_last_force_and_the_new_one_is_its_own_step(probe):
             wait_until(lambda k=key: k in wires, 30,
                        f'the wire state of step {n}', proc=cat)
     finally:
-        cat.terminate()
-        try:
-            cat.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            cat.kill()
-        out.join()
+        _end(cat, out)
     got = wires[step_ns(6, 1000.0)]
     assert got == pytest.approx(batch(hold_last=True), rel=1e-9, abs=1e-12), out.text()
     assert abs(got - batch(hold_last=False)) > 1e-6, (got, batch(hold_last=False))
@@ -134,12 +129,7 @@ def test_two_pantographs_each_hold_their_last_force_over_a_gap(probe):
         send(1, 6)
         answered(6)
     finally:
-        cat.terminate()
-        try:
-            cat.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            cat.kill()
-        out.join()
+        _end(cat, out)
     got = [w[step_ns(6, 1000.0)] for w in wires]
     want = batch_multi(held)
     assert got == pytest.approx(want, rel=1e-9, abs=1e-12), out.text()
@@ -147,3 +137,13 @@ def test_two_pantographs_each_hold_their_last_force_over_a_gap(probe):
     # another line.
     newest = batch_multi(lambda p, k: p[max(p)] if k > 2 else p[k])
     assert all(abs(a - b) > 1e-6 for a, b in zip(want, newest)), (want, newest)
+
+
+def _end(cat: subprocess.Popen, out: Output) -> None:
+    """Stop the catenary node (SIGTERM, then SIGKILL) and take the rest of its output."""
+    cat.terminate()
+    try:
+        cat.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        cat.kill()
+    out.join()

@@ -224,13 +224,18 @@ def test_launch_with_external_hardware_trips_with_panto_runs_code(domain, tmp_pa
 
 # --- panto run ---------------------------------------------------------------------------
 
-@pytest.mark.slow
-def test_panto_run_estop_exits_3_and_its_records_agree(domain, probe, tmp_path, capsys):
-    from std_srvs.srv import Trigger
+def _lockstep_rig_run(tmp_path):
+    """Start a 60 s lockstep ``panto run --rig`` on the test rig; its bag, process, output."""
     bag = tmp_path / 'bag'
     proc = panto('run', '--rig', rig_yaml(tmp_path), '--mode', 'lockstep', '--catenary',
                  'simple', '--duration', '60', '--bag', str(bag))
-    out = Output(proc)
+    return bag, proc, Output(proc)
+
+
+@pytest.mark.slow
+def test_panto_run_estop_exits_3_and_its_records_agree(domain, probe, tmp_path, capsys):
+    from std_srvs.srv import Trigger
+    bag, proc, out = _lockstep_rig_run(tmp_path)
     try:
         out.wait_for('loop closed', 240)
         client = probe.node.create_client(Trigger, 'rig/estop')
@@ -253,10 +258,7 @@ def test_panto_run_estop_exits_3_and_its_records_agree(domain, probe, tmp_path, 
 def test_panto_run_interrupted_in_the_loop_parks_first_and_exits_130(domain, tmp_path):
     # Ctrl-C of panto run: rig_bridge is stopped first and parks before it exits (stopped
     # at once, it left the segment pressing the pantograph where the signal came).
-    bag = tmp_path / 'bag'
-    proc = panto('run', '--rig', rig_yaml(tmp_path), '--mode', 'lockstep', '--catenary',
-                 'simple', '--duration', '60', '--bag', str(bag))
-    out = Output(proc)
+    bag, proc, out = _lockstep_rig_run(tmp_path)
     try:
         out.wait_for('loop closed', 240)
         proc.send_signal(signal.SIGINT)

@@ -65,6 +65,49 @@ def reference(pantograph, catenary, *, speed: float, dt: float = 1e-3,
     return summary(res.quality(filter_hz=filter_hz))
 
 
+def newest_arrived(inbox: list, tick: int):
+    """Return the command a rig's driver reads at ``tick`` and the inbox left.
+
+    ``inbox`` holds ``(arrival tick, answered sample, command)``: the driver takes the
+    newest (by the sample it answers) of those arrived by its tick, as virtual_rig's
+    newest-by-the-deadline, and drops it with every older one. The command is None when
+    none had arrived (the rig holds the one before).
+    """
+    arrived = [c for c in inbox if c[0] <= tick]
+    if not arrived:
+        return None, inbox
+    newest = max(arrived, key=lambda c: c[1])
+    return newest[2], [c for c in inbox if c[1] > newest[1]]
+
+
+def tare_and_close(core: BridgeCore, virtual: VirtualRig, pantograph, catenary,
+                   rig: RigConfig, contact: PenaltyContact, *, speed: float, dt: float,
+                   x0: float = 0.0):
+    """Tare parked, then close the loop in static contact on the line's t0 wire.
+
+    The rig loop's start without the approach (the reference's start): returns the
+    rig's sample at t0, the line (CatenarySide) started under the t0 force the bridge
+    sent, and its wire (z, v).
+    """
+    core.configure()
+    s = virtual.reset(rig.park)
+    while core.phase == 'taring':
+        core.on_sample(s.t, s.load_cell, s.z, s.v)
+        s = virtual.step(core.next_command(), core.command_velocity)
+    line = CatenarySide(catenary, speed, dt, x0)
+    f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
+    zw, vw = line.start(f0)
+    s = virtual.reset(zw)
+    core.place(s.z)
+    core.estimator.reset()
+    core.phase = 'ready'
+    f = core.on_sample(s.t, s.load_cell, s.z, s.v)
+    core.sent(0, f)
+    zw, vw = line.start(f)
+    core.close_loop()
+    return s, line, zw, vw
+
+
 def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 1e-3,
              predictor: str | None = None, substeps: int = 4, seed: int = 0,
              distance: float | None = None, x0: float = 0.0,
@@ -94,24 +137,8 @@ def run_loop(pantograph, catenary, rig: RigConfig, *, speed: float, dt: float = 
     core = BridgeCore(rig, dt, predictor=kind, catenary=line_copy, speed=speed, x0=x0,
                       speed_ramp=0.0, contact=contact,
                       pantograph=_model_of(pantograph, pantograph_model, speed, kind))
-    # 1. Tare, parked.
-    core.configure()
-    s = virtual.reset(rig.park)
-    while core.phase == 'taring':
-        core.on_sample(s.t, s.load_cell, s.z, s.v)
-        s = virtual.step(core.next_command(), core.command_velocity)
-    # 2. In static contact on the line's wire at t0 (the reference's start).
-    line = CatenarySide(catenary, speed, dt, x0)
-    f0 = PantographSide(pantograph, contact, dt).initial_force(0.0)
-    zw, vw = line.start(f0)
-    s = virtual.reset(zw)
-    core.place(s.z)
-    core.estimator.reset()
-    core.phase = 'ready'
-    f = core.on_sample(s.t, s.load_cell, s.z, s.v)
-    core.sent(0, f)
-    zw, vw = line.start(f)
-    core.close_loop()
+    s, line, zw, vw = tare_and_close(core, virtual, pantograph, catenary, rig, contact,
+                                     speed=speed, dt=dt, x0=x0)
     watch = Envelope(rig.limits)
     n_steps = int(round(distance / (speed * dt)))
     out = np.empty((n_steps, 7))

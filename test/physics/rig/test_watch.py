@@ -241,11 +241,8 @@ def late_loop(told, p_late, echo, seconds=8.0, seed=5, adapt=False):
         vw = 0.01 * w * 1.5 * math.cos(w * 1.5 * t) + 0.002 * w * 7 * math.cos(w * 7 * t)
         u = core.on_wire(zw, vw, i, i)
         inbox.append((i + 1 + int(rng.random() < p_late), i, u))
-        arrived = [c for c in inbox if c[0] <= i]
-        if arrived:
-            newest = max(arrived, key=lambda c: c[1])
-            applied = newest[2]
-            inbox = [c for c in inbox if c[1] > newest[1]]
+        u_read, inbox = loop.newest_arrived(inbox, i)
+        applied = applied if u_read is None else u_read
         s = virtual.step(applied)
         if echo:
             core.echoed(s.t, s.z, applied)
