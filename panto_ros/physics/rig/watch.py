@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections import deque
 import math
+from statistics import median
 
 import numpy as np
 
@@ -487,16 +488,10 @@ class PantographWatch:
                 'force_s_n': self.force_std, 'relative_error': self.relative}
 
 
-def _median(values):
-    v = sorted(values)
-    n = len(v)
-    return None if not n else (v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2]))
-
-
 def _scatter(values) -> float:
     """Return the spread of ``values``: 1.4826 median absolute deviations (a robust s)."""
-    m = _median(values)
-    return 1.4826 * _median([abs(v - m) for v in values]) if len(values) > 1 else 0.0
+    m = median(values)
+    return 1.4826 * median([abs(v - m) for v in values]) if len(values) > 1 else 0.0
 
 
 def _judge(reasons: list, notes: list, err: float, scatter: float, bound: float,
@@ -563,8 +558,8 @@ def _judge_actuator(actuator: ActuatorWatch, closed_at: float | None, act: dict,
     if not judged:
         return
     m = actuator.model
-    delay = _median([d for d, _ in judged])
-    fn = _median([f for _, f in judged])
+    delay = median([d for d, _ in judged])
+    fn = median([f for _, f in judged])
     spread = judged if len(judged) >= SCATTER_FITS else [
         (d, f) for _, d, f in history[-SCATTER_FITS:]]
     # The rig config's errors, as an identification's error is stated, judged as
