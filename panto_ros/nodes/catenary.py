@@ -187,6 +187,12 @@ class LineStats:
     #: waited for a core (preempted, or the machine stalled), not the model's cost.
     physics_cpu: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
 
+    #: The next step's force-free part, solved once the answer is out (predict_ahead):
+    #: off the loop's path, but in the tick's time.
+    ahead_n: int = 0
+    ahead: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+    ahead_cpu: np.ndarray = field(default_factory=lambda: np.full(RING, 0, dtype=np.int64))
+
     #: Where a sample's cost goes (one contact point), over the last STAGE_RING samples:
     #: callback entry -> line step starts (decode, checks, bookkeeping), line step ->
     #: wire state published, wire state -> odometry published and the answer timed.
@@ -208,6 +214,20 @@ class LineStats:
         self.physics[self.physics_n % RING] = ns
         self.physics_cpu[self.physics_n % RING] = cpu_ns
         self.physics_n += 1
+
+    def ahead_done(self, ns: int, cpu_ns: int) -> None:
+        """Note the wall and thread-CPU time of a next step's part solved ahead."""
+        self.ahead[self.ahead_n % RING] = ns
+        self.ahead_cpu[self.ahead_n % RING] = cpu_ns
+        self.ahead_n += 1
+
+    def ahead_us(self) -> dict:
+        """Percentiles of the part of the next step solved ahead (us), wall time."""
+        return percentiles_us(self.ahead[:min(self.ahead_n, RING)])
+
+    def ahead_cpu_us(self) -> dict:
+        """Percentiles of the part of the next step solved ahead (us), thread CPU time."""
+        return percentiles_us(self.ahead_cpu[:min(self.ahead_n, RING)])
 
     def physics_us(self) -> dict:
         """Percentiles of the line model's step alone (us), without the DDS work."""
@@ -262,6 +282,7 @@ class CatenaryNode(PantoNode):
         self.collector = SlackCollector(self.stats) if cfg.mode == 'realtime' else None
         self._period_ns = int(round(1e9 / cfg.rate_hz))
         self._frozen = False
+        self._ahead_of = -1   # the line step the next step was last solved ahead from
         self._stage = None   # the last sample's stage times (_advance_to -> _answered)
         self._t0_wall = 0
         self.final = False
@@ -457,12 +478,27 @@ class CatenaryNode(PantoNode):
                                                    done - t_wire)
             st.stages_n += 1
             self._stage = None
+        if self.started:
+            self._predict_ahead()
         if self.collector is not None:
             if not self._frozen:
                 if self.started:
                     self._freeze_heap()
                 return
-            self.collector.collect(self._period_ns - (done - t_in))
+            self.collector.collect(self._period_ns - (time.monotonic_ns() - t_in))
+
+    def _predict_ahead(self) -> None:
+        """Solve the next step's force-free part now, the answer being out.
+
+        The pantograph then waits only for the part the force enters; the next step's
+        result is the same to the bit (Catenary.predict_ahead). Timed apart from the step.
+        """
+        if self.line.n == self._ahead_of:
+            return   # a re-sent or refused sample: the line did not move
+        self._ahead_of = self.line.n
+        t0, c0 = time.monotonic_ns(), time.thread_time_ns()
+        if self.line.predict_ahead():
+            self.stats.ahead_done(time.monotonic_ns() - t0, time.thread_time_ns() - c0)
 
     def _answer_multi(self, i: int, msg: bytes, t: int, f: float) -> bool:
         """Take pantograph i's sample ``msg`` (stamp ``t`` ns, force ``f``).
@@ -790,12 +826,15 @@ class CatenaryNode(PantoNode):
         self.pub_diag.wait_for_all_acked(Duration(seconds=1.0))
         st = self.stats
         c, ph, pc = st.cost_us(), st.physics_us(), st.physics_cpu_us()
+        ah, ac = st.ahead_us(), st.ahead_cpu_us()
+        ahead = (f'; solved ahead {st.ahead_n} times, p50 {ah["p50"]:.0f} us p99 '
+                 f'{ah["p99"]:.0f} us wall, p99 {ac["p99"]:.0f} us CPU') if st.ahead_n else ''
         self.get_logger().info(f'line at step {self.line.n} (t={self.line.time:.3f} s, '
                                f'x={self.line.position:.2f} m); {st.duplicates} re-sent, '
                                f'{st.gaps} bridged, {st.polled} polled; step p50 '
                                f'{c["p50"]:.0f} us p99 {c["p99"]:.0f} us max {c["max"]:.0f} us '
                                f'(line model p50 {ph["p50"]:.0f} us wall, {pc["p50"]:.0f} us '
-                               f'CPU; p99 {ph["p99"]:.0f} / {pc["p99"]:.0f} us)')
+                               f'CPU; p99 {ph["p99"]:.0f} / {pc["p99"]:.0f} us){ahead}')
         if self.cfg.report_path:
             # (panto run puts it in the bag folder: a folder the recorder could not
             # write is one ERROR line of the catenary's too, not a traceback.)
@@ -807,6 +846,7 @@ class CatenaryNode(PantoNode):
                 'refused_unreadable': st.unreadable,
                 'refused_end_of_line': st.end_refused, 'restarts': st.restarts,
                 'step_us': c, 'physics_us': ph, 'physics_cpu_us': pc,
+                'ahead_n': st.ahead_n, 'ahead_us': ah, 'ahead_cpu_us': ac,
                 'stages_us': st.stages_us(), 'gc_runs': st.gc_runs,
                 'gc_max_us': st.gc_max_ns / 1e3, 'max_lag_steps': st.max_lag,
                 'readers': {loss.topic: loss.as_dict() for loss in self.loss},

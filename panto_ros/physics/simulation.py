@@ -181,6 +181,15 @@ class CatenarySide:
         self.catenary.step(self.dt, self.position_at(self.n), force)
         return self.catenary.wire()
 
+    def predict_ahead(self) -> bool:
+        """Do the next tick's force-free part now (``Catenary.predict_ahead``); whether done.
+
+        The next ``advance*`` gives the same result to the bit either way; a node calls
+        this once it has answered a tick, so the pantograph does not wait for that part.
+        """
+        return self.catenary.predict_ahead(self.dt, self.position_at(self.n + 1)
+                                           + self.offsets)
+
     def start_multi(self, static_forces) -> list[tuple[float, float]]:
         """Settle under every pantograph's static force; return each wire state."""
         self._check_forces(static_forces)

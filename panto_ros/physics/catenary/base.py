@@ -220,6 +220,16 @@ class Catenary(abc.ABC):
         """
         return None
 
+    def predict_ahead(self, dt: float, xs) -> bool:
+        """Do now the part of the next step that needs no force; whether anything was done.
+
+        A node calls it once a tick is answered, with the next step's contact points
+        ``xs`` (m): the work then leaves the loop's path (the pantograph waits only for
+        the part the force enters). The next ``step`` gives the same result to the bit
+        either way. Models with no such part keep this no-op.
+        """
+        return False
+
     # -------------------------------------------------------- several contact points
     # Lines that couple N pantographs override these three; the defaults serve one.
     def reset_multi(self, xs, static_forces) -> None:

@@ -279,6 +279,7 @@ class FemCatenary(FemLine, Catenary):
         self._s = self.u[self.d_c] - self.u[self.d_m]
         self._sd = np.zeros(self.n_droppers)
         self._s_next = None
+        self._ahead = None
         self._f_given = 0.0
         self._cd = self.beta * self.k_dropper
         self.speed = 0.0
@@ -364,6 +365,27 @@ class FemCatenary(FemLine, Catenary):
             daxpy(u, out, a=fac.q_u)
             daxpy(v, out, a=fac.q_v)
         return out
+
+    def predict_ahead(self, dt: float, xs=()) -> bool:
+        """Solve the next step's linear predictor now (it needs the state, not the force).
+
+        The predictor is most of a step's cost (the banded solve over every dof); done
+        between ticks, the next ``step`` only adds the contact and dropper corrections.
+        It is kept with the state it was made from and used only if that state is still
+        the model's (``_predicted``): a reset, a shift of a moving window or a restored
+        snapshot gives the model new state arrays, and the predictor is solved again.
+        """
+        fac = self.factor(dt)
+        self._ahead = (fac, self.u, self.v, self.a, self._predict(fac))
+        return True
+
+    def _predicted(self, fac: _Factor) -> np.ndarray:
+        """Return this step's linear predictor: the one solved ahead if it is of this state."""
+        ahead, self._ahead = self._ahead, None
+        if (ahead is not None and ahead[0] is fac and ahead[1] is self.u
+                and ahead[2] is self.v and ahead[3] is self.a):
+            return ahead[4]
+        return self._predict(fac)
 
     def _mass_product(self, y: np.ndarray) -> np.ndarray:
         """Return M y (a new array), through scipy's CSR kernel without its dispatch."""
@@ -473,7 +495,7 @@ class FemCatenary(FemLine, Catenary):
         the line; the wire state then agrees with the contact the line actually felt.
         """
         fac = self.factor(dt)
-        u_lin = self._predict(fac)
+        u_lin = self._predicted(fac)
         speed = (x_next - self.pos) / dt
         e, sl, N6, dN6 = self._element(x_next)
         if self.coupling == 'head':
@@ -507,7 +529,7 @@ class FemCatenary(FemLine, Catenary):
         if self.coupling != 'force':
             raise ValueError('several contact points need coupling: force')
         fac = self.factor(dt)
-        u_lin = self._predict(fac)
+        u_lin = self._predicted(fac)
         els = [self._element(float(x)) for x in xs]
         fs = [float(f) for f in forces]
         blocks = [fac.element_block(self, e[0]) for e in els]
@@ -549,7 +571,7 @@ class FemCatenary(FemLine, Catenary):
         Returns the contact force at the end of the step (N).
         """
         fac = self.factor(dt)
-        u_lin = self._predict(fac)
+        u_lin = self._predicted(fac)
         speed = (x_next - self.pos) / dt
         e, sl, N6, dN6 = self._element(x_next)
         zf, ch = panto.predict(dt)

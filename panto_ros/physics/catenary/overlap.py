@@ -394,13 +394,31 @@ class OverlapLine(Catenary):
         self.pos = x
         self._read_states()
 
+    def _chain_change(self, x: float) -> tuple[list[int], list[int]]:
+        """The sections passed and the sections reached at ``x``."""
+        passed = [k for k in self.active if self.end_of(k) < x - 1e-9]
+        return passed, [k for k in self.covering(x) if k not in self.active]
+
     def _advance_chain(self, x: float) -> None:
         """Release the sections passed and take up the ones reached at ``x``."""
-        for k in [k for k in self.active if self.end_of(k) < x - 1e-9]:
+        passed, reached = self._chain_change(x)
+        for k in passed:
             del self.active[k]     # passed: it can no longer act on the panhead
-        for k in self.covering(x):
-            if k not in self.active:   # reached: at rest in its static shape until now
-                self._activate(k, self.pos - self.start_of(k), 0.0)
+        for k in reached:   # reached: at rest in its static shape until now
+            self._activate(k, self.pos - self.start_of(k), 0.0)
+
+    def predict_ahead(self, dt: float, xs) -> bool:
+        """Solve each section's next predictor now (FemCatenary.predict_ahead).
+
+        Not where the chain changes at the next step: a section taken up there starts
+        from its static shape when it is reached, so it is solved in that step.
+        """
+        passed, reached = self._chain_change(float(xs[0]))
+        if passed or reached:
+            return False
+        for m in self.active.values():
+            m.predict_ahead(dt)
+        return True
 
     def coupled_step(self, dt: float, x_next: float, panto) -> float:
         """Advance line, contacts and a linear pantograph together (monolithic Newmark).
@@ -418,7 +436,7 @@ class OverlapLine(Catenary):
         for k in sorted(self.active):
             m = self.active[k]
             fac = m.factor(dt)
-            preps.append((k, m, fac, m._predict(fac), *m._element(x - self.start_of(k))))
+            preps.append((k, m, fac, m._predicted(fac), *m._element(x - self.start_of(k))))
         F = [self._forces[k % 2] for k, *_ in preps]
         done = [None] * len(preps)
         for _ in range(50):

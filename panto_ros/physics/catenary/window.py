@@ -483,6 +483,17 @@ class MovingWindowFem(SpanLayout, Catenary):
         """Advance by ``dt`` with the contact point moving to ``x_next`` under ``force``."""
         self.step_multi(dt, [x_next], [force])
 
+    def predict_ahead(self, dt: float, xs) -> bool:
+        """Solve the window's next predictor now, unless the window moves at that step.
+
+        A moving window carries its state into the next window's model first, so the
+        predictor of a shift's step is solved in the step, after the shift.
+        """
+        xs = np.asarray(xs, dtype=float)
+        if self._start_span(float(xs.min())) != self.k0:
+            return False
+        return self.model.predict_ahead(dt)
+
     def step_multi(self, dt: float, xs, forces) -> None:
         """Advance by ``dt``, contact points moving to ``xs`` under ``forces`` (N)."""
         xs = np.asarray(xs, dtype=float)
