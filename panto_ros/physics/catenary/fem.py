@@ -251,6 +251,8 @@ class FemCatenary(FemLine, Catenary):
             fac.element_block(self, e)
         if _kernels():
             kernels.warm_up()
+            if self._ell is None:   # (some ms for a long line: not in the first tick)
+                self._ell = kernels.ell_rows(self.Mcsr)
 
     def factor(self, dt: float) -> _Factor:
         """Return the factorised Newmark matrix for step ``dt`` (built once per size)."""
