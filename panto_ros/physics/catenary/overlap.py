@@ -395,7 +395,7 @@ class OverlapLine(Catenary):
         self._read_states()
 
     def _chain_change(self, x: float) -> tuple[list[int], list[int]]:
-        """The sections passed and the sections reached at ``x``."""
+        """Return the sections passed and the sections reached at ``x``."""
         passed = [k for k in self.active if self.end_of(k) < x - 1e-9]
         return passed, [k for k in self.covering(x) if k not in self.active]
 
