@@ -614,8 +614,12 @@ class FemLine:
         The slice 4e:4e+6 holds (wc, thc, wm, thm) of node e and (wc, thc) of node
         e+1; the contact wire's Hermite functions sit at positions 0, 1, 4, 5.
         """
-        if not 0.0 <= xq <= self.length + 1e-9:
+        # A rounding's tolerance at both ends: a section of an endless chain of sections
+        # starts at q period + its offset, and the train's position there can come out
+        # 4.5e-13 m short of it (300 km/h at 3780 m on en50318_overlap: the node died).
+        if not -1e-9 <= xq <= self.length + 1e-9:
             raise ValueError(f'contact point {xq:g} m is outside the line [0, {self.length:g}]')
+        xq = max(xq, 0.0)
         e = min(max(bisect.bisect_right(self.x_list, xq) - 1, 0), self.nn - 2)
         xa = self.x_list[e]
         h = self.x_list[e + 1] - xa

@@ -1,5 +1,7 @@
 """Tension sections joined by overlaps: two contact wires under the panhead (overlap.py)."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from panto_ros.physics.catenary.overlap import OverlapLine
 from panto_ros.physics.contact import PenaltyContact
 from panto_ros.physics.integrate import LinearStepper, PantographStepper
 from panto_ros.physics.params import ConfigError
-from panto_ros.physics.simulation import simulate
+from panto_ros.physics.simulation import CatenarySide, simulate
 
 #: A small line for fast runs: 30 m spans, 1 m elements (a 15 Hz band), 7 spans a section.
 SMALL = {'spans': {'number': 7, 'length': 30.0},
@@ -369,3 +371,18 @@ def test_bag_analysis_reports_the_overlaps_as_the_batch_does(transfer):
                         {'period': 840.0, 'overlaps': [{'start': 0.0, 'end': 180.0}]})
     assert ana.in_overlap(np.array([100.0, 300.0, 900.0, 1700.0])).tolist() == [
         True, False, True, True]
+
+
+def test_a_position_a_rounding_short_of_a_sections_anchor_is_on_the_line():
+    """300 km/h from 0 m: the train's position at 3780 m (a section's anchor) is 4.5e-13 short.
+
+    The section is over that position within the chain's tolerance, and its FE line took
+    the local coordinate -4.5e-13 m as off the line: the catenary node died there.
+    """
+    line = load_catenary('en50318_overlap')
+    x = CatenarySide(line, 300 / 3.6, 1e-3, 0.0).position_at(45360)
+    assert min(x - line.start_of(k) for k in line.covering(x)) < 0.0   # the case itself
+    line.reset(x - 0.5, 120.0)
+    line.prepare(1e-3)
+    line.step_wires(1e-3, x, [120.0, 0.0])
+    assert len(line.active) == 2 and math.isfinite(line.last_force)
