@@ -178,6 +178,11 @@ def main():
               f'{c["p99"]:.0f} us, max {c["max"]:.0f} us (target p99 < 400 us); the line model '
               f'alone p50 {ph["p50"]:.0f} us, p99 {ph["p99"]:.0f} us; {line["gaps"]} steps '
               f'bridged, {line["gc_runs"]} collections')
+        if line.get('ahead_n'):   # the next step's force-free part, after the answer
+            a = line['ahead_us']
+            print(f'  catenary, solved ahead once the answer is out ({line["ahead_n"]} steps, '
+                  f'off the loop\'s path, in the tick): p50 {a["p50"]:.0f} us, p99 '
+                  f'{a["p99"]:.0f} us, max {a["max"]:.0f} us')
         if line.get('stages_us'):   # where the rest goes (the node's last 65 s)
             print('  catenary stages (p50 / p99 us): ' + ', '.join(
                 f'{k} {v["p50"]:.0f} / {v["p99"]:.0f}' for k, v in line['stages_us'].items()))
