@@ -7,6 +7,7 @@ force equals ``simulate`` on the same deviated line, and differs from the ideal 
 """
 
 import copy
+import json
 
 import numpy as np
 
@@ -14,7 +15,7 @@ from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.nodes.common import LOCKSTEP_QOS, stamp_ns
 from panto_ros.physics.simulation import simulate
 from panto_ros.run.config import RunConfig
-from panto_ros.run.plan import plan_run
+from panto_ros.run.plan import LINE_REPORT, plan_run
 
 from .conftest import PROBE_WAITS, run_to_the_probe
 
@@ -60,3 +61,7 @@ def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
                      distance=steps * speed * dt, dt=dt)
     assert np.max(np.abs(force - ideal.force)) > 5.0
     assert np.max(np.abs(wire - ideal.wire_z)) > 1e-3
+    # The node solved each next step's predictor ahead (Catenary.predict_ahead), from the
+    # t0 answer's on: the equality above holds with it.
+    line = json.loads((plan.bag / LINE_REPORT).read_text())
+    assert line['ahead_n'] == steps + 1

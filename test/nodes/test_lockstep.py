@@ -149,6 +149,9 @@ def test_lockstep_equals_simulate(probe, tmp_path):
     for st in stages.values():
         assert 0 <= st['p50'] <= st['p99'] <= st['max'] <= top + 1e-3
     assert top <= sum(st['max'] for st in stages.values()) + line['physics_us']['max'] + 1e-3
+    # The simple line has no part of a step to solve ahead (test_overlap_lockstep and
+    # test_deviation_lockstep have FE lines that do): nothing is timed as such.
+    assert line['ahead_n'] == 0
 
 
 @pytest.mark.slow

@@ -15,7 +15,7 @@ from panto_ros.config import load_catenary, load_pantograph
 from panto_ros.nodes.common import LOCKSTEP_QOS, WIRE_JOINT, WIRE_SLOT_JOINTS, stamp_ns
 from panto_ros.physics.simulation import simulate
 from panto_ros.run.config import RunConfig
-from panto_ros.run.plan import plan_run
+from panto_ros.run.plan import LINE_REPORT, plan_run
 
 from .conftest import PROBE_WAITS, run_to_the_probe
 
@@ -71,6 +71,10 @@ def test_lockstep_over_an_overlap_equals_simulate(probe, tmp_path):
     np.testing.assert_allclose(shares, batch.wire_forces, rtol=0, atol=1e-8)
     np.testing.assert_allclose(shares.sum(axis=1), force, rtol=0, atol=1e-8)
     assert ((shares > 1.0).all(axis=1)).sum() >= 10     # the handover was crossed
+    # ... with the node solving each next step's predictors ahead (Catenary.predict_ahead),
+    # at every answer but the two where the chain changed (120 m reached, 210 m passed).
+    line = json.loads((plan.bag / LINE_REPORT).read_text())
+    assert line['ahead_n'] == steps + 1 - 2
     report = json.loads(plan.report_path.read_text())
     assert report['whole']['samples'] == steps
     # The monitor's analysis gives the indices in the overlap and the open spans.
