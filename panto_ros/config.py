@@ -236,12 +236,11 @@ def load_catenary(name_or_path, overrides: dict | None = None, deviation=None,
         raise ConfigError(f'{path}: a seed ({seed}) without a deviation file: the seed draws '
                           'a deviation; give one (--deviation FILE)')
     if model == 'fem' and _moving_window(params):
-        if dev is not None:
-            raise ConfigError(f'{path}: a geometry deviation ({dev.where}) needs a finite FE '
-                              'line: the moving window (line.repeat or window.moving) '
-                              'rebuilds the spans of one section along an endless track and '
-                              'does not take one')
+        # The moving window takes the deviation of the track spans each window holds
+        # (window.py); it refuses measured heights that end before the line does.
         models = {**_catenary.MODELS, 'fem': MOVING_WINDOW_FEM}
+        if dev is not None:
+            return _catenary.build_deviated(models, model, params, Path(path).stem, dev)
         return build_registered(models, 'catenary', model, params, Path(path).stem)
     return _catenary.build(model, params, Path(path).stem, deviation=dev)
 

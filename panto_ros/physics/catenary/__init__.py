@@ -26,7 +26,8 @@ def build(model: str, params: ParamReader, name: str = '', deviation=None) -> Ca
     """Build the catenary class registered for ``model`` from ``params``.
 
     ``deviation`` (:class:`.deviation.Deviation`) builds the line as built, not as
-    designed; only the finite FE line takes one, the others refuse it by name.
+    designed; only the FE line takes one (finite, or as its moving window: the loader
+    builds that, panto_ros.config), the others refuse it by name.
     """
     if deviation is None:
         return build_registered(MODELS, 'catenary', model, params, name)

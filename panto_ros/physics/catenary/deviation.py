@@ -19,13 +19,20 @@ arms), the dropper errors change the droppers. Between the held points the wire 
 as its statics give, so PSD content at wavelengths below twice the dropper interval
 reaches the line only through its values at the droppers.
 
+All three are functions of the track: dz of the track position (a random profile is
+defined at any x and repeats every ``RandomProfile.period``), the dropper errors of the
+dropper's place in track order (the i-th dropper from the line's start takes the i-th
+number of its stream). So the moving window (:mod:`.window`) takes the same line as the
+finite one over the spans it holds, whatever span it starts at
+(:meth:`Deviation.on_track`).
+
 The three random parts draw from independent streams of one seed, so a seed gives the
 same line every time and adding one part does not change the others.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -175,6 +182,33 @@ class TableProfile:
                               'outside them: measure the whole line or shorten it')
         return np.interp(x, self.x, self.dz)
 
+    def extent(self) -> tuple[float, float]:
+        """Return the track positions (m) the table covers, first and last."""
+        return float(self.x[0]), float(self.x[-1])
+
+
+class TrackDraws:
+    """Standard normals of one stream of a seed, the i-th for the track's i-th dropper.
+
+    Drawn as far along the track as asked and kept: the values are those one draw of
+    as many numbers gives (numpy's Generator fills in order), so the finite line's
+    errors, drawn at once, are the first ones here.
+    """
+
+    def __init__(self, seed: int, stream: int):
+        self._rng = np.random.default_rng(np.random.SeedSequence(int(seed),
+                                                                 spawn_key=(stream,)))
+        self._values = np.zeros(0)
+
+    def take(self, first: int, n: int) -> np.ndarray:
+        """Return the numbers of droppers ``first``..``first + n - 1`` (a copy)."""
+        end = int(first) + int(n)
+        have = self._values.size
+        if end > have:
+            more = max(end - have, have, 1024)
+            self._values = np.concatenate([self._values, self._rng.standard_normal(more)])
+        return self._values[int(first):end].copy()
+
 
 @dataclass
 class Deviation:
@@ -191,6 +225,7 @@ class Deviation:
     seed: int | None = None
     name: str = ''
     where: str = 'deviation'
+    _track: dict = field(default_factory=dict, repr=False, compare=False)
 
     def heights(self, x) -> np.ndarray:
         """Return the contact wire's deviation (m, up) at track positions ``x`` (m)."""
@@ -217,19 +252,86 @@ class Deviation:
         if not self.position_error:
             return list(span_droppers)
         n = sum(len(p) for p in span_droppers)
-        shift = self._normal(_STREAM_POSITION, self.position_error, n)
-        out, i = [], 0
-        for pos in span_droppers:
-            pos = np.asarray(pos, dtype=float)
-            out.append(pos + shift[i:i + pos.size])
-            i += pos.size
-        return out
+        return _shifted(span_droppers, self._normal(_STREAM_POSITION, self.position_error, n))
+
+    def extent(self) -> tuple[float, float]:
+        """Return the track positions (m) where the vertical deviation is defined."""
+        if hasattr(self.vertical, 'extent'):
+            return self.vertical.extent()
+        return -math.inf, math.inf
+
+    def track_errors(self, stream: int, sigma: float, first: int, n: int) -> np.ndarray:
+        """Return ``sigma`` times the normals of droppers ``first``.. of the track."""
+        draws = self._track.get(stream)
+        if draws is None:
+            draws = self._track[stream] = TrackDraws(int(self.seed or 0), stream)
+        return sigma * draws.take(first, n)
+
+    def on_track(self, offset: float, first_dropper: int) -> 'TrackDeviation':
+        """Return this deviation as a line that starts ``offset`` m along the track sees it.
+
+        ``first_dropper`` is the track index (from 0 at the line's start) of that line's
+        first dropper. What :class:`.window.MovingWindowFem` gives each window's model.
+        """
+        return TrackDeviation(self, offset, first_dropper)
 
     @property
     def random(self) -> bool:
         """Whether any part is drawn from the seed."""
         return isinstance(self.vertical, RandomProfile) or bool(
             self.length_error) or bool(self.position_error)
+
+
+def _shifted(span_droppers: list, shift: np.ndarray) -> list:
+    """Return the per-span dropper positions moved by ``shift`` (m), in track order."""
+    out, i = [], 0
+    for pos in span_droppers:
+        pos = np.asarray(pos, dtype=float)
+        out.append(pos + shift[i:i + pos.size])
+        i += pos.size
+    return out
+
+
+class TrackDeviation:
+    """A :class:`Deviation` seen by a line that starts part way along the track.
+
+    Its x = 0 is the track's ``offset`` (m) and its first dropper the track's
+    ``first_dropper``: the heights are the track's at x + ``offset``, the dropper errors
+    the track's droppers' (:meth:`Deviation.track_errors`). Same interface as
+    :class:`Deviation` for :class:`.fem_assembly.FemLine`.
+    """
+
+    def __init__(self, track: Deviation, offset: float, first_dropper: int):
+        self.track = track
+        self.offset = float(offset)
+        self.first_dropper = int(first_dropper)
+        self.vertical = track.vertical
+        self.length_error = track.length_error
+        self.position_error = track.position_error
+        self.seed, self.name, self.where = track.seed, track.name, track.where
+
+    def heights(self, x) -> np.ndarray:
+        """Return the contact wire's deviation (m, up) at this line's positions ``x`` (m)."""
+        x = np.asarray(x, dtype=float)
+        return self.track.heights(x + self.offset)
+
+    def dropper_length_errors(self, n: int) -> np.ndarray:
+        """Return the length errors (m) of this line's ``n`` droppers, the track's."""
+        return self.track.track_errors(_STREAM_LENGTH, self.length_error,
+                                       self.first_dropper, n)
+
+    def dropper_positions(self, span_droppers: list) -> list:
+        """Return this line's per-span dropper positions with the track's shifts."""
+        if not self.position_error:
+            return list(span_droppers)
+        n = sum(len(p) for p in span_droppers)
+        return _shifted(span_droppers, self.track.track_errors(
+            _STREAM_POSITION, self.position_error, self.first_dropper, n))
+
+    @property
+    def random(self) -> bool:
+        """Whether any part is drawn from the seed."""
+        return self.track.random
 
 
 def from_spec(spec: dict, seed: int | None, where: str = 'deviation', name: str = '',

@@ -243,6 +243,15 @@ class FemCatenary(FemLine, Catenary):
         layout, info = section_layout(section_kw)
         return cls(**kw, layout=layout, sections=info, deviation=deviation)
 
+    def as_built(self, deviation, where: str = 'fem') -> 'FemCatenary':
+        """Return this line as built, at rest (:meth:`.fem_assembly.FemLine.as_built`).
+
+        The copy shares this line's Newmark factors and contact responses (one dict).
+        """
+        out = super().as_built(deviation, where)
+        out.reset(0.0, 0.0)
+        return out
+
     # ------------------------------------------------------------------ stepping
     def prepare(self, dt: float, elements=()) -> None:
         """Factorise for ``dt`` and solve the contact responses of ``elements`` now."""

@@ -12,6 +12,7 @@ model and its figures.
 from __future__ import annotations
 
 import bisect
+import copy
 import math
 
 import numpy as np
@@ -209,6 +210,8 @@ class FemLine:
         self.span_droppers = [np.asarray(pos, dtype=float) for _, pos in layout]
         #: The line as built (:class:`.deviation.Deviation`), or None: the design.
         self.deviation = deviation
+        #: The track position (m) of this line's x = 0: a window's (deviation.py), or 0.
+        self.track_offset = float(getattr(deviation, 'offset', 0.0))
         if deviation is not None:
             self.span_droppers = deviation.dropper_positions(self.span_droppers)
         self.n_spans = len(layout)
@@ -420,10 +423,14 @@ class FemLine:
         """Messenger heights at the supports (m): the system height above the contact wire."""
         return np.full(self.support_nodes.size, self.system_height)
 
-    def _wire_static(self, wire: dict, off: int, held: np.ndarray, heights: np.ndarray,
-                     point_loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Solve one wire held at nodes ``held``; return (w, theta) and the reactions."""
-        import scipy.sparse.linalg
+    def _wire_matrices(self, wire: dict, off: int) -> tuple:
+        """Return one wire's stiffness (CSR) and gravity load on the mesh, built once.
+
+        They depend on the mesh only, so a line as built (:meth:`as_built`) shares them.
+        """
+        cache = self.__dict__.setdefault('_wire_mats', {})
+        if off in cache:
+            return cache[off]
         n = self.nn
         rows, cols, vals = [], [], []
         f = np.zeros(2 * n)
@@ -438,6 +445,16 @@ class FemLine:
         K = scipy.sparse.csr_matrix((np.concatenate(vals),
                                      (np.concatenate(rows), np.concatenate(cols))),
                                     shape=(2 * n, 2 * n))
+        cache[off] = (K, f)
+        return K, f
+
+    def _wire_static(self, wire: dict, off: int, held: np.ndarray, heights: np.ndarray,
+                     point_loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Solve one wire held at nodes ``held``; return (w, theta) and the reactions."""
+        import scipy.sparse.linalg
+        n = self.nn
+        K, f = self._wire_matrices(wire, off)
+        f = f.copy()
         f[0::2] += point_loads
         wdofs = 2 * held
         free = np.setdiff1d(np.arange(2 * n), wdofs)
@@ -469,7 +486,8 @@ class FemLine:
                        f'the geometry deviation ({self.deviation.where}, seed '
                        f'{self.deviation.seed})')
                 error = ConfigError if self.deviation is None else InfeasibleDeviation
-                raise error(f'{where}: the dropper at {self.dropper_x[i]:g} m would be in '
+                x = self.dropper_x[i] + self.track_offset
+                raise error(f'{where}: the dropper at {x:g} m would be in '
                             f'compression ({t:.1f} N) in the static shape: {why} is not '
                             'feasible')
         self.T0 = t0
@@ -512,15 +530,36 @@ class FemLine:
         t0 = self.T0 - k * ds
         if np.any(t0 <= 0):
             i = int(np.argmin(t0))
+            x = self.dropper_x[i] + self.track_offset
             raise InfeasibleDeviation(
                 f'{where}: with the dropper-length errors of the geometry deviation '
                 f'({self.deviation.where}, seed {self.deviation.seed}) the dropper at '
-                f'{self.dropper_x[i]:g} m (its error {1e3 * delta[i]:+.1f} mm) would hang '
+                f'{x:g} m (its error {1e3 * delta[i]:+.1f} mm) would hang '
                 'slack at rest, which this model does not build')
         self.T0 = t0
         self.z0 = self.z0 + du
         self.dropper_length = self.dropper_length - ds
 
+    def as_built(self, deviation, where: str = 'fem') -> 'FemLine':
+        """Return this line with ``deviation``'s heights and dropper-length errors.
+
+        These change the static shape and the droppers' preloads only, not K or M, so
+        the copy shares this line's mesh, matrices and static factor (and a
+        :class:`.fem.FemCatenary`'s Newmark factors); its static shape is its own.
+        Dropper-position errors move the mesh's nodes: build those lines anew.
+        """
+        if deviation.position_error:
+            raise ValueError('dropper-position errors change the mesh: build the line anew')
+        out = copy.copy(self)
+        out.deviation = deviation
+        out.track_offset = float(getattr(deviation, 'offset', 0.0))
+        out._static_shape(where)
+        if deviation.length_error:
+            self._static_factor()
+            out._static = self._static
+            out._dropper_length_errors(deviation.dropper_length_errors(out.n_droppers),
+                                       where)
+        return out
 
     @classmethod
     def read_line(cls, p: ParamReader, name: str = '') -> tuple:

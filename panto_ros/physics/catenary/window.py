@@ -8,6 +8,13 @@ open (end springs, wave-impedance dashpots and a damping layer over ``absorber_s
 ``tail_spans`` spans, the tail meshed coarsely), so the waves leave with small
 reflection. The window jumps by whole spans, a relabelling of the degrees of freedom,
 so meshes and factors never change. docs/en50318.md, section 10, gives why and how far.
+
+A geometry deviation (:mod:`.deviation`) is a function of the track: each window's
+model takes the deviation of the track spans it holds. Heights and dropper-length
+errors change the static shape only, so such a window is a copy of the ideal window of
+its spans' layout sharing its mesh and factors (:meth:`.fem.FemCatenary.as_built`);
+dropper-position errors move the mesh's nodes, so each window is meshed and factorised
+anew at the shift into it. docs/lines.md gives the cost.
 """
 
 from __future__ import annotations
@@ -26,6 +33,9 @@ from panto_ros.physics.params import ConfigError, ParamReader
 
 #: Windows whose factors and contact responses stay in memory (the most recently used).
 FACTORS_KEPT = 4
+#: Windows of a line with a geometry deviation kept built (the most recently used): each
+#: start span is a window of its own, so they are not kept all.
+BUILT_KEPT = 4
 
 
 class SpanLayout:
@@ -52,6 +62,7 @@ class SpanLayout:
         self.unit_kind = [kinds.setdefault((float(L), tuple(p.tolist())), len(kinds))
                           for L, p in unit]
         self.unit_starts = np.concatenate([[0.0], np.cumsum([L for L, _ in unit])])
+        self.unit_drops = np.concatenate([[0], np.cumsum([len(p) for _, p in unit])])
         self.unit_list = self.unit_starts.tolist()
         self.n_unit = len(unit)
         self.unit_length = float(self.unit_starts[-1])
@@ -72,6 +83,11 @@ class SpanLayout:
         """Return the track position (m) of span ``j``'s first support."""
         q, i = divmod(int(j), self.n_unit) if self.repeat else (0, int(j))
         return q * self.unit_length + float(self.unit_starts[i])
+
+    def dropper_index(self, j: int) -> int:
+        """Return the track index (from 0 at the start) of span ``j``'s first dropper."""
+        q, i = divmod(int(j), self.n_unit) if self.repeat else (0, int(j))
+        return q * int(self.unit_drops[-1]) + int(self.unit_drops[i])
 
     def _spec(self, j: int) -> int:
         return j % self.n_unit if self.repeat else j
@@ -170,7 +186,9 @@ class MovingWindowFem(SpanLayout, Catenary):
     ``tail_element`` metres, all in the layer, at both ends; an end at a real anchor has
     no layer and is meshed finely throughout. ``absorber_strength`` overrides the
     layer's alpha_max (1/s). ``sections``, (name, FemCatenary keywords) in track order,
-    makes the line that sequence of sections.
+    makes the line that sequence of sections. ``deviation``
+    (:class:`.deviation.Deviation`) builds the line as built: each window takes the
+    deviation of the track spans it holds.
     """
 
     multi_contact = True
@@ -179,7 +197,7 @@ class MovingWindowFem(SpanLayout, Catenary):
                  absorber_spans: int = 4, absorber_strength: float | None = None,
                  tail_spans: int | tuple[int, int] = 6, tail_element: float = 2.2,
                  repeat: bool = False, name: str = '', where: str = 'fem',
-                 sections: list[tuple[str, dict]] | None = None):
+                 sections: list[tuple[str, dict]] | None = None, deviation=None):
         tails = _check_window(behind, ahead, absorber_spans, tail_spans, tail_element, where)
         self.name = name
         self.where = where
@@ -205,7 +223,12 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.nominal_height = float(self.kw.get('nominal_height', 5.3))
         self._models: dict[tuple, FemCatenary] = {}
         self._hot: OrderedDict[tuple, FemCatenary] = OrderedDict()
-        self._carry: dict[tuple, scipy.sparse.csr_matrix] = {}
+        self._carry: OrderedDict[tuple, scipy.sparse.csr_matrix] = OrderedDict()
+        #: The line as built (:class:`.deviation.Deviation`), or None: the design.
+        self.deviation = deviation
+        self._built: OrderedDict[tuple, FemCatenary] = OrderedDict()
+        if deviation is not None:
+            self._check_deviation(deviation)
         if self.sections:
             self._eval_x = None
             if self._eval is not None:
@@ -214,12 +237,34 @@ class MovingWindowFem(SpanLayout, Catenary):
         self.reset(0.0, 0.0)
 
     @classmethod
-    def from_params(cls, p: ParamReader, name: str = '') -> 'MovingWindowFem':
+    def from_params(cls, p: ParamReader, name: str = '',
+                    deviation=None) -> 'MovingWindowFem':
         """Build from an FE line's ``parameters`` (:meth:`.fem.FemCatenary.read_line`)."""
         kw, section_kw, window, repeat = FemCatenary.read_line(p, name)
         window.pop('moving', None)
         return cls(kw, repeat=repeat, name=name, where=kw['where'], sections=section_kw,
-                   **window)
+                   deviation=deviation, **window)
+
+    def _check_deviation(self, dev) -> None:
+        """Raise if ``dev`` does not cover the line: measured heights past their end."""
+        lo, hi = dev.extent()
+        if self.repeat and math.isfinite(hi):
+            raise ConfigError(
+                f'{self.where}: the measured heights of the geometry deviation ({dev.where}) '
+                f'cover {lo:g}-{hi:g} m and the endless line (line.repeat) runs on past '
+                f'{hi:g} m, where it has no height to take: use a finite line as long as '
+                'the survey (window.moving, not line.repeat), or a PSD (vertical.psd)')
+        if not self.repeat:   # the table names any support it does not cover
+            dev.heights(np.array([self.span_start(j) for j in range(self.n_line + 1)]))
+
+    def _on_track(self, k0: int):
+        """Return the deviation as the window that starts at span ``k0`` sees it."""
+        return self.deviation.on_track(self.span_start(k0), self.dropper_index(k0))
+
+    @property
+    def _moved_droppers(self) -> bool:
+        """Whether the deviation moves droppers: every window then has its own mesh."""
+        return self.deviation is not None and bool(self.deviation.position_error)
 
     def _set_layer_strength(self, absorber_strength: float | None) -> None:
         """Set the front layer's alpha_max: ``absorber_strength``, or the default."""
@@ -260,34 +305,61 @@ class MovingWindowFem(SpanLayout, Catenary):
         return self._model(self.W, *self._ends(k0), k0=k0)
 
     def _key(self, W: int, rear_open: bool, front_open: bool, k0: int = 0) -> tuple:
-        return (W, rear_open, front_open, self.window_layout(k0, W)[0])
+        """Return what makes a window's mesh, K and M: its spans' layout (and start)."""
+        key = (W, rear_open, front_open, self.window_layout(k0, W)[0])
+        return key + (k0,) if self._moved_droppers else key
 
     def _model(self, W: int, rear_open: bool, front_open: bool, k0: int = 0) -> FemCatenary:
+        """Return the window's model: built once per key, or per start with a deviation.
+
+        The model that owns the factors (``_hot``, the last ``FACTORS_KEPT``) is the
+        ideal window of the key; with a deviation of heights and dropper lengths only,
+        the window's model is its copy as built (:meth:`.fem.FemCatenary.as_built`);
+        with dropper-position errors, the window's own.
+        """
         key = self._key(W, rear_open, front_open, k0)
-        m = self._models.get(key)
-        if m is None:
-            kw = dict(self.kw)
-            layout = self.window_layout(k0, W)[1]
-            lengths = [L for L, _ in layout]
-            ar, af = self.layer_spans
-            La = (sum(lengths[:ar]), sum(lengths[W - af:]) if af else 0.0)
-            t = self.tail_spans
-            strength = tuple(self._strength if self._strength is not None else
-                             (self._default_strength(v, tt) if v > 0 else 0.0)
-                             for v, tt in zip(La, t))
-            kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
-                      absorber_length=La, absorber_strength=strength,
-                      coarse_spans=(t[0] if rear_open else 0, t[1] if front_open else 0),
-                      coarse_element=self.tail_element,
-                      layout=layout)
-            m = FemCatenary(**kw)
-            m.block_limit = 0
-            self._models[key] = m
-        self._hot[key] = m
+        store = self._built if self._moved_droppers else self._models
+        owner = store.get(key)
+        if owner is None:
+            owner = self._build(W, rear_open, front_open, k0,
+                                self._on_track(k0) if self._moved_droppers else None)
+            owner.mesh_key = key
+            store[key] = owner
+        m = owner
+        if self.deviation is not None:
+            if not self._moved_droppers:
+                m = self._built.get((key, k0))
+                if m is None:
+                    m = self._built[key, k0] = owner.as_built(self._on_track(k0), self.where)
+            self._built.move_to_end(key if self._moved_droppers else (key, k0))
+            while len(self._built) > BUILT_KEPT:
+                self._built.popitem(last=False)
+        self._hot[key] = owner
         self._hot.move_to_end(key)
         while len(self._hot) > FACTORS_KEPT:
             _, old = self._hot.popitem(last=False)
             old._factors.clear()
+        return m
+
+    def _build(self, W: int, rear_open: bool, front_open: bool, k0: int,
+               deviation) -> FemCatenary:
+        """Build the FE model of the window of ``W`` spans from span ``k0``."""
+        kw = dict(self.kw)
+        layout = self.window_layout(k0, W)[1]
+        lengths = [L for L, _ in layout]
+        ar, af = self.layer_spans
+        La = (sum(lengths[:ar]), sum(lengths[W - af:]) if af else 0.0)
+        t = self.tail_spans
+        strength = tuple(self._strength if self._strength is not None else
+                         (self._default_strength(v, tt) if v > 0 else 0.0)
+                         for v, tt in zip(La, t))
+        kw.update(n_spans=W, evaluation_spans=None, open_ends=(rear_open, front_open),
+                  absorber_length=La, absorber_strength=strength,
+                  coarse_spans=(t[0] if rear_open else 0, t[1] if front_open else 0),
+                  coarse_element=self.tail_element,
+                  layout=layout, deviation=deviation)
+        m = FemCatenary(**kw)
+        m.block_limit = 0
         return m
 
     @property
@@ -295,8 +367,12 @@ class MovingWindowFem(SpanLayout, Catenary):
         """Whether the line has more distinct windows than ``FACTORS_KEPT``.
 
         Then a run along it factorises a window again at some shifts (batch and
-        lockstep runs only take longer; a realtime tick there overruns).
+        lockstep runs only take longer; a realtime tick there overruns). With a
+        geometry deviation every shift builds its window (its static shape, or with
+        dropper-position errors its mesh and factors): True.
         """
+        if self.deviation is not None:
+            return True
         starts = range(0, self.n_unit + 1) if self.repeat else range(
             0, max(self.n_line - self.W, 0) + 1)
         return len({self._key(self.W, *self._ends(k), k0=k) for k in starts}) > FACTORS_KEPT
@@ -392,11 +468,13 @@ class MovingWindowFem(SpanLayout, Catenary):
         # The carry matrices of the shifts between those windows (a coarse tail).
         if any(self.tail_spans):
             stop = last + 1 if self.repeat else last    # the shifts k -> k + 1 ahead
+            store = self._built if self._moved_droppers else self._models
             for k in range(self.k0, min(stop, self.k0 + FACTORS_KEPT * self.n_unit)):
-                m = self._models.get(self._key(self.W, *self._ends(k), k0=k))
-                n = self._models.get(self._key(self.W, *self._ends(k + 1), k0=k + 1))
-                if m is not None and n is not None and (id(m), id(n), 1) not in self._carry:
-                    self._carry[id(m), id(n), 1] = carry_matrix(m, n, 1)
+                a = self._key(self.W, *self._ends(k), k0=k)
+                b = self._key(self.W, *self._ends(k + 1), k0=k + 1)
+                m, n = store.get(a), store.get(b)
+                if m is not None and n is not None and (a, b, 1) not in self._carry:
+                    self._carry[a, b, 1] = carry_matrix(m, n, 1)
         self._model_at(self.k0)   # the window in use is the most recent
 
     def reset_multi(self, xs, static_forces) -> None:
@@ -461,11 +539,15 @@ class MovingWindowFem(SpanLayout, Catenary):
                 setattr(new, name, out)
             return
         # A coarse tail moves with the window: the spans crossing between it and the
-        # fine mesh are interpolated (the matrix is built once per pair of windows).
-        key = (id(m), id(new), shift)
+        # fine mesh are interpolated (the matrix is built once per pair of meshes; with
+        # dropper-position errors each window has its own, and the last few are kept).
+        key = (m.mesh_key, new.mesh_key, shift)
         P = self._carry.get(key)
         if P is None:
             P = self._carry[key] = carry_matrix(m, new, shift)
+            if self._moved_droppers:
+                while len(self._carry) > 2 * BUILT_KEPT:
+                    self._carry.popitem(last=False)
         for src, name in ((u, 'u'), (v, 'v'), (a, 'a')):
             out = P @ src
             out[new.fixed] = 0.0

@@ -179,7 +179,7 @@ def test_a_file_without_source_or_an_unknown_name_is_refused(tmp_path):
 @pytest.mark.parametrize('line, over, text', [
     ('simple', None, "the 'simple' catenary model does not take a geometry deviation"),
     ('en50318_modal_window', None, "the 'modal_window' catenary model does not take"),
-    ('en50318_reference', {'line.repeat': True}, 'needs a finite FE line'),
+    ('en50318_overlap', None, 'is not applied to a line with overlaps (line.overlap)'),
 ])
 def test_models_without_a_deviation_refuse_it_by_name(line, over, text):
     with pytest.raises(ConfigError, match=None) as err:
