@@ -288,9 +288,11 @@ class CatenaryNode(PantoNode):
             f'{cfg.speed_kmh:g} km/h from {cfg.start_position:g} m, {cfg.rate_hz:g} Hz')
         if cfg.mode == 'realtime' and getattr(catenary, 'refactors_at_shifts', False):
             self.get_logger().warning(
-                'this line of sections has more distinct FE windows than are kept '
-                'factorised: the ticks where the window moves into one of them pay its '
-                'factorisation (about 0.1 s) and overrun (physics/catenary/window.py)')
+                'this line has more distinct FE windows than are kept factorised (a line '
+                'of sections), or builds each window at its shift (a geometry deviation): '
+                'the ticks where the window moves into one of them pay its build or '
+                'factorisation (about 0.1 s; docs/lines.md) and overrun '
+                '(physics/catenary/window.py)')
 
     def _create_io(self) -> None:
         qos = stream_qos(self.cfg.mode)
