@@ -1,9 +1,10 @@
 """``panto run --deviation FILE --seed N``: the plan of a line as built, without DDS.
 
-A geometry deviation needs the finite FE line: the plan steps it whole in both modes
-(no moving window, no repeated spans) and gives the catenary node the deviation and
-seed. What no deviated run can take (a rig among it) is refused before any node starts
-(exit 2, naming the culprit, nothing written).
+A geometry deviation is the finite FE line as built: the plan steps it whole in both
+modes (no moving window) and gives the catenary node the deviation and seed; past its
+end, lockstep repeats its spans as built and realtime refuses. What no deviated run can
+take (a rig among it) is refused before any node starts (exit 2, naming the culprit,
+nothing written).
 """
 
 import pytest
@@ -34,8 +35,8 @@ DEVIATED = ['--catenary', 'en50318_reference', '--deviation', 'psd_5mm', '--seed
     ([*DEVIATED, '--duration', '20'],
      "duration 20 s at 250 km/h would run 1388.9 m, past the end of the 600 m line "
      "'en50318_reference' (600.0 m from 0 m): with the geometry deviation 'psd_5mm' it is "
-     'the finite FE line as built, whose spans are not repeated'),
-    ([*DEVIATED, '--duration', '20', '--mode', 'lockstep'], 'at most 8.640 s'),
+     'the finite FE line as built, whose spans are not repeated in realtime mode'),
+    ([*DEVIATED, '--duration', '20'], 'at most 8.640 s, or --mode lockstep'),
     # rig_bridge's shadow copy of the FE line is corrupted by its own predictions
     # (compensation.LinePredictor, a shallow snapshot): plan._check_rig_deviation.
     ([*DEVIATED, '--duration', '2', '--rig', 'virtual'], '--rig virtual with --deviation '
@@ -80,6 +81,17 @@ def test_the_line_as_built_is_stepped_whole_in_both_modes(tmp_path, mode):
                                bag=str(tmp_path / 'b')), tmp_path / 'q')
     assert ideal.node('catenary').parameters.get('line_overrides') == (
         ['window.moving=true'] if mode == 'realtime' else None)
+    # Past its end: lockstep repeats the spans as built (the moving window takes the
+    # track's deviation); realtime refuses it (test_what_no_deviated_run_takes...).
+    if mode == 'lockstep':
+        far = plan_run(RunConfig(mode=mode, catenary='en50318_reference', deviation='psd_5mm',
+                                 seed=3, duration=20.0, bag=str(tmp_path / 'b')), tmp_path / 's')
+        far_cat = far.node('catenary').parameters
+        assert far_cat['line_overrides'] == ['line.repeat=true']
+        assert (far_cat['deviation'], far_cat['seed']) == ('psd_5mm', 3)
+        assert far.steps == 20000
+        assert any('its spans repeated without end' in n and 'deviation' in n
+                   for n in far.notes), far.notes
     # No duration: the rest of the line, never past its end.
     whole = plan_run(RunConfig(mode=mode, catenary='en50318_reference', deviation='psd_5mm',
                                seed=3, bag=str(tmp_path / 'b')), tmp_path / 'r')

@@ -167,9 +167,10 @@ def line_overrides(cfg: RunConfig, line_length: float) -> tuple[list[str], float
       (``window.moving``): a bounded window of spans around the train, the cost that
       fits the 1 kHz tick (issue 10); a line with overlaps (``line.overlap``) not: it
       steps the one or two tension sections under the panhead.
-    - A line with a geometry deviation (``deviation``) is the finite FE line as built:
-      stepped whole in realtime too, and a run past its end is refused (repeated spans
-      would be the ideal line's).
+    - A line with a geometry deviation (``deviation``) is the finite FE line as built,
+      stepped whole in realtime too. Past its end, lockstep repeats its spans as built
+      (the moving window takes the track's deviation); realtime refuses it, since each
+      window is built at the shift into it (18-238 ms, the tick overruns).
     Overrides the run config already gives the catenary (``params.catenary``) win.
     """
     given = cfg.params.get('catenary', {}).get('line_overrides') or []
@@ -179,7 +180,8 @@ def line_overrides(cfg: RunConfig, line_length: float) -> tuple[list[str], float
     past_end = (math.isfinite(line_length) and cfg.duration is not None
                 and cfg.start_position + cfg.duration * speed > line_length + 1e-9)
     if cfg.deviation is not None:
-        if past_end:
+        seed = 'of the file' if cfg.seed is None else cfg.seed
+        if past_end and cfg.mode == 'realtime':
             room = line_length - cfg.start_position
             most = math.floor(room / (speed / cfg.rate_hz) + 1e-9) / cfg.rate_hz
             raise ConfigError(
@@ -187,12 +189,21 @@ def line_overrides(cfg: RunConfig, line_length: float) -> tuple[list[str], float
                 f'{cfg.duration * speed:.1f} m, past the end of the {line_length:g} m line '
                 f'{cfg.catenary!r} ({room:.1f} m from {cfg.start_position:g} m): with the '
                 f'geometry deviation {cfg.deviation!r} it is the finite FE line as built, '
-                'whose spans are not repeated (line.repeat would run the ideal line); at '
-                f'most {max(most, 0.0):.3f} s')
+                'whose spans are not repeated in realtime mode (repeated, its moving window '
+                'builds each window at the shift into it, 18-238 ms, and the tick overruns: '
+                f'docs/lines.md); at most {max(most, 0.0):.3f} s, or --mode lockstep')
+        if past_end and 'line.repeat' not in given_keys:
+            out.append('line.repeat=true')
+            notes.append(f'line {cfg.catenary!r} as built (deviation {cfg.deviation!r}, seed '
+                         f'{seed}): {cfg.duration * speed:.0f} m is past the end of its '
+                         f'{line_length:g} m, so its spans repeated without end (line.repeat), '
+                         'each window of the moving window taking the deviation of the '
+                         'track it holds')
+            return out, math.inf, notes
         notes.append(f'line {cfg.catenary!r} as built (deviation {cfg.deviation!r}, seed '
-                     f'{"of the file" if cfg.seed is None else cfg.seed}): the finite FE '
-                     'line, stepped whole' + (' in realtime mode (no moving window)'
-                                             if cfg.mode == 'realtime' else ''))
+                     f'{seed}): the finite FE line, stepped whole'
+                     + (' in realtime mode (no moving window)' if cfg.mode == 'realtime'
+                        else ''))
         return out, line_length, notes
     if past_end and 'line.repeat' not in given_keys:
         out.append('line.repeat=true')

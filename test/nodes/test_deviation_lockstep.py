@@ -65,3 +65,39 @@ def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
     # t0 answer's on: the equality above holds with it.
     line = json.loads((plan.bag / LINE_REPORT).read_text())
     assert line['ahead_n'] == steps + 1
+
+
+def test_lockstep_past_the_end_of_a_deviated_line_repeats_it_as_built(probe, tmp_path):
+    """Past the finite line's end, lockstep runs its spans repeated, each window as built."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    rec = {'force': [], 'wire': []}
+    n = probe.node
+    n.create_subscription(WrenchStamped, 'contact_force', lambda m: rec['force'].append(
+        (stamp_ns(m.header.stamp), m.wrench.force.z)), LOCKSTEP_QOS)
+    n.create_subscription(JointState, 'wire/excitation', lambda m: rec['wire'].append(
+        (stamp_ns(m.header.stamp), m.position[0])), LOCKSTEP_QOS)
+    speed_kmh, x0 = 250.0, 540.0
+    cfg = RunConfig(pantograph='en50318_reference', catenary=LINE, deviation=DEVIATION,
+                    seed=SEED, speed_kmh=speed_kmh, mode='lockstep', duration=1.2,
+                    start_position=x0, record=False, bag=str(tmp_path / 'bag'),
+                    start_timeout=60.0)
+    cfg.params = copy.deepcopy(PROBE_WAITS)
+    plan = plan_run(cfg, tmp_path / 'params')
+    cat = plan.node('catenary').parameters
+    assert cat['line_overrides'] == ['line.repeat=true']
+    run_to_the_probe(plan, rec)
+    steps = plan.steps
+    speed, dt = speed_kmh / 3.6, 1e-3
+    assert x0 + steps * speed * dt > 600.0 + 20.0   # well past the end of the 600 m line
+    built = simulate(load_pantograph('en50318_reference'),
+                     load_catenary(LINE, {'line.repeat': True}, deviation=DEVIATION,
+                                   seed=SEED),
+                     speed=speed, x0=x0, distance=steps * speed * dt, dt=dt)
+    force = np.array([f for _, f in rec['force'][1:]])
+    assert force.size == built.force.size == steps
+    assert np.max(np.abs(force - built.force)) <= 1e-9
+    ideal = simulate(load_pantograph('en50318_reference'),
+                     load_catenary(LINE, {'line.repeat': True}), speed=speed, x0=x0,
+                     distance=steps * speed * dt, dt=dt)
+    assert np.max(np.abs(force - ideal.force)) > 5.0
