@@ -22,7 +22,8 @@ from .conftest import PROBE_WAITS, run_to_the_probe
 LINE, DEVIATION, SEED = 'en50318_reference', 'psd_5mm', 3
 
 
-def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
+def _listen(probe) -> dict:
+    """Record the contact forces and the lower wire's heights the probe receives."""
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import JointState
     rec = {'force': [], 'wire': []}
@@ -31,13 +32,23 @@ def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
         (stamp_ns(m.header.stamp), m.wrench.force.z)), LOCKSTEP_QOS)
     n.create_subscription(JointState, 'wire/excitation', lambda m: rec['wire'].append(
         (stamp_ns(m.header.stamp), m.position[0])), LOCKSTEP_QOS)
-    speed_kmh = 250.0
+    return rec
+
+
+def _plan(tmp_path, speed_kmh: float, **run):
+    """Plan a lockstep run of the line as built (DEVIATION, SEED), not recorded."""
     cfg = RunConfig(pantograph='en50318_reference', catenary=LINE, deviation=DEVIATION,
-                    seed=SEED, speed_kmh=speed_kmh, mode='lockstep', duration=1.0,
-                    record=False, bag=str(tmp_path / 'bag'), start_timeout=60.0)
+                    seed=SEED, speed_kmh=speed_kmh, mode='lockstep', record=False,
+                    bag=str(tmp_path / 'bag'), start_timeout=60.0, **run)
     # The probe listens to contact_force and wire/excitation: count it there.
     cfg.params = copy.deepcopy(PROBE_WAITS)
-    plan = plan_run(cfg, tmp_path / 'params')
+    return plan_run(cfg, tmp_path / 'params')
+
+
+def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
+    rec = _listen(probe)
+    speed_kmh = 250.0
+    plan = _plan(tmp_path, speed_kmh, duration=1.0)
     cat = plan.node('catenary').parameters
     assert (cat['deviation'], cat['seed']) == (DEVIATION, SEED)
     assert 'line_overrides' not in cat
@@ -69,21 +80,9 @@ def test_lockstep_on_a_deviated_line_equals_simulate(probe, tmp_path):
 
 def test_lockstep_past_the_end_of_a_deviated_line_repeats_it_as_built(probe, tmp_path):
     """Past the finite line's end, lockstep runs its spans repeated, each window as built."""
-    from geometry_msgs.msg import WrenchStamped
-    from sensor_msgs.msg import JointState
-    rec = {'force': [], 'wire': []}
-    n = probe.node
-    n.create_subscription(WrenchStamped, 'contact_force', lambda m: rec['force'].append(
-        (stamp_ns(m.header.stamp), m.wrench.force.z)), LOCKSTEP_QOS)
-    n.create_subscription(JointState, 'wire/excitation', lambda m: rec['wire'].append(
-        (stamp_ns(m.header.stamp), m.position[0])), LOCKSTEP_QOS)
+    rec = _listen(probe)
     speed_kmh, x0 = 250.0, 540.0
-    cfg = RunConfig(pantograph='en50318_reference', catenary=LINE, deviation=DEVIATION,
-                    seed=SEED, speed_kmh=speed_kmh, mode='lockstep', duration=1.2,
-                    start_position=x0, record=False, bag=str(tmp_path / 'bag'),
-                    start_timeout=60.0)
-    cfg.params = copy.deepcopy(PROBE_WAITS)
-    plan = plan_run(cfg, tmp_path / 'params')
+    plan = _plan(tmp_path, speed_kmh, duration=1.2, start_position=x0)
     cat = plan.node('catenary').parameters
     assert cat['line_overrides'] == ['line.repeat=true']
     run_to_the_probe(plan, rec)
