@@ -25,8 +25,31 @@ def _plt():
     return plt
 
 
+def tiled(geometry: dict, lo: float, hi: float) -> dict:
+    """Return ``geometry`` (LineGeometry.as_dict form) with its marks over [lo, hi] (m).
+
+    An endless line lists one period of supports, droppers, sections and overlaps; a view
+    of a long run needs them tiled at their track positions. A finite line is returned
+    as it is.
+    """
+    period = geometry.get('period')
+    if not period:
+        return geometry
+    from panto_ros.physics.catenary.base import LineGeometry, geometry_around
+    one = LineGeometry(supports=list(geometry.get('supports') or []),
+                       droppers=list(geometry.get('droppers') or []),
+                       length=float(geometry.get('length') or period),
+                       period=float(period),
+                       sections=list(geometry.get('sections') or []),
+                       overlaps=list(geometry.get('overlaps') or []))
+    cut = geometry_around(one, lo, 0.0, hi - lo)
+    return {**geometry, 'supports': cut.supports, 'droppers': cut.droppers,
+            'sections': cut.sections, 'overlaps': cut.overlaps}
+
+
 def _marks(ax, geometry: dict, lo: float, hi: float) -> list[str]:
     notes = []
+    geometry = tiled(geometry, lo, hi)
     # Overlaps of tension sections (two contact wires), shaded.
     ovs = [o for o in geometry.get('overlaps') or [] if o['end'] > lo and o['start'] < hi]
     for i, o in enumerate(ovs):
