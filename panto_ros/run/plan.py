@@ -618,6 +618,12 @@ def _plan_rig(cfg: RunConfig, run_params: dict[str, dict], duration: float, bag:
             # The truth no sensor gives (true contact force, segment position, a fault).
             'report_path': str(bag / 'rig_truth.json'), 'run_id': run_id,
         }
+        if cfg.mode == 'realtime' and cfg.realtime_priority:
+            # Its tick thread one above the loop's processes, as pantograph_sim's: the rig
+            # it stands in for keeps its own time. At the same SCHED_FIFO priority it
+            # waited while rig_bridge's configure and the catenary's start-up computed on
+            # both cores: it woke 31-175 ms late, and clean runs degraded on its silence.
+            run_params['virtual_rig']['realtime_priority'] = min(99, cfg.realtime_priority + 1)
     run_params['recorder']['start_topics'] = waits.recorder_start(rig=True)
     run_params['rig_bridge'] = {
         'mode': cfg.mode, 'rig': cfg.rig, 'rate_hz': cfg.rate_hz,

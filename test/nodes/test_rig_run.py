@@ -84,3 +84,10 @@ def test_rig_plan(tmp_path):
     assert plan.node('catenary').parameters['speed_ramp_m'] == 50.0
     for spec in plan.nodes:
         assert params.validate(spec.name, spec.parameters) == [], spec.name
+    # Realtime: virtual_rig's tick thread one above the loop's processes (SCHED_FIFO 10),
+    # as a rig keeps its own time; lockstep: normal scheduling.
+    assert plan.node('virtual_rig').env['PANTO_RT_PRIORITY'] == '10'
+    assert plan.node('virtual_rig').parameters['realtime_priority'] == 11
+    lock = plan_run(RunConfig(rig='virtual', mode='lockstep', duration=2.0,
+                              bag=str(tmp_path / 'bag')), tmp_path / 'lock')
+    assert 'realtime_priority' not in lock.node('virtual_rig').parameters
