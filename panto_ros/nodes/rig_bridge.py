@@ -361,6 +361,12 @@ class RigBridge(LifecycleNode):
             # No full collection inside the loop (freeze_heap's own took 23 ms here): the
             # supervision timer collects the young generations (loops.YoungCollector).
             self.gc.start()
+        # The watch of the rig's samples starts afresh with the first one taken after this
+        # transition. Configure took 110-157 ms in this executor (the models, the heap's
+        # freeze) while the reader kept its newest 116 samples (bridge_stall + 16), so the
+        # older ones were dropped here, and their stamps jumped by up to 41 ms: taken for
+        # the rig's silence, it degraded 2 of 6 clean runs (2026-12-24).
+        self._prev_cell = None
         self.get_logger().info(f'configured: rig {rig.name!r}, predictor {kind}; taring the '
                                f'load cell over {rig.tare_samples} samples at park '
                                f'({rig.park * 1e3:.0f} mm)')
