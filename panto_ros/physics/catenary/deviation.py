@@ -234,25 +234,26 @@ class Deviation:
             return np.zeros(x.shape)
         return self.vertical(x).reshape(x.shape)
 
-    def _normal(self, stream: int, sigma: float, n: int) -> np.ndarray:
-        rng = np.random.default_rng(np.random.SeedSequence(int(self.seed or 0),
-                                                           spawn_key=(stream,)))
-        return sigma * rng.standard_normal(int(n))
+    def dropper_length_errors(self, n: int, first: int = 0) -> np.ndarray:
+        """Return the length errors (m, longer positive) of ``n`` droppers in track order.
 
-    def dropper_length_errors(self, n: int) -> np.ndarray:
-        """Return the length errors (m, longer positive) of ``n`` droppers in track order."""
-        return self._normal(_STREAM_LENGTH, self.length_error, n)
+        ``first`` is the track index of the first of them (a window's, see
+        :meth:`on_track`); 0, the line's own from its start.
+        """
+        return self.track_errors(_STREAM_LENGTH, self.length_error, first, n)
 
-    def dropper_positions(self, span_droppers: list) -> list:
+    def dropper_positions(self, span_droppers: list, first: int = 0) -> list:
         """Return the per-span dropper positions (m from each span's support), shifted.
 
-        The shifts are drawn in track order; the FE line checks that every dropper stays
-        inside its span and in order, and names the one that does not.
+        The shifts are drawn in track order, from the track's dropper ``first``; the FE
+        line checks that every dropper stays inside its span and in order, and names the
+        one that does not.
         """
         if not self.position_error:
             return list(span_droppers)
         n = sum(len(p) for p in span_droppers)
-        return _shifted(span_droppers, self._normal(_STREAM_POSITION, self.position_error, n))
+        return _shifted(span_droppers,
+                        self.track_errors(_STREAM_POSITION, self.position_error, first, n))
 
     def extent(self) -> tuple[float, float]:
         """Return the track positions (m) where the vertical deviation is defined."""
@@ -317,16 +318,11 @@ class TrackDeviation:
 
     def dropper_length_errors(self, n: int) -> np.ndarray:
         """Return the length errors (m) of this line's ``n`` droppers, the track's."""
-        return self.track.track_errors(_STREAM_LENGTH, self.length_error,
-                                       self.first_dropper, n)
+        return self.track.dropper_length_errors(n, self.first_dropper)
 
     def dropper_positions(self, span_droppers: list) -> list:
         """Return this line's per-span dropper positions with the track's shifts."""
-        if not self.position_error:
-            return list(span_droppers)
-        n = sum(len(p) for p in span_droppers)
-        return _shifted(span_droppers, self.track.track_errors(
-            _STREAM_POSITION, self.position_error, self.first_dropper, n))
+        return self.track.dropper_positions(span_droppers, self.first_dropper)
 
     @property
     def random(self) -> bool:
