@@ -59,8 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--catenary', metavar='NAME', help='catenary config name or path')
     parser.add_argument('--deviation', metavar='FILE',
                         help='geometry deviation of the line as built: shipped name '
-                             '(config/deviations, e.g. psd_5mm) or YAML path; finite FE line '
-                             'only, stepped whole (no moving window, no repeated spans)')
+                             '(config/deviations, e.g. psd_5mm) or YAML path; the FE line, '
+                             'stepped whole (no moving window); past its end, lockstep '
+                             'repeats its spans as built and realtime refuses')
     parser.add_argument('--seed', type=int, metavar='N',
                         help="seed of the deviation's random parts (overrides its seed:)")
     parser.add_argument('--rig', metavar='NAME',

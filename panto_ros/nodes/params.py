@@ -206,8 +206,9 @@ SEED_RANGE = (-1, 2 ** 31 - 1)
 def _deviation_rows(line: str) -> tuple[Param, Param]:
     """Return the ``deviation`` and ``seed`` rows: the line as built (config.load_catenary)."""
     return (
-        Param('deviation', str, '', f'Geometry deviation of {line} as built (finite FE line '
-              'only): shipped name (config/deviations) or YAML path; empty: as designed.'),
+        Param('deviation', str, '', f'Geometry deviation of {line} as built (an FE line, '
+              'finite or its moving window): shipped name (config/deviations) or YAML path; '
+              'empty: as designed.'),
         Param('seed', int, -1, "Seed of the deviation's random parts; -1: the deviation "
               "file's own seed:.", range=SEED_RANGE))
 
