@@ -663,13 +663,14 @@ def _check_shadow_line(cfg: RunConfig, bridge: dict) -> None:
 def _check_rig_deviation(cfg: RunConfig) -> None:
     """Refuse a line as built (``deviation``) under a rig.
 
-    A deviation needs the finite FE line, and rig_bridge's shadow copy of it (the
-    ``line`` and ``model`` predictors, compensation.LinePredictor) is corrupted by its
-    own predictions there: they restore a shallow snapshot of the line's attributes,
-    and the FE line updates its state arrays in place (measured: the shadow's wire
-    diverges within 200 steps; it stays exact on ``simple`` and the modal window). The
-    predictors that step no line (``none``, ``taylor``) tripped contact_chatter on the
-    virtual rig in lockstep, on the ideal lines too. The bridge takes ``deviation`` and
+    A deviation needs an FE line (the finite one; its moving window past its end in
+    lockstep), and rig_bridge's shadow copy of it (the ``line`` and ``model``
+    predictors, compensation.LinePredictor) is corrupted by its own predictions there:
+    they restore a shallow snapshot of the line's attributes, and the FE line updates
+    its state arrays in place (measured: the shadow's wire diverges within 200 steps; it
+    stays exact on ``simple`` and the modal window). The predictors that step no line
+    (``none``, ``taylor``) tripped contact_chatter on the virtual rig in lockstep, on
+    the ideal lines too. The bridge takes ``deviation`` and
     ``seed`` (its shadow line must be the catenary node's), for when that is fixed.
     """
     if cfg.deviation is not None:
